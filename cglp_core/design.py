@@ -10,14 +10,28 @@ Two procedures, both against a *reference design*: the linear PID with scale
   highest crossover whose open-loop gain at ``w_high`` (``G_pre``) equals the
   reference's, at the same phase margin.
 
-The lead-lag scale is solved from the phase budget at ``wc``: the phase the
-derivative must give is the target margin minus the margin the loop has
-without it.  For the reset integrator and CgLp-GFORE this is exactly SPEC
-step 5 (the reference derivative's phase minus ``Ph_nl``), because their linear
-counterparts equal the reference PID.  For CgLp-GSORE the lead filter's
-denominator has a double pole at ``wf`` where the PID has a single one; the
-budget also covers that extra lag, so the design meets the target margin
-instead of falling short of it by ``atan(1/10)``.
+The lead-lag scale ``a`` is solved from the phase budget at ``wc``, by one of
+two rules (``scale_rule``):
+
+``'paper'`` (default)
+    SPEC section 3 step 5, exactly as the seed paper's Table I: the phase the
+    derivative must give is the one the linear PID needs at ``wc`` for the
+    target margin, minus ``Ph_nl``, the element's DF phase at ``wc`` over that
+    of its own ``gamma = 1`` counterpart.  So ``gamma = 1`` gives the
+    reference's ``a = 2.9`` for every element.  CgLp-GSORE's lead filter has a
+    double pole at ``wf`` where the PID has a single one; that extra lag
+    (``atan(1/10)``, 5.7 deg at ``wc``) is not paid for, so GSORE designs
+    have a DF margin that much below the target.  The seed's experiments ran
+    these designs.
+``'margin'``
+    The derivative gives the target margin minus the margin the loop has
+    without it, so every design meets the target DF margin exactly.  For the
+    reset integrator and CgLp-GFORE this equals ``'paper'`` (their
+    ``gamma = 1`` counterparts are the reference PID); for CgLp-GSORE it also
+    pays for the extra pole.
+
+Every :class:`Design` keeps the achieved ``pm_deg`` and the ``target_pm_deg``,
+so the difference shows.
 """
 from __future__ import annotations
 
@@ -32,7 +46,7 @@ from .elements import check_gamma, cglp_phase_lead, corner_shift
 from .loop import gain_db_at, open_loop_df, phase_margin
 from .reset_system import ResetController
 
-__all__ = ['GAMMAS', 'SWEEP_ELEMENTS', 'W_HIGH', 'Design', 'reference_design',
+__all__ = ['GAMMAS', 'SWEEP_ELEMENTS', 'SCALE_RULES', 'W_HIGH', 'Design', 'reference_design',
            'design_for_phase_margin', 'design_same_bandwidth', 'design_more_bandwidth',
            'gamma_sweep', 'scale_for_phase']
 
@@ -43,6 +57,16 @@ SWEEP_ELEMENTS = ('ri', 'cglp-gfore', 'cglp-gsore')
 #: Frequency at which precision is measured, rad/s (2 pi 10 kHz).
 W_HIGH = 2 * np.pi * 10e3
 WC_DEFAULT = 2 * np.pi * 100.0
+#: Rules for the lead-lag scale (module docstring); the first is the default.
+SCALE_RULES = ('paper', 'margin')
+
+
+def check_scale_rule(scale_rule: str) -> str:
+    """``scale_rule`` if it is one of :data:`SCALE_RULES`, else a ValueError naming it."""
+    if scale_rule not in SCALE_RULES:
+        raise ValueError(f'scale_rule must be one of {", ".join(SCALE_RULES)}; '
+                         f'got {scale_rule!r}')
+    return scale_rule
 
 
 def _default_plant(plant):
@@ -75,6 +99,14 @@ class Design:
         Open-loop DF gain at ``w_high``, dB.
     controller : ResetController
         The controller itself.
+    target_pm_deg : float
+        The phase margin the design aimed at (the reference's); ``pm_deg``
+        falls short of it under the ``'paper'`` rule for CgLp-GSORE.
+    goal : {'tracking', 'bandwidth'}
+    wr_ratio, wf_ratio : float
+        CgLp corners over ``wc``.
+    scale_rule : {'paper', 'margin'}
+        How ``scale_a`` was solved (module docstring).
     """
 
     element: str
@@ -92,6 +124,7 @@ class Design:
     goal: str = 'tracking'
     wr_ratio: float = 1.0
     wf_ratio: float = 10.0
+    scale_rule: str = 'paper'
 
     @property
     def wc_hz(self) -> float:
@@ -103,7 +136,8 @@ class Design:
             'element': self.element, 'gamma': self.gamma, 'beta': self.beta,
             'alpha': self.alpha, 'phase_lead_deg': self.phase_lead_deg,
             'scale_a': self.scale_a, 'kp': self.kp, 'wc_hz': self.wc_hz,
-            'pm_deg': self.pm_deg, 'g_pre_db': self.g_pre_db,
+            'pm_deg': self.pm_deg, 'target_pm_deg': self.target_pm_deg,
+            'g_pre_db': self.g_pre_db, 'scale_rule': self.scale_rule,
         }
 
     def rebuild(self, **changes) -> ResetController:
@@ -142,8 +176,13 @@ def _phase_lead(element: str, gamma: float, beta: float, wc: float, wr_ratio: fl
     return float(lead[0])
 
 
+def _bare_margin(controller, plant, wc: float) -> float:
+    """Phase margin at ``wc`` of a controller built with ``a = 1`` (no lead-lag phase)."""
+    return float(np.angle(-open_loop_df(controller, plant, [wc])[0], deg=True))
+
+
 def _tune(element: str, gamma: float, pm_deg: float, wc: float, plant, beta: float,
-          wr_ratio: float, wf_ratio: float):
+          wr_ratio: float, wf_ratio: float, scale_rule: str = 'paper'):
     """Scale ``a`` from the phase budget at ``wc``, then ``Kp`` for unit DF gain there."""
     order = element_order(element)
     alpha = corner_shift(gamma, order) if element.startswith('cglp') else 1.0
@@ -153,8 +192,13 @@ def _tune(element: str, gamma: float, pm_deg: float, wc: float, plant, beta: flo
     if element.startswith('cglp'):
         common['alpha'] = alpha
     # Margin without the lead-lag (a = 1 makes it unity) tells what it must add.
-    bare = make_controller(element, wc, 1.0, 1.0, **common)
-    pm_bare = float(np.angle(-open_loop_df(bare, plant, [wc])[0], deg=True))
+    if scale_rule == 'margin' or element == 'linear':
+        pm_bare = _bare_margin(make_controller(element, wc, 1.0, 1.0, **common), plant, wc)
+    else:
+        # SPEC step 5: the linear PID's derivative phase minus Ph_nl, where Ph_nl is
+        # measured against the element's own gamma = 1 counterpart, not the PID.
+        pm_bare = (_bare_margin(make_controller('linear', wc, 1.0, 1.0), plant, wc)
+                   + _phase_lead(element, gamma, beta, wc, wr_ratio, wf_ratio))
     a = scale_for_phase(pm_deg - pm_bare)
     unit = make_controller(element, wc, a, 1.0, **common)
     kp = 1.0 / float(np.abs(open_loop_df(unit, plant, [wc])[0]))
@@ -164,27 +208,31 @@ def _tune(element: str, gamma: float, pm_deg: float, wc: float, plant, beta: flo
 def design_for_phase_margin(element: str, gamma: float, pm_deg: float, wc: float = WC_DEFAULT,
                             plant=None, beta: float = 1.0, wr_ratio: float = 1.0,
                             wf_ratio: float = 10.0, w_high: float = W_HIGH,
-                            goal: str = 'tracking') -> Design:
+                            goal: str = 'tracking', scale_rule: str = 'paper') -> Design:
     """Design ``element`` for DF phase margin ``pm_deg`` at crossover ``wc`` rad/s.
 
-    The scale ``a`` comes from the phase budget at ``wc`` and ``Kp`` puts the
-    open-loop DF gain at 1 there.  ``pm_deg`` of the result is the margin
-    re-measured over all crossovers, so a second crossover would show.
+    The scale ``a`` comes from the phase budget at ``wc`` by ``scale_rule``
+    (module docstring) and ``Kp`` puts the open-loop DF gain at 1 there.
+    ``pm_deg`` of the result is the margin re-measured over all crossovers, so
+    a second crossover would show; ``target_pm_deg`` is ``pm_deg`` as asked.
     """
     if element not in ELEMENTS:
         raise ValueError(f'element must be one of {", ".join(ELEMENTS)}; got {element!r}')
+    check_scale_rule(scale_rule)
     plant = _default_plant(plant)
     g = 1.0 if element == 'linear' else check_gamma(gamma)
     if not np.isfinite(pm_deg) or not 0.0 < pm_deg < 90.0:
         raise ValueError(f'pm_deg must lie in (0, 90), got {pm_deg!r}')
-    controller, a, kp, alpha = _tune(element, g, pm_deg, wc, plant, beta, wr_ratio, wf_ratio)
+    controller, a, kp, alpha = _tune(element, g, pm_deg, wc, plant, beta, wr_ratio, wf_ratio,
+                                     scale_rule)
     margins = phase_margin(controller, plant, wc)
     return Design(
         element=element, gamma=g, beta=float(beta), alpha=float(alpha),
         phase_lead_deg=_phase_lead(element, g, beta, wc, wr_ratio, wf_ratio),
         scale_a=a, kp=kp, wc=wc, pm_deg=margins.pm_deg,
         g_pre_db=gain_db_at(controller, plant, w_high), controller=controller,
-        target_pm_deg=float(pm_deg), goal=goal, wr_ratio=wr_ratio, wf_ratio=wf_ratio)
+        target_pm_deg=float(pm_deg), goal=goal, wr_ratio=wr_ratio, wf_ratio=wf_ratio,
+        scale_rule=scale_rule)
 
 
 def reference_design(wc: float = WC_DEFAULT, plant=None, scale_a: float | None = 2.9,
@@ -211,24 +259,34 @@ def reference_design(wc: float = WC_DEFAULT, plant=None, scale_a: float | None =
 
 def design_same_bandwidth(element: str, gamma: float, reference: Design | None = None,
                           plant=None, beta: float = 1.0, wr_ratio: float = 1.0,
-                          wf_ratio: float = 10.0, w_high: float = W_HIGH) -> Design:
-    """"Better tracking and precision": the reference's ``wc`` and phase margin."""
+                          wf_ratio: float = 10.0, w_high: float = W_HIGH,
+                          scale_rule: str = 'paper') -> Design:
+    """"Better tracking and precision": the reference's ``wc`` and phase margin.
+
+    ``scale_rule`` as in :func:`design_for_phase_margin`.
+    """
+    check_scale_rule(scale_rule)
     plant = _default_plant(plant)
     reference = reference or reference_design(plant=plant, w_high=w_high)
     if element == 'linear':
         return reference
     return design_for_phase_margin(element, gamma, reference.pm_deg, reference.wc, plant, beta,
-                                   wr_ratio, wf_ratio, w_high, goal='tracking')
+                                   wr_ratio, wf_ratio, w_high, goal='tracking',
+                                   scale_rule=scale_rule)
 
 
 def design_more_bandwidth(element: str, gamma: float, reference: Design | None = None,
                           plant=None, beta: float = 1.0, wr_ratio: float = 1.0,
-                          wf_ratio: float = 10.0, w_high: float = W_HIGH) -> Design:
+                          wf_ratio: float = 10.0, w_high: float = W_HIGH,
+                          scale_rule: str = 'paper') -> Design:
     """"More bandwidth at the same precision": ``G_pre`` and phase margin of the reference.
 
     Iterates on ``wc`` (Brent's method on ``log wc``) until the open-loop gain at
-    ``w_high`` equals the reference's.
+    ``w_high`` equals the reference's.  At each ``wc`` the scale follows
+    ``scale_rule``; under ``'paper'`` the derivative phase is the one the linear
+    PID needs at that ``wc`` minus ``Ph_nl``.
     """
+    check_scale_rule(scale_rule)
     plant = _default_plant(plant)
     reference = reference or reference_design(plant=plant, w_high=w_high)
     if element == 'linear':
@@ -238,7 +296,7 @@ def design_more_bandwidth(element: str, gamma: float, reference: Design | None =
 
     def mismatch(log_wc: float) -> float:
         controller = _tune(element, g, reference.pm_deg, float(np.exp(log_wc)), plant, beta,
-                           wr_ratio, wf_ratio)[0]
+                           wr_ratio, wf_ratio, scale_rule)[0]
         return gain_db_at(controller, plant, w_high) - reference.g_pre_db
 
     lo, hi = np.log(reference.wc / 4.0), np.log(reference.wc * 4.0)
@@ -249,12 +307,13 @@ def design_more_bandwidth(element: str, gamma: float, reference: Design | None =
                          f'({reference.g_pre_db:.2f} dB) for {element} at gamma = {gamma}')
     wc = float(np.exp(brentq(mismatch, lo, hi, xtol=1e-10)))
     return design_for_phase_margin(element, g, reference.pm_deg, wc, plant, beta, wr_ratio,
-                                   wf_ratio, w_high, goal='bandwidth')
+                                   wf_ratio, w_high, goal='bandwidth', scale_rule=scale_rule)
 
 
 def gamma_sweep(goal: str = 'tracking', gammas: Sequence[float] = GAMMAS,
                 elements: Sequence[str] = SWEEP_ELEMENTS, reference: Design | None = None,
-                plant=None, beta: float = 1.0, include_reference: bool = False) -> list[Design]:
+                plant=None, beta: float = 1.0, include_reference: bool = False,
+                scale_rule: str = 'paper') -> list[Design]:
     """Every element at every gamma, designed for ``goal`` ('tracking' or 'bandwidth')."""
     procedures = {'tracking': design_same_bandwidth, 'bandwidth': design_more_bandwidth}
     if goal not in procedures:
@@ -264,5 +323,6 @@ def gamma_sweep(goal: str = 'tracking', gammas: Sequence[float] = GAMMAS,
     designs = [reference] if include_reference else []
     for element in elements:
         for gamma in gammas:
-            designs.append(procedures[goal](element, gamma, reference, plant, beta))
+            designs.append(procedures[goal](element, gamma, reference, plant, beta,
+                                            scale_rule=scale_rule))
     return designs

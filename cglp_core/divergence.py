@@ -17,7 +17,13 @@ import numpy as np
 
 from ._jit import kernel
 
-__all__ = ['DivergenceMonitor', 'divergence_update', 'SIGNALS']
+__all__ = ['DivergenceMonitor', 'divergence_update', 'SIGNALS', 'U_LIMIT_DEFAULT']
+
+#: Default unsaturated-command divergence limit, V: four times the largest peak
+#: command of any sweep design with no amplifier limit (48 V, the reset
+#: integrator's tracking limit cycles), and above the spyder amplifier's 60 V, so
+#: that a design the paper ran is never called diverged for its command alone.
+U_LIMIT_DEFAULT = 200.0
 
 #: Signal names by code returned from :func:`divergence_update`.
 SIGNALS = {1: 'e', 2: 'u'}
@@ -68,8 +74,7 @@ class DivergenceMonitor:
     e_limit : float
         Error limit, m (> 0; default 1 mm, the whole stroke).
     u_limit : float
-        Unsaturated-command limit, V (> 0; default 50 V, five times the
-        amplifier range).
+        Unsaturated-command limit, V (> 0; default :data:`U_LIMIT_DEFAULT`).
     hold_samples : int
         Consecutive samples beyond a limit that count as divergence (>= 1).
     fs : float, optional
@@ -84,7 +89,7 @@ class DivergenceMonitor:
     (3, 'e', 0.3)
     """
 
-    def __init__(self, e_limit: float = 1e-3, u_limit: float = 50.0, hold_samples: int = 100,
+    def __init__(self, e_limit: float = 1e-3, u_limit: float = U_LIMIT_DEFAULT, hold_samples: int = 100,
                  fs: float | None = None):
         self.e_limit = _positive(e_limit, 'e_limit', 'm')
         self.u_limit = _positive(u_limit, 'u_limit', 'V')

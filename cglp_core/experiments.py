@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .divergence import DivergenceMonitor
+from .divergence import U_LIMIT_DEFAULT, DivergenceMonitor
 from .metrics import DEFAULT_SKIP_S
 from .simulate import SimResult, measurement_noise, simulate
 from .validation import in_range
@@ -72,7 +72,16 @@ class ExperimentConfig:
         Triangle period, s (default: the trajectory module's bounds, 0.27 s).
     skip_s : float
         Settling window excluded from the metrics, s.
-    method, prewarp, u_min, u_max, anti_windup, backend
+    saturation : float, optional
+        Amplifier limit of the stage, V, (0, inf] (inf = none).  Default: the
+        preset's (:func:`stage_sim.presets.amplifier_limit`): none on
+        ``nominal``, so that it stays the linear model the DF analysis
+        describes.  Set it for a saturation study.
+    u_min, u_max : float, optional
+        Controller command limits, V.  Default: the stage's amplifier limit
+        ``-/+saturation`` (a controller saturates where its amplifier does); set
+        them to override.
+    method, prewarp, anti_windup, backend
         Passed to :class:`~cglp_core.runtime.RuntimeController`.
     e_limit, u_limit, hold_samples
         Divergence limits (:class:`~cglp_core.divergence.DivergenceMonitor`).
@@ -89,12 +98,13 @@ class ExperimentConfig:
     skip_s: float = DEFAULT_SKIP_S
     method: str = 'tustin'
     prewarp: bool = False
-    u_min: float = -10.0
-    u_max: float = 10.0
+    saturation: float | None = None
+    u_min: float | None = None
+    u_max: float | None = None
     anti_windup: str = 'conditional'
     backend: str = 'auto'
     e_limit: float = 1e-3
-    u_limit: float = 50.0
+    u_limit: float = U_LIMIT_DEFAULT
     hold_samples: int = 100
 
     def __post_init__(self):
@@ -111,10 +121,37 @@ class ExperimentConfig:
             _number(self.period, 'period', 0.0, 1e4, lo_open=True, unit=' s')
         if self.samples < 2:
             raise ValueError(f'duration * fs must give at least 2 samples, got {self.samples}')
+        if self.saturation is not None and self.saturation != math.inf:
+            _number(self.saturation, 'saturation', 0.0, math.inf, lo_open=True, unit=' V')
+        for name in ('u_min', 'u_max'):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(
+                    value, (int, float, np.floating)) or math.isnan(value)):
+                raise ValueError(f'{name} must be a number of volts (or None for the '
+                                 f"stage's amplifier limit), got {value!r}")
+        lo, hi = self.command_limits
+        if not lo < hi:
+            raise ValueError(f'u_min must be below u_max, got u_min = {lo!r}, u_max = {hi!r}')
         skip = _number(self.skip_s, 'skip_s', 0.0, math.inf, unit=' s')
         if round(skip * self.fs) >= self.samples:
             raise ValueError(f'skip_s must lie in [0, duration = {self.duration:g}) s, '
                              f'got {self.skip_s!r}')
+
+    @property
+    def amplifier_limit(self) -> float:
+        """The stage's amplifier limit, V (``saturation`` or the preset's; inf = none)."""
+        if self.saturation is not None:
+            return float(self.saturation)
+        from stage_sim.presets import amplifier_limit
+        return amplifier_limit(self.stage)
+
+    @property
+    def command_limits(self) -> tuple[float, float]:
+        """``(u_min, u_max)`` of the controller: as given, else the amplifier's."""
+        limit = self.amplifier_limit
+        lo = -limit if self.u_min is None else float(self.u_min)
+        hi = limit if self.u_max is None else float(self.u_max)
+        return lo, hi
 
     @property
     def samples(self) -> int:
@@ -159,9 +196,10 @@ def experiment_signals(config: ExperimentConfig):
 
 
 def make_plant(config: ExperimentConfig):
-    """The stage emulator of ``config.stage`` at ``config.fs``."""
+    """The stage emulator of ``config.stage`` at ``config.fs`` (its ``saturation`` applied)."""
     from stage_sim.physics import make_stage
-    return make_stage(config.stage, config.fs)
+    overrides = {} if config.saturation is None else {'saturation': float(config.saturation)}
+    return make_stage(config.stage, config.fs, **overrides)
 
 
 def run_experiment(design, config: ExperimentConfig) -> SimResult:
@@ -179,7 +217,7 @@ def run_experiment(design, config: ExperimentConfig) -> SimResult:
         raise ValueError(f'config must be an ExperimentConfig, got {type(config).__name__}')
     r, u_ff, noise = experiment_signals(config)
     rc = RuntimeController(design, fs=config.fs, method=config.method, prewarp=config.prewarp,
-                           u_min=config.u_min, u_max=config.u_max,
+                           u_min=config.command_limits[0], u_max=config.command_limits[1],
                            anti_windup=config.anti_windup, backend=config.backend)
     result = simulate(rc, r, u_ff, noise, plant=make_plant(config), y0=float(r[0]),
                       divergence=config.divergence(), skip_s=config.skip_s)

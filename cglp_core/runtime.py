@@ -101,7 +101,7 @@ _finite_positive = positive
 def design_from_params(element: str, gamma: float | None = None, beta: float = 1.0,
                        wc_hz: float = 100.0, pm_deg: float | None = None,
                        ref_scale: float = 2.9, wr_ratio: float = 1.0, wf_ratio: float = 10.0,
-                       goal: str = 'tracking', plant=None):
+                       goal: str = 'tracking', plant=None, scale_rule: str = 'paper'):
     """Design a controller from the flat parameters used by the CLI and the ROS nodes.
 
     The reference is the linear PID at ``wc_hz`` with lead-lag scale
@@ -129,6 +129,8 @@ def design_from_params(element: str, gamma: float | None = None, beta: float = 1
     goal : {'tracking', 'bandwidth'}
     plant : LTI, optional
         Plant model in m/V; the stage model by default.
+    scale_rule : {'paper', 'margin'}
+        Lead-lag scale rule (:mod:`cglp_core.design`).
 
     Returns
     -------
@@ -155,7 +157,7 @@ def design_from_params(element: str, gamma: float | None = None, beta: float = 1
         reference = reference_design(wc=wc, plant=plant, pm_deg=float(pm_deg))
     procedure = design_same_bandwidth if goal == 'tracking' else design_more_bandwidth
     return procedure(element, gamma, reference, plant, float(beta), float(wr_ratio),
-                     float(wf_ratio))
+                     float(wf_ratio), scale_rule=scale_rule)
 
 
 def redesign(design, gamma: float, plant=None, targets=None):
@@ -177,9 +179,11 @@ def redesign(design, gamma: float, plant=None, targets=None):
     if design.goal == 'bandwidth':
         stand_in = dataclasses.replace(ref, pm_deg=pm)
         return design_more_bandwidth(design.element, g, stand_in, plant, design.beta,
-                                     design.wr_ratio, design.wf_ratio)
+                                     design.wr_ratio, design.wf_ratio,
+                                     scale_rule=design.scale_rule)
     return design_for_phase_margin(design.element, g, pm, ref.wc, plant, design.beta,
-                                   design.wr_ratio, design.wf_ratio, goal=design.goal)
+                                   design.wr_ratio, design.wf_ratio, goal=design.goal,
+                                   scale_rule=design.scale_rule)
 
 
 # ---------------------------------------------------------------- kernels
@@ -376,8 +380,10 @@ class RuntimeController:
     prewarp : bool or float
         Tustin prewarp: ``True`` at the design crossover, or a frequency in rad/s.
     u_min, u_max : float
-        Command limits, V (default +/-10 V, the amplifier range); ``u_min < u_max``,
-        infinite values allowed.
+        Command limits, V; ``u_min < u_max``, infinite values allowed.  The
+        default is no limit: the limit belongs to the amplifier of the stage the
+        controller runs against (:func:`stage_sim.presets.command_limits`), so
+        the caller that knows the stage sets it.
     anti_windup : {'conditional', 'back-calculation', 'none'}
     aw_gain : float, optional
         Back-calculation gain ``Kb`` in 1/s, with ``Kb / fs`` in (0, 1]
@@ -393,7 +399,8 @@ class RuntimeController:
     """
 
     def __init__(self, design, fs: float = 10e3, method: str = 'tustin', prewarp=False,
-                 u_min: float = -10.0, u_max: float = 10.0, anti_windup: str = 'conditional',
+                 u_min: float = -math.inf, u_max: float = math.inf,
+                 anti_windup: str = 'conditional',
                  aw_gain: float | None = None, backend: str = 'auto', plant=None):
         if not hasattr(design, 'controller') or not hasattr(design, 'element'):
             raise ValueError(f'design must be a cglp_core.design.Design, '
@@ -448,13 +455,14 @@ class RuntimeController:
     def from_params(cls, element: str, gamma: float | None = None, beta: float = 1.0,
                     wc_hz: float = 100.0, pm_deg: float | None = None, ref_scale: float = 2.9,
                     wr_ratio: float = 1.0, wf_ratio: float = 10.0, goal: str = 'tracking',
-                    plant=None, **runtime_kwargs) -> 'RuntimeController':
+                    plant=None, scale_rule: str = 'paper',
+                    **runtime_kwargs) -> 'RuntimeController':
         """Design with :func:`design_from_params` and build the runtime controller.
 
         ``runtime_kwargs`` go to the constructor (``fs``, ``method``, ...).
         """
         design = design_from_params(element, gamma, beta, wc_hz, pm_deg, ref_scale, wr_ratio,
-                                    wf_ratio, goal, plant)
+                                    wf_ratio, goal, plant, scale_rule)
         return cls(design, plant=plant, **runtime_kwargs)
 
     # ------------------------------------------------------------ stepping

@@ -45,7 +45,7 @@ from .metrics import DEFAULT_SKIP_S, metrics
 from .runtime import (P_AW, P_AWK, P_CINT, P_D, P_INT, P_UMAX, P_UMIN, RuntimeController,
                       default_plant)
 
-__all__ = ['measurement_noise', 'LTIPlant', 'SimResult', 'simulate', 'linear_closed_loop',
+__all__ = ['measurement_noise', 'saturated_percent', 'LTIPlant', 'SimResult', 'simulate', 'linear_closed_loop',
            'discretize_plant', 'closed_loop_kernel', 'lti_plant_step']
 
 
@@ -347,6 +347,8 @@ class SimResult:
     reset_count : int
         Resets of the controller during the run.
     message : str
+    command_limits : tuple of float
+        The controller's ``(u_min, u_max)``, V (infinite: no limit).
     """
 
     t: np.ndarray
@@ -367,6 +369,17 @@ class SimResult:
     reset_count: int
     message: str
     info: dict = field(default_factory=dict)
+    command_limits: tuple = (-math.inf, math.inf)
+
+    @property
+    def peak_u(self) -> float:
+        """Largest ``|u|`` of the run, V (NaN for an empty run)."""
+        return float(np.max(np.abs(self.u))) if self.u.size else math.nan
+
+    @property
+    def saturated_pct(self) -> float:
+        """Share of samples with the command at a limit, % (0 without limits)."""
+        return saturated_percent(self.u, self.command_limits)
 
     def summary(self) -> dict:
         """JSON-ready summary (NaN metrics become None)."""
@@ -375,7 +388,20 @@ class SimResult:
         return {'e_rms_nm': num(self.e_rms_nm), 'e_max_nm': num(self.e_max_nm),
                 'diverged': bool(self.diverged), 'diverged_at': num(self.diverged_at),
                 'samples': int(self.samples), 'reset_count': int(self.reset_count),
+                'peak_u_v': num(self.peak_u), 'saturated_pct': num(self.saturated_pct),
                 'message': self.message}
+
+
+def saturated_percent(u, limits) -> float:
+    """Share of the commands ``u`` at or beyond ``limits = (u_min, u_max)``, in %."""
+    u = np.asarray(u, dtype=float)
+    if not u.size:
+        return math.nan
+    lo, hi = limits
+    # a relative tolerance: a clamped command equals the limit to the last bit, but a
+    # command read back from a bag went through a float round trip
+    at_limit = (u >= hi - 1e-9 * abs(hi)) | (u <= lo + 1e-9 * abs(lo))
+    return float(100.0 * np.mean(at_limit))
 
 
 def _as_signal(x, n, name):
@@ -509,7 +535,8 @@ def simulate(controller, r, u_ff=None, noise=None, plant=None, fs: float | None 
                      y=y_out[:done], u_ff=u_ff[:done], noise=noise[:done], fs=fs,
                      samples=done, diverged=bool(diverged), diverged_at=at,
                      diverged_signal=sig, e_rms_nm=rms, e_max_nm=mx, skip_s=float(skip_s),
-                     reset_count=rc.reset_count - resets_before, message=message)
+                     reset_count=rc.reset_count - resets_before, message=message,
+                     command_limits=(rc.u_min, rc.u_max))
 
 
 def linear_closed_loop(dc, plant=None, fs: float | None = None):

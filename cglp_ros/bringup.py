@@ -210,8 +210,12 @@ class Bringup:
             stage_over = dict(overrides.get('stage_sim', {}), autostart=False)
             self.stage = StageNode(context=context, parameter_overrides=plist(stage_over))
             self.nodes.append(self.stage)
-            self.controller = ControllerNode(
-                context=context, parameter_overrides=plist(overrides.get('controller', {})))
+            # The command limits belong to the stage: the controller saturates where the
+            # amplifier does, unless its own u_min/u_max (or amplifier_limit) are given.
+            ctrl_over = {'amplifier_limit': float(self.stage.get_parameter('saturation').value),
+                         **overrides.get('controller', {})}
+            self.controller = ControllerNode(context=context,
+                                             parameter_overrides=plist(ctrl_over))
             self.nodes.append(self.controller)
             n_ref_subs = 1 + int(record)
             traj_over = dict(overrides.get('trajectory', {}), wait_for_subscribers=n_ref_subs,

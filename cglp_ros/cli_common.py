@@ -12,6 +12,8 @@ design flags::
     --ref-scale A | --pm-deg P   reference PID: lead-lag scale a (default 2.9)
                                  or the phase margin to solve a for
     --wr-ratio, --wf-ratio       CgLp corners relative to wc (default 1, 10)
+    --scale-rule paper|margin    lead-lag scale rule (cglp_core.design; default
+                                 paper, the seed's Table I)
 
 Use :func:`add_design_arguments` on a sub-parser and :func:`design_from_args`
 on the parsed namespace; the latter raises ``ValueError`` naming the flag, which
@@ -48,6 +50,32 @@ def add_design_arguments(parser: argparse.ArgumentParser, element: bool = True) 
                        help='CgLp corner wr / wc (default 1)')
     group.add_argument('--wf-ratio', type=float, default=10.0,
                        help='CgLp lead pole wf / wc (default 10)')
+    add_scale_rule_argument(group)
+
+
+def add_scale_rule_argument(parser) -> None:
+    """``--scale-rule paper|margin`` (``cglp_core.design.SCALE_RULES``)."""
+    from cglp_core.design import SCALE_RULES
+    parser.add_argument('--scale-rule', choices=SCALE_RULES, default=SCALE_RULES[0],
+                        help='lead-lag scale: paper = SPEC step 5 as the seed\'s Table I '
+                             '(gamma = 1 gives the reference a for every element); margin = '
+                             'meet the reference phase margin exactly (default paper)')
+
+
+def add_saturation_argument(parser) -> None:
+    """``--saturation V``: the stage's amplifier limit, overriding the preset's."""
+    parser.add_argument('--saturation', type=float, default=None, metavar='V',
+                        help="amplifier limit of the stage, V > 0 (default: the preset's: "
+                             'none on nominal); the controller saturates at the same limit')
+
+
+def saturation_from_args(args) -> float | None:
+    """``--saturation`` checked: None (the preset's) or a finite number of volts > 0."""
+    value = getattr(args, 'saturation', None)
+    if value is None:
+        return None
+    from cglp_core.validation import positive
+    return positive(value, '--saturation', unit=' V')
 
 
 def _check(value, flag: str, lo: float, hi: float, lo_open: bool = True,
@@ -82,4 +110,5 @@ def design_from_args(args: argparse.Namespace, plant=None):
     return design_from_params(element, gamma, beta=args.beta, wc_hz=args.wc_hz,
                               pm_deg=args.pm_deg, ref_scale=args.ref_scale,
                               wr_ratio=args.wr_ratio, wf_ratio=args.wf_ratio,
-                              goal=args.goal, plant=plant)
+                              goal=args.goal, plant=plant,
+                              scale_rule=getattr(args, 'scale_rule', 'paper'))

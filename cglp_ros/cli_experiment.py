@@ -23,6 +23,9 @@ def register(sub) -> None:
                    help='gamma values (overrides --quick/--full)')
     p.add_argument('--tests', nargs='+', choices=('tracking', 'precision'),
                    default=['tracking', 'precision'])
+    from cglp_ros.cli_common import add_saturation_argument, add_scale_rule_argument
+    add_scale_rule_argument(p)
+    add_saturation_argument(p)
     p.add_argument('--out', type=Path, help='output directory (default runs/<timestamp>)')
     p.add_argument('--from', dest='from_dir', type=Path, metavar='DIR',
                    help='re-analyse the bags of an earlier run instead of running')
@@ -47,13 +50,18 @@ def run(args) -> int:
                 raise CliError(f'--gammas: each gamma must lie in (-1, 1], got {g:g}')
         if args.seed < 0:
             raise CliError(f'--seed must be >= 0, got {args.seed}')
+        from cglp_ros.cli_common import saturation_from_args
         elements = tuple(args.elements or ExperimentPlan.elements)
         plan = ExperimentPlan(gammas=gammas, elements=elements,
                               tests=tuple(args.tests), stage=args.stage, duration=args.duration,
-                              seed=args.seed)
+                              seed=args.seed, scale_rule=args.scale_rule,
+                              saturation=saturation_from_args(args))
         out = args.out or Path('runs') / _dt.datetime.now().strftime('%Y%m%d-%H%M%S')
+        limit = plan.amplifier_limit
         print(f'cglp experiment: {len(plan.controllers)} controllers x {len(plan.tests)} tests '
-              f'on the {plan.stage} stage, {plan.duration:g} s each -> {out}', flush=True)
+              f'on the {plan.stage} stage, {plan.duration:g} s each, scale rule '
+              f'{plan.scale_rule}, amplifier limit '
+              f'{"none" if math.isinf(limit) else f"{limit:g} V"} -> {out}', flush=True)
         results = run_plan(plan, out)
     print()
     print(results['performance_table'])

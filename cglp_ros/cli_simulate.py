@@ -10,7 +10,8 @@ from __future__ import annotations
 import json
 import math
 
-from cglp_ros.cli_common import add_design_arguments, design_from_args
+from cglp_ros.cli_common import (add_design_arguments, add_saturation_argument,
+                                 design_from_args, saturation_from_args)
 
 
 def register(sub) -> None:
@@ -24,6 +25,7 @@ def register(sub) -> None:
                    help='stage emulator preset: nominal | spyder (default nominal)')
     p.add_argument('--noise-um', type=float, default=None,
                    help='precision test noise amplitude, um (default 5)')
+    add_saturation_argument(p)
     p.add_argument('--anti-windup', choices=('conditional', 'back-calculation', 'none'),
                    default='conditional', help='anti-windup (default conditional)')
     p.add_argument('--json', action='store_true', help='print one JSON object')
@@ -43,14 +45,16 @@ def run(args) -> int:
                          f'got {args.stage!r}')
     design = design_from_args(args)
     kw = dict(test=args.test, duration=args.duration, seed=args.seed, stage=args.stage,
-              anti_windup=args.anti_windup)
+              anti_windup=args.anti_windup, saturation=saturation_from_args(args))
     if args.noise_um is not None:
         kw['noise_amplitude'] = args.noise_um * 1e-6
     config = ExperimentConfig(**kw)
     res = run_experiment(design, config)
     out = {'element': design.element, 'gamma': float(design.gamma), 'test': args.test,
            'e_rms_nm': _num(res.e_rms_nm), 'e_max_nm': _num(res.e_max_nm),
-           'diverged': bool(res.diverged), 'samples': int(res.samples)}
+           'diverged': bool(res.diverged), 'samples': int(res.samples),
+           'scale_rule': design.scale_rule, 'amplifier_limit_v': _num(config.amplifier_limit),
+           'peak_u_v': _num(res.peak_u), 'saturated_pct': _num(res.saturated_pct)}
     if args.plot:
         _plot(res, design, args.test, args.plot)
     if args.json:
@@ -63,7 +67,9 @@ def run(args) -> int:
     else:
         print(f'{label}: e_rms = {res.e_rms_nm:.1f} nm, max |e| = {res.e_max_nm:.1f} nm '
               f'({res.samples} samples, first {res.skip_s:g} s skipped, '
-              f'{res.reset_count} resets)')
+              f'{res.reset_count} resets); peak |u| = {res.peak_u:.2f} V, '
+              f'{res.saturated_pct:.1f} % of samples at the amplifier limit '
+              f'({config.amplifier_limit:g} V)')
     return 0
 
 

@@ -82,12 +82,14 @@ NS = 1_000_000_000
 def build_runtime(v: dict):
     """The :class:`~cglp_core.runtime.RuntimeController` for parameter values ``v``."""
     from cglp_core.runtime import RuntimeController
+    u_min, u_max = P.command_limits(v)
     return RuntimeController.from_params(
         v['element'], None if v['element'] == 'linear' else v['gamma'], beta=v['beta'],
         wc_hz=v['wc_hz'], pm_deg=v['pm_deg'] or None, ref_scale=v['ref_scale'],
         wr_ratio=v['wr_ratio'], wf_ratio=v['wf_ratio'], goal=v['goal'],
+        scale_rule=v['scale_rule'],
         fs=v['sample_rate_hz'], method=v['discretization'], prewarp=v['prewarp'],
-        u_min=v['u_min'], u_max=v['u_max'], anti_windup=v['anti_windup'],
+        u_min=u_min, u_max=u_max, anti_windup=v['anti_windup'],
         aw_gain=v['aw_gain'] or None, backend=v['backend'])
 
 

@@ -11,6 +11,7 @@ earlier run without running anything.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -27,8 +28,9 @@ QUICK_GAMMAS = (0.8, 0.4, 0.0)
 FULL_GAMMAS = (1.0, 0.8, 0.6, 0.4, 0.2, 0.0)
 ELEMENTS = ('ri', 'cglp-gfore', 'cglp-gsore')
 TESTS = ('tracking', 'precision')
-#: Amplifier limit of the controller's default parameters, V.
-U_LIMIT_V = 10.0
+#: A run whose command sits at the amplifier limit for more than this share of its
+#: samples after the settling window is limit-cycling, not passing through a limit.
+LIMIT_CYCLE_PCT = 1.0
 
 
 @dataclass
@@ -51,6 +53,15 @@ class ExperimentPlan:
         Seed of the precision test's noise.
     fs : float
         Sample rate, Hz.
+    ref_scale : float
+        Lead-lag scale of the reference linear PID.
+    noise_amplitude : float
+        Precision test noise half-width, m.
+    scale_rule : {'paper', 'margin'}
+        Lead-lag scale rule of the reset designs (:mod:`cglp_core.design`).
+    saturation : float, optional
+        Amplifier limit, V, for a saturation study; default the preset's (none on
+        ``nominal``).  The controller saturates at the same limit.
     """
 
     gammas: tuple = QUICK_GAMMAS
@@ -62,6 +73,8 @@ class ExperimentPlan:
     fs: float = 10e3
     ref_scale: float = 2.9
     noise_amplitude: float = 5e-6
+    scale_rule: str = 'paper'
+    saturation: float | None = None
     controllers: list = field(default_factory=list)
 
     def __post_init__(self):
@@ -69,10 +82,23 @@ class ExperimentPlan:
             self.controllers = [('linear', 1.0)] + [(e, float(g)) for e in self.elements
                                                     for g in self.gammas]
 
+    @property
+    def amplifier_limit(self) -> float:
+        """The amplifier limit of the runs, V (inf: none)."""
+        if self.saturation is not None:
+            return float(self.saturation)
+        from stage_sim.presets import amplifier_limit
+        return amplifier_limit(self.stage)
+
     def config(self) -> dict:
+        limit = self.amplifier_limit
         return {'stage': self.stage, 'duration_s': self.duration, 'seed': self.seed,
                 'fs_hz': self.fs, 'ref_scale': self.ref_scale,
                 'noise_amplitude_um': self.noise_amplitude * 1e6,
+                'scale_rule': self.scale_rule,
+                # JSON has no infinity: null is "no amplifier limit"
+                'amplifier_limit_v': limit if math.isfinite(limit) else None,
+                'saturation_study': self.saturation is not None,
                 'controllers': [list(c) for c in self.controllers], 'tests': list(self.tests)}
 
 
@@ -119,8 +145,8 @@ def design_all(plan: ExperimentPlan):
     f_low = 1.0 / triangle(fs=plan.fs).period
     designs, dicts = [], []
     for element, gamma in plan.controllers:
-        d = reference if element == 'linear' else design_same_bandwidth(element, gamma, reference,
-                                                                        plant)
+        d = reference if element == 'linear' else design_same_bandwidth(
+            element, gamma, reference, plant, scale_rule=plan.scale_rule)
         verdict = h_beta_test(d.controller, plant).verdict
         row = d.to_dict()
         row['verdict'] = verdict
@@ -143,6 +169,10 @@ def run_plan(plan: ExperimentPlan, out_dir: Path, progress_stream=None) -> dict:
     out_dir = Path(out_dir)
     (out_dir / 'bags').mkdir(parents=True, exist_ok=True)
     designs, design_dicts, plant, f_low = design_all(plan)
+    params = {'controller.ref_scale': plan.ref_scale, 'controller.scale_rule': plan.scale_rule}
+    if plan.saturation is not None:
+        # the controller takes the stage's limit as its own (cglp_ros.bringup)
+        params['stage_sim.saturation'] = float(plan.saturation)
     _quiet_ros_logs()
     progress = Progress(len(plan.controllers) * len(plan.tests), progress_stream)
     runs = []
@@ -152,8 +182,7 @@ def run_plan(plan: ExperimentPlan, out_dir: Path, progress_stream=None) -> dict:
             bag = out_dir / 'bags' / name
             result = run_lockstep(element, gamma, test, plan.duration, plan.stage, bag_path=bag,
                                   seed=plan.seed, fs=plan.fs,
-                                  noise_amplitude=plan.noise_amplitude,
-                                  params={'controller.ref_scale': plan.ref_scale})
+                                  noise_amplitude=plan.noise_amplitude, params=params)
             runs.append({'element': element, 'gamma': gamma, 'test': test,
                          'bag': str(bag.relative_to(out_dir)),
                          'lockstep_samples': result.samples,
@@ -185,9 +214,13 @@ def analyze_run_dir(out_dir: Path, results: dict, designs=None, plant=None) -> d
     from cglp_ros.bag_analysis import analyze_bag, read_signal
     from cglp_ros.report import performance_table, write_report
     out_dir = Path(out_dir)
+    from cglp_core.simulate import saturated_percent
     cfg = results['config']
     fs = float(cfg['fs_hz'])
     expected = int(round(cfg['duration_s'] * fs))
+    limit = cfg.get('amplifier_limit_v')
+    limit = math.inf if limit is None else float(limit)
+    skip = int(round(DEFAULT_SKIP_S * fs))
     signals = {}
     for run in results['runs']:
         bag = out_dir / run['bag']
@@ -203,30 +236,64 @@ def analyze_run_dir(out_dir: Path, results: dict, designs=None, plant=None) -> d
         run['e_max_nm'] = m and m['e_max_nm']
         _, u = read_signal(bag, topics.COMMAND, 'effort[0]')
         # The amplifier's limit explains runs whose error is far off the DF prediction.
-        run['saturated_pct'] = float(100.0 * np.mean(np.abs(u) >= U_LIMIT_V * (1 - 1e-9))) \
-            if u.size else None
+        run['peak_u_v'] = float(np.max(np.abs(u))) if u.size else None
+        run['saturated_pct'] = saturated_percent(u, (-limit, limit)) if u.size else None
+        settled = u[skip:]
+        run['saturated_after_settling_pct'] = saturated_percent(settled, (-limit, limit)) \
+            if settled.size else None
+        run['limit_cycle'] = bool(not run['diverged'] and settled.size and
+                                  run['saturated_after_settling_pct'] > LIMIT_CYCLE_PCT)
     if designs is None:
         designs = _redesign(results)
     if plant is None:
         from cglp_core.plant import stage_model
         plant = stage_model()
+    if cfg.get('saturation_study'):
+        _unlimited_reference(results, designs)
     (out_dir / 'results.json').write_text(json.dumps(results, indent=1))
 
     def load_error(run):
         t, e = signals[run['bag']]
         return t - t[0], e
 
-    write_report(out_dir, results, designs, plant, load_error, fs)
+    def load_command(run):
+        k, u = read_signal(out_dir / run['bag'], topics.COMMAND, 'effort[0]')
+        return (k - k[0]) / fs if k.size else k, u
+
+    write_report(out_dir, results, designs, plant, load_error, fs, load_command)
     results['performance_table'] = performance_table(results)
     return results
+
+
+def _unlimited_reference(results: dict, designs) -> None:
+    """Each run's e_RMS without the amplifier limit, from the offline simulator.
+
+    A saturation study asks what the limit costs; the same design on the same
+    stage without it answers that (the simulator equals the lockstep run to
+    the bit, so the difference is the limit's alone).
+    """
+    from cglp_core.experiments import ExperimentConfig, run_experiment
+    cfg = results['config']
+    by_key = {(d.element, round(d.gamma, 6)): d for d in designs}
+    for run in results['runs']:
+        design = by_key.get((run['element'], round(float(run['gamma']), 6)))
+        if design is None:
+            continue
+        config = ExperimentConfig(run['test'], duration=cfg['duration_s'], fs=cfg['fs_hz'],
+                                  seed=cfg['seed'], stage=cfg['stage'], saturation=math.inf,
+                                  noise_amplitude=cfg['noise_amplitude_um'] * 1e-6)
+        res = run_experiment(design, config)
+        run['unlimited_e_rms_nm'] = None if res.diverged else float(res.e_rms_nm)
 
 
 def _redesign(results: dict):
     """The Design objects behind ``results['designs']`` (for plots on ``--from``)."""
     from cglp_core.design import design_same_bandwidth, reference_design
-    ref = reference_design(scale_a=results['config'].get('ref_scale', 2.9))
+    cfg = results['config']
+    ref = reference_design(scale_a=cfg.get('ref_scale', 2.9))
+    rule = cfg.get('scale_rule', 'paper')
     return [ref if d['element'] == 'linear'
-            else design_same_bandwidth(d['element'], d['gamma'], ref)
+            else design_same_bandwidth(d['element'], d['gamma'], ref, scale_rule=rule)
             for d in results['designs']]
 
 

@@ -23,8 +23,9 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 __all__ = ['Param', 'COMMON', 'CONTROLLER', 'STAGE', 'TRAJECTORY', 'ELEMENTS', 'ANTI_WINDUP',
-           'MODES', 'TESTS', 'PRESETS', 'ParamError', 'declare_all', 'check_value',
-           'check_update', 'cross_check', 'help_text', 'values']
+           'MODES', 'TESTS', 'PRESETS', 'SCALE_RULES', 'ParamError', 'declare_all',
+           'check_value', 'check_update', 'cross_check', 'command_limits', 'help_text',
+           'values']
 
 ELEMENTS = ('linear', 'ri', 'cglp-gfore', 'cglp-gsore')
 ANTI_WINDUP = ('conditional', 'back-calculation', 'none')
@@ -36,6 +37,8 @@ DISCRETIZATIONS = ('tustin', 'zoh')
 BACKENDS = ('auto', 'numba', 'python')
 INTEGRATORS = ('auto', 'zoh', 'rk4')
 INT_MAX = 2 ** 31 - 1
+SCALE_RULES = ('paper', 'margin')   # cglp_core.design.SCALE_RULES (checked by a test)
+U_LIMIT_DEFAULT = 200.0             # cglp_core.divergence.U_LIMIT_DEFAULT (checked by a test)
 
 
 class ParamError(ValueError):
@@ -189,17 +192,23 @@ CONTROLLER = COMMON + (
     _p('prewarp', False, 'prewarp the Tustin discretization at wc', read_only=True),
     _p('backend', 'auto', 'step kernel: auto (numba when available), numba or python',
        choices=BACKENDS, read_only=True),
-    _p('u_min', -10.0, 'lower command limit (output saturation)', -1000.0, 0.0,
-       read_only=True, unit='V'),
-    _p('u_max', 10.0, 'upper command limit (output saturation)', 0.0, 1000.0,
-       read_only=True, unit='V'),
+    _p('scale_rule', 'paper', 'lead-lag scale rule: paper = SPEC step 5 as the seed paper '
+       '(gamma = 1 gives the reference scale for every element); margin = meet the '
+       'reference phase margin exactly', choices=SCALE_RULES, read_only=True),
+    _p('amplifier_limit', 0.0, "the stage amplifier's limit, the default of u_min/u_max; "
+       'bringup and the launch file set it from the stage (stage_sim saturation); 0 = none',
+       0.0, 1e6, read_only=True, unit='V'),
+    _p('u_min', 0.0, 'lower command limit (output saturation); 0 = -amplifier_limit',
+       -1e6, 0.0, read_only=True, unit='V'),
+    _p('u_max', 0.0, 'upper command limit (output saturation); 0 = +amplifier_limit',
+       0.0, 1e6, read_only=True, unit='V'),
     _p('anti_windup', 'conditional', 'integrator anti-windup at saturation',
        choices=ANTI_WINDUP, read_only=True),
     _p('aw_gain', 0.0, 'back-calculation gain; 0 = the runtime default', 0.0, 1e9,
        read_only=True, unit='1/s'),
     _p('e_limit', 1e-3, 'divergence: |e| beyond this for divergence_hold_samples samples '
        'stops the loop (0 V, lifecycle inactive)', 0.0, 1.0, lo_open=True, unit='m'),
-    _p('u_limit', 50.0, 'divergence: |u| (before saturation) beyond this for '
+    _p('u_limit', U_LIMIT_DEFAULT, 'divergence: |u| (before saturation) beyond this for '
        'divergence_hold_samples samples stops the loop', 0.0, 1e6, lo_open=True, unit='V'),
     _p('divergence_hold_samples', 100, 'consecutive samples beyond a limit that count as '
        'divergence', 1, INT_MAX),
@@ -293,9 +302,10 @@ def cross_check(table, values: dict) -> str | None:
     """Rules between parameters of one node (None when consistent)."""
     names = by_name(table)
     if 'u_min' in names:
-        if not values['u_min'] < values['u_max']:
-            return (f'u_min ({values["u_min"]:g} V) must be below u_max '
-                    f'({values["u_max"]:g} V)')
+        u_min, u_max = command_limits(values)
+        if not u_min < u_max:
+            return (f'u_min ({u_min:g} V) must be below u_max ({u_max:g} V) (0 means '
+                    f'-/+amplifier_limit, {values["amplifier_limit"]:g} V; 0 = none)')
         if values['element'].startswith('cglp') and values['gamma'] <= -1.0:
             return ('gamma = -1 makes the CgLp corner shift alpha unbounded; gamma must be in '
                     '(-1, 1] for cglp-gfore and cglp-gsore')
@@ -315,6 +325,18 @@ def cross_check(table, values: dict) -> str | None:
             return (f'initial_position = {values["initial_position"]:g} m lies beyond the end '
                     f'stops +/-{lim:g} m')
     return None
+
+
+def command_limits(values: dict) -> tuple[float, float]:
+    """The controller's ``(u_min, u_max)`` in V: as set, else from ``amplifier_limit``.
+
+    0 means "not set": the limit is then the amplifier's, and no limit at all when
+    ``amplifier_limit`` is 0 too (the ``nominal`` stage).
+    """
+    amp = values['amplifier_limit'] or math.inf
+    u_min = values['u_min'] or -amp
+    u_max = values['u_max'] or amp
+    return float(u_min), float(u_max)
 
 
 # --------------------------------------------------------------------------- node glue

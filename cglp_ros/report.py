@@ -60,6 +60,8 @@ def performance_rows(results: dict) -> list[dict]:
             'precision_diverged': bool(p and p['diverged']),
             'tracking_saturated_pct': t and t.get('saturated_pct'),
             'precision_saturated_pct': p and p.get('saturated_pct'),
+            'tracking_peak_u_v': t and t.get('peak_u_v'),
+            'precision_peak_u_v': p and p.get('peak_u_v'),
             'tracking_ratio': ratio(t, base_t, 'e_rms_nm'),
             'precision_rms_ratio': ratio(p, base_p, 'e_rms_nm'),
             'precision_max_ratio': ratio(p, base_p, 'e_max_nm'),
@@ -71,8 +73,9 @@ def performance_rows(results: dict) -> list[dict]:
 def performance_table(results: dict) -> str:
     """The performance table as markdown (also printed by ``cglp experiment``)."""
     lines = ['| controller | gamma | tracking e_RMS [nm] | ratio | precision e_RMS [nm] | ratio '
-             '| precision max abs e [nm] | ratio | saturated [%] tracking / precision |',
-             '|---|---:|---:|---:|---:|---:|---:|---:|---:|']
+             '| precision max abs e [nm] | ratio | peak \\|u\\| [V] tracking / precision '
+             '| saturated [%] tracking / precision |',
+             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
     for row in performance_rows(results):
         def cell(value, diverged, spec='.1f'):
             return 'diverged' if diverged else _fmt(value, spec)
@@ -84,19 +87,77 @@ def performance_table(results: dict) -> str:
             f'| {cell(row["precision_rms_ratio"], row["precision_diverged"], ".3f")} '
             f'| {cell(row["precision_max_nm"], row["precision_diverged"])} '
             f'| {cell(row["precision_max_ratio"], row["precision_diverged"], ".3f")} '
+            f'| {_fmt(row["tracking_peak_u_v"], ".2f")} / {_fmt(row["precision_peak_u_v"], ".2f")} '
             f'| {_fmt(row["tracking_saturated_pct"])} / {_fmt(row["precision_saturated_pct"])} |')
     return '\n'.join(lines)
 
 
 def design_table(results: dict) -> str:
     lines = ['| controller | gamma | alpha | Ph_nl at wc [deg] | scale a | Kp [V/m] | wc [Hz] '
-             '| PM [deg] | H_beta |',
-             '|---|---:|---:|---:|---:|---:|---:|---:|---|']
+             '| PM [deg] | target PM [deg] | H_beta |',
+             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---|']
     for d in results['designs']:
         lines.append(
             f'| {ELEMENT_LABELS[d["element"]]} | {d["gamma"]:.1f} | {d["alpha"]:.4f} '
             f'| {d["phase_lead_deg"]:.2f} | {d["scale_a"]:.3f} | {d["kp"]:.4g} '
-            f'| {d["wc_hz"]:.1f} | {d["pm_deg"]:.2f} | {VERDICT_TEXT.get(d.get("verdict"), "-")} |')
+            f'| {d["wc_hz"]:.1f} | {d["pm_deg"]:.2f} | {_fmt(d.get("target_pm_deg"), ".2f")} '
+            f'| {VERDICT_TEXT.get(d.get("verdict"), "-")} |')
+    return '\n'.join(lines)
+
+
+def limit_text(results: dict) -> str:
+    """``'60 V'`` or ``'none'``: the amplifier limit of the runs."""
+    limit = results.get('config', {}).get('amplifier_limit_v')
+    return 'none' if limit is None else f'+/-{limit:g} V'
+
+
+def saturation_rows(results: dict) -> list[dict]:
+    """Per run of a saturation study: its verdict and what the limit cost.
+
+    ``verdict`` is ``'diverged'`` (the controller stopped the loop),
+    ``'limit cycle'`` (the command sits at the limit in more than
+    ``LIMIT_CYCLE_PCT`` of the samples after the settling window), ``'touches'``
+    (it reaches the limit briefly) or ``'free'``.
+    """
+    rows = []
+    for run in results['runs']:
+        if run.get('diverged'):
+            verdict = 'diverged'
+        elif run.get('limit_cycle'):
+            verdict = 'limit cycle'
+        elif (run.get('saturated_pct') or 0.0) > 0.0:
+            verdict = 'touches'
+        else:
+            verdict = 'free'
+        free = run.get('unlimited_e_rms_nm')
+        cost = run['e_rms_nm'] / free if free and run.get('e_rms_nm') is not None else None
+        rows.append({'element': run['element'], 'gamma': run['gamma'], 'test': run['test'],
+                     'verdict': verdict, 'e_rms_nm': run.get('e_rms_nm'),
+                     'unlimited_e_rms_nm': free, 'cost_ratio': cost,
+                     'saturated_pct': run.get('saturated_after_settling_pct'),
+                     'peak_u_v': run.get('peak_u_v'), 'run': run})
+    return rows
+
+
+def worst_saturated_run(results: dict) -> dict | None:
+    """The run the limit hurts most: a diverged one, else the largest e_RMS cost ratio."""
+    rows = [r for r in saturation_rows(results) if r['verdict'] != 'free']
+    if not rows:
+        return None
+    order = {'diverged': 2, 'limit cycle': 1, 'touches': 0}
+    return max(rows, key=lambda r: (order[r['verdict']], r['cost_ratio'] or 0.0))['run']
+
+
+def saturation_table(results: dict) -> str:
+    lines = ['| controller | gamma | test | verdict | e_RMS [nm] | e_RMS without the limit [nm] '
+             '| ratio | at the limit after settling [%] | peak \\|u\\| [V] |',
+             '|---|---:|---|---|---:|---:|---:|---:|---:|']
+    for r in saturation_rows(results):
+        lines.append(
+            f'| {ELEMENT_LABELS[r["element"]]} | {r["gamma"]:.1f} | {r["test"]} | {r["verdict"]} '
+            f'| {_fmt(r["e_rms_nm"])} | {_fmt(r["unlimited_e_rms_nm"])} '
+            f'| {_fmt(r["cost_ratio"], ".2f")} | {_fmt(r["saturated_pct"])} '
+            f'| {_fmt(r["peak_u_v"], ".2f")} |')
     return '\n'.join(lines)
 
 
@@ -220,6 +281,34 @@ def plot_performance_vs_gamma(results, path: Path) -> bool:
     return True
 
 
+def plot_worst_saturated(results, load_error, load_command, path: Path) -> bool:
+    """e and u of the run a saturation study's limit hurts most."""
+    run = worst_saturated_run(results)
+    if run is None or load_command is None:
+        return False
+    plt = _pyplot()
+    t_e, e = load_error(run)
+    t_u, u = load_command(run)
+    limit = results['config'].get('amplifier_limit_v')
+    fig, (ax_e, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
+    ax_e.plot(t_e, e * 1e6, color=COLORS[run['element']], lw=0.7)
+    ax_e.set_ylabel('e = r - y [um]')
+    ax_e.set_title(f'{ELEMENT_LABELS[run["element"]]} gamma={run["gamma"]:.1f}, {run["test"]}, '
+                   f'amplifier limit {limit_text(results)}')
+    ax_u.plot(t_u, u, color=COLORS[run['element']], lw=0.7)
+    if limit is not None:
+        for sign in (-1, 1):
+            ax_u.axhline(sign * limit, color='r', ls='--', lw=0.8)
+    ax_u.set_ylabel('u [V]')
+    ax_u.set_xlabel('time [s]')
+    for ax in (ax_e, ax_u):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
 def plot_open_loops(designs, plant, path: Path) -> bool:
     """Bode plot of the designed open loops' DF."""
     from cglp_core.loop import open_loop_df
@@ -251,9 +340,31 @@ def plot_open_loops(designs, plant, path: Path) -> bool:
 
 
 def write_report(out_dir: Path, results: dict, designs, plant, load_error: Callable,
-                 fs: float) -> Path:
-    """Write ``report.md`` and its plots into ``out_dir``; returns the report's path."""
+                 fs: float, load_command: Callable | None = None) -> Path:
+    """Write ``report.md`` and its plots into ``out_dir``; returns the report's path.
+
+    ``load_command(run)`` gives a run's command ``(t, u)``; the saturation
+    study's plot needs it.
+    """
     out_dir = Path(out_dir)
+    meta = results.get('config', {})
+    saturation_lines = []
+    if meta.get('saturation_study'):
+        worst = out_dir / 'saturation_worst.png'
+        saturation_lines = [
+            f'## Saturation study: amplifier limit {limit_text(results)}', '',
+            'The same designs with the amplifier (and the controller) limited. "limit cycle": '
+            f'the command sits at the limit in more than 1 % of the samples after the settling '
+            'window; "ratio" is e_RMS over that of the same design without the limit (offline '
+            'simulator, which equals the lockstep run to the bit). Reset elements whose lead '
+            'amplifies the reset spikes (CgLp-GSORE) saturate on the precision test\'s noisy '
+            'feedback; once the command is clipped, the reset loop is no longer the one the DF '
+            'describes and it can lock into a large periodic orbit. That is a property of '
+            'reset control with a saturating actuator and noisy feedback, not of the emulator.',
+            '', saturation_table(results), '']
+        if plot_worst_saturated(results, load_error, load_command, worst):
+            saturation_lines += ['### The run the limit hurts most', '',
+                                 f'![e and u of the worst run]({worst.name})', '']
     plots = []
     for name, title, make in (
             ('tracking_error.png', 'Tracking error, linear vs the best CgLp',
@@ -266,7 +377,12 @@ def write_report(out_dir: Path, results: dict, designs, plant, load_error: Calla
              lambda p: plot_open_loops(designs, plant, p))):
         if make(out_dir / name):
             plots.append((title, name))
-    meta = results.get('config', {})
+    rule = meta.get('scale_rule', 'paper')
+    rule_text = ('the paper\'s rule (SPEC step 5: the derivative gives the reference '
+                 'derivative\'s phase minus Ph_nl, so gamma = 1 gives the reference a; '
+                 'CgLp-GSORE\'s extra lead pole is not paid for and its PM falls short of the '
+                 'target)' if rule == 'paper' else
+                 'the margin rule (every design meets the target phase margin exactly)')
     lines = [
         '# cglp experiment report', '',
         f'Stage: `{meta.get("stage", "?")}`; tests: tracking (fourth-order triangle, 1 mm '
@@ -274,17 +390,20 @@ def write_report(out_dir: Path, results: dict, designs, plant, load_error: Calla
         f'measurement noise of {meta.get("noise_amplitude_um", 5):g} um); '
         f'{meta.get("duration_s", "?")} s per run at {fs:g} Hz, run over ROS 2 in lockstep. '
         'Errors are reference minus encoder reading (without the injected noise).', '',
+        f'Amplifier limit: {limit_text(results)} (the controller saturates at the same '
+        'limit).', '',
         '## Designs', '',
         'Same crossover and phase margin as the reference (linear PID, a = '
-        f'{meta.get("ref_scale", 2.9)}). Ph_nl is the reset element\'s DF phase lead at wc over '
-        'its linear counterpart. H_beta is sufficient only: "not certified" does not mean '
-        'unstable.', '',
+        f'{meta.get("ref_scale", 2.9)}); lead-lag scale by {rule_text}. Ph_nl is the reset '
+        'element\'s DF phase lead at wc over its linear counterpart. H_beta is sufficient '
+        'only: "not certified" does not mean unstable.', '',
         design_table(results), '',
         '## Performance', '',
         'Ratios are to the linear PID (below 1 is better). "saturated" is the share of '
-        'samples at the +/-10 V amplifier limit: a loop that saturates is no longer the '
-        'loop the DF describes.', '',
+        f'samples at the amplifier limit ({limit_text(results)}): a loop that saturates is no '
+        'longer the loop the DF describes.', '',
         performance_table(results), '',
+        *saturation_lines,
         '## DF predictions beside the measurements', '',
         f'f_low = {meta.get("f_low_hz", 0):.2f} Hz (the triangle\'s fundamental); G_pre at '
         '10 kHz decides precision. |H3|/|H1| is the controller\'s third harmonic relative to '

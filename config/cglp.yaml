@@ -51,10 +51,14 @@ controller:
     prewarp: false
     # step kernel: auto (numba when available), numba or python (auto | numba | python)
     backend: "auto"
-    # lower command limit (output saturation) ([-1000, 0], V)
-    u_min: -10.0
-    # upper command limit (output saturation) ([0, 1000], V)
-    u_max: 10.0
+    # lead-lag scale rule: paper = SPEC step 5 as the seed paper (gamma = 1 gives the reference scale for every element); margin = meet the reference phase margin exactly (paper | margin)
+    scale_rule: "paper"
+    # the stage amplifier's limit, the default of u_min/u_max; bringup and the launch file set it from the stage (stage_sim saturation); 0 = none ([0, 1e+06], V)
+    amplifier_limit: 0.0
+    # lower command limit (output saturation); 0 = -amplifier_limit ([-1e+06, 0], V)
+    u_min: 0.0
+    # upper command limit (output saturation); 0 = +amplifier_limit ([0, 1e+06], V)
+    u_max: 0.0
     # integrator anti-windup at saturation (conditional | back-calculation | none)
     anti_windup: "conditional"
     # back-calculation gain; 0 = the runtime default ([0, 1e+09], 1/s)
@@ -62,7 +66,7 @@ controller:
     # divergence: |e| beyond this for divergence_hold_samples samples stops the loop (0 V, lifecycle inactive) ((0, 1], m, dynamic)
     e_limit: 0.001
     # divergence: |u| (before saturation) beyond this for divergence_hold_samples samples stops the loop ((0, 1e+06], V, dynamic)
-    u_limit: 50.0
+    u_limit: 200.0
     # consecutive samples beyond a limit that count as divergence ([1, 2.14748e+09], dynamic)
     divergence_hold_samples: 100
     # precision test: uniform noise in [-a, a] added to the measured position fed back (cglp_core.simulate.measurement_noise, indexed by the sample k); 0 = none ([0, 0.001], m)
@@ -106,7 +110,7 @@ stage_sim:
     # encoder resolution; 0 = none ([0, 0.001], m)
     # quantization: 1e-07
     # amplifier limit; 0 = none ([0, 1e+06], V)
-    # saturation: 10.0
+    # saturation: 60.0
     # end stops at +/-end_stop; 0 = none ([0, 1], m)
     # end_stop: 0.001
     # measurement transport delay ([0, 10000], samples)

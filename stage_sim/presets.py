@@ -29,13 +29,24 @@
         the peak is ~0.1).
     ``quantization = 100 nm``
         The encoder resolution.
-    ``saturation = 10 V``
-        The amplifier's input range; the 1 mm stroke needs about 5.1 V
-        (hardened ends), leaving margin for the dynamic part.
+    ``saturation = 60 V``
+        The amplifier's limit.  The seed gives none and reports no saturation
+        in any test, so the limit must not bind in the paper's two tests.  With
+        no limit, the peak commands of the 18 sweep designs and the reference
+        on this preset are (offline simulator, 2 s runs, seed 0, e.g.
+        ``cglp simulate ri --gamma 0.4 --test tracking --stage spyder
+        --saturation 1e6``): 5.2 V for the linear PID, 5.2 to
+        10.4 V for CgLp-GFORE, up to 18.1 V for CgLp-GSORE in the precision
+        test (reset spikes amplified by the lead), 35.5 V for CgLp-GSORE at
+        gamma 0 in tracking and 48.2 V for the reset integrator in tracking
+        (its limit cycles).  60 V is 1.25 times the largest of them and 1.7
+        times the largest CgLp peak, so none binds.  A +/-10 V limit (our
+        first guess, never the seed's) makes CgLp-GSORE limit-cycle at
+        gamma <= 0.6 in the precision test; ``cglp experiment --saturation``
+        studies that explicitly.
     ``end_stop = 1 mm``
         Twice the trajectory amplitude: normal tracking never touches it, an
-        unstable or badly saturated loop does.  With 10 V and the hardening
-        the static reach is ~0.85 mm, so only overshoot reaches the stop.
+        unstable or badly saturated loop does.
     ``delay = 0``
         In the loop order used everywhere (y_k read, u_k computed from it and
         held over the next sample) the zero-order hold already costs half a
@@ -49,7 +60,9 @@
 """
 from __future__ import annotations
 
-__all__ = ['PRESETS']
+import math
+
+__all__ = ['PRESETS', 'amplifier_limit']
 
 PRESETS: dict[str, dict] = {
     'nominal': {},
@@ -59,9 +72,22 @@ PRESETS: dict[str, dict] = {
         'mode_damping': 0.02,
         'mode_mass_ratio': 0.2,
         'quantization': 100e-9,
-        'saturation': 10.0,
+        'saturation': 60.0,
         'end_stop': 1.0e-3,
         'delay': 0,
         'noise_amplitude': 0.0,
     },
 }
+
+
+def amplifier_limit(preset: str) -> float:
+    """The amplifier limit of ``preset`` in V (``inf``: none), the controller's default range.
+
+    Raises
+    ------
+    ValueError
+        ``preset`` is not one of :data:`PRESETS`.
+    """
+    if preset not in PRESETS:
+        raise ValueError(f'preset must be one of {", ".join(PRESETS)}; got {preset!r}')
+    return float(PRESETS[preset].get('saturation', math.inf))

@@ -56,7 +56,7 @@ def test_bad_arguments_exit_2_with_one_line_naming_the_argument(argv, flag, caps
 def test_design_json_contract(capsys):
     out = run_json(capsys, 'design', 'cglp-gfore', '--gamma', '0.4', '--json')
     assert set(out) == {'element', 'gamma', 'beta', 'alpha', 'phase_lead_deg', 'scale_a', 'kp',
-                        'wc_hz', 'pm_deg', 'g_pre_db'}
+                        'wc_hz', 'pm_deg', 'target_pm_deg', 'g_pre_db', 'scale_rule'}
     ref = run_json(capsys, 'design', 'linear', '--json')
     assert ref['scale_a'] == pytest.approx(2.9)
     assert out['pm_deg'] == pytest.approx(ref['pm_deg'], abs=1e-6)

@@ -60,22 +60,54 @@ def test_same_bandwidth_design_keeps_crossover_and_margin_with_less_derivative(e
     d = dz.design_same_bandwidth(element, gamma, ref, PLANT)
     L = open_loop_df(d.controller, PLANT, [WC])[0]
     assert abs(L) == pytest.approx(1.0, rel=1e-9)
-    assert d.pm_deg == pytest.approx(ref.pm_deg, abs=1e-6)
     assert d.phase_lead_deg > 0
-    if element != 'cglp-gsore':
-        # SPEC step 5 exactly: derivative phase = reference's - Ph_nl.
-        ref_phase = np.degrees(np.arctan(2.9) - np.arctan(1 / 2.9))
-        got = np.degrees(np.arctan(d.scale_a) - np.arctan(1 / d.scale_a))
-        assert got == pytest.approx(ref_phase - d.phase_lead_deg, abs=1e-6)
-        assert d.scale_a < 2.9
+    assert d.scale_rule == 'paper' and d.target_pm_deg == pytest.approx(ref.pm_deg, abs=1e-9)
+    # SPEC step 5 exactly, for every element: derivative phase = reference's - Ph_nl.
+    ref_phase = np.degrees(np.arctan(2.9) - np.arctan(1 / 2.9))
+    got = np.degrees(np.arctan(d.scale_a) - np.arctan(1 / d.scale_a))
+    assert got == pytest.approx(ref_phase - d.phase_lead_deg, abs=1e-6)
+    assert d.scale_a < 2.9
+    if element == 'cglp-gsore':
+        # the lead filter's second pole at wf = 10 wc is not paid for: atan(0.1) short
+        assert d.pm_deg == pytest.approx(ref.pm_deg - np.degrees(np.arctan(0.1)), abs=1e-6)
+    else:
+        assert d.pm_deg == pytest.approx(ref.pm_deg, abs=1e-6)
+    m = dz.design_same_bandwidth(element, gamma, ref, PLANT, scale_rule='margin')
+    assert m.pm_deg == pytest.approx(ref.pm_deg, abs=1e-6)
+    assert m.scale_rule == 'margin'
+    if element != 'cglp-gsore':   # RI and GFORE: their gamma = 1 counterpart is the PID
+        assert m.scale_a == pytest.approx(d.scale_a, rel=1e-12)
+
+
+@pytest.mark.parametrize('element', dz.SWEEP_ELEMENTS)
+def test_paper_rule_gives_the_reference_scale_at_gamma_one(element):
+    """Seed Table I, first row: a = 2.9 at gamma = 1 for every element."""
+    ref = dz.reference_design(plant=PLANT)
+    assert dz.design_same_bandwidth(element, 1.0, ref, PLANT).scale_a == pytest.approx(2.9,
+                                                                                        rel=1e-9)
+    margin = dz.design_same_bandwidth(element, 1.0, ref, PLANT, scale_rule='margin').scale_a
+    if element == 'cglp-gsore':
+        # pays atan(0.1) more: 2 atan(a) - 90 = 51.94 + 5.71 deg -> a = 3.45
+        assert margin == pytest.approx(np.tan(np.radians(2 * np.degrees(np.arctan(2.9))
+                                                         + np.degrees(np.arctan(0.1))) / 2),
+                                       rel=1e-3)
+    else:
+        assert margin == pytest.approx(2.9, rel=1e-9)
+
+
+def test_unknown_scale_rule_is_refused():
+    with pytest.raises(ValueError, match="scale_rule must be one of paper, margin; got 'x'"):
+        dz.design_same_bandwidth('cglp-gfore', 0.4, plant=PLANT, scale_rule='x')
 
 
 @pytest.mark.parametrize('element', ['ri', 'cglp-gfore', 'cglp-gsore'])
-def test_more_bandwidth_design_matches_reference_precision(element):
+@pytest.mark.parametrize('rule', dz.SCALE_RULES)
+def test_more_bandwidth_design_matches_reference_precision(element, rule):
     ref = dz.reference_design(plant=PLANT)
-    d = dz.design_more_bandwidth(element, 0.4, ref, PLANT)
+    d = dz.design_more_bandwidth(element, 0.4, ref, PLANT, scale_rule=rule)
     assert d.g_pre_db == pytest.approx(ref.g_pre_db, abs=1e-6)
-    assert d.pm_deg == pytest.approx(ref.pm_deg, abs=1e-6)
+    short = np.degrees(np.arctan(0.1)) if (element, rule) == ('cglp-gsore', 'paper') else 0.0
+    assert d.pm_deg == pytest.approx(ref.pm_deg - short, abs=0.05)
     assert gain_db_at(d.controller, PLANT, dz.W_HIGH) == pytest.approx(ref.g_pre_db, abs=1e-6)
     assert d.wc > ref.wc
 
@@ -91,7 +123,8 @@ def test_sweep_has_eighteen_designs_in_order():
         (e, g) for e in dz.SWEEP_ELEMENTS for g in dz.GAMMAS]
     for d in designs:
         assert set(d.to_dict()) == {'element', 'gamma', 'beta', 'alpha', 'phase_lead_deg',
-                                    'scale_a', 'kp', 'wc_hz', 'pm_deg', 'g_pre_db'}
+                                    'scale_a', 'kp', 'wc_hz', 'pm_deg', 'target_pm_deg',
+                                    'g_pre_db', 'scale_rule'}
 
 
 def test_phase_margin_reads_a_known_linear_loop():

@@ -55,3 +55,42 @@ def test_launch_file_keys_overrides_by_full_name_and_types_duration():
         assert isinstance(kw.get('namespace'), ast.Constant) and kw['namespace'].value == '/'
     assert 'ParameterValue(LaunchConfiguration(\'duration\'), value_type=float)' in \
         (ROOT / 'launch' / 'cglp_stage.launch.py').read_text()
+
+
+def _launch_module(monkeypatch):
+    """The launch file's module with launch/launch_ros stood in (they are not installed here).
+
+    Only the file's own logic runs: which amplifier limit the controller gets.
+    """
+    import importlib.util
+    import sys
+    import types
+    for name in ('launch', 'launch.actions', 'launch.substitutions', 'launch_ros',
+                 'launch_ros.actions', 'launch_ros.parameter_descriptions',
+                 'ament_index_python', 'ament_index_python.packages'):
+        module = types.ModuleType(name)
+        for attr in ('LaunchDescription', 'DeclareLaunchArgument', 'OpaqueFunction',
+                     'LaunchConfiguration', 'Node', 'ParameterValue',
+                     'get_package_share_directory'):
+            setattr(module, attr, lambda *a, **k: (a, k))
+        monkeypatch.setitem(sys.modules, name, module)
+    spec = importlib.util.spec_from_file_location('cglp_launch',
+                                                  ROOT / 'launch' / 'cglp_stage.launch.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize('args, limit', [
+    ({'preset': 'spyder'}, 60.0), ({'preset': 'nominal'}, 0.0),
+    ({'preset': 'spyder', 'amplifier_limit': '12.5'}, 12.5),
+    ({'preset': 'nominal', 'amplifier_limit': ''}, 0.0)])
+def test_launch_gives_the_controller_the_stage_amplifier_limit(monkeypatch, args, limit):
+    import types
+    module = _launch_module(monkeypatch)
+    context = types.SimpleNamespace(launch_configurations=args)
+    assert module._amplifier_limit(context) == limit
+    nodes = module._nodes(context)
+    by_name = {k['name']: k for _a, k in nodes}
+    assert by_name['controller']['parameters'][2] == {'amplifier_limit': limit}
+    assert by_name['stage_sim']['parameters'][2]['preset'] == args['preset']

@@ -88,8 +88,8 @@ def test_numba_equals_python_on_random_input(gsore):
     e = np.cumsum(rng.standard_normal(n)) * 3e-8 + rng.standard_normal(n) * 3e-6
     u_ff = rng.uniform(-3, 3, n)
     for aw in ('conditional', 'back-calculation', 'none'):
-        a = RuntimeController(gsore, backend='numba', anti_windup=aw)
-        b = RuntimeController(gsore, backend='python', anti_windup=aw)
+        a = RuntimeController(gsore, backend='numba', anti_windup=aw, u_min=-10.0, u_max=10.0)
+        b = RuntimeController(gsore, backend='python', anti_windup=aw, u_min=-10.0, u_max=10.0)
         ua = a.step_many(e, u_ff)
         ub = b.step_many(e, u_ff)
         np.testing.assert_allclose(ua, ub, rtol=1e-12, atol=1e-12)
@@ -140,7 +140,7 @@ def test_saturation_flags(gsore):
 # ------------------------------------------------------------------ anti-windup
 def _saturated_step(design, aw):
     """0.8 mm step from rest through a 10 V amplifier: (overshoot, settle time, max |u|)."""
-    rc = RuntimeController(design, anti_windup=aw)
+    rc = RuntimeController(design, anti_windup=aw, u_min=-10.0, u_max=10.0)
     plant = LTIPlant(None, FS)
     target, n = 0.8e-3, 4000
     y = plant.measure()

@@ -16,6 +16,7 @@ from cglp_core.plant import stage_model
 from cglp_core._jit import numba_available
 from stage_sim import StageConfig, make_stage, nominal_plant
 from stage_sim.physics import S_MEAS, stage_step_py
+from stage_sim.presets import amplifier_limit
 
 FS = 10e3
 TS = 1 / FS
@@ -405,12 +406,13 @@ print(json.dumps({{'numba': numba_available(),
 def test_spyder_preset_defaults():
     cfg = make_stage('spyder').config
     assert cfg.integrator == 'rk4' and cfg.substeps >= 10
-    assert cfg.quantization == 100e-9 and cfg.saturation == 10.0
+    assert cfg.quantization == 100e-9 and cfg.saturation == 60.0
     assert cfg.hardening == 0.08 and cfg.end_stop == 1e-3
     assert cfg.mode_frequency > 1000 and cfg.noise_amplitude == 0.0
     stage = make_stage('spyder')
     # the trajectory's ends are reachable within the amplifier range
     assert abs(stage.holding_command(0.5e-3)) < 10.0
+    assert amplifier_limit('spyder') == 60.0 and amplifier_limit('nominal') == math.inf
 
 
 @pytest.mark.parametrize('kwargs, name', [
