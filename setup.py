@@ -6,10 +6,10 @@ from setuptools import find_packages, setup
 PACKAGE = 'cglp_ros'
 
 NODES = {
-    'controller': 'cglp_ros.controller_node:main',
-    'stage_sim': 'stage_sim.node:main',
-    'trajectory': 'cglp_ros.trajectory_node:main',
-    'recorder': 'cglp_ros.recorder_node:main',
+    'controller': 'cglp_ros.nodes.controller:main',
+    'stage_sim': 'cglp_ros.nodes.stage:main',
+    'trajectory': 'cglp_ros.nodes.trajectory:main',
+    'recorder': 'cglp_ros.nodes.recorder:main',
     'bringup': 'cglp_ros.bringup:main',
 }
 

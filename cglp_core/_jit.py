@@ -48,6 +48,7 @@ import os
 import threading
 import types
 import warnings
+from cglp_core.errors import ParameterError
 
 __all__ = ['kernel', 'jit', 'numba_available', 'is_kernel', 'numba_types']
 
@@ -110,7 +111,7 @@ def jit(func):
     Thread-safe; compiles once per process.
     """
     if not is_kernel(func):
-        raise ValueError(f'{getattr(func, "__name__", func)!r} is not marked with @kernel')
+        raise ParameterError(f'{getattr(func, "__name__", func)!r} is not marked with @kernel')
     if not numba_available():
         return func
     with _lock:

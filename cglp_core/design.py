@@ -35,20 +35,24 @@ so the difference shows.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 from scipy.optimize import brentq
 
-from .controllers import ELEMENTS, element_order, make_controller
-from .elements import check_gamma, cglp_phase_lead, corner_shift
-from .loop import gain_db_at, open_loop_df, phase_margin
-from .reset_system import ResetController
+from cglp_core.analysis.loop import gain_db_at, open_loop_df, phase_margin
+from cglp_core.model.controllers import ELEMENTS, element_order, make_controller
+from cglp_core.model.elements import check_gamma, cglp_phase_lead, corner_shift
+from cglp_core.model.plant import stage_model
+from cglp_core.model.reset_system import ResetController
+from cglp_core.validation import positive
+from cglp_core.errors import ParameterError
 
 __all__ = ['GAMMAS', 'SWEEP_ELEMENTS', 'SCALE_RULES', 'W_HIGH', 'Design', 'reference_design',
            'design_for_phase_margin', 'design_same_bandwidth', 'design_more_bandwidth',
-           'gamma_sweep', 'scale_for_phase']
+           'design_from_params', 'redesign', 'default_plant', 'gamma_sweep', 'scale_for_phase']
 
 #: The gamma values of every comparison (SPEC section 5).
 GAMMAS = (1.0, 0.8, 0.6, 0.4, 0.2, 0.0)
@@ -64,16 +68,13 @@ SCALE_RULES = ('paper', 'margin')
 def check_scale_rule(scale_rule: str) -> str:
     """``scale_rule`` if it is one of :data:`SCALE_RULES`, else a ValueError naming it."""
     if scale_rule not in SCALE_RULES:
-        raise ValueError(f'scale_rule must be one of {", ".join(SCALE_RULES)}; '
+        raise ParameterError(f'scale_rule must be one of {", ".join(SCALE_RULES)}; '
                          f'got {scale_rule!r}')
     return scale_rule
 
 
 def _default_plant(plant):
-    if plant is not None:
-        return plant
-    from .plant import stage_model
-    return stage_model()
+    return default_plant() if plant is None else plant
 
 
 @dataclass(frozen=True)
@@ -158,7 +159,7 @@ def scale_for_phase(phase_deg: float) -> float:
     2 atan(a) - 90 deg`` at ``wc``, so ``a = tan((phase + 90 deg)/2)``.
     """
     if not -90.0 < phase_deg < 90.0:
-        raise ValueError(f'the lead-lag must give a phase in (-90, 90) deg at wc; '
+        raise ParameterError(f'the lead-lag must give a phase in (-90, 90) deg at wc; '
                          f'the design needs {phase_deg:.2f} deg')
     return float(np.tan(np.radians(phase_deg + 90.0) / 2.0))
 
@@ -187,7 +188,7 @@ def _tune(element: str, gamma: float, pm_deg: float, wc: float, plant, beta: flo
     order = element_order(element)
     alpha = corner_shift(gamma, order) if element.startswith('cglp') else 1.0
     if not np.isfinite(alpha):
-        raise ValueError('gamma = -1 makes the corner shift alpha unbounded; use gamma in (-1, 1]')
+        raise ParameterError('gamma = -1 makes the corner shift alpha unbounded; use gamma in (-1, 1]')
     common = dict(gamma=gamma, beta=beta, wr_ratio=wr_ratio, wf_ratio=wf_ratio)
     if element.startswith('cglp'):
         common['alpha'] = alpha
@@ -217,12 +218,12 @@ def design_for_phase_margin(element: str, gamma: float, pm_deg: float, wc: float
     a second crossover would show; ``target_pm_deg`` is ``pm_deg`` as asked.
     """
     if element not in ELEMENTS:
-        raise ValueError(f'element must be one of {", ".join(ELEMENTS)}; got {element!r}')
+        raise ParameterError(f'element must be one of {", ".join(ELEMENTS)}; got {element!r}')
     check_scale_rule(scale_rule)
     plant = _default_plant(plant)
     g = 1.0 if element == 'linear' else check_gamma(gamma)
     if not np.isfinite(pm_deg) or not 0.0 < pm_deg < 90.0:
-        raise ValueError(f'pm_deg must lie in (0, 90), got {pm_deg!r}')
+        raise ParameterError(f'pm_deg must lie in (0, 90), got {pm_deg!r}')
     controller, a, kp, alpha = _tune(element, g, pm_deg, wc, plant, beta, wr_ratio, wf_ratio,
                                      scale_rule)
     margins = phase_margin(controller, plant, wc)
@@ -246,7 +247,7 @@ def reference_design(wc: float = WC_DEFAULT, plant=None, scale_a: float | None =
     if pm_deg is not None:
         return design_for_phase_margin('linear', 1.0, pm_deg, wc, plant, w_high=w_high)
     if scale_a is None or not np.isfinite(scale_a) or scale_a <= 1.0:
-        raise ValueError(f'scale_a must be a finite number > 1, got {scale_a!r}')
+        raise ParameterError(f'scale_a must be a finite number > 1, got {scale_a!r}')
     unit = make_controller('linear', wc, scale_a, 1.0)
     kp = 1.0 / float(np.abs(open_loop_df(unit, plant, [wc])[0]))
     controller = make_controller('linear', wc, scale_a, kp)
@@ -302,7 +303,7 @@ def design_more_bandwidth(element: str, gamma: float, reference: Design | None =
     lo, hi = np.log(reference.wc / 4.0), np.log(reference.wc * 4.0)
     f_lo, f_hi = mismatch(lo), mismatch(hi)
     if f_lo * f_hi > 0:
-        raise ValueError(f'no crossover between {np.exp(lo) / 2 / np.pi:.1f} and '
+        raise ParameterError(f'no crossover between {np.exp(lo) / 2 / np.pi:.1f} and '
                          f'{np.exp(hi) / 2 / np.pi:.1f} Hz matches the reference G_pre '
                          f'({reference.g_pre_db:.2f} dB) for {element} at gamma = {gamma}')
     wc = float(np.exp(brentq(mismatch, lo, hi, xtol=1e-10)))
@@ -317,7 +318,7 @@ def gamma_sweep(goal: str = 'tracking', gammas: Sequence[float] = GAMMAS,
     """Every element at every gamma, designed for ``goal`` ('tracking' or 'bandwidth')."""
     procedures = {'tracking': design_same_bandwidth, 'bandwidth': design_more_bandwidth}
     if goal not in procedures:
-        raise ValueError(f"goal must be 'tracking' or 'bandwidth', got {goal!r}")
+        raise ParameterError(f"goal must be 'tracking' or 'bandwidth', got {goal!r}")
     plant = _default_plant(plant)
     reference = reference or reference_design(plant=plant)
     designs = [reference] if include_reference else []
@@ -326,3 +327,95 @@ def gamma_sweep(goal: str = 'tracking', gammas: Sequence[float] = GAMMAS,
             designs.append(procedures[goal](element, gamma, reference, plant, beta,
                                             scale_rule=scale_rule))
     return designs
+
+
+# ---------------------------------------------------------------- flat parameters
+
+def default_plant():
+    """The stage model ``G(s)`` in m/V (:func:`cglp_core.model.plant.stage_model`)."""
+    return stage_model()
+
+
+def design_from_params(element: str, gamma: float | None = None, beta: float = 1.0,
+                       wc_hz: float = 100.0, pm_deg: float | None = None,
+                       ref_scale: float = 2.9, wr_ratio: float = 1.0, wf_ratio: float = 10.0,
+                       goal: str = 'tracking', plant=None, scale_rule: str = 'paper'):
+    """Design a controller from the flat parameters used by the CLI and the ROS nodes.
+
+    The reference is the linear PID at ``wc_hz`` with lead-lag scale
+    ``ref_scale`` (or, with ``pm_deg``, the scale that gives that phase
+    margin); ``goal='tracking'`` then designs ``element`` at the reference's
+    crossover and phase margin (:func:`cglp_core.design.design_same_bandwidth`),
+    ``goal='bandwidth'`` at its ``G_pre`` and phase margin
+    (:func:`cglp_core.design.design_more_bandwidth`).
+
+    Parameters
+    ----------
+    element : {'linear', 'ri', 'cglp-gfore', 'cglp-gsore'}
+    gamma : float
+        Reset value in [-1, 1]; required unless ``element='linear'``.
+    beta : float
+        GSORE damping (> 0).
+    wc_hz : float
+        Reference crossover, Hz (> 0).
+    pm_deg : float, optional
+        Reference phase margin in (0, 90) deg, instead of ``ref_scale``.
+    ref_scale : float
+        Reference lead-lag scale ``a`` (> 1), used when ``pm_deg`` is None.
+    wr_ratio, wf_ratio : float
+        CgLp corners relative to ``wc``.
+    goal : {'tracking', 'bandwidth'}
+    plant : LTI, optional
+        Plant model in m/V; the stage model by default.
+    scale_rule : {'paper', 'margin'}
+        Lead-lag scale rule (:mod:`cglp_core.design`).
+
+    Returns
+    -------
+    cglp_core.design.Design
+    """
+    if element not in ELEMENTS:
+        raise ParameterError(f'element must be one of {", ".join(ELEMENTS)}; got {element!r}')
+    if goal not in ('tracking', 'bandwidth'):
+        raise ParameterError(f"goal must be 'tracking' or 'bandwidth', got {goal!r}")
+    if gamma is None:
+        if element != 'linear':
+            raise ParameterError(f'gamma is required for element {element!r} (a number in [-1, 1])')
+        gamma = 1.0
+    wc = 2.0 * np.pi * positive(wc_hz, 'wc_hz')
+    plant = default_plant() if plant is None else plant
+    if pm_deg is None:
+        scale = positive(ref_scale, 'ref_scale')
+        if scale <= 1.0:
+            raise ParameterError(f'ref_scale must be a finite number > 1, got {ref_scale!r}')
+        reference = reference_design(wc=wc, plant=plant, scale_a=scale)
+    else:
+        reference = reference_design(wc=wc, plant=plant, pm_deg=float(pm_deg))
+    procedure = design_same_bandwidth if goal == 'tracking' else design_more_bandwidth
+    return procedure(element, gamma, reference, plant, float(beta), float(wr_ratio),
+                     float(wf_ratio), scale_rule=scale_rule)
+
+
+def redesign(design, gamma: float, plant=None, targets=None):
+    """``design``'s element redesigned at ``gamma`` with the same procedure and targets.
+
+    ``goal='tracking'``: the same crossover ``wc`` and target phase margin;
+    ``goal='bandwidth'``: the same ``G_pre`` (open-loop gain at ``w_high``)
+    and target phase margin, iterating on ``wc``.  ``targets`` (a Design)
+    supplies the targets when they should come from an earlier design than
+    ``design`` (so repeated changes do not drift).
+    """
+    if design.element == 'linear':
+        raise ParameterError("gamma cannot be changed for element 'linear' (no reset element)")
+    g = check_gamma(gamma)
+    plant = default_plant() if plant is None else plant
+    ref = design if targets is None else targets
+    pm = ref.target_pm_deg if np.isfinite(ref.target_pm_deg) else ref.pm_deg
+    if design.goal == 'bandwidth':
+        stand_in = dataclasses.replace(ref, pm_deg=pm)
+        return design_more_bandwidth(design.element, g, stand_in, plant, design.beta,
+                                     design.wr_ratio, design.wf_ratio,
+                                     scale_rule=design.scale_rule)
+    return design_for_phase_margin(design.element, g, pm, ref.wc, plant, design.beta,
+                                   design.wr_ratio, design.wf_ratio, goal=design.goal,
+                                   scale_rule=design.scale_rule)

@@ -6,6 +6,7 @@ argument and the allowed range, before anything changes state.
 from __future__ import annotations
 
 import math
+from cglp_core.errors import ParameterError
 
 __all__ = ['positive', 'in_range']
 
@@ -21,7 +22,7 @@ def positive(value, name: str, what: str = 'a finite number', unit: str = '') ->
     """``value`` as a finite float > 0, else ``'{name} must be {what} > 0{unit}, got ...'``."""
     v = _as_float(value)
     if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f'{name} must be {what} > 0{unit}, got {value!r}')
+        raise ParameterError(f'{name} must be {what} > 0{unit}, got {value!r}')
     return v
 
 
@@ -32,5 +33,5 @@ def in_range(value, name: str, lo: float, hi: float, lo_open: bool = False,
     ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
     if not ok:
         lb, hb = '(' if lo_open else '[', ')' if hi_open else ']'
-        raise ValueError(f'{name} must lie in {lb}{lo:g}, {hi:g}{hb}{unit}, got {value!r}')
+        raise ParameterError(f'{name} must lie in {lb}{lo:g}, {hi:g}{hb}{unit}, got {value!r}')
     return v

@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from cglp_ros import params as P
-from cglp_ros import topics as T
+from cglp_ros.wire import topics as T
+from cglp_core.errors import ParameterError
 
 __all__ = ['LockstepResult', 'Bringup', 'run_lockstep', 'experiment_overrides',
            'read_bag_signal', 'main']
@@ -114,7 +115,7 @@ def experiment_overrides(test: str, duration: float, stage: str, fs: float = 10e
     trajectory's first position; the controller the injected noise of the
     precision test (``ExperimentConfig.noise_amplitude``, ``seed``).
     """
-    from cglp_core.experiments import ExperimentConfig, experiment_signals
+    from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
     kw = dict(test=test, duration=float(duration), fs=float(fs), seed=int(seed), stage=stage,
               skip_s=0.0)
     if noise_amplitude is not None:
@@ -137,7 +138,7 @@ class _Monitor:
     def __init__(self, node, fs: float, n: int, collect_u: bool = True):
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
-        from cglp_ros.lockstep import joint_decoder
+        from cglp_ros.wire.codec import joint_decoder
         dec_e, dec_u = joint_decoder((1, 0, 0)), joint_decoder((0, 0, 1))
         self.fs = fs
         self.e = np.full(max(n, 1), np.nan)
@@ -193,10 +194,10 @@ class Bringup:
                  collect_u: bool = True):
         from rclpy.node import Node
         from rclpy.parameter import Parameter
-        from cglp_ros.controller_node import ControllerNode
-        from cglp_ros.lockstep import make_executor
-        from cglp_ros.trajectory_node import TrajectoryNode
-        from stage_sim.node import StageNode
+        from cglp_ros.nodes.controller import ControllerNode
+        from cglp_ros.nodes.common import make_executor
+        from cglp_ros.nodes.trajectory import TrajectoryNode
+        from cglp_ros.nodes.stage import StageNode
 
         def plist(d):
             return [Parameter(k, value=v) for k, v in d.items()]
@@ -224,7 +225,7 @@ class Bringup:
                                              parameter_overrides=plist(traj_over))
             self.nodes.append(self.trajectory)
             if record:
-                from cglp_ros.recorder_node import RecorderNode
+                from cglp_ros.nodes.recorder import RecorderNode
                 self.recorder = RecorderNode(
                     context=context, parameter_overrides=plist(overrides.get('recorder', {})))
                 self.nodes.append(self.recorder)
@@ -388,7 +389,7 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
         bring = Bringup(context, overrides, record=bag_path is not None, monitor_samples=n,
                         executor=executor, collect_u=collect_u)
         if bring.controller.state_label != 'active':
-            raise ValueError(f'controller did not activate: {bring.controller.fault}')
+            raise ParameterError(f'controller did not activate: {bring.controller.fault}')
         bring.wait_matched()
         t0 = time.monotonic()
         bring.start()
@@ -410,6 +411,13 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
             rclpy.shutdown(context=context)
 
 
+def quiet_node_logs() -> None:
+    """Only warnings and errors from the nodes (a sweep of many runs would drown in info)."""
+    import rclpy.logging
+    for name in ('recorder', 'controller', 'stage_sim', 'trajectory'):
+        rclpy.logging.get_logger(name).set_level(rclpy.logging.LoggingSeverity.WARN)
+
+
 def read_bag_signal(bag_path, topic: str = T.ERROR, field: str = 'position',
                     fs: float = 10e3) -> tuple[np.ndarray, np.ndarray]:
     """``(k, values)``: sample index and ``field[0]`` of a JointState topic in a recorder bag.
@@ -417,7 +425,7 @@ def read_bag_signal(bag_path, topic: str = T.ERROR, field: str = 'position',
     Reads every split (``bag_path/split_NNNN``) in order, or a single bag.
     """
     from rosbags.rosbag2 import Reader
-    from cglp_ros.lockstep import decode_joint
+    from cglp_ros.wire.codec import decode_joint
     root = Path(bag_path)
     if (root / 'metadata.yaml').exists():
         splits = [root]
@@ -451,7 +459,7 @@ def main(argv=None) -> int:
                         help='rclpy executor (default events)')
     parser.add_argument('--timeout', type=float, default=None, metavar='S',
                         help='stop after S wall seconds')
-    from cglp_ros.lockstep import strip_ros_args
+    from cglp_ros.nodes.common import strip_ros_args
     args = parser.parse_args(strip_ros_args(argv[1:]))
 
     import signal

@@ -22,6 +22,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
+from cglp_core.errors import ParameterError
+
 __all__ = ['Param', 'COMMON', 'CONTROLLER', 'STAGE', 'TRAJECTORY', 'ELEMENTS', 'ANTI_WINDUP',
            'MODES', 'TESTS', 'PRESETS', 'SCALE_RULES', 'ParamError', 'declare_all',
            'check_value', 'check_update', 'cross_check', 'command_limits', 'help_text',
@@ -38,11 +40,11 @@ BACKENDS = ('auto', 'numba', 'python')
 INTEGRATORS = ('auto', 'zoh', 'rk4')
 INT_MAX = 2 ** 31 - 1
 SCALE_RULES = ('paper', 'margin')   # cglp_core.design.SCALE_RULES (checked by a test)
-U_LIMIT_DEFAULT = 200.0             # cglp_core.divergence.U_LIMIT_DEFAULT (checked by a test)
+U_LIMIT_DEFAULT = 200.0             # cglp_core.runtime.divergence.U_LIMIT_DEFAULT (checked by a test)
 
 
-class ParamError(ValueError):
-    """A parameter value out of range; the message names it and the range."""
+class ParamError(ParameterError):
+    """A ROS parameter value out of range; the message names it and the range."""
 
 
 @dataclass(frozen=True)
@@ -213,7 +215,7 @@ CONTROLLER = COMMON + (
     _p('divergence_hold_samples', 100, 'consecutive samples beyond a limit that count as '
        'divergence', 1, INT_MAX),
     _p('noise_amplitude', 0.0, 'precision test: uniform noise in [-a, a] added to the '
-       'measured position fed back (cglp_core.simulate.measurement_noise, indexed by the '
+       'measured position fed back (cglp_core.sim.simulate.measurement_noise, indexed by the '
        'sample k); 0 = none', 0.0, 1e-3, read_only=True, unit='m'),
     _p('noise_seed', 0, 'seed of the injected measurement noise', 0, INT_MAX, read_only=True),
     _p('duration', 0.0, 'lockstep: the run ends after round(duration fs) samples (no stall is '
@@ -337,6 +339,49 @@ def command_limits(values: dict) -> tuple[float, float]:
     u_min = values['u_min'] or -amp
     u_max = values['u_max'] or amp
     return float(u_min), float(u_max)
+
+
+# --------------------------------------------------------------------------- stage presets
+
+#: stage_sim parameter name -> StageConfig field
+_FIELDS = {
+    'hardening': 'hardening', 'hardening_ref': 'hardening_ref',
+    'mode_frequency': 'mode_frequency', 'mode_damping': 'mode_damping',
+    'mode_mass_ratio': 'mode_mass_ratio', 'quantization': 'quantization',
+    'saturation': 'saturation', 'end_stop': 'end_stop', 'delay': 'delay',
+    'encoder_noise': 'noise_amplitude', 'encoder_noise_seed': 'noise_seed',
+    'substeps': 'substeps', 'integrator': 'method',
+}
+_ZERO_IS_INF = ('saturation', 'end_stop')
+
+
+def preset_defaults(preset: str) -> dict:
+    """ROS parameter values equal to ``preset`` (StageConfig defaults + the preset)."""
+    from stage_sim.physics import StageConfig
+    from stage_sim.presets import PRESETS
+    if preset not in PRESETS:
+        raise ParamError(f'preset = {preset!r} is not one of {", ".join(PRESETS)}')
+    cfg = {f: getattr(StageConfig(), f) for f in _FIELDS.values()}
+    cfg.update(PRESETS[preset])
+    out = {}
+    for ros, name in _FIELDS.items():
+        v = cfg[name]
+        if ros in _ZERO_IS_INF and math.isinf(v):
+            v = 0.0
+        out[ros] = type(by_name(STAGE)[ros].default)(v)
+    return out
+
+
+def stage_from_params(values: dict):
+    """``make_stage`` from the node's parameter values."""
+    from stage_sim.physics import make_stage
+    overrides = {}
+    for ros, name in _FIELDS.items():
+        v = values[ros]
+        if ros in _ZERO_IS_INF and v == 0.0:
+            v = math.inf
+        overrides[name] = v
+    return make_stage(values['preset'], values['sample_rate_hz'], **overrides)
 
 
 # --------------------------------------------------------------------------- node glue
@@ -483,7 +528,6 @@ def yaml_text() -> str:
                     out.append('    # --- effects: each defaults to the preset\'s value; '
                                'uncomment to override (values shown: spyder)')
                     first_effect = False
-                from stage_sim.node import preset_defaults
                 out += _yaml_param(p, commented=True, value=preset_defaults('spyder')[p.name])
             else:
                 out += _yaml_param(p)

@@ -69,7 +69,7 @@ controller:
     u_limit: 200.0
     # consecutive samples beyond a limit that count as divergence ([1, 2.14748e+09], dynamic)
     divergence_hold_samples: 100
-    # precision test: uniform noise in [-a, a] added to the measured position fed back (cglp_core.simulate.measurement_noise, indexed by the sample k); 0 = none ([0, 0.001], m)
+    # precision test: uniform noise in [-a, a] added to the measured position fed back (cglp_core.sim.simulate.measurement_noise, indexed by the sample k); 0 = none ([0, 0.001], m)
     noise_amplitude: 0.0
     # seed of the injected measurement noise ([0, 2.14748e+09])
     noise_seed: 0

@@ -11,7 +11,7 @@ amplifier limit (60 V for spyder, none for nominal) unless ``amplifier_limit:=V`
 says otherwise (give it when the params file or a real stage has another
 amplifier; 0 = none).
 With a real stage, drop the ``stage_sim`` node: the hardware driver then
-publishes /cglp/encoder and subscribes to /cglp/command (see cglp_ros.topics).
+publishes /cglp/encoder and subscribes to /cglp/command (see cglp_ros.wire.topics).
 """
 import os
 

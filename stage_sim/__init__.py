@@ -3,8 +3,8 @@
 The physics lives in :mod:`stage_sim.physics`; named parameter sets in
 :mod:`stage_sim.presets`.
 """
-from .physics import Stage, StageConfig, make_stage, nominal_plant, stage_step, step_signature
-from .presets import PRESETS
+from stage_sim.physics import Stage, StageConfig, make_stage, nominal_plant, stage_step, step_signature
+from stage_sim.presets import PRESETS
 
 __all__ = ['Stage', 'StageConfig', 'make_stage', 'nominal_plant', 'stage_step', 'PRESETS',
            'step_signature']

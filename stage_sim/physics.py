@@ -1,6 +1,6 @@
 """Emulator of one axis of the Spyder stage: the identified model plus real effects.
 
-The nominal model (SPEC section 4, :func:`cglp_core.plant.stage_model`) read as
+The nominal model (SPEC section 4, :func:`cglp_core.model.plant.stage_model`) read as
 a mass on a spring, in the identified units::
 
     m x'' + c x' + k x = b u,    m = 175.9, c = 7738, k = 1.361e6, b = 142.9
@@ -35,9 +35,10 @@ import numpy as np
 import scipy.linalg
 
 from cglp_core._jit import jit, kernel, numba_types
-from cglp_core.plant import MODEL_DEN, MODEL_NUM_UM_PER_V, UM, stage_model
+from cglp_core.model.plant import MODEL_DEN, MODEL_NUM_UM_PER_V, UM, stage_model
 
-from .presets import PRESETS
+from stage_sim.presets import PRESETS
+from cglp_core.errors import ParameterError
 
 __all__ = ['StageConfig', 'Stage', 'make_stage', 'nominal_plant', 'stage_step',
            'stage_step_py', 'step_signature']
@@ -243,7 +244,7 @@ def nominal_plant():
     Returns
     -------
     control.TransferFunction
-        :func:`cglp_core.plant.stage_model`.
+        :func:`cglp_core.model.plant.stage_model`.
     """
     return stage_model()
 
@@ -256,13 +257,13 @@ def _number(value, name, lo, hi, *, lo_open=False, allow_inf=False, rng=None):
     ok = not math.isnan(v) and (allow_inf or math.isfinite(v))
     ok = ok and (v > lo if lo_open else v >= lo) and v <= hi
     if not ok:
-        raise ValueError(f'{name} must be in {rng}, got {value!r}')
+        raise ParameterError(f'{name} must be in {rng}, got {value!r}')
     return v
 
 
 def _integer(value, name, lo, hi):
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
-        raise ValueError(f'{name} must be an integer in [{lo}, {hi}], got {value!r}')
+        raise ParameterError(f'{name} must be an integer in [{lo}, {hi}], got {value!r}')
     return int(value)
 
 
@@ -340,7 +341,7 @@ class StageConfig:
         f = _number(self.mode_frequency, 'mode_frequency', 0.0, self.fs / 2,
                     rng=f'0 (off) or [100, fs/2 = {self.fs / 2:g}] Hz')
         if 0.0 < f < 100.0:
-            raise ValueError(f'mode_frequency must be 0 (off) or in [100, fs/2 = {self.fs / 2:g}]'
+            raise ParameterError(f'mode_frequency must be 0 (off) or in [100, fs/2 = {self.fs / 2:g}]'
                              f' Hz, got {self.mode_frequency!r}')
         set_('mode_frequency', f)
         set_('mode_damping', _number(self.mode_damping, 'mode_damping', 0.0, 1.0,
@@ -359,9 +360,9 @@ class StageConfig:
                                  allow_inf=True, rng='(0, inf] m'))
         set_('substeps', _integer(self.substeps, 'substeps', 10, 1000))
         if self.method not in ('auto', 'zoh', 'rk4'):
-            raise ValueError(f"method must be one of 'auto', 'zoh', 'rk4', got {self.method!r}")
+            raise ParameterError(f"method must be one of 'auto', 'zoh', 'rk4', got {self.method!r}")
         if self.method == 'zoh' and not self.linear:
-            raise ValueError("method='zoh' is exact only for linear dynamics: it needs "
+            raise ParameterError("method='zoh' is exact only for linear dynamics: it needs "
                              'hardening = 0 and end_stop = inf')
 
     @property
@@ -396,7 +397,7 @@ class Stage:
     def __init__(self, config: StageConfig | None = None):
         self.config = StageConfig() if config is None else config
         if not isinstance(self.config, StageConfig):
-            raise ValueError(f'config must be a StageConfig, got {type(config).__name__}')
+            raise ParameterError(f'config must be a StageConfig, got {type(config).__name__}')
         self._params = self._build_params(self.config)
         self._state = np.zeros(S_BUF + self.config.delay)
         self.reset(0.0)
@@ -533,7 +534,7 @@ class Stage:
         """
         u = np.ascontiguousarray(u, dtype=float)
         if u.ndim != 1 or not np.all(np.isfinite(u)):
-            raise ValueError('u must be a one-dimensional array of finite commands (V)')
+            raise ParameterError('u must be a one-dimensional array of finite commands (V)')
         return jit(_run_open_loop)(self._state, self._params, u)
 
     def measure(self) -> float:
@@ -616,10 +617,10 @@ def make_stage(preset: str = 'nominal', fs: float = 10e3, **overrides) -> Stage:
         Unknown preset or field, or a parameter out of range.
     """
     if preset not in PRESETS:
-        raise ValueError(f'preset must be one of {sorted(PRESETS)}, got {preset!r}')
+        raise ParameterError(f'preset must be one of {sorted(PRESETS)}, got {preset!r}')
     names = {f.name for f in fields(StageConfig)}
     unknown = sorted(set(overrides) - names)
     if unknown:
-        raise ValueError(f'unknown stage parameter(s) {unknown}; allowed: {sorted(names)}')
+        raise ParameterError(f'unknown stage parameter(s) {unknown}; allowed: {sorted(names)}')
     return Stage(StageConfig(**{**PRESETS[preset], 'fs': fs, **overrides}))
 

@@ -61,6 +61,7 @@
 from __future__ import annotations
 
 import math
+from cglp_core.errors import ParameterError
 
 __all__ = ['PRESETS', 'amplifier_limit']
 
@@ -89,5 +90,5 @@ def amplifier_limit(preset: str) -> float:
         ``preset`` is not one of :data:`PRESETS`.
     """
     if preset not in PRESETS:
-        raise ValueError(f'preset must be one of {", ".join(PRESETS)}; got {preset!r}')
+        raise ParameterError(f'preset must be one of {", ".join(PRESETS)}; got {preset!r}')
     return float(PRESETS[preset].get('saturation', math.inf))

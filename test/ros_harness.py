@@ -21,10 +21,11 @@ class Harness:
         from rclpy.parameter_client import AsyncParameterClient
         from sensor_msgs.msg import JointState
 
-        from cglp_ros import topics as T
-        from cglp_ros.controller_node import ControllerNode
-        from cglp_ros.lockstep import (joint_decoder, joint_encoder, make_executor,
-                                       split_stamp, stamp_ns)
+        from cglp_ros.wire import topics as T
+        from cglp_ros.nodes.controller import ControllerNode
+        from cglp_ros.wire.codec import joint_decoder, joint_encoder
+        from cglp_ros.nodes.common import make_executor
+        from cglp_ros.wire.stamps import split_stamp, stamp_ns
         self.fs = fs
         overrides = dict(params or {})
         self.ctrl = ControllerNode(context=context, parameter_overrides=[
@@ -122,14 +123,14 @@ class Harness:
 
 def tracking_signals(n: int, fs: float = 10e3):
     """The tracking reference and feedforward of the experiment (first n samples)."""
-    from cglp_core.experiments import ExperimentConfig, experiment_signals
+    from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
     r, u_ff, _ = experiment_signals(ExperimentConfig(test='tracking', duration=n / fs, fs=fs,
                                                      skip_s=0.0))
     return r, u_ff
 
 
 def offline_controller(element='cglp-gfore', gamma=0.5, fs=10e3):
-    from cglp_core.runtime import RuntimeController
+    from cglp_core.runtime.controller import RuntimeController
     return RuntimeController.from_params(element, gamma, fs=fs)
 
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from cglp_ros import cli
-from cglp_ros import topics as T
-from cglp_ros.bag_analysis import (EmptyBagError, MissingTopicError, NotABagError,
+from cglp_ros.wire import topics as T
+from cglp_ros.bag.analysis import (EmptyBagError, MissingTopicError, NotABagError,
                                    TruncatedBagError, analyze_bag, joint_state_cdr,
                                    parse_joint_state, read_bag, read_signal, FieldSink,
                                    write_signal_bag)
@@ -320,8 +320,8 @@ def test_compressed_bags(tmp_path, known, mode, storage):
 
 
 def test_skip_s_uses_the_simulator_metric_rule(tmp_path):
-    from cglp_core.metrics import metrics
-    from cglp_ros.bag_analysis import analyze_bag, write_signal_bag
+    from cglp_core.sim.metrics import metrics
+    from cglp_ros.bag.analysis import analyze_bag, write_signal_bag
     fs = 10e3
     e = np.concatenate([np.full(1000, 5e-6), np.random.default_rng(1).normal(0, 1e-7, 4000)])
     bag = tmp_path / 'skip'

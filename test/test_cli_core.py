@@ -86,7 +86,7 @@ def test_design_sweep_lists_eighteen_designs(capsys):
 def test_stability_verdicts_through_the_cli(capsys):
     import control
     from cglp_core.design import design_same_bandwidth
-    from cglp_core.plant import stage_model
+    from cglp_core.model.plant import stage_model
     out = run_json(capsys, 'stability', 'cglp-gfore', '--gamma', '0.4', '--json')
     assert out['verdict'] == 'certified'
     assert out['design']['gamma'] == 0.4

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from cglp_core.trajectory import make4, triangle
+from cglp_core.sim.trajectory import make4, triangle
 from cglp_ros.cli import main
 
 

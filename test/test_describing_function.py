@@ -5,9 +5,9 @@ import control
 import numpy as np
 import pytest
 
-from cglp_core import elements as el
-from cglp_core.describing_function import describing_function, frequency_response, harmonics, hosidf
-from cglp_core.reset_system import series
+from cglp_core.model import elements as el
+from cglp_core.model.describing_function import describing_function, frequency_response, harmonics, hosidf
+from cglp_core.model.reset_system import series
 from reset_truth import harmonic_from_time_domain
 
 W = np.geomspace(0.01, 1e4, 57)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from cglp_core import design as dz
-from cglp_core.controllers import make_controller
-from cglp_core.describing_function import describing_function
-from cglp_core.loop import gain_db_at, open_loop_df, phase_margin
+from cglp_core.model.controllers import make_controller
+from cglp_core.model.describing_function import describing_function
+from cglp_core.analysis.loop import gain_db_at, open_loop_df, phase_margin
 
 PLANT = control.tf([1.429e2], [175.9, 7738, 1.361e6])     # SPEC section 4, in m/V
 WC = 2 * np.pi * 100

@@ -1,12 +1,12 @@
-"""Block-wise discretization of the designed controllers (cglp_core.discretize)."""
+"""Block-wise discretization of the designed controllers (cglp_core.runtime.discretize)."""
 from __future__ import annotations
 
 import control
 import numpy as np
 import pytest
 
-from cglp_core.discretize import discretize, discretize_block
-from cglp_core.runtime import design_from_params
+from cglp_core.runtime.discretize import discretize, discretize_block
+from cglp_core.design import design_from_params
 
 FS = 10e3
 DT = 1.0 / FS

@@ -24,7 +24,8 @@ def experiment_dir(tmp_path_factory):
 
 def test_results_match_the_offline_simulator(experiment_dir):
     from cglp_core.design import design_same_bandwidth, reference_design
-    from cglp_core.experiments import ExperimentConfig, run_experiment
+    from cglp_core.sim.experiment import ExperimentConfig
+    from cglp_ros.lab.experiments import run_experiment
     results = json.loads((experiment_dir / 'results.json').read_text())
     assert len(results['designs']) == 1 + 2 * 3
     assert len(results['runs']) == 2 * len(results['designs'])
@@ -77,14 +78,14 @@ def test_a_run_that_stopped_early_is_reported_diverged(tmp_path):
     Divergence is what the controller reports on /diagnostics, not a short record.
     """
     import numpy as np
-    from cglp_ros.bag_analysis import write_signal_bag
-    from cglp_ros.experiment import ExperimentPlan, analyze_run_dir
+    from cglp_ros.bag.analysis import write_signal_bag
+    from cglp_ros.lab.experiment import ExperimentPlan, analyze_run_dir
     fs, n_full, n_short = 10e3, 5000, 600
     plan = ExperimentPlan(gammas=(0.4,), elements=('cglp-gfore',), tests=('precision',),
                           duration=n_full / fs)
     results = {'config': plan.config() | {'f_low_hz': 3.7},
                'designs': [], 'runs': []}
-    from cglp_ros.experiment import design_all
+    from cglp_ros.lab.experiment import design_all
     _, results['designs'], _, _ = design_all(plan)
     for (element, gamma), n in zip(plan.controllers, (n_full, n_short)):
         name = f'{element}_{gamma}'

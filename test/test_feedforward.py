@@ -7,10 +7,10 @@ import control
 import numpy as np
 import pytest
 
-from cglp_core.feedforward import (analytic_feedforward, feedforward_filter,
+from cglp_core.sim.feedforward import (analytic_feedforward, feedforward_filter,
                                    inverse_model_feedforward)
-from cglp_core.plant import stage_model
-from cglp_core.trajectory import make4, profile, triangle
+from cglp_core.model.plant import stage_model
+from cglp_core.sim.trajectory import make4, profile, triangle
 from stage_sim import make_stage
 
 FS = 10e3

@@ -1,4 +1,4 @@
-"""Frequency-response estimate of the discretized reset elements vs the DF (cglp_core.frf)."""
+"""Frequency-response estimate of the discretized reset elements vs the DF (cglp_core.sim.frf)."""
 from __future__ import annotations
 
 import json
@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from cglp_core.frf import DF_TOLERANCE, estimate_frf, make_element
+from cglp_core.sim.frf import DF_TOLERANCE, estimate_frf, make_element
 
 FS = 10e3
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -15,8 +15,9 @@ import pytest
 
 from cglp_core.design import GAMMAS, SCALE_RULES, design_same_bandwidth, gamma_sweep, \
     reference_design
-from cglp_core.divergence import U_LIMIT_DEFAULT
-from cglp_core.experiments import ExperimentConfig, run_experiment, run_sweep
+from cglp_core.runtime.divergence import U_LIMIT_DEFAULT
+from cglp_core.sim.experiment import ExperimentConfig
+from cglp_ros.lab.experiments import command_limits, run_experiment, run_sweep
 from stage_sim.presets import amplifier_limit
 
 CLAIM_GAMMAS = tuple(g for g in GAMMAS if g < 1.0)
@@ -63,7 +64,7 @@ def test_the_reset_integrator_tracks_worse_at_low_gamma(nominal):
 
 def test_the_nominal_stage_has_no_command_limit_anywhere(nominal):
     assert amplifier_limit('nominal') == math.inf
-    assert ExperimentConfig('precision').command_limits == (-math.inf, math.inf)
+    assert command_limits(ExperimentConfig('precision')) == (-math.inf, math.inf)
     for res in nominal.values():
         assert res.command_limits == (-math.inf, math.inf)
         assert res.saturated_pct == 0.0
@@ -93,7 +94,7 @@ def test_a_10_volt_amplifier_makes_cglp_gsore_limit_cycle_on_noisy_feedback():
     ref = reference_design()
     free = ExperimentConfig('precision', stage='spyder')
     clipped = ExperimentConfig('precision', stage='spyder', saturation=10.0)
-    assert clipped.command_limits == (-10.0, 10.0)
+    assert command_limits(clipped) == (-10.0, 10.0)
     linear = run_experiment(ref, clipped)
     assert linear.saturated_pct == 0.0
     for gamma in (0.6, 0.4):
@@ -111,7 +112,7 @@ def test_a_10_volt_amplifier_makes_cglp_gsore_limit_cycle_on_noisy_feedback():
 
 def test_an_explicit_command_limit_wins_over_the_stage():
     config = ExperimentConfig('precision', stage='spyder', u_min=-5.0, u_max=7.0)
-    assert config.command_limits == (-5.0, 7.0)
+    assert command_limits(config) == (-5.0, 7.0)
     res = run_experiment(reference_design(), ExperimentConfig(
         'precision', stage='nominal', u_min=-1.0, u_max=1.0, duration=0.5))
     assert res.command_limits == (-1.0, 1.0) and res.peak_u <= 1.0 and res.saturated_pct > 0

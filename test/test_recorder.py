@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from cglp_ros import cli
-from cglp_ros import topics as T
+from cglp_ros.wire import topics as T
 
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.timeout(60)
@@ -32,7 +32,7 @@ def _wait(cond, timeout: float, what: str, poll: float = 0.01):
 
 
 class Recorder:
-    """``python -m cglp_ros.recorder_node`` in its own process, stderr collected by a thread."""
+    """``python -m cglp_ros.nodes.recorder`` in its own process, stderr collected by a thread."""
 
     def __init__(self, bag: Path, domain: int, *ros_params: str, extra=(), ros_args=()):
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
@@ -40,7 +40,7 @@ class Recorder:
                    PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get('PYTHONPATH', '')]))
         params = [a for p in (f'bag_path:={bag}', *ros_params) for a in ('-p', p)]
         self.proc = subprocess.Popen(
-            [sys.executable, '-m', 'cglp_ros.recorder_node', *extra, '--ros-args', *ros_args,
+            [sys.executable, '-m', 'cglp_ros.nodes.recorder', *extra, '--ros-args', *ros_args,
              *params],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT)
         self.lines: list[str] = []
@@ -161,7 +161,7 @@ def cli_json(bag, *flags, expect=0):
 
 def test_help_answers_without_ros():
     env = dict(os.environ, PYTHONPATH=str(ROOT), ROS_DOMAIN_ID='0')
-    res = subprocess.run([sys.executable, '-m', 'cglp_ros.recorder_node', '--help'],
+    res = subprocess.run([sys.executable, '-m', 'cglp_ros.nodes.recorder', '--help'],
                          capture_output=True, text=True, env=env, timeout=30)
     assert res.returncode == 0
     for word in ('bag_path', 'storage', 'split_seconds', 'topics', '--ros-args'):
@@ -275,9 +275,9 @@ def test_bag_recorder_in_process(tmp_path, ros_context):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from cglp_ros.recorder_node import BagRecorder
+    from cglp_ros.nodes.recorder import BagRecorder
     node = rclpy.create_node('host', context=ros_context)
-    from cglp_ros.recorder_node import RecorderError
+    from cglp_ros.nodes.recorder import RecorderError
     with pytest.raises(RecorderError, match='/extra has no header'):
         BagRecorder(node, tmp_path / 'bag', [T.ERROR, '/extra=std_msgs/msg/Float64'],
                     stamp_source='header')
@@ -309,7 +309,7 @@ def test_bag_recorder_in_process(tmp_path, ros_context):
 def test_types_outside_the_typestore_come_from_installed_msg_files():
     from rosbags.typesys import Stores, get_typestore
 
-    from cglp_ros.recorder_node import RecorderError, _register_installed, parse_topics
+    from cglp_ros.nodes.recorder import RecorderError, _register_installed, parse_topics
     store = get_typestore(Stores.EMPTY)
     _register_installed('trajectory_msgs/msg/JointTrajectory', store)
     assert store.hash_rihs01('trajectory_msgs/msg/JointTrajectory') == \

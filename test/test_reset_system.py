@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from cglp_core import elements as el
-from cglp_core.describing_function import describing_function
-from cglp_core.reset_system import ResetSystem, as_state_space, series
+from cglp_core.model import elements as el
+from cglp_core.model.describing_function import describing_function
+from cglp_core.model.reset_system import ResetSystem, as_state_space, series
 
 finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 gammas = st.floats(-1.0, 1.0, allow_nan=False)

@@ -15,8 +15,9 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from cglp_ros import params as P  # noqa: E402
-from cglp_ros.lockstep import (decode_clock, decode_joint, encode_clock, encode_joint,  # noqa: E402
-                               joint_decoder, joint_encoder, sample_of, split_stamp, stamp_ns)
+from cglp_ros.wire.codec import (decode_clock, decode_joint, encode_clock,  # noqa: E402
+                                 encode_joint, joint_decoder, joint_encoder)
+from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns  # noqa: E402
 
 SHAPES = [(1, 0, 0), (0, 0, 1), (1, 1, 1), (0, 0, 0), (2, 3, 1), (3, 0, 2)]
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,8 +82,8 @@ def test_stamps_round_trip(fs):
 
 def test_injected_noise_is_prefix_consistent():
     """The controller indexes measurement_noise by k and grows its buffer on demand."""
-    from cglp_core.simulate import measurement_noise
-    from cglp_ros.controller_node import _Noise
+    from cglp_core.sim.simulate import measurement_noise
+    from cglp_ros.nodes.controller import _Noise
     full = measurement_noise(5000, 5e-6, 3)
     noise = _Noise(5e-6, 3, n=100)
     assert [noise[k] for k in range(5000)] == full.tolist()
@@ -101,7 +102,7 @@ def test_parameter_table_is_consistent(table):
             assert d.floating_point_range or d.integer_range, p.name
     defaults = {p.name: p.default for p in table}
     if table is P.STAGE:
-        from stage_sim.node import preset_defaults
+        from cglp_ros.params import preset_defaults
         defaults.update(preset_defaults('spyder'))
     assert P.cross_check(table, defaults) is None
 
@@ -151,9 +152,9 @@ def test_nodes_accept_the_params_file(ros_context):
                args=['--ros-args', '--params-file', str(ROOT / 'config' / 'cglp.yaml'),
                      '-p', 'controller:gamma:=0.25', '-p', 'controller:autostart:=false'])
     try:
-        from cglp_ros.controller_node import ControllerNode
-        from cglp_ros.trajectory_node import TrajectoryNode
-        from stage_sim.node import StageNode
+        from cglp_ros.nodes.controller import ControllerNode
+        from cglp_ros.nodes.trajectory import TrajectoryNode
+        from cglp_ros.nodes.stage import StageNode
         c = ControllerNode(context=ctx)
         s = StageNode(context=ctx, parameter_overrides=[Parameter('autostart', value=False)])
         t = TrajectoryNode(context=ctx)

@@ -141,7 +141,7 @@ def test_stage_stall_is_reported_after_a_reactivation(ros_context):
 # ---------------------------------------------------------------- 2. bounded references
 @pytest.mark.parametrize('mode', ['realtime', 'lockstep'])
 def test_references_stay_bounded_while_inactive_and_activate_uses_them(ros_context, mode):
-    from cglp_ros import topics as T
+    from cglp_ros.wire import topics as T
     h = Harness(ros_context, {'element': 'cglp-gfore', 'gamma': 0.5, 'mode': mode,
                               'stall_timeout_factor': 1000.0, 'diagnostics_period_s': 3600.0})
     try:
@@ -180,9 +180,9 @@ def test_configure_error_is_reported_and_a_later_configure_is_clean(ros_context,
     from rclpy.lifecycle import TransitionCallbackReturn
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-    from cglp_ros import controller_node as C
-    from cglp_ros import topics as T
-    from cglp_ros.lockstep import make_executor
+    from cglp_ros.nodes import controller as C
+    from cglp_ros.wire import topics as T
+    from cglp_ros.nodes.common import make_executor
 
     ctrl = C.ControllerNode(context=ros_context, parameter_overrides=[
         Parameter('autostart', value=False), Parameter('diagnostics_period_s', value=3600.0)])
@@ -244,8 +244,8 @@ def test_configure_error_is_reported_and_a_later_configure_is_clean(ros_context,
 # ---------------------------------------------------------------- 5. injected noise
 @pytest.mark.parametrize('chunk', [4096, 1000])
 def test_noise_by_counter_is_bit_equal_to_measurement_noise(chunk):
-    from cglp_core.simulate import measurement_noise
-    from cglp_ros.controller_node import _Noise
+    from cglp_core.sim.simulate import measurement_noise
+    from cglp_ros.nodes.controller import _Noise
     a, seed = 5e-6, 11
     n = 5 * chunk + 7
     full = measurement_noise(n, a, seed)
@@ -268,7 +268,7 @@ def test_noise_by_counter_is_bit_equal_to_measurement_noise(chunk):
 
 
 def test_noise_rejects_implausible_indices():
-    from cglp_ros.controller_node import _Noise
+    from cglp_ros.nodes.controller import _Noise
     noise = _Noise(1e-6, 0)
     for k in (-1, 10 ** 13, 17_000_000_000_000):
         with pytest.raises(ValueError, match='outside'):
@@ -295,7 +295,7 @@ def test_wall_clock_stamps_with_noise_give_a_diagnostic_not_a_crash(ros_context)
 # ---------------------------------------------------------------- 6. executor fallback
 def test_make_executor_falls_back_without_the_events_executor(ros_context, monkeypatch):
     from rclpy.executors import SingleThreadedExecutor
-    from cglp_ros.lockstep import make_executor
+    from cglp_ros.nodes.common import make_executor
     monkeypatch.setitem(sys.modules, 'rclpy.experimental', None)   # as in rclpy < 7.1.4
     with pytest.warns(RuntimeWarning, match='EventsExecutor'):
         ex = make_executor(ros_context)
@@ -313,8 +313,8 @@ def test_bringup_waiting_for_topics_stops_cleanly_on_sigint(ros_context, tmp_pat
     """The recorder leaves /cglp/encoder unrecorded: bringup waits for a match that never
     comes; SIGINT must end it with status 0 and no traceback."""
     from rclpy.node import Node
-    from cglp_ros import topics as T
-    from cglp_ros.lockstep import make_executor
+    from cglp_ros.wire import topics as T
+    from cglp_ros.nodes.common import make_executor
     probe = Node('probe', context=ros_context)
     ex = make_executor(ros_context)
     ex.add_node(probe)

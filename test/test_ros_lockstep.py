@@ -6,8 +6,9 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from cglp_core.experiments import ExperimentConfig, run_experiment  # noqa: E402
-from cglp_core.runtime import design_from_params  # noqa: E402
+from cglp_core.sim.experiment import ExperimentConfig
+from cglp_ros.lab.experiments import run_experiment  # noqa: E402
+from cglp_core.design import design_from_params  # noqa: E402
 from cglp_ros.bringup import read_bag_signal, run_lockstep  # noqa: E402
 
 pytestmark = pytest.mark.timeout(180)
@@ -62,8 +63,11 @@ def test_divergence_stops_the_stage(ros_domain_id):
 
 
 def test_realtime_mode_reports_timing(ros_domain_id):
+    # The topic-based realtime mode misses samples on a loaded machine (issue 11); an
+    # amplifier limit keeps the half-open loop from running off while timing is checked.
     res = run_lockstep('cglp-gfore', 0.5, 'tracking', 0.5, stage='nominal', mode='realtime',
-                       params={'diagnostics_period_s': 0.1}, domain_id=ros_domain_id,
+                       params={'diagnostics_period_s': 0.1, 'controller.amplifier_limit': 10.0},
+                       domain_id=ros_domain_id,
                        timeout_s=30.0)
     ctrl = res.diagnostics['cglp controller'][2]
     stage = res.diagnostics['cglp stage_sim'][2]

@@ -12,8 +12,9 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from cglp_core.experiments import ExperimentConfig, run_experiment  # noqa: E402
-from cglp_core.runtime import design_from_params  # noqa: E402
+from cglp_core.sim.experiment import ExperimentConfig
+from cglp_ros.lab.experiments import run_experiment  # noqa: E402
+from cglp_core.design import design_from_params  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,7 +32,7 @@ def test_separate_processes_match_offline(ros_context, tmp_path):
     import rclpy
     from rclpy.node import Node
     from cglp_ros.bringup import _Monitor
-    from cglp_ros.lockstep import make_executor
+    from cglp_ros.nodes.common import make_executor
 
     duration, n = 1.0, 10000
     common = [f'duration:={duration}', 'mode:=lockstep', 'sample_rate_hz:=10000.0']
@@ -41,10 +42,10 @@ def test_separate_processes_match_offline(ros_context, tmp_path):
     executor = make_executor(ros_context)
     executor.add_node(node)
     procs = [
-        start('stage_sim.node', 'preset:=spyder', 'initial_position:=-0.0005',
+        start('cglp_ros.nodes.stage', 'preset:=spyder', 'initial_position:=-0.0005',
               'wait_for_subscribers:=1', 'start_settle_s:=1.0', *common, log=log),
-        start('cglp_ros.controller_node', 'element:=cglp-gsore', 'gamma:=0.4', *common, log=log),
-        start('cglp_ros.trajectory_node', 'test:=tracking', 'wait_for_subscribers:=1', *common,
+        start('cglp_ros.nodes.controller', 'element:=cglp-gsore', 'gamma:=0.4', *common, log=log),
+        start('cglp_ros.nodes.trajectory', 'test:=tracking', 'wait_for_subscribers:=1', *common,
               log=log),
     ]
     try:
@@ -76,8 +77,8 @@ def test_separate_processes_match_offline(ros_context, tmp_path):
 
 @pytest.mark.parametrize('script', ['controller', 'stage_sim', 'trajectory', 'bringup'])
 def test_main_answers_help_without_ros(script):
-    module = {'controller': 'cglp_ros.controller_node', 'stage_sim': 'stage_sim.node',
-              'trajectory': 'cglp_ros.trajectory_node', 'bringup': 'cglp_ros.bringup'}[script]
+    module = {'controller': 'cglp_ros.nodes.controller', 'stage_sim': 'cglp_ros.nodes.stage',
+              'trajectory': 'cglp_ros.nodes.trajectory', 'bringup': 'cglp_ros.bringup'}[script]
     out = subprocess.run([sys.executable, '-m', module, '--help'], cwd=ROOT, capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0, out.stderr
@@ -87,7 +88,7 @@ def test_main_answers_help_without_ros(script):
 
 
 def test_bad_parameter_exits_with_a_message(ros_domain_id):
-    out = subprocess.run([sys.executable, '-m', 'cglp_ros.controller_node', '--ros-args', '-p',
+    out = subprocess.run([sys.executable, '-m', 'cglp_ros.nodes.controller', '--ros-args', '-p',
                           'gamma:=3.0'], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert 'gamma' in out.stderr

@@ -54,7 +54,8 @@ def test_quick_lockstep_run_shows_the_paper_claims(quick):
 
 def test_quick_lockstep_run_equals_the_offline_simulator_on_spyder(quick):
     from cglp_core.design import design_same_bandwidth, reference_design
-    from cglp_core.experiments import ExperimentConfig, run_experiment
+    from cglp_core.sim.experiment import ExperimentConfig
+    from cglp_ros.lab.experiments import run_experiment
     _, results = quick
     ref = reference_design()
     for run in results['runs']:

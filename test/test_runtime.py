@@ -1,4 +1,4 @@
-"""The real-time kernel (cglp_core.runtime.RuntimeController)."""
+"""The real-time kernel (cglp_core.runtime.controller.RuntimeController)."""
 from __future__ import annotations
 
 import json
@@ -11,8 +11,9 @@ import control
 import numpy as np
 import pytest
 
-from cglp_core.runtime import RuntimeController, design_from_params
-from cglp_core.simulate import LTIPlant
+from cglp_core.runtime.controller import RuntimeController
+from cglp_core.design import design_from_params
+from cglp_core.sim.simulate import LTIPlant
 
 FS = 10e3
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -294,7 +295,7 @@ def test_from_params_and_state_roundtrip():
 _PROBE = textwrap.dedent('''
     import json, sys, time, warnings
     t0 = time.perf_counter()
-    import cglp_core.runtime as rt
+    import cglp_core.runtime.controller as rt
     lazy = 'numba' not in sys.modules
     design = rt.design_from_params('cglp-gsore', 0.4)
     with warnings.catch_warnings(record=True) as caught:
@@ -348,9 +349,9 @@ def test_works_without_numba_and_warns_once():
 
 def test_simulate_applies_a_pending_gamma_change_at_the_first_sample():
     from cglp_core.design import design_same_bandwidth
-    from cglp_core.experiments import ExperimentConfig, experiment_signals
-    from cglp_core.runtime import RuntimeController
-    from cglp_core.simulate import simulate
+    from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
+    from cglp_core.runtime.controller import RuntimeController
+    from cglp_core.sim.simulate import simulate
     cfg = ExperimentConfig('tracking', duration=0.2)
     r, u_ff, noise = experiment_signals(cfg)
     switched = RuntimeController(design_same_bandwidth('cglp-gfore', 0.8))
@@ -363,7 +364,7 @@ def test_simulate_applies_a_pending_gamma_change_at_the_first_sample():
 
 
 def test_default_back_calculation_gain_is_range_checked():
-    from cglp_core.runtime import RuntimeController
+    from cglp_core.runtime.controller import RuntimeController
     with pytest.raises(ValueError, match=r'aw_gain \(default: the design wc\) must lie in'):
         RuntimeController.from_params('cglp-gfore', 0.5, wc_hz=2000.0,
                                       anti_windup='back-calculation')

@@ -14,14 +14,16 @@ import pytest
 from scipy.signal import dlsim
 
 from cglp_core.design import GAMMAS
-from cglp_core.divergence import DivergenceMonitor
-from cglp_core.experiments import ExperimentConfig, experiment_signals, run_experiment, run_sweep
-from cglp_core.frf import element_response, make_element
-from cglp_core.describing_function import describing_function
-from cglp_core.metrics import DEFAULT_SKIP_S, metrics
-from cglp_core.plant import stage_model
-from cglp_core.runtime import RuntimeController, design_from_params
-from cglp_core.simulate import (LTIPlant, linear_closed_loop, measurement_noise, simulate)
+from cglp_core.runtime.divergence import DivergenceMonitor
+from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
+from cglp_ros.lab.experiments import run_experiment, run_sweep
+from cglp_core.sim.frf import element_response, make_element
+from cglp_core.model.describing_function import describing_function
+from cglp_core.sim.metrics import DEFAULT_SKIP_S, metrics
+from cglp_core.model.plant import stage_model
+from cglp_core.runtime.controller import RuntimeController
+from cglp_core.design import design_from_params
+from cglp_core.sim.simulate import (LTIPlant, linear_closed_loop, measurement_noise, simulate)
 
 FS = 10e3
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -307,8 +309,9 @@ def test_cli_simulate_bad_arguments(args, flag):
 
 def test_sweep_without_numba_uses_processes_and_agrees():
     code = ('import json, sys\n'
-            'from cglp_core.runtime import design_from_params\n'
-            'from cglp_core.experiments import ExperimentConfig, run_experiment, run_sweep\n'
+            'from cglp_core.design import design_from_params\n'
+            'from cglp_core.sim.experiment import ExperimentConfig\n'
+            'from cglp_ros.lab.experiments import run_experiment, run_sweep\n'
             'ds = [design_from_params("cglp-gfore", 0.4), design_from_params("linear")]\n'
             'cfg = ExperimentConfig("precision", duration=0.15)\n'
             'par = [r.e_rms_nm for r in run_sweep(ds, cfg, workers=2)]\n'

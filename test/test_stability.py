@@ -1,4 +1,4 @@
-"""Tests of the H_beta stability test (cglp_core.stability).
+"""Tests of the H_beta stability test (cglp_core.analysis.stability).
 
 The truths used here are independent of the module: closed-loop poles from
 python-control, hand-derived Lyapunov certificates, a structural identity that
@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from cglp_core.describing_function import hosidf
-from cglp_core.elements import (cglp_gfore, cglp_gsore, clegg_integrator, fore,
+from cglp_core.model.describing_function import hosidf
+from cglp_core.model.elements import (cglp_gfore, cglp_gsore, clegg_integrator, fore,
                                 generalized_ci)
-from cglp_core.reset_system import ResetSystem, series
-from cglp_core.stability import StabilityResult, h_beta_test
+from cglp_core.model.reset_system import ResetSystem, series
+from cglp_core.analysis.stability import StabilityResult, h_beta_test
 
 S = control.tf('s')
 # Stage model (SPEC section 4) in SI units: m/V.  Passed as a StateSpace so that

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from cglp_core.plant import stage_model
+from cglp_core.model.plant import stage_model
 from cglp_core._jit import numba_available
 from stage_sim import StageConfig, make_stage, nominal_plant
 from stage_sim.physics import S_MEAS, stage_step_py

@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 
 from cglp_core.design import reference_design
-from cglp_core.experiments import ExperimentConfig, experiment_signals, run_experiment
-from cglp_core.runtime import RuntimeController
-from cglp_core.simulate import simulate
+from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
+from cglp_ros.lab.experiments import run_experiment
+from cglp_core.runtime.controller import RuntimeController
+from cglp_core.sim.simulate import simulate
 from stage_sim.physics import make_stage
 
 DURATION = 0.6

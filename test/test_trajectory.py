@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cglp_core.trajectory import (DEFAULT_A, DEFAULT_D, DEFAULT_J, DEFAULT_V, boxcar_profile,
+from cglp_core.sim.trajectory import (DEFAULT_A, DEFAULT_D, DEFAULT_J, DEFAULT_V, boxcar_profile,
                                   evaluate, make4, profile, triangle)
 
 BOUND_OF = {'velocity': 'vel', 'acceleration': 'acc', 'jerk': 'jerk', 'snap': 'snap'}

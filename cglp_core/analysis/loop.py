@@ -1,0 +1,112 @@
+"""Open-loop describing-function analysis of a reset control loop.
+
+The open-loop DF is ``L(jw) = DF_C(w) G(jw)``: the controller's DF times the
+plant's frequency response.  Crossover, phase margin and the gain at a high
+frequency (the precision measure ``G_pre``) are read from it as for a linear
+loop; for a reset loop they are DF predictions, not guarantees.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from cglp_core.model.describing_function import harmonics
+
+__all__ = ['plant_response', 'open_loop_df', 'crossovers', 'phase_margin', 'gain_db_at',
+           'LoopMargins']
+
+
+def plant_response(plant, w) -> np.ndarray:
+    """Frequency response of a python-control (or ``(num, den)``) plant at ``w`` rad/s."""
+    w = np.atleast_1d(np.asarray(w, dtype=float))
+    if isinstance(plant, tuple):
+        num, den = plant
+        s = 1j * w
+        return np.polyval(num, s) / np.polyval(den, s)
+    response = np.asarray(plant(1j * w), dtype=complex)
+    return response.reshape(w.shape)
+
+
+def open_loop_df(controller, plant, w, n: int = 1) -> np.ndarray:
+    """``n``-th harmonic of the open loop: ``H_n,C(w) G(j n w)``."""
+    w = np.atleast_1d(np.asarray(w, dtype=float))
+    return harmonics(controller, w, (n,))[n] * plant_response(plant, n * w)
+
+
+def crossovers(controller, plant, w_min: float, w_max: float, points: int = 400) -> np.ndarray:
+    """All frequencies in ``[w_min, w_max]`` where ``|L(jw)| = 1``, refined to 1e-10."""
+    grid = np.geomspace(w_min, w_max, points)
+    log_gain = np.log(np.abs(open_loop_df(controller, plant, grid)))
+    found = []
+    for i in np.flatnonzero(np.sign(log_gain[:-1]) != np.sign(log_gain[1:])):
+        f = lambda lw: float(np.log(np.abs(open_loop_df(controller, plant, [np.exp(lw)])[0])))
+        found.append(np.exp(brentq(f, np.log(grid[i]), np.log(grid[i + 1]), xtol=1e-12)))
+    return np.asarray(found)
+
+
+@dataclass(frozen=True)
+class LoopMargins:
+    """Phase margin and where it is taken.
+
+    Attributes
+    ----------
+    pm_deg : float
+        Smallest phase margin over all crossovers, degrees (nan if none).
+    wc : float
+        Crossover frequency of that margin, rad/s.
+    crossovers : ndarray
+        Every gain crossover found, rad/s.
+    """
+
+    pm_deg: float
+    wc: float
+    crossovers: np.ndarray
+
+
+def phase_margin(controller, plant, w_guess: float, decades: float = 2.0) -> LoopMargins:
+    """DF phase margin, searching ``decades`` either side of ``w_guess`` rad/s."""
+    found = crossovers(controller, plant, w_guess * 10 ** -decades, w_guess * 10 ** decades)
+    if found.size == 0:
+        return LoopMargins(float('nan'), float('nan'), found)
+    # angle(-L) is 180 deg + phase(L), wrapped to (-180, 180].
+    pms = np.angle(-open_loop_df(controller, plant, found), deg=True)
+    i = int(np.argmin(pms))
+    return LoopMargins(float(pms[i]), float(found[i]), found)
+
+
+def gain_db_at(controller, plant, w: float) -> float:
+    """Open-loop DF gain at ``w`` rad/s in dB (``G_pre`` at ``w_high``)."""
+    return float(20.0 * np.log10(np.abs(open_loop_df(controller, plant, [w])[0])))
+
+
+def loop_predictions(controller, plant, wc: float, w_low: float, w_high: float) -> dict:
+    """DF predictions that sit beside measured tracking and precision.
+
+    Parameters
+    ----------
+    controller : ResetController
+    plant : LTI
+    wc : float
+        Design crossover, rad/s.
+    w_low : float
+        A frequency where tracking is decided (e.g. the reference's fundamental), rad/s.
+    w_high : float
+        Where precision is decided (``G_pre``), rad/s.
+
+    Returns
+    -------
+    dict
+        ``l_low_db`` (|L| at ``w_low``), ``g_pre_db`` (|L| at ``w_high``),
+        ``h3_wc_db`` (|H3 of the open loop| at ``wc``) and ``h3_ratio_wc``
+        (controller ``|H3| / |H1|`` at ``wc``, the nonlinearity measure).
+    """
+    h = harmonics(controller, np.array([wc]), (1, 3))
+    l3 = h[3][0] * plant_response(plant, [3 * wc])[0]
+    return {
+        'l_low_db': gain_db_at(controller, plant, w_low),
+        'g_pre_db': gain_db_at(controller, plant, w_high),
+        'h3_wc_db': float(20 * np.log10(abs(l3))) if l3 != 0 else float('-inf'),
+        'h3_ratio_wc': float(abs(h[3][0]) / abs(h[1][0])),
+    }

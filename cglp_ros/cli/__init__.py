@@ -1,0 +1,59 @@
+"""The ``cglp`` command-line tool.
+
+Each subcommand lives in its own module ``cglp_ros.cli.<name>`` exposing
+``register(subparsers)``; that keeps this file free of merge conflicts and the
+start-up light (heavy imports happen inside each command).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from cglp_core.errors import CglpError
+from cglp_ros.cli.errors import CliError
+
+__all__ = ['CliError', 'OneLineParser', 'build_parser', 'main']
+
+SUBCOMMANDS = ('df', 'design', 'stability', 'simulate', 'frf', 'trajectory',
+               'experiment', 'analyze', 'bench')
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a bad argument as a single line (exit status 2)."""
+
+    def error(self, message):
+        self.exit(2, f'{self.prog}: error: {message}\n')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(
+        prog='cglp', description='CgLp reset control: design, analysis, simulation, experiments.')
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND')
+    for name in SUBCOMMANDS:
+        try:
+            module = importlib.import_module(f'cglp_ros.cli.{name}')
+        except ModuleNotFoundError as exc:
+            if exc.name != f'cglp_ros.cli.{name}':
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, 'func', None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except CglpError as exc:
+        # User errors name the parameter, flag or file and the allowed range; anything
+        # else is a bug and keeps its traceback (exit status 1).
+        print(f'cglp {args.command}: error: {" ".join(str(exc).split())}', file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        return 0
+

@@ -1,0 +1,70 @@
+"""``cglp analyze BAG [BAG ...]``: tracking error, stamps, gaps and diagnostics of bags.
+
+BAG is a rosbag2 bag directory, a recorder output directory with split_NNNN
+bags, or a bare .mcap/.db3 file.  Bad input (not a bag, truncated, missing
+topic, empty) is a one-line error with exit status 2; ``--recover`` analyses
+what a truncated bag still holds.
+"""
+from __future__ import annotations
+
+import json
+
+from cglp_ros.wire import topics as T
+from cglp_core.errors import ParameterError
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        'analyze', help='e_RMS, max|e|, gaps and diagnostics of recorded bags',
+        description='Analyse the tracking error in rosbag2 bags: from the error topic, or '
+                    'reference - position aligned by stamp.')
+    p.add_argument('bags', nargs='+', metavar='BAG',
+                   help='bag directory, recorder directory with splits, or .mcap/.db3 file')
+    p.add_argument('--error-topic', default=T.ERROR, help=f'default {T.ERROR}')
+    p.add_argument('--reference-topic', default=T.REFERENCE, help=f'default {T.REFERENCE}')
+    p.add_argument('--position-topic', default=T.ENCODER, help=f'default {T.ENCODER}')
+    p.add_argument('--diagnostics-topic', default=T.DIAGNOSTICS,
+                   help=f'default {T.DIAGNOSTICS}; "" to skip')
+    p.add_argument('--field', default='position[0]',
+                   help='message field holding the value (default position[0])')
+    p.add_argument('--from', dest='source', choices=('auto', 'error', 'reference-position'),
+                   default='auto', help='error topic, r - y, or auto (error topic if present)')
+    p.add_argument('--fs-hz', type=float, metavar='HZ',
+                   help='sample rate for gap counting (default: inferred from the stamps)')
+    p.add_argument('--skip-s', type=float, default=0.0, metavar='S',
+                   help='leave the first S seconds out of e_RMS and max|e| (default 0; '
+                        'cglp simulate and cglp experiment use 0.1)')
+    p.add_argument('--recover', action='store_true',
+                   help='analyse what a truncated bag still holds instead of failing')
+    p.add_argument('--engine', choices=('fast', 'rosbags'), default='fast',
+                   help='reader: fast (own mcap scan, vectorised CDR) or rosbags Reader')
+    p.add_argument('--json', action='store_true', help='print {"bags": [...]} as JSON')
+    p.add_argument('--plot', metavar='FILE.png', help='error vs time and its spectrum')
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from cglp_ros.bag.analysis import analyze_bag, format_analysis, plot_analyses
+
+    if args.fs_hz is not None and not args.fs_hz > 0:
+        raise ParameterError(f'--fs-hz {args.fs_hz:g}: must be a positive number of Hz')
+    analyses = [
+        analyze_bag(bag, error_topic=args.error_topic or None,
+                    reference_topic=args.reference_topic or None,
+                    position_topic=args.position_topic or None, fs=args.fs_hz,
+                    diagnostics_topic=args.diagnostics_topic or None, field=args.field,
+                    source=args.source, recover=args.recover, engine=args.engine,
+                    skip_s=args.skip_s)
+        for bag in args.bags]
+    if args.plot:
+        plot_analyses(analyses, args.plot)
+    if args.json:
+        out = {'bags': [a.to_dict() for a in analyses]}
+        if args.plot:
+            out['plot'] = args.plot
+        print(json.dumps(out, indent=1))
+    else:
+        print('\n'.join(format_analysis(a) for a in analyses))
+        if args.plot:
+            print(f'plot: {args.plot}')
+    return 0

@@ -1,0 +1,91 @@
+"""``cglp df``: describing function and higher harmonics of a reset element."""
+from __future__ import annotations
+
+import json
+
+ELEMENTS = ('ci', 'fore', 'gfore', 'sore', 'gsore', 'cglp-gfore', 'cglp-gsore')
+
+
+def register(sub) -> None:
+    p = sub.add_parser('df', help='describing function (and HOSIDF) of a reset element')
+    p.add_argument('element', choices=ELEMENTS, metavar='ELEMENT',
+                   help=f'one of {", ".join(ELEMENTS)}')
+    p.add_argument('--gamma', type=float, default=0.0, help='reset value in [-1, 1] (default 0)')
+    p.add_argument('--beta', type=float, default=1.0, help='damping of second-order elements')
+    p.add_argument('--wr-hz', type=float, default=100.0, help='corner frequency wr in Hz')
+    p.add_argument('--wf-hz', type=float, default=None, help='CgLp lead pole wf in Hz (10 wr)')
+    p.add_argument('--freq-hz', type=float, nargs='+', required=True, metavar='F',
+                   help='input frequencies in Hz')
+    p.add_argument('--harmonics', type=int, nargs='+', default=[1], metavar='N',
+                   help='harmonic numbers (1 = DF; odd n >= 3 = HOSIDF)')
+    p.add_argument('--json', action='store_true', help='print a JSON list')
+    p.add_argument('--plot', metavar='FILE.png', help='write a Bode plot')
+    p.set_defaults(func=run)
+
+
+def build_element(name: str, gamma: float, beta: float, wr: float, wf: float | None):
+    """The reset system the ``df`` subcommand analyses (frequencies in rad/s)."""
+    from cglp_core.model import elements as el
+    from cglp_core.sim.frf import make_element
+    from cglp_ros.cli.errors import CliError
+    el.check_gamma(gamma)
+    if name in ('fore', 'sore') and gamma != 0.0:
+        raise CliError(f'--gamma: {name} resets to zero by definition; '
+                       f'use g{name} for gamma = {gamma:g}')
+    if not name.startswith('cglp'):
+        # Here `ci` takes --gamma (there is no separate gci element).
+        return make_element('gci' if name == 'ci' else name, gamma, wr, beta=beta)
+    wf = 10.0 * wr if wf is None else wf
+    if wf <= wr:
+        raise CliError(f'--wf-hz must be greater than --wr-hz ({wr / 6.283185307179586:g} Hz)')
+    # The series form: same DF as the single state-space form, cheaper to evaluate.
+    return el.cglp_series(1 if name == 'cglp-gfore' else 2, wr, wf, gamma, beta)
+
+
+def run(args) -> int:
+    import numpy as np
+
+    from cglp_core.model.describing_function import harmonics
+    from cglp_ros.cli.errors import CliError
+
+    two_pi = 2.0 * np.pi
+    for flag, value in (('--wr-hz', args.wr_hz), ('--wf-hz', args.wf_hz)):
+        if value is not None and (not np.isfinite(value) or value <= 0):
+            raise CliError(f'{flag} must be a frequency > 0 Hz, got {value:g}')
+    freqs = np.asarray(args.freq_hz, dtype=float)
+    if np.any(~np.isfinite(freqs)) or np.any(freqs <= 0):
+        raise CliError('--freq-hz: every frequency must be > 0 Hz')
+    if any(n < 1 for n in args.harmonics):
+        raise CliError('--harmonics: harmonic numbers must be integers >= 1')
+    if not -1.0 <= args.gamma <= 1.0:
+        raise CliError(f'--gamma must lie in [-1, 1], got {args.gamma:g}')
+    if args.beta <= 0 or not np.isfinite(args.beta):
+        raise CliError(f'--beta must be > 0, got {args.beta:g}')
+    wf = None if args.wf_hz is None else two_pi * args.wf_hz
+    try:
+        system = build_element(args.element, args.gamma, args.beta, two_pi * args.wr_hz, wf)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    w = two_pi * freqs
+    result = harmonics(system, w, args.harmonics)
+    rows = []
+    for n in args.harmonics:
+        for f, h in zip(freqs, result[n]):
+            gain = float(abs(h))
+            rows.append({'freq_hz': float(f), 'harmonic': int(n), 'gain': gain,
+                         'gain_db': float(20 * np.log10(gain)) if gain > 0 else float('-inf'),
+                         'phase_deg': float(np.angle(h, deg=True))})
+    if args.json:
+        print(json.dumps(rows))
+    else:
+        print(f'{system.name}  gamma={args.gamma:g}  wr={args.wr_hz:g} Hz')
+        print(f'{"freq_hz":>12} {"n":>3} {"gain":>12} {"gain_db":>9} {"phase_deg":>10}')
+        for r in rows:
+            print(f'{r["freq_hz"]:12.6g} {r["harmonic"]:3d} {r["gain"]:12.6g} '
+                  f'{r["gain_db"]:9.3f} {r["phase_deg"]:10.3f}')
+    if args.plot:
+        from cglp_ros.lab.plots import bode_df
+        bode_df(system, freqs, args.harmonics, args.plot)
+        if not args.json:
+            print(f'wrote {args.plot}')
+    return 0

@@ -1,0 +1,73 @@
+"""``cglp experiment``: gamma sweep on the emulated stage over ROS 2, with a report."""
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser('experiment',
+                       help='run the gamma sweep over ROS 2 in lockstep and report')
+    size = p.add_mutually_exclusive_group()
+    size.add_argument('--quick', action='store_true',
+                      help='linear PID + each reset element at gamma 0.8, 0.4, 0 (the default)')
+    size.add_argument('--full', action='store_true',
+                      help='every element at gamma 1, .8, .6, .4, .2, 0')
+    p.add_argument('--stage', choices=('spyder', 'nominal'), default='spyder',
+                   help='emulator preset (default spyder)')
+    p.add_argument('--duration', type=float, default=2.0, help='seconds per run (default 2)')
+    p.add_argument('--seed', type=int, default=0, help='seed of the precision noise')
+    p.add_argument('--elements', nargs='+', choices=('ri', 'cglp-gfore', 'cglp-gsore'),
+                   help='reset elements to sweep (default all three)')
+    p.add_argument('--gammas', nargs='+', type=float,
+                   help='gamma values (overrides --quick/--full)')
+    p.add_argument('--tests', nargs='+', choices=('tracking', 'precision'),
+                   default=['tracking', 'precision'])
+    from cglp_ros.cli.common import add_saturation_argument, add_scale_rule_argument
+    add_scale_rule_argument(p)
+    add_saturation_argument(p)
+    p.add_argument('--out', type=Path, help='output directory (default runs/<timestamp>)')
+    p.add_argument('--from', dest='from_dir', type=Path, metavar='DIR',
+                   help='re-analyse the bags of an earlier run instead of running')
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import math
+
+    from cglp_ros.cli.errors import CliError
+    from cglp_ros.lab.experiment import (FULL_GAMMAS, QUICK_GAMMAS, ExperimentPlan,
+                                     analyze_run_dir, load_results, run_plan)
+    if args.from_dir is not None:
+        results = analyze_run_dir(args.from_dir, load_results(args.from_dir))
+        out = args.from_dir
+    else:
+        if not math.isfinite(args.duration) or not 0.2 < args.duration <= 600:
+            raise CliError(f'--duration must lie in (0.2, 600] s, got {args.duration:g}')
+        gammas = tuple(args.gammas) if args.gammas else (FULL_GAMMAS if args.full else QUICK_GAMMAS)
+        for g in gammas:
+            if not -1.0 < g <= 1.0:
+                raise CliError(f'--gammas: each gamma must lie in (-1, 1], got {g:g}')
+        if args.seed < 0:
+            raise CliError(f'--seed must be >= 0, got {args.seed}')
+        from cglp_ros.cli.common import saturation_from_args
+        elements = tuple(args.elements or ExperimentPlan.elements)
+        plan = ExperimentPlan(gammas=gammas, elements=elements,
+                              tests=tuple(args.tests), stage=args.stage, duration=args.duration,
+                              seed=args.seed, scale_rule=args.scale_rule,
+                              saturation=saturation_from_args(args))
+        out = args.out or Path('runs') / _dt.datetime.now().strftime('%Y%m%d-%H%M%S')
+        limit = plan.amplifier_limit
+        print(f'cglp experiment: {len(plan.controllers)} controllers x {len(plan.tests)} tests '
+              f'on the {plan.stage} stage, {plan.duration:g} s each, scale rule '
+              f'{plan.scale_rule}, amplifier limit '
+              f'{"none" if math.isinf(limit) else f"{limit:g} V"} -> {out}', flush=True)
+        from cglp_ros.bringup import quiet_node_logs, run_lockstep
+        quiet_node_logs()
+        results = run_plan(plan, out, run_lockstep)
+    print()
+    print(results['performance_table'])
+    print()
+    print(f'results: {out / "results.json"}')
+    print(f'report:  {out / "report.md"} (plots beside it)')
+    return 0

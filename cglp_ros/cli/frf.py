@@ -1,0 +1,71 @@
+"""``cglp frf``: estimate a discretized reset element's frequency response and compare with its DF.
+
+Prints a JSON object whose ``rows`` are ``{freq_hz, h1_gain_db, h1_phase_deg,
+df_gain_db, df_phase_deg, coherence}``; ``--plot FILE.png`` writes the DF,
+the estimate and the coherence.  See :mod:`cglp_core.sim.frf` for why the
+default excitation is stepped sines.
+"""
+from __future__ import annotations
+
+import json
+import math
+from cglp_core.errors import ParameterError
+
+
+def register(sub) -> None:
+    from cglp_core.sim.frf import EXCITATIONS, FRF_ELEMENTS
+    p = sub.add_parser('frf', help='H1 frequency-response estimate of a reset element vs its DF')
+    p.add_argument('element', choices=FRF_ELEMENTS, metavar='ELEMENT',
+                   help=f'reset element: {" | ".join(FRF_ELEMENTS)}')
+    p.add_argument('--gamma', type=float, default=0.0, help='reset value in [-1, 1] (default 0)')
+    p.add_argument('--beta', type=float, default=1.0, help='second-order damping (default 1)')
+    p.add_argument('--wr-hz', type=float, default=100.0, help='corner wr, Hz (default 100)')
+    p.add_argument('--wf-hz', type=float, default=None, help='CgLp lead pole, Hz (default 10 wr)')
+    p.add_argument('--fs-hz', type=float, default=10e3, help='sampling frequency, Hz (default 10k)')
+    p.add_argument('--f-min-hz', type=float, default=1.0, help='lowest frequency, Hz (default 1)')
+    p.add_argument('--f-max-hz', type=float, default=1000.0, help='highest frequency, Hz '
+                   '(default 1000)')
+    p.add_argument('--points', type=int, default=16, help='log-spaced frequencies (default 16)')
+    p.add_argument('--excitation', choices=EXCITATIONS, default='stepped-sine',
+                   help='stepped-sine (default, comparable with the DF) | chirp | noise')
+    p.add_argument('--amplitude', type=float, default=1.0,
+                   help='excitation amplitude (a reset element is homogeneous: no effect)')
+    p.add_argument('--method', choices=('tustin', 'zoh'), default='tustin')
+    p.add_argument('--duration', type=float, default=20.0, help='chirp/noise length, s')
+    p.add_argument('--seed', type=int, default=0, help='noise seed')
+    p.add_argument('--plot', metavar='FILE.png', help='write the comparison plot')
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import numpy as np
+    from cglp_core.model.elements import check_gamma
+    from cglp_core.sim.frf import DF_TOLERANCE, estimate_frf, make_element
+    gamma = check_gamma(args.gamma, '--gamma')
+    for flag, value in (('--wr-hz', args.wr_hz), ('--fs-hz', args.fs_hz),
+                        ('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz),
+                        ('--beta', args.beta)):
+        if not (math.isfinite(value) and value > 0):
+            raise ParameterError(f'{flag} must be a finite number > 0, got {value!r}')
+    if not args.f_min_hz < args.f_max_hz < args.fs_hz / 2:
+        raise ParameterError(f'need --f-min-hz < --f-max-hz < fs/2 = {args.fs_hz / 2:g} Hz, got '
+                         f'{args.f_min_hz:g}, {args.f_max_hz:g}')
+    if args.points < 1:
+        raise ParameterError(f'--points must be an integer >= 1, got {args.points}')
+    wf = None if args.wf_hz is None else 2 * math.pi * args.wf_hz
+    system = make_element(args.element, gamma, 2 * math.pi * args.wr_hz, wf, args.beta)
+    freqs = np.geomspace(args.f_min_hz, args.f_max_hz, args.points)
+    res = estimate_frf(system, freqs, fs=args.fs_hz, excitation=args.excitation,
+                       amplitude=args.amplitude, duration=args.duration, seed=args.seed,
+                       method=args.method, element=args.element, gamma=gamma)
+    out = {'element': args.element, 'gamma': gamma, 'beta': args.beta, 'wr_hz': args.wr_hz,
+           'fs_hz': args.fs_hz, 'excitation': args.excitation, 'method': args.method,
+           'tolerance': {'gain_db': DF_TOLERANCE[0], 'phase_deg': DF_TOLERANCE[1],
+                         'valid_below_hz': args.fs_hz / 20,
+                         'applies_to': 'stepped-sine, coherence >= 0.99'},
+           'rows': res.table()}
+    if args.plot:
+        res.plot(args.plot)
+        out['plot'] = args.plot
+    print(json.dumps(out))
+    return 0

@@ -1,0 +1,95 @@
+"""``cglp simulate``: one offline closed-loop experiment (SPEC section 5).
+
+Designs the controller with the same flags as ``cglp design``
+(:mod:`cglp_ros.cli.common`), runs :func:`cglp_core.sim.experiment.run_experiment`
+and prints the metrics (RMS and max |e| in nm after the settling window), or
+``diverged at t = ...`` when the loop diverged.
+"""
+from __future__ import annotations
+
+import json
+import math
+
+from cglp_ros.cli.common import (add_design_arguments, add_saturation_argument,
+                                 design_from_args, saturation_from_args)
+from cglp_core.errors import ParameterError
+
+
+def register(sub) -> None:
+    p = sub.add_parser('simulate', help='simulate the precision or tracking experiment offline')
+    add_design_arguments(p)
+    p.add_argument('--test', choices=('precision', 'tracking'), required=True,
+                   help='precision: zero reference, 5 um noise; tracking: 1 mm triangle')
+    p.add_argument('--duration', type=float, default=2.0, help='run length, s (default 2)')
+    p.add_argument('--seed', type=int, default=0, help='noise seed (default 0)')
+    p.add_argument('--stage', default='nominal',
+                   help='stage emulator preset: nominal | spyder (default nominal)')
+    p.add_argument('--noise-um', type=float, default=None,
+                   help='precision test noise amplitude, um (default 5)')
+    add_saturation_argument(p)
+    p.add_argument('--anti-windup', choices=('conditional', 'back-calculation', 'none'),
+                   default='conditional', help='anti-windup (default conditional)')
+    p.add_argument('--json', action='store_true', help='print one JSON object')
+    p.add_argument('--plot', metavar='FILE.png', help='write error and command plots')
+    p.set_defaults(func=run)
+
+
+def _num(v):
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def run(args) -> int:
+    from cglp_core.sim.experiment import ExperimentConfig
+    from cglp_ros.lab.experiments import amplifier_limit, run_experiment
+    from stage_sim.presets import PRESETS
+    if args.stage not in PRESETS:
+        raise ParameterError(f'--stage must be one of {", ".join(sorted(PRESETS))}, '
+                         f'got {args.stage!r}')
+    design = design_from_args(args)
+    kw = dict(test=args.test, duration=args.duration, seed=args.seed, stage=args.stage,
+              anti_windup=args.anti_windup, saturation=saturation_from_args(args))
+    if args.noise_um is not None:
+        kw['noise_amplitude'] = args.noise_um * 1e-6
+    config = ExperimentConfig(**kw)
+    res = run_experiment(design, config)
+    out = {'element': design.element, 'gamma': float(design.gamma), 'test': args.test,
+           'e_rms_nm': _num(res.e_rms_nm), 'e_max_nm': _num(res.e_max_nm),
+           'diverged': bool(res.diverged), 'samples': int(res.samples),
+           'scale_rule': design.scale_rule, 'amplifier_limit_v': _num(amplifier_limit(config)),
+           'peak_u_v': _num(res.peak_u), 'saturated_pct': _num(res.saturated_pct)}
+    if args.plot:
+        _plot(res, design, args.test, args.plot)
+    if args.json:
+        out['diverged_at'] = _num(res.diverged_at)
+        print(json.dumps(out))
+        return 0
+    label = f'{design.element} gamma = {design.gamma:g}, {args.test}, stage {args.stage}'
+    if res.diverged:
+        print(f'{label}: {res.message}')
+    else:
+        print(f'{label}: e_rms = {res.e_rms_nm:.1f} nm, max |e| = {res.e_max_nm:.1f} nm '
+              f'({res.samples} samples, first {res.skip_s:g} s skipped, '
+              f'{res.reset_count} resets); peak |u| = {res.peak_u:.2f} V, '
+              f'{res.saturated_pct:.1f} % of samples at the amplifier limit '
+              f'({amplifier_limit(config):g} V)')
+    return 0
+
+
+def _plot(res, design, test, path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    ax[0].plot(res.t, res.e * 1e9, lw=0.7)
+    ax[0].set_ylabel('e = r - y [nm]')
+    ax[0].set_title(f'{design.element} gamma = {design.gamma:g}, {test}: '
+                    + (res.message if res.diverged else
+                       f'e_rms = {res.e_rms_nm:.1f} nm, max = {res.e_max_nm:.1f} nm'))
+    ax[1].plot(res.t, res.u, lw=0.7)
+    ax[1].set_ylabel('u [V]')
+    ax[1].set_xlabel('t [s]')
+    for a in ax:
+        a.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,308 @@
+"""``cglp experiment``: the gamma sweep on the emulated stage, then the report.
+
+For each controller (the linear PID, then the reset integrator, CgLp-GFORE and
+CgLp-GSORE at each gamma) the tracking and the precision test run through a
+*runner*, each recorded to its own bag.  ``cglp experiment`` passes
+:func:`cglp_ros.bringup.run_lockstep`, so the runs go through the ROS nodes in
+lockstep; this module itself imports no ROS, which keeps the plan, the
+analysis and the report usable (and testable) without it.  The bags are then analysed (the same metrics as the offline
+simulator, :func:`cglp_core.sim.metrics.metrics`) into ``results.json``,
+``report.md`` and PNG plots.  ``--from DIR`` re-analyses the bags of an
+earlier run without running anything.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cglp_ros.wire import topics
+from cglp_core.errors import ParameterError
+
+__all__ = ['ExperimentPlan', 'QUICK_GAMMAS', 'run_plan', 'analyze_run_dir', 'load_results']
+
+#: gamma values of ``--quick``: the ends and the middle of the sweep.
+QUICK_GAMMAS = (0.8, 0.4, 0.0)
+FULL_GAMMAS = (1.0, 0.8, 0.6, 0.4, 0.2, 0.0)
+ELEMENTS = ('ri', 'cglp-gfore', 'cglp-gsore')
+TESTS = ('tracking', 'precision')
+#: A run whose command sits at the amplifier limit for more than this share of its
+#: samples after the settling window is limit-cycling, not passing through a limit.
+LIMIT_CYCLE_PCT = 1.0
+
+
+@dataclass
+class ExperimentPlan:
+    """What to run.
+
+    Attributes
+    ----------
+    gammas : tuple of float
+        gamma values for every reset element.
+    elements : tuple of str
+        Reset controllers (the linear PID always runs as the baseline).
+    tests : tuple of str
+        ``'tracking'`` and/or ``'precision'``.
+    stage : str
+        Emulator preset (``'spyder'`` or ``'nominal'``).
+    duration : float
+        Seconds of sample time per run.
+    seed : int
+        Seed of the precision test's noise.
+    fs : float
+        Sample rate, Hz.
+    ref_scale : float
+        Lead-lag scale of the reference linear PID.
+    noise_amplitude : float
+        Precision test noise half-width, m.
+    scale_rule : {'paper', 'margin'}
+        Lead-lag scale rule of the reset designs (:mod:`cglp_core.design`).
+    saturation : float, optional
+        Amplifier limit, V, for a saturation study; default the preset's (none on
+        ``nominal``).  The controller saturates at the same limit.
+    """
+
+    gammas: tuple = QUICK_GAMMAS
+    elements: tuple = ELEMENTS
+    tests: tuple = TESTS
+    stage: str = 'spyder'
+    duration: float = 2.0
+    seed: int = 0
+    fs: float = 10e3
+    ref_scale: float = 2.9
+    noise_amplitude: float = 5e-6
+    scale_rule: str = 'paper'
+    saturation: float | None = None
+    controllers: list = field(default_factory=list)
+
+    def __post_init__(self):
+        if not self.controllers:
+            self.controllers = [('linear', 1.0)] + [(e, float(g)) for e in self.elements
+                                                    for g in self.gammas]
+
+    @property
+    def amplifier_limit(self) -> float:
+        """The amplifier limit of the runs, V (inf: none)."""
+        if self.saturation is not None:
+            return float(self.saturation)
+        from stage_sim.presets import amplifier_limit
+        return amplifier_limit(self.stage)
+
+    def config(self) -> dict:
+        limit = self.amplifier_limit
+        return {'stage': self.stage, 'duration_s': self.duration, 'seed': self.seed,
+                'fs_hz': self.fs, 'ref_scale': self.ref_scale,
+                'noise_amplitude_um': self.noise_amplitude * 1e6,
+                'scale_rule': self.scale_rule,
+                # JSON has no infinity: null is "no amplifier limit"
+                'amplifier_limit_v': limit if math.isfinite(limit) else None,
+                'saturation_study': self.saturation is not None,
+                'controllers': [list(c) for c in self.controllers], 'tests': list(self.tests)}
+
+
+class Progress:
+    """A progress bar on a terminal, plain progress lines otherwise."""
+
+    def __init__(self, total: int, stream=None):
+        self.total, self.done = total, 0
+        self.stream = stream or sys.stderr
+        self.tty = hasattr(self.stream, 'isatty') and self.stream.isatty()
+        self.start = time.monotonic()
+
+    def step(self, label: str) -> None:
+        self.done += 1
+        elapsed = time.monotonic() - self.start
+        eta = elapsed / self.done * (self.total - self.done)
+        if self.tty:
+            width = 30
+            filled = int(width * self.done / self.total)
+            bar = '#' * filled + '-' * (width - filled)
+            self.stream.write(f'\r[{bar}] {self.done}/{self.total} {label:<40.40} '
+                              f'eta {eta:4.0f} s')
+            if self.done == self.total:
+                self.stream.write('\n')
+        else:
+            self.stream.write(f'[{self.done}/{self.total}] {label} ({elapsed:.0f} s elapsed, '
+                              f'~{eta:.0f} s left)\n')
+        self.stream.flush()
+
+
+def _run_name(element: str, gamma: float, test: str) -> str:
+    return f'{element}_g{gamma:.1f}_{test}'
+
+
+def design_all(plan: ExperimentPlan):
+    """Designs (same bandwidth and margin as the reference) and their H_beta verdicts."""
+    from cglp_core.design import design_same_bandwidth, reference_design
+    from cglp_core.analysis.loop import loop_predictions
+    from cglp_core.model.plant import stage_model
+    from cglp_core.analysis.stability import h_beta_test
+    from cglp_core.sim.trajectory import triangle
+    plant = stage_model()
+    reference = reference_design(plant=plant, scale_a=plan.ref_scale)
+    f_low = 1.0 / triangle(fs=plan.fs).period
+    designs, dicts = [], []
+    for element, gamma in plan.controllers:
+        d = reference if element == 'linear' else design_same_bandwidth(
+            element, gamma, reference, plant, scale_rule=plan.scale_rule)
+        verdict = h_beta_test(d.controller, plant).verdict
+        row = d.to_dict()
+        row['verdict'] = verdict
+        row['predictions'] = loop_predictions(d.controller, plant, d.wc, 2 * np.pi * f_low,
+                                              2 * np.pi * 10e3)
+        designs.append(d)
+        dicts.append(row)
+    return designs, dicts, plant, f_low
+
+
+def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) -> dict:
+    """Run every controller and test, then analyse and report; returns the results.
+
+    ``runner(element, gamma, test, duration, stage, bag_path=, seed=, fs=,
+    noise_amplitude=, params=)`` runs one experiment, records its bag and returns
+    an object with ``samples``, ``wall_s`` and ``controller_state``
+    (:func:`cglp_ros.bringup.run_lockstep` and its ``LockstepResult``).
+    """
+    out_dir = Path(out_dir)
+    (out_dir / 'bags').mkdir(parents=True, exist_ok=True)
+    designs, design_dicts, plant, f_low = design_all(plan)
+    params = {'controller.ref_scale': plan.ref_scale, 'controller.scale_rule': plan.scale_rule}
+    if plan.saturation is not None:
+        # the controller takes the stage's limit as its own (cglp_ros.bringup)
+        params['stage_sim.saturation'] = float(plan.saturation)
+    progress = Progress(len(plan.controllers) * len(plan.tests), progress_stream)
+    runs = []
+    for element, gamma in plan.controllers:
+        for test in plan.tests:
+            name = _run_name(element, gamma, test)
+            bag = out_dir / 'bags' / name
+            result = runner(element, gamma, test, plan.duration, plan.stage, bag_path=bag,
+                                  seed=plan.seed, fs=plan.fs,
+                                  noise_amplitude=plan.noise_amplitude, params=params)
+            runs.append({'element': element, 'gamma': gamma, 'test': test,
+                         'bag': str(bag.relative_to(out_dir)),
+                         'lockstep_samples': result.samples,
+                         'lockstep_samples_per_s': result.samples / result.wall_s
+                         if result.wall_s else None,
+                         'controller_state': result.controller_state})
+            progress.step(f'{name} ({result.samples / max(result.wall_s, 1e-9):.0f} samples/s)')
+    results = {'config': plan.config() | {'f_low_hz': f_low}, 'designs': design_dicts,
+               'runs': runs}
+    return analyze_run_dir(out_dir, results, designs, plant)
+
+
+def _diverged(analysis) -> bool:
+    """A run diverged when the controller said so on /diagnostics.
+
+    A short error record alone is not divergence: the controller publishes no
+    error for a faulted (stalled or non-finite) sample; those runs are kept,
+    with ``missing_samples`` in the results.
+    """
+    for entry in analysis.diagnostics.get('entries', []):
+        if entry.get('level') == 'ERROR' and 'diverged' in entry.get('message', ''):
+            return True
+    return False
+
+
+def analyze_run_dir(out_dir: Path, results: dict, designs=None, plant=None) -> dict:
+    """Fill in each run's metrics from its bag, write results.json and the report."""
+    from cglp_core.sim.metrics import DEFAULT_SKIP_S, metrics
+    from cglp_ros.bag.analysis import analyze_bag, read_signal
+    from cglp_ros.lab.report import performance_table, write_report
+    out_dir = Path(out_dir)
+    from cglp_core.sim.simulate import saturated_percent
+    cfg = results['config']
+    fs = float(cfg['fs_hz'])
+    expected = int(round(cfg['duration_s'] * fs))
+    limit = cfg.get('amplifier_limit_v')
+    limit = math.inf if limit is None else float(limit)
+    skip = int(round(DEFAULT_SKIP_S * fs))
+    signals = {}
+    for run in results['runs']:
+        bag = out_dir / run['bag']
+        analysis = analyze_bag(bag, error_topic=topics.ERROR, fs=fs, source='error')
+        signals[run['bag']] = (analysis.t, analysis.e)
+        run['diverged'] = _diverged(analysis)
+        run['samples'] = analysis.samples
+        run['missing_samples'] = max(0, expected - analysis.samples)
+        # The simulator's metric rule (skip the settling window), so runs compare with it;
+        # a diverged run may be shorter than the window and has no metrics anyway.
+        m = None if run['diverged'] else metrics(analysis.e, fs, DEFAULT_SKIP_S)
+        run['e_rms_nm'] = m and m['e_rms_nm']
+        run['e_max_nm'] = m and m['e_max_nm']
+        _, u = read_signal(bag, topics.COMMAND, 'effort[0]')
+        # The amplifier's limit explains runs whose error is far off the DF prediction.
+        run['peak_u_v'] = float(np.max(np.abs(u))) if u.size else None
+        run['saturated_pct'] = saturated_percent(u, (-limit, limit)) if u.size else None
+        settled = u[skip:]
+        run['saturated_after_settling_pct'] = saturated_percent(settled, (-limit, limit)) \
+            if settled.size else None
+        run['limit_cycle'] = bool(not run['diverged'] and settled.size and
+                                  run['saturated_after_settling_pct'] > LIMIT_CYCLE_PCT)
+    if designs is None:
+        designs = _redesign(results)
+    if plant is None:
+        from cglp_core.model.plant import stage_model
+        plant = stage_model()
+    if cfg.get('saturation_study'):
+        _unlimited_reference(results, designs)
+    (out_dir / 'results.json').write_text(json.dumps(results, indent=1))
+
+    def load_error(run):
+        t, e = signals[run['bag']]
+        return t - t[0], e
+
+    def load_command(run):
+        k, u = read_signal(out_dir / run['bag'], topics.COMMAND, 'effort[0]')
+        return (k - k[0]) / fs if k.size else k, u
+
+    write_report(out_dir, results, designs, plant, load_error, fs, load_command)
+    results['performance_table'] = performance_table(results)
+    return results
+
+
+def _unlimited_reference(results: dict, designs) -> None:
+    """Each run's e_RMS without the amplifier limit, from the offline simulator.
+
+    A saturation study asks what the limit costs; the same design on the same
+    stage without it answers that (the simulator equals the lockstep run to
+    the bit, so the difference is the limit's alone).
+    """
+    from cglp_core.sim.experiment import ExperimentConfig
+    from cglp_ros.lab.experiments import run_experiment
+    cfg = results['config']
+    by_key = {(d.element, round(d.gamma, 6)): d for d in designs}
+    for run in results['runs']:
+        design = by_key.get((run['element'], round(float(run['gamma']), 6)))
+        if design is None:
+            continue
+        config = ExperimentConfig(run['test'], duration=cfg['duration_s'], fs=cfg['fs_hz'],
+                                  seed=cfg['seed'], stage=cfg['stage'], saturation=math.inf,
+                                  noise_amplitude=cfg['noise_amplitude_um'] * 1e-6)
+        res = run_experiment(design, config)
+        run['unlimited_e_rms_nm'] = None if res.diverged else float(res.e_rms_nm)
+
+
+def _redesign(results: dict):
+    """The Design objects behind ``results['designs']`` (for plots on ``--from``)."""
+    from cglp_core.design import design_same_bandwidth, reference_design
+    cfg = results['config']
+    ref = reference_design(scale_a=cfg.get('ref_scale', 2.9))
+    rule = cfg.get('scale_rule', 'paper')
+    return [ref if d['element'] == 'linear'
+            else design_same_bandwidth(d['element'], d['gamma'], ref, scale_rule=rule)
+            for d in results['designs']]
+
+
+def load_results(run_dir: Path) -> dict:
+    path = Path(run_dir) / 'results.json'
+    if not path.is_file():
+        raise ParameterError(f'--from: {run_dir} has no results.json (not a cglp experiment directory)')
+    results = json.loads(path.read_text())
+    results.pop('performance_table', None)
+    return results

@@ -1,0 +1,416 @@
+"""The experiment report: ``report.md`` with its tables and PNG plots.
+
+Input is the ``results.json`` structure of ``cglp experiment``::
+
+    {"designs": [design dict + "verdict" + "predictions"], "runs": [run dict], ...}
+
+plus a function that returns a run's error signal ``(t, e)`` (read from its
+bag), so a report can be rebuilt from bags alone (``--from``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from cglp_ros.lab.plots import _pyplot
+
+ELEMENT_LABELS = {'linear': 'linear PID', 'ri': 'reset integrator', 'cglp-gfore': 'CgLp-GFORE',
+                  'cglp-gsore': 'CgLp-GSORE'}
+COLORS = {'linear': 'k', 'ri': 'tab:orange', 'cglp-gfore': 'tab:blue', 'cglp-gsore': 'tab:green'}
+VERDICT_TEXT = {'certified': 'certified', 'not_certified': 'not certified (sufficient test)',
+                'base_unstable': 'base linear loop unstable'}
+
+
+def key(element: str, gamma: float) -> tuple[str, float]:
+    return element, round(float(gamma), 6)
+
+
+def _runs_by(runs, test: str) -> dict:
+    return {key(r['element'], r['gamma']): r for r in runs if r['test'] == test}
+
+
+def _fmt(value, spec: str = '.1f') -> str:
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return '-'
+    return format(value, spec)
+
+
+def performance_rows(results: dict) -> list[dict]:
+    """One row per controller: tracking and precision figures and ratios to linear."""
+    tracking = _runs_by(results['runs'], 'tracking')
+    precision = _runs_by(results['runs'], 'precision')
+    base_t = tracking.get(key('linear', 1.0))
+    base_p = precision.get(key('linear', 1.0))
+
+    def ratio(run, base, field):
+        if not run or not base or run['diverged'] or base['diverged']:
+            return None
+        return run[field] / base[field] if base[field] else None
+
+    rows = []
+    for d in results['designs']:
+        k = key(d['element'], d['gamma'])
+        t, p = tracking.get(k), precision.get(k)
+        rows.append({
+            'element': d['element'], 'gamma': d['gamma'],
+            'tracking_rms_nm': t and t['e_rms_nm'], 'tracking_diverged': bool(t and t['diverged']),
+            'precision_rms_nm': p and p['e_rms_nm'], 'precision_max_nm': p and p['e_max_nm'],
+            'precision_diverged': bool(p and p['diverged']),
+            'tracking_saturated_pct': t and t.get('saturated_pct'),
+            'precision_saturated_pct': p and p.get('saturated_pct'),
+            'tracking_peak_u_v': t and t.get('peak_u_v'),
+            'precision_peak_u_v': p and p.get('peak_u_v'),
+            'tracking_ratio': ratio(t, base_t, 'e_rms_nm'),
+            'precision_rms_ratio': ratio(p, base_p, 'e_rms_nm'),
+            'precision_max_ratio': ratio(p, base_p, 'e_max_nm'),
+            'predictions': d.get('predictions', {}),
+        })
+    return rows
+
+
+def performance_table(results: dict) -> str:
+    """The performance table as markdown (also printed by ``cglp experiment``)."""
+    lines = ['| controller | gamma | tracking e_RMS [nm] | ratio | precision e_RMS [nm] | ratio '
+             '| precision max abs e [nm] | ratio | peak \\|u\\| [V] tracking / precision '
+             '| saturated [%] tracking / precision |',
+             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+    for row in performance_rows(results):
+        def cell(value, diverged, spec='.1f'):
+            return 'diverged' if diverged else _fmt(value, spec)
+        lines.append(
+            f'| {ELEMENT_LABELS[row["element"]]} | {row["gamma"]:.1f} '
+            f'| {cell(row["tracking_rms_nm"], row["tracking_diverged"])} '
+            f'| {cell(row["tracking_ratio"], row["tracking_diverged"], ".3f")} '
+            f'| {cell(row["precision_rms_nm"], row["precision_diverged"])} '
+            f'| {cell(row["precision_rms_ratio"], row["precision_diverged"], ".3f")} '
+            f'| {cell(row["precision_max_nm"], row["precision_diverged"])} '
+            f'| {cell(row["precision_max_ratio"], row["precision_diverged"], ".3f")} '
+            f'| {_fmt(row["tracking_peak_u_v"], ".2f")} / {_fmt(row["precision_peak_u_v"], ".2f")} '
+            f'| {_fmt(row["tracking_saturated_pct"])} / {_fmt(row["precision_saturated_pct"])} |')
+    return '\n'.join(lines)
+
+
+def design_table(results: dict) -> str:
+    lines = ['| controller | gamma | alpha | Ph_nl at wc [deg] | scale a | Kp [V/m] | wc [Hz] '
+             '| PM [deg] | target PM [deg] | H_beta |',
+             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---|']
+    for d in results['designs']:
+        lines.append(
+            f'| {ELEMENT_LABELS[d["element"]]} | {d["gamma"]:.1f} | {d["alpha"]:.4f} '
+            f'| {d["phase_lead_deg"]:.2f} | {d["scale_a"]:.3f} | {d["kp"]:.4g} '
+            f'| {d["wc_hz"]:.1f} | {d["pm_deg"]:.2f} | {_fmt(d.get("target_pm_deg"), ".2f")} '
+            f'| {VERDICT_TEXT.get(d.get("verdict"), "-")} |')
+    return '\n'.join(lines)
+
+
+def limit_text(results: dict) -> str:
+    """``'60 V'`` or ``'none'``: the amplifier limit of the runs."""
+    limit = results.get('config', {}).get('amplifier_limit_v')
+    return 'none' if limit is None else f'+/-{limit:g} V'
+
+
+def saturation_rows(results: dict) -> list[dict]:
+    """Per run of a saturation study: its verdict and what the limit cost.
+
+    ``verdict`` is ``'diverged'`` (the controller stopped the loop),
+    ``'limit cycle'`` (the command sits at the limit in more than
+    ``LIMIT_CYCLE_PCT`` of the samples after the settling window), ``'touches'``
+    (it reaches the limit briefly) or ``'free'``.
+    """
+    rows = []
+    for run in results['runs']:
+        if run.get('diverged'):
+            verdict = 'diverged'
+        elif run.get('limit_cycle'):
+            verdict = 'limit cycle'
+        elif (run.get('saturated_pct') or 0.0) > 0.0:
+            verdict = 'touches'
+        else:
+            verdict = 'free'
+        free = run.get('unlimited_e_rms_nm')
+        cost = run['e_rms_nm'] / free if free and run.get('e_rms_nm') is not None else None
+        rows.append({'element': run['element'], 'gamma': run['gamma'], 'test': run['test'],
+                     'verdict': verdict, 'e_rms_nm': run.get('e_rms_nm'),
+                     'unlimited_e_rms_nm': free, 'cost_ratio': cost,
+                     'saturated_pct': run.get('saturated_after_settling_pct'),
+                     'peak_u_v': run.get('peak_u_v'), 'run': run})
+    return rows
+
+
+def worst_saturated_run(results: dict) -> dict | None:
+    """The run the limit hurts most: a diverged one, else the largest e_RMS cost ratio."""
+    rows = [r for r in saturation_rows(results) if r['verdict'] != 'free']
+    if not rows:
+        return None
+    order = {'diverged': 2, 'limit cycle': 1, 'touches': 0}
+    return max(rows, key=lambda r: (order[r['verdict']], r['cost_ratio'] or 0.0))['run']
+
+
+def saturation_table(results: dict) -> str:
+    lines = ['| controller | gamma | test | verdict | e_RMS [nm] | e_RMS without the limit [nm] '
+             '| ratio | at the limit after settling [%] | peak \\|u\\| [V] |',
+             '|---|---:|---|---|---:|---:|---:|---:|---:|']
+    for r in saturation_rows(results):
+        lines.append(
+            f'| {ELEMENT_LABELS[r["element"]]} | {r["gamma"]:.1f} | {r["test"]} | {r["verdict"]} '
+            f'| {_fmt(r["e_rms_nm"])} | {_fmt(r["unlimited_e_rms_nm"])} '
+            f'| {_fmt(r["cost_ratio"], ".2f")} | {_fmt(r["saturated_pct"])} '
+            f'| {_fmt(r["peak_u_v"], ".2f")} |')
+    return '\n'.join(lines)
+
+
+def prediction_table(results: dict) -> str:
+    lines = ['| controller | gamma | DF \\|L\\| at f_low [dB] | tracking e_RMS [nm] '
+             '| DF G_pre at 10 kHz [dB] | precision e_RMS [nm] | \\|H3\\|/\\|H1\\| at wc '
+             '| open-loop \\|L3(wc)\\| [dB] |',
+             '|---|---:|---:|---:|---:|---:|---:|---:|']
+    for row in performance_rows(results):
+        p = row['predictions']
+        track = 'diverged' if row['tracking_diverged'] else _fmt(row['tracking_rms_nm'])
+        prec = 'diverged' if row['precision_diverged'] else _fmt(row['precision_rms_nm'])
+        lines.append(
+            f'| {ELEMENT_LABELS[row["element"]]} | {row["gamma"]:.1f} '
+            f'| {_fmt(p.get("l_low_db"), ".2f")} | {track} | {_fmt(p.get("g_pre_db"), ".2f")} '
+            f'| {prec} | {_fmt(p.get("h3_ratio_wc"), ".3f")} | {_fmt(p.get("h3_wc_db"), ".2f")} |')
+    return '\n'.join(lines)
+
+
+def best_cglp(results: dict, test: str = 'tracking') -> dict | None:
+    """The CgLp run with the lowest e_RMS in ``test`` (not diverged)."""
+    runs = [r for r in results['runs'] if r['test'] == test and r['element'].startswith('cglp')
+            and not r['diverged'] and r['gamma'] != 1.0]
+    return min(runs, key=lambda r: r['e_rms_nm'], default=None)
+
+
+# --------------------------------------------------------------------------- plots
+
+def plot_tracking_error(results, load_error, path: Path) -> bool:
+    plt = _pyplot()
+    runs = _runs_by(results['runs'], 'tracking')
+    linear = runs.get(key('linear', 1.0))
+    best = best_cglp(results)
+    if linear is None:
+        return False
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for run in (linear, best):
+        if run is None:
+            continue
+        t, e = load_error(run)
+        ax.plot(t, e * 1e9, color=COLORS[run['element']], lw=0.8,
+                label=f'{ELEMENT_LABELS[run["element"]]} gamma={run["gamma"]:.1f} '
+                      f'(e_RMS {run["e_rms_nm"]:.0f} nm)')
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel('tracking error [nm]')
+    ax.set_title('Tracking error: linear PID vs the best CgLp-PID')
+    ax.grid(alpha=0.3)
+    ax.legend(loc='upper right', fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def plot_error_spectra(results, load_error, fs: float, path: Path) -> bool:
+    from scipy.signal import welch
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=False)
+    drew = False
+    for ax, test in zip(axes, ('tracking', 'precision')):
+        runs = _runs_by(results['runs'], test)
+        best = best_cglp(results, test)
+        for run in (runs.get(key('linear', 1.0)), best):
+            if run is None:
+                continue
+            _, e = load_error(run)
+            if e.size < 64:
+                continue
+            f, pxx = welch(e, fs=fs, nperseg=min(4096, e.size))
+            ax.loglog(f[1:], np.sqrt(pxx[1:]) * 1e9, color=COLORS[run['element']], lw=0.8,
+                      label=f'{ELEMENT_LABELS[run["element"]]} gamma={run["gamma"]:.1f}')
+            drew = True
+        ax.set_title(f'{test} error spectrum')
+        ax.set_xlabel('frequency [Hz]')
+        ax.set_ylabel('ASD [nm/sqrt(Hz)]')
+        ax.grid(alpha=0.3, which='both')
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+        else:   # this test was not run
+            ax.text(0.5, 0.5, 'not run', transform=ax.transAxes, ha='center')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return drew
+
+
+def plot_performance_vs_gamma(results, path: Path) -> bool:
+    plt = _pyplot()
+    rows = performance_rows(results)
+    panels = (('tracking_rms_nm', 'tracking_diverged', 'tracking e_RMS [nm]'),
+              ('precision_rms_nm', 'precision_diverged', 'precision e_RMS [nm]'),
+              ('precision_max_nm', 'precision_diverged', 'precision max|e| [nm]'))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    for ax, (field, diverged, label) in zip(axes, panels):
+        for element in ('ri', 'cglp-gfore', 'cglp-gsore'):
+            pts = sorted((r['gamma'], r[field]) for r in rows
+                         if r['element'] == element and r[field] is not None and not r[diverged])
+            if pts:
+                g, v = zip(*pts)
+                ax.plot(g, v, 'o-', color=COLORS[element], label=ELEMENT_LABELS[element])
+            bad = [r['gamma'] for r in rows if r['element'] == element and r[diverged]]
+            if bad:
+                ax.plot(bad, [np.nan] * len(bad), 'x', color=COLORS[element])
+        lin = [r[field] for r in rows if r['element'] == 'linear' and r[field] is not None]
+        if lin:
+            ax.axhline(lin[0], color='k', ls='--', lw=1, label='linear PID')
+        ax.set_xlabel('gamma')
+        ax.set_ylabel(label)
+        # Log scale: a saturated run can be 20x off and would flatten the others.
+        ax.set_yscale('log')
+        ax.invert_xaxis()
+        ax.grid(alpha=0.3)
+    for ax in axes:
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+            break
+    fig.suptitle('Performance against gamma (diverged runs are left out)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def plot_worst_saturated(results, load_error, load_command, path: Path) -> bool:
+    """e and u of the run a saturation study's limit hurts most."""
+    run = worst_saturated_run(results)
+    if run is None or load_command is None:
+        return False
+    plt = _pyplot()
+    t_e, e = load_error(run)
+    t_u, u = load_command(run)
+    limit = results['config'].get('amplifier_limit_v')
+    fig, (ax_e, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
+    ax_e.plot(t_e, e * 1e6, color=COLORS[run['element']], lw=0.7)
+    ax_e.set_ylabel('e = r - y [um]')
+    ax_e.set_title(f'{ELEMENT_LABELS[run["element"]]} gamma={run["gamma"]:.1f}, {run["test"]}, '
+                   f'amplifier limit {limit_text(results)}')
+    ax_u.plot(t_u, u, color=COLORS[run['element']], lw=0.7)
+    if limit is not None:
+        for sign in (-1, 1):
+            ax_u.axhline(sign * limit, color='r', ls='--', lw=0.8)
+    ax_u.set_ylabel('u [V]')
+    ax_u.set_xlabel('time [s]')
+    for ax in (ax_e, ax_u):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def plot_open_loops(designs, plant, path: Path) -> bool:
+    """Bode plot of the designed open loops' DF."""
+    from cglp_core.analysis.loop import open_loop_df
+    plt = _pyplot()
+    f = np.geomspace(1, 2e4, 500)
+    w = 2 * np.pi * f
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(8, 7))
+    for design in designs:
+        L = open_loop_df(design.controller, plant, w)
+        shade = 0.35 + 0.65 * (1 - design.gamma) if design.element != 'linear' else 1.0
+        kw = dict(color=COLORS[design.element], alpha=shade,
+                  lw=1.6 if design.element == 'linear' else 1.0)
+        ax_m.semilogx(f, 20 * np.log10(np.abs(L)), **kw,
+                      label=f'{ELEMENT_LABELS[design.element]} gamma={design.gamma:.1f}')
+        ax_p.semilogx(f, np.degrees(np.unwrap(np.angle(L))), **kw)
+    ax_m.axhline(0, color='0.5', lw=0.8)
+    ax_p.axhline(-180, color='0.5', lw=0.8)
+    ax_m.set_ylabel('|L| (DF) [dB]')
+    ax_p.set_ylabel('phase [deg]')
+    ax_p.set_xlabel('frequency [Hz]')
+    ax_m.set_title('Designed open loops (describing function)')
+    ax_m.legend(fontsize=7, ncol=2)
+    for ax in (ax_m, ax_p):
+        ax.grid(alpha=0.3, which='both')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def write_report(out_dir: Path, results: dict, designs, plant, load_error: Callable,
+                 fs: float, load_command: Callable | None = None) -> Path:
+    """Write ``report.md`` and its plots into ``out_dir``; returns the report's path.
+
+    ``load_command(run)`` gives a run's command ``(t, u)``; the saturation
+    study's plot needs it.
+    """
+    out_dir = Path(out_dir)
+    meta = results.get('config', {})
+    saturation_lines = []
+    if meta.get('saturation_study'):
+        worst = out_dir / 'saturation_worst.png'
+        saturation_lines = [
+            f'## Saturation study: amplifier limit {limit_text(results)}', '',
+            'The same designs with the amplifier (and the controller) limited. "limit cycle": '
+            'the command sits at the limit in more than 1 % of the samples after the settling '
+            'window; "ratio" is e_RMS over that of the same design without the limit (offline '
+            'simulator, which equals the lockstep run to the bit). Reset elements whose lead '
+            'amplifies the reset spikes (CgLp-GSORE) saturate on the precision test\'s noisy '
+            'feedback; once the command is clipped, the reset loop is no longer the one the DF '
+            'describes and it can lock into a large periodic orbit. That is a property of '
+            'reset control with a saturating actuator and noisy feedback, not of the emulator.',
+            '', saturation_table(results), '']
+        if plot_worst_saturated(results, load_error, load_command, worst):
+            saturation_lines += ['### The run the limit hurts most', '',
+                                 f'![e and u of the worst run]({worst.name})', '']
+    plots = []
+    for name, title, make in (
+            ('tracking_error.png', 'Tracking error, linear vs the best CgLp',
+             lambda p: plot_tracking_error(results, load_error, p)),
+            ('error_spectra.png', 'Error spectra',
+             lambda p: plot_error_spectra(results, load_error, fs, p)),
+            ('performance_vs_gamma.png', 'Tracking and precision against gamma',
+             lambda p: plot_performance_vs_gamma(results, p)),
+            ('open_loops_bode.png', 'Designed open loops (DF)',
+             lambda p: plot_open_loops(designs, plant, p))):
+        if make(out_dir / name):
+            plots.append((title, name))
+    rule = meta.get('scale_rule', 'paper')
+    rule_text = ('the paper\'s rule (SPEC step 5: the derivative gives the reference '
+                 'derivative\'s phase minus Ph_nl, so gamma = 1 gives the reference a; '
+                 'CgLp-GSORE\'s extra lead pole is not paid for and its PM falls short of the '
+                 'target)' if rule == 'paper' else
+                 'the margin rule (every design meets the target phase margin exactly)')
+    lines = [
+        '# cglp experiment report', '',
+        f'Stage: `{meta.get("stage", "?")}`; tests: tracking (fourth-order triangle, 1 mm '
+        f'peak to peak, inverse-model feedforward) and precision (zero reference, uniform '
+        f'measurement noise of {meta.get("noise_amplitude_um", 5):g} um); '
+        f'{meta.get("duration_s", "?")} s per run at {fs:g} Hz, run over ROS 2 in lockstep. '
+        'Errors are reference minus encoder reading (without the injected noise).', '',
+        f'Amplifier limit: {limit_text(results)} (the controller saturates at the same '
+        'limit).', '',
+        '## Designs', '',
+        'Same crossover and phase margin as the reference (linear PID, a = '
+        f'{meta.get("ref_scale", 2.9)}); lead-lag scale by {rule_text}. Ph_nl is the reset '
+        'element\'s DF phase lead at wc over its linear counterpart. H_beta is sufficient '
+        'only: "not certified" does not mean unstable.', '',
+        design_table(results), '',
+        '## Performance', '',
+        'Ratios are to the linear PID (below 1 is better). "saturated" is the share of '
+        f'samples at the amplifier limit ({limit_text(results)}): a loop that saturates is no '
+        'longer the loop the DF describes.', '',
+        performance_table(results), '',
+        *saturation_lines,
+        '## DF predictions beside the measurements', '',
+        f'f_low = {meta.get("f_low_hz", 0):.2f} Hz (the triangle\'s fundamental); G_pre at '
+        '10 kHz decides precision. |H3|/|H1| is the controller\'s third harmonic relative to '
+        'its DF at wc: the nonlinearity the DF ignores.', '',
+        prediction_table(results), '']
+    for title, name in plots:
+        lines += [f'### {title}', '', f'![{title}]({name})', '']
+    path = out_dir / 'report.md'
+    path.write_text('\n'.join(lines))
+    return path

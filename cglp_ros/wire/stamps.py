@@ -1,0 +1,30 @@
+"""Sample stamps: every message of sample ``k`` is stamped with the sample time ``k / fs``.
+
+One conversion each way, so that the nodes, the recorder and the bag reader
+agree on which sample a stamp is.
+"""
+from __future__ import annotations
+
+__all__ = ['NS', 'stamp_ns', 'split_stamp', 'sample_of']
+
+NS = 1_000_000_000
+
+
+# --------------------------------------------------------------------------- stamps
+
+def stamp_ns(k: int, fs: float) -> int:
+    """Sample time of sample ``k`` in integer nanoseconds (exact for integer ``fs``)."""
+    if float(fs).is_integer():
+        f = int(fs)
+        return (k * NS + f // 2) // f if k >= 0 else -((-k * NS + f // 2) // f)
+    return int(round(k * NS / fs))
+
+
+def split_stamp(t_ns: int) -> tuple[int, int]:
+    """``(sec, nanosec)`` of a time in nanoseconds (``builtin_interfaces/Time``)."""
+    return divmod(int(t_ns), NS)
+
+
+def sample_of(sec: int, nanosec: int, fs: float) -> int:
+    """Sample index of a stamp: ``round(stamp fs)``."""
+    return int(round((sec * NS + nanosec) * fs / NS))
