@@ -19,13 +19,30 @@ __all__ = ['plant_response', 'open_loop_df', 'crossovers', 'phase_margin', 'gain
 
 
 def plant_response(plant, w) -> np.ndarray:
-    """Frequency response of a python-control (or ``(num, den)``) plant at ``w`` rad/s."""
+    """Frequency response of a plant at ``w`` rad/s: the one place plants are evaluated.
+
+    ``plant`` is a continuous python-control LTI model (evaluated at
+    ``s = jw``), a discrete one (at ``z = exp(jw dt)``, e.g. the ZOH-sampled
+    stage), ``(num, den)`` in ``s``, or frequency-response data:
+    :class:`cglp_core.frf_data.FRFData` or ``control.FrequencyResponseData``
+    (log-frequency interpolation, asymptote beyond the data; see
+    :mod:`cglp_core.frf_data`).
+    """
     w = np.atleast_1d(np.asarray(w, dtype=float))
     if isinstance(plant, tuple):
         num, den = plant
         s = 1j * w
         return np.polyval(num, s) / np.polyval(den, s)
-    response = np.asarray(plant(1j * w), dtype=complex)
+    from .frf_data import as_frf_data
+    data = as_frf_data(plant)
+    if data is not None:
+        return data.response_at(w)
+    dt = getattr(plant, 'dt', 0)
+    if dt is True:
+        raise ValueError('a discrete plant needs a numeric sample time dt to be evaluated')
+    # dt = 0 (continuous) or None (unspecified: python-control treats it as either)
+    point = np.exp(1j * w * float(dt)) if dt else 1j * w
+    response = np.asarray(plant(point), dtype=complex)
     return response.reshape(w.shape)
 
 

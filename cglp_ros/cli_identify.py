@@ -1,0 +1,172 @@
+"""``cglp identify``: measure the emulated stage's FRF (command V -> position m).
+
+Runs :func:`cglp_ros.identify.identify` on ``stage_sim``'s ``nominal`` or
+``spyder`` preset at 10 kHz, open loop or (``--closed-loop``) with the
+reference linear PID in the loop, and reports:
+
+* the estimate against the ZOH-sampled model (median relative error and
+  coherence over 10 Hz - 1 kHz),
+* the reference PID's phase margin and ``G_pre`` (gain at 10 kHz) on the
+  model and on the identified FRF -- the seed's Table II inputs -- with the
+  note that ``G_pre`` is read from the extrapolation above the data;
+
+``--out FRF.csv`` writes the FRF (``freq_hz,re,im,coherence``, the input of
+``cglp design --plant-frf``), ``--plot FILE.png`` the Bode magnitude, phase
+and coherence against the ZOH model.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+#: The band the identification is compared with the model over, Hz.
+CHECK_BAND_HZ = (10.0, 1000.0)
+
+
+def register(sub) -> None:
+    from cglp_ros.identify import EXCITATIONS, MAX_AMPLITUDE_V, MAX_DURATION_S
+    p = sub.add_parser('identify', help="identify the emulated stage's frequency response "
+                                        '(command V to position m)')
+    p.add_argument('--stage', choices=('nominal', 'spyder'), default='nominal',
+                   help='stage_sim preset (default nominal)')
+    p.add_argument('--excitation', choices=EXCITATIONS, default='multisine',
+                   help='multisine (default; periodic, low crest factor) | chirp (periodic) '
+                        '| noise')
+    p.add_argument('--amplitude', type=float, default=5.0,
+                   help=f'peak excitation, V, in (0, {MAX_AMPLITUDE_V:g}] (default 5); '
+                        'refused if it would exceed the amplifier limit or the end stops')
+    p.add_argument('--f-min-hz', type=float, default=1.0,
+                   help='lowest frequency and frequency resolution, Hz (default 1)')
+    p.add_argument('--f-max-hz', type=float, default=4000.0,
+                   help='highest frequency, Hz, below fs/2 (default 4000)')
+    p.add_argument('--duration', type=float, default=10.0,
+                   help=f'record length, s, in (0, {MAX_DURATION_S:g}] (default 10)')
+    p.add_argument('--points', type=int, default=200,
+                   help='log-spaced frequencies requested (default 200)')
+    p.add_argument('--seed', type=int, default=0, help='noise seed (default 0)')
+    p.add_argument('--closed-loop', action='store_true',
+                   help='measure with the reference linear PID stabilising the stage '
+                        '(excitation at the plant input, FRF = S_yd / S_ud)')
+    p.add_argument('--out', metavar='FRF.csv', help='write the FRF (freq_hz,re,im,coherence)')
+    p.add_argument('--json', action='store_true', help='print JSON')
+    p.add_argument('--plot', metavar='FILE.png',
+                   help='write Bode magnitude, phase and coherence vs the ZOH model')
+    p.set_defaults(func=run)
+
+
+def plot_path(path: str) -> Path:
+    """The path a ``--plot`` flag writes: as given, ``.png`` added only without a suffix."""
+    p = Path(path)
+    return p if p.suffix else p.with_suffix('.png')
+
+
+def reference_on(plant, controller=None) -> dict:
+    """Reference PID margin and ``G_pre`` on ``plant``.
+
+    Without ``controller``: the reference designed on ``plant`` (``Kp`` for
+    unit gain at wc there); with it: that controller evaluated on ``plant``.
+    """
+    from cglp_core.design import W_HIGH, reference_design
+    from cglp_core.loop import gain_db_at, phase_margin
+    if controller is None:
+        d = reference_design(plant=plant)
+        return {'pm_deg': d.pm_deg, 'g_pre_db': d.g_pre_db, 'kp': d.kp, 'wc_hz': d.wc_hz}
+    m = phase_margin(controller, plant, 2 * math.pi * 100.0)
+    return {'pm_deg': m.pm_deg, 'g_pre_db': gain_db_at(controller, plant, W_HIGH),
+            'wc_hz': m.wc / (2 * math.pi)}
+
+
+def run(args) -> int:
+    import numpy as np
+    from cglp_core.design import W_HIGH, reference_design
+    from cglp_core.loop import plant_response
+    from cglp_core.plant import stage_model
+    from cglp_ros.errors import CliError
+    from cglp_ros.identify import identify, zoh_model
+    from stage_sim.physics import make_stage
+
+    for flag, value in (('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz)):
+        if not (math.isfinite(value) and value > 0):
+            raise CliError(f'{flag} must be a finite frequency > 0 Hz, got {value!r}')
+    if not args.f_min_hz < args.f_max_hz:
+        raise CliError(f'--f-min-hz ({args.f_min_hz:g}) must be below --f-max-hz '
+                       f'({args.f_max_hz:g})')
+    fs = 10e3
+    if args.f_max_hz >= fs / 2:
+        raise CliError(f'--f-max-hz must lie below the Nyquist frequency {fs / 2:g} Hz, '
+                       f'got {args.f_max_hz:g}')
+    stage = make_stage(args.stage, fs)
+    try:
+        frf = identify(stage, args.excitation, amplitude=args.amplitude,
+                       w_min=2 * math.pi * args.f_min_hz, w_max=2 * math.pi * args.f_max_hz,
+                       duration=args.duration, closed_loop=args.closed_loop,
+                       points=args.points, seed=args.seed)
+    except ValueError as exc:
+        # name the flag instead of the library's parameter
+        msg = str(exc)
+        for name, flag in (('amplitude', '--amplitude'), ('duration', '--duration'),
+                           ('w_min', '--f-min-hz'), ('w_max', '--f-max-hz'),
+                           ('points', '--points')):
+            if msg.startswith(name + ' '):
+                msg = flag + msg[len(name):]
+        raise CliError(msg) from None
+    frf.source = f'{args.stage} {frf.source}'
+    model = stage_model()
+    truth = plant_response(zoh_model(model, fs), frf.omega)
+    f = frf.freq_hz
+    band = (f >= CHECK_BAND_HZ[0]) & (f <= CHECK_BAND_HZ[1])
+    rel = np.abs(frf.response / truth - 1.0)
+    model_ref = reference_design(plant=model)
+    table = {'model': reference_on(model),
+             'identified': reference_on(frf),
+             'model_pid_on_identified': reference_on(frf, model_ref.controller)}
+    note = frf.extrapolation_note({'G_pre': W_HIGH})
+    info = frf.info
+    out = {'stage': args.stage, 'excitation': args.excitation, 'closed_loop': args.closed_loop,
+           'amplitude_v': info['amplitude_v'], 'fs_hz': fs, 'f_min_hz': info['f_min_hz'],
+           'f_max_hz': info['f_max_hz'], 'duration_s': info['duration_s'],
+           'points': len(frf), 'periods_averaged': info['averages'],
+           'crest_factor': info['crest_factor'],
+           'predicted_peak_position_m': info['predicted_peak_position_m'],
+           'peak_position_m': info['peak_position_m'], 'peak_command_v': info['peak_command_v'],
+           'vs_zoh_model': {'band_hz': list(CHECK_BAND_HZ),
+                            'median_rel_error': float(np.median(rel[band])),
+                            'max_rel_error': float(np.max(rel[band])),
+                            'min_coherence': float(np.min(frf.coherence[band]))},
+           'reference_pid': table, 'g_pre_note': note, 'warnings': info['warnings']}
+    if args.out:
+        out['out'] = frf.to_csv(args.out)
+    if args.plot:
+        path = plot_path(args.plot)
+        frf.plot(path, reference=zoh_model(model, fs), reference_label='ZOH model',
+                 title=f'{frf.source}: identified vs ZOH model')
+        out['plot'] = str(path)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    vs = out['vs_zoh_model']
+    print(f'{frf.source}: {len(frf)} points {out["f_min_hz"]:g}-{out["f_max_hz"]:g} Hz, '
+          f'{info["duration_s"]:g} s, {info["averages"]} averaged periods, '
+          f'amplitude {info["amplitude_v"]:g} V (crest factor {info["crest_factor"]:.2f})')
+    print(f'peak position {out["peak_position_m"] * 1e6:.1f} um (predicted '
+          f'{out["predicted_peak_position_m"] * 1e6:.1f} um), peak command '
+          f'{out["peak_command_v"]:.2f} V')
+    print(f'vs ZOH model, {CHECK_BAND_HZ[0]:g}-{CHECK_BAND_HZ[1]:g} Hz: median relative error '
+          f'{vs["median_rel_error"]:.2%}, max {vs["max_rel_error"]:.2%}, min coherence '
+          f'{vs["min_coherence"]:.3f}')
+    print('reference PID (a = 2.9, wc = 100 Hz):')
+    for key, label in (('model', 'designed on the model'),
+                       ('identified', 'designed on the identified FRF'),
+                       ('model_pid_on_identified', 'model design on the identified FRF')):
+        r = table[key]
+        print(f'  {label:36s} PM = {r["pm_deg"]:6.2f} deg  G_pre = {r["g_pre_db"]:7.2f} dB')
+    if note:
+        print(f'note: {note}')
+    for w in info['warnings']:
+        print(f'warning: {w}')
+    if args.out:
+        print(f'wrote {out["out"]}')
+    if args.plot:
+        print(f'wrote {out["plot"]}')
+    return 0
