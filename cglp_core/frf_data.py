@@ -160,7 +160,7 @@ def _check_data(freq_hz, response, coherence, where=_point) -> None:
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
             i = int(bad[0])
-            raise ValueError(f'non-finite {name} ({values[i]!r}) at {where(i)}')
+            raise ValueError(f'non-finite {name} ({float(values[i])!r}) at {where(i)}')
     bad = np.flatnonzero(freq_hz <= 0.0)
     if bad.size:
         raise ValueError(f'frequencies must be > 0 Hz: freq_hz = {freq_hz[bad[0]]!r} at '
@@ -443,23 +443,19 @@ class FRFData:
                 except ValueError:
                     raise ValueError(f'{path}: row {line}: {col} = {row[i].strip()!r} is not '
                                      'a number') from None
+        response = np.empty(values.shape[0], dtype=complex)
+        response.real, response.imag = values[:, 1], values[:, 2]   # inf stays in its part
         try:
-            data = cls(values[:, 0] * _TWO_PI, values[:, 1] + 1j * values[:, 2], values[:, 3],
-                       fs=fs, source=str(path))
+            # rows named as the file numbers them (header = row 1)
+            _check_data(values[:, 0], response, values[:, 3], where=lambda i: f'row {i + 2}')
         except ValueError as exc:
-            # name rows as the file numbers them (header = row 1)
-            msg = str(exc)
-            try:
-                _check_data(values[:, 0], values[:, 1] + 1j * values[:, 2], values[:, 3],
-                            where=lambda i: f'row {i + 2}')
-            except ValueError as exc2:
-                msg = str(exc2)
-            raise ValueError(f'{path}: {msg}') from None
+            raise ValueError(f'{path}: {exc}') from None
+        data = cls(values[:, 0] * _TWO_PI, response, values[:, 3], fs=fs, source=str(path))
         return data
 
     # ------------------------------------------------------------ plot
     def plot(self, path=None, reference=None, reference_label: str = 'model',
-             title: str | None = None):
+             title: str | None = None, format: str | None = None):
         """Bode magnitude, phase and coherence, optionally against a reference plant.
 
         Parameters
@@ -472,6 +468,8 @@ class FRFData:
             drawn as a line at the same frequencies.
         reference_label : str
         title : str, optional
+        format : str, optional
+            Image format for ``savefig`` (default: from the suffix of ``path``).
 
         Returns
         -------
@@ -507,7 +505,7 @@ class FRFData:
             fig.suptitle(title)
         fig.tight_layout()
         if path is not None:
-            fig.savefig(path, dpi=100)
+            fig.savefig(path, dpi=100, format=format)
             plt.close(fig)
         return fig
 

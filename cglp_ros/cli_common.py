@@ -83,3 +83,67 @@ def design_from_args(args: argparse.Namespace, plant=None):
                               pm_deg=args.pm_deg, ref_scale=args.ref_scale,
                               wr_ratio=args.wr_ratio, wf_ratio=args.wf_ratio,
                               goal=args.goal, plant=plant)
+
+
+def add_plant_frf_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--plant-frf FRF.csv`` and ``--min-coherence C`` (design on measured FRF data)."""
+    group = parser.add_argument_group('plant')
+    group.add_argument('--plant-frf', metavar='FRF.csv', default=None,
+                       help='design on this measured FRF (freq_hz,re,im,coherence; '
+                            '`cglp identify --out`) instead of the stage model')
+    group.add_argument('--min-coherence', type=float, default=0.8,
+                       help='warn when the FRF coherence at wc or at w_high is below this '
+                            '(default 0.8)')
+
+
+def plant_from_args(args: argparse.Namespace):
+    """The plant ``--plant-frf`` names (:class:`cglp_core.frf_data.FRFData`), or None.
+
+    Raises
+    ------
+    CliError
+        The file is unreadable or invalid, or it has fewer than 20 points below
+        the crossover ``--wc-hz``: one line naming the file and the problem.
+    """
+    path = getattr(args, 'plant_frf', None)
+    if path is None:
+        return None
+    from cglp_core.frf_data import FRFData
+    from cglp_ros.errors import CliError
+    _check(args.min_coherence, '--min-coherence', 0.0, 1.0, lo_open=False, hi_open=False)
+    try:
+        frf = FRFData.from_csv(path)
+        frf.check_points_below(2.0 * math.pi * args.wc_hz)
+    except ValueError as exc:
+        msg = str(exc)
+        raise CliError(msg if msg.startswith(f'{path}:') else f'{path}: {msg}') from None
+    return frf
+
+
+def plant_frf_report(args: argparse.Namespace, plant, designs) -> dict | None:
+    """Extrapolation note and coherence warnings for designs made on ``--plant-frf`` data.
+
+    Prints each warning to stderr (``cglp <command>: warning: ...``) and
+    returns ``{'frf': file, 'extrapolated': bool, 'note': str|None,
+    'warnings': [...]}`` for the JSON output; None without ``--plant-frf``.
+    """
+    if plant is None:
+        return None
+    import sys
+    from cglp_core.design import W_HIGH
+    points = {'w_high (G_pre)': W_HIGH}
+    for d in designs:
+        points.setdefault(f'wc ({d.element} gamma {d.gamma:g})', d.wc)
+    # one entry per distinct frequency keeps the messages short for a sweep
+    seen, unique = set(), {}
+    for label, w in points.items():
+        key = round(float(w), 6)
+        if key not in seen:
+            seen.add(key)
+            unique[label] = w
+    note = plant.extrapolation_note(unique)
+    warnings = plant.coherence_warnings(unique, args.min_coherence)
+    for w in warnings:
+        print(f'cglp {args.command}: warning: {args.plant_frf}: {w}', file=sys.stderr)
+    return {'frf': args.plant_frf, 'extrapolated': note is not None, 'note': note,
+            'warnings': warnings}

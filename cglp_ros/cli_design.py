@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import json
 
-from cglp_ros.cli_common import ELEMENT_CHOICES, add_design_arguments, design_from_args
+from cglp_ros.cli_common import (ELEMENT_CHOICES, add_design_arguments, add_plant_frf_arguments,
+                                 design_from_args, plant_from_args, plant_frf_report)
 
 # (key, width, format): the table of `cglp design` and of the experiment report.
 COLUMNS = (('element', 11, '<'), ('gamma', 5, '>.2f'), ('alpha', 7, '>.4f'),
@@ -16,6 +17,7 @@ def register(sub) -> None:
     p.add_argument('element', nargs='?', choices=ELEMENT_CHOICES, metavar='ELEMENT',
                    help=f'controller: {" | ".join(ELEMENT_CHOICES)} (omit with --sweep)')
     add_design_arguments(p, element=False)
+    add_plant_frf_arguments(p)
     p.add_argument('--sweep', action='store_true',
                    help='design ri, cglp-gfore and cglp-gsore at gamma 1, .8, .6, .4, .2, 0')
     p.add_argument('--json', action='store_true', help='print JSON')
@@ -39,24 +41,40 @@ def run(args) -> int:
         return _sweep(args)
     if args.element is None:
         raise CliError('ELEMENT is required (or use --sweep)')
-    design = design_from_args(args)
+    plant = plant_from_args(args)
+    design = design_from_args(args, plant=plant)
     out = design.to_dict()
+    report = plant_frf_report(args, plant, [design])
+    if report is not None:
+        out['plant'] = report
     if args.json:
         print(json.dumps(out))
     else:
         print(format_table([out]))
+        _print_note(report)
     return 0
+
+
+def _print_note(report) -> None:
+    if report is not None and report['note']:
+        print(f'note: {report["note"]}')
 
 
 def _sweep(args) -> int:
     from cglp_core.design import GAMMAS, SWEEP_ELEMENTS
     designs = []
+    plant = plant_from_args(args)
     args.element = 'linear'
-    reference = design_from_args(args)
+    reference = design_from_args(args, plant=plant)
     for element in SWEEP_ELEMENTS:
         for gamma in GAMMAS:
             args.element, args.gamma = element, gamma
-            designs.append(design_from_args(args).to_dict())
+            designs.append(design_from_args(args, plant=plant))
+    report = plant_frf_report(args, plant, [reference] + designs)
+    designs = [d.to_dict() for d in designs]
+    if report is not None:
+        for d in designs:
+            d['plant'] = report
     if args.json:
         print(json.dumps(designs))
         return 0
@@ -64,4 +82,5 @@ def _sweep(args) -> int:
     print(f'reference: linear PID, a = {ref["scale_a"]:.3f}, wc = {ref["wc_hz"]:.1f} Hz, '
           f'PM = {ref["pm_deg"]:.2f} deg, G_pre = {ref["g_pre_db"]:.2f} dB; goal: {args.goal}')
     print(format_table(designs))
+    _print_note(report)
     return 0

@@ -140,7 +140,7 @@ def run(args) -> int:
     if args.plot:
         path = plot_path(args.plot)
         frf.plot(path, reference=zoh_model(model, fs), reference_label='ZOH model',
-                 title=f'{frf.source}: identified vs ZOH model')
+                 title=f'{frf.source}: identified vs ZOH model', format='png')
         out['plot'] = str(path)
     if args.json:
         print(json.dumps(out))
