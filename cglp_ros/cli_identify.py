@@ -25,7 +25,8 @@ CHECK_BAND_HZ = (10.0, 1000.0)
 
 
 def register(sub) -> None:
-    from cglp_ros.identify import EXCITATIONS, MAX_AMPLITUDE_V, MAX_DURATION_S
+    from cglp_ros.identify import (DEFAULT_AMPLITUDE_V, EXCITATIONS, MAX_AMPLITUDE_V,
+                                   MAX_DURATION_S)
     p = sub.add_parser('identify', help="identify the emulated stage's frequency response "
                                         '(command V to position m)')
     p.add_argument('--stage', choices=('nominal', 'spyder'), default='nominal',
@@ -33,9 +34,10 @@ def register(sub) -> None:
     p.add_argument('--excitation', choices=EXCITATIONS, default='multisine',
                    help='multisine (default; periodic, low crest factor) | chirp (periodic) '
                         '| noise')
-    p.add_argument('--amplitude', type=float, default=5.0,
-                   help=f'peak excitation, V, in (0, {MAX_AMPLITUDE_V:g}] (default 5); '
-                        'refused if it would exceed the amplifier limit or the end stops')
+    p.add_argument('--amplitude', type=float, default=None,
+                   help=f'peak excitation, V, in (0, {MAX_AMPLITUDE_V:g}]; refused if it would '
+                        f'exceed the amplifier limit or the end stops (default '
+                        f'{DEFAULT_AMPLITUDE_V:g} V, lowered as far as those limits require)')
     p.add_argument('--f-min-hz', type=float, default=1.0,
                    help='lowest frequency and frequency resolution, Hz (default 1)')
     p.add_argument('--f-max-hz', type=float, default=4000.0,
@@ -124,7 +126,8 @@ def run(args) -> int:
     note = frf.extrapolation_note({'G_pre': W_HIGH})
     info = frf.info
     out = {'stage': args.stage, 'excitation': args.excitation, 'closed_loop': args.closed_loop,
-           'amplitude_v': info['amplitude_v'], 'fs_hz': fs, 'f_min_hz': info['f_min_hz'],
+           'amplitude_v': info['amplitude_v'], 'amplitude_automatic': info['amplitude_automatic'],
+           'fs_hz': fs, 'f_min_hz': info['f_min_hz'],
            'f_max_hz': info['f_max_hz'], 'duration_s': info['duration_s'],
            'points': len(frf), 'periods_averaged': info['averages'],
            'crest_factor': info['crest_factor'],
@@ -148,7 +151,8 @@ def run(args) -> int:
     vs = out['vs_zoh_model']
     print(f'{frf.source}: {len(frf)} points {out["f_min_hz"]:g}-{out["f_max_hz"]:g} Hz, '
           f'{info["duration_s"]:g} s, {info["averages"]} averaged periods, '
-          f'amplitude {info["amplitude_v"]:g} V (crest factor {info["crest_factor"]:.2f})')
+          f'amplitude {info["amplitude_v"]:g} V{" (automatic)" if info["amplitude_automatic"] else ""}'
+          f' (crest factor {info["crest_factor"]:.2f})')
     print(f'peak position {out["peak_position_m"] * 1e6:.1f} um (predicted '
           f'{out["predicted_peak_position_m"] * 1e6:.1f} um), peak command '
           f'{out["peak_command_v"]:.2f} V')

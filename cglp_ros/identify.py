@@ -65,12 +65,14 @@ import numpy as np
 
 from cglp_core.frf_data import FRFData, h1_estimate
 
-__all__ = ['EXCITATIONS', 'MAX_AMPLITUDE_V', 'MAX_DURATION_S', 'MAX_SAMPLES',
+__all__ = ['EXCITATIONS', 'DEFAULT_AMPLITUDE_V', 'MAX_AMPLITUDE_V', 'MAX_DURATION_S', 'MAX_SAMPLES',
            'MAX_PERIOD_SAMPLES', 'PEAK_MARGIN', 'ExcitationPlan', 'plan_excitation',
-           'predict_peaks', 'check_limits', 'zoh_model', 'run_open_loop', 'run_closed_loop',
+           'predict_peaks', 'check_limits', 'auto_amplitude', 'zoh_model', 'run_open_loop', 'run_closed_loop',
            'identify']
 
 EXCITATIONS = ('multisine', 'chirp', 'noise')
+#: Amplitude used when none is given (lowered to fit the stage's limits), V.
+DEFAULT_AMPLITUDE_V = 5.0
 #: Largest excitation amplitude accepted, V.
 MAX_AMPLITUDE_V = 100.0
 #: Longest record accepted, s.
@@ -301,15 +303,18 @@ def _discrete_controller(design, fs: float):
 def predict_peaks(plan: ExcitationPlan, model, design=None) -> dict:
     """Predicted peak position (m) and command (V) for ``plan`` on ``model``.
 
-    One steady period's spectrum times the ZOH model's response (open loop),
-    or times process sensitivity and sensitivity with ``design`` closing the
-    loop; for noise the period is one typical segment.  See the module notes
-    for the margin applied.
+    Each steady period's spectrum times the ZOH model's response (open
+    loop), or times process sensitivity and sensitivity with ``design``
+    closing the loop, i.e. the model's periodic steady state.  A periodic
+    excitation needs one period; for noise every period of the record is
+    predicted as if it repeated, and the largest peak counts.  See the
+    module notes for the margin applied.
     """
     from cglp_core.loop import plant_response
     n, fs = plan.period_samples, plan.fs
-    start = plan.settle_periods * n
-    spectrum = np.fft.rfft(plan.signal[start:start + n])
+    steady = plan.signal[plan.settle_periods * n:]
+    segments = steady.reshape(-1, n) if plan.kind == 'noise' else steady[None, :n]
+    spectrum = np.fft.rfft(segments, axis=1)
     w = _TWO_PI * np.fft.rfftfreq(n, 1.0 / fs)
     w[0] = w[1] * 1e-6   # DC: the model's static gain (w = 0 is not evaluated)
     g = plant_response(zoh_model(model, fs), w)
@@ -317,8 +322,8 @@ def predict_peaks(plan: ExcitationPlan, model, design=None) -> dict:
         sensitivity = np.ones_like(g)
     else:
         sensitivity = 1.0 / (1.0 + plant_response(_discrete_controller(design, fs), w) * g)
-    position = np.fft.irfft(spectrum * g * sensitivity, n)
-    command = np.fft.irfft(spectrum * sensitivity, n)
+    position = np.fft.irfft(spectrum * (g * sensitivity), n, axis=1)
+    command = np.fft.irfft(spectrum * sensitivity, n, axis=1)
     return {'position_m': float(np.max(np.abs(position))),
             'command_v': float(np.max(np.abs(command)))}
 
@@ -407,7 +412,33 @@ def _slowest_decay(model, design, fs: float) -> float:
     return float(np.min(-np.log(np.abs(z))) * fs)
 
 
-def identify(stage, excitation: str = 'multisine', amplitude: float = 1.0,
+def auto_amplitude(plan: ExcitationPlan, saturation: float, end_stop: float, model,
+                   design=None, ceiling: float = DEFAULT_AMPLITUDE_V) -> float:
+    """Largest amplitude up to ``ceiling`` V that :func:`check_limits` accepts for ``plan``.
+
+    The predicted peaks scale with the amplitude (the prediction is linear),
+    so the limit is read from ``plan``'s prediction and rounded down to 0.01 V.
+
+    Raises
+    ------
+    ValueError
+        Not even 0.01 V fits.
+    """
+    peaks = predict_peaks(plan, model, design)
+    per_volt_x = peaks['position_m'] / plan.amplitude
+    per_volt_u = peaks['command_v'] / plan.amplitude
+    bound = min(ceiling, saturation if design is None
+                else saturation / (per_volt_u * PEAK_MARGIN),
+                end_stop / (per_volt_x * PEAK_MARGIN) if per_volt_x > 0 else math.inf)
+    amplitude = math.floor(bound * 100.0) / 100.0
+    if amplitude < 0.01:
+        raise ValueError(f'no amplitude of at least 0.01 V keeps the predicted peaks times the '
+                         f'margin {PEAK_MARGIN:g} within the amplifier limit (saturation) '
+                         f'{saturation:g} V and the end stops (end_stop) +/-{end_stop:g} m')
+    return amplitude
+
+
+def identify(stage, excitation: str = 'multisine', amplitude: float | None = None,
              w_min: float = _TWO_PI * 1.0, w_max: float | None = None,
              duration: float = 10.0, closed_loop: bool = False, design=None,
              points: int = 200, seed: int = 0, model=None) -> FRFData:
@@ -419,8 +450,9 @@ def identify(stage, excitation: str = 'multisine', amplitude: float = 1.0,
         The emulated stage (``make_stage(preset, fs)``); its rate is the
         identification's.
     excitation : {'multisine', 'chirp', 'noise'}
-    amplitude : float
-        Peak excitation, V.
+    amplitude : float, optional
+        Peak excitation, V.  Default: :data:`DEFAULT_AMPLITUDE_V`, lowered
+        (:func:`auto_amplitude`) as far as the stage's limits require.
     w_min, w_max : float
         Band, rad/s (default 2 pi 1 Hz to 0.4 fs).
     duration : float
@@ -457,12 +489,17 @@ def identify(stage, excitation: str = 'multisine', amplitude: float = 1.0,
     if closed_loop and design is None:
         from cglp_core.design import reference_design
         design = reference_design()
-    if not closed_loop:
-        design = None
+    if not closed_loop and design is not None:
+        raise ValueError('design is the controller of a closed-loop run; pass closed_loop=True')
     settle_time = 10.0 / _slowest_decay(model, design, stage.fs)
-    plan = plan_excitation(stage.fs, excitation, amplitude, w_min, w_max, duration, points,
-                           seed, settle_time)
     cfg = stage.config
+    automatic = amplitude is None
+    plan = plan_excitation(stage.fs, excitation, 1.0 if automatic else amplitude, w_min, w_max,
+                           duration, points, seed, settle_time)
+    if automatic:
+        amplitude = auto_amplitude(plan, cfg.saturation, cfg.end_stop, model, design)
+        plan.signal *= amplitude / plan.amplitude
+        plan.amplitude = amplitude
     predicted = check_limits(plan, cfg.saturation, cfg.end_stop, model, design)
     if closed_loop:
         command, position = run_closed_loop(stage, plan.signal, design)
@@ -486,5 +523,6 @@ def identify(stage, excitation: str = 'multisine', amplitude: float = 1.0,
                     predicted_peak_command_v=predicted['command_v'],
                     peak_position_m=float(np.max(np.abs(position))), peak_command_v=peak_u,
                     end_stop_hits=int(stage.end_stop_hits), warnings=warnings,
+                    amplitude_automatic=automatic,
                     controller=None if design is None else design.element)
     return frf

@@ -159,3 +159,20 @@ def test_cli_identify_refusal_is_one_line_naming_the_flag(capsys):
     assert main(['identify', '--duration', '9999']) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and '--duration' in err and '600' in err
+
+
+def test_default_amplitude_is_lowered_to_fit_the_limits():
+    stage = make_stage('spyder', FS)
+    frf = identify(stage, 'chirp', duration=3.0, closed_loop=False)
+    info = frf.info
+    assert info['amplitude_automatic'] and 0.5 < info['amplitude_v'] < 5.0
+    # the end stop binds: predicted peak times the margin sits just inside 1 mm
+    assert 0.99e-3 < info['predicted_peak_position_m'] * 1.5 <= 1e-3
+    assert stage.end_stop_hits == 0
+    assert identify(make_stage('nominal', FS), duration=3.0).info['amplitude_v'] == 5.0
+
+
+def test_design_without_closed_loop_is_refused():
+    from cglp_core.design import reference_design
+    with pytest.raises(ValueError, match='closed_loop=True'):
+        identify(make_stage('nominal', FS), duration=3.0, design=reference_design())
