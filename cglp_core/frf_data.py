@@ -374,7 +374,7 @@ class FRFData:
     @classmethod
     def from_model(cls, plant, omega, source: str = 'model', fs: float | None = None
                    ) -> 'FRFData':
-        """Sample an LTI model (anything :func:`cglp_core.loop.plant_response` takes) at ``omega``."""
+        """Sample a model (any plant :func:`cglp_core.loop.plant_response` takes) at ``omega``."""
         from .loop import plant_response
         omega = np.asarray(omega, dtype=float)
         return cls(omega, plant_response(plant, omega), fs=fs, source=source)
@@ -388,7 +388,7 @@ class FRFData:
                    np.asarray(frd.complex, dtype=complex).reshape(-1), source=source)
 
     def to_frd(self):
-        """The data as ``control.FrequencyResponseData`` (python-control interpolates it its own way)."""
+        """The data as ``control.FrequencyResponseData`` (which interpolates its own way)."""
         import control
         return control.frd(self.response, self.omega)
 

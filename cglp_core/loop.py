@@ -41,6 +41,13 @@ def plant_response(plant, w) -> np.ndarray:
     if dt is True:
         raise ValueError('a discrete plant needs a numeric sample time dt to be evaluated')
     # dt = 0 (continuous) or None (unspecified: python-control treats it as either)
+    if dt and np.any(w > np.pi / dt * (1.0 + 1e-12)):
+        # Above Nyquist a sampled response repeats (at 1/dt it equals the DC gain), which
+        # the design procedures would read as spurious crossovers and a wrong G_pre.
+        raise ValueError(f'a discrete plant is evaluated only below its Nyquist frequency '
+                         f'{0.5 / dt:g} Hz, asked for {np.max(w) / (2 * np.pi):g} Hz; to design '
+                         'on it, sample it below Nyquist with cglp_core.frf_data.FRFData.'
+                         'from_model (asymptote beyond the data)')
     point = np.exp(1j * w * float(dt)) if dt else 1j * w
     response = np.asarray(plant(point), dtype=complex)
     return response.reshape(w.shape)

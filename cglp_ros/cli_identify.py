@@ -149,10 +149,11 @@ def run(args) -> int:
         print(json.dumps(out))
         return 0
     vs = out['vs_zoh_model']
+    automatic = ' (automatic)' if info['amplitude_automatic'] else ''
     print(f'{frf.source}: {len(frf)} points {out["f_min_hz"]:g}-{out["f_max_hz"]:g} Hz, '
           f'{info["duration_s"]:g} s, {info["averages"]} averaged periods, '
-          f'amplitude {info["amplitude_v"]:g} V{" (automatic)" if info["amplitude_automatic"] else ""}'
-          f' (crest factor {info["crest_factor"]:.2f})')
+          f'amplitude {info["amplitude_v"]:g} V{automatic} (crest factor '
+          f'{info["crest_factor"]:.2f})')
     print(f'peak position {out["peak_position_m"] * 1e6:.1f} um (predicted '
           f'{out["predicted_peak_position_m"] * 1e6:.1f} um), peak command '
           f'{out["peak_command_v"]:.2f} V')

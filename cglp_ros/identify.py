@@ -30,7 +30,8 @@ them.
 ``'multisine'`` (default)
     Equal-amplitude cosines at exactly the selected bins, Schroeder phases
     (generalised to log-spaced lines) refined by clip-and-restore
-    iterations to lower the crest factor (about 2.6 for the defaults), scaled to the peak ``amplitude``.
+    iterations to lower the crest factor (about 2.6 for the defaults),
+    scaled to the peak ``amplitude``.
     Periodic: with a rectangular window over each period every line sits on
     a bin (no leakage) and each period is one average.
 ``'chirp'``
@@ -65,10 +66,10 @@ import numpy as np
 
 from cglp_core.frf_data import FRFData, h1_estimate
 
-__all__ = ['EXCITATIONS', 'DEFAULT_AMPLITUDE_V', 'MAX_AMPLITUDE_V', 'MAX_DURATION_S', 'MAX_SAMPLES',
-           'MAX_PERIOD_SAMPLES', 'PEAK_MARGIN', 'ExcitationPlan', 'plan_excitation',
-           'predict_peaks', 'check_limits', 'auto_amplitude', 'zoh_model', 'run_open_loop', 'run_closed_loop',
-           'identify']
+__all__ = ['EXCITATIONS', 'DEFAULT_AMPLITUDE_V', 'MAX_AMPLITUDE_V', 'MAX_DURATION_S',
+           'MAX_SAMPLES', 'MAX_PERIOD_SAMPLES', 'PEAK_MARGIN', 'ExcitationPlan',
+           'plan_excitation', 'predict_peaks', 'check_limits', 'auto_amplitude', 'zoh_model',
+           'run_open_loop', 'run_closed_loop', 'identify']
 
 EXCITATIONS = ('multisine', 'chirp', 'noise')
 #: Amplitude used when none is given (lowered to fit the stage's limits), V.

@@ -83,6 +83,14 @@ def test_discrete_lti_plant_is_evaluated_on_the_unit_circle():
     _, truth = scipy.signal.freqz(num.ravel(), den, worN=f, fs=fs)
     np.testing.assert_allclose(plant_response(control.c2d(MODEL, 1 / fs), 2 * np.pi * f),
                                truth, rtol=1e-9)
+    # above Nyquist a sampled response aliases (at fs it is the DC gain): refused, so a
+    # design cannot read spurious crossovers or a G_pre of +23 dB from it
+    with pytest.raises(ValueError, match='below its Nyquist frequency 5000 Hz'):
+        plant_response(control.c2d(MODEL, 1 / fs), [dz.W_HIGH])
+    # sampled below Nyquist it designs like the identified data: 1.8 deg of ZOH lag at wc
+    zoh = FRFData.from_model(control.c2d(MODEL, 1 / fs), 2 * np.pi * np.geomspace(1, 4e3, 400))
+    lag = dz.reference_design(plant=MODEL).pm_deg - dz.reference_design(plant=zoh).pm_deg
+    assert lag == pytest.approx(np.degrees(np.pi * 100 / fs), abs=0.05)
 
 
 def test_csv_round_trip_is_exact(tmp_path):
