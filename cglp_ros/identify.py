@@ -51,11 +51,24 @@ checked before any array is allocated.  Against the stage: the open-loop
 command peak is ``amplitude`` itself and must not exceed the amplifier's
 ``saturation``; the predicted peak position (the model's response to the
 record, computed from its gain at the excitation's frequencies: the FFT of
-one period times the model's ZOH response and, in closed loop, the
+each period times the model's ZOH response and, in closed loop, the
 sensitivity) times :data:`PEAK_MARGIN` must stay within the end stops, and in
 closed loop the predicted command peak times the margin within the
 saturation.  The margin covers the transient and the model's error; the
-emulator's hardening flexure only lowers the displacement.
+emulator's hardening flexure only lowers the displacement.  Without an
+explicit amplitude, :data:`DEFAULT_AMPLITUDE_V` is lowered until these checks
+pass (:func:`auto_amplitude`).
+
+Quantization and coherence
+--------------------------
+With a periodic excitation and a noise-free encoder (the ``spyder`` preset:
+100 nm, no measurement noise) the quantization error repeats exactly every
+period.  It then does not average out and the coherence stays near 1 where
+the estimate is poor: above about 1 kHz the motion per line is a few nm
+against the 100 nm step, and the default 5 V multisine scatters by tens of
+percent there (the 2.5 kHz mode stands out, about 6 times the mass line).
+The ``noise`` excitation (or a stage with measurement noise) shows the low
+coherence honestly.
 """
 from __future__ import annotations
 
@@ -486,6 +499,8 @@ def identify(stage, excitation: str = 'multisine', amplitude: float | None = Non
         amplifier limit or end stops (the message names the limit).
     """
     from cglp_core.plant import stage_model
+    if not all(hasattr(stage, name) for name in ('config', 'fs', 'run', 'kernel')):
+        raise ValueError(f'stage must be a stage_sim.physics.Stage, got {type(stage).__name__}')
     model = stage_model() if model is None else model
     if closed_loop and design is None:
         from cglp_core.design import reference_design
