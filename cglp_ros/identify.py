@@ -22,10 +22,12 @@ All three are built on one *period* of ``N = round(fs / f_min)`` samples, so
 the frequency resolution is ``fs / N`` (about ``f_min``) and the estimate is
 read at about ``points`` log-spaced bins between ``f_min`` and ``f_max`` (bins
 rounded, duplicates dropped, so fewer at the low end).  The record is a whole
-number of periods (the duration is rounded down to one); the first
-``settle`` periods (at least 10 time constants of the slowest predicted
-decay) are discarded as the transient, and the excitation fades in over
-them.
+number of periods (the duration is rounded down to one).  The excitation
+fades in over the first period, and that period plus enough whole periods
+for 10 time constants of the slowest predicted decay are discarded as the
+transient (2 periods for the defaults: the end of the fade still rings the
+14 Hz resonance, and one contaminated average biased the estimate by 1e-3
+at 1 kHz).
 
 ``'multisine'`` (default)
     Equal-amplitude cosines at exactly the selected bins, Schroeder phases
@@ -239,7 +241,8 @@ def plan_excitation(fs: float, kind: str = 'multisine', amplitude: float = 1.0,
     seed : int
         Noise seed.
     settle_time : float
-        Transient to discard, s (the first period is always discarded).
+        Transient to let decay after the fade-in period, s (at least one more
+        period is discarded).
 
     Raises
     ------
@@ -268,7 +271,8 @@ def plan_excitation(fs: float, kind: str = 'multisine', amplitude: float = 1.0,
         raise ValueError(f'duration {duration:g} s at {fs:g} Hz is {total} samples; at most '
                          f'{MAX_SAMPLES} are allowed')
     n = int(round(_TWO_PI * fs / w_min))
-    settle = max(1, int(math.ceil(float(settle_time) * fs / n)))
+    fade = n
+    settle = 1 + max(1, int(math.ceil(float(settle_time) * fs / n)))
     periods = total // n
     if periods < settle + 2:
         raise ValueError(f'duration must hold {settle} settling period(s) plus 2 averaged '
@@ -291,9 +295,8 @@ def plan_excitation(fs: float, kind: str = 'multisine', amplitude: float = 1.0,
         period = signal[settle * n:(settle + 1) * n]
     crest = _crest(period)
     signal *= amplitude / np.max(np.abs(signal))
-    # Fade in over the settling periods (discarded anyway): a step onto the
-    # full excitation would ring the resonance beyond the steady-state peak.
-    fade = settle * n
+    # Fade in over the first period (discarded): a step onto the full
+    # excitation would ring the resonance beyond the steady-state peak.
     signal[:fade] *= 0.5 * (1.0 - np.cos(np.pi * np.arange(fade) / fade))
     return ExcitationPlan(signal=signal, fs=fs, kind=kind, amplitude=amplitude,
                           period_samples=n, periods=periods, settle_periods=settle,

@@ -50,6 +50,9 @@ def test_nominal_identification_matches_the_zoh_model(excitation, closed_loop):
         assert np.median(coh) > 0.99 and np.min(coh) > 0.9
     else:
         assert np.min(coh) > 0.95
+        # periodic steady state of a noise-free linear stage: exact at the lines, which
+        # also proves the discarded periods hold the whole transient
+        assert np.max(rel) < 1e-6, np.max(rel)
     # the 0.5-sample ZOH lag is in the data: at 1 kHz the continuous model is 18 deg ahead
     f = frf.freq_hz
     i = int(np.argmin(np.abs(f - 1000.0)))
@@ -87,24 +90,24 @@ def test_spyder_identification_shows_the_2500_hz_mode():
 
 def test_refuses_an_amplitude_beyond_the_amplifier_limit():
     with pytest.raises(ValueError, match=r'amplifier limit \(saturation\) 10 V'):
-        identify(make_stage('spyder', FS), amplitude=12.0, duration=3.0)
+        identify(make_stage('spyder', FS), amplitude=12.0, duration=4.0)
 
 
 def test_refuses_an_excitation_predicted_to_reach_the_end_stops():
     stage = make_stage('spyder', FS, end_stop=0.3e-3)
     with pytest.raises(ValueError, match=r'end stops at \+/-0.3 mm \(end_stop\)'):
-        identify(stage, amplitude=5.0, duration=3.0)
+        identify(stage, amplitude=5.0, duration=4.0)
     assert stage.end_stop_hits == 0
 
 
 def test_refuses_a_closed_loop_command_predicted_to_saturate():
     stage = make_stage('nominal', FS, saturation=6.0)
     with pytest.raises(ValueError, match=r'closed-loop command peak .* \(saturation\) 6 V'):
-        identify(stage, amplitude=5.0, duration=3.0, closed_loop=True)
+        identify(stage, amplitude=5.0, duration=4.0, closed_loop=True)
 
 
 def test_predicted_peak_displacement_matches_the_run():
-    frf = identify(make_stage('nominal', FS), amplitude=2.0, duration=3.0)
+    frf = identify(make_stage('nominal', FS), amplitude=2.0, duration=4.0)
     assert frf.info['peak_position_m'] == pytest.approx(frf.info['predicted_peak_position_m'],
                                                         rel=0.05)
 
@@ -112,7 +115,7 @@ def test_predicted_peak_displacement_matches_the_run():
 @pytest.mark.parametrize('kwargs,limit', [
     (dict(amplitude=500.0), r'amplitude must lie in \(0, 100\] V'),
     (dict(duration=1e4), r'duration must lie in \(0, 600\] s'),
-    (dict(duration=2.0), r'at least 3 s'),
+    (dict(duration=3.0), r'at least 4 s'),
     (dict(w_max=TWO_PI * 6e3), r'w_max must lie'),
     (dict(kind='square'), 'excitation must be one of'),
 ])
@@ -128,7 +131,7 @@ def test_record_size_is_checked_before_allocating():
 
 def test_cli_identify_writes_csv_json_and_plot(tmp_path, capsys):
     csv_path, plot = tmp_path / 'frf.csv', tmp_path / 'bode'
-    assert main(['identify', '--duration', '3', '--amplitude', '1', '--out', str(csv_path),
+    assert main(['identify', '--duration', '4', '--amplitude', '1', '--out', str(csv_path),
                  '--plot', str(plot), '--json']) == 0
     out = json.loads(capsys.readouterr().out)
     assert out['plot'] == str(plot) + '.png'
@@ -143,7 +146,7 @@ def test_cli_identify_writes_csv_json_and_plot(tmp_path, capsys):
     assert len(frf) == out['points']
     # the exact path given is written when it has a suffix
     other = tmp_path / 'plot.img'
-    assert main(['identify', '--duration', '3', '--amplitude', '1', '--plot', str(other)]) == 0
+    assert main(['identify', '--duration', '4', '--amplitude', '1', '--plot', str(other)]) == 0
     assert other.read_bytes()[:4] == b"\x89PNG" and f"wrote {other}" in capsys.readouterr().out
     # and the file designs: identify -> design --plant-frf
     assert main(['design', 'cglp-gfore', '--gamma', '0', '--plant-frf', str(csv_path),
@@ -153,7 +156,7 @@ def test_cli_identify_writes_csv_json_and_plot(tmp_path, capsys):
 
 
 def test_cli_identify_refusal_is_one_line_naming_the_flag(capsys):
-    assert main(['identify', '--stage', 'spyder', '--amplitude', '20', '--duration', '3']) == 2
+    assert main(['identify', '--stage', 'spyder', '--amplitude', '20', '--duration', '4']) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and 'saturation' in err
     assert main(['identify', '--duration', '9999']) == 2
@@ -163,16 +166,16 @@ def test_cli_identify_refusal_is_one_line_naming_the_flag(capsys):
 
 def test_default_amplitude_is_lowered_to_fit_the_limits():
     stage = make_stage('spyder', FS)
-    frf = identify(stage, 'chirp', duration=3.0, closed_loop=False)
+    frf = identify(stage, 'chirp', duration=4.0, closed_loop=False)
     info = frf.info
     assert info['amplitude_automatic'] and 0.5 < info['amplitude_v'] < 5.0
     # the end stop binds: predicted peak times the margin sits just inside 1 mm
     assert 0.99e-3 < info['predicted_peak_position_m'] * 1.5 <= 1e-3
     assert stage.end_stop_hits == 0
-    assert identify(make_stage('nominal', FS), duration=3.0).info['amplitude_v'] == 5.0
+    assert identify(make_stage('nominal', FS), duration=4.0).info['amplitude_v'] == 5.0
 
 
 def test_design_without_closed_loop_is_refused():
     from cglp_core.design import reference_design
     with pytest.raises(ValueError, match='closed_loop=True'):
-        identify(make_stage('nominal', FS), duration=3.0, design=reference_design())
+        identify(make_stage('nominal', FS), duration=4.0, design=reference_design())
