@@ -116,11 +116,11 @@ class Asymptote:
         return self.gain * w ** (-float(self.integrators)) * np.exp(1j * self.phase)
 
     def describe(self) -> str:
-        """One phrase: the slope, the fit range and the held phase."""
+        """One phrase: the slope, the fit range and the held phase (shown in (-360, 0] deg)."""
         return (f'{-20 * self.integrators:+d} dB/decade ({self.integrators} integrator(s); '
                 f'fitted slope {self.fitted_slope_db_per_decade:+.1f} dB/decade over '
                 f'{self.w_from / _TWO_PI:.4g}-{self.w_to / _TWO_PI:.4g} Hz), phase held at '
-                f'{math.degrees(math.remainder(self.phase, 2 * math.pi)):.1f} deg')
+                f'{-(-math.degrees(self.phase) % 360.0):.1f} deg')
 
 
 def _fit_asymptote(w: np.ndarray, log_mag: np.ndarray, phase: np.ndarray, high: bool

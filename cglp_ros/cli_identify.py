@@ -158,8 +158,8 @@ def run(args) -> int:
           f'{out["predicted_peak_position_m"] * 1e6:.1f} um), peak command '
           f'{out["peak_command_v"]:.2f} V')
     print(f'vs ZOH model, {CHECK_BAND_HZ[0]:g}-{CHECK_BAND_HZ[1]:g} Hz: median relative error '
-          f'{vs["median_rel_error"]:.2%}, max {vs["max_rel_error"]:.2%}, min coherence '
-          f'{vs["min_coherence"]:.3f}')
+          f'{vs["median_rel_error"] * 100:.3g} %, max {vs["max_rel_error"] * 100:.3g} %, '
+          f'min coherence {vs["min_coherence"]:.4f}')
     print('reference PID (a = 2.9, wc = 100 Hz):')
     for key, label in (('model', 'designed on the model'),
                        ('identified', 'designed on the identified FRF'),

@@ -65,12 +65,17 @@ Quantization and coherence
 --------------------------
 With a periodic excitation and a noise-free encoder (the ``spyder`` preset:
 100 nm, no measurement noise) the quantization error repeats exactly every
-period.  It then does not average out and the coherence stays near 1 where
+period.  It does not average out, and the Welch coherence stays at 1 where
 the estimate is poor: above about 1 kHz the motion per line is a few nm
 against the 100 nm step, and the default 5 V multisine scatters by tens of
-percent there (the 2.5 kHz mode stands out, about 6 times the mass line).
-The ``noise`` excitation (or a stage with measurement noise) shows the low
-coherence honestly.
+percent there (the 2.5 kHz mode still stands out, about 6 times the mass
+line).  For the multisine the coherence is therefore also bounded by the
+disturbance power at the unexcited bins next to each line
+(:meth:`ExcitationPlan._disturbance_coherence`: ``1 - D / S``), which
+shows it: on ``spyder`` the median coherence is 0.999 over 300 Hz - 1 kHz,
+0.95 over 1-2 kHz and 0.63 over 2-4 kHz.  The periodic chirp excites every
+bin, so only the ``noise`` excitation (or a stage with measurement noise)
+shows it there.
 """
 from __future__ import annotations
 
@@ -172,15 +177,54 @@ class ExcitationPlan:
         (``position[k]`` read before ``command[k]`` is applied); give the
         injected ``excitation`` for a closed-loop record.
         """
+        skip = self.settle_periods * self.period_samples
         frf = h1_estimate(command, position, self.fs, excitation=excitation,
                           nperseg=self.period_samples, window=self.window,
                           noverlap=self.noverlap, freqs_hz=self.lines_hz,
-                          skip=self.settle_periods * self.period_samples, source=source)
+                          skip=skip, source=source)
+        if self.kind == 'multisine':
+            signals = [position] if excitation is None else [position, command]
+            bound = np.min([self._disturbance_coherence(np.asarray(x, dtype=float)[skip:])
+                            for x in signals], axis=0)
+            frf = FRFData(frf.omega, frf.response, np.minimum(frf.coherence, bound),
+                          fs=frf.fs, source=frf.source, info=frf.info)
+            frf.info['coherence'] = ('min(Welch coherence, 1 - disturbance/line power at the '
+                                     'unexcited neighbouring bins)')
         frf.info.update(excitation=self.kind, amplitude_v=self.amplitude,
                         period_samples=self.period_samples, periods=self.periods,
                         settle_periods=self.settle_periods, duration_s=self.duration,
                         crest_factor=self.crest_factor)
         return frf
+
+
+    def _disturbance_coherence(self, x: np.ndarray, neighbours: int = 4) -> np.ndarray:
+        """Per line, ``1 - D / S``: the coherence the disturbance next to it allows.
+
+        ``S`` is the power of ``x`` at the line and ``D`` the mean power at up
+        to ``neighbours`` unexcited bins on each side within 10 % of its
+        frequency (``scipy.signal.welch`` over whole periods).  A disturbance
+        that repeats every period (quantization of a periodic motion, the
+        hardening's harmonics) is invisible to the Welch coherence but shows
+        in those bins; lines without unexcited neighbours (the consecutive
+        low bins) keep 1.
+        """
+        from scipy.signal import welch
+        n = self.period_samples
+        _, power = welch(x, fs=self.fs, window='boxcar', nperseg=n, noverlap=0)
+        lines = np.round(self.lines_hz * n / self.fs).astype(int)
+        excited = np.zeros(power.size, dtype=bool)
+        excited[lines] = True
+        excited[0] = True                      # DC is no disturbance estimate
+        free = np.flatnonzero(~excited)
+        out = np.ones(lines.size)
+        for i, b in enumerate(lines):
+            span = max(1, int(0.1 * b))
+            lo = free[(free < b) & (free >= b - span)][-neighbours:]
+            hi = free[(free > b) & (free <= b + span)][:neighbours]
+            near = np.concatenate([lo, hi])
+            if near.size and power[b] > 0.0:
+                out[i] = 1.0 - np.mean(power[near]) / power[b]
+        return np.clip(out, 0.0, 1.0)
 
 
 def _crest(x: np.ndarray) -> float:

@@ -88,6 +88,16 @@ def test_spyder_identification_shows_the_2500_hz_mode():
     assert frf.info['end_stop_hits'] == 0 and frf.info['warnings'] == []
 
 
+def test_spyder_coherence_shows_the_quantization_a_periodic_excitation_repeats():
+    # 100 nm steps against nm of motion per line above 1 kHz: the error repeats every
+    # period, so Welch's coherence alone stays 1; the unexcited bins reveal it
+    frf = identify(make_stage('spyder', FS), 'multisine', amplitude=5.0, duration=4.0)
+    f, coh = frf.freq_hz, frf.coherence
+    rel = np.abs(frf.response / zoh_model_response(f) - 1.0)
+    assert np.median(coh[f < 300]) > 0.99 and np.median(rel[(f > 10) & (f < 300)]) < 0.01
+    assert np.median(coh[f > 2000]) < 0.9
+
+
 def test_refuses_an_amplitude_beyond_the_amplifier_limit():
     with pytest.raises(ValueError, match=r'amplifier limit \(saturation\) 10 V'):
         identify(make_stage('spyder', FS), amplitude=12.0, duration=4.0)
