@@ -13,20 +13,26 @@ import numpy as np
 from scipy.optimize import brentq
 
 from cglp_core.model.describing_function import harmonics
+from cglp_core.model.frf_data import as_frf_data, model_response
 
 __all__ = ['plant_response', 'open_loop_df', 'crossovers', 'phase_margin', 'gain_db_at',
            'LoopMargins']
 
 
 def plant_response(plant, w) -> np.ndarray:
-    """Frequency response of a python-control (or ``(num, den)``) plant at ``w`` rad/s."""
-    w = np.atleast_1d(np.asarray(w, dtype=float))
-    if isinstance(plant, tuple):
-        num, den = plant
-        s = 1j * w
-        return np.polyval(num, s) / np.polyval(den, s)
-    response = np.asarray(plant(1j * w), dtype=complex)
-    return response.reshape(w.shape)
+    """Frequency response of a plant at ``w`` rad/s: the one place plants are evaluated.
+
+    ``plant`` is a continuous python-control LTI model (evaluated at
+    ``s = jw``), a discrete one (at ``z = exp(jw dt)``, e.g. the ZOH-sampled
+    stage), ``(num, den)`` in ``s``, or frequency-response data:
+    :class:`cglp_core.model.frf_data.FRFData` or ``control.FrequencyResponseData``
+    (log-frequency interpolation, asymptote beyond the data; see
+    :mod:`cglp_core.model.frf_data`).
+    """
+    data = as_frf_data(plant)
+    if data is not None:
+        return data.response_at(np.atleast_1d(np.asarray(w, dtype=float)))
+    return model_response(plant, w)
 
 
 def open_loop_df(controller, plant, w, n: int = 1) -> np.ndarray:
