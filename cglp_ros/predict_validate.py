@@ -1,0 +1,346 @@
+"""Check the pseudo-sensitivity prediction against the sampled time-domain loop.
+
+For each reference frequency the offline simulator
+(:func:`cglp_core.simulate.simulate` with a
+:class:`cglp_core.runtime.RuntimeController`, no command limit) runs the
+design against the nominal stage emulator
+(``stage_sim.physics.make_stage('nominal', fs)``) with ``r = a sin(w t)``,
+period by period until the error is periodic.  Over the last
+:data:`ANALYSIS_PERIODS` periods it reports:
+
+* ``sim_s_inf``: ``max |e| / a``, the simulated counterpart of ``S_inf``;
+* ``resets_per_period``: the raw count;
+* ``reset_shift_deg``: how far the reset that carries each half period's
+  main state jump lies from the zero crossing of the first harmonic of the
+  simulated ``e`` (least-squares fit at ``w``), the worst over the window,
+  in degrees of that harmonic;
+* ``extra_jump_fraction``: the share of the squared command jumps
+  ``(C (A_rho - I) x)^2`` (V^2) that comes from resets other than those main
+  ones.
+
+* ``weighted_shift_deg``: the mean distance of *all* resets from their
+  nearest first-harmonic crossing, weighted by the size of each reset's
+  command jump -- the average timing error of the reset action.
+
+Why not the raw count: SPEC section 6 measured 2 to 8 resets per period where
+the prediction is within 3 %, up to 82 for CgLp-GSORE at gamma 0.  Most extra
+resets are chatter right next to a main crossing (the next sample), and a
+re-crossing 5 to 20 degrees later after the reset has kicked ``e`` back.  The
+jump energy of the extras alone does not separate good from bad either: for
+CgLp-GSORE gamma 0.4 the extras carry 25 to 29 % of the squared jumps from 1
+to 50 Hz, while the prediction error grows from 0.0 % to 21 %.  What the
+prediction assumes is that the reset *action* happens at the first
+harmonic's zero crossings; so the flag weighs each reset's distance from the
+crossing by how much that reset moves the command.  A chatter reset on the
+next sample costs nothing, a tiny jump far away costs nothing, a large jump
+far away costs a lot.  ``valid`` requires a periodic steady state, a reset
+cluster at every first-harmonic crossing and ``weighted_shift_deg <=``
+:data:`MAX_WEIGHTED_SHIFT_DEG`.  The threshold (7 deg) comes from the nominal
+designs (``cglp predict --validate``, 5 to 50 Hz): the largest weighted shift
+with an error above 5 % was 7.8 deg (CgLp-GSORE gamma 0.4 at 30 Hz, -10.5 %),
+the largest with an error below 3 % was 10.8 deg (CgLp-GFORE gamma 0 at
+20 Hz); 7 deg flags some good predictions as outside the assumptions rather
+than pass a bad one.
+
+This module needs ``stage_sim``, so it sits above ``cglp_core`` (which never
+imports the emulator); it does not need ROS.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from fractions import Fraction
+
+import numpy as np
+
+from cglp_core.pseudo_sensitivity import pseudo_sensitivity
+
+__all__ = ['SineValidation', 'simulate_sine', 'validate_prediction',
+           'MAX_WEIGHTED_SHIFT_DEG', 'ANALYSIS_PERIODS', 'CLUSTER_HALF_WIDTH_DEG']
+
+#: Periods at the end of the run that the figures are taken over.
+ANALYSIS_PERIODS = 4
+#: Resets within this many degrees of a first-harmonic crossing form its cluster.
+CLUSTER_HALF_WIDTH_DEG = 45.0
+#: Largest jump-weighted mean distance of the resets from the crossings for a valid flag.
+MAX_WEIGHTED_SHIFT_DEG = 7.0
+#: Relative change of max|e| and of the first harmonic between consecutive
+#: periods below which the run counts as periodic.
+PERIODIC_RTOL = 1e-4
+#: Largest number of periods after which the sampled steady state must repeat.
+MAX_PERIODS_PER_REPEAT = 8
+
+
+@dataclass(frozen=True)
+class SineValidation:
+    """One frequency of :func:`validate_prediction` (see the module notes).
+
+    Attributes
+    ----------
+    sim_freq_hz : float
+        The simulated frequency: the requested one rounded so that the
+        sampled steady state repeats within a few periods (relative change
+        below ``1/(2 q^2 fs/f)``, ``q <= 8``).
+    sim_s_inf : float
+        Simulated ``max |e| / |r|`` over the analysis window.
+    resets_per_period : float
+        Raw count, averaged over the analysis window.
+    main_resets_per_period : float
+        Clusters with a main reset per period (2 in the assumed picture).
+    reset_shift_deg : float
+        Largest ``|shift|`` of a main reset from its first-harmonic crossing, degrees.
+    extra_jump_fraction : float
+        Share of ``sum (command jump)^2`` in resets other than the main ones.
+    weighted_shift_deg : float
+        ``sum |jump_i| |phase_i - crossing| / sum |jump_i|`` over all resets, degrees.
+    periodic : bool
+        The error reached periodic steady state within the run.
+    periods_run : int
+    valid : bool
+        Whether the run stays inside the prediction's assumptions.
+    reason : str
+        Why not (empty when valid).
+    """
+
+    sim_freq_hz: float
+    sim_s_inf: float
+    resets_per_period: float
+    main_resets_per_period: float
+    reset_shift_deg: float
+    extra_jump_fraction: float
+    weighted_shift_deg: float
+    periodic: bool
+    periods_run: int
+    valid: bool
+    reason: str
+
+    def to_dict(self) -> dict:
+        """JSON-ready: non-finite numbers become None."""
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in asdict(self).items()}
+
+
+def _first_harmonic(e: np.ndarray, t: np.ndarray, w: float) -> complex:
+    """Least-squares ``e ~ Re(c) sin(w t) + Im(c) cos(w t)``: phasor ``c`` in the sine convention."""
+    basis = np.column_stack([np.sin(w * t), np.cos(w * t)])
+    (a, b), *_ = np.linalg.lstsq(basis, e, rcond=None)
+    return complex(a, b)
+
+
+def _reset_samples(e: np.ndarray, last_sign: float) -> np.ndarray:
+    """Samples where the runtime kernel resets: ``e`` non-zero with the other sign than the
+    last non-zero ``e`` (exact zeros neither reset nor forget; ``cglp_core.runtime``)."""
+    sign = np.sign(e)
+    nonzero = np.flatnonzero(sign)
+    held = sign[nonzero]
+    previous = np.concatenate([[last_sign], held[:-1]])
+    return nonzero[(previous != 0.0) & (held != previous)]
+
+
+def _controller_jumps(design, fs: float, e: np.ndarray, resets: np.ndarray, **runtime) -> np.ndarray:
+    """Command jump ``C (A_rho - I) x`` (V) at each reset sample, by replaying ``e``.
+
+    The controller is deterministic in ``e`` (no saturation here), so a fresh
+    copy fed the recorded error reproduces the simulated state exactly.
+    """
+    from cglp_core.runtime import RuntimeController
+    rc = RuntimeController(design, fs=fs, u_min=-math.inf, u_max=math.inf, **runtime)
+    dc = rc.discrete
+    jump_gain = np.asarray(dc.C, dtype=float) * (np.asarray(dc.reset_vector, dtype=float) - 1.0)
+    jumps = np.empty(resets.size)
+    done = 0
+    for i, k in enumerate(resets):
+        if k > done:
+            rc.step_many(e[done:k])
+        jumps[i] = float(jump_gain @ rc.get_state())
+        done = k
+    return jumps
+
+
+def simulate_sine(design, freq_hz: float, fs: float = 10e3, amplitude: float = 1e-4,
+                  min_duration: float = 0.3, max_periods: int = 400, stage: str = 'nominal',
+                  backend: str = 'auto') -> dict:
+    """Run the sampled loop with ``r = amplitude sin(2 pi freq_hz t)`` to periodic steady state.
+
+    Parameters
+    ----------
+    design : cglp_core.design.Design
+    freq_hz : float
+        Reference frequency, Hz, in (0, fs/2).
+    fs : float
+        Sampling frequency, Hz.
+    amplitude : float
+        Reference amplitude, m (> 0).  The nominal loop without a command
+        limit is homogeneous, so the figures do not depend on it.
+    min_duration : float
+        Run at least this long before testing periodicity, s (the loop's
+        slowest base poles decay in a few tens of ms).
+    max_periods : int
+        Stop after this many periods even if not periodic.
+    stage : str
+        ``stage_sim.physics.make_stage`` preset.
+    backend : str
+        Runtime backend.
+
+    Returns
+    -------
+    dict
+        ``t``, ``r``, ``e`` (whole run), ``samples_per_period`` (float),
+        ``periodic`` (bool), ``periods_run`` (int), ``last_sign`` (the sign
+        state before the run, 0).
+    """
+    from cglp_core.runtime import RuntimeController
+    from cglp_core.simulate import simulate
+    from stage_sim.physics import make_stage
+    f = float(freq_hz)
+    if not math.isfinite(f) or not 0.0 < f < fs / 2.0:
+        raise ValueError(f'freq_hz must lie in (0, {fs / 2:g}) Hz (below Nyquist), got {freq_hz!r}')
+    if not math.isfinite(amplitude) or amplitude <= 0.0:
+        raise ValueError(f'amplitude must be a finite number > 0 m, got {amplitude!r}')
+    # Sampled periodic steady state repeats after q periods of p/q samples
+    # each; round the frequency (by < 1/(2 q^2 p) relative) so q is small and
+    # consecutive repeats can be compared sample by sample.
+    ratio = Fraction(fs / f).limit_denominator(MAX_PERIODS_PER_REPEAT)
+    repeat_periods, repeat = ratio.denominator, ratio.numerator       # periods, samples
+    f_sim = fs * repeat_periods / repeat
+    w = 2.0 * np.pi * f_sim
+    rc = RuntimeController(design, fs=fs, u_min=-math.inf, u_max=math.inf, backend=backend)
+    plant = make_stage(stage, fs)
+    analysis = max(1, math.ceil(ANALYSIS_PERIODS / repeat_periods))   # repeats analysed
+    repeats = max(analysis + 1, math.ceil(min_duration * f_sim / repeat_periods))
+    chunks = []
+    done = 0
+    periodic = False
+    while True:
+        k = np.arange(done, max(repeats * repeat, done + repeat))
+        r = amplitude * np.sin(w * k / fs)
+        res = simulate(rc, r, plant=plant, y0=0.0, reset_plant=done == 0, divergence=None,
+                       skip_s=0.0)
+        chunks.append(res.e)
+        done = int(k[-1]) + 1
+        e = np.concatenate(chunks)
+        last, before = e[-repeat:], e[-2 * repeat:-repeat]
+        scale = max(float(np.max(np.abs(last))), 1e-300)
+        if float(np.max(np.abs(last - before))) <= PERIODIC_RTOL * scale:
+            periodic = True
+            break
+        if repeats * repeat_periods >= max_periods:
+            break
+        repeats = min(max(repeats + 1, int(1.5 * repeats)), max(1, max_periods // repeat_periods))
+    t = np.arange(done) / fs
+    return {'t': t, 'r': amplitude * np.sin(w * t), 'e': e, 'freq_hz': f_sim,
+            'samples_per_period': repeat / repeat_periods,
+            'analysis_start': done - analysis * repeat, 'periodic': periodic,
+            'periods_run': int(round(done * f_sim / fs)), 'last_sign': 0.0}
+
+
+def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
+    per = run['samples_per_period']
+    e, t = run['e'], run['t']
+    freq_hz = run['freq_hz']
+    w = 2.0 * np.pi * freq_hz
+    start = run['analysis_start']
+    window = slice(start, e.size)
+    sim_s_inf = float(np.max(np.abs(e[window])) / amplitude)
+    resets = _reset_samples(e, run['last_sign'])
+    jumps = _controller_jumps(design, fs, e, resets)
+    in_window = resets >= start
+    resets_w, jumps_w = resets[in_window], jumps[in_window]
+    periods = (e.size - start) / per
+    # Zero crossings of the first harmonic c sin(w t) + ...: w t + angle(c) = m pi.
+    c = _first_harmonic(e[window], t[window], w)
+    phi = np.angle(c)
+    phase_of = lambda sample: (w * sample / fs + phi)   # radians, crossing at multiples of pi
+    m_lo = math.ceil(phase_of(start) / np.pi)
+    m_hi = math.floor(phase_of(e.size - 1) / np.pi)
+    crossings = np.arange(m_lo, m_hi + 1)
+    half_width = np.radians(CLUSTER_HALF_WIDTH_DEG)
+    main = np.zeros(resets_w.size, dtype=bool)
+    shifts = []
+    missing = 0
+    reset_phase = phase_of(resets_w.astype(float))
+    # A reset at sample k acts on e_k: the sign change happened between k-1 and k,
+    # so the crossing instant it marks is half a sample earlier.
+    reset_phase = reset_phase - 0.5 * w / fs
+    for m in crossings:
+        near = np.flatnonzero(np.abs(reset_phase - m * np.pi) <= half_width)
+        if near.size == 0:
+            # a crossing at the window's edge may have its resets outside it
+            t_cross = (m * np.pi - phi) / w
+            inside = start / fs + half_width / w <= t_cross <= (e.size - 1) / fs - half_width / w
+            missing += int(inside)
+            continue
+        biggest = near[np.argmax(np.abs(jumps_w[near]))]
+        main[biggest] = True
+        shifts.append(np.degrees(reset_phase[biggest] - m * np.pi))
+    energy = float(np.sum(jumps_w ** 2))
+    extra = float(np.sum(jumps_w[~main] ** 2)) / energy if energy > 0 else 0.0
+    shift = float(np.max(np.abs(shifts))) if shifts else math.nan
+    if resets_w.size:
+        # the crossings just outside the window are the nearest for resets at its edges
+        around = np.arange(m_lo - 1, m_hi + 2)
+        to_nearest = np.min(np.abs(reset_phase[:, None] - around[None, :] * np.pi), axis=1)
+        weights = np.abs(jumps_w)
+        weighted = (float(np.degrees(np.sum(weights * to_nearest) / np.sum(weights)))
+                    if np.sum(weights) > 0 else 0.0)
+    else:
+        weighted = math.nan
+    reasons = []
+    if not run['periodic']:
+        reasons.append(f'no periodic steady state in {run["periods_run"]} periods')
+    if missing:
+        reasons.append(f'{missing} first-harmonic crossings without a reset')
+    if not weighted <= MAX_WEIGHTED_SHIFT_DEG:
+        reasons.append(f'the reset action is on average {weighted:.1f} deg from the '
+                       f'first-harmonic crossings (> {MAX_WEIGHTED_SHIFT_DEG:g})')
+    return SineValidation(sim_freq_hz=float(freq_hz), sim_s_inf=sim_s_inf,
+                          resets_per_period=float(resets_w.size / periods),
+                          main_resets_per_period=float(np.sum(main) / periods),
+                          reset_shift_deg=shift, extra_jump_fraction=extra,
+                          weighted_shift_deg=weighted,
+                          periodic=bool(run['periodic']), periods_run=int(run['periods_run']),
+                          valid=not reasons, reason='; '.join(reasons))
+
+
+def validate_prediction(design, freq_hz, fs: float = 10e3, amplitude: float = 1e-4,
+                        stage: str = 'nominal', backend: str = 'auto') -> list[dict]:
+    """Prediction and simulation side by side, one row per frequency.
+
+    Parameters
+    ----------
+    design : cglp_core.design.Design
+    freq_hz : sequence of float
+        Reference frequencies, Hz, in (0, fs/2).
+    fs : float
+        Sampling frequency, Hz.
+    amplitude : float
+        Reference amplitude, m.
+    stage : str
+        Emulator preset (``'nominal'``: the model the prediction uses).
+    backend : str
+        Runtime backend.
+
+    Returns
+    -------
+    list of dict
+        ``freq_hz`` (as asked), :meth:`SineValidation.to_dict`, ``pred_s_inf``
+        (the pseudo-sensitivity with the stage model at ``sim_freq_hz``) and
+        ``rel_error`` (``pred / sim - 1``).
+    """
+    freqs = np.atleast_1d(np.asarray(freq_hz, dtype=float))
+    if freqs.ndim != 1 or not np.all(np.isfinite(freqs)) or np.any(freqs <= 0) \
+            or np.any(freqs >= fs / 2):
+        raise ValueError(f'freq_hz must be frequencies in (0, {fs / 2:g}) Hz (below Nyquist)')
+    checks = []
+    for f in freqs:
+        run = simulate_sine(design, f, fs, amplitude, stage=stage, backend=backend)
+        checks.append(_analyse(design, run, fs, amplitude))
+    from cglp_core.plant import stage_model
+    sim_freqs = np.array([c.sim_freq_hz for c in checks])
+    prediction = pseudo_sensitivity(design, stage_model(), 2 * np.pi * sim_freqs)
+    rows = []
+    for f, check, pred in zip(freqs, checks, prediction.s_inf):
+        row = {'freq_hz': float(f), **check.to_dict(), 'pred_s_inf': float(pred)}
+        row['rel_error'] = float(pred) / check.sim_s_inf - 1.0 if check.sim_s_inf > 0 else None
+        rows.append(row)
+    return rows
