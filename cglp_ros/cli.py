@@ -15,7 +15,7 @@ from cglp_ros.errors import CliError
 __all__ = ['CliError', 'OneLineParser', 'build_parser', 'main']
 
 SUBCOMMANDS = ('df', 'design', 'stability', 'simulate', 'frf', 'trajectory',
-               'experiment', 'analyze', 'bench')
+               'experiment', 'analyze', 'bench', 'predict')
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -18,6 +18,9 @@ def register(sub) -> None:
     add_design_arguments(p, element=False)
     p.add_argument('--sweep', action='store_true',
                    help='design ri, cglp-gfore and cglp-gsore at gamma 1, .8, .6, .4, .2, 0')
+    p.add_argument('--rank-by', choices=('prediction', 'prediction-rms'), default=None,
+                   help='with --sweep: sort by the predicted tracking ratio to the reference '
+                        '(S_inf at the triangle fundamental, or the triangle e_RMS)')
     p.add_argument('--json', action='store_true', help='print JSON')
     p.set_defaults(func=run)
 
@@ -39,6 +42,8 @@ def run(args) -> int:
         return _sweep(args)
     if args.element is None:
         raise CliError('ELEMENT is required (or use --sweep)')
+    if getattr(args, 'rank_by', None):
+        raise CliError('--rank-by needs --sweep')
     design = design_from_args(args)
     out = design.to_dict()
     if args.json:
@@ -56,7 +61,11 @@ def _sweep(args) -> int:
     for element in SWEEP_ELEMENTS:
         for gamma in GAMMAS:
             args.element, args.gamma = element, gamma
-            designs.append(design_from_args(args).to_dict())
+            designs.append(design_from_args(args))
+    if getattr(args, 'rank_by', None):
+        from cglp_ros.cli_predict import print_ranked_sweep
+        return print_ranked_sweep(designs, reference, args.rank_by, args.json)
+    designs = [d.to_dict() for d in designs]
     if args.json:
         print(json.dumps(designs))
         return 0

@@ -1,0 +1,201 @@
+"""``cglp predict``: closed-loop harmonics (pseudo-sensitivity) of a design, optionally validated.
+
+Designs exactly as ``cglp design`` with the same flags, then computes at each
+``--freq-hz`` the closed-loop harmonics ``S_n``, ``|S_1|``, ``S_inf`` and
+``sigma_2`` (:mod:`cglp_core.pseudo_sensitivity`) with the stage model.
+``--validate`` runs the sampled loop against the nominal stage emulator at
+10 kHz (no command limit) and adds the simulated figures and a validity flag
+(:mod:`cglp_ros.predict_validate`).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+from cglp_ros.cli_common import add_design_arguments, design_from_args
+
+#: Sampling frequency of the --validate simulation, Hz.
+VALIDATE_FS = 10e3
+
+
+def register(sub) -> None:
+    p = sub.add_parser('predict', help='closed-loop harmonics and pseudo-sensitivity of a design')
+    add_design_arguments(p)
+    p.add_argument('--freq-hz', type=float, nargs='+', required=True, metavar='F',
+                   help='reference frequencies, Hz (> 0; below Nyquist with --validate)')
+    p.add_argument('--json', action='store_true', help='print JSON rows, one per frequency')
+    p.add_argument('--plot', metavar='FILE.png',
+                   help='plot |S_1| and S_inf (and the simulated points with --validate)')
+    p.add_argument('--validate', action='store_true',
+                   help='simulate the sampled loop (nominal stage, 10 kHz, no command limit) '
+                        'and flag where the prediction is outside its assumptions')
+    p.set_defaults(func=run)
+
+
+def _num(value):
+    """JSON number or None (non-finite numbers never reach the output)."""
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _clean(obj):
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, (int, float)) or hasattr(obj, '__float__'):
+        if isinstance(obj, int):
+            return obj
+        return _num(obj)
+    return obj
+
+
+def _check_frequencies(freqs, validate: bool) -> None:
+    from cglp_ros.errors import CliError
+    for f in freqs:
+        if not math.isfinite(f) or f <= 0.0:
+            raise CliError(f'--freq-hz must be frequencies > 0 Hz, got {f:g}')
+        if validate and f >= VALIDATE_FS / 2:
+            raise CliError(f'--freq-hz must lie below Nyquist ({VALIDATE_FS / 2:g} Hz) with '
+                           f'--validate, got {f:g}')
+
+
+def prediction_rows(design, freqs_hz, validate: bool = False) -> list[dict]:
+    """The ``cglp predict --json`` rows for a design (stage-model plant)."""
+    import numpy as np
+
+    from cglp_core.plant import stage_model
+    from cglp_core.pseudo_sensitivity import pseudo_sensitivity
+    freqs = np.asarray(freqs_hz, dtype=float)
+    ps = pseudo_sensitivity(design, stage_model(), 2 * np.pi * freqs)
+    rows = []
+    for i, f in enumerate(freqs):
+        s1 = ps.s1[i]
+        rows.append({'freq_hz': float(f), 's1_abs': float(abs(s1)),
+                     's1_phase_deg': float(np.degrees(np.angle(s1))),
+                     's_inf': float(ps.s_inf[i]), 'sigma2': float(ps.sigma2[i]),
+                     's_linear_abs': float(abs(ps.s_linear[i])),
+                     'n_harmonics': int(ps.n_harmonics[i]),
+                     'harmonics': ps.harmonic_rows(i)})
+    if validate:
+        from cglp_ros.predict_validate import validate_prediction
+        for row, check in zip(rows, validate_prediction(design, freqs, fs=VALIDATE_FS)):
+            row['validation'] = {k: v for k, v in check.items() if k != 'freq_hz'}
+    return _clean(rows)
+
+
+def _plot(rows, path: str, title: str, validate: bool) -> Path:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    out = Path(path)
+    if not out.suffix:
+        out = out.with_suffix('.png')
+    f = [r['freq_hz'] for r in rows]
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.loglog(f, [r['s1_abs'] for r in rows], 'o-', label='|S_1| (DF)')
+    ax.loglog(f, [r['s_inf'] for r in rows], 's-', label='S_inf (pseudo-sensitivity)')
+    ax.loglog(f, [r['s_linear_abs'] for r in rows], ':', color='gray',
+              label='|S_bl| (base linear loop)')
+    if validate:
+        good = [(r['freq_hz'], r['validation']['sim_s_inf']) for r in rows
+                if r['validation']['valid'] and r['validation']['sim_s_inf']]
+        bad = [(r['freq_hz'], r['validation']['sim_s_inf']) for r in rows
+               if not r['validation']['valid'] and r['validation']['sim_s_inf']]
+        if good:
+            ax.loglog(*zip(*good), 'k^', label='simulated max|e|/|r| (valid)')
+        if bad:
+            ax.loglog(*zip(*bad), 'rx', markersize=9,
+                      label='simulated max|e|/|r| (outside assumptions)')
+    ax.set_xlabel('reference frequency (Hz)')
+    ax.set_ylabel('|e| / |r|')
+    ax.set_title(title)
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def _table(rows, validate: bool, design) -> str:
+    counts = sorted({r['n_harmonics'] for r in rows})
+    lines = [f'{design.controller.name}, gamma = {design.gamma:g}: odd harmonics used per '
+             f'frequency (S_inf converged to 0.1 %): {", ".join(map(str, counts))}']
+    head = f'{"freq_hz":>8} {"|S_1|":>10} {"phase_deg":>9} {"S_inf":>10} {"sigma2":>8} {"N":>4}'
+    if validate:
+        head += f' {"sim":>10} {"pred/sim-1":>10} {"resets":>6} {"shift_w":>7}  valid'
+    lines.append(head)
+    fmt = lambda v, spec: 'n/a' if v is None else format(v, spec)
+    for r in rows:
+        line = (f'{r["freq_hz"]:>8.3g} {r["s1_abs"]:>10.4g} {r["s1_phase_deg"]:>9.2f} '
+                f'{r["s_inf"]:>10.4g} {r["sigma2"]:>8.4f} {r["n_harmonics"]:>4d}')
+        if validate:
+            v = r['validation']
+            line += (f' {fmt(v["sim_s_inf"], ".4g"):>10} {fmt(v["rel_error"], "+.2%"):>10} '
+                     f'{fmt(v["resets_per_period"], ".1f"):>6} '
+                     f'{fmt(v["weighted_shift_deg"], ".1f"):>7}  '
+                     f'{"yes" if v["valid"] else "no: " + v["reason"]}')
+        lines.append(line)
+    return '\n'.join(lines)
+
+
+def run(args) -> int:
+    _check_frequencies(args.freq_hz, args.validate)
+    design = design_from_args(args)
+    rows = prediction_rows(design, args.freq_hz, args.validate)
+    if args.json:
+        print(json.dumps(rows, allow_nan=False))
+    else:
+        print(_table(rows, args.validate, design))
+    if args.plot:
+        title = f'{design.controller.name}, gamma = {design.gamma:g}'
+        out = _plot(rows, args.plot, title, args.validate)
+        # with --json, stdout stays one JSON document
+        print(f'wrote {out}', file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
+def print_ranked_sweep(designs, reference, rank_by: str, as_json: bool) -> int:
+    """``cglp design --sweep --rank-by ...``: the sweep sorted by the tracking prediction.
+
+    ``rank_by='prediction'`` sorts by ``S_inf`` at the triangle's fundamental
+    over the reference PID's ``|S|``; ``'prediction-rms'`` by the predicted
+    triangle ``e_RMS`` ratio (:mod:`cglp_core.experiment_prediction`).  Designs
+    whose base linear loop is unstable cannot be predicted and come last.
+    """
+    from cglp_core.experiment_prediction import rank_by_prediction
+    from cglp_ros.cli_design import format_table
+    key = 's_inf_ratio' if rank_by == 'prediction' else 'e_rms_ratio'
+    ranked = rank_by_prediction(designs, reference=reference, key=key)
+    rows = []
+    for design, pred, reason in ranked:
+        row = design.to_dict()
+        row['pred_s_inf_ratio'] = None if pred is None else pred['s_inf_ratio']
+        row['pred_e_rms_ratio'] = None if pred is None else pred['e_rms_ratio']
+        row['prediction_refused'] = reason or None
+        rows.append(row)
+    if as_json:
+        print(json.dumps(_clean(rows), allow_nan=False))
+        return 0
+    ref = reference.to_dict()
+    print(f'reference: linear PID, a = {ref["scale_a"]:.3f}, wc = {ref["wc_hz"]:.1f} Hz; ranked by '
+          f'predicted {"S_inf" if key == "s_inf_ratio" else "triangle e_RMS"} ratio to it '
+          '(triangle fundamental 3.7 Hz)')
+    table = format_table(rows).splitlines()
+    fmt = lambda v: '   refused' if v is None else f'{v:10.3f}'
+    print(f'{table[0]} {"S_inf/ref":>10} {"eRMS/ref":>10}')
+    for line, row in zip(table[1:], rows):
+        print(f'{line} {fmt(row["pred_s_inf_ratio"])} {fmt(row["pred_e_rms_ratio"])}')
+    refused = [r for r in rows if r['prediction_refused']]
+    if refused:
+        print(f'refused ({len(refused)}): the base linear loop (gamma = 1 counterpart) is '
+              'unstable, so the pseudo-sensitivity is meaningless there')
+    return 0
