@@ -206,7 +206,7 @@ def _nyquist_is_stable(controller: ResetController, plant) -> bool:
     else:
         gained = phase[-1] - phase[0]
     z = unstable - (2.0 * gained - at_origin * np.pi) / (2.0 * np.pi)
-    return abs(z) < 0.5
+    return bool(abs(z) < 0.5)
 
 
 def base_loop_is_stable(controller, plant) -> bool:
@@ -311,8 +311,8 @@ class PseudoSensitivity:
     sigma2 : ndarray
         RMS rise due to the harmonics, ``(sqrt(sum |S_n|^2) - |S_1|) / |S_1|``.
     n_harmonics : ndarray of int
-        Odd harmonics used per frequency: the count at which doubling it
-        changed ``S_inf`` by less than ``rtol``.
+        Odd harmonics used per frequency: a count ``N`` such that both
+        halving it and doubling it change ``S_inf`` by less than ``rtol``.
     s_linear : ndarray of complex
         Sensitivity of the base linear loop at ``w``, ``S_bl(j w)``.
     rtol : float
@@ -374,8 +374,10 @@ def pseudo_sensitivity(controller, plant, w, rtol: float = DEFAULT_RTOL,
         Reference frequencies, rad/s (> 0).
     rtol : float
         Adaptive harmonic count: starting from :data:`START_HARMONICS` odd
-        harmonics, the count doubles until ``S_inf`` changes by less than
-        ``rtol`` (relative), per frequency.  In (0, 0.1].
+        harmonics, the count doubles until two doublings in a row change
+        ``S_inf`` by less than ``rtol`` (relative), per frequency; the count
+        in the middle is used, so doubling it changes ``S_inf`` by less than
+        ``rtol``.  In (0, 0.1].
     n_harmonics : int, optional
         Use exactly this many odd harmonics instead (``n = 1 .. 2 N - 1``).
     max_harmonics : int
@@ -418,6 +420,8 @@ def pseudo_sensitivity(controller, plant, w, rtol: float = DEFAULT_RTOL,
     columns = [s1[:, None]]
     have = 1
     previous = None
+    previous_count = 0
+    calm = np.zeros(w.size, dtype=bool)      # the last doubling changed S_inf by < rtol
     used = np.zeros(w.size, dtype=int)       # 0: not converged yet
     for count in counts:
         orders_new = _odd_orders(count)[have:]
@@ -431,17 +435,21 @@ def pseudo_sensitivity(controller, plant, w, rtol: float = DEFAULT_RTOL,
             break
         current = peak_of_odd_series(np.concatenate(columns, axis=1), _odd_orders(have))
         if previous is not None:
-            settled = (used == 0) & (np.abs(current - previous) <= rtol * np.abs(previous))
-            used[settled] = count
-        previous = current
+            # Two calm doublings in a row: the harmonics near the loop's
+            # resonance can make one doubling look converged by accident.
+            now_calm = np.abs(current - previous) <= rtol * np.abs(previous)
+            used[(used == 0) & calm & now_calm] = previous_count
+            calm = now_calm
+        previous, previous_count = current, count
         if np.all(used > 0):
             break
     if np.any(used == 0):
         bad = w[used == 0] / (2 * np.pi)
         raise ValueError(f'S_inf did not converge to rtol = {rtol:g} within max_harmonics = '
                          f'{max_harmonics} odd harmonics at {bad.tolist()} Hz')
-    s_all = np.concatenate(columns, axis=1)
-    orders = _odd_orders(have)
+    keep = int(used.max())
+    s_all = np.concatenate(columns, axis=1)[:, :keep]
+    orders = _odd_orders(keep)
     s_all = np.where(orders[None, :] <= 2 * used[:, None] - 1, s_all, 0.0)
     # Report S_inf from exactly the harmonics kept.
     s_inf = peak_of_odd_series(s_all, orders)
