@@ -120,7 +120,7 @@ def test_bad_arguments_name_the_parameter(designs, kwargs, name):
 
 
 # ------------------------------------------------------------ time domain
-VALIDATION_FREQS = [1.0, 5.0, 20.0, 30.0, 50.0]
+VALIDATION_FREQS = [1.0, 5.0, 10.0, 20.0, 25.0, 30.0, 40.0, 50.0]
 
 
 @pytest.fixture(scope='module')
