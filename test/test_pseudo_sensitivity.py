@@ -101,9 +101,14 @@ def test_frequency_response_plants_give_the_lti_answer(designs):
                                                   ('cglp-gsore', 0.0, False),
                                                   ('ri', 0.0, False)])
 def test_base_loop_stability_lti_and_nyquist_agree(designs, element, gamma, stable):
+    import scipy.signal
     design = designs(element, gamma)
     assert base_loop_is_stable(design, PLANT) is stable
     assert base_loop_is_stable(design, lambda s: PLANT(s)) is stable
+    frd = control.frd(PLANT, np.geomspace(1.0, 1e6, 2000), smooth=True)
+    assert base_loop_is_stable(design, frd) is stable
+    assert base_loop_is_stable(design, scipy.signal.lti(PLANT.num[0][0], PLANT.den[0][0])) \
+        is stable
 
 
 def test_unstable_base_loop_is_refused_with_the_reason(designs):
