@@ -58,8 +58,8 @@ __all__ = ['PseudoSensitivity', 'pseudo_sensitivity', 'plant_frequency_response'
 DEFAULT_RTOL = 1e-3
 #: Odd harmonics in the first evaluation (n = 1, 3, ..., 15).
 START_HARMONICS = 8
-#: Upper bound on the number of odd harmonics (n up to 2047).
-MAX_HARMONICS = 1024
+#: Upper bound on the number of odd harmonics (n up to 8191).
+MAX_HARMONICS = 4096
 
 
 def as_reset_controller(controller) -> ResetController:

@@ -142,6 +142,8 @@ def _controller_jumps(design, fs: float, e: np.ndarray, resets: np.ndarray, **ru
 
     The controller is deterministic in ``e`` (no saturation here), so a fresh
     copy fed the recorded error reproduces the simulated state exactly.
+    ``resets`` must be sorted; the error before the first one is replayed in
+    one call.
     """
     from cglp_core.runtime import RuntimeController
     rc = RuntimeController(design, fs=fs, u_min=-math.inf, u_max=math.inf, **runtime)
@@ -158,7 +160,8 @@ def _controller_jumps(design, fs: float, e: np.ndarray, resets: np.ndarray, **ru
 
 
 def simulate_sine(design, freq_hz: float, fs: float = 10e3, amplitude: float = 1e-4,
-                  min_duration: float = 0.3, max_periods: int = 400, stage: str = 'nominal',
+                  min_duration: float = 0.3, max_periods: int = 400, max_duration: float = 20.0,
+                  stage: str = 'nominal',
                   backend: str = 'auto') -> dict:
     """Run the sampled loop with ``r = amplitude sin(2 pi freq_hz t)`` to periodic steady state.
 
@@ -175,8 +178,10 @@ def simulate_sine(design, freq_hz: float, fs: float = 10e3, amplitude: float = 1
     min_duration : float
         Run at least this long before testing periodicity, s (the loop's
         slowest base poles decay in a few tens of ms).
-    max_periods : int
-        Stop after this many periods even if not periodic.
+    max_periods, max_duration : int, float
+        Stop after this many periods or seconds (whichever comes first) even
+        if not periodic (limit cycles, chaotic resetting); ``periodic`` is
+        then False.
     stage : str
         ``stage_sim.physics.make_stage`` preset.
     backend : str
@@ -224,9 +229,11 @@ def simulate_sine(design, freq_hz: float, fs: float = 10e3, amplitude: float = 1
         if float(np.max(np.abs(last - before))) <= PERIODIC_RTOL * scale:
             periodic = True
             break
-        if repeats * repeat_periods >= max_periods:
+        limit = max(analysis + 1, min(max_periods // repeat_periods,
+                                      int(max_duration * fs) // repeat))
+        if repeats >= limit:
             break
-        repeats = min(max(repeats + 1, int(1.5 * repeats)), max(1, max_periods // repeat_periods))
+        repeats = min(max(repeats + 1, int(1.5 * repeats)), limit)
     t = np.arange(done) / fs
     return {'t': t, 'r': amplitude * np.sin(w * t), 'e': e, 'freq_hz': f_sim,
             'samples_per_period': repeat / repeat_periods,
@@ -243,9 +250,8 @@ def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
     window = slice(start, e.size)
     sim_s_inf = float(np.max(np.abs(e[window])) / amplitude)
     resets = _reset_samples(e, run['last_sign'])
-    jumps = _controller_jumps(design, fs, e, resets)
-    in_window = resets >= start
-    resets_w, jumps_w = resets[in_window], jumps[in_window]
+    resets_w = resets[resets >= start]
+    jumps_w = _controller_jumps(design, fs, e, resets_w)
     periods = (e.size - start) / per
     # Zero crossings of the first harmonic c sin(w t) + ...: w t + angle(c) = m pi.
     c = _first_harmonic(e[window], t[window], w)
