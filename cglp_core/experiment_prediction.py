@@ -36,8 +36,10 @@ sensitivity::
 
     e_rms^2 = (a^2 / 3) / (fs / 2) * integral_0^{fs/2} (|T_1(f)|^2 + sum_{n>=3} |S_n(f)|^2) df
 
-For the linear loop this is the exact continuous-time ``T``-weighted noise
-power.  For a reset loop it is outside the pseudo-sensitivity's assumptions:
+The plant is evaluated with the zero-order hold's half-sample lag
+``exp(-j w T/2)`` (SPEC section 7), which makes the linear case equal the
+exact sampled loop's noise-to-error power (to 0.1 %; without it the
+estimate is 2.5 % low).  For a reset loop it is outside the pseudo-sensitivity's assumptions:
 broadband noise makes ``e_fb`` cross zero nearly every sample, not twice per
 noise period, so read it as the describing-function-level estimate of the
 noise transmission, best used as a ratio to the linear reference.
@@ -48,7 +50,7 @@ import math
 
 import numpy as np
 
-from .pseudo_sensitivity import pseudo_sensitivity
+from .pseudo_sensitivity import base_loop_is_stable, plant_frequency_response, pseudo_sensitivity
 
 __all__ = ['tracking_residual_harmonics', 'tracking_prediction', 'precision_prediction',
            'rank_by_prediction']
@@ -118,13 +120,16 @@ def tracking_residual_harmonics(trajectory, fs: float = 10e3, plant=None,
     return w0, k[keep], phasors[keep]
 
 
-def _superposed_rms(w0: float, k: np.ndarray, phasors: np.ndarray, ps) -> float:
-    """RMS of ``sum_k sum_n |D_k| S_n(k w0) e^{j n phi_k}`` on frequencies ``n k w0``."""
+def _superposed_rms(k: np.ndarray, phasors: np.ndarray, ps, rows: slice) -> float:
+    """RMS of ``sum_k sum_n |D_k| S_n(k w0) e^{j n phi_k}`` on frequencies ``n k w0``.
+
+    ``ps.s_n[rows]`` holds ``S_n`` at ``k w0``, one row per residual harmonic.
+    """
     lines: dict[int, complex] = {}
-    for i, (kk, d) in enumerate(zip(k, phasors)):
-        used = int(ps.n_harmonics[i])
+    s_rows, counts = ps.s_n[rows], ps.n_harmonics[rows]
+    for kk, d, s_k, used in zip(k, phasors, s_rows, counts):
         rot = np.exp(1j * np.angle(d))
-        for n, s in zip(ps.orders[:used], ps.s_n[i, :used]):
+        for n, s in zip(ps.orders[:int(used)], s_k[:int(used)]):
             key = int(n) * int(kk)
             lines[key] = lines.get(key, 0.0) + abs(d) * s * rot ** int(n)
     amps = np.abs(np.fromiter(lines.values(), dtype=complex))
@@ -172,12 +177,9 @@ def tracking_prediction(design, trajectory, reference=None, fs: float = 10e3, pl
     w = np.concatenate([[w0], k * w0])
     ps = pseudo_sensitivity(design, plant, w)
     ps_ref = pseudo_sensitivity(reference, plant, w)
-    harmonic_part = lambda p: type(p)(w=p.w[1:], orders=p.orders, s_n=p.s_n[1:],
-                                      s_inf=p.s_inf[1:], sigma2=p.sigma2[1:],
-                                      n_harmonics=p.n_harmonics[1:], s_linear=p.s_linear[1:],
-                                      rtol=p.rtol)
-    e_rms = _superposed_rms(w0, k, phasors, harmonic_part(ps))
-    e_rms_ref = _superposed_rms(w0, k, phasors, harmonic_part(ps_ref))
+    # row 0 is the fundamental alone (for S_inf); rows 1.. are the residual's harmonics
+    e_rms = _superposed_rms(k, phasors, ps, slice(1, None))
+    e_rms_ref = _superposed_rms(k, phasors, ps_ref, slice(1, None))
     s_ref = float(abs(ps_ref.s1[0]))
     return {'fundamental_hz': float(w0 / (2 * np.pi)), 's_inf': float(ps.s_inf[0]),
             's_linear_ref': s_ref, 's_inf_ratio': float(ps.s_inf[0]) / s_ref,
@@ -185,8 +187,20 @@ def tracking_prediction(design, trajectory, reference=None, fs: float = 10e3, pl
             'n_harmonics': int(ps.n_harmonics[0]), 'triangle_harmonics': int(k.size)}
 
 
+class _HalfSampleLag:
+    """``plant(j w) exp(-j w T/2)``: the zero-order hold's lag, as frequency-response data."""
+
+    def __init__(self, plant, fs: float):
+        self.plant, self.half_period = plant, 0.5 / fs
+
+    def eval(self, omega):
+        omega = np.asarray(omega, dtype=float)
+        return plant_frequency_response(self.plant, omega) * np.exp(-1j * omega * self.half_period)
+
+
 def precision_prediction(design, noise_amplitude: float = 5e-6, fs: float = 10e3, plant=None,
-                         reference=None, points: int = 400, n_harmonics: int = 16) -> dict:
+                         reference=None, points: int = 400, n_harmonics: int = 16,
+                         zoh_lag: bool = True) -> dict:
     """Predicted precision-test RMS error from the noise's flat spectrum (see the module notes).
 
     Parameters
@@ -205,6 +219,8 @@ def precision_prediction(design, noise_amplitude: float = 5e-6, fs: float = 10e3
     n_harmonics : int
         Odd harmonics per frequency (the harmonic power converges fast; this
         is a power sum, not a peak).
+    zoh_lag : bool
+        Include the half-sample lag of the sampled loop (default True).
 
     Returns
     -------
@@ -223,8 +239,14 @@ def precision_prediction(design, noise_amplitude: float = 5e-6, fs: float = 10e3
     w = 2 * np.pi * f
     variance_density = noise_amplitude ** 2 / 3.0 / (fs / 2)     # m^2/Hz, flat
 
+    evaluated = _HalfSampleLag(plant, fs) if zoh_lag else plant
+
     def noise_power(controller):
-        ps = pseudo_sensitivity(controller, plant, w, n_harmonics=n_harmonics)
+        if not base_loop_is_stable(controller, plant):
+            raise ValueError('the base linear loop (gamma = 1 counterpart) is unstable: '
+                             'no precision prediction')
+        ps = pseudo_sensitivity(controller, evaluated, w, n_harmonics=n_harmonics,
+                                check_stability=False)
         first = np.abs(1.0 - ps.s1) ** 2
         higher = np.sum(np.abs(ps.s_n[:, 1:]) ** 2, axis=1)
         return (variance_density * np.trapezoid(first + higher, f),

@@ -285,7 +285,8 @@ def peak_of_odd_series(s_n: np.ndarray, orders: np.ndarray) -> np.ndarray:
     wave = np.abs(error_waveform(s_n, orders))
     i = np.argmax(wave, axis=-1)
     size = wave.shape[-1]
-    take = lambda k: np.take_along_axis(wave, (k % size)[..., None], axis=-1)[..., 0]
+    def take(index):
+        return np.take_along_axis(wave, (index % size)[..., None], axis=-1)[..., 0]
     mid, left, right = take(i), take(i - 1), take(i + 1)
     curvature = left - 2.0 * mid + right
     safe = np.where(curvature < 0.0, curvature, -1.0)
@@ -349,7 +350,7 @@ class PseudoSensitivity:
 
 
 def _loop_harmonics(controller: ResetController, plant, w: np.ndarray, orders: np.ndarray):
-    """``S_n`` factors for ``orders``: ``(L_n, S_bl(j n w))`` arrays of shape ``(len(w), len(orders))``."""
+    """``S_n`` factors for ``orders``: ``(L_n, S_bl(j n w))``, shape ``(len(w), len(orders))``."""
     h = harmonics(controller, w, tuple(int(n) for n in orders))
     nw = w[:, None] * orders[None, :]
     p = plant_frequency_response(plant, nw)

@@ -133,7 +133,8 @@ def _table(rows, validate: bool, design) -> str:
     if validate:
         head += f' {"sim":>10} {"pred/sim-1":>10} {"resets":>6} {"shift_w":>7}  valid'
     lines.append(head)
-    fmt = lambda v, spec: 'n/a' if v is None else format(v, spec)
+    def fmt(value, spec):
+        return 'n/a' if value is None else format(value, spec)
     for r in rows:
         line = (f'{r["freq_hz"]:>8.3g} {r["s1_abs"]:>10.4g} {r["s1_phase_deg"]:>9.2f} '
                 f'{r["s_inf"]:>10.4g} {r["sigma2"]:>8.4f} {r["n_harmonics"]:>4d}')
@@ -190,7 +191,8 @@ def print_ranked_sweep(designs, reference, rank_by: str, as_json: bool) -> int:
           f'predicted {"S_inf" if key == "s_inf_ratio" else "triangle e_RMS"} ratio to it '
           '(triangle fundamental 3.7 Hz)')
     table = format_table(rows).splitlines()
-    fmt = lambda v: '   refused' if v is None else f'{v:10.3f}'
+    def fmt(value):
+        return '   refused' if value is None else f'{value:10.3f}'
     print(f'{table[0]} {"S_inf/ref":>10} {"eRMS/ref":>10}')
     for line, row in zip(table[1:], rows):
         print(f'{line} {fmt(row["pred_s_inf_ratio"])} {fmt(row["pred_e_rms_ratio"])}')

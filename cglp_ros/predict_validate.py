@@ -121,7 +121,7 @@ class SineValidation:
 
 
 def _first_harmonic(e: np.ndarray, t: np.ndarray, w: float) -> complex:
-    """Least-squares ``e ~ Re(c) sin(w t) + Im(c) cos(w t)``: phasor ``c`` in the sine convention."""
+    """Least-squares ``e ~ Re(c) sin(w t) + Im(c) cos(w t)``: phasor ``c``, sine convention."""
     basis = np.column_stack([np.sin(w * t), np.cos(w * t)])
     (a, b), *_ = np.linalg.lstsq(basis, e, rcond=None)
     return complex(a, b)
@@ -137,7 +137,8 @@ def _reset_samples(e: np.ndarray, last_sign: float) -> np.ndarray:
     return nonzero[(previous != 0.0) & (held != previous)]
 
 
-def _controller_jumps(design, fs: float, e: np.ndarray, resets: np.ndarray, **runtime) -> np.ndarray:
+def _controller_jumps(design, fs: float, e: np.ndarray, resets: np.ndarray,
+                      **runtime) -> np.ndarray:
     """Command jump ``C (A_rho - I) x`` (V) at each reset sample, by replaying ``e``.
 
     The controller is deterministic in ``e`` (no saturation here), so a fresh
@@ -256,7 +257,9 @@ def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
     # Zero crossings of the first harmonic c sin(w t) + ...: w t + angle(c) = m pi.
     c = _first_harmonic(e[window], t[window], w)
     phi = np.angle(c)
-    phase_of = lambda sample: (w * sample / fs + phi)   # radians, crossing at multiples of pi
+    def phase_of(sample):
+        """First-harmonic phase (rad) at a sample; its zero crossings are at m pi."""
+        return w * sample / fs + phi
     m_lo = math.ceil(phase_of(start) / np.pi)
     m_hi = math.floor(phase_of(e.size - 1) / np.pi)
     crossings = np.arange(m_lo, m_hi + 1)

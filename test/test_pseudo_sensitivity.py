@@ -152,7 +152,8 @@ def test_where_flagged_valid_the_prediction_is_within_ten_percent(validation, el
 def test_validation_reproduces_the_spec_figures(validation):
     # SPEC section 6: within 3 % at 5 and 20 Hz; at 50 Hz S_inf underestimates
     # by 3 % (GFORE 0.4), 18 % (GFORE 0) and 21 % (GSORE 0.4).
-    at = lambda key, f: next(r for r in validation[key] if r['freq_hz'] == f)
+    def at(key, f):
+        return next(r for r in validation[key] if r['freq_hz'] == f)
     for key in validation:
         for f in (5.0, 20.0):
             assert abs(at(key, f)['rel_error']) < 0.03
@@ -199,14 +200,17 @@ def test_triangle_ratios_order_the_designs_as_the_issue_table(designs):
     assert ri['s_inf_ratio'] > 2.0 and ri['e_rms_ratio'] > 2.0
 
 
-def test_precision_prediction_is_the_t_weighted_noise_for_the_linear_loop(designs):
+def test_precision_prediction_is_the_sampled_linear_loop_noise_power(designs):
+    from cglp_core.discretize import discretize
+    from cglp_core.simulate import linear_closed_loop
     reference = designs('linear')
     pred = precision_prediction(reference, reference=reference, points=800)
-    f = np.geomspace(0.1, 5e3, 20000)
-    loop = reference.controller.linear_response(2 * np.pi * f) * PLANT(2j * np.pi * f)
-    t2 = np.abs(loop / (1 + loop)) ** 2
-    expected = math.sqrt((5e-6) ** 2 / 3 / 5e3 * np.trapezoid(t2, f))
-    assert pred['e_rms'] == pytest.approx(expected, rel=1e-3)
+    # exact: the sampled loop from the injected noise to e, white noise of variance a^2/3
+    loop = linear_closed_loop(discretize(reference, 10e3))
+    theta = np.linspace(1e-6, np.pi, 4001)
+    h = np.array([loop(np.exp(1j * t))[0, 1] for t in theta])
+    expected = math.sqrt((5e-6) ** 2 / 3 * np.trapezoid(np.abs(h) ** 2, theta) / np.pi)
+    assert pred['e_rms'] == pytest.approx(expected, rel=2e-3)
     assert pred['e_rms_ratio'] == pytest.approx(1.0) and pred['harmonic_share'] == 0.0
 
 
