@@ -172,15 +172,23 @@ def _closed_loop_poles(controller: ResetController, plant) -> np.ndarray:
     return np.linalg.eigvals(A)
 
 
+def _wrap(angle: float) -> float:
+    """An angle in (-pi, pi]."""
+    return float(np.angle(np.exp(1j * angle)))
+
+
 def _nyquist_is_stable(controller: ResetController, plant) -> bool:
     """Nyquist count for a frequency-response plant assumed open-loop stable.
 
     Contour: the imaginary axis indented around the controller's poles at the
-    origin (its integrators, ``k`` of them).  With ``D = arg(1 + L)`` gained from
-    ``w = eps`` to ``w = inf`` the net anticlockwise phase of ``1 + L`` around
-    the contour is ``2 D - k pi``; the closed loop has
+    origin (its integrators, ``k`` of them).  With ``D`` the change of
+    ``arg(1 + L)`` from ``w = 0+`` to ``w = inf``, the net anticlockwise phase
+    of ``1 + L`` around the contour is ``2 D - k pi``; the closed loop has
     ``Z = P - (2 D - k pi) / (2 pi)`` right-half-plane poles, ``P`` the
-    controller's own unstable poles.
+    controller's own unstable poles.  ``D`` is tracked on a dense grid (the
+    FRF data's own band when it has one); outside the grid ``1 + L`` is taken
+    to be at its asymptotes, ``arg = -k pi/2`` (0 without integrators) below
+    and ``arg = 0`` (``|L| -> 0``) above, and the small remainders are added.
     """
     base = controller.base()
     poles = np.linalg.eigvals(np.asarray(base.A, dtype=float))
@@ -190,21 +198,16 @@ def _nyquist_is_stable(controller: ResetController, plant) -> bool:
     at_origin = int(np.sum(np.abs(poles) <= 1e-9 * max(1.0, w_hi)))
     unstable = int(np.sum(poles.real > 1e-9 * max(1.0, w_hi)))
     omega = getattr(plant, 'omega', None)
-    if omega is not None:   # FRF data: use its own band and points
+    if omega is not None:   # FRF data: its own band and points
         omega = np.asarray(omega, dtype=float)
         grid = np.unique(np.concatenate([omega, np.geomspace(omega.min(), omega.max(), 4000)]))
     else:
         grid = np.geomspace(w_lo, w_hi, 20000)
-    loop = controller.linear_response(grid) * plant_frequency_response(plant, grid)
-    phase = np.unwrap(np.angle(1.0 + loop))
-    if omega is not None:
-        # Outside the data: 1 + L tends to the k-integrator asymptote at the low
-        # end and to 1 at the high end; count what the data leaves out.
-        phase_lo = phase[0] + (-at_origin * np.pi / 2 - np.angle(loop[0]) if abs(loop[0]) > 10
-                               else 0.0)
-        gained = -np.angle(1.0 + loop[-1]) + phase[-1] - phase_lo
-    else:
-        gained = phase[-1] - phase[0]
+    one_plus_loop = 1.0 + controller.linear_response(grid) * plant_frequency_response(plant, grid)
+    phase = np.unwrap(np.angle(one_plus_loop))
+    below = _wrap(phase[0] + at_origin * np.pi / 2)       # from the asymptote to the grid
+    above = _wrap(-phase[-1])                             # from the grid to arg = 0
+    gained = below + (phase[-1] - phase[0]) + above
     z = unstable - (2.0 * gained - at_origin * np.pi) / (2.0 * np.pi)
     return bool(abs(z) < 0.5)
 
