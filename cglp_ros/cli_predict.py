@@ -49,6 +49,8 @@ def _clean(obj):
         return [_clean(v) for v in obj]
     if isinstance(obj, bool) or obj is None or isinstance(obj, str):
         return obj
+    if getattr(getattr(obj, 'dtype', None), 'kind', '') == 'b':    # numpy bool
+        return bool(obj)
     if isinstance(obj, (int, float)) or hasattr(obj, '__float__'):
         if isinstance(obj, int):
             return obj
