@@ -53,7 +53,7 @@ import numpy as np
 from .pseudo_sensitivity import base_loop_is_stable, plant_frequency_response, pseudo_sensitivity
 
 __all__ = ['tracking_residual_harmonics', 'tracking_prediction', 'precision_prediction',
-           'rank_by_prediction']
+           'rank_by_prediction', 'gamma_where_improvement_stops']
 
 
 def _triangle_period(trajectory, fs: float) -> np.ndarray:
@@ -293,3 +293,36 @@ def rank_by_prediction(designs, trajectory=None, fs: float = 10e3, plant=None,
             refused.append((d, None, str(exc)))
     ranked.sort(key=lambda item: item[1][key])
     return ranked + refused
+
+
+def gamma_where_improvement_stops(gammas, values, rtol: float = 0.01):
+    """The gamma at which lowering gamma stops paying, for a "smaller is better" figure.
+
+    The best value over the sweep, and among the gammas within ``rtol`` of it
+    the largest (the least reset that gets there).  Use it on a prediction
+    (``s_inf_ratio``, ``e_rms_ratio``, precision ``e_rms``) and on the
+    measured counterpart to compare where each says performance stops
+    improving.
+
+    Parameters
+    ----------
+    gammas : sequence of float
+    values : sequence of float or None
+        One per gamma; None or non-finite (a refused prediction, a diverged
+        run) is skipped.
+    rtol : float
+        Relative tolerance of "as good as the best", >= 0.
+
+    Returns
+    -------
+    float or None
+        None when no value is usable.
+    """
+    if not math.isfinite(rtol) or rtol < 0:
+        raise ValueError(f'rtol must be a finite number >= 0, got {rtol!r}')
+    pairs = [(float(g), float(v)) for g, v in zip(gammas, values)
+             if v is not None and math.isfinite(v)]
+    if not pairs:
+        return None
+    best = min(v for _, v in pairs)
+    return max(g for g, v in pairs if v <= best + rtol * abs(best))

@@ -16,7 +16,8 @@ import control
 import numpy as np
 import pytest
 
-from cglp_core.experiment_prediction import precision_prediction, tracking_prediction
+from cglp_core.experiment_prediction import (gamma_where_improvement_stops,
+                                             precision_prediction, tracking_prediction)
 from cglp_core.plant import stage_model
 from cglp_core.pseudo_sensitivity import (base_loop_is_stable, error_waveform,
                                           peak_of_odd_series, plant_frequency_response,
@@ -212,6 +213,14 @@ def test_precision_prediction_is_the_sampled_linear_loop_noise_power(designs):
     expected = math.sqrt((5e-6) ** 2 / 3 * np.trapezoid(np.abs(h) ** 2, theta) / np.pi)
     assert pred['e_rms'] == pytest.approx(expected, rel=2e-3)
     assert pred['e_rms_ratio'] == pytest.approx(1.0) and pred['harmonic_share'] == 0.0
+
+
+def test_gamma_where_improvement_stops_prefers_less_reset_among_equals():
+    gammas = [1.0, 0.8, 0.6, 0.4, 0.2, 0.0]
+    assert gamma_where_improvement_stops(gammas, [1.0, 0.9, 0.8, 0.7, 0.75, 0.9]) == 0.4
+    assert gamma_where_improvement_stops(gammas, [1.0, 0.9, 0.8, 0.705, 0.7, None],
+                                         rtol=0.01) == 0.4
+    assert gamma_where_improvement_stops(gammas, [None] * 6) is None
 
 
 # ------------------------------------------------------------ CLI
