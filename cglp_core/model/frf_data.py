@@ -666,5 +666,10 @@ def model_response(plant, w) -> np.ndarray:
                          'on it, sample it below Nyquist with cglp_core.model.frf_data.FRFData.'
                          'from_model (asymptote beyond the data)')
     point = np.exp(1j * w * float(dt)) if dt else 1j * w
+    if hasattr(plant, 'freqresp') and not callable(plant):      # scipy.signal LTI
+        return np.asarray(plant.freqresp(w)[1], dtype=complex).reshape(w.shape)
+    if not callable(plant):
+        raise InputError(f'plant must be an LTI model, (num, den), frequency-response data or '
+                         f'a callable of s = jw; got {type(plant).__name__}')
     response = np.asarray(plant(point), dtype=complex)
     return response.reshape(w.shape)

@@ -177,3 +177,18 @@ def plant_frf_report(args: argparse.Namespace, plant, designs) -> dict | None:
         print(f'cglp {args.command}: warning: {args.plant_frf}: {w}', file=sys.stderr)
     return {'frf': args.plant_frf, 'extrapolated': note is not None, 'note': note,
             'warnings': warnings}
+
+
+# (key, width, format): the table of `cglp design` and of the experiment report.
+COLUMNS = (('element', 11, '<'), ('gamma', 5, '>.2f'), ('alpha', 7, '>.4f'),
+           ('phase_lead_deg', 14, '>.2f'), ('scale_a', 7, '>.3f'), ('kp', 11, '>.4g'),
+           ('wc_hz', 8, '>.2f'), ('pm_deg', 7, '>.2f'), ('g_pre_db', 9, '>.2f'))
+
+
+def format_table(designs) -> str:
+    """Fixed-width table of design dicts (as printed by ``cglp design``)."""
+    lines = [' '.join(f'{name:{fmt[0]}{width}}' for name, width, fmt in COLUMNS)]
+    for d in designs:
+        lines.append(' '.join(f'{d[name]:{fmt[0]}{width}{fmt[1:]}}'
+                              for name, width, fmt in COLUMNS))
+    return '\n'.join(lines)

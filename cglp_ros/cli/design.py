@@ -3,13 +3,9 @@ from __future__ import annotations
 
 import json
 
-from cglp_ros.cli.common import (ELEMENT_CHOICES, add_design_arguments, add_plant_frf_arguments,
+from cglp_ros.cli.common import (format_table, ELEMENT_CHOICES, add_design_arguments, add_plant_frf_arguments,
                                  design_from_args, plant_from_args, plant_frf_report)
 
-# (key, width, format): the table of `cglp design` and of the experiment report.
-COLUMNS = (('element', 11, '<'), ('gamma', 5, '>.2f'), ('alpha', 7, '>.4f'),
-           ('phase_lead_deg', 14, '>.2f'), ('scale_a', 7, '>.3f'), ('kp', 11, '>.4g'),
-           ('wc_hz', 8, '>.2f'), ('pm_deg', 7, '>.2f'), ('g_pre_db', 9, '>.2f'))
 
 
 def register(sub) -> None:
@@ -20,17 +16,11 @@ def register(sub) -> None:
     add_plant_frf_arguments(p)
     p.add_argument('--sweep', action='store_true',
                    help='design ri, cglp-gfore and cglp-gsore at gamma 1, .8, .6, .4, .2, 0')
+    p.add_argument('--rank-by', choices=('prediction', 'prediction-rms'), default=None,
+                   help='with --sweep: sort by the predicted tracking ratio to the reference '
+                        '(S_inf at the triangle fundamental, or the triangle e_RMS)')
     p.add_argument('--json', action='store_true', help='print JSON')
     p.set_defaults(func=run)
-
-
-def format_table(designs) -> str:
-    """Fixed-width table of design dicts (as printed by ``cglp design``)."""
-    lines = [' '.join(f'{name:{fmt[0]}{width}}' for name, width, fmt in COLUMNS)]
-    for d in designs:
-        lines.append(' '.join(f'{d[name]:{fmt[0]}{width}{fmt[1:]}}'
-                              for name, width, fmt in COLUMNS))
-    return '\n'.join(lines)
 
 
 def run(args) -> int:
@@ -41,6 +31,8 @@ def run(args) -> int:
         return _sweep(args)
     if args.element is None:
         raise CliError('ELEMENT is required (or use --sweep)')
+    if getattr(args, 'rank_by', None):
+        raise CliError('--rank-by needs --sweep')
     plant = plant_from_args(args)
     design = design_from_args(args, plant=plant)
     out = design.to_dict()
@@ -71,6 +63,9 @@ def _sweep(args) -> int:
             args.element, args.gamma = element, gamma
             designs.append(design_from_args(args, plant=plant))
     report = plant_frf_report(args, plant, [reference] + designs)
+    if getattr(args, 'rank_by', None):
+        from cglp_ros.cli.predict import print_ranked_sweep
+        return print_ranked_sweep(designs, reference, args.rank_by, args.json)
     designs = [d.to_dict() for d in designs]
     if report is not None:
         for d in designs:
