@@ -478,16 +478,26 @@ class TelemetryRing:
 
 
 # ---------------------------------------------------------------- scheduling policy
+def _set_timer_slack(ns: int) -> bool:
+    """``prctl(PR_SET_TIMERSLACK)`` for the calling thread (Linux); False where unavailable."""
+    try:
+        import ctypes
+        return ctypes.CDLL(None, use_errno=True).prctl(29, int(ns), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
 def apply_realtime_policy(cpu: int | None = None, fifo_priority: int | None = None,
                           logger=None) -> dict:
     """Pin the calling thread to ``cpu`` and/or give it ``SCHED_FIFO`` at ``fifo_priority``.
 
-    Each is best effort: without permission (no ``CAP_SYS_NICE`` / rtprio
+    Always sets the thread's timer slack to 1 ns (the default 50 us is added
+    to every sleep: half a 10 kHz period).  Each is best effort: without permission (no ``CAP_SYS_NICE`` / rtprio
     limit, or a CPU outside the process's set) one log line says so and the
     thread keeps running with the default policy.  Returns what was applied.
     """
     logger = logger or log
-    done = {'cpu': None, 'fifo_priority': None}
+    done = {'cpu': None, 'fifo_priority': None, 'timer_slack_ns': 1 if _set_timer_slack(1) else None}
     if cpu is not None:
         try:
             os.sched_setaffinity(0, {int(cpu)})     # 0: the calling thread (Linux)
@@ -552,12 +562,15 @@ class RealtimeRunner:
         Start lateness above which a tick counts as late, s (default half a
         period).
     sleep_margin_s : float
-        Sleep until this long before a deadline, then spin, s, [0, 1].  The
-        default 200 us (about twice this VM's sleep overshoot) makes a 10 kHz
-        loop spin throughout, i.e. use a whole CPU.
+        Sleep until this long before a deadline, then spin, s, [0, 1].  With
+        the 1 ns timer slack the loop thread sets, a sleep on this VM
+        overshoots by about 30 us (p50), so the default 50 us sleeps about half
+        of a 10 kHz period: the thread stays an "interactive" one for the
+        scheduler (woken ahead of CPU hogs) and uses half a CPU, not a whole
+        one.  0: never spin.
     watchdog_timeout_s : float or None
         Silence of the writes that makes the watchdog command 0 V, s, (0, 60]
-        (default ``max(20 periods, 5 ms)``); None: no watchdog.  Off with a
+        (default ``max(100 periods, 20 ms)``: a shared machine preempts the loop for several ms); None: no watchdog.  Off with a
         simulated clock (its time is not wall time).
     telemetry_capacity : int
         Ring rows (default 2**16).
@@ -577,7 +590,7 @@ class RealtimeRunner:
 
     def __init__(self, controller, hardware, r=None, u_ff=None, noise=None,
                  engine: str = 'auto', clock=None, n_ticks: int | None = None,
-                 late_threshold_s: float | None = None, sleep_margin_s: float = 200e-6,
+                 late_threshold_s: float | None = None, sleep_margin_s: float = 50e-6,
                  watchdog_timeout_s: float | None = -1.0, telemetry_capacity: int = 1 << 16,
                  cpu: int | None = None, fifo_priority: int | None = None, shared=None,
                  logger=None):
@@ -619,7 +632,7 @@ class RealtimeRunner:
             late_threshold_s, 'late_threshold_s', 0.0, 1.0)
         margin = _seconds(sleep_margin_s, 'sleep_margin_s', 0.0, 1.0)
         if watchdog_timeout_s is not None and watchdog_timeout_s == -1.0:
-            watchdog_timeout_s = max(20 * period_s, 5e-3)
+            watchdog_timeout_s = max(100 * period_s, 20e-3)
         if watchdog_timeout_s is not None:
             _seconds(watchdog_timeout_s, 'watchdog_timeout_s', 0.0, 60.0, lo_open=True)
         self.watchdog_timeout_s = watchdog_timeout_s
@@ -679,6 +692,8 @@ class RealtimeRunner:
 
     def _prepare_start(self) -> None:
         self.open()
+        if self.engine == 'numba':
+            _numba_loop()                    # compile/load before the clock starts
         if self.ctl[C_RUNNING]:
             raise RuntimeError('the runner is already running')
         self.ctl[C_STOP] = 0
