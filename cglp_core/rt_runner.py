@@ -55,7 +55,9 @@ advancing while the loop waits (``clock_stuck``: the tick runs anyway, so the
 loop cannot hang on it); a read timestamp not after the previous one
 (``stale_reads``).  Stopping the runner writes 0 V; the :class:`Watchdog`
 writes 0 V when the loop stops writing for ``watchdog_timeout_s`` (a hung or
-dead loop thread).
+dead loop thread).  The other way round, with ``supervisor_timeout_s`` the
+loop stops itself (0 V) when its owner -- the ROS node -- stops calling
+:meth:`RealtimeRunner.kick` (a hung or crashed executor).
 """
 from __future__ import annotations
 
@@ -87,22 +89,22 @@ TELEMETRY_FIELDS = ('k', 't_s', 'r_m', 'y_m', 'e_m', 'u_v', 'flags')
 FLAG_FAULT, FLAG_LATE, FLAG_MISSED, FLAG_SWITCH, FLAG_SATURATED = 1, 2, 4, 8, 16
 
 # ``ctl`` (int64): written by the owner, read by the loop (and the reverse for the last two)
-C_STOP, C_PENDING, C_LAST_WRITE_NS, C_RUNNING, C_T0_NS = range(5)
-N_CTL = 5
+C_STOP, C_PENDING, C_LAST_WRITE_NS, C_RUNNING, C_T0_NS, C_KICK_NS = range(6)
+N_CTL = 6
 # ``stats`` (int64): written by the loop only
 (S_TICKS, S_SCHEDULED, S_LATE, S_MISSED, S_SKIPPED, S_LATE_WRITES, S_MAX_LATE_NS, S_FAULTED,
  S_READ_ERRORS, S_NONFINITE_READS, S_NONFINITE_U, S_RECOVERIES, S_FAULT_ACTIVE, S_CLOCK_STUCK,
  S_STALE_READS, S_SLOW_WRITES, S_WRITE_ERRORS, S_SWITCHES, S_SWITCH_TICK, S_SATURATED,
- S_BUSY_NS, S_LAST_K) = range(22)
-N_STATS = 22
+ S_BUSY_NS, S_LAST_K, S_SUPERVISOR_LOST) = range(23)
+N_STATS = 23
 STAT_NAMES = ('ticks', 'scheduled', 'late', 'missed', 'skipped', 'late_writes', 'max_late_ns',
               'faulted', 'read_errors', 'nonfinite_reads', 'nonfinite_commands', 'recoveries',
               'fault_active', 'clock_stuck', 'stale_reads', 'slow_writes', 'write_errors',
-              'switches', 'switch_tick', 'saturated', 'busy_ns', 'last_k')
+              'switches', 'switch_tick', 'saturated', 'busy_ns', 'last_k', 'supervisor_lost')
 # ``cfg`` (float64): run constants
 (F_PERIOD_NS, F_N_TICKS, F_SIMULATED, F_LATE_NS, F_MARGIN_NS, F_STUCK_POLLS, F_CMD_MIN,
- F_CMD_MAX) = range(8)
-N_CFG = 8
+ F_CMD_MAX, F_SUPERVISOR_NS) = range(9)
+N_CFG = 9
 HIST_BINS = 2001          # 1 us bins of start lateness; the last one is >= 2 ms
 STUCK_POLLS = 100_000     # equal clock readings in a row that make a clock "stuck"
 # ring indices (int64): rows written, rows read, rows dropped (consumer too slow)
@@ -318,6 +320,7 @@ def rt_loop(plant_fn, pstate, pparams, io, M, p, s, Mb, pb, bump, r, uff, noise,
     stuck_polls = int(cfg[F_STUCK_POLLS])
     cmd_min = cfg[F_CMD_MIN]
     cmd_max = cfg[F_CMD_MAX]
+    supervisor = int(cfg[F_SUPERVISOR_NS])
     n_sig = r.size
     n = M.shape[1]
     t0 = ctl[C_T0_NS]
@@ -329,6 +332,9 @@ def rt_loop(plant_fn, pstate, pparams, io, M, p, s, Mb, pb, bump, r, uff, noise,
             now = target
         else:
             now = _wait(tb, target, margin, stuck_polls, stats)
+            if supervisor > 0 and now - ctl[C_KICK_NS] > supervisor:
+                stats[S_SUPERVISOR_LOST] += 1      # the owner stopped kicking: stop, 0 V
+                break
         flags = 0.0
         if record_lateness(hist, stats, now - target, late_ns):
             flags += FLAG_LATE
@@ -575,8 +581,13 @@ class RealtimeRunner:
     telemetry_capacity : int
         Ring rows (default 2**16).
     cpu, fifo_priority : int, optional
-        CPU affinity and SCHED_FIFO priority of the loop thread
+        CPU affinity and SCHED_FIFO priority (1-99) of the loop thread
         (:func:`apply_realtime_policy`; best effort).
+    supervisor_timeout_s : float, optional
+        The loop stops itself (0 V, ``supervisor_lost`` counted) when the owner
+        has not called :meth:`kick` for this long, s, (0, 3600]: a hung or
+        crashed supervisor (ROS executor) does not leave the loop running
+        unsupervised.  Default: no supervision.  Off with a simulated clock.
     shared : dict, optional
         Backing arrays ``ctl``, ``stats``, ``hist``, ``ring``, ``ring_index``
         (e.g. on ``multiprocessing.shared_memory``), so another process can
@@ -592,8 +603,8 @@ class RealtimeRunner:
                  engine: str = 'auto', clock=None, n_ticks: int | None = None,
                  late_threshold_s: float | None = None, sleep_margin_s: float = 50e-6,
                  watchdog_timeout_s: float | None = -1.0, telemetry_capacity: int = 1 << 16,
-                 cpu: int | None = None, fifo_priority: int | None = None, shared=None,
-                 logger=None):
+                 cpu: int | None = None, fifo_priority: int | None = None,
+                 supervisor_timeout_s: float | None = None, shared=None, logger=None):
         if not isinstance(controller, RuntimeController):
             raise ValueError(f'controller must be a RuntimeController, '
                              f'got {type(controller).__name__}')
@@ -636,6 +647,9 @@ class RealtimeRunner:
         if watchdog_timeout_s is not None:
             _seconds(watchdog_timeout_s, 'watchdog_timeout_s', 0.0, 60.0, lo_open=True)
         self.watchdog_timeout_s = watchdog_timeout_s
+        if supervisor_timeout_s is not None:
+            _seconds(supervisor_timeout_s, 'supervisor_timeout_s', 0.0, 3600.0, lo_open=True)
+        self.supervisor_timeout_s = supervisor_timeout_s
         self.cpu = None if cpu is None else _index(cpu, 'cpu', 0, (os.cpu_count() or 1) - 1)
         self.fifo_priority = None if fifo_priority is None else _index(
             fifo_priority, 'fifo_priority', 1, 99)
@@ -663,7 +677,9 @@ class RealtimeRunner:
         self.ring = TelemetryRing(telemetry_capacity, shared.get('ring'), shared.get('ring_index'))
         self.cfg = np.array([self.period_ns, float(self.n_ticks), float(self.simulated),
                              late * 1e9, margin * 1e9, float(STUCK_POLLS),
-                             self.limits.command_min_v, self.limits.command_max_v])
+                             self.limits.command_min_v, self.limits.command_max_v,
+                             0.0 if supervisor_timeout_s is None or self.simulated
+                             else supervisor_timeout_s * 1e9])
         M, p, s = controller.packed
         self._M, self._p, self._s = M, p, s
         self._Mb, self._pb = M.copy(), p.copy()
@@ -707,6 +723,7 @@ class RealtimeRunner:
             if callable(sync):
                 sync(self.clock, t0)
         self.ctl[C_LAST_WRITE_NS] = 0
+        self.kick()
         if self.watchdog_timeout_s is not None and not self.simulated:
             self.watchdog = Watchdog(self.watchdog_timeout_s, lambda: self.ctl[C_LAST_WRITE_NS],
                                      self.hardware.safe_output, self._on_watchdog)
@@ -789,6 +806,10 @@ class RealtimeRunner:
         if self.opened:
             self.hardware.close()
             self.opened = False
+
+    def kick(self) -> None:
+        """The owner is alive (with ``supervisor_timeout_s``: call more often than that)."""
+        self.ctl[C_KICK_NS] = time.monotonic_ns()
 
     @property
     def running(self) -> bool:
@@ -906,6 +927,7 @@ class RealtimeRunner:
         late_ns = int(self.cfg[F_LATE_NS])
         cmd_min, cmd_max = self.limits.command_min_v, self.limits.command_max_v
         n_ticks = self.n_ticks
+        supervisor = 0 if self.simulated else int(self.cfg[F_SUPERVISOR_NS])
         t0 = int(ctl[C_T0_NS])
         k = int(st[S_SCHEDULED])
         t_prev = -math.inf
@@ -913,6 +935,9 @@ class RealtimeRunner:
         while ctl[C_STOP] == 0 and (n_ticks < 0 or k < n_ticks):
             target = deadline_ns(t0, k, period)
             now = self._wait(target)
+            if supervisor > 0 and now - ctl[C_KICK_NS] > supervisor:
+                st[S_SUPERVISOR_LOST] += 1
+                break
             flags = 0
             if record_lateness(hist, st, now - target, late_ns):
                 flags |= FLAG_LATE

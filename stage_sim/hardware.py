@@ -115,8 +115,12 @@ class EmulatedStage:
         self.is_open = True
 
     def sync_clock(self, clock, t0_ns: int) -> None:
-        """Run the sample clock on ``clock`` with sample 0 at ``t0_ns`` (the runner's start)."""
+        """Run the sample clock on ``clock`` with sample 0 at ``t0_ns`` (the runner's start).
+
+        The physical state carries on; only the sample count restarts at 0.
+        """
         self._clock = clock
+        self.io[IO_SAMPLE] = 0.0
         self.io[IO_T0_NS] = float(t0_ns)
 
     def _sample_now(self) -> int:

@@ -411,3 +411,18 @@ def test_bad_parameters_are_rejected_by_name(design):
     with pytest.raises(NotImplementedError, match='read'):
         DriverTemplate().read()
     assert HardwareLimits(-5.0, 5.0).clamp(7.0) == 5.0
+
+
+@pytest.mark.parametrize('engine', ENGINES)
+def test_a_silent_supervisor_stops_the_loop_at_zero_volts(design, engine):
+    """The owner (the ROS node) stops kicking: the loop stops itself and leaves 0 V."""
+    r, u_ff, noise = experiment_signals(ExperimentConfig(test='tracking', duration=1.0))
+    hw = EmulatedStage(initial_position=float(r[0]))
+    run = RealtimeRunner(RuntimeController(design), hw, r, u_ff, noise, engine=engine,
+                         supervisor_timeout_s=0.05)
+    run.start()                                      # kicked once, at the start
+    assert run.join(30.0)
+    st = run.status()
+    assert st['supervisor_lost'] == 1 and not run.running and hw.output_v == 0.0
+    assert st['ticks'] > 0
+    run.stop()
