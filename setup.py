@@ -11,6 +11,7 @@ NODES = {
     'trajectory': 'cglp_ros.trajectory_node:main',
     'recorder': 'cglp_ros.recorder_node:main',
     'bringup': 'cglp_ros.bringup:main',
+    'rt_controller': 'cglp_ros.rt_node:main',
 }
 
 setup(

@@ -1,0 +1,457 @@
+"""The ``rt_controller`` lifecycle node: ROS supervises a real-time runner; it is not in the loop.
+
+The sample loop runs in :class:`cglp_core.rt_runner.RealtimeRunner` next to
+the hardware (by default the stage emulator, :class:`stage_sim.hardware.EmulatedStage`,
+with the runner's GIL-free numba loop).  The node configures it, changes its
+parameters, reports on it and publishes what it did; nothing it does (or
+fails to do) delays a sample.
+
+Lifecycle
+    configure: open the hardware (0 V) and design the controller from the
+    parameters (the ``controller`` node's own design path,
+    :func:`cglp_ros.controller_node.build_runtime`); activate: a fresh
+    controller state and runner, the loop starts (the emulator restarts at
+    rest at the reference's first position, the reference at its first
+    sample); deactivate: the loop stops and writes 0 V, the telemetry is
+    flushed; cleanup/shutdown: close the hardware (0 V).  With ``autostart``
+    (default) the node configures and activates itself.
+
+Parameters
+    the design parameters of :data:`cglp_ros.params.CONTROLLER` (``element``,
+    ``gamma``, ``wc_hz``, ... ``u_min``, ``u_max``, ``noise_amplitude``) and
+    :data:`RT_PARAMS`.  ``gamma`` may be set while active: the node redesigns
+    in the parameter callback (milliseconds, off the loop) and the loop
+    switches bumplessly at the next sample boundary; a rejected value answers
+    ``successful=False`` with the reason and changes nothing.  No ``/clock``:
+    stamps are the node's clock.
+
+Topics
+    ``/cglp/rt/telemetry`` (``std_msgs/Float64MultiArray``): every sample the
+    loop ran, exactly once, in batches of ``batch_samples`` (the last batch
+    of an activation may be shorter).  Layout (:data:`TELEMETRY_LAYOUT`):
+    ``layout.dim[0]`` = the fields, label
+    ``"k,t,r,y,e,u,flags"``, size 7, stride ``7 n``; ``layout.dim[1]`` =
+    the samples, label ``"sample"``, size ``n``, stride ``n``;
+    ``data[i * n + j]`` is field ``i`` of sample ``j``:
+
+    =====  ===========================================================
+    k      sample index since activation (gaps: skipped deadlines)
+    t      read time of the sample, node clock, s since the epoch
+           (float64: about 0.25 us resolution)
+    r      reference, m
+    y      encoder reading, m
+    e      r - y, m (without injected noise)
+    u      command written, V
+    flags  bit 0 fault (0 V commanded), 1 late start, 2 missed deadline,
+           3 gamma switched at this sample, 4 saturated
+    =====  ===========================================================
+
+    ``/cglp/rt/live`` (``sensor_msgs/JointState``, optional): every
+    ``live_decimation``-th sample, position y, effort u, stamped t.
+    ``/diagnostics``: name ``cglp rt_controller``, every
+    ``diagnostics_period_s``: the runner's accounting
+    (:meth:`~cglp_core.rt_runner.RealtimeRunner.status`: ticks, scheduled,
+    missed, skipped, late, jitter p50/p99/p99.9/max in us, faults, CPU share,
+    telemetry published/dropped); ERROR while a fault is active or when the
+    loop stopped by itself, WARN when deadlines were missed since the last
+    report.
+
+Faults
+    the runner's (a failing read: 0 V and recovery; see
+    :mod:`cglp_core.rt_runner`).  The loop is supervised both ways: its
+    watchdog writes 0 V when the loop stops writing, and it stops itself at
+    0 V when this node stops kicking it for ``supervisor_timeout_s`` (a hung
+    executor).  ``close()`` (called by ``node_main`` on any exit) stops the
+    loop at 0 V.
+"""
+from __future__ import annotations
+
+import array
+import math
+import sys
+import time
+import traceback
+
+from rclpy.clock import Clock, ClockType
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+
+from cglp_ros import params as P
+from cglp_ros.lockstep import ERROR, OK, WARN, diagnostic_array, node_main, split_stamp
+
+__all__ = ['RtControllerNode', 'RT_PARAMS', 'TELEMETRY_LAYOUT', 'TELEMETRY_TOPIC',
+           'LIVE_TOPIC', 'DIAG_NAME', 'main']
+
+DIAG_NAME = 'cglp rt_controller'
+TELEMETRY_TOPIC = '/cglp/rt/telemetry'
+LIVE_TOPIC = '/cglp/rt/live'
+#: ``layout.dim[0].label`` of the telemetry batches: the rows, in order.
+TELEMETRY_LAYOUT = 'k,t,r,y,e,u,flags'
+
+#: The design parameters shared with the ``controller`` node (same meaning, same ranges).
+_DESIGN = ('sample_rate_hz', 'diagnostics_period_s', 'autostart', 'element', 'gamma', 'beta',
+           'wc_hz', 'pm_deg', 'ref_scale', 'wr_ratio', 'wf_ratio', 'goal', 'discretization',
+           'prewarp', 'backend', 'u_min', 'u_max', 'anti_windup', 'aw_gain', 'noise_amplitude',
+           'noise_seed')
+
+RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + (
+    P.Param('test', 'tracking', 'reference: tracking = fourth-order triangle with model '
+            'feedforward; precision = zero reference (with noise_amplitude)',
+            choices=P.TESTS, read_only=True),
+    P.Param('duration', 10.0, 'length of the reference; afterwards its last value is held '
+            'and the loop runs on until deactivated', 0.0, 3600.0, lo_open=True,
+            read_only=True, unit='s'),
+    P.Param('hardware', 'emulator', 'the hardware behind the loop (emulator: stage_sim)',
+            choices=('emulator',), read_only=True),
+    P.Param('preset', 'spyder', 'stage emulator preset', choices=P.PRESETS, read_only=True),
+    P.Param('engine', 'auto', 'runner engine: numba = the whole tick loop in one GIL-free '
+            'compiled function (needs the emulator); python = a Python thread; auto = numba '
+            'when possible', choices=('auto', 'numba', 'python'), read_only=True),
+    P.Param('cpu', -1, 'pin the loop thread to this CPU; -1 = no affinity', -1, 1023,
+            read_only=True),
+    P.Param('fifo_priority', 0, 'SCHED_FIFO priority of the loop thread; 0 = SCHED_OTHER '
+            '(without permission: one log line, best effort)', 0, 99, read_only=True),
+    P.Param('sleep_margin_s', 50e-6, 'the loop sleeps until this long before a deadline, '
+            'then spins', 0.0, 0.1, read_only=True, unit='s'),
+    P.Param('watchdog_timeout_s', 0.02, 'no command written for this long: the watchdog '
+            'commands 0 V', 0.0, 60.0, lo_open=True, read_only=True, unit='s'),
+    P.Param('supervisor_timeout_s', 1.0, 'this node not heard from for this long: the loop '
+            'stops itself at 0 V', 0.0, 3600.0, lo_open=True, read_only=True, unit='s'),
+    P.Param('batch_samples', 1000, 'samples per /cglp/rt/telemetry message', 1, 1_000_000,
+            read_only=True, unit='samples'),
+    P.Param('live_decimation', 100, '/cglp/rt/live every this many samples; 0 = off', 0,
+            1_000_000, read_only=True, unit='samples'),
+    P.Param('publish_period_s', 0.02, 'how often the node drains the telemetry ring', 0.001,
+            1.0, read_only=True, unit='s'),
+    P.Param('telemetry_capacity', 1 << 17, 'telemetry ring rows (a consumer this far '
+            'behind drops rows, counted)', 16, 1 << 26, read_only=True, unit='samples'),
+)
+
+
+def _msgs():
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    return DiagnosticArray, JointState, Float64MultiArray, MultiArrayDimension
+
+
+class RtControllerNode(LifecycleNode):
+    """The supervisor of the real-time runner (see the module docstring)."""
+
+    def __init__(self, node_name: str = 'rt_controller', **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.params = P.declare_all(self, RT_PARAMS)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        v = self.params
+        self.fs = float(v['sample_rate_hz'])
+        DiagnosticArray, _, _, _ = _msgs()
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._diag_timer = self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics,
+                                             clock=self._steady)
+        self.hardware = None
+        self.ctrl = None
+        self.runner = None
+        self.signals = None
+        self.telemetry_pub = self.live_pub = None
+        self._drain_timer = None
+        self._pending_rows = []             # drained rows not yet published (< one batch)
+        self._pending_count = 0
+        self.published_samples = 0
+        self.published_batches = 0
+        self.switches = []                  # (sample, gamma) of every switch the loop made
+        self.fault = ''
+        self.state_label = 'unconfigured'
+        self._reported = {}
+        self._t_offset_ns = 0
+        if v['autostart']:
+            if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
+                self.trigger_activate()
+
+    # ---------------------------------------------------------------- lifecycle
+    def _failed(self, what: str, exc: BaseException) -> None:
+        self.fault = f'{what} failed: {type(exc).__name__}: {exc}'
+        detail = '' if isinstance(exc, ValueError) else '\n' + traceback.format_exc()
+        self.get_logger().error(self.fault + detail)
+        self.publish_diagnostics(ERROR, self.fault)
+
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        v = self.params
+        try:
+            from cglp_core.experiments import ExperimentConfig, experiment_signals
+            from cglp_ros.controller_node import build_runtime
+            from stage_sim.hardware import EmulatedStage
+            self.ctrl = build_runtime(v)
+            config = ExperimentConfig(test=v['test'], duration=v['duration'], fs=self.fs,
+                                      seed=v['noise_seed'], noise_amplitude=v['noise_amplitude'],
+                                      stage=v['preset'], skip_s=0.0)
+            self.signals = experiment_signals(config)
+            self.hardware = EmulatedStage(preset=v['preset'], fs=self.fs,
+                                          initial_position=float(self.signals[0][0]))
+            self.hardware.open()                                   # 0 V held
+            _, JointState, Float64MultiArray, _ = _msgs()
+            from cglp_ros import topics as T
+            self.telemetry_pub = self.create_publisher(Float64MultiArray, TELEMETRY_TOPIC,
+                                                       T.data_qos())
+            if v['live_decimation'] > 0:
+                self.live_pub = self.create_publisher(JointState, LIVE_TOPIC, 10)
+        except Exception as exc:  # noqa: BLE001 - reported, then undone
+            self._failed('configure', exc)
+            self._teardown()
+            return TransitionCallbackReturn.FAILURE
+        self.fault = ''
+        self.state_label = 'inactive'
+        self.get_logger().info(f'configured: {self.ctrl!r} on {self.hardware!r}')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        try:
+            self._start()
+        except Exception as exc:  # noqa: BLE001 - reported; the loop is not running
+            self._stop_runner()
+            self._failed('activate', exc)
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def _start(self) -> None:
+        from cglp_core.rt_runner import RealtimeRunner
+        from cglp_ros.controller_node import build_runtime
+        v = self.params
+        self.ctrl = build_runtime(v)                 # at the current gamma, zero state
+        self.hardware.open()                         # the emulator: at rest at r[0]
+        r, u_ff, noise = self.signals
+        self.runner = RealtimeRunner(
+            self.ctrl, self.hardware, r, u_ff, noise, engine=v['engine'],
+            sleep_margin_s=v['sleep_margin_s'], watchdog_timeout_s=v['watchdog_timeout_s'],
+            supervisor_timeout_s=v['supervisor_timeout_s'],
+            telemetry_capacity=v['telemetry_capacity'],
+            cpu=None if v['cpu'] < 0 else v['cpu'],
+            fifo_priority=v['fifo_priority'] or None, logger=_RclpyLog(self.get_logger()))
+        self.runner.opened = True
+        self._pending_rows, self._pending_count = [], 0
+        self.published_samples = self.published_batches = 0
+        self.switches = []
+        self._reported = {}
+        self.runner.start()
+        # node clock = monotonic + offset (t column of the telemetry)
+        self._t_offset_ns = self.get_clock().now().nanoseconds - time.monotonic_ns() \
+            + int(self.runner.ctl[4])
+        self._drain_timer = self.create_timer(v['publish_period_s'], self._drain,
+                                              clock=self._steady)
+        self.fault = ''
+        self.state_label = 'active'
+        self.get_logger().info(f'active: {self.runner.engine} loop at {self.fs:g} Hz '
+                               f'(policy {self.runner.policy or "default"})')
+        self.publish_diagnostics(OK, 'active')
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        try:
+            self._stop_runner()
+        except Exception as exc:  # noqa: BLE001
+            self._failed('deactivate', exc)
+            return TransitionCallbackReturn.FAILURE
+        self.state_label = 'inactive'
+        self.publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _stop_runner(self) -> None:
+        """Stop the loop (0 V), then publish every sample still in the ring."""
+        if self._drain_timer is not None:
+            self.destroy_timer(self._drain_timer)
+            self._drain_timer = None
+        runner = self.runner
+        if runner is None:
+            return
+        runner.stop()
+        if self.hardware is not None:
+            self.hardware.safe_output()              # belt and braces: 0 V held
+        self._drain(final=True)
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        self._teardown()
+        self.state_label = 'unconfigured'
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self._teardown()
+        self.state_label = 'finalized'
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state) -> TransitionCallbackReturn:
+        self._teardown()
+        self.state_label = 'unconfigured'
+        return TransitionCallbackReturn.SUCCESS
+
+    def _teardown(self) -> None:
+        try:
+            self._stop_runner()
+        finally:
+            if self.hardware is not None:
+                self.hardware.close()                # 0 V
+            for attr in ('telemetry_pub', 'live_pub'):
+                pub = getattr(self, attr)
+                if pub is not None:
+                    setattr(self, attr, None)
+                    self.destroy_publisher(pub)
+
+    def close(self) -> None:
+        """On any exit of the process's spin loop: stop the loop, 0 V."""
+        if self.runner is not None:
+            self.runner.stop()
+        if self.hardware is not None:
+            self.hardware.safe_output()
+
+    # ---------------------------------------------------------------- parameters
+    def _on_set_parameters(self, parameters):
+        from rcl_interfaces.msg import SetParametersResult
+        new, reason = P.check_update(RT_PARAMS, self.params, parameters)
+        if reason:
+            return SetParametersResult(successful=False, reason=reason)
+        if new['gamma'] != self.params['gamma'] and self.ctrl is not None:
+            if self.params['element'] == 'linear':
+                return SetParametersResult(successful=False, reason="gamma cannot change for "
+                                           "element 'linear' (it has no reset element)")
+            runner = self.runner
+            try:
+                if runner is not None and runner.running:
+                    runner.request_gamma(new['gamma'])       # switch at the next sample
+                else:
+                    self.ctrl.check_gamma(new['gamma'])      # used at the next activation
+            except ValueError as exc:
+                return SetParametersResult(successful=False,
+                                           reason=f'gamma = {new["gamma"]:g} rejected: {exc}')
+            self.get_logger().info(f'gamma -> {new["gamma"]:g}')
+        self.params = new
+        return SetParametersResult(successful=True)
+
+    # ---------------------------------------------------------------- telemetry
+    def _drain(self, final: bool = False) -> None:
+        runner = self.runner
+        if runner is None:
+            return
+        runner.kick()
+        switch = runner.poll_switch()
+        if switch is not None:
+            self.switches.append(switch)
+            self.get_logger().info(f'gamma {switch[1]:g} in effect from sample {switch[0]}')
+        rows = runner.ring.drain()
+        if rows.shape[0]:
+            rows[:, 1] = (rows[:, 1] * 1e9 + self._t_offset_ns) * 1e-9     # node clock, s
+            self._live(rows)
+            self._pending_rows.append(rows)
+            self._pending_count += rows.shape[0]
+        n = self.params['batch_samples']
+        if self._pending_count >= n or (final and self._pending_count):
+            import numpy as np
+            block = np.concatenate(self._pending_rows) if len(self._pending_rows) > 1 \
+                else self._pending_rows[0]
+            full = block.shape[0] if final else (block.shape[0] // n) * n
+            for i in range(0, full, n):
+                self._publish_batch(block[i:i + n])
+            rest = block[full:]
+            self._pending_rows = [rest] if rest.shape[0] else []
+            self._pending_count = rest.shape[0]
+        if not runner.running and not final and self.state_label == 'active':
+            self._loop_ended()
+
+    def _publish_batch(self, rows) -> None:
+        _, _, Float64MultiArray, MultiArrayDimension = _msgs()
+        n = rows.shape[0]
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label=TELEMETRY_LAYOUT, size=7, stride=7 * n),
+                          MultiArrayDimension(label='sample', size=n, stride=n)]
+        data = array.array('d')
+        data.frombytes(rows.T.tobytes())          # field-major: data[i * n + j]
+        msg.data = data
+        if self.telemetry_pub is not None:
+            self.telemetry_pub.publish(msg)
+        self.published_samples += n
+        self.published_batches += 1
+
+    def _live(self, rows) -> None:
+        dec = self.params['live_decimation']
+        if self.live_pub is None or dec <= 0:
+            return
+        from cglp_ros.topics import AXIS
+        _, JointState, _, _ = _msgs()
+        k = rows[:, 0].astype(int)
+        for row in rows[k % dec == 0]:
+            msg = JointState()
+            sec, nsec = split_stamp(int(round(row[1] * 1e9)))
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+            msg.name = [AXIS]
+            msg.position = [float(row[3])]
+            msg.effort = [float(row[5])]
+            self.live_pub.publish(msg)
+
+    def _loop_ended(self) -> None:
+        """The loop stopped by itself (supervisor lost, an exception): report, go inactive."""
+        st = self.runner.status()
+        err = self.runner.error
+        self.fault = ('loop stopped: ' + (f'{type(err).__name__}: {err}' if err is not None else
+                      'supervisor timeout' if st['supervisor_lost'] else 'ended'))
+        self.get_logger().error(self.fault + ': 0 V held')
+        self.publish_diagnostics(ERROR, self.fault)
+        self.trigger_deactivate()
+
+    # ---------------------------------------------------------------- diagnostics
+    def status_values(self) -> dict:
+        vals = dict(state=self.state_label, element=self.params['element'],
+                    gamma=self.params['gamma'], published_samples=self.published_samples,
+                    published_batches=self.published_batches)
+        runner = self.runner
+        if runner is not None:
+            st = runner.status()
+            st['gamma'] = runner.gamma
+            st['cpu_share'] = runner.cpu_share()
+            st['output_v'] = float(self.hardware.output_v) if self.hardware is not None \
+                else math.nan
+            vals.update(st)
+        return vals
+
+    def publish_diagnostics(self, level: bytes | None = None, message: str | None = None):
+        vals = self.status_values()
+        if level is None:
+            prev = self._reported
+            level, message = OK, self.state_label
+            if self.fault:
+                level, message = ERROR, self.fault
+            elif vals.get('fault_active'):
+                level = ERROR
+                message = f'faulted: {self.runner.last_fault}' if self.runner else 'faulted'
+            elif vals.get('faulted', 0) > prev.get('faulted', 0):
+                level, message = ERROR, f'faults since the last report ({self.runner.last_fault})'
+            elif vals.get('missed', 0) > prev.get('missed', 0):
+                level = WARN
+                message = (f'{vals["missed"] - prev.get("missed", 0)} missed deadlines since '
+                           f'the last report')
+            self._reported = {k: vals.get(k, 0) for k in ('faulted', 'missed')}
+        now = self.get_clock().now().nanoseconds
+        self.diag_pub.publish(diagnostic_array(self, DIAG_NAME, level, message, vals,
+                                               split_stamp(now)))
+
+
+class _RclpyLog:
+    """``logging``-style adapter for the runner (warning/error/info) onto the node's logger."""
+
+    def __init__(self, logger):
+        self._logger = logger
+
+    def info(self, msg):
+        self._logger.info(msg)
+
+    def warning(self, msg):
+        self._logger.warning(msg)
+
+    def error(self, msg):
+        self._logger.error(msg, throttle_duration_sec=1.0)
+
+
+def main(argv=None) -> int:
+    return node_main('rt_controller', 'CgLp / reset control in a real-time loop runner next to '
+                     'the hardware (the stage emulator), supervised by ROS: /cglp/rt/telemetry '
+                     '(every sample, batched), /cglp/rt/live, /diagnostics.', RT_PARAMS,
+                     lambda args, context: RtControllerNode(context=context), argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,125 @@
+"""The rt_controller node over real DDS (localhost): every sample published once, gamma, 0 V.
+
+The node runs its real-time loop against the stage emulator for a few seconds
+of wall time; the assertions are on accounting (what the loop ran equals what
+arrived), never on timing.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from cglp_core.rt_runner import FLAG_SWITCH  # noqa: E402
+
+BATCH = 500
+
+
+def _spin_until(executor, cond, timeout):
+    deadline = time.monotonic() + timeout
+    while not cond() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.01)
+    return cond()
+
+
+def _spin_for(executor, seconds):
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.01)
+
+
+def test_rt_node_publishes_every_sample_once_switches_gamma_and_stops_at_zero(ros_context):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter_client import AsyncParameterClient
+    from std_msgs.msg import Float64MultiArray
+
+    from cglp_ros import topics as T
+    from cglp_ros.lockstep import make_executor
+    from cglp_ros.rt_node import DIAG_NAME, TELEMETRY_LAYOUT, TELEMETRY_TOPIC, RtControllerNode
+
+    node = RtControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('autostart', value=False), Parameter('duration', value=5.0),
+        Parameter('batch_samples', value=BATCH), Parameter('preset', value='spyder')])
+    probe = Node('rt_probe', context=ros_context)
+    batches, diags = [], []
+    probe.create_subscription(Float64MultiArray, TELEMETRY_TOPIC, batches.append, T.data_qos())
+
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name == DIAG_NAME:
+                diags.append({kv.key: kv.value for kv in st.values})
+
+    probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 100)
+    client = AsyncParameterClient(probe, 'rt_controller')
+    executor = make_executor(ros_context)
+    executor.add_node(node)
+    executor.add_node(probe)
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert node.hardware.output_v == 0.0
+        assert _spin_until(executor, lambda: node.telemetry_pub.get_subscription_count() >= 1,
+                           10.0)
+        assert client.wait_for_services(10.0)
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        _spin_for(executor, 1.5)
+        # a value outside the design range is rejected with a reason and changes nothing
+        future = client.set_parameters([Parameter('gamma', value=-1.0)])
+        assert _spin_until(executor, future.done, 10.0)
+        result = future.result().results[0]
+        assert not result.successful and 'gamma' in result.reason
+        assert node.params['gamma'] == 0.5
+        future = client.set_parameters([Parameter('gamma', value=0.3)])
+        assert _spin_until(executor, future.done, 10.0)
+        assert future.result().results[0].successful
+        _spin_for(executor, 1.0)
+        assert node.runner.running
+        assert node.hardware.output_v != 0.0                 # holding the stage off centre
+        assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+        assert node.hardware.output_v == 0.0
+        assert not node.runner.running
+        st = node.runner.status()
+        assert _spin_until(executor, lambda: sum(len(b.data) for b in batches) // 7
+                           >= st['ticks'], 20.0)
+        _spin_for(executor, 0.2)
+    finally:
+        executor.remove_node(node)
+        executor.remove_node(probe)
+        executor.shutdown(timeout_sec=1.0)
+
+    # every sample the loop ran arrived exactly once, in order
+    assert st['ticks'] > 1000 and node.published_samples == st['ticks']
+    assert st['telemetry_dropped'] == 0
+    assert st['scheduled'] == st['ticks'] + st['skipped']
+    rows = []
+    for i, b in enumerate(batches):
+        dims = b.layout.dim
+        assert dims[0].label == TELEMETRY_LAYOUT and dims[0].size == 7
+        n = dims[1].size
+        assert dims[1].label == 'sample' and len(b.data) == 7 * n
+        assert n == BATCH or i == len(batches) - 1           # only the last batch is short
+        rows.append(np.asarray(b.data).reshape(7, n).T)
+    rows = np.concatenate(rows)
+    k = rows[:, 0].astype(int)
+    assert rows.shape[0] == st['ticks']
+    assert np.all(np.diff(k) >= 1)                           # no duplicate, no reordering
+    assert int(np.sum(np.diff(k) - 1)) + k[0] == st['skipped']   # gaps are the skipped ticks
+    assert np.all(np.diff(rows[:, 1]) > 0)                   # node-clock stamps increase
+    assert abs(rows[-1, 1] - time.time()) < 3600.0           # node clock, s since the epoch
+    # gamma switched once, inside the loop, at a sample boundary
+    assert len(node.switches) == 1 and node.switches[0][1] == 0.3
+    at = node.switches[0][0]
+    assert int(rows[k == at][0, 6]) & FLAG_SWITCH
+    assert st['switches'] == 1 and node.runner.gamma == 0.3
+    # the loop stayed closed on the 1 mm tracking trajectory: open loop would be off by
+    # ~0.5 mm; the offline run's max |e| is 0.8 um.  Preemptions of the loop thread on a
+    # shared machine (counted as skipped) open it for ms at a time, so the median.
+    assert np.median(np.abs(rows[k > 2000, 4])) < 5e-6
+    assert diags and 'missed' in diags[-1] and 'jitter_p99_us' in diags[-1]
+    node.destroy_node()
+    probe.destroy_node()
