@@ -674,7 +674,9 @@ class RealtimeRunner:
         self.ctl = shared.get('ctl', np.zeros(N_CTL, dtype=np.int64))
         self.stats = shared.get('stats', np.zeros(N_STATS, dtype=np.int64))
         self.hist = shared.get('hist', np.zeros(HIST_BINS, dtype=np.int64))
-        self.ring = TelemetryRing(telemetry_capacity, shared.get('ring'), shared.get('ring_index'))
+        ring = shared.get('ring')
+        self.ring = TelemetryRing(telemetry_capacity if ring is None else ring.shape[0], ring,
+                                  shared.get('ring_index'))
         self.cfg = np.array([self.period_ns, float(self.n_ticks), float(self.simulated),
                              late * 1e9, margin * 1e9, float(STUCK_POLLS),
                              self.limits.command_min_v, self.limits.command_max_v,
@@ -710,6 +712,8 @@ class RealtimeRunner:
         self.open()
         if self.engine == 'numba':
             _numba_loop()                    # compile/load before the clock starts
+        else:
+            self._python_kernels()
         if self.ctl[C_RUNNING]:
             raise RuntimeError('the runner is already running')
         self.ctl[C_STOP] = 0
@@ -913,11 +917,15 @@ class RealtimeRunner:
         st[S_FAULT_ACTIVE] = 1
         self.last_fault = message
 
+    def _python_kernels(self):
+        """The kernels the Python engine calls: compiled with the numba backend."""
+        if self.controller.backend == 'numba':
+            return jit(controller_step), jit(apply_switch), jit(ring_push)
+        return controller_step, apply_switch, ring_push
+
     def _run_python(self) -> int:
         hw, clock, st, ctl = self.hardware, self.clock, self.stats, self.ctl
-        step = jit(controller_step) if self.controller.backend == 'numba' else controller_step
-        switch = jit(apply_switch) if self.controller.backend == 'numba' else apply_switch
-        push = jit(ring_push) if numba_available() else ring_push
+        step, switch, push = self._python_kernels()
         M, p, s, Mb, pb, bump = self._M, self._p, self._s, self._Mb, self._pb, self._bump
         ring, ridx, hist = self.ring.data, self.ring.index, self.hist
         r, uff, noise = self.r, self.u_ff, self.noise

@@ -10,7 +10,7 @@ import importlib
 import json
 import sys
 
-GROUPS = ('df', 'design', 'step', 'sim', 'lockstep', 'analyze')
+GROUPS = ('df', 'design', 'step', 'sim', 'lockstep', 'analyze', 'realtime')
 
 
 def register(sub) -> None:

@@ -108,8 +108,9 @@ RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + (
             'when possible', choices=('auto', 'numba', 'python'), read_only=True),
     P.Param('cpu', -1, 'pin the loop thread to this CPU; -1 = no affinity', -1, 1023,
             read_only=True),
-    P.Param('fifo_priority', 0, 'SCHED_FIFO priority of the loop thread; 0 = SCHED_OTHER '
-            '(without permission: one log line, best effort)', 0, 99, read_only=True),
+    P.Param('fifo_priority', 50, 'SCHED_FIFO priority of the loop thread, tried at activation '
+            '(without permission: one log line and SCHED_OTHER, best effort); 0 = do not try',
+            0, 99, read_only=True),
     P.Param('sleep_margin_s', 50e-6, 'the loop sleeps until this long before a deadline, '
             'then spins', 0.0, 0.1, read_only=True, unit='s'),
     P.Param('watchdog_timeout_s', 0.02, 'no command written for this long: the watchdog '
