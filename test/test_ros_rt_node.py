@@ -123,3 +123,71 @@ def test_rt_node_publishes_every_sample_once_switches_gamma_and_stops_at_zero(ro
     assert diags and 'missed' in diags[-1] and 'jitter_p99_us' in diags[-1]
     node.destroy_node()
     probe.destroy_node()
+
+
+def test_rt_node_reports_a_failing_read_as_error_and_recovers(ros_context):
+    """A driver whose read() raises for 1000 calls: ERROR diagnostics, 0 V, then recovery."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from cglp_ros.lockstep import make_executor
+    from cglp_ros.rt_node import DIAG_NAME, RtControllerNode
+
+    node = RtControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('autostart', value=False), Parameter('diagnostics_period_s', value=0.1),
+        Parameter('live_decimation', value=0)])
+    probe = Node('rt_probe', context=ros_context)
+    diags = []
+
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name == DIAG_NAME:
+                level = st.level[0] if isinstance(st.level, bytes) else int(st.level)
+                diags.append((level, st.message, {kv.key: kv.value for kv in st.values}))
+
+    probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 100)
+    executor = make_executor(ros_context)
+    executor.add_node(node)
+    executor.add_node(probe)
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        inner = node.hardware
+        calls = {'n': 0}
+
+        class FailingRead:
+            limits, fs = inner.limits, inner.fs
+            open, write, close = inner.open, inner.write, inner.close
+            safe_output, sync_clock = inner.safe_output, inner.sync_clock
+
+            @property
+            def output_v(self):
+                return inner.output_v
+
+            def read(self):
+                calls['n'] += 1
+                if 2000 < calls['n'] <= 3000:
+                    raise OSError('DAQ timeout')
+                return inner.read()
+
+        node.hardware = FailingRead()
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert node.runner.engine == 'python'            # a Python driver: the Python engine
+        assert _spin_until(executor, lambda: node.runner.status()['recoveries'] >= 1
+                           and calls['n'] > 6000, 30.0)
+        _spin_for(executor, 0.5)
+        assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+        _spin_for(executor, 0.3)
+    finally:
+        executor.remove_node(node)
+        executor.remove_node(probe)
+        executor.shutdown(timeout_sec=1.0)
+    st = node.runner.status()
+    assert st['read_errors'] == 1000 and st['faulted'] == 1000 and st['recoveries'] == 1
+    assert st['fault_active'] == 0 and inner.output_v == 0.0
+    errors = [i for i, d in enumerate(diags) if d[0] == 2]
+    assert errors and any('DAQ timeout' in diags[i][1] for i in errors)
+    assert diags[-1][0] != 2                             # recovered: no longer an error
+    node.destroy_node()
+    probe.destroy_node()

@@ -426,3 +426,13 @@ def test_a_silent_supervisor_stops_the_loop_at_zero_volts(design, engine):
     assert st['supervisor_lost'] == 1 and not run.running and hw.output_v == 0.0
     assert st['ticks'] > 0
     run.stop()
+
+
+def test_separate_process_option_delivers_every_row_over_shared_memory(monkeypatch):
+    """Option (b) of the benchmark: the loop in a child process, accounting and telemetry
+    on shared memory; every tick it ran reaches the parent exactly once."""
+    from cglp_ros.bench_groups import realtime as bench
+    monkeypatch.setattr(bench, 'DURATION', 0.2)
+    out = bench.process_variant()
+    assert 0 < out["ticks"] <= 2000 and out["rows"] == out["ticks"]
+    assert 0.0 <= out['missed_fraction'] <= 1.0

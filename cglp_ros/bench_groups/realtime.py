@@ -42,17 +42,18 @@ DURATION = 2.0
 FIFO_PRIORITY = 50
 
 
-def _signals():
+def _signals(duration=None):
     from cglp_core.experiments import ExperimentConfig, experiment_signals
-    return experiment_signals(ExperimentConfig(test='tracking', duration=DURATION,
+    duration = DURATION if duration is None else duration
+    return experiment_signals(ExperimentConfig(test='tracking', duration=duration,
                                                stage='spyder', skip_s=0.0))
 
 
-def _runner(engine: str, shared=None, fifo_priority=None, clock=None):
+def _runner(engine: str, shared=None, fifo_priority=None, clock=None, duration=None):
     from cglp_core.rt_runner import RealtimeRunner
     from cglp_core.runtime import RuntimeController, design_from_params
     from stage_sim.hardware import EmulatedStage
-    r, u_ff, noise = _signals()
+    r, u_ff, noise = _signals(duration)
     rc = RuntimeController(design_from_params('cglp-gfore', 0.5))
     hw = EmulatedStage(preset='spyder', initial_position=float(r[0]))
     return RealtimeRunner(rc, hw, r, u_ff, noise, engine=engine, n_ticks=r.size,
@@ -117,11 +118,10 @@ def thread_variant(engine: str, fifo_priority=None, switch_interval=None) -> dic
 # ---------------------------------------------------------------- separate process
 def _shared_layout():
     from cglp_core.rt_runner import HIST_BINS, N_CTL, N_STATS, TELEMETRY_FIELDS
-    n = int(round(DURATION * 1e4))
     return {'ctl': ((N_CTL,), np.int64), 'stats': ((N_STATS,), np.int64),
             'hist': ((HIST_BINS,), np.int64), 'ring': ((1 << 15, len(TELEMETRY_FIELDS)),
                                                       np.float64),
-            'ring_index': ((3,), np.int64), 'result': ((2,), np.float64), 'n': n}
+            'ring_index': ((3,), np.int64), 'result': ((2,), np.float64)}
 
 
 def _attach(names: dict):
@@ -136,11 +136,12 @@ def _attach(names: dict):
     return shms, arrays
 
 
-def _child(names: dict, fifo_priority=None) -> None:
+def _child(names: dict, fifo_priority=None, duration=None) -> None:
     shms, arrays = _attach(names)
     try:
         result = arrays.pop('result')
-        runner = _runner('python', shared=arrays, fifo_priority=fifo_priority)
+        runner = _runner('python', shared=arrays, fifo_priority=fifo_priority,
+                         duration=duration)
         runner.run()
         result[0] = runner.cpu_share()
         result[1] = 1.0
@@ -156,10 +157,7 @@ def process_variant(fifo_priority=None) -> dict:
     layout = _shared_layout()
     created, names = [], {}
     try:
-        for key, spec in layout.items():
-            if key == 'n':
-                continue
-            shape, dtype = spec
+        for key, (shape, dtype) in layout.items():
             size = int(np.prod(shape)) * np.dtype(dtype).itemsize
             shm = shared_memory.SharedMemory(create=True, size=size)
             np.ndarray(shape, dtype=dtype, buffer=shm.buf)[...] = 0
@@ -167,7 +165,7 @@ def process_variant(fifo_priority=None) -> dict:
             names[key] = shm.name
         shms, arrays = _attach(names)
         ring = TelemetryRing(arrays['ring'].shape[0], arrays['ring'], arrays['ring_index'])
-        proc = mp.get_context('spawn').Process(target=_child, args=(names, fifo_priority),
+        proc = mp.get_context('spawn').Process(target=_child, args=(names, fifo_priority, DURATION),
                                               daemon=True)
         with _Load():
             proc.start()
