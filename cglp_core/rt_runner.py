@@ -689,6 +689,7 @@ class RealtimeRunner:
         self._tb = np.zeros(6, dtype=np.int64)
         self.gamma = controller.gamma
         self._pending_gamma = None
+        self._switches_seen = 0
         self._gamma_lock = threading.Lock()
         self.switch_log = []               # (tick, gamma) of every switch made
         self.last_fault = ''
@@ -716,16 +717,18 @@ class RealtimeRunner:
             self._python_kernels()
         if self.ctl[C_RUNNING]:
             raise RuntimeError('the runner is already running')
+        if self.stats[S_SCHEDULED]:
+            # its deadlines are absolute from the first start: a restart would skip them all
+            raise RuntimeError('a RealtimeRunner runs once; build a new one to run again')
         self.ctl[C_STOP] = 0
         self.ctl[C_RUNNING] = 1
         t0 = int(self.clock.now_ns())
         if not self.simulated:
             t0 += int(2 * self.period_ns)       # first deadline a little ahead
-        if self.stats[S_SCHEDULED] == 0:
-            self.ctl[C_T0_NS] = t0
-            sync = getattr(self.hardware, 'sync_clock', None)
-            if callable(sync):
-                sync(self.clock, t0)
+        self.ctl[C_T0_NS] = t0
+        sync = getattr(self.hardware, 'sync_clock', None)
+        if callable(sync):
+            sync(self.clock, t0)
         self.ctl[C_LAST_WRITE_NS] = 0
         self.kick()
         if self.watchdog_timeout_s is not None and not self.simulated:
@@ -835,6 +838,7 @@ class RealtimeRunner:
         """
         prepared = self.controller.prepare_gamma(gamma)
         dc = prepared.discrete
+        # the controller's own packing options (aw_gain has no public property)
         opts = self.controller._options
         M, p, _ = pack_controller(dc, opts['u_min'], opts['u_max'], opts['anti_windup'],
                                   opts['aw_gain'], prepared.design.wc)
@@ -852,7 +856,17 @@ class RealtimeRunner:
                 bump[0], bump[1] = 2.0, norm
                 bump[2:] = c
         with self._gamma_lock:
-            self.ctl[C_PENDING] = 0          # the loop ignores the buffers while we fill them
+            # The loop reads the buffers while it switches, and clears the flag only after
+            # the copy: a switch still waiting is taken back only when the loop is not
+            # running, else it is let through first (one tick, about 100 us).
+            deadline = time.monotonic() + 1.0
+            while self.ctl[C_PENDING] and self.running and time.monotonic() < deadline:
+                time.sleep(1e-4)
+            if self.ctl[C_PENDING] and self.running:
+                raise ValueError('the previous gamma switch was not taken by the loop within '
+                                 '1 s (is it stalled?); nothing changed')
+            self.poll_switch_locked()
+            self.ctl[C_PENDING] = 0
             self._Mb[:] = M
             self._pb[:] = p
             self._bump[:] = bump
@@ -861,17 +875,26 @@ class RealtimeRunner:
             self.ctl[C_PENDING] = 1
 
     def poll_switch(self) -> tuple[int, float] | None:
-        """``(tick, gamma)`` of a switch made since the last poll (None if none)."""
+        """``(tick, gamma)`` of a switch the loop made since the last poll (None if none).
+
+        Also updates :attr:`gamma` (the gamma in effect) and :attr:`switch_log`;
+        :meth:`status` polls too.  (The :class:`RuntimeController` keeps
+        describing the design it was built with: the runner switches its packed
+        arrays in place.)
+        """
         with self._gamma_lock:
-            if self._pending_gamma is None or self.ctl[C_PENDING]:
-                return None
-            if int(self.stats[S_SWITCHES]) == getattr(self, '_switches_seen', -1):
-                return None
-            g, self._pending_gamma = self._pending_gamma, None
-            self.gamma = g
-            item = (int(self.stats[S_SWITCH_TICK]), g)
-            self.switch_log.append(item)
-            return item
+            return self.poll_switch_locked()
+
+    def poll_switch_locked(self):
+        if self._pending_gamma is None or self.ctl[C_PENDING]:
+            return None
+        if int(self.stats[S_SWITCHES]) == self._switches_seen:
+            return None
+        g, self._pending_gamma = self._pending_gamma, None
+        self.gamma = g
+        item = (int(self.stats[S_SWITCH_TICK]), g)
+        self.switch_log.append(item)
+        return item
 
     # ------------------------------------------------------------ engines
     def _run_numba(self) -> int:
@@ -1043,6 +1066,7 @@ class RealtimeRunner:
 
     def status(self) -> dict:
         """The accounting (see the module notes) and the jitter percentiles."""
+        self.poll_switch()
         st = {name: int(v) for name, v in zip(STAT_NAMES, self.stats)}
         hist = self.hist.copy()
         sched = st['scheduled']

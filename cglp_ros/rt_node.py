@@ -234,8 +234,9 @@ class RtControllerNode(LifecycleNode):
         self._reported = {}
         self.runner.start()
         # node clock = monotonic + offset (t column of the telemetry)
+        from cglp_core.rt_runner import C_T0_NS
         self._t_offset_ns = self.get_clock().now().nanoseconds - time.monotonic_ns() \
-            + int(self.runner.ctl[4])
+            + int(self.runner.ctl[C_T0_NS])
         self._drain_timer = self.create_timer(v['publish_period_s'], self._drain,
                                               clock=self._steady)
         self.fault = ''
@@ -330,8 +331,8 @@ class RtControllerNode(LifecycleNode):
         if runner is None:
             return
         runner.kick()
-        switch = runner.poll_switch()
-        if switch is not None:
+        runner.poll_switch()
+        for switch in runner.switch_log[len(self.switches):]:
             self.switches.append(switch)
             self.get_logger().info(f'gamma {switch[1]:g} in effect from sample {switch[0]}')
         rows = runner.ring.drain()

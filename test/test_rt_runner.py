@@ -436,3 +436,24 @@ def test_separate_process_option_delivers_every_row_over_shared_memory(monkeypat
     out = bench.process_variant()
     assert 0 < out["ticks"] <= 2000 and out["rows"] == out["ticks"]
     assert 0.0 <= out['missed_fraction'] <= 1.0
+
+
+def test_gamma_requests_in_a_row_while_running_are_each_applied_once(design):
+    r, u_ff, noise = experiment_signals(ExperimentConfig(test='tracking', duration=1.0))
+    run = RealtimeRunner(RuntimeController(design), EmulatedStage(initial_position=float(r[0])),
+                         r, u_ff, noise, engine='numba')
+    run.start()
+    try:
+        run.request_gamma(0.3)
+        run.request_gamma(0.7)                       # waits for the loop to take the first
+        deadline = time.monotonic() + 30.0
+        while run.status()['switches'] < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        run.stop()
+    st = run.status()
+    assert st['switches'] == 2 and run.gamma == 0.7
+    assert [g for _, g in run.switch_log] == [0.3, 0.7]
+    assert run.switch_log[0][0] < run.switch_log[1][0]
+    with pytest.raises(RuntimeError, match='runs once'):
+        run.start()
