@@ -29,8 +29,40 @@ Engines
     controller kernel; for drivers written in Python.  It shares the GIL with
     the process (``sys.setswitchinterval`` bounds how long another thread
     keeps it).
-``cglp bench --only realtime`` measures both side by side with a separate
-process, under the same load; the numbers decide the default.
+A third option, the Python engine in a separate process with the accounting
+and the telemetry ring on ``multiprocessing.shared_memory`` (the ``shared``
+argument), is what ``cglp bench --only realtime`` measures next to these two,
+under the same load (a Python thread doing executor-like work), one after the
+other in one run.  On this shared 2-core VM at load average 3.6 to 5 (other
+users), 2 s at 10 kHz each, missed deadlines:
+
+================================  ============  ==============
+option                            SCHED_OTHER   SCHED_FIFO 50
+================================  ============  ==============
+numba nogil loop (default)        16 to 29 %    0.4 to 1 %
+Python thread, switchinterval     38 to 45 %    5.5 %
+  1e-4 s
+separate process (Python engine)  26 to 45 %    0.6 %
+topic mode (mode:=realtime)       24 to 78 %
+================================  ============  ==============
+
+Without FIFO all are at the mercy of the VM's scheduler; with it the GIL is
+what separates them: the Python thread waits for the GIL held by the
+SCHED_OTHER thread (priority inversion), the numba loop never takes it and
+uses the least CPU (0.46 of one CPU, against 0.64 for the process, whose
+Python tick costs ~25 us).  Hence the default: the numba loop, SCHED_FIFO
+where permitted.
+
+Gamma changes use :meth:`RuntimeController.prepare_gamma` (the redesign, in
+the caller's thread) and then the switch of
+:meth:`RuntimeController.set_pending` -- the old controller's reset decision,
+then :func:`cglp_core.runtime.bumpless_state` -- done by the loop on its own
+packed arrays, in place (:func:`apply_switch`): ``set_pending`` itself
+re-packs into new arrays at the next ``step``, which a compiled loop holding
+the old ones would never see.  The owner fills a second buffer and raises a
+flag; the loop copies at a sample boundary and clears it.  Visibility across
+threads relies on x86-64's store order and on the opaque libc calls in every
+tick (a port to a weakly ordered CPU needs acquire/release atomics there).
 
 Accounting (:meth:`RealtimeRunner.status`)
 ------------------------------------------
@@ -70,8 +102,7 @@ import time
 import numpy as np
 
 from ._jit import jit, kernel, numba_available
-from .hardware import (IO_COMMAND, IO_MEASUREMENT, IO_SAMPLE, IO_T0_NS, Hardware,
-                       HardwareLimits, Watchdog)
+from .hardware import IO_COMMAND, IO_MEASUREMENT, IO_SAMPLE, HardwareLimits, Watchdog
 from .runtime import P_D, RuntimeController, controller_step, pack_controller, reset_rule
 
 __all__ = ['RealtimeRunner', 'MonotonicClock', 'SimulatedClock', 'TelemetryRing',
@@ -498,12 +529,14 @@ def apply_realtime_policy(cpu: int | None = None, fifo_priority: int | None = No
     """Pin the calling thread to ``cpu`` and/or give it ``SCHED_FIFO`` at ``fifo_priority``.
 
     Always sets the thread's timer slack to 1 ns (the default 50 us is added
-    to every sleep: half a 10 kHz period).  Each is best effort: without permission (no ``CAP_SYS_NICE`` / rtprio
-    limit, or a CPU outside the process's set) one log line says so and the
-    thread keeps running with the default policy.  Returns what was applied.
+    to every sleep: half a 10 kHz period).  Each is best effort: without
+    permission (no ``CAP_SYS_NICE`` / rtprio limit, or a CPU outside the
+    process's set) one log line says so and the thread keeps running with the
+    default policy.  Returns what was applied.
     """
     logger = logger or log
-    done = {'cpu': None, 'fifo_priority': None, 'timer_slack_ns': 1 if _set_timer_slack(1) else None}
+    done = {'cpu': None, 'fifo_priority': None,
+            'timer_slack_ns': 1 if _set_timer_slack(1) else None}
     if cpu is not None:
         try:
             os.sched_setaffinity(0, {int(cpu)})     # 0: the calling thread (Linux)
@@ -576,8 +609,9 @@ class RealtimeRunner:
         one.  0: never spin.
     watchdog_timeout_s : float or None
         Silence of the writes that makes the watchdog command 0 V, s, (0, 60]
-        (default ``max(100 periods, 20 ms)``: a shared machine preempts the loop for several ms); None: no watchdog.  Off with a
-        simulated clock (its time is not wall time).
+        (default ``max(100 periods, 20 ms)``: a shared machine preempts the
+        loop for several ms); None: no watchdog.  Off with a simulated clock
+        (its time is not wall time).
     telemetry_capacity : int
         Ring rows (default 2**16).
     cpu, fifo_priority : int, optional
