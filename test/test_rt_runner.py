@@ -457,3 +457,35 @@ def test_gamma_requests_in_a_row_while_running_are_each_applied_once(design):
     assert run.switch_log[0][0] < run.switch_log[1][0]
     with pytest.raises(RuntimeError, match='runs once'):
         run.start()
+
+
+def test_real_clock_slow_reads_are_each_a_missed_deadline(design):
+    """Real clock, read() sleeping 300 us every 50th call: each of those ticks is flagged
+    missed (its write comes after the next deadline), whatever else the machine does."""
+    config = ExperimentConfig(test='tracking', duration=0.5, skip_s=0.0)
+    r, u_ff, noise = experiment_signals(config)
+    inner = EmulatedStage(initial_position=float(r[0]))
+    slow_ticks = []
+
+    class SlowRead(Wrapped):
+        def read(self):
+            y, t = self.inner.read()
+            n = self.reads
+            self.reads += 1
+            if n % 50 == 49:
+                slow_ticks.append(int(round(t * config.fs)))
+                time.sleep(300e-6)
+            return y, t
+
+    run = RealtimeRunner(RuntimeController(design), SlowRead(inner), r, u_ff, noise,
+                         engine='python', n_ticks=config.samples)
+    run.run()
+    st = run.status()
+    tel = run.ring.drain()
+    k = tel[:, K].astype(int)
+    flagged = set(k[(tel[:, FLAGS].astype(int) & FLAG_MISSED) > 0])
+    assert len(slow_ticks) == st['ticks'] // 50 and set(slow_ticks) <= flagged
+    assert st['late_writes'] == len(flagged) >= len(slow_ticks)
+    assert st['missed'] == st['late_writes'] + st['skipped'] >= 3 * len(slow_ticks) - 2
+    assert st['scheduled'] == st['ticks'] + st['skipped'] and tel.shape[0] == st['ticks']
+    assert st['faulted'] == 0
