@@ -1,4 +1,4 @@
-"""``colcon build`` of a copy of the package installs the six executables (five nodes and cglp) and the ament index."""
+"""``colcon build`` of a copy of the package installs the seven executables (six nodes and cglp) and the ament index."""
 from __future__ import annotations
 
 import os
@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPTS = ('controller', 'stage_sim', 'trajectory', 'recorder', 'bringup', 'cglp')
+SCRIPTS = ('controller', 'stage_sim', 'trajectory', 'recorder', 'bringup', 'rt_controller', 'cglp')
 pytestmark = pytest.mark.timeout(400)
 
 
