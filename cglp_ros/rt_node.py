@@ -7,7 +7,8 @@ parameters, reports on it and publishes what it did; nothing it does (or
 fails to do) delays a sample.
 
 Lifecycle
-    configure: open the hardware (0 V) and design the controller from the
+    configure: open the hardware (0 V; the emulator, or a driver class named by
+    the ``hardware`` parameter) and design the controller from the
     parameters (the ``controller`` node's own design path,
     :func:`cglp_ros.controller_node.build_runtime`); activate: a fresh
     controller state and runner, the loop starts (the emulator restarts at
@@ -100,8 +101,11 @@ RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + (
     P.Param('duration', 10.0, 'length of the reference; afterwards its last value is held '
             'and the loop runs on until deactivated', 0.0, 3600.0, lo_open=True,
             read_only=True, unit='s'),
-    P.Param('hardware', 'emulator', 'the hardware behind the loop (emulator: stage_sim)',
-            choices=('emulator',), read_only=True),
+    P.Param('hardware', 'emulator', "the hardware behind the loop: 'emulator' (stage_sim) or "
+            "'package.module:Class', a cglp_core.hardware.Hardware built without arguments "
+            "(see cglp_core.hardware.DriverTemplate)", read_only=True,
+            check=lambda v: None if v == 'emulator' or (isinstance(v, str) and v.count(':') == 1)
+            else f"hardware must be 'emulator' or 'package.module:Class', got {v!r}"),
     P.Param('preset', 'spyder', 'stage emulator preset', choices=P.PRESETS, read_only=True),
     P.Param('engine', 'auto', 'runner engine: numba = the whole tick loop in one GIL-free '
             'compiled function (needs the emulator); python = a Python thread; auto = numba '
@@ -186,8 +190,11 @@ class RtControllerNode(LifecycleNode):
                                       seed=v['noise_seed'], noise_amplitude=v['noise_amplitude'],
                                       stage=v['preset'], skip_s=0.0)
             self.signals = experiment_signals(config)
-            self.hardware = EmulatedStage(preset=v['preset'], fs=self.fs,
-                                          initial_position=float(self.signals[0][0]))
+            if v['hardware'] == 'emulator':
+                self.hardware = EmulatedStage(preset=v['preset'], fs=self.fs,
+                                              initial_position=float(self.signals[0][0]))
+            else:
+                self.hardware = _driver(v['hardware'])
             self.hardware.open()                                   # 0 V held
             _, JointState, Float64MultiArray, _ = _msgs()
             from cglp_ros import topics as T
@@ -218,7 +225,8 @@ class RtControllerNode(LifecycleNode):
         from cglp_ros.controller_node import build_runtime
         v = self.params
         self.ctrl = build_runtime(v)                 # at the current gamma, zero state
-        self.hardware.open()                         # the emulator: at rest at r[0]
+        if v['hardware'] == 'emulator':
+            self.hardware.open()                     # the emulator: at rest at r[0] again
         r, u_ff, noise = self.signals
         self.runner = RealtimeRunner(
             self.ctrl, self.hardware, r, u_ff, noise, engine=v['engine'],
@@ -287,8 +295,14 @@ class RtControllerNode(LifecycleNode):
         try:
             self._stop_runner()
         finally:
-            if self.hardware is not None:
-                self.hardware.close()                # 0 V
+            hw, self.hardware = self.hardware, None
+            if hw is not None:
+                try:
+                    hw.close()                       # 0 V
+                except Exception as exc:  # noqa: BLE001 - a driver that cannot close
+                    self.get_logger().error(f'hardware close() failed: '
+                                            f'{type(exc).__name__}: {exc}')
+            self.runner = None
             for attr in ('telemetry_pub', 'live_pub'):
                 pub = getattr(self, attr)
                 if pub is not None:
@@ -430,6 +444,23 @@ class RtControllerNode(LifecycleNode):
         now = self.get_clock().now().nanoseconds
         self.diag_pub.publish(diagnostic_array(self, DIAG_NAME, level, message, vals,
                                                split_stamp(now)))
+
+
+def _driver(spec: str):
+    """The Hardware ``package.module:Class()`` (a driver written after DriverTemplate)."""
+    import importlib
+    module, _, name = spec.partition(':')
+    try:
+        cls = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f'hardware = {spec!r}: cannot import it ({exc})') from None
+    hw = cls()
+    missing = [m for m in ('open', 'read', 'write', 'close', 'safe_output')
+               if not callable(getattr(hw, m, None))]
+    if missing or not hasattr(hw, 'limits'):
+        raise ValueError(f'hardware = {spec!r} is not a cglp_core.hardware.Hardware '
+                         f'(missing: {", ".join(missing) or "limits"})')
+    return hw
 
 
 class _RclpyLog:

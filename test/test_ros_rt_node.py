@@ -191,3 +191,21 @@ def test_rt_node_reports_a_failing_read_as_error_and_recovers(ros_context):
     assert diags[-1][0] != 2                             # recovered: no longer an error
     node.destroy_node()
     probe.destroy_node()
+
+
+def test_a_driver_class_plugs_in_by_name_and_the_template_says_what_is_missing(ros_context):
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
+
+    from cglp_ros.rt_node import RtControllerNode
+
+    node = RtControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('autostart', value=False),
+        Parameter('hardware', value='cglp_core.hardware:DriverTemplate')])
+    assert node.trigger_configure() == TransitionCallbackReturn.FAILURE
+    assert 'NotImplementedError' in node.fault and 'DriverTemplate.open' in node.fault
+    assert node.hardware is None and node.state_label == 'unconfigured'
+    node.destroy_node()
+    with pytest.raises(Exception, match='hardware'):
+        RtControllerNode(context=ros_context, parameter_overrides=[
+            Parameter('hardware', value='no-colon')])
