@@ -899,7 +899,7 @@ class RealtimeRunner:
             if self.ctl[C_PENDING] and self.running:
                 raise ValueError('the previous gamma switch was not taken by the loop within '
                                  '1 s (is it stalled?); nothing changed')
-            self.poll_switch_locked()
+            self._poll_switch_locked()
             self.ctl[C_PENDING] = 0
             self._Mb[:] = M
             self._pb[:] = p
@@ -917,9 +917,10 @@ class RealtimeRunner:
         arrays in place.)
         """
         with self._gamma_lock:
-            return self.poll_switch_locked()
+            return self._poll_switch_locked()
 
-    def poll_switch_locked(self):
+    def _poll_switch_locked(self):
+        """:meth:`poll_switch` with ``_gamma_lock`` held."""
         if self._pending_gamma is None or self.ctl[C_PENDING]:
             return None
         if int(self.stats[S_SWITCHES]) == self._switches_seen:
