@@ -33,22 +33,23 @@ A third option, the Python engine in a separate process with the accounting
 and the telemetry ring on ``multiprocessing.shared_memory`` (the ``shared``
 argument), is what ``cglp bench --only realtime`` measures next to these two,
 under the same load (a Python thread doing executor-like work), one after the
-other in one run.  On this shared 2-core VM at load average 3.6 to 5 (other
-users), 2 s at 10 kHz each, missed deadlines:
+other in one run.  On this shared 2-core VM (other users: load average 1.2 to
+5), 2 s at 10 kHz each, missed deadlines (ranges over the runs of 15 Dec 2026):
 
 ================================  ============  ==============
 option                            SCHED_OTHER   SCHED_FIFO 50
 ================================  ============  ==============
-numba nogil loop (default)        16 to 29 %    0.4 to 1 %
-Python thread, switchinterval     38 to 45 %    5.5 %
-  1e-4 s
-separate process (Python engine)  26 to 45 %    0.6 %
+numba nogil loop (default)        6 to 29 %     0.4 to 1 %
+Python thread, switchinterval     5 to 45 %     1.3 to 5.5 %
+1e-4 s
+separate process (Python engine)  17 to 45 %    0.6 to 1.9 %
 topic mode (mode:=realtime)       24 to 78 %
 ================================  ============  ==============
 
 Without FIFO all are at the mercy of the VM's scheduler; with it the GIL is
-what separates them: the Python thread waits for the GIL held by the
-SCHED_OTHER thread (priority inversion), the numba loop never takes it and
+what separates them: the Python thread still waits for the GIL whenever the
+SCHED_OTHER load thread holds it (priority inversion), the numba loop never
+takes it and
 uses the least CPU (0.46 of one CPU, against 0.64 for the process, whose
 Python tick costs ~25 us).  Hence the default: the numba loop, SCHED_FIFO
 where permitted.
