@@ -41,7 +41,10 @@ def test_rt_node_publishes_every_sample_once_switches_gamma_and_stops_at_zero(ro
 
     from cglp_ros import topics as T
     from cglp_ros.lockstep import make_executor
-    from cglp_ros.rt_node import DIAG_NAME, TELEMETRY_LAYOUT, TELEMETRY_TOPIC, RtControllerNode
+    from sensor_msgs.msg import JointState
+
+    from cglp_ros.rt_node import (DIAG_NAME, LIVE_TOPIC, TELEMETRY_LAYOUT, TELEMETRY_TOPIC,
+                                  RtControllerNode)
 
     node = RtControllerNode(context=ros_context, parameter_overrides=[
         Parameter('autostart', value=False), Parameter('duration', value=5.0),
@@ -49,6 +52,8 @@ def test_rt_node_publishes_every_sample_once_switches_gamma_and_stops_at_zero(ro
     probe = Node('rt_probe', context=ros_context)
     batches, diags = [], []
     probe.create_subscription(Float64MultiArray, TELEMETRY_TOPIC, batches.append, T.data_qos())
+    live = []
+    probe.create_subscription(JointState, LIVE_TOPIC, live.append, 100)
 
     def on_diag(msg):
         for st in msg.status:
@@ -63,8 +68,8 @@ def test_rt_node_publishes_every_sample_once_switches_gamma_and_stops_at_zero(ro
     try:
         assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
         assert node.hardware.output_v == 0.0
-        assert _spin_until(executor, lambda: node.telemetry_pub.get_subscription_count() >= 1,
-                           10.0)
+        assert _spin_until(executor, lambda: node.telemetry_pub.get_subscription_count() >= 1
+                           and node.live_pub.get_subscription_count() >= 1, 10.0)
         assert client.wait_for_services(10.0)
         assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
         _spin_for(executor, 1.5)
@@ -121,6 +126,13 @@ def test_rt_node_publishes_every_sample_once_switches_gamma_and_stops_at_zero(ro
     # shared machine (counted as skipped) open it for ms at a time, so the median.
     assert np.median(np.abs(rows[k > 2000, 4])) < 5e-6
     assert diags and 'missed' in diags[-1] and 'jitter_p99_us' in diags[-1]
+    # the decimated live view: every 100th sample, its y and u, stamped with its t
+    every = rows[k % 100 == 0]
+    assert len(live) == every.shape[0]
+    got = np.array([[m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.position[0],
+                     m.effort[0]] for m in live])
+    np.testing.assert_allclose(got[:, 1:], every[:, [3, 5]], rtol=0, atol=0)
+    np.testing.assert_allclose(got[:, 0], every[:, 1], rtol=0, atol=1e-6)
     node.destroy_node()
     probe.destroy_node()
 
