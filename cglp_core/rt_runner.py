@@ -372,10 +372,13 @@ def rt_loop(plant_fn, pstate, pparams, io, M, p, s, Mb, pb, bump, r, uff, noise,
             flags += FLAG_LATE
         kn = tick_index(t0, now, period)
         if kn > k:                                 # woke after the next deadline: skip
+            if n_ticks >= 0 and kn > n_ticks:
+                kn = n_ticks                       # deadlines after the run are not counted
             stats[S_SKIPPED] += kn - k
             stats[S_MISSED] += kn - k
             k = kn
             if n_ticks >= 0 and k >= n_ticks:
+                stats[S_SCHEDULED] = k
                 break
         # ---- read: the sample-clocked emulator advances to this tick
         ke = tick_index(t0, now, period) if not simulated else k
@@ -1009,11 +1012,14 @@ class RealtimeRunner:
             if record_lateness(hist, st, now - target, late_ns):
                 flags |= FLAG_LATE
             kn = tick_index(t0, now, period)
-            if kn > k:
+            if kn > k:                             # woke after the next deadline: skip
+                if 0 <= n_ticks < kn:
+                    kn = n_ticks                   # deadlines after the run are not counted
                 st[S_SKIPPED] += kn - k
                 st[S_MISSED] += kn - k
                 k = kn
                 if 0 <= n_ticks <= k:
+                    st[S_SCHEDULED] = k
                     break
             i_sig = k if k < n_sig else n_sig - 1
             rk, ffk = float(r[i_sig]), float(uff[i_sig])

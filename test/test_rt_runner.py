@@ -159,7 +159,7 @@ def _expected_slow_read_accounting(n_ticks, every, stall_periods):
         reads += 1
         if slow:
             late_writes += 1
-            skipped += stall_periods - 1
+            skipped += min(stall_periods - 1, n_ticks - k - 1)   # none beyond the run
             k += stall_periods
         else:
             k += 1
@@ -185,9 +185,10 @@ def test_slow_read_every_50th_tick_counts_missed_deadlines_exactly(design):
     st = run.status()
     expected = _expected_slow_read_accounting(config.samples, 50, slow_ns // period_ns)
     assert expected['missed'] > 0
+    assert _expected_slow_read_accounting(103, 50, 3)['skipped'] == 3   # 49: 2, 99: 1 + end
     for key, value in expected.items():
         assert st[key] == value, key
-    assert st['scheduled'] == st['ticks'] + st['skipped']
+    assert st['scheduled'] == config.samples == st['ticks'] + st['skipped']
     assert st['faulted'] == 0
     tel = run.ring.drain()
     assert tel.shape[0] == st['ticks']
@@ -316,10 +317,13 @@ def test_stopping_leaves_zero_volts(design, engine):
 
 
 def test_watchdog_commands_zero_volts_when_the_loop_hangs(design):
-    release = threading.Event()
+    release, hung = threading.Event(), threading.Event()
+    trips_before = []
 
     def on_write(n, u):
         if n == 300:
+            trips_before.append(run.watchdog.trips)  # (a long preemption may have tripped it)
+            hung.set()
             release.wait(30.0)                       # the loop thread hangs in write()
 
     r, u_ff, noise = experiment_signals(ExperimentConfig(test='tracking', duration=1.0))
@@ -327,11 +331,12 @@ def test_watchdog_commands_zero_volts_when_the_loop_hangs(design):
     run = RealtimeRunner(RuntimeController(design), Wrapped(inner, on_write=on_write), r,
                          u_ff, noise, engine='python', watchdog_timeout_s=0.02)
     run.start()
-    deadline = time.monotonic() + 30.0
-    while (run.watchdog is None or run.watchdog.trips == 0) and time.monotonic() < deadline:
-        time.sleep(0.01)
     try:
-        assert run.watchdog.trips == 1
+        assert hung.wait(30.0)
+        deadline = time.monotonic() + 30.0
+        while run.watchdog.trips == trips_before[0] and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert run.watchdog.trips == trips_before[0] + 1
         assert inner.output_v == 0.0
         assert run.running                           # still stuck in write()
     finally:
@@ -420,11 +425,15 @@ def test_a_silent_supervisor_stops_the_loop_at_zero_volts(design, engine):
     hw = EmulatedStage(initial_position=float(r[0]))
     run = RealtimeRunner(RuntimeController(design), hw, r, u_ff, noise, engine=engine,
                          supervisor_timeout_s=0.05)
-    run.start()                                      # kicked once, at the start
-    assert run.join(30.0)
+    run.start()
+    deadline = time.monotonic() + 30.0
+    while run.running and run.status()['ticks'] < 100 and time.monotonic() < deadline:
+        run.kick()                                   # the owner is alive ...
+        time.sleep(0.005)
+    assert run.join(30.0)                            # ... then silent: the loop stops itself
     st = run.status()
     assert st['supervisor_lost'] == 1 and not run.running and hw.output_v == 0.0
-    assert st['ticks'] > 0
+    assert st['ticks'] >= 100
     run.stop()
 
 
@@ -473,7 +482,7 @@ def test_real_clock_slow_reads_are_each_a_missed_deadline(design):
             n = self.reads
             self.reads += 1
             if n % 50 == 49:
-                slow_ticks.append(int(round(t * config.fs)))
+                slow_ticks.append(n)                 # the n-th tick run (telemetry row n)
                 time.sleep(300e-6)
             return y, t
 
@@ -484,8 +493,9 @@ def test_real_clock_slow_reads_are_each_a_missed_deadline(design):
     tel = run.ring.drain()
     k = tel[:, K].astype(int)
     flagged = set(k[(tel[:, FLAGS].astype(int) & FLAG_MISSED) > 0])
-    assert len(slow_ticks) == st['ticks'] // 50 and set(slow_ticks) <= flagged
+    assert len(slow_ticks) == st['ticks'] // 50 and set(k[slow_ticks]) <= flagged
     assert st['late_writes'] == len(flagged) >= len(slow_ticks)
     assert st['missed'] == st['late_writes'] + st['skipped'] >= 3 * len(slow_ticks) - 2
-    assert st['scheduled'] == st['ticks'] + st['skipped'] and tel.shape[0] == st['ticks']
+    assert st['scheduled'] == config.samples == st['ticks'] + st['skipped']
+    assert tel.shape[0] == st['ticks']
     assert st['faulted'] == 0
