@@ -84,7 +84,11 @@ def test_rt_node_publishes_every_sample_once_switches_gamma_and_stops_at_zero(ro
         assert future.result().results[0].successful
         _spin_for(executor, 1.0)
         assert node.runner.running
-        assert node.hardware.output_v != 0.0                 # holding the stage off centre
+        outputs = []
+        for _ in range(20):                                  # (the watchdog may just have
+            outputs.append(node.hardware.output_v)           # zeroed it in a long preemption)
+            time.sleep(0.002)
+        assert any(u != 0.0 for u in outputs)                # holding the stage off centre
         assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
         assert node.hardware.output_v == 0.0
         assert not node.runner.running

@@ -300,7 +300,8 @@ def test_stopping_leaves_zero_volts(design, engine):
     r, u_ff, noise = experiment_signals(ExperimentConfig(test='tracking', duration=1.0))
     rc = RuntimeController(design)
     hw = EmulatedStage(initial_position=float(r[0]))
-    run = RealtimeRunner(rc, hw, r, u_ff, noise, engine=engine)
+    # no watchdog: a long preemption would make it write 0 V too
+    run = RealtimeRunner(rc, hw, r, u_ff, noise, engine=engine, watchdog_timeout_s=None)
     run.start()
     deadline = time.monotonic() + 30.0
     while run.status()['ticks'] < 500 and time.monotonic() < deadline:
