@@ -419,6 +419,8 @@ class RtControllerNode(LifecycleNode):
             st = runner.status()
             st['gamma'] = runner.gamma
             st['cpu_share'] = runner.cpu_share()
+            st['sched_fifo_priority'] = runner.policy.get('fifo_priority') or 0
+            st['cpu_affinity'] = -1 if runner.policy.get('cpu') is None else runner.policy['cpu']
             st['output_v'] = float(self.hardware.output_v) if self.hardware is not None \
                 else math.nan
             vals.update(st)
