@@ -40,7 +40,7 @@ other in one run.  On this shared 2-core VM (other users: load average 1.2 to
 option                            SCHED_OTHER   SCHED_FIFO 50
 ================================  ============  ==============
 numba nogil loop (default)        6 to 29 %     0.4 to 1 %
-Python thread, switchinterval     5 to 45 %     1.3 to 5.5 %
+Python thread, switchinterval     5 to 45 %     1.3 to 7 %
 1e-4 s
 separate process (Python engine)  17 to 45 %    0.6 to 1.9 %
 topic mode (mode:=realtime)       24 to 78 %
