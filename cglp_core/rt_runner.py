@@ -893,13 +893,14 @@ class RealtimeRunner:
             if norm > 0.0:
                 bump[0], bump[1] = 2.0, norm
                 bump[2:] = c
+        # The loop reads the buffers while it switches and clears the flag only after the
+        # copy: a switch still waiting is taken back only when the loop is not running,
+        # else it is let through first (one tick, about 100 us).  Wait outside the lock:
+        # the Python engine takes it to switch.
+        deadline = time.monotonic() + 1.0
+        while self.ctl[C_PENDING] and self.running and time.monotonic() < deadline:
+            time.sleep(1e-4)
         with self._gamma_lock:
-            # The loop reads the buffers while it switches, and clears the flag only after
-            # the copy: a switch still waiting is taken back only when the loop is not
-            # running, else it is let through first (one tick, about 100 us).
-            deadline = time.monotonic() + 1.0
-            while self.ctl[C_PENDING] and self.running and time.monotonic() < deadline:
-                time.sleep(1e-4)
             if self.ctl[C_PENDING] and self.running:
                 raise ValueError('the previous gamma switch was not taken by the loop within '
                                  '1 s (is it stalled?); nothing changed')

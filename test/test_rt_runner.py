@@ -448,10 +448,11 @@ def test_separate_process_option_delivers_every_row_over_shared_memory(monkeypat
     assert 0.0 <= out['missed_fraction'] <= 1.0
 
 
-def test_gamma_requests_in_a_row_while_running_are_each_applied_once(design):
+@pytest.mark.parametrize('engine', ENGINES)
+def test_gamma_requests_in_a_row_while_running_are_each_applied_once(design, engine):
     r, u_ff, noise = experiment_signals(ExperimentConfig(test='tracking', duration=1.0))
     run = RealtimeRunner(RuntimeController(design), EmulatedStage(initial_position=float(r[0])),
-                         r, u_ff, noise, engine='numba')
+                         r, u_ff, noise, engine=engine)
     run.start()
     try:
         run.request_gamma(0.3)
