@@ -104,6 +104,7 @@ import numpy as np
 
 from ._jit import jit, kernel, numba_available
 from .hardware import IO_COMMAND, IO_MEASUREMENT, IO_SAMPLE, HardwareLimits, Watchdog
+from .divergence import DivergenceMonitor, divergence_update
 from .runtime import P_D, RuntimeController, controller_step, pack_controller, reset_rule
 
 __all__ = ['RealtimeRunner', 'MonotonicClock', 'SimulatedClock', 'TelemetryRing',
@@ -127,16 +128,17 @@ N_CTL = 6
 (S_TICKS, S_SCHEDULED, S_LATE, S_MISSED, S_SKIPPED, S_LATE_WRITES, S_MAX_LATE_NS, S_FAULTED,
  S_READ_ERRORS, S_NONFINITE_READS, S_NONFINITE_U, S_RECOVERIES, S_FAULT_ACTIVE, S_CLOCK_STUCK,
  S_STALE_READS, S_SLOW_WRITES, S_WRITE_ERRORS, S_SWITCHES, S_SWITCH_TICK, S_SATURATED,
- S_BUSY_NS, S_LAST_K, S_SUPERVISOR_LOST) = range(23)
-N_STATS = 23
+ S_BUSY_NS, S_LAST_K, S_SUPERVISOR_LOST, S_DIVERGED, S_DIVERGED_TICK) = range(25)
+N_STATS = 25
 STAT_NAMES = ('ticks', 'scheduled', 'late', 'missed', 'skipped', 'late_writes', 'max_late_ns',
               'faulted', 'read_errors', 'nonfinite_reads', 'nonfinite_commands', 'recoveries',
               'fault_active', 'clock_stuck', 'stale_reads', 'slow_writes', 'write_errors',
-              'switches', 'switch_tick', 'saturated', 'busy_ns', 'last_k', 'supervisor_lost')
+              'switches', 'switch_tick', 'saturated', 'busy_ns', 'last_k', 'supervisor_lost',
+              'diverged', 'diverged_tick')
 # ``cfg`` (float64): run constants
 (F_PERIOD_NS, F_N_TICKS, F_SIMULATED, F_LATE_NS, F_MARGIN_NS, F_STUCK_POLLS, F_CMD_MIN,
- F_CMD_MAX, F_SUPERVISOR_NS) = range(9)
-N_CFG = 9
+ F_CMD_MAX, F_SUPERVISOR_NS, F_E_LIMIT, F_U_LIMIT, F_HOLD) = range(12)
+N_CFG = 12
 HIST_BINS = 2001          # 1 us bins of start lateness; the last one is >= 2 ms
 STUCK_POLLS = 100_000     # equal clock readings in a row that make a clock "stuck"
 # ring indices (int64): rows written, rows read, rows dropped (consumer too slow)
@@ -298,7 +300,7 @@ def _loop_signature():
     plant_fn = types.FunctionType(f8(f8[::1], f8[::1], f8))
     v, iv = f8[::1], i8[::1]
     return i8(plant_fn, v, v, v, f8[:, ::1], v, v, f8[:, ::1], v, v, v, v, v, v, iv, iv, iv,
-              f8[:, ::1], iv, iv)
+              f8[:, ::1], iv, v, iv)
 
 
 @kernel
@@ -337,12 +339,14 @@ def _wait(tb, target, margin, stuck_polls, stats):
 
 @kernel(signature=_loop_signature)
 def rt_loop(plant_fn, pstate, pparams, io, M, p, s, Mb, pb, bump, r, uff, noise, cfg, ctl,
-            stats, hist, ring, ridx, tb):
+            stats, hist, ring, ridx, div, tb):
     """The tick loop of the module notes, emulator inline; returns the ticks run.
 
     Runs until ``ctl[C_STOP]`` is set or ``cfg[F_N_TICKS]`` ticks (< 0:
     unlimited) are scheduled; a set ``ctl[C_PENDING]`` switches to ``(Mb, pb)``
-    at the next tick.  ``tb``: 6 int64 of scratch for the libc calls.
+    at the next tick.  ``div``: the run lengths of
+    :func:`cglp_core.divergence.divergence_update` (``cfg[F_HOLD] > 0``: on).
+    ``tb``: 6 int64 of scratch for the libc calls.
     """
     period = cfg[F_PERIOD_NS]
     n_ticks = int(cfg[F_N_TICKS])
@@ -353,6 +357,10 @@ def rt_loop(plant_fn, pstate, pparams, io, M, p, s, Mb, pb, bump, r, uff, noise,
     cmd_min = cfg[F_CMD_MIN]
     cmd_max = cfg[F_CMD_MAX]
     supervisor = int(cfg[F_SUPERVISOR_NS])
+    e_limit = cfg[F_E_LIMIT]
+    u_limit = cfg[F_U_LIMIT]
+    hold = cfg[F_HOLD]
+    diverged = False
     n_sig = r.size
     n = M.shape[1]
     t0 = ctl[C_T0_NS]
@@ -426,6 +434,14 @@ def rt_loop(plant_fn, pstate, pparams, io, M, p, s, Mb, pb, bump, r, uff, noise,
                 if s[n + 3] != 0.0:
                     stats[S_SATURATED] += 1
                     flags += FLAG_SATURATED
+                if hold > 0.0:
+                    code = divergence_update(div, e, s[n + 2], e_limit, u_limit, hold)
+                    if code != 0:                  # 0 V now, then the loop stops
+                        stats[S_DIVERGED] = code
+                        stats[S_DIVERGED_TICK] = k
+                        u = 0.0
+                        flags += FLAG_FAULT
+                        diverged = True
         if u > cmd_max:
             u = cmd_max
         elif u < cmd_min:
@@ -452,6 +468,8 @@ def rt_loop(plant_fn, pstate, pparams, io, M, p, s, Mb, pb, bump, r, uff, noise,
         run += 1
         k += 1
         stats[S_SCHEDULED] = k
+        if diverged:
+            break
     return run
 
 
@@ -626,6 +644,10 @@ class RealtimeRunner:
         has not called :meth:`kick` for this long, s, (0, 3600]: a hung or
         crashed supervisor (ROS executor) does not leave the loop running
         unsupervised.  Default: no supervision.  Off with a simulated clock.
+    divergence : DivergenceMonitor, optional
+        Its limits stop the loop the way they stop the offline simulator: at
+        the detection tick the runner writes 0 V and stops (``diverged`` =
+        1 for the error, 2 for the command, ``diverged_tick``).  Default off.
     shared : dict, optional
         Backing arrays ``ctl``, ``stats``, ``hist``, ``ring``, ``ring_index``
         (e.g. on ``multiprocessing.shared_memory``), so another process can
@@ -642,7 +664,8 @@ class RealtimeRunner:
                  late_threshold_s: float | None = None, sleep_margin_s: float = 50e-6,
                  watchdog_timeout_s: float | None = -1.0, telemetry_capacity: int = 1 << 16,
                  cpu: int | None = None, fifo_priority: int | None = None,
-                 supervisor_timeout_s: float | None = None, shared=None, logger=None):
+                 supervisor_timeout_s: float | None = None, divergence=None, shared=None,
+                 logger=None):
         if not isinstance(controller, RuntimeController):
             raise ValueError(f'controller must be a RuntimeController, '
                              f'got {type(controller).__name__}')
@@ -688,6 +711,11 @@ class RealtimeRunner:
         if supervisor_timeout_s is not None:
             _seconds(supervisor_timeout_s, 'supervisor_timeout_s', 0.0, 3600.0, lo_open=True)
         self.supervisor_timeout_s = supervisor_timeout_s
+        if divergence is not None and not isinstance(divergence, DivergenceMonitor):
+            raise ValueError(f'divergence must be a cglp_core.divergence.DivergenceMonitor or '
+                             f'None, got {type(divergence).__name__}')
+        self.divergence = divergence
+        self._div = np.zeros(2)
         self.cpu = None if cpu is None else _index(cpu, 'cpu', 0, (os.cpu_count() or 1) - 1)
         self.fifo_priority = None if fifo_priority is None else _index(
             fifo_priority, 'fifo_priority', 1, 99)
@@ -719,7 +747,10 @@ class RealtimeRunner:
                              late * 1e9, margin * 1e9, float(STUCK_POLLS),
                              self.limits.command_min_v, self.limits.command_max_v,
                              0.0 if supervisor_timeout_s is None or self.simulated
-                             else supervisor_timeout_s * 1e9])
+                             else supervisor_timeout_s * 1e9,
+                             divergence.e_limit if divergence else math.inf,
+                             divergence.u_limit if divergence else math.inf,
+                             float(divergence.hold_samples) if divergence else 0.0])
         M, p, s = controller.packed
         self._M, self._p, self._s = M, p, s
         self._Mb, self._pb = M.copy(), p.copy()
@@ -942,7 +973,10 @@ class RealtimeRunner:
         step_fn, pstate, pparams, io = self.hardware.loop_kernel()
         done = int(loop(step_fn, pstate, pparams, io, self._M, self._p, self._s, self._Mb,
                         self._pb, self._bump, self.r, self.u_ff, self.noise, self.cfg, self.ctl,
-                        self.stats, self.hist, self.ring.data, self.ring.index, self._tb))
+                        self.stats, self.hist, self.ring.data, self.ring.index, self._div,
+                        self._tb))
+        if self.stats[S_DIVERGED]:
+            self.log.error(f'rt runner: {self.divergence_message()}: 0 V, loop stopped')
         if self.simulated:
             self.clock.t = deadline_ns(int(self.ctl[C_T0_NS]), int(self.stats[S_SCHEDULED]),
                                        self.period_ns)
@@ -983,6 +1017,7 @@ class RealtimeRunner:
     def _python_kernels(self):
         """The kernels the Python engine calls: compiled with the numba backend."""
         if self.controller.backend == 'numba':
+            jit(divergence_update)
             return jit(controller_step), jit(apply_switch), jit(ring_push)
         return controller_step, apply_switch, ring_push
 
@@ -999,6 +1034,11 @@ class RealtimeRunner:
         cmd_min, cmd_max = self.limits.command_min_v, self.limits.command_max_v
         n_ticks = self.n_ticks
         supervisor = 0 if self.simulated else int(self.cfg[F_SUPERVISOR_NS])
+        e_limit, u_limit, hold = (float(self.cfg[i]) for i in (F_E_LIMIT, F_U_LIMIT, F_HOLD))
+        div = self._div
+        div_update = jit(divergence_update) if self.controller.backend == 'numba' \
+            else divergence_update
+        diverged = False
         t0 = int(ctl[C_T0_NS])
         k = int(st[S_SCHEDULED])
         t_prev = -math.inf
@@ -1065,6 +1105,14 @@ class RealtimeRunner:
                     if s[n + 3] != 0.0:
                         st[S_SATURATED] += 1
                         flags |= FLAG_SATURATED
+                    if hold > 0.0:
+                        code = div_update(div, e, s[n + 2], e_limit, u_limit, hold)
+                        if code:                   # 0 V now, then the loop stops
+                            st[S_DIVERGED] = code
+                            st[S_DIVERGED_TICK] = k
+                            u = 0.0
+                            flags |= FLAG_FAULT
+                            diverged = True
             else:
                 u = 0.0
                 flags |= FLAG_FAULT
@@ -1091,6 +1139,9 @@ class RealtimeRunner:
             run += 1
             k += 1
             st[S_SCHEDULED] = k
+            if diverged:
+                self.log.error(f'rt runner: {self.divergence_message()}: 0 V, loop stopped')
+                break
         return run
 
     # ------------------------------------------------------------ figures
@@ -1126,6 +1177,16 @@ class RealtimeRunner:
             watchdog_trips=self.watchdog.trips if self.watchdog is not None else 0,
             gamma=self.gamma, engine=self.engine, running=self.running)
         return st
+
+    def divergence_message(self) -> str:
+        """``'diverged at t = ... s (...)'`` of :func:`cglp_core.divergence.divergence_message`."""
+        from .divergence import SIGNALS, divergence_message
+        code = int(self.stats[S_DIVERGED])
+        if not code or self.divergence is None:
+            return 'ok'
+        d = self.divergence
+        return divergence_message(int(self.stats[S_DIVERGED_TICK]), SIGNALS[code], self.fs,
+                                  d.e_limit, d.u_limit, d.hold_samples)
 
     @property
     def error(self):

@@ -59,7 +59,10 @@ Topics
 
 Faults
     the runner's (a failing read: 0 V and recovery; see
-    :mod:`cglp_core.rt_runner`).  The loop is supervised both ways: its
+    :mod:`cglp_core.rt_runner`).  Divergence (``e_limit``, ``u_limit``,
+    ``divergence_hold_samples``, as in the ``controller`` node and the
+    offline simulator): the loop writes 0 V and stops, the node reports ERROR
+    and goes inactive.  The loop is supervised both ways: its
     watchdog writes 0 V when the loop stops writing, and it stops itself at
     0 V when this node stops kicking it for ``supervisor_timeout_s`` (a hung
     executor).  ``close()`` (called by ``node_main`` on any exit) stops the
@@ -68,6 +71,7 @@ Faults
 from __future__ import annotations
 
 import array
+import dataclasses
 import math
 import sys
 import time
@@ -94,7 +98,12 @@ _DESIGN = ('sample_rate_hz', 'diagnostics_period_s', 'autostart', 'element', 'ga
            'prewarp', 'backend', 'u_min', 'u_max', 'anti_windup', 'aw_gain', 'noise_amplitude',
            'noise_seed')
 
-RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + (
+#: The controller node's divergence limits, fixed for the life of this node (the loop reads
+#: them at activation).
+_LIMITS = ('e_limit', 'u_limit', 'divergence_hold_samples')
+
+RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + tuple(
+    dataclasses.replace(p, read_only=True) for p in P.CONTROLLER if p.name in _LIMITS) + (
     P.Param('test', 'tracking', 'reference: tracking = fourth-order triangle with model '
             'feedforward; precision = zero reference (with noise_amplitude)',
             choices=P.TESTS, read_only=True),
@@ -227,11 +236,14 @@ class RtControllerNode(LifecycleNode):
         self.ctrl = build_runtime(v)                 # at the current gamma, zero state
         if v['hardware'] == 'emulator':
             self.hardware.open()                     # the emulator: at rest at r[0] again
+        from cglp_core.divergence import DivergenceMonitor
         r, u_ff, noise = self.signals
+        divergence = DivergenceMonitor(v['e_limit'], v['u_limit'], v['divergence_hold_samples'],
+                                       fs=self.fs)
         self.runner = RealtimeRunner(
             self.ctrl, self.hardware, r, u_ff, noise, engine=v['engine'],
             sleep_margin_s=v['sleep_margin_s'], watchdog_timeout_s=v['watchdog_timeout_s'],
-            supervisor_timeout_s=v['supervisor_timeout_s'],
+            supervisor_timeout_s=v['supervisor_timeout_s'], divergence=divergence,
             telemetry_capacity=v['telemetry_capacity'],
             cpu=None if v['cpu'] < 0 else v['cpu'],
             fifo_priority=v['fifo_priority'] or None, logger=_RclpyLog(self.get_logger()))
@@ -403,8 +415,13 @@ class RtControllerNode(LifecycleNode):
         """The loop stopped by itself (supervisor lost, an exception): report, go inactive."""
         st = self.runner.status()
         err = self.runner.error
-        self.fault = ('loop stopped: ' + (f'{type(err).__name__}: {err}' if err is not None else
-                      'supervisor timeout' if st['supervisor_lost'] else 'ended'))
+        if st['diverged']:
+            why = self.runner.divergence_message()
+        elif err is not None:
+            why = f'{type(err).__name__}: {err}'
+        else:
+            why = 'supervisor timeout' if st['supervisor_lost'] else 'ended'
+        self.fault = f'loop stopped: {why}'
         self.get_logger().error(self.fault + ': 0 V held')
         self.publish_diagnostics(ERROR, self.fault)
         self.trigger_deactivate()

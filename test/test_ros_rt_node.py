@@ -225,3 +225,31 @@ def test_a_driver_class_plugs_in_by_name_and_the_template_says_what_is_missing(r
     with pytest.raises(Exception, match='hardware'):
         RtControllerNode(context=ros_context, parameter_overrides=[
             Parameter('hardware', value='no-colon')])
+
+
+def test_rt_node_goes_inactive_with_an_error_when_the_loop_diverges(ros_context):
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
+
+    from cglp_ros.lockstep import make_executor
+    from cglp_ros.rt_node import RtControllerNode
+
+    # a 0.2 um error limit: the tracking run "diverges" within the first samples
+    node = RtControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('autostart', value=False), Parameter('e_limit', value=2e-7),
+        Parameter('divergence_hold_samples', value=20), Parameter('live_decimation', value=0)])
+    executor = make_executor(ros_context)
+    executor.add_node(node)
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert _spin_until(executor, lambda: node.state_label == 'inactive', 30.0)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=1.0)
+    st = node.runner.status()
+    assert st['diverged'] == 1 and not node.runner.running
+    assert 'diverged at' in node.fault and node.hardware.output_v == 0.0
+    assert node.published_samples == st['ticks']           # flushed on the way out
+    assert st['scheduled'] == st['diverged_tick'] + 1      # stopped at the detection tick
+    node.destroy_node()

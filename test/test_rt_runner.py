@@ -501,3 +501,24 @@ def test_real_clock_slow_reads_are_each_a_missed_deadline(design):
     assert st['scheduled'] == config.samples == st['ticks'] + st['skipped']
     assert tel.shape[0] == st['ticks']
     assert st['faulted'] == 0
+
+
+@pytest.mark.parametrize('engine', ENGINES)
+def test_divergence_stops_the_loop_at_the_offline_simulators_detection_sample(design, engine):
+    from cglp_core.divergence import DivergenceMonitor
+    config = ExperimentConfig(test='tracking', duration=0.3, stage='spyder', skip_s=0.0,
+                              e_limit=2e-7, hold_samples=20)
+    offline = run_experiment(design, config)
+    assert offline.diverged and offline.diverged_signal == 'e'
+    detect = offline.samples - 1
+    run, hw = _runner(design, config, engine,
+                      divergence=DivergenceMonitor(config.e_limit, config.u_limit,
+                                                   config.hold_samples))
+    assert run.run() == detect + 1                   # stops after the detection tick
+    st = run.status()
+    assert st['diverged'] == 1 and st['diverged_tick'] == detect
+    tel = run.ring.drain()
+    np.testing.assert_allclose(tel[:detect, U], offline.u[:detect], rtol=0, atol=1e-12)
+    assert tel[detect, U] == 0.0 and int(tel[detect, FLAGS]) & FLAG_FAULT
+    assert hw.output_v == 0.0
+    assert run.divergence_message().startswith(f'diverged at t = {detect / config.fs:.4f} s')
