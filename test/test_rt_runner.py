@@ -522,3 +522,28 @@ def test_divergence_stops_the_loop_at_the_offline_simulators_detection_sample(de
     assert tel[detect, U] == 0.0 and int(tel[detect, FLAGS]) & FLAG_FAULT
     assert hw.output_v == 0.0
     assert run.divergence_message().startswith(f'diverged at t = {detect / config.fs:.4f} s')
+
+
+def test_realtime_policy_is_best_effort_with_one_log_line(monkeypatch, caplog):
+    import logging
+    import os
+
+    from cglp_core import rt_runner
+
+    def refuse(*args):
+        raise PermissionError(1, 'Operation not permitted')
+
+    out = {}
+
+    def in_thread():                                 # the policy applies to the calling thread
+        monkeypatch.setattr(os, 'sched_setscheduler', refuse)
+        out.update(rt_runner.apply_realtime_policy(cpu=sorted(os.sched_getaffinity(0))[0],
+                                                   fifo_priority=50))
+
+    with caplog.at_level(logging.WARNING, logger='cglp.rt'):
+        t = threading.Thread(target=in_thread)
+        t.start()
+        t.join()
+    assert out['fifo_priority'] is None and out['cpu'] is not None
+    lines = [r.getMessage() for r in caplog.records if 'SCHED_FIFO' in r.getMessage()]
+    assert len(lines) == 1 and 'best effort' in lines[0]
