@@ -39,12 +39,15 @@ other in one run.  On this shared 2-core VM (other users: load average 1.2 to
 ================================  ============  ==============
 option                            SCHED_OTHER   SCHED_FIFO 50
 ================================  ============  ==============
-numba nogil loop (default)        6 to 29 %     0.4 to 1 %
-Python thread, switchinterval     5 to 45 %     1.3 to 7 %
+numba nogil loop (default)        3 to 36 %     0.1 to 2.9 %
+Python thread, switchinterval     5 to 45 %     1.3 to 9 %
 1e-4 s
-separate process (Python engine)  17 to 45 %    0.6 to 1.9 %
+separate process (Python engine)  7 to 45 %     0.5 to 5 %
 topic mode (mode:=realtime)       24 to 78 %
 ================================  ============  ==============
+
+(six runs; the numba loop with FIFO stayed at or below 1 % in five of them,
+p99 start lateness 15 to 53 us.)
 
 Without FIFO all are at the mercy of the VM's scheduler; with it the GIL is
 what separates them: the Python thread still waits for the GIL whenever the

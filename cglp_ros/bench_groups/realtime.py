@@ -27,6 +27,10 @@ average at the start is reported with them (``rt_load_avg_1min``).
     today's ``mode:=realtime`` (stage on a 10 kHz timer, every sample over DDS
     twice, in one process): the stage's missed ticks / ticks, as in the
     ``lockstep`` group's ``realtime_missed_fraction``.
+``*_jitter_max_us``, ``*_steal_ms``
+    the longest start lateness, and the CPU time the hypervisor stole from
+    this VM during that variant (``/proc/stat``, 10 ms resolution): a stall
+    no scheduling policy inside the VM can prevent.
 """
 from __future__ import annotations
 
@@ -83,10 +87,22 @@ class _Load:
         self._thread.join()
 
 
+def _steal_ms() -> float:
+    """Time the hypervisor took from this VM's CPUs so far (``/proc/stat`` steal), ms."""
+    try:
+        with open('/proc/stat') as f:
+            fields = f.readline().split()
+        return float(fields[8]) * 1e3 / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError):
+        return math.nan
+
+
 def _figures(prefix: str, st: dict, cpu_share: float) -> dict:
     return {f'{prefix}_missed_fraction': float(st['missed_fraction']),
             f'{prefix}_jitter_p99_us': float(st['jitter_p99_us']),
-            f'{prefix}_cpu_share': float(cpu_share)}
+            f'{prefix}_jitter_max_us': float(st.get('jitter_max_us', math.nan)),
+            f'{prefix}_cpu_share': float(cpu_share),
+            f'{prefix}_steal_ms': float(st.get('steal_ms', math.nan))}
 
 
 def _drain_until_done(runner, is_done) -> int:
@@ -99,6 +115,7 @@ def _drain_until_done(runner, is_done) -> int:
 
 def thread_variant(engine: str, fifo_priority=None, switch_interval=None) -> dict:
     runner = _runner(engine, fifo_priority=fifo_priority)
+    steal0 = _steal_ms()
     old = sys.getswitchinterval()
     if switch_interval is not None:
         sys.setswitchinterval(switch_interval)
@@ -112,7 +129,8 @@ def thread_variant(engine: str, fifo_priority=None, switch_interval=None) -> dic
     runner.stop()
     st = runner.status()
     fifo = runner.policy.get('fifo_priority') is not None
-    return dict(st, cpu_share=runner.cpu_share(), sched_fifo=float(fifo))
+    return dict(st, cpu_share=runner.cpu_share(), sched_fifo=float(fifo),
+                steal_ms=_steal_ms() - steal0)
 
 
 # ---------------------------------------------------------------- separate process
@@ -168,6 +186,7 @@ def process_variant(fifo_priority=None) -> dict:
         proc = mp.get_context('spawn').Process(target=_child, args=(names, fifo_priority, DURATION),
                                               daemon=True)
         with _Load():
+            steal0 = _steal_ms()
             proc.start()
             rows = 0
             while proc.is_alive() and arrays['result'][1] == 0.0:
@@ -179,6 +198,7 @@ def process_variant(fifo_priority=None) -> dict:
         sched = st['scheduled']
         out = {'missed_fraction': st['missed'] / sched if sched else math.nan,
                'jitter_p99_us': hist_percentile_us(arrays['hist'].copy(), 0.99),
+               'jitter_max_us': st['max_late_ns'] * 1e-3, 'steal_ms': _steal_ms() - steal0,
                'cpu_share': float(arrays['result'][0]), 'rows': rows, 'ticks': st['ticks']}
         del arrays, ring
         for shm in shms:
