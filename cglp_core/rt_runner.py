@@ -46,7 +46,7 @@ separate process (Python engine)  7 to 45 %     0.5 to 5 %
 topic mode (mode:=realtime)       24 to 78 %
 ================================  ============  ==============
 
-(six runs; the numba loop with FIFO stayed at or below 1 % in five of them,
+(seven runs; the numba loop with FIFO stayed at or below 1 % in six of them,
 p99 start lateness 15 to 53 us.)
 
 Without FIFO all are at the mercy of the VM's scheduler; with it the GIL is
