@@ -11,6 +11,7 @@ NODES = {
     'trajectory': 'cglp_ros.nodes.trajectory:main',
     'recorder': 'cglp_ros.nodes.recorder:main',
     'bringup': 'cglp_ros.bringup:main',
+    'rt_controller': 'cglp_ros.nodes.rt_controller:main',
 }
 
 setup(
