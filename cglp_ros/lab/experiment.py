@@ -155,9 +155,34 @@ def design_all(plan: ExperimentPlan):
         row['verdict'] = verdict
         row['predictions'] = loop_predictions(d.controller, plant, d.wc, 2 * np.pi * f_low,
                                               2 * np.pi * 10e3)
+        row['predictions'].update(_harmonic_predictions(d, reference, plant, plan))
         designs.append(d)
         dicts.append(row)
     return designs, dicts, plant, f_low
+
+
+def _harmonic_predictions(design, reference, plant, plan: ExperimentPlan) -> dict:
+    """Closed-loop predictions beyond the DF (:mod:`cglp_core.sim.prediction`).
+
+    Tracking: the pseudo-sensitivity S_inf at the triangle's fundamental and the
+    triangle's e_RMS by superposing its residual harmonics, both over the
+    reference's.  Precision: the noise's flat spectrum through ``1 - S_1`` plus
+    the higher harmonics.  A design whose base linear loop is unstable has no
+    prediction (its S_bl is meaningless); the reason is kept instead.
+    """
+    from cglp_core.errors import CglpError
+    from cglp_core.sim.prediction import precision_prediction, tracking_prediction
+    from cglp_core.sim.trajectory import triangle
+    try:
+        track = tracking_prediction(design, triangle(fs=plan.fs), reference, fs=plan.fs,
+                                    plant=plant)
+        prec = precision_prediction(design, plan.noise_amplitude, fs=plan.fs, plant=plant,
+                                    reference=reference)
+    except CglpError as exc:
+        return {'hosidf_refused': ' '.join(str(exc).split())}
+    return {'s_inf_ratio': track['s_inf_ratio'], 'tracking_rms_ratio_pred': track['e_rms_ratio'],
+            'precision_rms_ratio_pred': prec['e_rms_ratio'],
+            'precision_harmonic_share': prec['harmonic_share']}
 
 
 def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) -> dict:
@@ -258,8 +283,8 @@ def analyze_run_dir(out_dir: Path, results: dict, designs=None, plant=None) -> d
         return t - t[0], e
 
     def load_command(run):
-        k, u = read_signal(out_dir / run['bag'], topics.COMMAND, 'effort[0]')
-        return (k - k[0]) / fs if k.size else k, u
+        t, u = read_signal(out_dir / run['bag'], topics.COMMAND, 'effort[0]')   # t in s
+        return t - t[0] if t.size else t, u
 
     write_report(out_dir, results, designs, plant, load_error, fs, load_command)
     results['performance_table'] = performance_table(results)

@@ -177,6 +177,50 @@ def prediction_table(results: dict) -> str:
     return '\n'.join(lines)
 
 
+def harmonic_prediction_table(results: dict) -> str:
+    """Pseudo-sensitivity predictions (ratios to the linear PID) beside the measured ratios."""
+    lines = ['| controller | gamma | S_inf ratio at f_low (pred.) | tracking e_RMS ratio (pred.) '
+             '| tracking ratio (measured) | precision e_RMS ratio (pred.) '
+             '| precision ratio (measured) |',
+             '|---|---:|---:|---:|---:|---:|---:|']
+    for row in performance_rows(results):
+        p = row['predictions']
+        if 'hosidf_refused' in p:
+            pred = ['refused: base linear loop unstable'] + ['-', '-']
+        else:
+            pred = [_fmt(p.get('s_inf_ratio'), '.3f'), _fmt(p.get('tracking_rms_ratio_pred'),
+                                                             '.3f'),
+                    _fmt(p.get('precision_rms_ratio_pred'), '.3f')]
+        lines.append(
+            f'| {ELEMENT_LABELS[row["element"]]} | {row["gamma"]:.1f} | {pred[0]} | {pred[1]} '
+            f'| {_fmt(row["tracking_ratio"], ".3f")} | {pred[2]} '
+            f'| {_fmt(row["precision_rms_ratio"], ".3f")} |')
+    return '\n'.join(lines)
+
+
+def improvement_stop_table(results: dict) -> str:
+    """Per element: the gamma at which each prediction, and each measurement, stops improving."""
+    from cglp_core.sim.prediction import gamma_where_improvement_stops
+    rows = performance_rows(results)
+    columns = (('S_inf (pred.)', lambda r: r['predictions'].get('s_inf_ratio')),
+               ('tracking e_RMS (pred.)', lambda r: r['predictions'].get('tracking_rms_ratio_pred')),
+               ('tracking (measured)', lambda r: r['tracking_ratio']),
+               ('precision (pred.)', lambda r: r['predictions'].get('precision_rms_ratio_pred')),
+               ('precision (measured)', lambda r: r['precision_rms_ratio']))
+    lines = ['| controller | ' + ' | '.join(c for c, _ in columns) + ' |',
+             '|---|' + '---:|' * len(columns)]
+    for element in ('ri', 'cglp-gfore', 'cglp-gsore'):
+        mine = [r for r in rows if r['element'] == element]
+        if not mine:
+            continue
+        cells = []
+        for _, get in columns:
+            g = gamma_where_improvement_stops([r['gamma'] for r in mine], [get(r) for r in mine])
+            cells.append(_fmt(g, '.1f'))
+        lines.append(f'| {ELEMENT_LABELS[element]} | ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
+
+
 def best_cglp(results: dict, test: str = 'tracking') -> dict | None:
     """The CgLp run with the lowest e_RMS in ``test`` (not diverged)."""
     runs = [r for r in results['runs'] if r['test'] == test and r['element'].startswith('cglp')
@@ -408,7 +452,19 @@ def write_report(out_dir: Path, results: dict, designs, plant, load_error: Calla
         f'f_low = {meta.get("f_low_hz", 0):.2f} Hz (the triangle\'s fundamental); G_pre at '
         '10 kHz decides precision. |H3|/|H1| is the controller\'s third harmonic relative to '
         'its DF at wc: the nonlinearity the DF ignores.', '',
-        prediction_table(results), '']
+        prediction_table(results), '',
+        '## Beyond the DF: closed-loop harmonics beside the measurements', '',
+        'The pseudo-sensitivity (SPEC section 6) predicts the closed loop with the higher '
+        'harmonics the DF ignores. Tracking: S_inf at the triangle\'s fundamental, and the '
+        'triangle\'s e_RMS by superposing the pseudo-sensitivity at each harmonic of what the '
+        'feedforward leaves over. Precision: the uniform noise\'s flat spectrum through '
+        '1 - S_1 plus the higher harmonics. Its assumptions (two resets per period at the '
+        'first harmonic\'s zero crossings) fail in the precision test, where the noise makes '
+        'the controller reset almost every sample, so that column is the weak one.', '',
+        harmonic_prediction_table(results), '',
+        'Where lowering gamma stops paying (the largest gamma within 1 % of the best value of '
+        'the sweep):', '',
+        improvement_stop_table(results), '']
     for title, name in plots:
         lines += [f'### {title}', '', f'![{title}]({name})', '']
     path = out_dir / 'report.md'
