@@ -7,6 +7,8 @@
   <maintainer email="cglp@example.com">cglp developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every runtime and test import is a rosdep key (test/test_package_xml.py checks it), so
+       a rosdep install of the workspace gives a working "ros2 run" (README, lab PC). -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -21,8 +23,19 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- from pip through rosdep: python-control, cvxpy (brings the Clarabel solver), rosbags
+       (brings ruamel.yaml, lz4 and zstd, which the bag reader uses) -->
+  <exec_depend>python-control-pip</exec_depend>
+  <exec_depend>python3-cvxpy-pip</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
