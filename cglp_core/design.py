@@ -50,7 +50,7 @@ from cglp_core.model.reset_system import ResetController
 from cglp_core.validation import positive
 from cglp_core.errors import ParameterError
 
-__all__ = ['GAMMAS', 'SWEEP_ELEMENTS', 'SCALE_RULES', 'W_HIGH', 'Design', 'reference_design',
+__all__ = ['GAMMAS', 'GOALS', 'SWEEP_ELEMENTS', 'SCALE_RULES', 'W_HIGH', 'Design', 'reference_design',
            'design_for_phase_margin', 'design_same_bandwidth', 'design_more_bandwidth',
            'design_from_params', 'redesign', 'default_plant', 'gamma_sweep', 'scale_for_phase']
 
@@ -63,6 +63,9 @@ W_HIGH = 2 * np.pi * 10e3
 WC_DEFAULT = 2 * np.pi * 100.0
 #: Rules for the lead-lag scale (module docstring); the first is the default.
 SCALE_RULES = ('paper', 'margin')
+#: Design procedures: the same bandwidth, or more bandwidth at the same precision; the
+#: first is the default.
+GOALS = ('tracking', 'bandwidth')
 
 
 def check_scale_rule(scale_rule: str) -> str:
@@ -318,7 +321,7 @@ def gamma_sweep(goal: str = 'tracking', gammas: Sequence[float] = GAMMAS,
     """Every element at every gamma, designed for ``goal`` ('tracking' or 'bandwidth')."""
     procedures = {'tracking': design_same_bandwidth, 'bandwidth': design_more_bandwidth}
     if goal not in procedures:
-        raise ParameterError(f"goal must be 'tracking' or 'bandwidth', got {goal!r}")
+        raise ParameterError(f'goal must be one of {", ".join(GOALS)}, got {goal!r}')
     plant = _default_plant(plant)
     reference = reference or reference_design(plant=plant)
     designs = [reference] if include_reference else []
@@ -376,8 +379,8 @@ def design_from_params(element: str, gamma: float | None = None, beta: float = 1
     """
     if element not in ELEMENTS:
         raise ParameterError(f'element must be one of {", ".join(ELEMENTS)}; got {element!r}')
-    if goal not in ('tracking', 'bandwidth'):
-        raise ParameterError(f"goal must be 'tracking' or 'bandwidth', got {goal!r}")
+    if goal not in GOALS:
+        raise ParameterError(f'goal must be one of {", ".join(GOALS)}, got {goal!r}')
     if gamma is None:
         if element != 'linear':
             raise ParameterError(f'gamma is required for element {element!r} (a number in [-1, 1])')

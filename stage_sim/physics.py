@@ -41,7 +41,10 @@ from stage_sim.presets import PRESETS
 from cglp_core.errors import ParameterError
 
 __all__ = ['StageConfig', 'Stage', 'make_stage', 'nominal_plant', 'stage_step',
-           'stage_step_py', 'step_signature']
+           'stage_step_py', 'step_signature', 'INTEGRATORS']
+
+#: ``StageConfig.method``: exact ZOH when linear else RK4 (the first, the default), or forced.
+INTEGRATORS = ('auto', 'zoh', 'rk4')
 
 # numba is optional and imported lazily (cglp_core._jit): the kernels are plain
 # Python functions; jit() compiles them (or loads numba's disk cache) on first
@@ -359,8 +362,9 @@ class StageConfig:
         set_('end_stop', _number(self.end_stop, 'end_stop', 0.0, math.inf, lo_open=True,
                                  allow_inf=True, rng='(0, inf] m'))
         set_('substeps', _integer(self.substeps, 'substeps', 10, 1000))
-        if self.method not in ('auto', 'zoh', 'rk4'):
-            raise ParameterError(f"method must be one of 'auto', 'zoh', 'rk4', got {self.method!r}")
+        if self.method not in INTEGRATORS:
+            raise ParameterError(f'method must be one of {", ".join(INTEGRATORS)}, '
+                                 f'got {self.method!r}')
         if self.method == 'zoh' and not self.linear:
             raise ParameterError("method='zoh' is exact only for linear dynamics: it needs "
                              'hardening = 0 and end_stop = inf')

@@ -37,7 +37,8 @@ from cglp_core.errors import ParameterError
 
 __all__ = ['TESTS', 'ExperimentConfig', 'experiment_signals']
 
-TESTS = ('precision', 'tracking')
+#: The two experiments of SPEC section 5, in the paper's order.
+TESTS = ('tracking', 'precision')
 
 
 def _number(value, name, lo, hi, lo_open=False, unit=''):
