@@ -1,46 +1,78 @@
-"""Every ROS parameter of the cglp nodes: descriptor, default, range and validation.
+"""The one parameter schema of the cglp nodes: descriptor, default, range and validation.
 
-One table per node (ros2_controllers / generate_parameter_library style): each
-:class:`Param` gives the ROS ``ParameterDescriptor`` (type, description,
-``FloatingPointRange``/``IntegerRange``, ``read_only``, allowed choices in
-``additional_constraints``) and the checks rclpy cannot express (choices,
-cross-parameter rules).  Nodes call :func:`declare_all` once and use
-:func:`check_update` from their ``add_on_set_parameters_callback`` so that a
-rejected set answers ``SetParametersResult(successful=False, reason=...)`` with
-a reason naming the parameter and its allowed range, and changes nothing.
+One table per node (ros2_controllers / generate_parameter_library style):
+:data:`CONTROLLER`, :data:`STAGE`, :data:`TRAJECTORY` and :data:`RECORDER`.
+Each :class:`Param` is declared once, with its type (from the default), range,
+unit, when it may change and a description.  From it come
 
-``config/cglp.yaml`` documents the same defaults; :func:`help_text` renders a
-table for ``--help``.  Parameters with the same name in several nodes (e.g.
-``sample_rate_hz``, ``mode``, ``duration``) mean the same thing everywhere, so
-one ``-p name:=value`` for a whole bringup process is consistent.
+* the ROS ``ParameterDescriptor`` (type, description, ``FloatingPointRange``/
+  ``IntegerRange``, ``read_only``, allowed choices in ``additional_constraints``)
+  and the checks rclpy cannot express (choices, open bounds, cross-parameter
+  rules): nodes call :func:`declare_all` once and :func:`check_update` from
+  their ``add_on_set_parameters_callback``, so that a rejected set answers
+  ``SetParametersResult(successful=False, reason=...)`` naming the parameter
+  and its range, and changes nothing;
+* ``config/cglp.yaml`` (:func:`yaml_text`) and the README tables
+  (:func:`markdown_table`): ``python -m cglp_ros.params --yaml | --markdown``;
+  tests compare both files with the output;
+* the command-line flags that mirror a parameter (:func:`add_flag`: the same
+  type, range, choices and default; a test drives every such flag of ``cglp``
+  against this schema).
+
+The choice lists are the core's own constants (``ELEMENTS``, ``SCALE_RULES``,
+``TESTS``, ``PRESETS``, ...), imported, never copied.
+
+When a parameter may change (:attr:`Param.change`):
+
+* ``running``: any time (``ros2 param set``), e.g. ``gamma``;
+* ``configure``: the controller reads it in ``on_configure``; settable while
+  the controller is unconfigured or inactive (cleanup or deactivate, set,
+  configure), refused while active (:func:`check_update` with
+  ``configurable=False``);
+* ``restart``: ``read_only``; it truly needs a new node, and the descriptor
+  says why.
+
+Parameters with the same name in several nodes (e.g. ``sample_rate_hz``,
+``mode``, ``duration``) mean the same thing everywhere, so one
+``-p name:=value`` for a whole bringup process is consistent.
 
 Units are SI (m, s, V, Hz) unless the name says otherwise.
 """
 from __future__ import annotations
 
+import argparse
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
+from cglp_core.design import GOALS, SCALE_RULES
 from cglp_core.errors import ParameterError
+from cglp_core.model.controllers import ELEMENTS
+from cglp_core.runtime.controller import ANTI_WINDUP, BACKENDS
+from cglp_core.runtime.discretize import METHODS as DISCRETIZATIONS
+from cglp_core.runtime.divergence import U_LIMIT_DEFAULT
+from cglp_core.sim.experiment import TESTS
+from cglp_ros.wire import topics as T
+from stage_sim.physics import INTEGRATORS
+from stage_sim.presets import PRESETS
 
-__all__ = ['Param', 'COMMON', 'CONTROLLER', 'STAGE', 'TRAJECTORY', 'ELEMENTS', 'ANTI_WINDUP',
-           'MODES', 'TESTS', 'PRESETS', 'SCALE_RULES', 'ParamError', 'declare_all',
-           'check_value', 'check_update', 'cross_check', 'command_limits', 'help_text',
-           'values']
+__all__ = ['Param', 'RUNNING', 'CONFIGURE', 'RESTART', 'CONTROLLER', 'STAGE', 'TRAJECTORY',
+           'RECORDER', 'TABLES', 'MODES', 'STORAGES', 'STAMP_SOURCES', 'ParamError',
+           'declare_all', 'check_value', 'value_problem', 'check_update', 'cross_check',
+           'command_limits', 'help_text', 'markdown_table', 'yaml_text', 'values', 'by_name',
+           'parse_value', 'add_flag']
 
-ELEMENTS = ('linear', 'ri', 'cglp-gfore', 'cglp-gsore')
-ANTI_WINDUP = ('conditional', 'back-calculation', 'none')
+#: How the stage advances (the ROS protocol's own choice, so it is declared here).
 MODES = ('lockstep', 'realtime')
-TESTS = ('tracking', 'precision')
-PRESETS = ('nominal', 'spyder')
-GOALS = ('tracking', 'bandwidth')
-DISCRETIZATIONS = ('tustin', 'zoh')
-BACKENDS = ('auto', 'numba', 'python')
-INTEGRATORS = ('auto', 'zoh', 'rk4')
+#: Recorder storage plugins (rosbags writers) and bag timestamp sources.  The schema is
+#: the lowest layer that knows the recorder, so the recorder takes them from here.
+STORAGES = ('mcap', 'sqlite3')
+STAMP_SOURCES = ('receive', 'header')
 INT_MAX = 2 ** 31 - 1
-SCALE_RULES = ('paper', 'margin')   # cglp_core.design.SCALE_RULES (checked by a test)
-U_LIMIT_DEFAULT = 200.0             # cglp_core.runtime.divergence.U_LIMIT_DEFAULT (checked by a test)
+
+#: :attr:`Param.change`: when a parameter may change (module docstring).
+RUNNING, CONFIGURE, RESTART = 'running', 'configure', 'restart'
+_CHANGES = (RUNNING, CONFIGURE, RESTART)
 
 
 class ParamError(ParameterError):
@@ -51,11 +83,31 @@ class ParamError(ParameterError):
 class Param:
     """One ROS parameter.
 
-    ``lo``/``hi`` are inclusive bounds (rclpy's range semantics); ``lo_open``
-    excludes ``lo`` (checked here, since ROS ranges are closed).  ``choices``
-    restricts a string.  ``read_only`` parameters are fixed for the life of the
-    node (rclpy refuses to set them in every lifecycle state): restart the node
-    with new values (``-p`` or a parameters file) to change them.
+    Attributes
+    ----------
+    name, default, description
+        The type is that of ``default`` (:attr:`kind`).
+    lo, hi : float, optional
+        Inclusive bounds (rclpy's range semantics); ``lo_open`` excludes ``lo``
+        (checked here, since ROS ranges are closed).
+    choices : sequence of str, optional
+        The allowed strings.
+    change : {'running', 'configure', 'restart'}
+        When the parameter may change (module docstring).
+    why_fixed : str
+        For ``restart``: why it needs a new node (shown in the descriptor).
+    unit : str
+        SI unit, shown after values and ranges.
+    unset : optional
+        The value that stands for "no value" (not set, use the rule in the
+        description, e.g. ``pm_deg = 0``; no limit, e.g. ``saturation = 0``).  A
+        command-line flag whose default is None leaves it out of its range:
+        there, leaving the flag out is how one says "no value".
+    int_ok : bool
+        A double that also takes an integer (``dynamic_typing``), for values a
+        user writes by hand, e.g. ``split_seconds:=2``.
+    check : callable, optional
+        ``check(value) -> problem or None`` for rules a range cannot express.
     """
 
     name: str
@@ -65,12 +117,24 @@ class Param:
     hi: float | None = None
     lo_open: bool = False
     choices: Sequence[str] | None = None
-    read_only: bool = False
+    change: str = RESTART
+    why_fixed: str = ''
     unit: str = ''
+    unset: Any = None
+    int_ok: bool = False
     check: Callable[[Any], str | None] | None = field(default=None, compare=False)
+
+    def __post_init__(self):
+        if self.change not in _CHANGES:
+            raise ValueError(f'{self.name}: change must be one of {_CHANGES}')
+        if self.change == RESTART and not self.why_fixed:
+            raise ValueError(f'{self.name}: a read-only parameter must say why (why_fixed)')
+        if self.choices is not None:
+            object.__setattr__(self, 'choices', tuple(self.choices))
 
     @property
     def kind(self) -> str:
+        """The ROS type: ``bool``, ``int``, ``double``, ``string`` or ``string_array``."""
         if isinstance(self.default, bool):
             return 'bool'
         if isinstance(self.default, int):
@@ -83,16 +147,39 @@ class Param:
             return 'string_array'
         raise TypeError(f'{self.name}: unsupported default {self.default!r}')
 
-    def range_text(self) -> str:
+    @property
+    def read_only(self) -> bool:
+        """Fixed for the life of the node (rclpy refuses to set it in every state)."""
+        return self.change == RESTART
+
+    @property
+    def dynamic(self) -> bool:
+        """May change while the node runs."""
+        return self.change == RUNNING
+
+    def range_text(self, exclude_unset: bool = False) -> str:
+        """``'(0, 5000]'``, ``'a | b'`` or ``''``; ``exclude_unset`` opens a bound at :attr:`unset`."""
         if self.choices:
             return ' | '.join(self.choices)
         if self.lo is None and self.hi is None:
             return ''
         lo = '-inf' if self.lo is None else f'{self.lo:g}'
         hi = 'inf' if self.hi is None else f'{self.hi:g}'
-        return f'{"(" if self.lo_open else "["}{lo}, {hi}]'
+        lo_open = self.lo_open or (exclude_unset and self.unset is not None
+                                   and self.unset == self.lo)
+        hi_open = exclude_unset and self.unset is not None and self.unset == self.hi
+        return f'{"(" if lo_open else "["}{lo}, {hi}{")" if hi_open else "]"}'
+
+    def change_text(self) -> str:
+        """When it may change, in words (descriptor, YAML, tables)."""
+        if self.change == RUNNING:
+            return 'may change while running'
+        if self.change == CONFIGURE:
+            return 'set while unconfigured or inactive; takes effect at the next configure'
+        return f'read-only: {self.why_fixed}'
 
     def descriptor(self):
+        """The rclpy ``ParameterDescriptor``."""
         from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                         ParameterType)
         types = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
@@ -101,7 +188,8 @@ class Param:
                  'string_array': ParameterType.PARAMETER_STRING_ARRAY}
         unit = f' [{self.unit}]' if self.unit else ''
         d = ParameterDescriptor(name=self.name, type=types[self.kind],
-                                description=self.description + unit, read_only=self.read_only)
+                                description=f'{self.description}{unit} ({self.change_text()})',
+                                read_only=self.read_only, dynamic_typing=self.int_ok)
         if self.choices:
             d.additional_constraints = 'one of: ' + ', '.join(self.choices)
         elif self.lo_open:
@@ -117,38 +205,41 @@ class Param:
         return d
 
 
-def check_value(p: Param, value) -> str | None:
-    """Why ``value`` is not allowed for ``p`` (None when it is)."""
+def value_problem(p: Param, value) -> str | None:
+    """What is wrong with ``value`` for ``p`` (``'6000 is out of range (0, 5000] Hz'``), or None."""
     kind = p.kind
     rng = p.range_text()
-    if kind == 'double':
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            return f'{p.name} must be a number in {rng}, got {value!r}'
-        v = float(value)
-        if math.isnan(v):
-            return f'{p.name} must be a number in {rng}, got NaN'
-        lo = -math.inf if p.lo is None else p.lo
-        hi = math.inf if p.hi is None else p.hi
-        if v < lo or v > hi or (p.lo_open and v <= lo):
-            return f'{p.name} = {v:g} is out of range {rng}{" " + p.unit if p.unit else ""}'
-    elif kind == 'int':
-        if isinstance(value, bool) or not isinstance(value, int):
-            return f'{p.name} must be an integer in {rng}, got {value!r}'
+    unit = f' {p.unit}' if p.unit else ''
+    if kind in ('double', 'int'):
+        integer = kind == 'int'
+        if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
+            return f'{value!r} is not {"an integer" if integer else "a number"} in {rng}'
+        if not integer and math.isnan(value):
+            return f'NaN is not a number in {rng}'
         lo = -math.inf if p.lo is None else p.lo
         hi = math.inf if p.hi is None else p.hi
         if value < lo or value > hi or (p.lo_open and value <= lo):
-            return f'{p.name} = {value} is out of range {rng}'
+            return f'{value if integer else format(value, "g")} is out of range {rng}{unit}'
     elif kind == 'bool':
         if not isinstance(value, bool):
-            return f'{p.name} must be true or false, got {value!r}'
+            return f'{value!r} is not true or false'
     elif kind == 'string':
         if not isinstance(value, str):
-            return f'{p.name} must be a string, got {value!r}'
+            return f'{value!r} is not a string'
         if p.choices and value not in p.choices:
-            return f'{p.name} = {value!r} is not one of {", ".join(p.choices)}'
+            return f'{value!r} is not one of {", ".join(p.choices)}'
+    elif kind == 'string_array':
+        if isinstance(value, str) or not all(isinstance(v, str) for v in value):
+            return f'{value!r} is not a list of strings'
     if p.check is not None:
         return p.check(value)
     return None
+
+
+def check_value(p: Param, value) -> str | None:
+    """Why ``value`` is not allowed for ``p``, naming it (None when it is)."""
+    problem = value_problem(p, value)
+    return None if problem is None else f'{p.name}: {problem}'
 
 
 # --------------------------------------------------------------------------- tables
@@ -157,144 +248,199 @@ def _p(*args, **kwargs) -> Param:
     return Param(*args, **kwargs)
 
 
-COMMON = (
-    _p('sample_rate_hz', 10000.0, 'sample (control) rate fs; stamps are k/fs', 1.0, 1e6,
-       read_only=True, unit='Hz'),
-    _p('mode', 'lockstep', 'lockstep: the stage advances when u_k arrives (deterministic); '
-       'realtime: the stage steps on a wall-clock timer holding the last command',
-       choices=MODES, read_only=True),
-    _p('diagnostics_period_s', 1.0, 'wall-clock period of /diagnostics (faults are also '
-       'reported when they happen)', 0.01, 3600.0, read_only=True, unit='s'),
-)
+def _common(change: str, why_fixed: str = '') -> tuple[Param, ...]:
+    """The parameters every node has; how they may change depends on the node."""
+    kw = dict(change=change, why_fixed=why_fixed)
+    return (
+        _p('sample_rate_hz', 10000.0, 'sample (control) rate fs; stamps are k/fs', 1.0, 1e6,
+           unit='Hz', **kw),
+        _p('mode', MODES[0], 'lockstep: the stage advances when u_k arrives (deterministic); '
+           'realtime: the stage steps on a wall-clock timer holding the last command',
+           choices=MODES, **kw),
+        _p('diagnostics_period_s', 1.0, 'wall-clock period of /diagnostics (faults are also '
+           'reported when they happen)', 0.01, 3600.0, unit='s', **kw),
+    )
 
-CONTROLLER = COMMON + (
+
+#: Why the plain (non-lifecycle) nodes need a restart: they have no configure transition.
+_STAGE_FIXED = ('stage_sim builds its model, topics and timers at start-up and has no '
+                'configure transition; restart it')
+_TRAJECTORY_FIXED = ('trajectory computes the whole reference at start-up and has no '
+                     'configure transition; restart it')
+_RECORDER_FIXED = 'the recorder opens its bag and subscriptions at start-up; restart it'
+
+_CFG = dict(change=CONFIGURE)
+_RUN = dict(change=RUNNING)
+
+CONTROLLER = _common(CONFIGURE) + (
     _p('autostart', True, 'configure and activate at start-up (so a plain ros2 run closes '
-       'the loop); false: wait for lifecycle transitions', read_only=True),
+       'the loop); false: wait for lifecycle transitions',
+       why_fixed='it acts once, when the node starts'),
     _p('element', 'cglp-gfore', 'controller family (reset element of the PID)',
-       choices=ELEMENTS, read_only=True),
+       choices=ELEMENTS, **_CFG),
     _p('gamma', 0.5, 'reset value of the reset element; may change while running (redesign, '
        'bumpless switch at the next sample); -1 is refused for CgLp (alpha unbounded)',
-       -1.0, 1.0),
+       -1.0, 1.0, **_RUN),
     _p('beta', 1.0, 'damping of the second-order CgLp (GSORE)', 0.0, 10.0, lo_open=True,
-       read_only=True),
+       **_CFG),
     _p('wc_hz', 100.0, 'reference-design crossover frequency', 0.0, 5000.0, lo_open=True,
-       read_only=True, unit='Hz'),
+       unit='Hz', **_CFG),
     _p('pm_deg', 0.0, 'reference-design phase margin; 0 = use ref_scale instead', 0.0, 89.0,
-       read_only=True, unit='deg'),
+       unit='deg', unset=0.0, **_CFG),
     _p('ref_scale', 2.9, 'lead-lag scale a of the reference linear PID (wd = wc/a, '
-       'wt = a wc), used when pm_deg = 0', 1.0, 100.0, lo_open=True, read_only=True),
-    _p('wr_ratio', 1.0, 'CgLp corner wr / wc', 0.0, 100.0, lo_open=True, read_only=True),
+       'wt = a wc), used when pm_deg = 0', 1.0, 100.0, lo_open=True, **_CFG),
+    _p('wr_ratio', 1.0, 'CgLp corner wr / wc', 0.0, 100.0, lo_open=True, **_CFG),
     _p('wf_ratio', 10.0, 'CgLp lead pole wf / wc (must exceed wr_ratio)', 0.0, 1000.0,
-       lo_open=True, read_only=True),
-    _p('goal', 'tracking', 'design procedure: tracking = same bandwidth and phase margin as '
+       lo_open=True, **_CFG),
+    _p('goal', GOALS[0], 'design procedure: tracking = same bandwidth and phase margin as '
        'the reference; bandwidth = more bandwidth at the same precision', choices=GOALS,
-       read_only=True),
-    _p('discretization', 'tustin', 'discretization of the linear dynamics',
-       choices=DISCRETIZATIONS, read_only=True),
-    _p('prewarp', False, 'prewarp the Tustin discretization at wc', read_only=True),
-    _p('backend', 'auto', 'step kernel: auto (numba when available), numba or python',
-       choices=BACKENDS, read_only=True),
-    _p('scale_rule', 'paper', 'lead-lag scale rule: paper = SPEC step 5 as the seed paper '
-       '(gamma = 1 gives the reference scale for every element); margin = meet the '
-       'reference phase margin exactly', choices=SCALE_RULES, read_only=True),
+       **_CFG),
+    _p('discretization', DISCRETIZATIONS[0], 'discretization of the linear dynamics',
+       choices=DISCRETIZATIONS, **_CFG),
+    _p('prewarp', False, 'prewarp the Tustin discretization at wc', **_CFG),
+    _p('backend', BACKENDS[0], 'step kernel: auto (numba when available), numba or python',
+       choices=BACKENDS, **_CFG),
+    _p('scale_rule', SCALE_RULES[0], 'lead-lag scale rule: paper = SPEC step 5 as the seed '
+       'paper (gamma = 1 gives the reference scale for every element); margin = meet the '
+       'reference phase margin exactly', choices=SCALE_RULES, **_CFG),
     _p('amplifier_limit', 0.0, "the stage amplifier's limit, the default of u_min/u_max; "
        'bringup and the launch file set it from the stage (stage_sim saturation); 0 = none',
-       0.0, 1e6, read_only=True, unit='V'),
+       0.0, 1e6, unit='V', unset=0.0, **_CFG),
     _p('u_min', 0.0, 'lower command limit (output saturation); 0 = -amplifier_limit',
-       -1e6, 0.0, read_only=True, unit='V'),
+       -1e6, 0.0, unit='V', unset=0.0, **_CFG),
     _p('u_max', 0.0, 'upper command limit (output saturation); 0 = +amplifier_limit',
-       0.0, 1e6, read_only=True, unit='V'),
-    _p('anti_windup', 'conditional', 'integrator anti-windup at saturation',
-       choices=ANTI_WINDUP, read_only=True),
+       0.0, 1e6, unit='V', unset=0.0, **_CFG),
+    _p('anti_windup', ANTI_WINDUP[0], 'integrator anti-windup at saturation',
+       choices=ANTI_WINDUP, **_CFG),
     _p('aw_gain', 0.0, 'back-calculation gain; 0 = the runtime default', 0.0, 1e9,
-       read_only=True, unit='1/s'),
+       unit='1/s', unset=0.0, **_CFG),
     _p('e_limit', 1e-3, 'divergence: |e| beyond this for divergence_hold_samples samples '
-       'stops the loop (0 V, lifecycle inactive)', 0.0, 1.0, lo_open=True, unit='m'),
+       'stops the loop (0 V, lifecycle inactive)', 0.0, 1.0, lo_open=True, unit='m', **_RUN),
     _p('u_limit', U_LIMIT_DEFAULT, 'divergence: |u| (before saturation) beyond this for '
-       'divergence_hold_samples samples stops the loop', 0.0, 1e6, lo_open=True, unit='V'),
+       'divergence_hold_samples samples stops the loop', 0.0, 1e6, lo_open=True, unit='V',
+       **_RUN),
     _p('divergence_hold_samples', 100, 'consecutive samples beyond a limit that count as '
-       'divergence', 1, INT_MAX),
+       'divergence', 1, INT_MAX, **_RUN),
     _p('noise_amplitude', 0.0, 'precision test: uniform noise in [-a, a] added to the '
        'measured position fed back (cglp_core.sim.simulate.measurement_noise, indexed by the '
-       'sample k); 0 = none', 0.0, 1e-3, read_only=True, unit='m'),
-    _p('noise_seed', 0, 'seed of the injected measurement noise', 0, INT_MAX, read_only=True),
+       'sample k); 0 = none', 0.0, 1e-3, unit='m', **_CFG),
+    _p('noise_seed', 0, 'seed of the injected measurement noise', 0, INT_MAX, **_CFG),
     _p('duration', 0.0, 'lockstep: the run ends after round(duration fs) samples (no stall is '
-       'reported after the last one); 0 = unlimited', 0.0, 1e6, read_only=True, unit='s'),
+       'reported after the last one); 0 = unlimited', 0.0, 1e6, unit='s', unset=0.0, **_CFG),
     _p('stall_timeout_factor', 10.0, 'realtime: no encoder sample or reference for this many '
-       'sample periods = stalled input: hold 0 V and report', 1.0, 1e6),
+       'sample periods = stalled input: hold 0 V and report', 1.0, 1e6, **_RUN),
     _p('lockstep_stall_timeout_s', 1.0, 'lockstep: wall time without the input the loop waits '
        'for before it is a stall (sample time does not advance while waiting, so a wall-clock '
        'limit of a few sample periods would fire on scheduling jitter)', 0.001, 3600.0,
-       unit='s'),
+       unit='s', **_RUN),
 )
 
-STAGE = COMMON + (
+_SF = dict(why_fixed=_STAGE_FIXED)
+
+STAGE = _common(RESTART, _STAGE_FIXED) + (
     _p('preset', 'spyder', 'stage_sim preset: nominal = the identified linear model only; '
        'spyder = with the documented real effects. Each effect parameter below defaults to '
-       "the preset's value", choices=PRESETS, read_only=True),
+       "the preset's value", choices=tuple(PRESETS), **_SF),
     _p('initial_position', -0.5e-3, 'start at rest here (the tracking trajectory starts at '
-       '-amplitude)', -0.1, 0.1, read_only=True, unit='m'),
+       '-amplitude)', -0.1, 0.1, unit='m', **_SF),
     _p('duration', 0.0, 'lockstep: stop after round(duration fs) samples (0 = run until '
-       'stopped)', 0.0, 1e6, read_only=True, unit='s'),
+       'stopped)', 0.0, 1e6, unit='s', unset=0.0, **_SF),
     _p('wait_for_subscribers', 1, 'start once the encoder has this many matched subscribers '
        '(controller, recorder, ...), the command a publisher and /clock a subscriber (the '
-       'trajectory); 0 = start at once', 0, 1000, read_only=True),
+       'trajectory); 0 = start at once', 0, 1000, **_SF),
     _p('start_settle_s', 0.2, 'extra wait after the subscribers matched (discovery of the '
-       'other endpoints)', 0.0, 60.0, read_only=True, unit='s'),
+       'other endpoints)', 0.0, 60.0, unit='s', **_SF),
     _p('autostart', True, 'start by itself once the subscribers matched; false: an in-process '
-       'owner calls start()', read_only=True),
+       'owner calls start()', **_SF),
     _p('publish_clock', True, 'publish /clock (rosgraph_msgs/Clock) with the sample time',
-       read_only=True),
+       **_SF),
     _p('clock_every', 1, '/clock once every this many samples (1 = every sample; the '
        'trajectory paces its preview on it, so keep it below preview_samples/2)', 1, 100000,
-       read_only=True, unit='samples'),
+       unit='samples', **_SF),
     _p('stall_timeout_factor', 10.0, 'realtime: no command for this many sample periods = '
-       'stalled controller: hold 0 V and report', 1.0, 1e6),
+       'stalled controller: hold 0 V and report', 1.0, 1e6, **_RUN),
     # physical effects (StageConfig); defaults replaced by the preset's values
     _p('hardening', 0.0, 'flexure hardening c in k x (1 + c (x/hardening_ref)^2)', 0.0, 1.0,
-       read_only=True),
+       **_SF),
     _p('hardening_ref', 0.5e-3, 'deflection at which the secant stiffness is (1 + c) k',
-       0.0, 0.1, lo_open=True, read_only=True, unit='m'),
+       0.0, 0.1, lo_open=True, unit='m', **_SF),
     _p('mode_frequency', 0.0, 'collocated second mode resonance; 0 = none, else [100, fs/2]',
-       0.0, 5e5, read_only=True, unit='Hz'),
+       0.0, 5e5, unit='Hz', unset=0.0, **_SF),
     _p('mode_damping', 0.02, 'damping ratio of the second mode', 0.0, 1.0, lo_open=True,
-       read_only=True),
+       **_SF),
     _p('mode_mass_ratio', 0.2, 'second-mode mass over the total mass', 0.0, 0.9,
-       lo_open=True, read_only=True),
-    _p('quantization', 0.0, 'encoder resolution; 0 = none', 0.0, 1e-3, read_only=True,
-       unit='m'),
-    _p('saturation', 0.0, 'amplifier limit; 0 = none', 0.0, 1e6, read_only=True, unit='V'),
-    _p('end_stop', 0.0, 'end stops at +/-end_stop; 0 = none', 0.0, 1.0, read_only=True,
-       unit='m'),
-    _p('delay', 0, 'measurement transport delay', 0, 10000, read_only=True, unit='samples'),
+       lo_open=True, **_SF),
+    _p('quantization', 0.0, 'encoder resolution; 0 = none', 0.0, 1e-3, unit='m', **_SF),
+    _p('saturation', 0.0, 'amplifier limit; 0 = none', 0.0, 1e6, unit='V', unset=0.0, **_SF),
+    _p('end_stop', 0.0, 'end stops at +/-end_stop; 0 = none', 0.0, 1.0, unit='m', unset=0.0,
+       **_SF),
+    _p('delay', 0, 'measurement transport delay', 0, 10000, unit='samples', **_SF),
     _p('encoder_noise', 0.0, 'uniform encoder noise half-width (in the stage, unlike the '
-       "controller's injected noise_amplitude)", 0.0, 1e-3, read_only=True, unit='m'),
-    _p('encoder_noise_seed', 0, 'seed of the encoder noise', 0, INT_MAX, read_only=True),
-    _p('substeps', 10, 'RK4 substeps per sample (non-linear dynamics)', 10, 1000,
-       read_only=True),
-    _p('integrator', 'auto', 'auto: exact ZOH when linear, else RK4', choices=INTEGRATORS,
-       read_only=True),
+       "controller's injected noise_amplitude)", 0.0, 1e-3, unit='m', **_SF),
+    _p('encoder_noise_seed', 0, 'seed of the encoder noise', 0, INT_MAX, **_SF),
+    _p('substeps', 10, 'RK4 substeps per sample (non-linear dynamics)', 10, 1000, **_SF),
+    _p('integrator', INTEGRATORS[0], 'auto: exact ZOH when linear, else RK4',
+       choices=INTEGRATORS, **_SF),
 )
 
-TRAJECTORY = COMMON + (
-    _p('test', 'tracking', 'tracking = fourth-order triangle reference with model '
-       'feedforward; precision = zero reference', choices=TESTS, read_only=True),
+_TF = dict(why_fixed=_TRAJECTORY_FIXED)
+
+TRAJECTORY = _common(RESTART, _TRAJECTORY_FIXED) + (
+    _p('test', TESTS[0], 'tracking = fourth-order triangle reference with model '
+       'feedforward; precision = zero reference', choices=TESTS, **_TF),
     _p('duration', 2.0, 'length of the trajectory; afterwards the last value is held',
-       0.0, 1e6, lo_open=True, read_only=True, unit='s'),
+       0.0, 1e6, lo_open=True, unit='s', **_TF),
     _p('amplitude', 0.5e-3, 'triangle amplitude (peak-to-peak = 2 amplitude)', 0.0, 0.1,
-       lo_open=True, read_only=True, unit='m'),
-    _p('period', 0.0, 'triangle period; 0 = the experiment default', 0.0, 1e4,
-       read_only=True, unit='s'),
+       lo_open=True, unit='m', **_TF),
+    _p('period', 0.0, 'triangle period; 0 = the experiment default', 0.0, 1e4, unit='s',
+       unset=0.0, **_TF),
     _p('preview_samples', 200, 'publish up to this many samples ahead of the stage /clock '
-       '(well below the QoS depth 1000)', 1, 800, read_only=True, unit='samples'),
+       '(well below the QoS depth 1000)', 1, 800, unit='samples', **_TF),
     _p('wait_for_subscribers', 1, 'start once the reference has this many matched '
-       'subscribers', 0, 1000, read_only=True),
+       'subscribers', 0, 1000, **_TF),
     _p('start_settle_s', 0.2, 'extra wait after the subscribers matched', 0.0, 60.0,
-       read_only=True, unit='s'),
+       unit='s', **_TF),
 )
+
+#: The longest split the recorder accepts (one day of wall time).
+MAX_SPLIT_SECONDS = 24 * 3600.0
+#: The shortest non-zero split: a timer much faster would spend the recorder on splitting.
+MIN_SPLIT_SECONDS = 0.01
+
+
+def _split_seconds_problem(value) -> str | None:
+    # 0 switches splitting off; in between 0 and the minimum there is nothing sensible.
+    if isinstance(value, (int, float)) and not isinstance(value, bool) \
+            and 0.0 < value < MIN_SPLIT_SECONDS:
+        return (f'{value:g} is out of range: 0 (no splitting) or '
+                f'{MIN_SPLIT_SECONDS:g}..{MAX_SPLIT_SECONDS:g} s')
+    return None
+
+
+_RF = dict(why_fixed=_RECORDER_FIXED)
+
+RECORDER = (
+    _p('bag_path', '', 'output directory (must be absent or empty); "" = '
+       'cglp_bag_<date> in the working directory', **_RF),
+    _p('storage', STORAGES[0], 'rosbag2 storage plugin', choices=STORAGES, **_RF),
+    _p('split_seconds', 1.0, 'close the open split and start a new one every this many '
+       'seconds of wall time (bounds what a SIGKILL can lose); 0 = one split', 0.0,
+       MAX_SPLIT_SECONDS, unit='s', int_ok=True, check=_split_seconds_problem,
+       **_RF),
+    _p('topics', list(T.RECORDED), 'topics to record: TOPIC (a cglp topic) or '
+       'TOPIC=pkg/msg/Type', **_RF),
+    _p('stamp_source', STAMP_SOURCES[0], 'bag timestamps: receive = the receive time (as '
+       'ros2 bag record); header = the header stamp (the sample time k/fs)',
+       choices=STAMP_SOURCES, **_RF),
+)
+
+#: Every node's table, by node name.
+TABLES = {'controller': CONTROLLER, 'stage_sim': STAGE, 'trajectory': TRAJECTORY,
+          'recorder': RECORDER}
 
 
 def by_name(table) -> dict[str, Param]:
+    """``{name: Param}`` of a table."""
     return {p.name: p for p in table}
 
 
@@ -352,13 +498,15 @@ _FIELDS = {
     'encoder_noise': 'noise_amplitude', 'encoder_noise_seed': 'noise_seed',
     'substeps': 'substeps', 'integrator': 'method',
 }
+#: The StageConfig effects: they default to the preset's values (the generated YAML shows
+#: them commented out).
+STAGE_EFFECTS = tuple(_FIELDS)
 _ZERO_IS_INF = ('saturation', 'end_stop')
 
 
 def preset_defaults(preset: str) -> dict:
     """ROS parameter values equal to ``preset`` (StageConfig defaults + the preset)."""
     from stage_sim.physics import StageConfig
-    from stage_sim.presets import PRESETS
     if preset not in PRESETS:
         raise ParamError(f'preset = {preset!r} is not one of {", ".join(PRESETS)}')
     cfg = {f: getattr(StageConfig(), f) for f in _FIELDS.values()}
@@ -410,14 +558,28 @@ def declare_all(node, table, defaults: dict | None = None) -> dict:
 
 
 def values(node, table) -> dict:
+    """The node's current values of the parameters of ``table``."""
     return {p.name: node.get_parameter(p.name).value for p in table}
 
 
-def check_update(table, current: dict, parameters) -> tuple[dict, str | None]:
+def check_update(table, current: dict, parameters,
+                 configurable: bool = False) -> tuple[dict, str | None]:
     """Validate a set request against ``table``: ``(new values, reason or None)``.
 
     Only parameters of ``table`` are checked (others, e.g. ``use_sim_time``,
     pass).  Read-only parameters are refused by rclpy before this runs.
+
+    Parameters
+    ----------
+    table : tuple of Param
+    current : dict
+        The node's values now.
+    parameters : iterable of rclpy ``Parameter``
+        The request.
+    configurable : bool
+        The lifecycle node is unconfigured or inactive, so the ``configure``
+        parameters may change (they take effect at the next configure).  False
+        (active, or a caller that does not say): a change to one is refused.
     """
     names = by_name(table)
     new = dict(current)
@@ -428,6 +590,9 @@ def check_update(table, current: dict, parameters) -> tuple[dict, str | None]:
         reason = check_value(p, param.value)
         if reason:
             return current, reason
+        if p.change == CONFIGURE and not configurable and param.value != current.get(p.name):
+            return current, (f'{p.name} is read-only while the node is active; set it while '
+                             'unconfigured or inactive (it takes effect at the next configure)')
         new[param.name] = param.value
     reason = cross_check(table, new)
     if reason:
@@ -435,23 +600,112 @@ def check_update(table, current: dict, parameters) -> tuple[dict, str | None]:
     return new, None
 
 
+# --------------------------------------------------------------------------- command lines
+
+def parse_value(p: Param, text: str, exclude_unset: bool = False):
+    """A command-line word as a value of ``p``.
+
+    Parameters
+    ----------
+    p : Param
+    text : str
+    exclude_unset : bool
+        Refuse :attr:`Param.unset` (a flag left out already means "not set").
+
+    Raises
+    ------
+    ParamError
+        Not a value of ``p``; the message says why and gives the range.
+    """
+    kind = p.kind
+    value: Any = text
+    if kind in ('double', 'int'):
+        try:
+            value = int(text) if kind == 'int' else float(text)
+        except ValueError:
+            what = 'an integer' if kind == 'int' else 'a number'
+            raise ParamError(f'{text!r} is not {what} in {p.range_text(exclude_unset)}') \
+                from None
+    problem = value_problem(p, value)
+    if problem is None and exclude_unset and p.unset is not None and value == p.unset:
+        problem = (f'{text} means "not set" ({p.description}); leave the flag out instead; '
+                   f'range {p.range_text(exclude_unset=True)}')
+    if problem is not None:
+        raise ParamError(problem)
+    return value
+
+
+class _FlagType:
+    """argparse ``type=`` that parses and checks a word as a value of one :class:`Param`."""
+
+    def __init__(self, param: Param, exclude_unset: bool):
+        self.param = param
+        self.exclude_unset = exclude_unset
+        self.__name__ = param.kind        # argparse names the type in some messages
+
+    def __call__(self, text: str):
+        try:
+            return parse_value(self.param, text, self.exclude_unset)
+        except ParamError as exc:
+            # argparse prints "PROG: error: argument --flag: <this>" and exits 2
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+_SAME = object()
+
+
+def add_flag(parser, p: Param, flag: str | None = None, *, default=_SAME, help: str | None = None,
+             **kwargs):
+    """Add a command-line flag that mirrors parameter ``p``; return the argparse action.
+
+    The flag (default ``--`` + the name with dashes) takes the parameter's
+    type, range and choices, checked while parsing; its default is the
+    parameter's unless ``default`` is given.  A ``default`` of None means
+    "not given" and leaves :attr:`Param.unset` out of the range.  ``help``
+    replaces the description; range, unit and default are appended.
+    Other keyword arguments go to ``add_argument`` (e.g. ``nargs``,
+    ``required``, ``metavar``).
+    """
+    flag = flag or '--' + p.name.replace('_', '-')
+    default = p.default if default is _SAME else default
+    exclude_unset = default is None
+    rng = p.range_text(exclude_unset)
+    unit = f' {p.unit}' if p.unit else ''
+    shown = [] if not rng or p.choices else [rng + unit]
+    if default is not None and not kwargs.get('required'):
+        shown.append(f'default {default:g}' if isinstance(default, float) else
+                     f'default {default}')
+    text = (help or p.description) + (f' ({"; ".join(shown)})' if shown else '')
+    if p.choices:
+        kwargs.setdefault('choices', p.choices)
+    elif p.kind in ('double', 'int'):
+        kwargs.setdefault('type', _FlagType(p, exclude_unset))
+    return parser.add_argument(flag, default=default, help=text.replace('%', '%%'), **kwargs)
+
+
 def help_text(table, title: str) -> str:
     """Parameter table for ``--help`` epilogs."""
     lines = [f'{title} (--ros-args -p NAME:=VALUE or --params-file FILE):']
     for p in table:
         rng = p.range_text()
-        ro = '' if not p.read_only else ', read-only'
         unit = f' {p.unit}' if p.unit else ''
+        when = {RUNNING: ', dynamic', CONFIGURE: ', set before configure',
+                RESTART: ', read-only'}[p.change]
         lines.append(f'  {p.name} ({p.kind}, default {p.default!r}{unit}'
-                     f'{", " + rng if rng else ""}{ro})')
+                     f'{", " + rng if rng else ""}{when})')
         lines.append(f'      {p.description}')
     return '\n'.join(lines)
 
 
+_CHANGE_CELL = {RUNNING: 'any time', CONFIGURE: 'unconfigured or inactive',
+                RESTART: 'restart'}
+
+
 def markdown_table(table) -> str:
     """The same as a Markdown table (README)."""
-    rows = ['| parameter | type | default | range | dynamic | meaning |',
+    rows = ['| parameter | type | default | range | may change | meaning |',
             '|---|---|---|---|---|---|']
+
     def cell(text: str) -> str:
         # Choice lists are written "a | b"; a bare pipe would split the table cell.
         return text.replace('|', '\\|')
@@ -459,16 +713,17 @@ def markdown_table(table) -> str:
     for p in table:
         unit = f' {p.unit}' if p.unit else ''
         rows.append(f'| `{p.name}` | {p.kind} | `{p.default!r}`{unit} | {cell(p.range_text())} | '
-                    f'{"no" if p.read_only else "yes"} | {cell(p.description)} |')
+                    f'{_CHANGE_CELL[p.change]} | {cell(p.description)} |')
     return '\n'.join(rows)
 
 
-# --------------------------------------------------------------------------- config/cglp.yaml
+def markdown_tables() -> str:
+    """Every node's table under a heading (the README's parameter section)."""
+    return '\n\n'.join(f'### {name}\n\n{markdown_table(table)}'
+                       for name, table in TABLES.items()) + '\n'
 
-#: StageConfig effects: left to the preset in the generated YAML (shown commented out).
-STAGE_EFFECTS = ('hardening', 'hardening_ref', 'mode_frequency', 'mode_damping',
-                 'mode_mass_ratio', 'quantization', 'saturation', 'end_stop', 'delay',
-                 'encoder_noise', 'encoder_noise_seed', 'substeps', 'integrator')
+
+# --------------------------------------------------------------------------- config/cglp.yaml
 
 _YAML_HEAD = '''\
 # cglp ROS 2 parameters: documented defaults of every node.
@@ -482,7 +737,9 @@ _YAML_HEAD = '''\
 # is the built-in default, so the file documents; edit a copy.  Units are SI
 # (m, s, V, Hz).  Doubles need a decimal point (ROS parameters are strictly
 # typed).  "dynamic" parameters may be changed while running (ros2 param set);
-# the others are read-only for the life of the node: restart it to change them.
+# "set before configure" ones while the controller is unconfigured or inactive
+# (they take effect at the next configure); the others are read-only for the
+# life of the node: restart it to change them.
 # Generated by: python -m cglp_ros.params --yaml > config/cglp.yaml
 '''
 
@@ -495,11 +752,17 @@ def _yaml_value(v) -> str:
         return r if any(c in r for c in '.en') else r + '.0'
     if isinstance(v, str):
         return f'"{v}"'
+    if isinstance(v, (list, tuple)):
+        return '[' + ', '.join(_yaml_value(x) for x in v) + ']'
     return str(v)
 
 
-def _yaml_param(p: Param, commented: bool = False, value=None) -> list[str]:
-    tags = ', '.join(x for x in (p.range_text(), p.unit, '' if p.read_only else 'dynamic') if x)
+_YAML_TAG = {RUNNING: 'dynamic', CONFIGURE: 'set before configure', RESTART: ''}
+
+
+def _yaml_param(p: Param, commented: bool = False, value=None, when: bool = True) -> list[str]:
+    tags = ', '.join(x for x in (p.range_text(), p.unit, _YAML_TAG[p.change] if when else '')
+                     if x)
     v = p.default if value is None else value
     return [f'    # {p.description}' + (f' ({tags})' if tags else ''),
             f'    {"# " if commented else ""}{p.name}: {_yaml_value(v)}']
@@ -507,37 +770,30 @@ def _yaml_param(p: Param, commented: bool = False, value=None) -> list[str]:
 
 def yaml_text() -> str:
     """The text of ``config/cglp.yaml`` (every node's parameters with their documentation)."""
-    common = {p.name for p in COMMON} | {'duration'}
+    common = {p.name for p in _common(RUNNING)} | {'duration'}
     out = [_YAML_HEAD, '/**:', '  ros__parameters:']
-    for p in COMMON:
-        out += _yaml_param(p)
+    for p in _common(RUNNING):
+        out += _yaml_param(p, when=False)       # when they may change differs per node
     # one run length for every node (stage and controller: the run ends after it;
     # trajectory: its length); in the node tables 0 means unlimited for the stage
     out += ['    # run length: the stage stops (lockstep) and the controller ends the run after '
             'round(duration fs) samples; the trajectory is this long (s; stage/controller: 0 = '
             'unlimited)', '    duration: 2.0']
-    for name, table in (('controller', CONTROLLER), ('stage_sim', STAGE),
-                        ('trajectory', TRAJECTORY)):
+    spyder = preset_defaults('spyder')
+    for name, table in TABLES.items():
         out += ['', f'{name}:', '  ros__parameters:']
         first_effect = True
         for p in table:
-            if p.name in common:
+            if p.name in common and name != 'recorder':
                 continue
-            if p.name in STAGE_EFFECTS:
+            if name == 'stage_sim' and p.name in STAGE_EFFECTS:
                 if first_effect:
                     out.append('    # --- effects: each defaults to the preset\'s value; '
                                'uncomment to override (values shown: spyder)')
                     first_effect = False
-                out += _yaml_param(p, commented=True, value=preset_defaults('spyder')[p.name])
+                out += _yaml_param(p, commented=True, value=spyder[p.name])
             else:
                 out += _yaml_param(p)
-    out += ['', 'recorder:', '  ros__parameters:',
-            '    # output directory (absent or empty); "" = cglp_bag_<date> in the working '
-            'directory', '    bag_path: ""',
-            '    # storage plugin (mcap | sqlite3)', '    storage: "mcap"',
-            '    # wall-time seconds per split; 0 = one split', '    split_seconds: 1.0',
-            '    # bag timestamps: receive (receive time) | header (the sample time k/fs)',
-            '    stamp_source: "receive"']
     return '\n'.join(out) + '\n'
 
 
@@ -546,9 +802,7 @@ if __name__ == '__main__':
     if sys.argv[1:] == ['--yaml']:
         sys.stdout.write(yaml_text())
     elif sys.argv[1:] == ['--markdown']:
-        for title, table in (('controller', CONTROLLER), ('stage_sim', STAGE),
-                             ('trajectory', TRAJECTORY)):
-            print(f'### {title}\n\n{markdown_table(table)}\n')
+        sys.stdout.write(markdown_tables())
     else:
         print('usage: python -m cglp_ros.params --yaml | --markdown', file=sys.stderr)
         sys.exit(2)

@@ -130,10 +130,12 @@ def test_bad_limits_are_refused(kwargs, match):
         ExperimentConfig('precision', **kwargs)
 
 
-def test_scale_rules_are_named_once():
+def test_the_node_defaults_are_the_cores():
     from cglp_ros import params
-    assert params.SCALE_RULES == SCALE_RULES
-    assert params.U_LIMIT_DEFAULT == U_LIMIT_DEFAULT
+    controller = params.by_name(params.CONTROLLER)
+    assert controller['scale_rule'].choices == SCALE_RULES
+    assert controller['scale_rule'].default == SCALE_RULES[0]
+    assert controller['u_limit'].default == U_LIMIT_DEFAULT
 
 
 def test_controller_parameters_take_the_limit_from_the_amplifier():
