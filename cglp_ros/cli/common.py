@@ -5,109 +5,126 @@ design flags::
 
     ELEMENT                      linear | ri | cglp-gfore | cglp-gsore
     --gamma G                    reset value in [-1, 1] (required unless linear)
-    --beta B                     GSORE damping (default 1)
+    --beta B                     GSORE damping in (0, 10] (default 1)
     --goal tracking|bandwidth    same crossover and PM as the reference, or
                                  same G_pre and PM (more bandwidth)
-    --wc-hz F                    reference crossover, Hz (default 100)
+    --wc-hz F                    reference crossover in (0, 5000] Hz (default 100)
     --ref-scale A | --pm-deg P   reference PID: lead-lag scale a (default 2.9)
                                  or the phase margin to solve a for
     --wr-ratio, --wf-ratio       CgLp corners relative to wc (default 1, 10)
     --scale-rule paper|margin    lead-lag scale rule (cglp_core.design; default
                                  paper, the seed's Table I)
 
-Use :func:`add_design_arguments` on a sub-parser and :func:`design_from_args`
-on the parsed namespace; the latter raises ``ValueError`` naming the flag, which
-``cglp`` reports as a one-line error with exit status 2.
+Each flag mirrors the controller parameter of the same name in
+:mod:`cglp_ros.params` (range, choices, default: ``--wc-hz`` accepts what
+``wc_hz`` accepts, (0, 5000] Hz); a value outside is refused while parsing,
+one line naming the flag, exit status 2.  Use :func:`add_design_arguments` on
+a sub-parser and :func:`design_from_args` on the parsed namespace; the latter
+checks the rules between flags and raises ``ParameterError`` naming the flag.
 """
 from __future__ import annotations
 
 import argparse
-import math
-from cglp_core.errors import ParameterError
 
-ELEMENT_CHOICES = ('linear', 'ri', 'cglp-gfore', 'cglp-gsore')
+from cglp_core.errors import ParameterError
+from cglp_ros import params as P
+
+#: The controller parameters the design flags mirror (same range, choices, default).
+_CONTROLLER = P.by_name(P.CONTROLLER)
+ELEMENT_CHOICES = _CONTROLLER['element'].choices
 
 
 def add_design_arguments(parser: argparse.ArgumentParser, element: bool = True) -> None:
-    """Add the design flags (and the positional ``element`` unless ``element=False``)."""
+    """Add the design flags (and the positional ``element`` unless ``element=False``).
+
+    Each flag mirrors the controller parameter of the same name
+    (:mod:`cglp_ros.params`): the same range, choices and default, checked
+    while parsing, so a value the node would refuse is refused here too.
+    """
+    c = _CONTROLLER
     if element:
         parser.add_argument('element', choices=ELEMENT_CHOICES, metavar='ELEMENT',
                             help=f'controller: {" | ".join(ELEMENT_CHOICES)}')
     group = parser.add_argument_group('design')
-    group.add_argument('--gamma', type=float, default=None,
-                       help='reset value in [-1, 1] (required unless ELEMENT is linear)')
-    group.add_argument('--beta', type=float, default=1.0, help='GSORE damping (default 1)')
-    group.add_argument('--goal', choices=('tracking', 'bandwidth'), default='tracking',
-                       help='tracking: same crossover and phase margin as the reference; '
-                            'bandwidth: same G_pre and phase margin (default tracking)')
-    group.add_argument('--wc-hz', type=float, default=100.0,
-                       help='reference crossover frequency, Hz (default 100)')
+    P.add_flag(group, c['gamma'], default=None,
+               help='reset value (required unless ELEMENT is linear)')
+    P.add_flag(group, c['beta'], help='GSORE damping')
+    P.add_flag(group, c['goal'], help='tracking: same crossover and phase margin as the '
+               'reference; bandwidth: same G_pre and phase margin')
+    P.add_flag(group, c['wc_hz'], help='reference crossover frequency')
     ref = group.add_mutually_exclusive_group()
-    ref.add_argument('--ref-scale', type=float, default=2.9,
-                     help='reference PID lead-lag scale a > 1 (default 2.9)')
-    ref.add_argument('--pm-deg', type=float, default=None,
-                     help='reference phase margin in (0, 90) deg (solves a instead of --ref-scale)')
-    group.add_argument('--wr-ratio', type=float, default=1.0,
-                       help='CgLp corner wr / wc (default 1)')
-    group.add_argument('--wf-ratio', type=float, default=10.0,
-                       help='CgLp lead pole wf / wc (default 10)')
+    P.add_flag(ref, c['ref_scale'], help='reference PID lead-lag scale a')
+    P.add_flag(ref, c['pm_deg'], default=None,
+               help='reference phase margin (solves a instead of --ref-scale)')
+    P.add_flag(group, c['wr_ratio'], help='CgLp corner wr / wc')
+    P.add_flag(group, c['wf_ratio'], help='CgLp lead pole wf / wc (must exceed --wr-ratio)')
     add_scale_rule_argument(group)
 
 
+def add_element_arguments(parser, elements) -> None:
+    """ELEMENT, ``--gamma``, ``--beta``, ``--wr-hz``, ``--wf-hz`` of one reset element (df, frf).
+
+    ``--gamma`` and ``--beta`` have the ranges of the controller parameters of
+    the same name (the same element); ``--gamma`` defaults to 0 here.
+    """
+    c = _CONTROLLER
+    parser.add_argument('element', choices=elements, metavar='ELEMENT',
+                        help=f'reset element: {" | ".join(elements)}')
+    P.add_flag(parser, c['gamma'], default=0.0, help='reset value')
+    P.add_flag(parser, c['beta'], help='damping of second-order elements')
+    parser.add_argument('--wr-hz', type=float, default=100.0, help='corner wr, Hz (default 100)')
+    parser.add_argument('--wf-hz', type=float, default=None,
+                        help='CgLp lead pole, Hz (default 10 wr)')
+
+
 def add_scale_rule_argument(parser) -> None:
-    """``--scale-rule paper|margin`` (``cglp_core.design.SCALE_RULES``)."""
-    from cglp_core.design import SCALE_RULES
-    parser.add_argument('--scale-rule', choices=SCALE_RULES, default=SCALE_RULES[0],
-                        help='lead-lag scale: paper = SPEC step 5 as the seed\'s Table I '
-                             '(gamma = 1 gives the reference a for every element); margin = '
-                             'meet the reference phase margin exactly (default paper)')
+    """``--scale-rule paper|margin`` (the controller's ``scale_rule``)."""
+    P.add_flag(parser, _CONTROLLER['scale_rule'],
+               help="lead-lag scale: paper = SPEC step 5 as the seed's Table I (gamma = 1 "
+                    'gives the reference a for every element); margin = meet the reference '
+                    'phase margin exactly')
 
 
 def add_saturation_argument(parser) -> None:
-    """``--saturation V``: the stage's amplifier limit, overriding the preset's."""
-    parser.add_argument('--saturation', type=float, default=None, metavar='V',
-                        help="amplifier limit of the stage, V > 0 (default: the preset's: "
-                             'none on nominal); the controller saturates at the same limit')
+    """``--saturation V``: the stage's amplifier limit (stage_sim ``saturation``)."""
+    P.add_flag(parser, P.by_name(P.STAGE)['saturation'], default=None, metavar='V',
+               help="amplifier limit of the stage (default: the preset's: none on nominal); "
+                    'the controller saturates at the same limit')
+
+
+def add_stage_argument(parser, default: str | None = None, help: str | None = None) -> None:
+    """``--stage PRESET``: the emulator preset (stage_sim ``preset``)."""
+    kw = {} if default is None else {'default': default}
+    P.add_flag(parser, P.by_name(P.STAGE)['preset'], '--stage',
+               help=help or 'stage emulator preset', **kw)
 
 
 def saturation_from_args(args) -> float | None:
-    """``--saturation`` checked: None (the preset's) or a finite number of volts > 0."""
-    value = getattr(args, 'saturation', None)
-    if value is None:
-        return None
-    from cglp_core.validation import positive
-    return positive(value, '--saturation', unit=' V')
-
-
-def _check(value, flag: str, lo: float, hi: float, lo_open: bool = True,
-           hi_open: bool = True) -> float:
-    from cglp_core.validation import in_range
-    return in_range(value, flag, lo, hi, lo_open, hi_open)
+    """``--saturation``: None (the preset's) or the amplifier limit in V (checked when parsed)."""
+    return getattr(args, 'saturation', None)
 
 
 def design_from_args(args: argparse.Namespace, plant=None):
     """The :class:`cglp_core.design.Design` the parsed design flags ask for.
 
+    The ranges are checked while parsing (:func:`add_design_arguments`); the
+    rules between flags are checked here.
+
     Raises
     ------
-    ValueError
-        A flag out of range, with the flag named.
+    ParameterError
+        ``--gamma`` missing, or ``--wf-ratio`` not above ``--wr-ratio``; the
+        flag is named.
     """
     from cglp_core.design import design_from_params
     element = args.element
     gamma = getattr(args, 'gamma', None)
     if gamma is None and element != 'linear':
-        raise ParameterError(f'--gamma is required for {element} (a number in [-1, 1])')
-    if gamma is not None:
-        _check(gamma, '--gamma', -1.0, 1.0, lo_open=False, hi_open=False)
-    _check(args.beta, '--beta', 0.0, math.inf)
-    _check(args.wc_hz, '--wc-hz', 0.0, math.inf)
-    if args.pm_deg is not None:
-        _check(args.pm_deg, '--pm-deg', 0.0, 90.0)
-    else:
-        _check(args.ref_scale, '--ref-scale', 1.0, math.inf)
-    _check(args.wr_ratio, '--wr-ratio', 0.0, math.inf)
-    _check(args.wf_ratio, '--wf-ratio', args.wr_ratio, math.inf)
+        raise ParameterError(f'--gamma is required for {element} '
+                             f'(a number in {_CONTROLLER["gamma"].range_text()})')
+    if not args.wf_ratio > args.wr_ratio:
+        raise ParameterError(f'--wf-ratio ({args.wf_ratio:g}) must exceed --wr-ratio '
+                             f'({args.wr_ratio:g})')
     return design_from_params(element, gamma, beta=args.beta, wc_hz=args.wc_hz,
                               pm_deg=args.pm_deg, ref_scale=args.ref_scale,
                               wr_ratio=args.wr_ratio, wf_ratio=args.wf_ratio,

@@ -3,17 +3,16 @@ from __future__ import annotations
 
 import json
 
-ELEMENTS = ('ci', 'fore', 'gfore', 'sore', 'gsore', 'cglp-gfore', 'cglp-gsore')
+from cglp_core.sim.frf import FRF_ELEMENTS
+from cglp_ros.cli.common import add_element_arguments
+
+#: The elements of cglp_core.sim.frf, where ``ci`` takes ``--gamma`` (so no separate gci).
+ELEMENTS = tuple(e for e in FRF_ELEMENTS if e != 'gci')
 
 
 def register(sub) -> None:
     p = sub.add_parser('df', help='describing function (and HOSIDF) of a reset element')
-    p.add_argument('element', choices=ELEMENTS, metavar='ELEMENT',
-                   help=f'one of {", ".join(ELEMENTS)}')
-    p.add_argument('--gamma', type=float, default=0.0, help='reset value in [-1, 1] (default 0)')
-    p.add_argument('--beta', type=float, default=1.0, help='damping of second-order elements')
-    p.add_argument('--wr-hz', type=float, default=100.0, help='corner frequency wr in Hz')
-    p.add_argument('--wf-hz', type=float, default=None, help='CgLp lead pole wf in Hz (10 wr)')
+    add_element_arguments(p, ELEMENTS)
     p.add_argument('--freq-hz', type=float, nargs='+', required=True, metavar='F',
                    help='input frequencies in Hz')
     p.add_argument('--harmonics', type=int, nargs='+', default=[1], metavar='N',
@@ -57,10 +56,6 @@ def run(args) -> int:
         raise CliError('--freq-hz: every frequency must be > 0 Hz')
     if any(n < 1 for n in args.harmonics):
         raise CliError('--harmonics: harmonic numbers must be integers >= 1')
-    if not -1.0 <= args.gamma <= 1.0:
-        raise CliError(f'--gamma must lie in [-1, 1], got {args.gamma:g}')
-    if args.beta <= 0 or not np.isfinite(args.beta):
-        raise CliError(f'--beta must be > 0, got {args.beta:g}')
     wf = None if args.wf_hz is None else two_pi * args.wf_hz
     try:
         system = build_element(args.element, args.gamma, args.beta, two_pi * args.wr_hz, wf)

@@ -13,17 +13,18 @@ def register(sub) -> None:
                       help='linear PID + each reset element at gamma 0.8, 0.4, 0 (the default)')
     size.add_argument('--full', action='store_true',
                       help='every element at gamma 1, .8, .6, .4, .2, 0')
-    p.add_argument('--stage', choices=('spyder', 'nominal'), default='spyder',
-                   help='emulator preset (default spyder)')
+    from cglp_core.design import SWEEP_ELEMENTS
+    from cglp_core.sim.experiment import TESTS
+    from cglp_ros.cli.common import (add_saturation_argument, add_scale_rule_argument,
+                                     add_stage_argument)
+    add_stage_argument(p, help='emulator preset (default spyder)')
     p.add_argument('--duration', type=float, default=2.0, help='seconds per run (default 2)')
     p.add_argument('--seed', type=int, default=0, help='seed of the precision noise')
-    p.add_argument('--elements', nargs='+', choices=('ri', 'cglp-gfore', 'cglp-gsore'),
+    p.add_argument('--elements', nargs='+', choices=SWEEP_ELEMENTS,
                    help='reset elements to sweep (default all three)')
     p.add_argument('--gammas', nargs='+', type=float,
                    help='gamma values (overrides --quick/--full)')
-    p.add_argument('--tests', nargs='+', choices=('tracking', 'precision'),
-                   default=['tracking', 'precision'])
-    from cglp_ros.cli.common import add_saturation_argument, add_scale_rule_argument
+    p.add_argument('--tests', nargs='+', choices=TESTS, default=list(TESTS))
     add_scale_rule_argument(p)
     add_saturation_argument(p)
     p.add_argument('--out', type=Path, help='output directory (default runs/<timestamp>)')
@@ -36,15 +37,16 @@ def run(args) -> int:
     import math
 
     from cglp_ros.cli.errors import CliError
-    from cglp_ros.lab.experiment import (FULL_GAMMAS, QUICK_GAMMAS, ExperimentPlan,
-                                     analyze_run_dir, load_results, run_plan)
+    from cglp_core.design import GAMMAS
+    from cglp_ros.lab.experiment import (QUICK_GAMMAS, ExperimentPlan, analyze_run_dir,
+                                         load_results, run_plan)
     if args.from_dir is not None:
         results = analyze_run_dir(args.from_dir, load_results(args.from_dir))
         out = args.from_dir
     else:
         if not math.isfinite(args.duration) or not 0.2 < args.duration <= 600:
             raise CliError(f'--duration must lie in (0.2, 600] s, got {args.duration:g}')
-        gammas = tuple(args.gammas) if args.gammas else (FULL_GAMMAS if args.full else QUICK_GAMMAS)
+        gammas = tuple(args.gammas) if args.gammas else (GAMMAS if args.full else QUICK_GAMMAS)
         for g in gammas:
             if not -1.0 < g <= 1.0:
                 raise CliError(f'--gammas: each gamma must lie in (-1, 1], got {g:g}')

@@ -9,18 +9,16 @@ from __future__ import annotations
 
 import json
 import math
+
 from cglp_core.errors import ParameterError
+from cglp_ros import params as P
+from cglp_ros.cli.common import add_element_arguments
 
 
 def register(sub) -> None:
     from cglp_core.sim.frf import EXCITATIONS, FRF_ELEMENTS
     p = sub.add_parser('frf', help='H1 frequency-response estimate of a reset element vs its DF')
-    p.add_argument('element', choices=FRF_ELEMENTS, metavar='ELEMENT',
-                   help=f'reset element: {" | ".join(FRF_ELEMENTS)}')
-    p.add_argument('--gamma', type=float, default=0.0, help='reset value in [-1, 1] (default 0)')
-    p.add_argument('--beta', type=float, default=1.0, help='second-order damping (default 1)')
-    p.add_argument('--wr-hz', type=float, default=100.0, help='corner wr, Hz (default 100)')
-    p.add_argument('--wf-hz', type=float, default=None, help='CgLp lead pole, Hz (default 10 wr)')
+    add_element_arguments(p, FRF_ELEMENTS)
     p.add_argument('--fs-hz', type=float, default=10e3, help='sampling frequency, Hz (default 10k)')
     p.add_argument('--f-min-hz', type=float, default=1.0, help='lowest frequency, Hz (default 1)')
     p.add_argument('--f-max-hz', type=float, default=1000.0, help='highest frequency, Hz '
@@ -30,7 +28,7 @@ def register(sub) -> None:
                    help='stepped-sine (default, comparable with the DF) | chirp | noise')
     p.add_argument('--amplitude', type=float, default=1.0,
                    help='excitation amplitude (a reset element is homogeneous: no effect)')
-    p.add_argument('--method', choices=('tustin', 'zoh'), default='tustin')
+    P.add_flag(p, P.by_name(P.CONTROLLER)['discretization'], '--method')
     p.add_argument('--duration', type=float, default=20.0, help='chirp/noise length, s')
     p.add_argument('--seed', type=int, default=0, help='noise seed')
     p.add_argument('--plot', metavar='FILE.png', help='write the comparison plot')
@@ -43,8 +41,7 @@ def run(args) -> int:
     from cglp_core.sim.frf import DF_TOLERANCE, estimate_frf, make_element
     gamma = check_gamma(args.gamma, '--gamma')
     for flag, value in (('--wr-hz', args.wr_hz), ('--fs-hz', args.fs_hz),
-                        ('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz),
-                        ('--beta', args.beta)):
+                        ('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz)):
         if not (math.isfinite(value) and value > 0):
             raise ParameterError(f'{flag} must be a finite number > 0, got {value!r}')
     if not args.f_min_hz < args.f_max_hz < args.fs_hz / 2:

@@ -10,25 +10,26 @@ from __future__ import annotations
 import json
 import math
 
+from cglp_ros import params as P
 from cglp_ros.cli.common import (add_design_arguments, add_saturation_argument,
-                                 design_from_args, saturation_from_args)
-from cglp_core.errors import ParameterError
+                                 add_stage_argument, design_from_args, saturation_from_args)
 
 
 def register(sub) -> None:
     p = sub.add_parser('simulate', help='simulate the precision or tracking experiment offline')
     add_design_arguments(p)
-    p.add_argument('--test', choices=('precision', 'tracking'), required=True,
-                   help='precision: zero reference, 5 um noise; tracking: 1 mm triangle')
+    P.add_flag(p, P.by_name(P.TRAJECTORY)['test'], default=None, required=True,
+               help='precision: zero reference, 5 um noise; tracking: 1 mm triangle')
     p.add_argument('--duration', type=float, default=2.0, help='run length, s (default 2)')
     p.add_argument('--seed', type=int, default=0, help='noise seed (default 0)')
-    p.add_argument('--stage', default='nominal',
-                   help='stage emulator preset: nominal | spyder (default nominal)')
+    # nominal by default here (the linear model the DF describes); the node's is spyder
+    add_stage_argument(p, default='nominal',
+                       help='stage emulator preset (default nominal, the model the DF describes)')
     p.add_argument('--noise-um', type=float, default=None,
                    help='precision test noise amplitude, um (default 5)')
     add_saturation_argument(p)
-    p.add_argument('--anti-windup', choices=('conditional', 'back-calculation', 'none'),
-                   default='conditional', help='anti-windup (default conditional)')
+    P.add_flag(p, P.by_name(P.CONTROLLER)['anti_windup'],
+               help='integrator anti-windup at saturation (default conditional)')
     p.add_argument('--json', action='store_true', help='print one JSON object')
     p.add_argument('--plot', metavar='FILE.png', help='write error and command plots')
     p.set_defaults(func=run)
@@ -41,10 +42,6 @@ def _num(v):
 def run(args) -> int:
     from cglp_core.sim.experiment import ExperimentConfig
     from cglp_ros.lab.experiments import amplifier_limit, run_experiment
-    from stage_sim.presets import PRESETS
-    if args.stage not in PRESETS:
-        raise ParameterError(f'--stage must be one of {", ".join(sorted(PRESETS))}, '
-                         f'got {args.stage!r}')
     design = design_from_args(args)
     kw = dict(test=args.test, duration=args.duration, seed=args.seed, stage=args.stage,
               anti_windup=args.anti_windup, saturation=saturation_from_args(args))

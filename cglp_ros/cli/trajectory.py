@@ -40,8 +40,9 @@ def register(sub) -> None:
     p.add_argument('--plot', metavar='FILE.png', help='write a PNG of position..snap')
     p.add_argument('--triangle', action='store_true',
                    help='periodic back-and-forth moves centred on 0 (starts at -distance/2)')
-    p.add_argument('--period', type=float, default=None, metavar='S',
-                   help='triangle period (sets the velocity bound; not with --v)')
+    from cglp_ros import params as P
+    P.add_flag(p, P.by_name(P.TRAJECTORY)['period'], default=None, metavar='S',
+               help='triangle period (sets the velocity bound; not with --v)')
     p.add_argument('--dwell', type=float, default=None, metavar='S',
                    help='triangle rest at each end (default 0)')
     p.add_argument('--periods', type=int, default=None, metavar='N',
