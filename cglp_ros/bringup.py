@@ -29,13 +29,13 @@ import numpy as np
 
 from cglp_ros import params as P
 from cglp_ros.wire import topics as T
+from cglp_ros.wire.stamps import sample_of
 from cglp_core.errors import ParameterError
 
 __all__ = ['LockstepResult', 'Bringup', 'run_lockstep', 'experiment_overrides',
            'read_bag_signal', 'main']
 
-NS = 1_000_000_000
-NODE_TABLES = {'controller': P.CONTROLLER, 'stage_sim': P.STAGE, 'trajectory': P.TRAJECTORY}
+NODE_TABLES = P.TABLES
 
 
 @dataclass
@@ -149,11 +149,10 @@ class _Monitor:
         self.diagnostics: dict = {}
         self.messages: list = []
         e, u = self.e, self.u
-        scale = fs * 1e-9
 
         def on_error(raw):
             sec, nsec, pos, _, _ = dec_e(raw)
-            k = int(round((sec * NS + nsec) * scale))
+            k = sample_of(sec, nsec, fs)
             if 0 <= k < e.size:
                 e[k] = pos[0]
             self.count += 1
@@ -162,7 +161,7 @@ class _Monitor:
 
         def on_command(raw):
             sec, nsec, _, _, eff = dec_u(raw)
-            k = int(round((sec * NS + nsec) * scale))
+            k = sample_of(sec, nsec, fs)
             if 0 <= k < u.size:
                 u[k] = eff[0]
 
@@ -438,7 +437,7 @@ def read_bag_signal(bag_path, topic: str = T.ERROR, field: str = 'position',
             conns = [c for c in reader.connections if c.topic == topic]
             for _conn, _t, raw in reader.messages(connections=conns):
                 d = decode_joint(bytes(raw))
-                ks.append(int(round((d[0] * NS + d[1]) * fs * 1e-9)))
+                ks.append(sample_of(d[0], d[1], fs))
                 vals.append(d[which][0] if d[which] else math.nan)
     return np.asarray(ks, dtype=np.int64), np.asarray(vals, dtype=float)
 
@@ -459,50 +458,46 @@ def main(argv=None) -> int:
                         help='rclpy executor (default events)')
     parser.add_argument('--timeout', type=float, default=None, metavar='S',
                         help='stop after S wall seconds')
-    from cglp_ros.nodes.common import strip_ros_args
+    from cglp_ros.nodes.common import one_line_error, ros_process, strip_ros_args
     args = parser.parse_args(strip_ros_args(argv[1:]))
 
-    import signal
-    import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.signals import SignalHandlerOptions
-    stop = []
-    previous = {s: signal.signal(s, lambda signum, frame: stop.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
-    context = rclpy.context.Context()
-    rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
     bring = None
     try:
-        try:
-            bring = Bringup(context, {}, record=not args.no_record, monitor_samples=None,
-                            executor=args.executor)
-        except (ValueError, TypeError, ParameterException) as exc:
-            print(f'bringup: error: {" ".join(str(exc).split())}', file=sys.stderr)
-            return 2
-        log = bring.stage.get_logger()
-        try:
-            matched = bring.wait_matched(stop=lambda: bool(stop))
-        except TimeoutError as exc:
-            print(f'bringup: error: {exc}', file=sys.stderr)
-            return 1
-        if not matched:
-            log.info('bringup: stopped by a signal while waiting for the topics')
-            return 0
-        t0 = time.monotonic()
-        bring.start()
-        why = bring.spin_until_done(args.timeout, idle_s=math.inf if bring.stage.n_samples == 0
-                                    else 2.0, stop=lambda: bool(stop))
-        wall = time.monotonic() - t0
-        log.info(f'bringup: {why} after {bring.stage.k} samples in {wall:.3f} s '
-                 f'({bring.stage.k / max(wall, 1e-9):.0f} samples/s)')
-        return 0 if why in ('finished', 'signal') else 1
-    finally:
-        if bring is not None:
-            bring.destroy()
-        if context.ok():
-            rclpy.shutdown(context=context)
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        with ros_process(argv) as (context, stop):
+            try:
+                try:
+                    bring = Bringup(context, {}, record=not args.no_record,
+                                    monitor_samples=None, executor=args.executor)
+                except (ValueError, TypeError, ParameterException) as exc:
+                    return one_line_error('bringup', exc)
+                return _run(bring, args.timeout, stop)
+            finally:
+                if bring is not None:
+                    bring.destroy()
+    except ParameterError as exc:        # unparsable --ros-args
+        return one_line_error('bringup', exc)
+
+
+def _run(bring: Bringup, timeout: float | None, stop) -> int:
+    """Wait for the topics, start the stage, spin until done: bringup's exit status."""
+    log = bring.stage.get_logger()
+    try:
+        matched = bring.wait_matched(stop=lambda: bool(stop))
+    except TimeoutError as exc:
+        print(f'bringup: error: {exc}', file=sys.stderr)
+        return 1
+    if not matched:
+        log.info('bringup: stopped by a signal while waiting for the topics')
+        return 0
+    t0 = time.monotonic()
+    bring.start()
+    why = bring.spin_until_done(timeout, idle_s=math.inf if bring.stage.n_samples == 0
+                                else 2.0, stop=lambda: bool(stop))
+    wall = time.monotonic() - t0
+    log.info(f'bringup: {why} after {bring.stage.k} samples in {wall:.3f} s '
+             f'({bring.stage.k / max(wall, 1e-9):.0f} samples/s)')
+    return 0 if why in ('finished', 'signal') else 1
 
 
 if __name__ == '__main__':

@@ -171,7 +171,10 @@ def test_help_answers_without_ros():
 
 @pytest.mark.parametrize('param, reason', [
     ('storage:=tape', "storage: 'tape' is not one of mcap, sqlite3"),
-    ('split_seconds:=-2.0', 'split_seconds: -2 out of range'),
+    # below the descriptor's range: rclpy refuses it while declaring, naming it
+    ('split_seconds:=-2.0', 'Parameter split_seconds out of range'),
+    # inside the descriptor's range, but not a usable split (the schema's own check)
+    ('split_seconds:=0.005', 'split_seconds: 0.005 is out of range: 0 (no splitting) or'),
     ('topics:=[/unknown]', "no type known for '/unknown'"),
 ])
 def test_bad_parameter_rejected_with_reason(tmp_path, ros_domain_id, param, reason):

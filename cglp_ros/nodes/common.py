@@ -28,14 +28,18 @@ The messages are packed by :mod:`cglp_ros.wire.codec` and stamped by
 """
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import sys
 
 import numpy as np
+
 from cglp_core.errors import ParameterError
 
-
 __all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array', 'make_executor',
-           'node_main', 'first']
+           'StopFlag', 'ros_process', 'spin_until', 'one_line_error', 'node_main', 'first']
+
 
 def raw_publisher(publisher):
     """``publish(raw_bytes)`` bound to the rclpy C publisher (skips ~1.5 us of Python checks).
@@ -74,9 +78,6 @@ class LatencyStats:
         if n == 0:
             return [math.nan for _ in qs]
         return [float(v) * 1e6 for v in np.percentile(self._buf[:n], qs)]
-
-    def clear(self) -> None:
-        self._n = 0
 
 
 # --------------------------------------------------------------------------- node plumbing
@@ -126,6 +127,87 @@ def make_executor(context=None, kind: str = 'events'):
     raise ParameterError(f"executor must be 'events' or 'single', got {kind!r}")
 
 
+class StopFlag:
+    """Set by the signal handlers of :func:`ros_process`; the spin loops poll it.
+
+    Attributes
+    ----------
+    signum : int or None
+        The first signal received.
+    count : int
+        How many signals arrived (a second one may cut a drain short).
+    """
+
+    def __init__(self):
+        self.signum = None
+        self.count = 0
+
+    def __call__(self, signum, frame=None):  # noqa: ARG002 - signal handler signature
+        if self.signum is None:
+            self.signum = signum
+        self.count += 1
+
+    def __bool__(self) -> bool:
+        return self.signum is not None
+
+
+@contextlib.contextmanager
+def ros_process(argv, signals=(signal.SIGINT, signal.SIGTERM)):
+    """rclpy for one process that stops cleanly on a signal: ``with ... as (context, stop)``.
+
+    ``rclpy.init(signal_handler_options=NO)`` in a fresh context: rclpy
+    installs no handlers, so neither ``KeyboardInterrupt`` nor
+    ``ExternalShutdownException`` can fly out of an executor (or out of a
+    ``finally`` that is closing a bag).  Our handlers only set ``stop`` (a
+    :class:`StopFlag`); the caller's loop (:func:`spin_until`) sees it and
+    returns, and the caller tears its nodes down.  On exit rclpy is shut down
+    and the previous handlers are restored.
+
+    Raises
+    ------
+    ParameterError
+        ``argv`` holds ROS arguments rcl cannot parse.
+    """
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = StopFlag()
+    previous = {s: signal.signal(s, stop) for s in signals}
+    try:
+        context = rclpy.context.Context()
+        try:
+            rclpy.init(args=argv, context=context,
+                       signal_handler_options=SignalHandlerOptions.NO)
+        except Exception as exc:  # noqa: BLE001 - rclpy raises RCLError, not a ValueError
+            raise ParameterError(f'bad ROS arguments: {" ".join(str(exc).split())}') from None
+        try:
+            yield context, stop
+        finally:
+            if context.ok():
+                rclpy.shutdown(context=context)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def spin_until(executor, stop, done=None, period_s: float = 0.1) -> None:
+    """Spin ``executor`` until ``stop`` (a signal) or ``done()``, checking every ``period_s``.
+
+    The executor runs in its own loop (no return to Python per event) and
+    wakes every ``period_s`` to look at the flags.
+    """
+    from rclpy.task import Future
+    never = Future()
+    while not stop and not (done is not None and done()):
+        executor.spin_until_future_complete(never, timeout_sec=period_s)
+
+
+def one_line_error(prog: str, exc: BaseException) -> int:
+    """Print ``exc`` as one line ``prog: error: ...`` on stderr; return exit status 2."""
+    print(f'{prog}: error: {" ".join(str(exc).split())}', file=sys.stderr)
+    return 2
+
+
 def node_main(prog: str, description: str, table, factory, argv=None, extra_args=None,
               epilog_extra: str = '') -> int:
     """``main()`` of one node: ``--help`` without ROS, then spin until SIGINT/SIGTERM.
@@ -134,8 +216,6 @@ def node_main(prog: str, description: str, table, factory, argv=None, extra_args
     options.  Parameter errors print one line and exit 2.
     """
     import argparse
-    import signal
-    import sys
     from cglp_ros import params as P
 
     argv = list(sys.argv if argv is None else argv)
@@ -149,42 +229,30 @@ def node_main(prog: str, description: str, table, factory, argv=None, extra_args
         extra_args(parser)
     args = parser.parse_args(strip_ros_args(argv[1:]))     # --help exits here, before rclpy
 
-    import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.signals import SignalHandlerOptions
 
-    stop = []
-    previous = {s: signal.signal(s, lambda signum, frame: stop.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
-    context = rclpy.context.Context()
-    rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
-        try:
-            node = factory(args, context)
-        except (ValueError, TypeError, ParameterException) as exc:
-            print(f'{prog}: error: {" ".join(str(exc).split())}', file=sys.stderr)
-            return 2
-        executor = make_executor(context, args.executor)
-        executor.add_node(node)
-        # spin in the executor's own loop (no return to Python per event); wake every 0.1 s
-        # to look at the signal flag
-        from rclpy.task import Future
-        never = Future()
-        while not stop and context.ok() and not getattr(node, 'exit_requested', False):
-            executor.spin_until_future_complete(never, timeout_sec=0.1)
-        executor.shutdown(timeout_sec=1.0)
-    finally:
-        if node is not None:
+        with ros_process(argv) as (context, stop):
             try:
-                node.close()
-            except Exception:  # noqa: BLE001 - best effort on the way out
-                pass
-            node.destroy_node()
-        if context.ok():
-            rclpy.shutdown(context=context)
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+                try:
+                    node = factory(args, context)
+                except (ValueError, TypeError, ParameterException) as exc:
+                    return one_line_error(prog, exc)
+                executor = make_executor(context, args.executor)
+                executor.add_node(node)
+                spin_until(executor, stop, lambda: not context.ok()
+                           or getattr(node, 'exit_requested', False))
+                executor.shutdown(timeout_sec=1.0)
+            finally:
+                if node is not None:
+                    try:
+                        node.close()
+                    except Exception:  # noqa: BLE001 - best effort on the way out
+                        pass
+                    node.destroy_node()
+    except ParameterError as exc:        # unparsable --ros-args
+        return one_line_error(prog, exc)
     return 0
 
 

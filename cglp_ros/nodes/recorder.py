@@ -50,17 +50,16 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
 
 from cglp_core.errors import ParameterError
+from cglp_ros import params as P
+from cglp_ros.params import STAMP_SOURCES, STORAGES
 from cglp_ros.wire import topics as T
-from cglp_ros.nodes.common import strip_ros_args
+from cglp_ros.nodes.common import (make_executor, one_line_error, ros_process, spin_until,
+                                   strip_ros_args)
 
-STORAGES = ('mcap', 'sqlite3')
-STAMP_SOURCES = ('receive', 'header')
-DEFAULT_SPLIT_SECONDS = 1.0
-MAX_SPLIT_SECONDS = 24 * 3600.0
+DEFAULT_SPLIT_SECONDS = P.by_name(P.RECORDER)['split_seconds'].default
 BAG_VERSION = 9                     # rosbag2 metadata version written by Jazzy
 SPLIT_FORMAT = 'split_{:04d}'
 SPLIT_RE = re.compile(r'^split_(\d{4,})$')
@@ -71,16 +70,7 @@ _INFINITE = (9223372036, 854775807)          # RMW_DURATION_INFINITE as sec, nse
 _STAMP_LE = struct.Struct('<iI').unpack_from
 _STAMP_BE = struct.Struct('>iI').unpack_from
 
-PARAMETER_HELP = f"""\
-ROS parameters (--ros-args -p NAME:=VALUE or --params-file FILE):
-  bag_path       output directory (must not exist or be empty); default
-                 cglp_bag_YYYYmmdd_HHMMSS in the working directory
-  storage        {' | '.join(STORAGES)} (default mcap)
-  split_seconds  close the open split and start a new one every this many
-                 seconds of wall time; 0 = one split (default {DEFAULT_SPLIT_SECONDS:g})
-  topics         string array of TOPIC or TOPIC=pkg/msg/Type; a bare TOPIC
-                 must be a cglp topic (default: {', '.join(DEFAULT_TOPICS)})
-  stamp_source   receive (bag time = receive time) | header (= header stamp)
+PARAMETER_HELP = P.help_text(P.RECORDER, 'ROS parameters') + """
 Layout: bag_path/split_0000/, split_0001/, ... each a complete rosbag2 bag.
 SIGINT/SIGTERM close the open split cleanly; SIGKILL loses only the open split.
 """
@@ -248,16 +238,11 @@ def check_bag_path(bag_path) -> Path:
 
 
 def check_split_seconds(value) -> float:
-    if isinstance(value, (bool, str)):
-        raise RecorderError(f'split_seconds: {value!r} is not a number')
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise RecorderError(f'split_seconds: {value!r} is not a number') from None
-    if not (value == 0.0 or 0.01 <= value <= MAX_SPLIT_SECONDS):
-        raise RecorderError(f'split_seconds: {value:g} out of range; 0 (no splitting) or '
-                            f'0.01..{MAX_SPLIT_SECONDS:g} s')
-    return value
+    """``split_seconds`` as a float, checked against the schema (RecorderError if not)."""
+    reason = P.check_value(P.by_name(P.RECORDER)['split_seconds'], value)
+    if reason:
+        raise RecorderError(reason)
+    return float(value)
 
 
 def check_choice(name: str, value, choices) -> str:
@@ -431,30 +416,10 @@ class RecorderNode(Node):
 
     def __init__(self, node_name: str = 'recorder', **kwargs):
         super().__init__(node_name, **kwargs)
-        ro = dict(read_only=True)
-        self.declare_parameter('bag_path', '', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, description=(
-                'output directory (absent or empty); default cglp_bag_<date>'), **ro))
-        self.declare_parameter('storage', 'mcap', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING,
-            description='storage plugin', additional_constraints='mcap or sqlite3', **ro))
-        # dynamic typing so that split_seconds:=2 (an integer) is accepted; checked below
-        self.declare_parameter('split_seconds', DEFAULT_SPLIT_SECONDS, ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE, dynamic_typing=True,
-            description='wall-time seconds per split; 0 = no splitting',
-            additional_constraints=f'0 or 0.01..{MAX_SPLIT_SECONDS:g}', **ro))
-        self.declare_parameter('topics', list(DEFAULT_TOPICS), ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY,
-            description='topics to record: TOPIC or TOPIC=pkg/msg/Type', **ro))
-        self.declare_parameter('stamp_source', 'receive', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, description='bag timestamps',
-            additional_constraints='receive or header', **ro))
-        bag_path = self.get_parameter('bag_path').value or default_bag_path()
+        v = P.declare_all(self, P.RECORDER)
         self.recorder = BagRecorder(
-            self, bag_path, self.get_parameter('topics').value,
-            storage=self.get_parameter('storage').value,
-            split_seconds=self.get_parameter('split_seconds').value,
-            stamp_source=self.get_parameter('stamp_source').value)
+            self, v['bag_path'] or default_bag_path(), v['topics'], storage=v['storage'],
+            split_seconds=v['split_seconds'], stamp_source=v['stamp_source'])
         self.get_logger().info(
             f'recording {len(self.recorder.specs)} topic(s) to {self.recorder.root} '
             f'({self.recorder.storage}, split every {self.recorder.split_seconds:g} s)')
@@ -471,52 +436,28 @@ def build_parser() -> argparse.ArgumentParser:
         prog='recorder', formatter_class=argparse.RawDescriptionHelpFormatter,
         description='Record cglp topics to split rosbag2 bags (rosbags writer, raw CDR).',
         epilog=PARAMETER_HELP)
+    table = P.by_name(P.RECORDER)
     parser.add_argument('-o', '--output', metavar='DIR', help='same as -p bag_path:=DIR')
-    parser.add_argument('--storage', choices=STORAGES, help='same as -p storage:=...')
-    parser.add_argument('--split-seconds', type=float, metavar='S',
-                        help='same as -p split_seconds:=S')
+    # default None: "not given", the ROS parameter (its default or -p) decides
+    P.add_flag(parser, table['storage'], default=None, help='same as -p storage:=...')
+    P.add_flag(parser, table['split_seconds'], default=None, metavar='S',
+               help='same as -p split_seconds:=S')
     parser.add_argument('--topics', nargs='+', metavar='TOPIC[=TYPE]',
                         help='same as -p topics:=[...]')
-    parser.add_argument('--stamp-source', choices=STAMP_SOURCES,
-                        help='same as -p stamp_source:=...')
+    P.add_flag(parser, table['stamp_source'], default=None,
+               help='same as -p stamp_source:=...')
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
                         help='rclpy executor: events (rclpy.experimental.EventsExecutor, '
                              'about 4x the message rate) or single (SingleThreadedExecutor)')
     return parser
 
 
-def make_executor(kind: str = 'events'):
-    """The executor the recorder spins: EventsExecutor if available, else single-threaded."""
-    from rclpy.executors import SingleThreadedExecutor
-    if kind == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-        except ImportError:  # rclpy without the experimental executor
-            return SingleThreadedExecutor()
-        return EventsExecutor()
-    return SingleThreadedExecutor()
-
-
-class _Stop:
-    """Set by our signal handlers; the main loop polls it."""
-
-    def __init__(self):
-        self.signum = None
-        self.count = 0
-
-    def __call__(self, signum, frame):  # noqa: ARG002 - signal handler signature
-        self.signum = signum
-        self.count += 1
-
-
 def main(argv=None) -> int:
     argv = list(sys.argv if argv is None else argv)
     args = build_parser().parse_args(strip_ros_args(argv[1:]))   # --help exits here
 
-    import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
 
     overrides = []
     if args.output is not None:
@@ -530,44 +471,36 @@ def main(argv=None) -> int:
     if args.stamp_source is not None:
         overrides.append(Parameter('stamp_source', value=args.stamp_source))
 
-    stop = _Stop()
-    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    try:
-        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # noqa: BLE001 - RCLError: unparsable --ros-args
-        print(f'recorder: error: bad ROS arguments: {" ".join(str(exc).split())}',
-              file=sys.stderr)
-        return 2
     node = None
-    status = 0
     try:
-        try:
-            node = RecorderNode(parameter_overrides=overrides)
-        except (ValueError, TypeError, ParameterException) as exc:   # bad parameter
-            print(f'recorder: error: {" ".join(str(exc).split())}', file=sys.stderr)
-            return 2
-        executor = make_executor(args.executor)
-        executor.add_node(node)
-        while stop.signum is None:
-            executor.spin_once(timeout_sec=0.1)
-        name = signal.Signals(stop.signum).name
-        node.get_logger().info(f'{name}: draining and closing split {node.recorder.split_index}')
-        _drain(executor, node.recorder, stop)
-        node.recorder.close()
-        node.get_logger().info(
-            f'closed: {node.recorder.message_count} messages in '
-            f'{len(node.recorder.closed_splits)} split(s) under {node.recorder.root}')
-    finally:
-        if node is not None:
-            node.recorder.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-    return status
+        with ros_process(argv, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)) \
+                as (context, stop):
+            try:
+                try:
+                    node = RecorderNode(context=context, parameter_overrides=overrides)
+                except (ValueError, TypeError, ParameterException) as exc:   # bad parameter
+                    return one_line_error('recorder', exc)
+                executor = make_executor(context, args.executor)
+                executor.add_node(node)
+                spin_until(executor, stop)
+                name = signal.Signals(stop.signum).name
+                node.get_logger().info(
+                    f'{name}: draining and closing split {node.recorder.split_index}')
+                _drain(executor, node.recorder, stop)
+                node.recorder.close()
+                node.get_logger().info(
+                    f'closed: {node.recorder.message_count} messages in '
+                    f'{len(node.recorder.closed_splits)} split(s) under {node.recorder.root}')
+            finally:
+                if node is not None:
+                    node.recorder.close()
+                    node.destroy_node()
+    except ParameterError as exc:        # unparsable --ros-args
+        return one_line_error('recorder', exc)
+    return 0
 
 
-def _drain(executor, recorder: BagRecorder, stop: _Stop, budget_s: float = 1.0) -> None:
+def _drain(executor, recorder: BagRecorder, stop, budget_s: float = 1.0) -> None:
     """Take what the middleware already holds, until nothing new arrives (or budget/2nd signal)."""
     deadline = time.monotonic() + budget_s
     idle = 0

@@ -25,12 +25,11 @@ from cglp_ros import params as P
 from cglp_ros.wire import topics as T
 from cglp_ros.nodes.common import OK, diagnostic_array, node_main, raw_publisher
 from cglp_ros.wire.codec import decode_clock, joint_encoder
-from cglp_ros.wire.stamps import split_stamp, stamp_ns
+from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
 
 __all__ = ['TrajectoryNode', 'signals_from_params', 'main']
 
 DIAG_NAME = 'cglp trajectory'
-NS = 1_000_000_000
 
 
 def experiment_config(values: dict):
@@ -127,7 +126,7 @@ class TrajectoryNode(Node):
             sec, nsec = decode_clock(raw)
         except ValueError:
             return
-        k = int(round((sec * NS + nsec) * self.fs * 1e-9))
+        k = sample_of(sec, nsec, self.fs)
         if k > self.clock_k:
             self.clock_k = k
         if self.started and k + self.preview - self.next_k >= self.burst:
@@ -139,7 +138,7 @@ class TrajectoryNode(Node):
         r, vel, ff, n = self.r, self.vel, self.ff, self.n
         k = self.next_k
         while k < k_end:
-            sec, nsec = divmod(stamp_ns(k, fs), NS)
+            sec, nsec = split_stamp(stamp_ns(k, fs))
             if k < n:
                 pub(enc(sec, nsec, r[k], vel[k], ff[k]))
             else:
