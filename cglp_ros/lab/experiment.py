@@ -21,16 +21,16 @@ from pathlib import Path
 
 import numpy as np
 
-from cglp_ros.wire import topics
+from cglp_core.design import SWEEP_ELEMENTS
 from cglp_core.errors import ParameterError
+from cglp_core.sim.experiment import TESTS
+from cglp_ros.wire import topics
 
 __all__ = ['ExperimentPlan', 'QUICK_GAMMAS', 'run_plan', 'analyze_run_dir', 'load_results']
 
-#: gamma values of ``--quick``: the ends and the middle of the sweep.
+#: gamma values of ``--quick``: the ends and the middle of the sweep (``--full``:
+#: :data:`cglp_core.design.GAMMAS`).
 QUICK_GAMMAS = (0.8, 0.4, 0.0)
-FULL_GAMMAS = (1.0, 0.8, 0.6, 0.4, 0.2, 0.0)
-ELEMENTS = ('ri', 'cglp-gfore', 'cglp-gsore')
-TESTS = ('tracking', 'precision')
 #: A run whose command sits at the amplifier limit for more than this share of its
 #: samples after the settling window is limit-cycling, not passing through a limit.
 LIMIT_CYCLE_PCT = 1.0
@@ -68,7 +68,7 @@ class ExperimentPlan:
     """
 
     gammas: tuple = QUICK_GAMMAS
-    elements: tuple = ELEMENTS
+    elements: tuple = SWEEP_ELEMENTS
     tests: tuple = TESTS
     stage: str = 'spyder'
     duration: float = 2.0

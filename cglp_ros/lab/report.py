@@ -14,6 +14,8 @@ from typing import Callable
 
 import numpy as np
 
+from cglp_core.design import SWEEP_ELEMENTS
+from cglp_core.sim.experiment import TESTS
 from cglp_ros.lab.plots import _pyplot
 
 ELEMENT_LABELS = {'linear': 'linear PID', 'ri': 'reset integrator', 'cglp-gfore': 'CgLp-GFORE',
@@ -217,7 +219,7 @@ def plot_error_spectra(results, load_error, fs: float, path: Path) -> bool:
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=False)
     drew = False
-    for ax, test in zip(axes, ('tracking', 'precision')):
+    for ax, test in zip(axes, TESTS):
         runs = _runs_by(results['runs'], test)
         best = best_cglp(results, test)
         for run in (runs.get(key('linear', 1.0)), best):
@@ -252,7 +254,7 @@ def plot_performance_vs_gamma(results, path: Path) -> bool:
               ('precision_max_nm', 'precision_diverged', 'precision max|e| [nm]'))
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
     for ax, (field, diverged, label) in zip(axes, panels):
-        for element in ('ri', 'cglp-gfore', 'cglp-gsore'):
+        for element in SWEEP_ELEMENTS:
             pts = sorted((r['gamma'], r[field]) for r in rows
                          if r['element'] == element and r[field] is not None and not r[diverged])
             if pts:
