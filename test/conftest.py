@@ -1,38 +1,54 @@
-"""Test configuration: keep DDS on this machine and give each test its own domain."""
+"""Test configuration: keep DDS on this machine and give each test a domain no other run uses.
+
+``ROS_DOMAIN_ID`` set (a CI job, a developer): every test uses it.  Not set:
+each test takes a free domain (:mod:`ros_domains`: a lock file per domain plus
+a look at the DDS discovery port), so parallel test processes never meet.
+"""
 from __future__ import annotations
 
 import itertools
 import os
 
-# Set before anything imports rclpy: DDS discovery stays on localhost.
+# Set before anything imports rclpy: DDS discovery stays on localhost, always.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 60))
 os.environ.setdefault('MPLBACKEND', 'Agg')
 
 import pytest  # noqa: E402
 
-# Domains 0..101 are valid on Linux with Fast DDS defaults; tests take
-# distinct ids from a per-session base so parallel sessions rarely collide.
-_DOMAIN_BASE = 1 + (os.getpid() * 7) % 40
-_domain_counter = itertools.count()
+from ros_domains import take_domain  # noqa: E402  (pytest puts test/ on sys.path)
+
+#: The user's choice, read once: the fixture below exports a domain per test.
+_CHOSEN = {'ROS_DOMAIN_ID': os.environ['ROS_DOMAIN_ID']} \
+    if os.environ.get('ROS_DOMAIN_ID', '').strip() else {}
+# Code that reads the variable outside a test (e.g. run_lockstep's default) gets a
+# domain held for the whole session.
+_SESSION = take_domain(_CHOSEN, start=os.getpid())
+os.environ['ROS_DOMAIN_ID'] = str(_SESSION.domain)
+_next_start = itertools.count(os.getpid() + 1)
+_held = [_SESSION]
 
 
 def next_domain_id() -> int:
-    """A ROS domain id not used by another test of this session."""
-    return _DOMAIN_BASE + next(_domain_counter) % 60
+    """A domain for a module-scoped fixture: the chosen one, or a free one held to the end."""
+    lock = take_domain(_CHOSEN, start=next(_next_start))
+    _held.append(lock)              # released when this process exits
+    return lock.domain
 
 
 @pytest.fixture
 def ros_domain_id() -> int:
-    """A fresh ROS_DOMAIN_ID for one test (also exported for child processes)."""
-    domain = next_domain_id()
+    """The test's ROS_DOMAIN_ID (also exported for child processes)."""
+    lock = take_domain(_CHOSEN, start=next(_next_start))
     old = os.environ.get('ROS_DOMAIN_ID')
-    os.environ['ROS_DOMAIN_ID'] = str(domain)
-    yield domain
-    if old is None:
-        os.environ.pop('ROS_DOMAIN_ID', None)
-    else:
-        os.environ['ROS_DOMAIN_ID'] = old
+    os.environ['ROS_DOMAIN_ID'] = str(lock.domain)
+    try:
+        yield lock.domain
+    finally:
+        lock.release()
+        if old is None:
+            os.environ.pop('ROS_DOMAIN_ID', None)
+        else:
+            os.environ['ROS_DOMAIN_ID'] = old
 
 
 @pytest.fixture
