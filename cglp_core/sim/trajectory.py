@@ -67,13 +67,14 @@ _REL = 1e-12  # relative slack for comparing a peak with its bound
 _positive = positive
 
 
-def _sample_time(ts) -> float:
+def _nonnegative(value, name: str, meaning: str) -> float:
+    """``value`` as a finite float >= 0, else a ParameterError naming it (and what 0 means)."""
     try:
-        v = float(ts)
+        v = float(value)
     except (TypeError, ValueError):
         v = math.nan
     if not math.isfinite(v) or v < 0.0:
-        raise ParameterError(f'ts must be a finite number >= 0 (0 = continuous time), got {ts!r}')
+        raise ParameterError(f'{name} must be a finite number >= 0 ({meaning}), got {value!r}')
     return v
 
 
@@ -255,7 +256,7 @@ def make4(distance: float, v: float = DEFAULT_V, a: float = DEFAULT_A, j: float 
     a = _positive(a, 'a')
     j = _positive(j, 'j')
     d = _positive(d, 'd')
-    ts = _sample_time(ts)
+    ts = _nonnegative(ts, 'ts', '0 = continuous time')
     p = abs(dist)
     bounds = {'velocity': v, 'acceleration': a, 'jerk': j, 'snap': d}
 
@@ -473,12 +474,7 @@ def triangle(amplitude_pp: float = 1e-3, period: float | None = None, v: float |
     a = _positive(a, 'a')
     j = _positive(j, 'j')
     d = _positive(d, 'd')
-    try:
-        dw = float(dwell)
-    except (TypeError, ValueError):
-        dw = math.nan
-    if not math.isfinite(dw) or dw < 0.0:
-        raise ParameterError(f'dwell must be a finite number >= 0 (s), got {dwell!r}')
+    dw = _nonnegative(dwell, 'dwell', 's')
     if isinstance(periods, bool) or not isinstance(periods, (int, np.integer)) or periods < 1:
         raise ParameterError(f'periods must be an integer >= 1, got {periods!r}')
     n_dwell = round(dw * fs)
