@@ -7,10 +7,7 @@ parameter change or a fault happens, and can replay the same loop offline.
 """
 from __future__ import annotations
 
-import math
 import time
-
-import numpy as np
 
 
 class Harness:
@@ -25,7 +22,7 @@ class Harness:
         from cglp_ros.nodes.controller import ControllerNode
         from cglp_ros.wire.codec import joint_decoder, joint_encoder
         from cglp_ros.nodes.common import make_executor
-        from cglp_ros.wire.stamps import split_stamp, stamp_ns
+        from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
         self.fs = fs
         overrides = dict(params or {})
         self.ctrl = ControllerNode(context=context, parameter_overrides=[
@@ -44,11 +41,11 @@ class Harness:
 
         def on_u(raw):
             sec, nsec, _, _, eff = dec_u(raw)
-            self.u.setdefault(int(round((sec * 1e9 + nsec) * fs * 1e-9)), eff[0])
+            self.u.setdefault(sample_of(sec, nsec, fs), eff[0])
 
         def on_e(raw):
             sec, nsec, pos, _, _ = dec_e(raw)
-            self.e[int(round((sec * 1e9 + nsec) * fs * 1e-9))] = pos[0]
+            self.e[sample_of(sec, nsec, fs)] = pos[0]
 
         def on_diag(msg):
             for st in msg.status:
@@ -141,12 +138,4 @@ def make_plant(position: float, fs: float = 10e3):
     return st
 
 
-def level(d) -> int:
-    return d[0]
-
-
-def isnan(x) -> bool:
-    return isinstance(x, float) and math.isnan(x)
-
-
-__all__ = ['Harness', 'tracking_signals', 'offline_controller', 'make_plant', 'np']
+__all__ = ['Harness', 'tracking_signals', 'offline_controller', 'make_plant']

@@ -32,7 +32,7 @@ def test_separate_processes_match_offline(ros_context, tmp_path):
     import rclpy
     from rclpy.node import Node
     from cglp_ros.bringup import _Monitor
-    from cglp_ros.nodes.common import make_executor
+    from cglp_ros.nodes.common import make_executor, stop_processes
 
     duration, n = 1.0, 10000
     common = [f'duration:={duration}', 'mode:=lockstep', 'sample_rate_hz:=10000.0']
@@ -57,13 +57,7 @@ def test_separate_processes_match_offline(ros_context, tmp_path):
             assert all(p.poll() is None for p in procs), (tmp_path / 'nodes.log').read_text()
         assert mon.count == n, (tmp_path / 'nodes.log').read_text()[-3000:]
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_processes(procs)
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         log.close()

@@ -58,7 +58,7 @@ def multiprocess(duration: float = DURATION, params: tuple = ()) -> float:
     import rclpy
     from rclpy.node import Node
     from cglp_ros.bringup import _Monitor
-    from cglp_ros.nodes.common import make_executor
+    from cglp_ros.nodes.common import make_executor, stop_processes
     root = Path(__file__).resolve().parents[2]
     n = int(round(duration * 1e4))
     domain = _domain()
@@ -93,13 +93,7 @@ def multiprocess(duration: float = DURATION, params: tuple = ()) -> float:
             return float('nan')
         return (mon.count - c_first) / (mon.t_last - t_first)
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_processes(procs)
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.shutdown(context=context)

@@ -38,7 +38,8 @@ import numpy as np
 from cglp_core.errors import ParameterError
 
 __all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array', 'make_executor',
-           'StopFlag', 'ros_process', 'spin_until', 'one_line_error', 'node_main', 'first']
+           'StopFlag', 'ros_process', 'spin_until', 'one_line_error', 'node_main',
+           'stop_processes', 'first']
 
 
 def raw_publisher(publisher):
@@ -254,6 +255,21 @@ def node_main(prog: str, description: str, table, factory, argv=None, extra_args
     except ParameterError as exc:        # unparsable --ros-args
         return one_line_error(prog, exc)
     return 0
+
+
+def stop_processes(procs, timeout_s: float = 10.0) -> None:
+    """SIGTERM every node process, wait up to ``timeout_s`` each, SIGKILL what is left.
+
+    All are signalled first, so they close (bags, participants) in parallel.
+    """
+    import subprocess
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
 
 
 def strip_ros_args(args: list[str]) -> list[str]:
