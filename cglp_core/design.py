@@ -48,7 +48,7 @@ from cglp_core.model.elements import check_gamma, cglp_phase_lead, corner_shift
 from cglp_core.model.plant import stage_model
 from cglp_core.model.reset_system import ResetController
 from cglp_core.validation import positive
-from cglp_core.errors import ParameterError
+from cglp_core.errors import DesignError, ParameterError
 
 __all__ = ['GAMMAS', 'GOALS', 'SWEEP_ELEMENTS', 'SCALE_RULES', 'W_HIGH', 'Design', 'reference_design',
            'design_for_phase_margin', 'design_same_bandwidth', 'design_more_bandwidth',
@@ -261,6 +261,17 @@ def reference_design(wc: float = WC_DEFAULT, plant=None, scale_a: float | None =
                   target_pm_deg=margins.pm_deg)
 
 
+def _reference_margin(reference: Design) -> float:
+    """The reference's DF phase margin, the target of every design (DesignError if unusable)."""
+    pm = reference.pm_deg
+    if not (np.isfinite(pm) and 0.0 < pm < 90.0):
+        raise DesignError(
+            f'the reference linear PID (wc = {reference.wc / (2 * np.pi):g} Hz, a = '
+            f'{reference.scale_a:g}) has a DF phase margin of {pm:.1f} deg on this plant; the '
+            'designs need it in (0, 90) deg: choose another wc_hz or ref_scale (or pm_deg)')
+    return float(pm)
+
+
 def design_same_bandwidth(element: str, gamma: float, reference: Design | None = None,
                           plant=None, beta: float = 1.0, wr_ratio: float = 1.0,
                           wf_ratio: float = 10.0, w_high: float = W_HIGH,
@@ -274,7 +285,8 @@ def design_same_bandwidth(element: str, gamma: float, reference: Design | None =
     reference = reference or reference_design(plant=plant, w_high=w_high)
     if element == 'linear':
         return reference
-    return design_for_phase_margin(element, gamma, reference.pm_deg, reference.wc, plant, beta,
+    return design_for_phase_margin(element, gamma, _reference_margin(reference), reference.wc,
+                                   plant, beta,
                                    wr_ratio, wf_ratio, w_high, goal='tracking',
                                    scale_rule=scale_rule)
 
@@ -297,9 +309,10 @@ def design_more_bandwidth(element: str, gamma: float, reference: Design | None =
         return reference
 
     g = check_gamma(gamma)
+    pm = _reference_margin(reference)
 
     def mismatch(log_wc: float) -> float:
-        controller = _tune(element, g, reference.pm_deg, float(np.exp(log_wc)), plant, beta,
+        controller = _tune(element, g, pm, float(np.exp(log_wc)), plant, beta,
                            wr_ratio, wf_ratio, scale_rule)[0]
         return gain_db_at(controller, plant, w_high) - reference.g_pre_db
 
@@ -310,7 +323,7 @@ def design_more_bandwidth(element: str, gamma: float, reference: Design | None =
                          f'{np.exp(hi) / 2 / np.pi:.1f} Hz matches the reference G_pre '
                          f'({reference.g_pre_db:.2f} dB) for {element} at gamma = {gamma}')
     wc = float(np.exp(brentq(mismatch, lo, hi, xtol=1e-10)))
-    return design_for_phase_margin(element, g, reference.pm_deg, wc, plant, beta, wr_ratio,
+    return design_for_phase_margin(element, g, pm, wc, plant, beta, wr_ratio,
                                    wf_ratio, w_high, goal='bandwidth', scale_rule=scale_rule)
 
 

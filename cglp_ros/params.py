@@ -278,9 +278,10 @@ CONTROLLER = _common(CONFIGURE) + (
        why_fixed='it acts once, when the node starts'),
     _p('element', 'cglp-gfore', 'controller family (reset element of the PID)',
        choices=ELEMENTS, **_CFG),
+    # -1 is out for every element: the describing function needs I + A_rho e^(A pi/w)
+    # invertible, which fails for an integrator (ri) and makes alpha unbounded for CgLp
     _p('gamma', 0.5, 'reset value of the reset element; may change while running (redesign, '
-       'bumpless switch at the next sample); -1 is refused for CgLp (alpha unbounded)',
-       -1.0, 1.0, **_RUN),
+       'bumpless switch at the next sample)', -1.0, 1.0, lo_open=True, **_RUN),
     _p('beta', 1.0, 'damping of the second-order CgLp (GSORE)', 0.0, 10.0, lo_open=True,
        **_CFG),
     _p('wc_hz', 100.0, 'reference-design crossover frequency', 0.0, 5000.0, lo_open=True,
@@ -454,9 +455,6 @@ def cross_check(table, values: dict) -> str | None:
         if not u_min < u_max:
             return (f'u_min ({u_min:g} V) must be below u_max ({u_max:g} V) (0 means '
                     f'-/+amplifier_limit, {values["amplifier_limit"]:g} V; 0 = none)')
-        if values['element'].startswith('cglp') and values['gamma'] <= -1.0:
-            return ('gamma = -1 makes the CgLp corner shift alpha unbounded; gamma must be in '
-                    '(-1, 1] for cglp-gfore and cglp-gsore')
         if values['wf_ratio'] <= values['wr_ratio']:
             return (f'wf_ratio ({values["wf_ratio"]:g}) must exceed wr_ratio '
                     f'({values["wr_ratio"]:g})')

@@ -31,7 +31,7 @@ controller:
     autostart: true
     # controller family (reset element of the PID) (linear | ri | cglp-gfore | cglp-gsore, set before configure)
     element: "cglp-gfore"
-    # reset value of the reset element; may change while running (redesign, bumpless switch at the next sample); -1 is refused for CgLp (alpha unbounded) ([-1, 1], dynamic)
+    # reset value of the reset element; may change while running (redesign, bumpless switch at the next sample) ((-1, 1], dynamic)
     gamma: 0.5
     # damping of the second-order CgLp (GSORE) ((0, 10], set before configure)
     beta: 1.0

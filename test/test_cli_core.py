@@ -40,6 +40,7 @@ def test_df_plot_writes_png(tmp_path, capsys):
     (['df', 'gfore', '--wr-hz', '0', '--freq-hz', '3'], '--wr-hz'),
     (['df', 'bogus', '--freq-hz', '10'], 'ELEMENT'),
     (['design', 'cglp-gfore', '--gamma', '-1.5'], '--gamma'),
+    (['design', 'ri', '--gamma=-1'], '--gamma'),           # DF undefined: was 'Singular matrix'
     (['design', 'bogus'], 'ELEMENT'),
     (['design', 'cglp-gfore', '--gamma', '0', '--wc-hz', '0'], '--wc-hz'),
     (['design', 'cglp-gfore', '--gamma', '0', '--wf-ratio', '0.5'], '--wf-ratio'),

@@ -158,3 +158,16 @@ def test_unreachable_margin_is_a_clear_error():
     with pytest.raises(ValueError, match='lead-lag must give a phase'):
         dz.scale_for_phase(95.0)
     assert dz.scale_for_phase(0.0) == pytest.approx(1.0)
+
+
+@pytest.mark.filterwarnings('ignore::RuntimeWarning')
+def test_an_unusable_reference_is_named_not_its_consequence():
+    """At a crossover far below the stage's, the reference PID has a negative margin."""
+    from cglp_core.errors import DesignError
+    ref = dz.reference_design(wc=2 * np.pi * 1e-3)
+    assert ref.pm_deg < 0                               # the fact the message must name
+    with pytest.raises(DesignError, match=r'reference linear PID \(wc = 0.001 Hz.*phase margin '
+                                          r'of -\d+\.\d deg'):
+        dz.design_from_params('cglp-gfore', 0.3, wc_hz=1e-3)
+    with pytest.raises(DesignError, match='reference linear PID'):
+        dz.design_from_params('ri', 0.3, wc_hz=1e-3, goal='bandwidth')

@@ -4,7 +4,7 @@
 design flags::
 
     ELEMENT                      linear | ri | cglp-gfore | cglp-gsore
-    --gamma G                    reset value in [-1, 1] (required unless linear)
+    --gamma G                    reset value in (-1, 1] (required unless linear)
     --beta B                     GSORE damping in (0, 10] (default 1)
     --goal tracking|bandwidth    same crossover and PM as the reference, or
                                  same G_pre and PM (more bandwidth)
