@@ -60,7 +60,7 @@ __all__ = ['Param', 'RUNNING', 'CONFIGURE', 'RESTART', 'CONTROLLER', 'STAGE', 'T
            'RECORDER', 'TABLES', 'MODES', 'STORAGES', 'STAMP_SOURCES', 'ParamError',
            'declare_all', 'check_value', 'value_problem', 'check_update', 'cross_check',
            'command_limits', 'help_text', 'markdown_table', 'yaml_text', 'values', 'by_name',
-           'parse_value', 'add_flag']
+           'parse_value', 'add_flag', 'given_flags']
 
 #: How the stage advances (the ROS protocol's own choice, so it is declared here).
 MODES = ('lockstep', 'realtime')
@@ -649,6 +649,25 @@ class _FlagType:
             raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+class _StoreGiven(argparse.Action):
+    """argparse's store, and the flag noted in ``namespace.given_flags``.
+
+    A default cannot tell "left out" from "given the default value"; commands
+    that refuse flags which do not apply need to know what the user wrote.
+    """
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        given = set(getattr(namespace, 'given_flags', ()))
+        given.add(option_string)
+        namespace.given_flags = given
+
+
+def given_flags(args) -> set[str]:
+    """The flags made by :func:`add_flag` that the command line gave (e.g. ``{'--beta'}``)."""
+    return set(getattr(args, 'given_flags', ()))
+
+
 _SAME = object()
 
 
@@ -678,6 +697,7 @@ def add_flag(parser, p: Param, flag: str | None = None, *, default=_SAME, help: 
         kwargs.setdefault('choices', p.choices)
     elif p.kind in ('double', 'int'):
         kwargs.setdefault('type', _FlagType(p, exclude_unset))
+    kwargs.setdefault('action', _StoreGiven)
     return parser.add_argument(flag, default=default, help=text.replace('%', '%%'), **kwargs)
 
 

@@ -99,3 +99,58 @@ def test_stability_verdicts_through_the_cli(capsys):
     assert max(np.real(control.poles(base))) > 0
     assert main(['stability', 'cglp-gsore', '--gamma', '0.4']) == 0
     assert 'only sufficient' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize('command', [
+    ['df', 'ci', '--freq-hz', '10'],
+    ['simulate', 'ri', '--gamma', '0.5', '--test', 'tracking'],
+    ['frf', 'ci'],
+    ['trajectory'],
+    ['analyze', 'bag'],
+])
+@pytest.mark.parametrize('where, why', [
+    ('missing/x.png', 'does not exist'),
+    ('.', 'is a directory'),
+    ('x.nosuchformat', 'cannot write'),
+])
+def test_a_bad_plot_path_is_refused_before_any_work(tmp_path, monkeypatch, capsys, command,
+                                                    where, why):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main([*command, '--plot', where])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and '--plot' in err and why in err, err
+
+
+def test_plot_writes_exactly_the_path_given_and_says_so(tmp_path, capsys):
+    assert main(['df', 'ci', '--freq-hz', '10', '--plot', str(tmp_path / 'bode')]) == 0
+    assert (tmp_path / 'bode.png').read_bytes()[:4] == b'\x89PNG'    # no suffix: .png added
+    assert f'plot: {tmp_path / "bode.png"}' in capsys.readouterr().out
+    assert main(['df', 'ci', '--freq-hz', '10', '--plot', str(tmp_path / 'bode.pdf')]) == 0
+    assert (tmp_path / 'bode.pdf').read_bytes()[:4] == b'%PDF'        # the suffix given
+    assert not (tmp_path / 'bode.pdf.png').exists()
+
+
+def test_df_json_has_no_infinity_for_a_zero_harmonic(capsys):
+    rows = run_json(capsys, 'df', 'ci', '--freq-hz', '10', '--harmonics', '2', '--json')
+    assert rows[0]['gain'] == 0.0 and rows[0]['gain_db'] is None      # even HOSIDF of a CI
+
+
+@pytest.mark.parametrize('argv, flag', [
+    (['design', 'linear', '--gamma', '0.5'], '--gamma'),
+    (['design', 'ri', '--gamma', '0.5', '--beta', '2'], '--beta'),
+    (['design', 'ri', '--gamma', '0.5', '--wr-ratio', '2'], '--wr-ratio'),
+    (['simulate', 'linear', '--gamma', '0.5', '--test', 'tracking'], '--gamma'),
+    (['design', '--sweep', '--gamma', '0.2'], '--gamma'),
+])
+def test_a_flag_that_does_not_apply_is_refused(argv, flag, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and f'{flag} does not apply' in err, err
+
+
+def test_a_flag_given_its_default_value_is_still_refused_where_it_does_not_apply(capsys):
+    # --beta 1 equals the default, but the user wrote it: it is not silently ignored
+    assert main(['design', 'cglp-gfore', '--gamma', '0.5', '--beta', '1']) == 2
+    assert main(['design', 'cglp-gsore', '--gamma', '0.5', '--beta', '1', '--json']) == 0

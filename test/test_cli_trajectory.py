@@ -96,5 +96,7 @@ def test_unparsable_number_is_an_argparse_error(capsys):
 
 
 def test_plot_to_unwritable_path(capsys, tmp_path):
-    assert main(['trajectory', '--plot', str(tmp_path / 'no' / 'such' / 'dir.png')]) == 2
+    with pytest.raises(SystemExit) as exc:       # refused while parsing, before any work
+        main(['trajectory', '--plot', str(tmp_path / 'no' / 'such' / 'dir.png')])
+    assert exc.value.code == 2
     assert '--plot' in capsys.readouterr().err

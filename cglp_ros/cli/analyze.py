@@ -39,7 +39,8 @@ def register(sub) -> None:
     p.add_argument('--engine', choices=('fast', 'rosbags'), default='fast',
                    help='reader: fast (own mcap scan, vectorised CDR) or rosbags Reader')
     p.add_argument('--json', action='store_true', help='print {"bags": [...]} as JSON')
-    p.add_argument('--plot', metavar='FILE.png', help='error vs time and its spectrum')
+    from cglp_ros.cli.common import add_plot_argument
+    add_plot_argument(p, 'error vs time and its spectrum')
     p.set_defaults(func=run)
 
 

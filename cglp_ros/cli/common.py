@@ -25,6 +25,8 @@ checks the rules between flags and raises ``ParameterError`` naming the flag.
 from __future__ import annotations
 
 import argparse
+import os
+from pathlib import Path
 
 from cglp_core.errors import ParameterError
 from cglp_ros import params as P
@@ -77,6 +79,47 @@ def add_element_arguments(parser, elements) -> None:
                         help='CgLp lead pole, Hz (default 10 wr)')
 
 
+def plot_path(text: str) -> str:
+    """argparse ``type=`` of ``--plot``: the file to write, checked before any work is done.
+
+    Exactly the path given; ``.png`` is added only when it has no suffix.  The
+    directory must exist and be writable, and the suffix must be a format
+    matplotlib writes.
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        Naming the path and what is wrong (argparse: one line, exit status 2).
+    """
+    path = Path(text)
+    if path.is_dir() or not path.name:
+        raise argparse.ArgumentTypeError(f'{text} is a directory; give a file name')
+    if not path.suffix:
+        path = path.with_suffix('.png')
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f'{path} is a directory; give a file name')
+    parent = path.parent
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f'{path}: directory {parent} does not exist')
+    if not os.access(parent, os.W_OK | os.X_OK) or (path.exists()
+                                                   and not os.access(path, os.W_OK)):
+        raise argparse.ArgumentTypeError(f'{path}: not writable')
+    if path.suffix.lower() != '.png':
+        from matplotlib.backend_bases import FigureCanvasBase
+        formats = FigureCanvasBase.get_supported_filetypes()
+        if path.suffix.lower().lstrip('.') not in formats:
+            raise argparse.ArgumentTypeError(
+                f'{path}: matplotlib cannot write {path.suffix!r} files; use one of '
+                f'{", ".join("." + f for f in sorted(formats))}')
+    return str(path)
+
+
+def add_plot_argument(parser, help: str) -> None:
+    """``--plot FILE``: checked by :func:`plot_path` while parsing."""
+    parser.add_argument('--plot', type=plot_path, metavar='FILE.png',
+                        help=f'{help} (.png added when FILE has no suffix)')
+
+
 def add_scale_rule_argument(parser) -> None:
     """``--scale-rule paper|margin`` (the controller's ``scale_rule``)."""
     P.add_flag(parser, _CONTROLLER['scale_rule'],
@@ -104,19 +147,46 @@ def saturation_from_args(args) -> float | None:
     return getattr(args, 'saturation', None)
 
 
-def design_from_args(args: argparse.Namespace, plant=None):
-    """The :class:`cglp_core.design.Design` the parsed design flags ask for.
+#: Design flags that only some controllers have: flag -> (elements, what it is).
+_APPLIES_TO = {
+    '--gamma': (tuple(e for e in ELEMENT_CHOICES if e != 'linear'), 'the reset value'),
+    '--beta': (('cglp-gsore',), 'the damping of the second-order CgLp'),
+    '--wr-ratio': (tuple(e for e in ELEMENT_CHOICES if e.startswith('cglp')), 'the CgLp corner'),
+}
 
-    The ranges are checked while parsing (:func:`add_design_arguments`); the
-    rules between flags are checked here.
+
+def check_flags_apply(args: argparse.Namespace) -> None:
+    """Refuse a design flag the chosen ELEMENT does not have (it would be ignored silently).
 
     Raises
     ------
     ParameterError
-        ``--gamma`` missing, or ``--wf-ratio`` not above ``--wr-ratio``; the
-        flag is named.
+        Naming the flag, the element and the elements that take it.
+    """
+    for flag in sorted(P.given_flags(args) & set(_APPLIES_TO)):
+        elements, what = _APPLIES_TO[flag]
+        if args.element not in elements:
+            raise ParameterError(f'{flag} does not apply to {args.element} ({what}, only for '
+                                 f'{", ".join(elements)})')
+
+
+def design_from_args(args: argparse.Namespace, plant=None, check_applies: bool = True):
+    """The :class:`cglp_core.design.Design` the parsed design flags ask for.
+
+    The ranges are checked while parsing (:func:`add_design_arguments`); the
+    rules between flags are checked here.  ``check_applies=False`` lets a
+    sweep pass flags that apply to some of its elements only.
+
+    Raises
+    ------
+    ParameterError
+        ``--gamma`` missing, a flag that does not apply to ELEMENT
+        (:func:`check_flags_apply`), or ``--wf-ratio`` not above
+        ``--wr-ratio``; the flag is named.
     """
     from cglp_core.design import design_from_params
+    if check_applies:
+        check_flags_apply(args)
     element = args.element
     gamma = getattr(args, 'gamma', None)
     if gamma is None and element != 'linear':

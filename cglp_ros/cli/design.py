@@ -36,6 +36,8 @@ def run(args) -> int:
     if args.sweep:
         if args.element is not None:
             raise CliError('ELEMENT: give either ELEMENT or --sweep, not both')
+        if args.gamma is not None:
+            raise CliError('--gamma does not apply to --sweep (it designs every gamma)')
         return _sweep(args)
     if args.element is None:
         raise CliError('ELEMENT is required (or use --sweep)')
@@ -52,11 +54,11 @@ def _sweep(args) -> int:
     from cglp_core.design import GAMMAS, SWEEP_ELEMENTS
     designs = []
     args.element = 'linear'
-    reference = design_from_args(args)
+    reference = design_from_args(args, check_applies=False)
     for element in SWEEP_ELEMENTS:
         for gamma in GAMMAS:
             args.element, args.gamma = element, gamma
-            designs.append(design_from_args(args).to_dict())
+            designs.append(design_from_args(args, check_applies=False).to_dict())
     if args.json:
         print(json.dumps(designs))
         return 0

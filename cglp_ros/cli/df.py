@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 
 from cglp_core.sim.frf import FRF_ELEMENTS
-from cglp_ros.cli.common import add_element_arguments
+from cglp_ros.cli.common import add_element_arguments, add_plot_argument
 
 #: The elements of cglp_core.sim.frf, where ``ci`` takes ``--gamma`` (so no separate gci).
 ELEMENTS = tuple(e for e in FRF_ELEMENTS if e != 'gci')
@@ -18,7 +18,7 @@ def register(sub) -> None:
     p.add_argument('--harmonics', type=int, nargs='+', default=[1], metavar='N',
                    help='harmonic numbers (1 = DF; odd n >= 3 = HOSIDF)')
     p.add_argument('--json', action='store_true', help='print a JSON list')
-    p.add_argument('--plot', metavar='FILE.png', help='write a Bode plot')
+    add_plot_argument(p, 'write a Bode plot')
     p.set_defaults(func=run)
 
 
@@ -67,20 +67,22 @@ def run(args) -> int:
     for n in args.harmonics:
         for f, h in zip(freqs, result[n]):
             gain = float(abs(h))
+            # a harmonic that is exactly 0 (even n) has no dB value: null in JSON, not -Infinity
             rows.append({'freq_hz': float(f), 'harmonic': int(n), 'gain': gain,
-                         'gain_db': float(20 * np.log10(gain)) if gain > 0 else float('-inf'),
+                         'gain_db': float(20 * np.log10(gain)) if gain > 0 else None,
                          'phase_deg': float(np.angle(h, deg=True))})
     if args.json:
-        print(json.dumps(rows))
+        print(json.dumps(rows, allow_nan=False))
     else:
         print(f'{system.name}  gamma={args.gamma:g}  wr={args.wr_hz:g} Hz')
         print(f'{"freq_hz":>12} {"n":>3} {"gain":>12} {"gain_db":>9} {"phase_deg":>10}')
         for r in rows:
+            gain_db = '-inf' if r['gain_db'] is None else f'{r["gain_db"]:.3f}'
             print(f'{r["freq_hz"]:12.6g} {r["harmonic"]:3d} {r["gain"]:12.6g} '
-                  f'{r["gain_db"]:9.3f} {r["phase_deg"]:10.3f}')
+                  f'{gain_db:>9} {r["phase_deg"]:10.3f}')
     if args.plot:
         from cglp_ros.lab.plots import bode_df
         bode_df(system, freqs, args.harmonics, args.plot)
         if not args.json:
-            print(f'wrote {args.plot}')
+            print(f'plot: {args.plot}')
     return 0

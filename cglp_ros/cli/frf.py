@@ -12,7 +12,7 @@ import math
 
 from cglp_core.errors import ParameterError
 from cglp_ros import params as P
-from cglp_ros.cli.common import add_element_arguments
+from cglp_ros.cli.common import add_element_arguments, add_plot_argument
 
 
 def register(sub) -> None:
@@ -31,7 +31,7 @@ def register(sub) -> None:
     P.add_flag(p, P.by_name(P.CONTROLLER)['discretization'], '--method')
     p.add_argument('--duration', type=float, default=20.0, help='chirp/noise length, s')
     p.add_argument('--seed', type=int, default=0, help='noise seed')
-    p.add_argument('--plot', metavar='FILE.png', help='write the comparison plot')
+    add_plot_argument(p, 'write the comparison plot')
     p.set_defaults(func=run)
 
 

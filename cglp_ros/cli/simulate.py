@@ -11,8 +11,9 @@ import json
 import math
 
 from cglp_ros import params as P
-from cglp_ros.cli.common import (add_design_arguments, add_saturation_argument,
-                                 add_stage_argument, design_from_args, saturation_from_args)
+from cglp_ros.cli.common import (add_design_arguments, add_plot_argument,
+                                 add_saturation_argument, add_stage_argument, design_from_args,
+                                 saturation_from_args)
 
 
 def register(sub) -> None:
@@ -31,7 +32,7 @@ def register(sub) -> None:
     P.add_flag(p, P.by_name(P.CONTROLLER)['anti_windup'],
                help='integrator anti-windup at saturation (default conditional)')
     p.add_argument('--json', action='store_true', help='print one JSON object')
-    p.add_argument('--plot', metavar='FILE.png', help='write error and command plots')
+    add_plot_argument(p, 'write error and command plots')
     p.set_defaults(func=run)
 
 
@@ -56,6 +57,7 @@ def run(args) -> int:
            'peak_u_v': _num(res.peak_u), 'saturated_pct': _num(res.saturated_pct)}
     if args.plot:
         _plot(res, design, args.test, args.plot)
+        out['plot'] = args.plot
     if args.json:
         out['diverged_at'] = _num(res.diverged_at)
         print(json.dumps(out))
@@ -69,6 +71,8 @@ def run(args) -> int:
               f'{res.reset_count} resets); peak |u| = {res.peak_u:.2f} V, '
               f'{res.saturated_pct:.1f} % of samples at the amplifier limit '
               f'({amplifier_limit(config):g} V)')
+    if args.plot:
+        print(f'plot: {args.plot}')
     return 0
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 
 from cglp_ros.cli.errors import CliError
 
@@ -37,7 +38,8 @@ def register(sub) -> None:
     p.add_argument('--ts', type=float, default=1e-4, metavar='S',
                    help='sample time; phases become whole samples (default 1e-4, 0 = continuous)')
     p.add_argument('--json', action='store_true', help='print one JSON object')
-    p.add_argument('--plot', metavar='FILE.png', help='write a PNG of position..snap')
+    from cglp_ros.cli.common import add_plot_argument
+    add_plot_argument(p, 'write a plot of position..snap')
     p.add_argument('--triangle', action='store_true',
                    help='periodic back-and-forth moves centred on 0 (starts at -distance/2)')
     from cglp_ros import params as P
@@ -99,6 +101,7 @@ def run(args) -> int:
         print(f'duration  {report["duration"]:.6g} s')
     if args.plot:
         _plot(traj, args.plot)
+        print(f'plot: {args.plot}', file=sys.stderr if args.json else sys.stdout)
     return 0
 
 
