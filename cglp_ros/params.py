@@ -205,10 +205,13 @@ class Param:
         return d
 
 
-def value_problem(p: Param, value) -> str | None:
-    """What is wrong with ``value`` for ``p`` (``'6000 is out of range (0, 5000] Hz'``), or None."""
+def value_problem(p: Param, value, exclude_unset: bool = False) -> str | None:
+    """What is wrong with ``value`` for ``p`` (``'6000 is out of range (0, 5000] Hz'``), or None.
+
+    ``exclude_unset``: the range is shown as a flag sees it (:meth:`Param.range_text`).
+    """
     kind = p.kind
-    rng = p.range_text()
+    rng = p.range_text(exclude_unset)
     unit = f' {p.unit}' if p.unit else ''
     if kind in ('double', 'int'):
         integer = kind == 'int'
@@ -282,17 +285,18 @@ CONTROLLER = _common(CONFIGURE) + (
     # invertible, which fails for an integrator (ri) and makes alpha unbounded for CgLp
     _p('gamma', 0.5, 'reset value of the reset element; may change while running (redesign, '
        'bumpless switch at the next sample)', -1.0, 1.0, lo_open=True, **_RUN),
-    _p('beta', 1.0, 'damping of the second-order CgLp (GSORE)', 0.0, 10.0, lo_open=True,
-       **_CFG),
+    # The lower bounds of beta and the ratios keep the element's corners representable:
+    # a corner 1e-209 times wc underflows and divides by zero in the DF.
+    _p('beta', 1.0, 'damping of the second-order CgLp (GSORE)', 1e-3, 10.0, **_CFG),
     _p('wc_hz', 100.0, 'reference-design crossover frequency', 0.0, 5000.0, lo_open=True,
        unit='Hz', **_CFG),
     _p('pm_deg', 0.0, 'reference-design phase margin; 0 = use ref_scale instead', 0.0, 89.0,
        unit='deg', unset=0.0, **_CFG),
     _p('ref_scale', 2.9, 'lead-lag scale a of the reference linear PID (wd = wc/a, '
        'wt = a wc), used when pm_deg = 0', 1.0, 100.0, lo_open=True, **_CFG),
-    _p('wr_ratio', 1.0, 'CgLp corner wr / wc', 0.0, 100.0, lo_open=True, **_CFG),
-    _p('wf_ratio', 10.0, 'CgLp lead pole wf / wc (must exceed wr_ratio)', 0.0, 1000.0,
-       lo_open=True, **_CFG),
+    _p('wr_ratio', 1.0, 'CgLp corner wr / wc', 1e-3, 100.0, **_CFG),
+    _p('wf_ratio', 10.0, 'CgLp lead pole wf / wc (must exceed wr_ratio)', 1e-3, 1000.0,
+       **_CFG),
     _p('goal', GOALS[0], 'design procedure: tracking = same bandwidth and phase margin as '
        'the reference; bandwidth = more bandwidth at the same precision', choices=GOALS,
        **_CFG),
@@ -624,7 +628,7 @@ def parse_value(p: Param, text: str, exclude_unset: bool = False):
             what = 'an integer' if kind == 'int' else 'a number'
             raise ParamError(f'{text!r} is not {what} in {p.range_text(exclude_unset)}') \
                 from None
-    problem = value_problem(p, value)
+    problem = value_problem(p, value, exclude_unset)
     if problem is None and exclude_unset and p.unset is not None and value == p.unset:
         problem = (f'{text} means "not set" ({p.description}); leave the flag out instead; '
                    f'range {p.range_text(exclude_unset=True)}')

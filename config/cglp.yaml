@@ -33,7 +33,7 @@ controller:
     element: "cglp-gfore"
     # reset value of the reset element; may change while running (redesign, bumpless switch at the next sample) ((-1, 1], dynamic)
     gamma: 0.5
-    # damping of the second-order CgLp (GSORE) ((0, 10], set before configure)
+    # damping of the second-order CgLp (GSORE) ([0.001, 10], set before configure)
     beta: 1.0
     # reference-design crossover frequency ((0, 5000], Hz, set before configure)
     wc_hz: 100.0
@@ -41,9 +41,9 @@ controller:
     pm_deg: 0.0
     # lead-lag scale a of the reference linear PID (wd = wc/a, wt = a wc), used when pm_deg = 0 ((1, 100], set before configure)
     ref_scale: 2.9
-    # CgLp corner wr / wc ((0, 100], set before configure)
+    # CgLp corner wr / wc ([0.001, 100], set before configure)
     wr_ratio: 1.0
-    # CgLp lead pole wf / wc (must exceed wr_ratio) ((0, 1000], set before configure)
+    # CgLp lead pole wf / wc (must exceed wr_ratio) ([0.001, 1000], set before configure)
     wf_ratio: 10.0
     # design procedure: tracking = same bandwidth and phase margin as the reference; bandwidth = more bandwidth at the same precision (tracking | bandwidth, set before configure)
     goal: "tracking"

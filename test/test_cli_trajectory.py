@@ -82,7 +82,11 @@ def test_plot_writes_png(tmp_path, capsys, argv):
     (['--triangle', '--period', '0.4', '--v', '0.01'], 'period or v'),
 ])
 def test_bad_input_exits_2_naming_the_option(capsys, argv, option):
-    assert main(['trajectory'] + argv) == 2
+    try:
+        status = main(['trajectory'] + argv)
+    except SystemExit as exc:           # refused while parsing (a range the flag declares)
+        status = exc.code
+    assert status == 2
     err = capsys.readouterr().err
     assert err.startswith('cglp trajectory: error:') and option in err
     assert len(err.strip().splitlines()) == 1

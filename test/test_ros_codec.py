@@ -123,7 +123,7 @@ def test_check_update_names_parameter_and_range():
     new, reason = P.check_update(P.CONTROLLER, vals, [Parameter('gamma', value=-1.0)])
     assert new is vals and 'gamma' in reason and '(-1, 1]' in reason
     new, reason = P.check_update(P.CONTROLLER, vals, [Parameter('beta', value=0.0)])
-    assert 'beta' in reason and '(0, 10]' in reason
+    assert 'beta' in reason and '[0.001, 10]' in reason
     new, reason = P.check_update(P.CONTROLLER, vals, [Parameter('gamma', value=0.25)])
     assert reason is None and new['gamma'] == 0.25 and vals['gamma'] == 0.5
 

@@ -5,7 +5,7 @@ design flags::
 
     ELEMENT                      linear | ri | cglp-gfore | cglp-gsore
     --gamma G                    reset value in (-1, 1] (required unless linear)
-    --beta B                     GSORE damping in (0, 10] (default 1)
+    --beta B                     GSORE damping in [0.001, 10] (default 1)
     --goal tracking|bandwidth    same crossover and PM as the reference, or
                                  same G_pre and PM (more bandwidth)
     --wc-hz F                    reference crossover in (0, 5000] Hz (default 100)
@@ -30,6 +30,10 @@ from pathlib import Path
 
 from cglp_core.errors import ParameterError
 from cglp_ros import params as P
+
+#: The most samples one command computes: a few float64 arrays of this length stay
+#: within a few hundred MB (2000 s at 10 kHz), and such a run takes minutes, not days.
+MAX_SAMPLES = 20_000_000
 
 #: The controller parameters the design flags mirror (same range, choices, default).
 _CONTROLLER = P.by_name(P.CONTROLLER)
@@ -74,8 +78,9 @@ def add_element_arguments(parser, elements) -> None:
                         help=f'reset element: {" | ".join(elements)}')
     P.add_flag(parser, c['gamma'], default=0.0, help='reset value')
     P.add_flag(parser, c['beta'], help='damping of second-order elements')
-    parser.add_argument('--wr-hz', type=float, default=100.0, help='corner wr, Hz (default 100)')
-    parser.add_argument('--wf-hz', type=float, default=None,
+    parser.add_argument('--wr-hz', type=FREQUENCY_HZ, default=100.0,
+                        help='corner wr, Hz (default 100)')
+    parser.add_argument('--wf-hz', type=FREQUENCY_HZ, default=None,
                         help='CgLp lead pole, Hz (default 10 wr)')
 
 
@@ -140,6 +145,43 @@ def add_stage_argument(parser, default: str | None = None, help: str | None = No
     kw = {} if default is None else {'default': default}
     P.add_flag(parser, P.by_name(P.STAGE)['preset'], '--stage',
                help=help or 'stage emulator preset', **kw)
+
+
+class number_in:  # noqa: N801 - used like the type name float in add_argument(type=...)
+    """argparse ``type=``: a finite number in ``[lo, hi]``, else one line giving the range.
+
+    For flags that mirror no parameter; the bounds keep float arithmetic finite
+    (a corner at 1e300 Hz overflows the DF), far outside any sensible value.
+    """
+
+    def __init__(self, lo: float, hi: float, unit: str = ''):
+        self.lo, self.hi, self.unit = lo, hi, unit
+        self.__name__ = 'number'
+
+    def __call__(self, text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = None
+        if value is None or not self.lo <= value <= self.hi:
+            unit = f' {self.unit}' if self.unit else ''
+            raise argparse.ArgumentTypeError(f'{text!r} is not a number in '
+                                             f'[{self.lo:g}, {self.hi:g}]{unit}')
+        return value
+
+
+#: Frequencies the element tools take, Hz: from a millionth of a hertz to a gigahertz.
+FREQUENCY_HZ = number_in(1e-6, 1e9, 'Hz')
+
+
+def check_samples(n: float, what: str) -> None:
+    """Refuse a run of ``n`` samples beyond :data:`MAX_SAMPLES` before allocating it.
+
+    ``what`` names the flags that set ``n`` (e.g. ``'--duration 1e12 s at --fs-hz 10000'``).
+    """
+    if not n <= MAX_SAMPLES:
+        raise ParameterError(f'{what} is {n:.3g} samples; the limit is {MAX_SAMPLES:.3g} '
+                             f'samples ({MAX_SAMPLES / 1e4:g} s at 10 kHz)')
 
 
 def saturation_from_args(args) -> float | None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 
 from cglp_core.sim.frf import FRF_ELEMENTS
-from cglp_ros.cli.common import add_element_arguments, add_plot_argument
+from cglp_ros.cli.common import FREQUENCY_HZ, add_element_arguments, add_plot_argument
 
 #: The elements of cglp_core.sim.frf, where ``ci`` takes ``--gamma`` (so no separate gci).
 ELEMENTS = tuple(e for e in FRF_ELEMENTS if e != 'gci')
@@ -13,7 +13,7 @@ ELEMENTS = tuple(e for e in FRF_ELEMENTS if e != 'gci')
 def register(sub) -> None:
     p = sub.add_parser('df', help='describing function (and HOSIDF) of a reset element')
     add_element_arguments(p, ELEMENTS)
-    p.add_argument('--freq-hz', type=float, nargs='+', required=True, metavar='F',
+    p.add_argument('--freq-hz', type=FREQUENCY_HZ, nargs='+', required=True, metavar='F',
                    help='input frequencies in Hz')
     p.add_argument('--harmonics', type=int, nargs='+', default=[1], metavar='N',
                    help='harmonic numbers (1 = DF; odd n >= 3 = HOSIDF)')

@@ -12,7 +12,10 @@ import math
 
 from cglp_core.errors import ParameterError
 from cglp_ros import params as P
-from cglp_ros.cli.common import add_element_arguments, add_plot_argument
+from cglp_ros.cli.common import add_element_arguments, add_plot_argument, check_samples
+
+#: More frequencies than a plot can show apart; each one is a stepped-sine run.
+MAX_POINTS = 1000
 
 
 def register(sub) -> None:
@@ -47,11 +50,20 @@ def run(args) -> int:
     if not args.f_min_hz < args.f_max_hz < args.fs_hz / 2:
         raise ParameterError(f'need --f-min-hz < --f-max-hz < fs/2 = {args.fs_hz / 2:g} Hz, got '
                          f'{args.f_min_hz:g}, {args.f_max_hz:g}')
-    if args.points < 1:
-        raise ParameterError(f'--points must be an integer >= 1, got {args.points}')
+    if not 1 <= args.points <= MAX_POINTS:
+        raise ParameterError(f'--points must be an integer in [1, {MAX_POINTS}], got '
+                             f'{args.points}')
+    freqs = np.geomspace(args.f_min_hz, args.f_max_hz, args.points)
+    if args.excitation == 'stepped-sine':
+        # each frequency runs (periods + settle periods) of its sine: 24 periods by default
+        check_samples(float(np.sum(np.ceil(24 * args.fs_hz / freqs))),
+                      f'--points {args.points} stepped sines from {args.f_min_hz:g} Hz at '
+                      f'--fs-hz {args.fs_hz:g}')
+    else:
+        check_samples(args.duration * args.fs_hz,
+                      f'--duration {args.duration:g} s at --fs-hz {args.fs_hz:g}')
     wf = None if args.wf_hz is None else 2 * math.pi * args.wf_hz
     system = make_element(args.element, gamma, 2 * math.pi * args.wr_hz, wf, args.beta)
-    freqs = np.geomspace(args.f_min_hz, args.f_max_hz, args.points)
     res = estimate_frf(system, freqs, fs=args.fs_hz, excitation=args.excitation,
                        amplitude=args.amplitude, duration=args.duration, seed=args.seed,
                        method=args.method, element=args.element, gamma=gamma)

@@ -11,6 +11,12 @@ import json
 import math
 import sys
 
+from cglp_ros import params as P
+from cglp_ros.cli.common import check_samples, number_in
+
+#: The kinematic bounds --v --a --j --d: positive, and within 1e-9..1e12 (SI) so that
+#: the phase times stay finite numbers.
+BOUND = number_in(1e-9, 1e12)
 from cglp_ros.cli.errors import CliError
 
 #: library parameter name -> command-line option, so errors name the option
@@ -27,13 +33,13 @@ def register(sub) -> None:
     p.add_argument('--distance', type=float, default=1e-3, metavar='M',
                    help='move distance, or the triangle peak-to-peak amplitude (m, default '
                         '1e-3); write a negative value as --distance=-2e-3')
-    p.add_argument('--v', type=float, default=None, metavar='M/S',
+    p.add_argument('--v', type=BOUND, default=None, metavar='M/S',
                    help=f'velocity bound (default {DEFAULT_V:g}; derived from --period if given)')
-    p.add_argument('--a', type=float, default=DEFAULT_A, metavar='M/S2',
+    p.add_argument('--a', type=BOUND, default=DEFAULT_A, metavar='M/S2',
                    help=f'acceleration bound (default {DEFAULT_A:g})')
-    p.add_argument('--j', type=float, default=DEFAULT_J, metavar='M/S3',
+    p.add_argument('--j', type=BOUND, default=DEFAULT_J, metavar='M/S3',
                    help=f'jerk bound (default {DEFAULT_J:g})')
-    p.add_argument('--d', type=float, default=DEFAULT_D, metavar='M/S4',
+    p.add_argument('--d', type=BOUND, default=DEFAULT_D, metavar='M/S4',
                    help=f'snap bound (default {DEFAULT_D:g})')
     p.add_argument('--ts', type=float, default=1e-4, metavar='S',
                    help='sample time; phases become whole samples (default 1e-4, 0 = continuous)')
@@ -42,7 +48,6 @@ def register(sub) -> None:
     add_plot_argument(p, 'write a plot of position..snap')
     p.add_argument('--triangle', action='store_true',
                    help='periodic back-and-forth moves centred on 0 (starts at -distance/2)')
-    from cglp_ros import params as P
     P.add_flag(p, P.by_name(P.TRAJECTORY)['period'], default=None, metavar='S',
                help='triangle period (sets the velocity bound; not with --v)')
     p.add_argument('--dwell', type=float, default=None, metavar='S',
@@ -60,6 +65,37 @@ def _option_error(exc: ValueError) -> CliError:
     return CliError(msg)
 
 
+#: Sample times the trajectory tool takes: 0 (continuous) or 1 us .. 1 s (1 MHz .. 1 Hz,
+#: the nodes' sample_rate_hz range).
+TS_RANGE = (1e-6, 1.0)
+#: Triangle periods and dwell: the same bound as the trajectory node's ``period``.
+MAX_PERIODS = 1000
+
+
+def _check_sizes(args, tr) -> None:
+    """Refuse sample times, periods and dwells whose trajectory would not fit (before building it)."""
+    if args.ts != 0.0 and not (math.isfinite(args.ts) and TS_RANGE[0] <= args.ts <= TS_RANGE[1]):
+        raise CliError(f'--ts must be 0 (continuous) or in [{TS_RANGE[0]:g}, {TS_RANGE[1]:g}] s, '
+                       f'got {args.ts!r}')
+    if not args.triangle:
+        return
+    periods = 1 if args.periods is None else args.periods
+    if not 1 <= periods <= MAX_PERIODS:
+        raise CliError(f'--periods must be an integer in [1, {MAX_PERIODS}], got {periods}')
+    dwell = 0.0 if args.dwell is None else args.dwell
+    max_period = P.by_name(P.TRAJECTORY)['period'].hi
+    if not (math.isfinite(dwell) and 0.0 <= dwell <= max_period / 2):
+        raise CliError(f'--dwell must be in [0, {max_period / 2:g}] s, got {dwell!r}')
+    if args.period is not None:
+        period = args.period
+    else:
+        move = tr.make4(args.distance, tr.DEFAULT_V if args.v is None else args.v, args.a, args.j,
+                        args.d, args.ts)
+        period = 2.0 * (move.duration + dwell)
+    check_samples(periods * period / args.ts,
+                  f'--periods {periods} of a {period:g} s triangle at --ts {args.ts:g}')
+
+
 def run(args) -> int:
     from cglp_core.sim import trajectory as tr
 
@@ -68,10 +104,11 @@ def run(args) -> int:
             if getattr(args, opt) is not None:
                 raise CliError(f'--{opt} needs --triangle')
     try:
+        if args.triangle and not args.ts > 0.0:
+            raise CliError(f'--ts must be > 0 with --triangle (a sampled trajectory), '
+                           f'got {args.ts!r}')
+        _check_sizes(args, tr)
         if args.triangle:
-            if args.ts is None or not math.isfinite(args.ts) or args.ts <= 0.0:
-                raise CliError(f'--ts must be > 0 with --triangle (a sampled trajectory), '
-                               f'got {args.ts!r}')
             traj = tr.triangle(amplitude_pp=args.distance, period=args.period, v=args.v,
                                a=args.a, j=args.j, d=args.d,
                                dwell=0.0 if args.dwell is None else args.dwell,
@@ -83,6 +120,9 @@ def run(args) -> int:
             timing = tr.make4(args.distance, tr.DEFAULT_V if args.v is None else args.v,
                               args.a, args.j, args.d, args.ts)
             fs = 1.0 / args.ts if args.ts > 0.0 else max(1e4, 2000.0 / timing.duration)
+            if args.plot:
+                check_samples(timing.duration * fs, f'a {timing.duration:g} s move plotted at '
+                              f'{fs:g} Hz')
             traj = tr.profile(timing, fs) if args.plot else None
             report = {'t': list(timing.t), 'snap': timing.snap, 'duration': timing.duration}
     except ValueError as exc:

@@ -1,0 +1,87 @@
+"""Bad numbers on the command line: one line naming the flag and exit 2, never a traceback.
+
+The inputs the adversarial pass of issue 13 found, then hypothesis drawing
+random values (NaN, infinities, huge, tiny, negative, integers beyond int64)
+for every numeric flag of the quick commands.  ``simulate``, ``frf``,
+``experiment`` and ``analyze`` run for seconds per input, too slow to fuzz
+here; their size limits are checked by the listed inputs.
+"""
+from __future__ import annotations
+
+import argparse
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from cglp_ros.cli import build_parser, main
+
+
+def _exit_status(argv) -> int:
+    try:
+        return main(argv)
+    except SystemExit as exc:          # argparse's one-line error
+        return exc.code
+
+
+@pytest.mark.parametrize('argv, flag', [
+    (['trajectory', '--triangle', '--periods', '100000000'], '--periods'),
+    (['trajectory', '--triangle', '--dwell', '1e9'], '--dwell'),
+    (['trajectory', '--triangle', '--period', '1e9'], '--period'),
+    (['trajectory', '--triangle', '--ts', '1e-9'], '--ts'),
+    (['trajectory', '--ts', '1e300'], '--ts'),
+    (['trajectory', '--triangle', '--ts', '1e-6', '--periods', '1000'], '--periods'),
+    (['frf', 'ci', '--points', '100000000'], '--points'),
+    (['frf', 'ci', '--excitation', 'chirp', '--duration', '1e12'], '--duration'),
+    (['design', 'cglp-gsore', '--gamma', '0.5', '--beta', '1e308'], '--beta'),
+    (['design', 'cglp-gfore', '--gamma', '0.5', '--wc-hz', '1e9'], '--wc-hz'),
+    (['design', 'ri', '--gamma=-1'], '--gamma'),
+])
+def test_listed_bad_input_is_one_line_naming_the_flag(argv, flag, capsys):
+    assert _exit_status(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and flag in err, err
+
+
+def test_size_limits_are_stated(capsys):
+    assert _exit_status(['frf', 'ci', '--excitation', 'noise', '--duration', '1e5']) == 2
+    assert 'the limit is 2e+07 samples' in capsys.readouterr().err
+
+
+def _numeric_flags(command: str) -> list[str]:
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return sorted(a.option_strings[-1] for a in sub.choices[command]._actions
+                  if a.option_strings and a.type is not None and a.choices is None)
+
+
+BASE = {
+    'design': ['design', 'cglp-gsore', '--gamma', '0.4'],
+    'df': ['df', 'cglp-gsore', '--freq-hz', '100'],
+    'trajectory': ['trajectory', '--triangle'],
+}
+
+numbers = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.integers(min_value=-10 ** 20, max_value=10 ** 20).map(str),
+    st.sampled_from(['0', '-0.0', '1e-300', '1e300', '5e-324', 'nan', '-inf', '', 'x']))
+
+
+def test_the_fuzzed_commands_have_numeric_flags():
+    assert '--wc-hz' in _numeric_flags('design') and '--harmonics' in _numeric_flags('df')
+    assert '--ts' in _numeric_flags('trajectory')
+
+
+@pytest.mark.parametrize('command', sorted(BASE))
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_random_numbers_exit_0_or_2_never_a_traceback(command, data, capsys):
+    flag = data.draw(st.sampled_from(_numeric_flags(command)), label='flag')
+    value = data.draw(numbers, label='value')
+    argv = [*BASE[command], f'{flag}={value}']
+    status = _exit_status(argv)         # any other exception fails the test with its traceback
+    captured = capsys.readouterr()
+    assert status in (0, 2), (argv, status, captured.err)
+    if status == 2:
+        assert len(captured.err.strip().splitlines()) == 1, (argv, captured.err)
