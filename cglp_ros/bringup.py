@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -370,7 +371,9 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
     -------
     LockstepResult
     """
-    import rclpy
+    import threading
+
+    from cglp_ros.nodes.common import ros_process
     base = experiment_overrides(test, duration, stage, fs, seed, noise_amplitude)
     base.update({'controller.element': element, 'controller.gamma': float(gamma),
                  'mode': mode})
@@ -381,18 +384,30 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
     n = int(round(float(duration) * float(fs)))
     if domain_id is None:
         domain_id = int(os.environ.get('ROS_DOMAIN_ID', '0'))
-    context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=domain_id)
+    # Ctrl-C must stop the run, not vanish inside an executor callback: our handlers
+    # only set a flag that the spin loops check (main thread only; Python's rule).
+    signals = (signal.SIGINT, signal.SIGTERM) \
+        if threading.current_thread() is threading.main_thread() else ()
+    with ros_process(None, signals, domain_id=domain_id) as (context, stop):
+        return _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
+                             timeout_s)
+
+
+def _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
+                  timeout_s) -> LockstepResult:
+    """The run of :func:`run_lockstep` in an initialised context; a signal: KeyboardInterrupt."""
     bring = None
     try:
         bring = Bringup(context, overrides, record=bag_path is not None, monitor_samples=n,
                         executor=executor, collect_u=collect_u)
         if bring.controller.state_label != 'active':
             raise ParameterError(f'controller did not activate: {bring.controller.fault}')
-        bring.wait_matched()
+        if not bring.wait_matched(stop=lambda: bool(stop)):
+            raise KeyboardInterrupt
         t0 = time.monotonic()
         bring.start()
-        bring.spin_until_done(timeout_s)
+        if bring.spin_until_done(timeout_s, stop=lambda: bool(stop)) == 'signal':
+            raise KeyboardInterrupt      # after the teardown below: the bag is closed
         mon = bring.monitor
         wall = max(mon.t_last - t0, 1e-9) if mon.count else 0.0
         samples = mon.count
@@ -406,8 +421,6 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
     finally:
         if bring is not None:
             bring.destroy()
-        if context.ok():
-            rclpy.shutdown(context=context)
 
 
 def quiet_node_logs() -> None:

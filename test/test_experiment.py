@@ -105,3 +105,44 @@ def test_a_run_that_stopped_early_is_reported_diverged(tmp_path):
     assert short['diverged'] and short['e_rms_nm'] is None and short['samples'] == n_short
     assert short['missing_samples'] == n_full - n_short and full['missing_samples'] == 0
     assert 'diverged' in (tmp_path / 'report.md').read_text()
+
+
+def _runner_interrupted_at(stop_at: int, calls: list):
+    """A stand-in for run_lockstep that is stopped by Ctrl-C in its ``stop_at``-th run."""
+    from types import SimpleNamespace
+
+    def runner(element, gamma, test, duration, stage, bag_path, **kw):
+        if len(calls) == stop_at:
+            bag_path.mkdir(parents=True)         # the recorder had started this bag
+            raise KeyboardInterrupt
+        calls.append((element, gamma, test))
+        return SimpleNamespace(samples=10, wall_s=1.0, controller_state='active')
+    return runner
+
+
+def test_ctrl_c_keeps_the_finished_runs_and_names_the_partial_one(tmp_path):
+    from cglp_ros.lab.experiment import ExperimentInterrupted, ExperimentPlan, run_plan
+    calls = []
+    plan = ExperimentPlan(gammas=(0.8,), elements=('ri',), stage='nominal', duration=0.5)
+    with pytest.raises(ExperimentInterrupted) as exc:
+        run_plan(plan, tmp_path, _runner_interrupted_at(2, calls))
+    assert (exc.value.finished, exc.value.planned) == (2, 4)
+    results = json.loads((tmp_path / 'results.json').read_text())
+    assert [(r['element'], r['test']) for r in results['runs']] == \
+        [(e, t) for e, _, t in calls] == [('linear', 'tracking'), ('linear', 'precision')]
+    assert results['interrupted'] == {'run': 'ri_g0.8_tracking', 'partial': True,
+                                      'bag': 'bags/ri_g0.8_tracking', 'finished_runs': 2,
+                                      'planned_runs': 4}
+
+
+def test_ctrl_c_during_cglp_experiment_exits_130_with_one_line(tmp_path, monkeypatch, capsys):
+    import cglp_ros.bringup as bringup
+    monkeypatch.setattr(bringup, 'run_lockstep', _runner_interrupted_at(1, []))
+    monkeypatch.setattr(bringup, 'quiet_node_logs', lambda: None)
+    status = main(['experiment', '--elements', 'ri', '--gammas', '0.8', '--stage', 'nominal',
+                   '--duration', '0.5', '--out', str(tmp_path)])
+    assert status == 130
+    last = capsys.readouterr().err.strip().splitlines()[-1]     # after the progress lines
+    assert last.startswith('cglp experiment: interrupted during linear_g1.0_precision: 1 of 4 '
+                           'runs finished') and 'Traceback' not in last
+    assert json.loads((tmp_path / 'results.json').read_text())['interrupted']['finished_runs'] == 1

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import datetime as _dt
+import sys
 from pathlib import Path
 
 
@@ -38,8 +39,8 @@ def run(args) -> int:
 
     from cglp_ros.cli.errors import CliError
     from cglp_core.design import GAMMAS
-    from cglp_ros.lab.experiment import (QUICK_GAMMAS, ExperimentPlan, analyze_run_dir,
-                                         load_results, run_plan)
+    from cglp_ros.lab.experiment import (QUICK_GAMMAS, ExperimentInterrupted, ExperimentPlan,
+                                         analyze_run_dir, load_results, run_plan)
     if args.from_dir is not None:
         results = analyze_run_dir(args.from_dir, load_results(args.from_dir))
         out = args.from_dir
@@ -66,7 +67,16 @@ def run(args) -> int:
               f'{"none" if math.isinf(limit) else f"{limit:g} V"} -> {out}', flush=True)
         from cglp_ros.bringup import quiet_node_logs, run_lockstep
         quiet_node_logs()
-        results = run_plan(plan, out, run_lockstep)
+        try:
+            # run_lockstep turns a SIGINT into KeyboardInterrupt after closing the bag
+            results = run_plan(plan, out, run_lockstep)
+        except ExperimentInterrupted as exc:
+            print(f'cglp experiment: {exc}', file=sys.stderr)
+            return 130                   # as a shell reports a command stopped by SIGINT
+        except KeyboardInterrupt:        # after the last run: the bags are complete
+            print(f'cglp experiment: interrupted while analysing; every run finished, '
+                  f'"cglp experiment --from {out}" analyses them', file=sys.stderr)
+            return 130
     print()
     print(results['performance_table'])
     print()

@@ -26,7 +26,8 @@ from cglp_core.errors import ParameterError
 from cglp_core.sim.experiment import TESTS
 from cglp_ros.wire import topics
 
-__all__ = ['ExperimentPlan', 'QUICK_GAMMAS', 'run_plan', 'analyze_run_dir', 'load_results']
+__all__ = ['ExperimentPlan', 'ExperimentInterrupted', 'QUICK_GAMMAS', 'run_plan',
+           'analyze_run_dir', 'load_results']
 
 #: gamma values of ``--quick``: the ends and the middle of the sweep (``--full``:
 #: :data:`cglp_core.design.GAMMAS`).
@@ -132,6 +133,26 @@ class Progress:
         self.stream.flush()
 
 
+class ExperimentInterrupted(Exception):
+    """Ctrl-C during :func:`run_plan`; ``results.json`` already says which runs finished.
+
+    Not a :class:`~cglp_core.errors.CglpError`: the user stopped a correct run
+    (``cglp experiment`` exits 130, as a shell does for SIGINT).
+
+    Attributes
+    ----------
+    results_path : Path
+        The ``results.json`` written (finished runs only, not analysed).
+    finished, planned : int
+        Runs that finished, runs the plan has.
+    """
+
+    def __init__(self, results_path: Path, finished: int, planned: int, run: str):
+        super().__init__(f'interrupted during {run}: {finished} of {planned} runs finished '
+                         f'({results_path}; the interrupted bag is partial)')
+        self.results_path, self.finished, self.planned = results_path, finished, planned
+
+
 def _run_name(element: str, gamma: float, test: str) -> str:
     return f'{element}_g{gamma:.1f}_{test}'
 
@@ -181,9 +202,20 @@ def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) 
         for test in plan.tests:
             name = _run_name(element, gamma, test)
             bag = out_dir / 'bags' / name
-            result = runner(element, gamma, test, plan.duration, plan.stage, bag_path=bag,
-                                  seed=plan.seed, fs=plan.fs,
-                                  noise_amplitude=plan.noise_amplitude, params=params)
+            try:
+                result = runner(element, gamma, test, plan.duration, plan.stage, bag_path=bag,
+                                seed=plan.seed, fs=plan.fs,
+                                noise_amplitude=plan.noise_amplitude, params=params)
+            except KeyboardInterrupt:
+                # The runner's teardown closed the bag; keep what finished, name what did not.
+                path = out_dir / 'results.json'
+                planned = len(plan.controllers) * len(plan.tests)
+                path.write_text(json.dumps({
+                    'config': plan.config() | {'f_low_hz': f_low}, 'designs': design_dicts,
+                    'runs': runs, 'interrupted': {
+                        'run': name, 'bag': str(bag.relative_to(out_dir)), 'partial': True,
+                        'finished_runs': len(runs), 'planned_runs': planned}}, indent=1))
+                raise ExperimentInterrupted(path, len(runs), planned, name) from None
             runs.append({'element': element, 'gamma': gamma, 'test': test,
                          'bag': str(bag.relative_to(out_dir)),
                          'lockstep_samples': result.samples,

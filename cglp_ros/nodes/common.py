@@ -153,7 +153,7 @@ class StopFlag:
 
 
 @contextlib.contextmanager
-def ros_process(argv, signals=(signal.SIGINT, signal.SIGTERM)):
+def ros_process(argv, signals=(signal.SIGINT, signal.SIGTERM), domain_id: int | None = None):
     """rclpy for one process that stops cleanly on a signal: ``with ... as (context, stop)``.
 
     ``rclpy.init(signal_handler_options=NO)`` in a fresh context: rclpy
@@ -162,7 +162,8 @@ def ros_process(argv, signals=(signal.SIGINT, signal.SIGTERM)):
     ``finally`` that is closing a bag).  Our handlers only set ``stop`` (a
     :class:`StopFlag`); the caller's loop (:func:`spin_until`) sees it and
     returns, and the caller tears its nodes down.  On exit rclpy is shut down
-    and the previous handlers are restored.
+    and the previous handlers are restored.  ``signals=()`` installs none (e.g.
+    off the main thread, where Python cannot); ``domain_id`` as for ``rclpy.init``.
 
     Raises
     ------
@@ -177,7 +178,7 @@ def ros_process(argv, signals=(signal.SIGINT, signal.SIGTERM)):
     try:
         context = rclpy.context.Context()
         try:
-            rclpy.init(args=argv, context=context,
+            rclpy.init(args=argv, context=context, domain_id=domain_id,
                        signal_handler_options=SignalHandlerOptions.NO)
         except Exception as exc:  # noqa: BLE001 - rclpy raises RCLError, not a ValueError
             raise ParameterError(f'bad ROS arguments: {" ".join(str(exc).split())}') from None
