@@ -50,7 +50,8 @@ from cglp_core.model.reset_system import ResetController
 from cglp_core.validation import positive
 from cglp_core.errors import DesignError, ParameterError
 
-__all__ = ['GAMMAS', 'GOALS', 'SWEEP_ELEMENTS', 'SCALE_RULES', 'W_HIGH', 'Design', 'reference_design',
+__all__ = ['GAMMAS', 'GOALS', 'SWEEP_ELEMENTS', 'SCALE_RULES', 'W_HIGH', 'Design',
+           'reference_design',
            'design_for_phase_margin', 'design_same_bandwidth', 'design_more_bandwidth',
            'design_from_params', 'redesign', 'default_plant', 'gamma_sweep', 'scale_for_phase']
 

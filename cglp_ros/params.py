@@ -158,7 +158,10 @@ class Param:
         return self.change == RUNNING
 
     def range_text(self, exclude_unset: bool = False) -> str:
-        """``'(0, 5000]'``, ``'a | b'`` or ``''``; ``exclude_unset`` opens a bound at :attr:`unset`."""
+        """``'(0, 5000]'``, ``'a | b'`` or ``''``.
+
+        ``exclude_unset`` opens the bound that equals :attr:`unset` (a flag's view).
+        """
         if self.choices:
             return ' | '.join(self.choices)
         if self.lo is None and self.hi is None:

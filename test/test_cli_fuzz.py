@@ -73,8 +73,8 @@ def test_the_fuzzed_commands_have_numeric_flags():
 
 
 @pytest.mark.parametrize('command', sorted(BASE))
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow,
-                                                                  HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_random_numbers_exit_0_or_2_never_a_traceback(command, data, capsys):
     flag = data.draw(st.sampled_from(_numeric_flags(command)), label='flag')

@@ -1,4 +1,4 @@
-"""One parameter schema: the CLI flags, the README, the choice lists and the lifecycle rules follow it.
+"""One parameter schema: CLI flags, README, choice lists and lifecycle rules follow it.
 
 The command-line flags that mirror a ROS parameter are listed here by hand
 (which flag stands for which parameter is the independent fact); the test then

@@ -13,11 +13,11 @@ import sys
 
 from cglp_ros import params as P
 from cglp_ros.cli.common import check_samples, number_in
+from cglp_ros.cli.errors import CliError
 
 #: The kinematic bounds --v --a --j --d: positive, and within 1e-9..1e12 (SI) so that
 #: the phase times stay finite numbers.
 BOUND = number_in(1e-9, 1e12)
-from cglp_ros.cli.errors import CliError
 
 #: library parameter name -> command-line option, so errors name the option
 _OPTION = {'distance': '--distance', 'amplitude_pp': '--distance', 'v': '--v', 'a': '--a',
@@ -73,7 +73,7 @@ MAX_PERIODS = 1000
 
 
 def _check_sizes(args, tr) -> None:
-    """Refuse sample times, periods and dwells whose trajectory would not fit (before building it)."""
+    """Refuse sample times, periods and dwells whose trajectory would not fit in memory."""
     if args.ts != 0.0 and not (math.isfinite(args.ts) and TS_RANGE[0] <= args.ts <= TS_RANGE[1]):
         raise CliError(f'--ts must be 0 (continuous) or in [{TS_RANGE[0]:g}, {TS_RANGE[1]:g}] s, '
                        f'got {args.ts!r}')
