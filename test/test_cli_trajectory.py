@@ -82,7 +82,11 @@ def test_plot_writes_png(tmp_path, capsys, argv):
     (['--triangle', '--period', '0.4', '--v', '0.01'], 'period or v'),
 ])
 def test_bad_input_exits_2_naming_the_option(capsys, argv, option):
-    assert main(['trajectory'] + argv) == 2
+    try:
+        status = main(['trajectory'] + argv)
+    except SystemExit as exc:           # refused while parsing (a range the flag declares)
+        status = exc.code
+    assert status == 2
     err = capsys.readouterr().err
     assert err.startswith('cglp trajectory: error:') and option in err
     assert len(err.strip().splitlines()) == 1
@@ -96,5 +100,7 @@ def test_unparsable_number_is_an_argparse_error(capsys):
 
 
 def test_plot_to_unwritable_path(capsys, tmp_path):
-    assert main(['trajectory', '--plot', str(tmp_path / 'no' / 'such' / 'dir.png')]) == 2
+    with pytest.raises(SystemExit) as exc:       # refused while parsing, before any work
+        main(['trajectory', '--plot', str(tmp_path / 'no' / 'such' / 'dir.png')])
+    assert exc.value.code == 2
     assert '--plot' in capsys.readouterr().err

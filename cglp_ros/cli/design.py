@@ -28,6 +28,8 @@ def run(args) -> int:
     if args.sweep:
         if args.element is not None:
             raise CliError('ELEMENT: give either ELEMENT or --sweep, not both')
+        if args.gamma is not None:
+            raise CliError('--gamma does not apply to --sweep (it designs every gamma)')
         return _sweep(args)
     if args.element is None:
         raise CliError('ELEMENT is required (or use --sweep)')
@@ -57,11 +59,11 @@ def _sweep(args) -> int:
     designs = []
     plant = plant_from_args(args)
     args.element = 'linear'
-    reference = design_from_args(args, plant=plant)
+    reference = design_from_args(args, plant=plant, check_applies=False)
     for element in SWEEP_ELEMENTS:
         for gamma in GAMMAS:
             args.element, args.gamma = element, gamma
-            designs.append(design_from_args(args, plant=plant))
+            designs.append(design_from_args(args, plant=plant, check_applies=False))
     report = plant_frf_report(args, plant, [reference] + designs)
     if getattr(args, 'rank_by', None):
         from cglp_ros.cli.predict import print_ranked_sweep

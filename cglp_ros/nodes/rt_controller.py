@@ -80,6 +80,7 @@ import traceback
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
+from cglp_core.runtime.rt_runner import ENGINES
 from cglp_ros import params as P
 from cglp_ros.nodes.common import ERROR, OK, WARN, diagnostic_array, node_main
 from cglp_ros.wire.stamps import split_stamp
@@ -99,46 +100,50 @@ _DESIGN = ('sample_rate_hz', 'diagnostics_period_s', 'autostart', 'element', 'ga
            'prewarp', 'backend', 'scale_rule', 'amplifier_limit', 'u_min', 'u_max', 'anti_windup',
            'aw_gain', 'noise_amplitude', 'noise_seed')
 
+#: Why rt_controller's parameters other than gamma are fixed: it reads them when it starts
+#: (a cleanup-set-configure cycle as the controller node has is not implemented here yet).
+_FIXED = 'rt_controller reads it once, at start-up; restart the node to change it'
+
 #: The controller node's divergence limits, fixed for the life of this node (the loop reads
 #: them at activation).
 _LIMITS = ('e_limit', 'u_limit', 'divergence_hold_samples')
 
 RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + tuple(
-    dataclasses.replace(p, read_only=True) for p in P.CONTROLLER if p.name in _LIMITS) + (
+    dataclasses.replace(p, change=P.RESTART, why_fixed=_FIXED) for p in P.CONTROLLER if p.name in _LIMITS) + (
     P.Param('test', 'tracking', 'reference: tracking = fourth-order triangle with model '
             'feedforward; precision = zero reference (with noise_amplitude)',
-            choices=P.TESTS, read_only=True),
+            choices=P.TESTS, change=P.RESTART, why_fixed=_FIXED),
     P.Param('duration', 10.0, 'length of the reference; afterwards its last value is held '
             'and the loop runs on until deactivated', 0.0, 3600.0, lo_open=True,
-            read_only=True, unit='s'),
+            change=P.RESTART, why_fixed=_FIXED, unit='s'),
     P.Param('hardware', 'emulator', "the hardware behind the loop: 'emulator' (stage_sim) or "
             "'package.module:Class', a cglp_core.runtime.hardware.Hardware built without arguments "
-            "(see cglp_core.runtime.hardware.DriverTemplate)", read_only=True,
+            "(see cglp_core.runtime.hardware.DriverTemplate)", change=P.RESTART, why_fixed=_FIXED,
             check=lambda v: None if v == 'emulator' or (isinstance(v, str) and v.count(':') == 1)
             else f"hardware must be 'emulator' or 'package.module:Class', got {v!r}"),
-    P.Param('preset', 'spyder', 'stage emulator preset', choices=P.PRESETS, read_only=True),
+    P.Param('preset', 'spyder', 'stage emulator preset', choices=P.PRESETS, change=P.RESTART, why_fixed=_FIXED),
     P.Param('engine', 'auto', 'runner engine: numba = the whole tick loop in one GIL-free '
             'compiled function (needs the emulator); python = a Python thread; auto = numba '
-            'when possible', choices=('auto', 'numba', 'python'), read_only=True),
+            'when possible', choices=ENGINES, change=P.RESTART, why_fixed=_FIXED),
     P.Param('cpu', -1, 'pin the loop thread to this CPU; -1 = no affinity', -1, 1023,
-            read_only=True),
+            change=P.RESTART, why_fixed=_FIXED),
     P.Param('fifo_priority', 50, 'SCHED_FIFO priority of the loop thread, tried at activation '
             '(without permission: one log line and SCHED_OTHER, best effort); 0 = do not try',
-            0, 99, read_only=True),
+            0, 99, change=P.RESTART, why_fixed=_FIXED),
     P.Param('sleep_margin_s', 50e-6, 'the loop sleeps until this long before a deadline, '
-            'then spins', 0.0, 0.1, read_only=True, unit='s'),
+            'then spins', 0.0, 0.1, change=P.RESTART, why_fixed=_FIXED, unit='s'),
     P.Param('watchdog_timeout_s', 0.02, 'no command written for this long: the watchdog '
-            'commands 0 V', 0.0, 60.0, lo_open=True, read_only=True, unit='s'),
+            'commands 0 V', 0.0, 60.0, lo_open=True, change=P.RESTART, why_fixed=_FIXED, unit='s'),
     P.Param('supervisor_timeout_s', 1.0, 'this node not heard from for this long: the loop '
-            'stops itself at 0 V', 0.0, 3600.0, lo_open=True, read_only=True, unit='s'),
+            'stops itself at 0 V', 0.0, 3600.0, lo_open=True, change=P.RESTART, why_fixed=_FIXED, unit='s'),
     P.Param('batch_samples', 1000, 'samples per /cglp/rt/telemetry message', 1, 1_000_000,
-            read_only=True, unit='samples'),
+            change=P.RESTART, why_fixed=_FIXED, unit='samples'),
     P.Param('live_decimation', 100, '/cglp/rt/live every this many samples; 0 = off', 0,
-            1_000_000, read_only=True, unit='samples'),
+            1_000_000, change=P.RESTART, why_fixed=_FIXED, unit='samples'),
     P.Param('publish_period_s', 0.02, 'how often the node drains the telemetry ring', 0.001,
-            1.0, read_only=True, unit='s'),
+            1.0, change=P.RESTART, why_fixed=_FIXED, unit='s'),
     P.Param('telemetry_capacity', 1 << 17, 'telemetry ring rows (a consumer this far '
-            'behind drops rows, counted)', 16, 1 << 26, read_only=True, unit='samples'),
+            'behind drops rows, counted)', 16, 1 << 26, change=P.RESTART, why_fixed=_FIXED, unit='samples'),
 )
 
 
