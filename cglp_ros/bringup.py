@@ -422,25 +422,12 @@ def read_bag_signal(bag_path, topic: str = T.ERROR, field: str = 'position',
                     fs: float = 10e3) -> tuple[np.ndarray, np.ndarray]:
     """``(k, values)``: sample index and ``field[0]`` of a JointState topic in a recorder bag.
 
-    Reads every split (``bag_path/split_NNNN``) in order, or a single bag.
+    Reads every split (``bag_path/split_NNNN``) in order, or a single bag,
+    through :func:`cglp_ros.bag.open_bag`; sorted by stamp.
     """
-    from rosbags.rosbag2 import Reader
-    from cglp_ros.wire.codec import decode_joint
-    root = Path(bag_path)
-    if (root / 'metadata.yaml').exists():
-        splits = [root]
-    else:
-        splits = sorted(p for p in root.iterdir() if (p / 'metadata.yaml').exists())
-    which = {'position': 2, 'velocity': 3, 'effort': 4}[field]
-    ks, vals = [], []
-    for split in splits:
-        with Reader(split) as reader:
-            conns = [c for c in reader.connections if c.topic == topic]
-            for _conn, _t, raw in reader.messages(connections=conns):
-                d = decode_joint(bytes(raw))
-                ks.append(int(round((d[0] * NS + d[1]) * fs * 1e-9)))
-                vals.append(d[which][0] if d[which] else math.nan)
-    return np.asarray(ks, dtype=np.int64), np.asarray(vals, dtype=float)
+    from cglp_ros.bag import open_bag
+    signal = open_bag(bag_path).signal(topic, f'{field}[0]')
+    return signal.samples(fs), signal.values
 
 
 # --------------------------------------------------------------------------- main

@@ -9,10 +9,10 @@ import pytest
 
 from cglp_ros import cli
 from cglp_ros.wire import topics as T
-from cglp_ros.bag.analysis import (EmptyBagError, MissingTopicError, NotABagError,
-                                   TruncatedBagError, analyze_bag, joint_state_cdr,
-                                   parse_joint_state, read_bag, read_signal, FieldSink,
-                                   write_signal_bag)
+from cglp_ros.bag import (EmptyBagError, FieldSink, MissingTopicError, NotABagError,
+                         TruncatedBagError, analyze_bag, joint_state_cdr, read_bag, read_signal,
+                         write_signal_bag)
+from cglp_ros.wire.codec import parse_joint_field
 
 FS = 10_000
 N = 4_000
@@ -138,7 +138,7 @@ def test_vectorised_cdr_matches_rosbags_on_irregular_messages():
     buf = np.frombuffer(b''.join(raws), np.uint8)
     for which, name in enumerate(('position', 'velocity', 'effort')):
         idx = list(range(300)) + ([300] if name == 'effort' else [])
-        stamps, values = parse_joint_state(buf, starts[idx], lens[idx], which, 0)
+        stamps, values = parse_joint_field(buf, starts[idx], lens[idx], which, 0)
         for j, i in enumerate(idx):
             msg = store.deserialize_cdr(raws[i], T.JOINT_STATE)
             assert values[j] == getattr(msg, name)[0]
@@ -321,7 +321,6 @@ def test_compressed_bags(tmp_path, known, mode, storage):
 
 def test_skip_s_uses_the_simulator_metric_rule(tmp_path):
     from cglp_core.sim.metrics import metrics
-    from cglp_ros.bag.analysis import analyze_bag, write_signal_bag
     fs = 10e3
     e = np.concatenate([np.full(1000, 5e-6), np.random.default_rng(1).normal(0, 1e-7, 4000)])
     bag = tmp_path / 'skip'

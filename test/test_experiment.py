@@ -78,7 +78,7 @@ def test_a_run_that_stopped_early_is_reported_diverged(tmp_path):
     Divergence is what the controller reports on /diagnostics, not a short record.
     """
     import numpy as np
-    from cglp_ros.bag.analysis import write_signal_bag
+    from cglp_ros.bag import write_signal_bag
     from cglp_ros.lab.experiment import ExperimentPlan, analyze_run_dir
     fs, n_full, n_short = 10e3, 5000, 600
     plan = ExperimentPlan(gammas=(0.4,), elements=('cglp-gfore',), tests=('precision',),

@@ -1,7 +1,7 @@
 """Bench group ``analyze``: read speed of ``analyze_bag`` on a 60 s, 10 kHz bag.
 
 The bag (error, reference, encoder and command topics, 2.4 M messages, mcap)
-is written with the rosbags Writer into a temporary directory.  Figures:
+is written with the rosbags Writer (:class:`cglp_ros.bag.BagWriter`, chunk CRCs) into a temporary directory.  Figures:
 
 * ``analyze_msgs_per_s``: bag messages (all topics) per second of ``analyze_bag``
   (error topic decoded; the other topics are skipped via the chunk indexes);
@@ -47,7 +47,7 @@ def _recorder_write_rate(tmp: Path, n: int = 50_000) -> float:
     import rclpy
     from rclpy.context import Context
 
-    from cglp_ros.bag.analysis import joint_state_cdr
+    from cglp_ros.bag import joint_state_cdr
     from cglp_ros.nodes.recorder import BagRecorder
     context = Context()
     rclpy.init(context=context, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
@@ -72,7 +72,7 @@ def _recorder_write_rate(tmp: Path, n: int = 50_000) -> float:
 
 def run() -> dict:
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    from cglp_ros.bag.analysis import analyze_bag, write_signal_bag
+    from cglp_ros.bag import analyze_bag, write_signal_bag
     figures: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix='cglp-bench-analyze-') as tmp:
         tmp = Path(tmp)

@@ -44,7 +44,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from cglp_ros.bag.analysis import analyze_bag, format_analysis, plot_analyses
+    from cglp_ros.bag import analyze_bag, format_analysis, plot_analyses
 
     if args.fs_hz is not None and not args.fs_hz > 0:
         raise ParameterError(f'--fs-hz {args.fs_hz:g}: must be a positive number of Hz')

@@ -1,7 +1,8 @@
 """The ``recorder`` node: write cglp topics to rosbag2 bags with ``rosbags``.
 
 Raw CDR from raw subscriptions goes straight into a ``rosbags.rosbag2.Writer``
-(bag format version 9, which ``ros2 bag`` on Jazzy reads); each connection
+(:class:`cglp_ros.bag.writer.BagWriter`: mcap chunks carry their CRC; bag
+format version 9, which ``ros2 bag`` on Jazzy reads); each connection
 carries the message definition and RIHS01 type hash from the rosbags Jazzy
 typestore, so ``ros2 bag info/play`` work on every split.
 
@@ -43,7 +44,6 @@ import datetime
 import importlib
 import re
 import signal
-import struct
 import sys
 import threading
 import time
@@ -54,7 +54,9 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
 
 from cglp_core.errors import ParameterError
+from cglp_ros.bag.writer import BagWriter
 from cglp_ros.wire import topics as T
+from cglp_ros.wire.codec import decode_stamp
 from cglp_ros.nodes.common import strip_ros_args
 
 STORAGES = ('mcap', 'sqlite3')
@@ -68,8 +70,6 @@ DEFAULT_TOPICS = tuple(T.RECORDED)
 
 _TYPE_RE = re.compile(r'^([A-Za-z][A-Za-z0-9_]*)/(?:msg/)?([A-Z][A-Za-z0-9_]*)$')
 _INFINITE = (9223372036, 854775807)          # RMW_DURATION_INFINITE as sec, nsec
-_STAMP_LE = struct.Struct('<iI').unpack_from
-_STAMP_BE = struct.Struct('>iI').unpack_from
 
 PARAMETER_HELP = f"""\
 ROS parameters (--ros-args -p NAME:=VALUE or --params-file FILE):
@@ -115,7 +115,12 @@ _TYPESTORE = None
 
 
 def typestore():
-    """The rosbags Jazzy typestore (shared, extended with installed types on demand)."""
+    """The recorder's typestore: Jazzy, extended with installed types on demand.
+
+    A copy of its own, so that registering an installed type here never
+    changes how a bag reader decodes (the readers keep their definitions per
+    reader, :mod:`cglp_ros.bag.msgtypes`).
+    """
     global _TYPESTORE
     if _TYPESTORE is None:
         from rosbags.typesys import Stores, get_typestore
@@ -341,7 +346,7 @@ class BagRecorder:
         topic = self.specs[index].topic
         if self.stamp_source == 'header':
             def stamp(raw):
-                sec, nsec = (_STAMP_LE if raw[1] else _STAMP_BE)(raw, 4)
+                sec, nsec = decode_stamp(raw)
                 return sec * 1_000_000_000 + nsec
         else:
             receive_ns = self._receive_ns
@@ -363,10 +368,9 @@ class BagRecorder:
         return callback
 
     def _open_split(self):
-        from rosbags.rosbag2 import Writer
         self.split_index += 1
         path = self.root / SPLIT_FORMAT.format(self.split_index)
-        writer = Writer(path, version=BAG_VERSION, storage_plugin=self._plugin)
+        writer = BagWriter(path, version=BAG_VERSION, storage_plugin=self._plugin)
         writer.set_custom_data('cglp.recorder.split_index', str(self.split_index))
         writer.set_custom_data('cglp.recorder.split_seconds', f'{self.split_seconds:g}')
         writer.set_custom_data('cglp.recorder.stamp_source', self.stamp_source)

@@ -6,18 +6,53 @@ messages with :mod:`struct` (~1 us).  :func:`encode_joint` writes exactly what
 ``rclpy.serialization.serialize_message`` writes (XCDR1, little endian) and
 :func:`decode_joint` reads any ``JointState`` (any number of joints, XCDR1 or
 XCDR2, either byte order); the tests check both against rclpy.
+
+The bag reader uses the same layout: :func:`parse_joint_field` pulls one field
+out of many JointState messages at once with vectorised numpy gathers (what
+makes ``cglp analyze`` read millions of messages per second) and hands every
+message that is not the plain little-endian XCDR1 layout to
+:func:`decode_joint`.  The recorder takes header stamps with
+:func:`decode_stamp`.
+
+Layout rules (XCDR1, the ROS 2 default): a 4-byte encapsulation header
+(``00 01`` = CDR little endian), then the body; every primitive is aligned to
+its size *relative to the body*, strings are a uint32 length (with the NUL)
+plus bytes, sequences a uint32 count plus elements, and an empty sequence of
+doubles has no padding after its count.
 """
 from __future__ import annotations
 
 import struct
 from functools import lru_cache
 
+import numpy as np
 
+from cglp_core.errors import InputError
 from cglp_ros.wire.topics import AXIS
-from cglp_core.errors import ParameterError
 
-__all__ = ['encode_joint', 'decode_joint', 'joint_encoder', 'joint_decoder', 'encode_clock',
-           'decode_clock']
+__all__ = ['CdrError', 'JOINT_FIELDS', 'encode_joint', 'decode_joint', 'joint_encoder',
+           'joint_decoder', 'parse_joint_field', 'encode_clock', 'decode_clock',
+           'decode_stamp']
+
+JOINT_FIELDS = ('position', 'velocity', 'effort')
+CDR_BODY = 4                              # the body (alignment origin) follows the header
+JOINT_MAX_NAMES = 64                      # more joint names than this: not a cglp message
+
+
+class CdrError(InputError):
+    """A buffer that is not the CDR of the message it should be.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong.
+    row : int or None
+        Index of the bad message in the batch given to :func:`parse_joint_field`.
+    """
+
+    def __init__(self, message: str, row: int | None = None):
+        super().__init__(message)
+        self.row = row
 
 _HEADER_LE = b'\x00\x01\x00\x00'          # CDR (XCDR1) little endian, options 0
 
@@ -135,10 +170,8 @@ def decode_joint(raw: bytes):
             else:
                 arrays.append(())
     except (struct.error, IndexError, TypeError) as exc:
-        raise ParameterError(f'malformed JointState CDR buffer ({exc})') from None
+        raise CdrError(f'malformed JointState CDR buffer ({exc})') from None
     return sec, nsec, arrays[0], arrays[1], arrays[2]
-
-
 
 
 def joint_decoder(shape=(1, 0, 0)):
@@ -189,9 +222,130 @@ def encode_clock(sec: int, nanosec: int) -> bytes:
     return _CLOCK.pack(_HEADER_LE, sec, nanosec)
 
 
+def decode_stamp(raw: bytes) -> tuple[int, int]:
+    """``(sec, nanosec)`` of the time a message starts with.
+
+    A ``builtin_interfaces/Time`` is the first field of ``std_msgs/Header`` and
+    of ``rosgraph_msgs/Clock``, so this is the header stamp of every message
+    with a header, and the time of a Clock.  Either byte order (bit 0 of the
+    encapsulation kind), XCDR1 or XCDR2.
+    """
+    try:
+        return _STAMP[bool(raw[1] & 1)](raw, CDR_BODY)
+    except (struct.error, IndexError, TypeError) as exc:
+        raise CdrError(f'malformed CDR buffer: no stamp ({exc})') from None
+
+
 def decode_clock(raw: bytes) -> tuple[int, int]:
     """``(sec, nanosec)`` of a serialized ``rosgraph_msgs/Clock``."""
-    try:
-        return _STAMP[bool(raw[1] & 1)](raw, 4)
-    except (struct.error, IndexError) as exc:
-        raise ParameterError(f'malformed Clock CDR buffer ({exc})') from None
+    return decode_stamp(raw)
+
+
+# --------------------------------------------------------------------------- vectorised
+
+_AR4 = np.arange(4, dtype=np.int64)
+_AR8 = np.arange(8, dtype=np.int64)
+
+
+def _gather(buf: np.ndarray, pos: np.ndarray, width: np.ndarray, dtype: str) -> np.ndarray:
+    """The ``dtype`` value at byte ``pos[i]`` of ``buf`` for every i (one fancy index)."""
+    return np.ascontiguousarray(buf[pos[:, None] + width]).view(dtype).ravel()
+
+
+def _align(pos: np.ndarray, body: np.ndarray, size: int) -> np.ndarray:
+    """``pos`` moved up to a multiple of ``size`` relative to the CDR body at ``body``."""
+    return body + ((pos - body + size - 1) & ~(size - 1))
+
+
+def parse_joint_field(buf, starts, lens, which: int = 0, index: int = 0):
+    """Header stamps and ``<position|velocity|effort>[index]`` of many JointState messages.
+
+    Parameters
+    ----------
+    buf : bytes or numpy.ndarray of uint8
+        Buffer holding the serialized messages.
+    starts, lens : array_like of int
+        Where each message starts in ``buf`` and its length in bytes.
+    which : int
+        The field: 0 position, 1 velocity, 2 effort (``JOINT_FIELDS``).
+    index : int
+        The element of that field.
+
+    Returns
+    -------
+    stamps_ns : numpy.ndarray of int64
+        ``header.stamp`` in nanoseconds.
+    values : numpy.ndarray of float64
+        The field element.
+
+    Raises
+    ------
+    CdrError
+        A message is malformed or its field has no element ``index``; ``row``
+        says which.
+
+    Notes
+    -----
+    The plain little-endian XCDR1 layout is walked for all messages at once
+    (any frame_id, any number of joint names, every access bounds-checked);
+    messages that fail a check (big endian, XCDR2, cut) go through
+    :func:`decode_joint` one by one, so both paths read the same layout.
+    """
+    buf = np.frombuffer(buf, dtype=np.uint8) if not isinstance(buf, np.ndarray) else buf
+    starts = np.asarray(starts, dtype=np.int64)
+    lens = np.asarray(lens, dtype=np.int64)
+    n = len(starts)
+    if n == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.float64)
+    ends = starts + lens
+    ok = lens >= 24                                     # header, stamp, frame_id, name count
+    # Positions of rows already known to be bad are replaced by 0 so that no gather
+    # reads past the buffer; their values are recomputed on the slow path.
+    safe = lambda p, size: np.where(ok & (p + size <= ends), p, 0)  # noqa: E731
+    ok &= (buf[np.where(ok, starts, 0)] == 0) & (buf[np.where(ok, starts + 1, 0)] == 1)
+    body = starts + CDR_BODY
+    sec = _gather(buf, safe(body, 8), _AR4, '<i4').astype(np.int64)
+    nsec = _gather(buf, safe(body + 4, 4), _AR4, '<u4').astype(np.int64)
+    frame_len = _gather(buf, safe(body + 8, 4), _AR4, '<u4').astype(np.int64)
+    p = _align(body + 12 + frame_len, body, 4)
+    ok &= p + 4 <= ends
+    count = _gather(buf, safe(p, 4), _AR4, '<u4').astype(np.int64)
+    p = p + 4
+    ok &= count <= JOINT_MAX_NAMES
+    for j in range(int(count[ok].max(initial=0))):     # skip the joint names
+        has = ok & (count > j)
+        q = _align(p, body, 4)
+        ok &= ~has | (q + 4 <= ends)
+        name_len = _gather(buf, safe(q, 4), _AR4, '<u4').astype(np.int64)
+        p = np.where(has, q + 4 + name_len, p)
+    value = np.zeros(n, np.float64)
+    for f in range(which + 1):                          # position, velocity, effort
+        p = _align(p, body, 4)
+        ok &= p + 4 <= ends
+        k = _gather(buf, safe(p, 4), _AR4, '<u4').astype(np.int64)
+        p = p + 4
+        first = np.where(k > 0, _align(p, body, 8), p)  # no padding before an empty sequence
+        if f == which:
+            ok &= k > index
+            at = first + 8 * index
+            ok &= at + 8 <= ends
+            value = _gather(buf, safe(at, 8), _AR8, '<f8')
+        else:
+            p = first + 8 * k
+            ok &= p <= ends
+    stamp = sec * 1_000_000_000 + nsec
+    bad = np.flatnonzero(~ok)
+    if len(bad):
+        value = value.copy()
+        name = JOINT_FIELDS[which]
+        for row, s, ln in zip(bad.tolist(), starts[bad].tolist(), lens[bad].tolist()):
+            try:
+                sec_, nsec_, *fields = decode_joint(buf[s:s + ln].tobytes())
+            except CdrError as exc:
+                raise CdrError(str(exc), row) from None
+            if len(fields[which]) <= index:
+                raise CdrError(f'JointState has no {name}[{index}] ({name} has '
+                               f'{len(fields[which])} element(s))', row)
+            stamp[row] = sec_ * 1_000_000_000 + nsec_
+            value[row] = fields[which][index]
+    return stamp, value

@@ -1,0 +1,423 @@
+"""The one way cglp reads bags: :func:`open_bag`, :func:`read_signal`, :func:`read_bag`.
+
+Accepted inputs (``path``):
+
+* a rosbag2 bag directory (``metadata.yaml`` + ``.mcap`` or ``.db3`` files),
+  written by the ``recorder`` node, by ``ros2 bag record`` or by rosbags;
+* a recorder output directory whose subdirectories are bags (``split_0000/``,
+  ``split_0001/``, ...), read in name order as one recording;
+* a bare ``.mcap`` or ``.db3`` file, or a bag directory whose
+  ``metadata.yaml`` is missing (recorder killed): these are *truncated* inputs.
+
+Reading never raises for missing or damaged data: :class:`BagContents` lists
+what is missing in ``notes`` (naming the file, chunk or row), and
+:func:`check_contents` turns that into a :class:`TruncatedBagError` unless the
+caller asked to recover.  Each file is read by its storage module
+(:mod:`~cglp_ros.bag.storage_mcap`, :mod:`~cglp_ros.bag.storage_sqlite3`), or
+a whole bag by :mod:`~cglp_ros.bag.storage_rosbags` with ``engine='rosbags'``.
+Message definitions found in the files are kept per reader
+(:class:`~cglp_ros.bag.msgtypes.MessageTypes`).
+"""
+from __future__ import annotations
+
+import re
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cglp_ros.bag.errors import (BagError, EmptyBagError, MissingTopicError, NotABagError,
+                                 TruncatedBagError, one_line)
+from cglp_ros.bag.msgtypes import MessageTypes
+from cglp_ros.bag.sinks import FieldSink
+from cglp_ros.bag.storage import (MCAP_MAGIC, SQLITE_MAGIC, PartReport, decompress_file,
+                                  storage_of_file)
+from cglp_ros.bag.storage_mcap import McapReader
+from cglp_ros.bag.storage_rosbags import RosbagsReader
+from cglp_ros.bag.storage_sqlite3 import Sqlite3Reader
+
+__all__ = ['BagContents', 'BagReader', 'BagUnit', 'Signal', 'open_bag', 'read_bag',
+           'read_signal', 'check_contents', 'topic_list', 'ENGINES']
+
+ENGINES = ('fast', 'rosbags')
+STORAGE_READERS = {'mcap': McapReader, 'sqlite3': Sqlite3Reader}
+
+
+@dataclass
+class BagContents:
+    """What one read found: per-topic counts and types, the parts, what is missing.
+
+    ``notes`` lists data that is missing, cut or damaged (the bag is then
+    *truncated*); ``info`` lists remarks that lose no data.
+    """
+
+    path: str
+    storage: str = ''
+    parts: list[PartReport] = field(default_factory=list)
+    topic_types: dict[str, str] = field(default_factory=dict)
+    topic_counts: dict[str, int] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    info: list[str] = field(default_factory=list)
+    metadata_found: bool = False
+
+    @property
+    def truncated(self) -> bool:
+        """True if anything is missing, cut or damaged."""
+        return bool(self.notes)
+
+    @property
+    def message_count(self) -> int:
+        """Messages found, all topics."""
+        return sum(self.topic_counts.values())
+
+
+@dataclass(frozen=True)
+class BagUnit:
+    """One rosbag2 bag of the input: its directory, metadata.yaml (or None) and files."""
+
+    directory: Path
+    metadata: Path | None
+    files: tuple[Path, ...] = ()
+
+
+@dataclass
+class Signal:
+    """One field of one topic, sorted by stamp (stable: bag order among equal stamps).
+
+    Attributes
+    ----------
+    stamps_ns : numpy.ndarray of int64
+        Header stamps (bag times for types without header) [ns].
+    values : numpy.ndarray of float64
+        The field.
+    log_times_ns : numpy.ndarray of int64
+        Bag (receive) times [ns].
+    header_stamps : bool
+        Whether ``stamps_ns`` are header stamps.
+    """
+
+    stamps_ns: np.ndarray
+    values: np.ndarray
+    log_times_ns: np.ndarray
+    header_stamps: bool = True
+
+    @property
+    def t(self) -> np.ndarray:
+        """Stamps in seconds."""
+        return self.stamps_ns / 1e9
+
+    def samples(self, fs: float) -> np.ndarray:
+        """Sample index ``round(stamp fs)`` of every value, as ``wire.stamps.sample_of``."""
+        return np.rint(self.stamps_ns * fs * 1e-9).astype(np.int64)
+
+
+def _natural_key(p: Path):
+    return [int(t) if t.isdigit() else t for t in re.split(r'(\d+)', p.name)]
+
+
+def load_metadata(path: Path) -> dict:
+    """The ``rosbag2_bagfile_information`` of a metadata.yaml, validated enough to read."""
+    from ruamel.yaml import YAML
+    try:
+        data = YAML(typ='safe').load(path.read_text())
+        info = data['rosbag2_bagfile_information']
+        _ = info['storage_identifier']
+    except Exception as exc:  # noqa: BLE001 - yaml errors, KeyError, TypeError, OSError
+        raise NotABagError(f'{path}: unreadable rosbag2 metadata ({one_line(exc)})') from None
+    topics = {}
+    for i, t in enumerate(info.get('topics_with_message_count') or []):
+        try:
+            tm = t['topic_metadata']
+            name, msgtype, count = str(tm['name']), str(tm['type']), t.get('message_count', 0)
+            if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+                raise ValueError(f'message_count {count!r} is not a count')
+        except (KeyError, TypeError, ValueError) as exc:
+            raise NotABagError(f'{path}: unreadable rosbag2 metadata (topics_with_message_count '
+                               f'entry {i}: {one_line(exc)})') from None
+        topics[name] = (msgtype, topics.get(name, ('', 0))[1] + count)
+    info['_topics'] = topics
+    return info
+
+
+def _storage_files(d: Path) -> list[Path]:
+    return sorted([p for p in d.iterdir() if p.is_file() and p.suffix in ('.mcap', '.db3')],
+                  key=_natural_key)
+
+
+def bag_units(path: Path) -> list[BagUnit]:
+    """The bags an input path stands for (see the module docstring)."""
+    if not path.exists():
+        raise NotABagError(f'{path}: no such file or directory')
+    if path.is_file():
+        if path.name == 'metadata.yaml':
+            return bag_units(path.parent)
+        if storage_of_file(path) is None:
+            raise NotABagError(f'{path}: not a rosbag2 bag (not an mcap or sqlite3 file, '
+                               'not a bag directory)')
+        return [BagUnit(path.parent, None, (path,))]
+    if not path.is_dir():
+        raise NotABagError(f'{path}: not a rosbag2 bag (not a regular file or directory)')
+    meta = path / 'metadata.yaml'
+    if meta.is_file():
+        return [BagUnit(path, meta)]
+    files = _storage_files(path)
+    if files:
+        return [BagUnit(path, None, tuple(files))]
+    subdirs = sorted([p for p in path.iterdir() if p.is_dir() and
+                      ((p / 'metadata.yaml').is_file() or _storage_files(p))], key=_natural_key)
+    if subdirs:
+        return [unit for sub in subdirs for unit in bag_units(sub)]
+    raise NotABagError(f'{path}: not a rosbag2 bag (no metadata.yaml, no .mcap/.db3 file, '
+                       'no bag subdirectories)')
+
+
+class BagReader:
+    """A bag (or recorder directory, or storage file) opened for reading.
+
+    Parameters
+    ----------
+    path : str or Path
+        See the module docstring.
+    engine : {'fast', 'rosbags'}
+        ``'fast'``: own mcap scan and sqlite3 queries with vectorised CDR;
+        ``'rosbags'``: ``rosbags.rosbag2.Reader`` (complete bags only).
+
+    Raises
+    ------
+    NotABagError
+        The path is not a bag.
+    """
+
+    def __init__(self, path, *, engine: str = 'fast'):
+        if engine not in ENGINES:
+            raise ValueError(f'engine: {engine!r} is not fast or rosbags')
+        self.path = Path(path)
+        self.engine = engine
+        self.units = bag_units(self.path)
+        self.types = MessageTypes()                # this reader's message definitions
+        self._metadata: dict[Path, dict] = {}
+
+    def metadata(self, unit: BagUnit) -> dict:
+        """The parsed metadata.yaml of ``unit`` (cached)."""
+        if unit.metadata not in self._metadata:
+            self._metadata[unit.metadata] = load_metadata(unit.metadata)
+        return self._metadata[unit.metadata]
+
+    def metadata_counts(self) -> dict[str, int] | None:
+        """Topic -> messages listed in metadata.yaml, if every unit has a readable one."""
+        counts: dict[str, int] = {}
+        for unit in self.units:
+            if unit.metadata is None:
+                return None
+            try:
+                info = self.metadata(unit)
+            except BagError:
+                return None
+            for name, (_, n) in info['_topics'].items():
+                counts[name] = counts.get(name, 0) + n
+        return counts
+
+    def signal(self, topic: str, field: str = 'position[0]', *, recover: bool = False) -> Signal:
+        """One field of ``topic``, sorted by stamp.
+
+        Raises
+        ------
+        MissingTopicError, EmptyBagError, TruncatedBagError
+            No messages on ``topic``; none at all; part of the bag is missing
+            (unless ``recover``).
+        """
+        sink = FieldSink(field)
+        contents = self.read({topic: sink})
+        check_contents(contents, recover)
+        if sink.count == 0:
+            raise MissingTopicError(f'{self.path}: no messages on {topic}; '
+                                    f'{topic_list(contents)}')
+        stamps, values, log_times = sink.arrays()
+        order = np.argsort(stamps, kind='stable')
+        return Signal(stamps[order], values[order], log_times[order], sink.header_stamps)
+
+    def read(self, sinks: dict) -> BagContents:
+        """Feed the messages of the topics in ``sinks`` (topic -> sink) to their sinks.
+
+        Raises :class:`NotABagError` only; what is missing or damaged is in the
+        returned contents' ``notes``.
+        """
+        contents = BagContents(str(self.path))
+        storages = set()
+        for unit in self.units:
+            if unit.metadata is not None:
+                contents.metadata_found = True
+                storages.add(self._read_unit(unit, sinks, contents))
+            else:
+                storages |= self._read_bare(unit, sinks, contents)
+        contents.storage = '+'.join(sorted(storages))
+        return contents
+
+    # ------------------------------------------------------------ units
+    def _read_unit(self, unit: BagUnit, sinks: dict, contents: BagContents) -> str:
+        meta, bagdir = unit.metadata, unit.directory
+        info = self.metadata(unit)
+        storage = str(info.get('storage_identifier', ''))
+        if storage not in STORAGE_READERS:
+            raise NotABagError(f'{meta}: storage {storage!r} not supported (mcap, sqlite3)')
+        expected = info['_topics']
+        for name, (msgtype, _) in expected.items():
+            contents.topic_types.setdefault(name, msgtype)
+            contents.topic_counts.setdefault(name, 0)
+        if self.engine == 'rosbags':
+            self._read_part(RosbagsReader(bagdir), sinks, contents)
+            return storage
+        rel = [bagdir / Path(str(x)).name for x in info.get('relative_file_paths') or []]
+        mode = str(info.get('compression_mode') or '').lower()
+        fmt = str(info.get('compression_format') or '').lower()
+        missing = [p for p in rel if not p.exists()]
+        for p in missing:
+            contents.notes.append(f'{p.name} listed in {meta} is missing')
+        per_file = {f.get('path'): f.get('message_count')
+                    for f in info.get('files') or [] if isinstance(f, dict)}
+        found: dict[str, int] = {}
+        first_part = len(contents.parts)
+        for p in rel:
+            if p.exists():
+                counts = self._read_file(p, storage, sinks, contents, mode, fmt,
+                                         expected=per_file.get(p.name))
+                for t, n in counts.items():
+                    found[t] = found.get(t, 0) + n
+        # Per topic, so that a message index pointing one topic's messages at another
+        # (same total) is still caught.
+        short = {name: (found.get(name, 0), n) for name, (_, n) in expected.items()
+                 if found.get(name, 0) < n}
+        for name, (got, n) in short.items():
+            contents.notes.append(f'{meta}: {name}: {got} of {n} messages listed found '
+                                  f'({n - got} lost)')
+        total_expected = info.get('message_count', 0)
+        read = sum(pr.messages for pr in contents.parts[first_part:])
+        if isinstance(total_expected, int) and read < total_expected and not (short or missing):
+            contents.notes.append(f'{bagdir.name}: {read} of {total_expected} messages '
+                                  'listed in metadata.yaml found')
+        return storage
+
+    def _read_bare(self, unit: BagUnit, sinks: dict, contents: BagContents) -> set:
+        storages = set()
+        where = ('no metadata.yaml (bare storage file)' if self.path.is_file()
+                 else 'metadata.yaml missing')
+        for p in unit.files:
+            storage = storage_of_file(p)
+            if storage is None:
+                size = p.stat().st_size
+                prefix = MCAP_MAGIC if p.suffix == '.mcap' else SQLITE_MAGIC
+                if size < len(prefix) and prefix.startswith(p.read_bytes()):
+                    what = f'{size}-byte file, nothing reached the disk before the writer stopped'
+                else:
+                    what = 'not an mcap/sqlite3 file, skipped'
+                contents.notes.append(f'{unit.directory.name}/{p.name} ({where}): {what}')
+                contents.parts.append(PartReport(str(p), p.suffix[1:], False, 0, None, 0, size,
+                                                 what))
+                continue
+            storages.add(storage)
+            self._read_file(p, storage, sinks, contents, '', '', expected=None, context=where)
+            contents.info.append(f'{unit.directory.name}: {where}; read {p.name} directly '
+                                 f'({contents.parts[-1].messages} messages)')
+        return storages
+
+    def _read_file(self, p: Path, storage: str, sinks: dict, contents: BagContents, mode: str,
+                   fmt: str, expected, context: str = '') -> dict[str, int]:
+        """Read one storage file into the sinks; its per-topic counts."""
+        tmp = None
+        try:
+            read_path = p
+            if mode == 'file':
+                tmp = tempfile.TemporaryDirectory(prefix='cglp-bag-')
+                read_path = Path(tmp.name) / p.stem
+                decompress_file(p, read_path, fmt)
+            if storage_of_file(read_path) != storage:
+                # a file listed in metadata.yaml that is not what it claims: skip it
+                size = p.stat().st_size
+                note = f'not an {storage} file ({size} bytes), skipped'
+                contents.notes.append(f'{p.parent.name}/{p.name}: {note}')
+                contents.parts.append(PartReport(str(p), storage, False, 0, expected, 0, size,
+                                                 note))
+                return {}
+            reader = STORAGE_READERS[storage](read_path, message_zstd=(mode == 'message'))
+            counts = self._read_part(reader, sinks, contents, source=p)
+        finally:
+            if tmp is not None:
+                tmp.cleanup()
+        report = contents.parts[-1]
+        report.expected = expected
+        if isinstance(expected, int) and report.messages < expected and report.complete:
+            report.complete = False
+            report.note = f'{report.messages} of {expected} messages found'
+        if not report.complete:
+            where = f'{p.parent.name}/{p.name}' + (f' ({context})' if context else '')
+            contents.notes.append(f'{where}: {report.note}')
+        return counts
+
+    def _read_part(self, reader, sinks: dict, contents: BagContents,
+                   source: Path | None = None) -> dict[str, int]:
+        """Run one storage reader: batches to sinks, counts and types to ``contents``."""
+        for batch in reader.messages(sinks.keys()):
+            if source is not None:
+                batch.source = str(source)        # the input file, not a decompressed copy
+            sinks[batch.topic].add(batch, self.types)
+        counts = reader.counts()
+        for topic, msgtype in reader.topics().items():
+            contents.topic_types.setdefault(topic, msgtype)
+        for topic, n in counts.items():
+            contents.topic_counts[topic] = contents.topic_counts.get(topic, 0) + n
+        report = reader.report()
+        if source is not None:
+            report.path = str(source)
+        contents.parts.append(report)
+        return counts
+
+
+def open_bag(path, *, engine: str = 'fast') -> BagReader:
+    """A :class:`BagReader` of ``path`` (bag directory, recorder directory or storage file)."""
+    return BagReader(path, engine=engine)
+
+
+def read_bag(path, sinks: dict, *, engine: str = 'fast') -> BagContents:
+    """Read the topics in ``sinks`` (topic -> sink) from ``path``; see :meth:`BagReader.read`."""
+    return BagReader(path, engine=engine).read(sinks)
+
+
+def read_signal(path, topic: str, field: str = 'position[0]', *, recover: bool = False,
+                engine: str = 'fast'):
+    """``(stamps_s, values)`` numpy arrays of one field of ``topic``, sorted by stamp.
+
+    Stamps are header stamps (bag receive times for types without header).
+
+    Raises
+    ------
+    MissingTopicError, EmptyBagError, TruncatedBagError, NotABagError
+        See :meth:`BagReader.signal`.
+    """
+    signal = BagReader(path, engine=engine).signal(topic, field, recover=recover)
+    return signal.t, signal.values
+
+
+def topic_list(contents: BagContents) -> str:
+    """``'topics in the bag: /a (3), /b (0)'`` for error messages."""
+    if not contents.topic_counts:
+        return 'the bag has no topics'
+    items = ', '.join(f'{t} ({n})' for t, n in sorted(contents.topic_counts.items()))
+    return f'topics in the bag: {items}'
+
+
+def check_contents(contents: BagContents, recover: bool) -> None:
+    """Raise if the bag is truncated (unless ``recover`` and something is readable) or empty."""
+    total = contents.message_count
+    if contents.truncated:
+        what = '; '.join(contents.notes)
+        if not recover:
+            raise TruncatedBagError(
+                f'{contents.path}: truncated bag: {what}; {total} messages readable '
+                f'(use --recover / recover=True to analyse them)', readable=total)
+        if total == 0:
+            raise TruncatedBagError(f'{contents.path}: truncated bag: {what}; '
+                                    'no messages readable', readable=0)
+    elif total == 0:
+        raise EmptyBagError(f'{contents.path}: empty bag: 0 messages '
+                            f'({topic_list(contents)})')

@@ -1,0 +1,367 @@
+"""Fast mcap storage reader: one pass over the records, no summary needed.
+
+The file is scanned record by record, so a file without summary and footer
+(the writer was killed) is read up to where it ends.  Each chunk's message
+index gives the message offsets, so the wanted topics' messages are located
+with a few numpy operations per chunk instead of a Python loop per message.
+The index is only trusted where the CRC-protected chunk data agrees with it
+(opcode, channel id and length at every indexed offset); otherwise the chunk
+is walked record by record.
+
+A damaged chunk (CRC mismatch, bad compression, bad size) is skipped and
+reported with its byte offset and the number of messages its message index
+lists; the records after it are read, since the chunk record's length is
+intact.  A record cut by the end of the file ends the scan.
+"""
+from __future__ import annotations
+
+import struct
+import zlib
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from cglp_ros.bag.errors import BagError, NotABagError
+from cglp_ros.bag.storage import (MCAP_MAGIC, MessageBatch, PartReport, decompress_messages)
+
+if TYPE_CHECKING:
+    from collections.abc import Collection, Iterator
+
+__all__ = ['McapReader']
+
+OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE = 0x02, 0x03, 0x04, 0x05
+OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x06, 0x07, 0x0F
+MESSAGE_HEADER = 22                 # channel id u16, sequence u32, log and publish time u64
+RECORD_HEADER = 9                   # opcode u8, length u64
+_AR2 = np.arange(2, dtype=np.int64)
+_AR8 = np.arange(8, dtype=np.int64)
+_U64 = struct.Struct('<Q').unpack_from
+_U32 = struct.Struct('<I').unpack_from
+_U16 = struct.Struct('<H').unpack_from
+_MESSAGE = struct.Struct('<HIQQ').unpack_from
+
+
+def _gather(buf: np.ndarray, pos: np.ndarray, width: np.ndarray, dtype: str) -> np.ndarray:
+    return np.ascontiguousarray(buf[pos[:, None] + width]).view(dtype).ravel()
+
+
+def _string(v, pos: int) -> tuple[str, int]:
+    (n,) = _U32(v, pos)
+    return bytes(v[pos + 4:pos + 4 + n]).decode(), pos + 4 + n
+
+
+def decompress_chunk(data: bytes, compression: str) -> bytes:
+    """The records of a chunk (mcap chunk compression '', 'zstd' or 'lz4')."""
+    if compression == '':
+        return data
+    if compression == 'zstd':
+        from cglp_ros.bag.storage import zstd_decompress
+        return zstd_decompress(data)
+    if compression == 'lz4':
+        import lz4.frame
+        return lz4.frame.decompress(data)
+    raise BagError(f'unsupported chunk compression {compression!r}')
+
+
+def chunk_records(rec: bytes) -> np.ndarray:
+    """The uncompressed, CRC-checked records of one chunk record body.
+
+    Raises
+    ------
+    BagError
+        The chunk is damaged: cut, undecompressable, of the wrong size or
+        failing its CRC (a CRC of 0 means "not computed" and is not checked).
+    """
+    if len(rec) < 40:
+        raise BagError('chunk record too short')
+    _, _, size, crc = struct.unpack_from('<QQQI', rec, 0)
+    (clen,) = _U32(rec, 28)
+    compression = rec[32:32 + clen].decode(errors='replace')
+    (dlen,) = _U64(rec, 32 + clen)
+    start = 40 + clen
+    if start + dlen > len(rec):
+        raise BagError('chunk data exceeds its record')
+    try:
+        data = decompress_chunk(rec[start:start + dlen], compression)
+    except BagError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - zstd/lz4 errors have no common base
+        raise BagError(f'{compression} decompression failed ({exc})') from None
+    if len(data) != size:
+        raise BagError(f'chunk size {len(data)} != {size}')
+    if crc and zlib.crc32(data) != crc:
+        raise BagError('chunk CRC mismatch')
+    return np.frombuffer(data, np.uint8)
+
+
+class McapReader:
+    """:class:`~cglp_ros.bag.storage.StorageReader` of one mcap file.
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+    message_zstd : bool
+        Messages are zstd-compressed one by one (rosbag2 ``compression_mode:
+        message``).
+    """
+
+    storage = 'mcap'
+
+    def __init__(self, path, *, message_zstd: bool = False):
+        self.path = Path(path)
+        self.message_zstd = message_zstd
+        self._schemas: dict[int, tuple[str, str, str]] = {}    # id -> (name, encoding, text)
+        self._channels: dict[int, tuple[str, int]] = {}        # id -> (topic, schema id)
+        self._counts: dict[int, int] = {}                       # channel id -> messages
+        self._report: PartReport | None = None
+        self._chunks: list[tuple[str, dict]] = []               # (where, cid -> arrays)
+        self._damaged: list[str] = []                           # notes on damaged chunks
+
+    # ------------------------------------------------------------ protocol
+    def messages(self, topics: Collection[str]) -> Iterator[MessageBatch]:
+        """The messages of ``topics`` in file order (the file is read first)."""
+        self._scan(set(topics))
+        chunks, self._chunks = self._chunks, []
+        for where, found in chunks:
+            for cid, (buf, starts, lens, times) in found.items():
+                if cid not in self._channels or not len(starts):
+                    continue
+                topic, sid = self._channels[cid]
+                if topic not in topics:
+                    continue
+                name, encoding, text = self._schemas.get(sid, ('', '', ''))
+                batch = MessageBatch(topic, name, buf, starts, lens, times, str(self.path),
+                                     where, (encoding, text) if text else None)
+                yield decompress_messages(batch) if self.message_zstd else batch
+
+    def topics(self) -> dict[str, str]:
+        """Topic -> message type."""
+        self._ensure_scanned()
+        return {topic: self._schemas.get(sid, ('', '', ''))[0]
+                for topic, sid in self._channels.values()}
+
+    def counts(self) -> dict[str, int]:
+        """Topic -> messages found."""
+        self._ensure_scanned()
+        out: dict[str, int] = {}
+        for cid, (topic, _) in self._channels.items():
+            out[topic] = out.get(topic, 0) + self._counts.get(cid, 0)
+        return out
+
+    def definitions(self) -> dict[str, tuple[str, str]]:
+        """Message type -> ``(encoding, text)`` from the schema records."""
+        self._ensure_scanned()
+        return {name: (encoding, text) for name, encoding, text in self._schemas.values()
+                if text}
+
+    def report(self) -> PartReport:
+        """What the read found."""
+        self._ensure_scanned()
+        return self._report
+
+    # ------------------------------------------------------------ scan
+    def _ensure_scanned(self) -> None:
+        if self._report is None:
+            self._scan(set())
+            self._chunks = []
+
+    def _scan(self, wanted: set) -> None:
+        self._counts, self._chunks, self._damaged = {}, [], []     # a second read starts over
+        size = self.path.stat().st_size
+        note = ''
+        complete = False
+        damaged = self._damaged
+        pos = 0
+        with self.path.open('rb') as f:
+            if f.read(8) != MCAP_MAGIC:
+                raise NotABagError(f'{self.path}: not an mcap file (bad magic)')
+            pos = 8
+            pending = None            # (where, chunk records, {cid: index rows})
+            skipped = None            # [where, reason, messages its index lists]
+            while True:
+                head = f.read(RECORD_HEADER)
+                if not head:
+                    note = (f'mcap summary and footer missing (writer did not close the file); '
+                            f'all {size} bytes scanned')
+                    break
+                if len(head) < RECORD_HEADER:
+                    note = f'mcap cut inside a record header at byte {pos} of {size}'
+                    break
+                op = head[0]
+                (ln,) = _U64(head, 1)
+                if pos + RECORD_HEADER + ln > size:
+                    note = (f'mcap cut inside a record (op 0x{op:02x}) at byte {pos} of {size}'
+                            + (', the last chunk is lost' if op == OP_CHUNK else ''))
+                    break
+                if op != OP_MESSAGE_INDEX:
+                    self._finish(pending, wanted)
+                    pending = None
+                    if skipped is not None:
+                        damaged.append(_skipped_text(skipped))
+                        skipped = None
+                if op == OP_CHUNK:
+                    rec = f.read(ln)
+                    where = f'chunk at byte {pos}'
+                    try:
+                        pending = (where, chunk_records(rec), {})
+                    except BagError as exc:
+                        skipped = [where, str(exc), 0]
+                elif op == OP_MESSAGE_INDEX:
+                    rec = f.read(ln)
+                    (cid,) = _U16(rec, 0)
+                    (nbytes,) = _U32(rec, 2)
+                    nbytes = min(nbytes, max(ln - 6, 0))     # a damaged index cannot overrun
+                    if pending is not None:
+                        rows = np.frombuffer(rec, dtype='<u8', count=nbytes // 16 * 2, offset=6)
+                        pending[2][cid] = rows.reshape(-1, 2)
+                    elif skipped is not None:
+                        skipped[2] += nbytes // 16
+                elif op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):
+                    rec = f.read(ln)
+                    self._record(op, memoryview(rec), wanted, f'record at byte {pos}')
+                elif op in (OP_DATA_END, OP_FOOTER):
+                    pos += RECORD_HEADER + ln
+                    f.seek(max(size - 8, 0))
+                    complete = f.read(8) == MCAP_MAGIC and size - pos >= 8
+                    if not complete:
+                        note = ('mcap summary or footer cut (all data records before them are '
+                                'intact and read)')
+                    break
+                else:
+                    f.seek(ln, 1)
+                pos += RECORD_HEADER + ln
+            self._finish(pending, wanted)
+            if skipped is not None:
+                damaged.append(_skipped_text(skipped))
+        if damaged:
+            note = '; '.join(damaged + ([note] if note and not complete else []))
+            complete = False
+        self._report = PartReport(str(self.path), 'mcap', complete, sum(self._counts.values()),
+                                  None, pos, size, '' if complete else note)
+
+    def _record(self, op: int, v: memoryview, wanted, where: str, base=None,
+                out: dict | None = None, offset: int = 0) -> None:
+        """A schema, channel or (unchunked) message record."""
+        if op == OP_SCHEMA:
+            (sid,) = _U16(v, 0)
+            name, p = _string(v, 2)
+            encoding, p = _string(v, p)
+            (n,) = _U32(v, p)
+            text = bytes(v[p + 4:p + 4 + n]).decode(errors='replace')
+            self._schemas[sid] = (name, encoding, text)
+        elif op == OP_CHANNEL:
+            cid, sid = struct.unpack_from('<HH', v, 0)
+            topic, _ = _string(v, 4)
+            self._channels[cid] = (topic, sid)
+        elif op == OP_MESSAGE:
+            cid, _, log_time, _ = _MESSAGE(v, 0)
+            if out is not None:                     # inside a chunk walk
+                out.setdefault(cid, []).append((log_time, offset + MESSAGE_HEADER,
+                                                len(v) - MESSAGE_HEADER))
+                return
+            self._counts[cid] = self._counts.get(cid, 0) + 1
+            if self._wanted(cid, wanted):
+                data = np.frombuffer(bytes(v), np.uint8)
+                self._chunks.append((where, {cid: (
+                    data, np.array([MESSAGE_HEADER]), np.array([len(v) - MESSAGE_HEADER]),
+                    np.array([log_time], np.int64))}))
+
+    def _wanted(self, cid: int, wanted) -> bool:
+        # a channel not seen yet may still turn out to be wanted (its record may follow)
+        ch = self._channels.get(cid)
+        return ch is None or ch[0] in wanted
+
+    def _walk(self, data: np.ndarray, begin: int, end: int, wanted, where: str,
+              out: dict) -> None:
+        """Python walk over the records in ``data[begin:end]`` (messages into ``out``)."""
+        view = memoryview(data)
+        pos = begin
+        while pos < end:
+            if pos + RECORD_HEADER > end:
+                raise BagError('record header cut')
+            op = view[pos]
+            (ln,) = _U64(view, pos + 1)
+            body = pos + RECORD_HEADER
+            if body + ln > end:
+                raise BagError('record cut')
+            if op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):
+                self._record(op, view[body:body + ln], wanted, where, out=out, offset=body)
+            pos = body + ln
+
+    def _finish(self, pending, wanted) -> None:
+        """Locate the messages of one chunk, per channel, and keep the wanted ones."""
+        if pending is None:
+            return
+        where, data, index = pending
+        found = self._indexed(data, index, wanted, where)
+        if found is None:                      # no usable index: walk the chunk
+            scanned: dict[int, list] = {}
+            try:
+                self._walk(data, 0, len(data), wanted, where, scanned)
+            except BagError as exc:           # keep what precedes the damage
+                self._damaged.append(f'{where}: damaged records ({exc}); read up to the damage')
+            found = {}
+            for cid, items in scanned.items():
+                self._merge(found, cid, items, data, wanted)
+        self._chunks.append((where, found))
+
+    def _indexed(self, data: np.ndarray, index: dict, wanted, where: str) -> dict | None:
+        """Messages located through the chunk's message index, or None if it disagrees."""
+        if not index:
+            return None
+        size = len(data)
+        cids = np.concatenate([np.full(len(v), c, np.int64) for c, v in index.items()])
+        offs = np.concatenate([v[:, 1] for v in index.values()]).astype(np.int64)
+        valid = (offs >= 0) & (offs + RECORD_HEADER + MESSAGE_HEADER <= size)
+        if not valid.all() or not (data[offs] == OP_MESSAGE).all():
+            return None
+        # The index is outside the chunk's CRC: trust it only where the data agrees.
+        if not (_gather(data, offs + RECORD_HEADER, _AR2, '<u2') == cids).all():
+            return None
+        reclen = _gather(data, offs + 1, _AR8, '<u8').astype(np.int64)
+        times = _gather(data, offs + 15, _AR8, '<u8').astype(np.int64)
+        order = np.argsort(offs, kind='stable')
+        so, se = offs[order], (offs + RECORD_HEADER + reclen)[order]
+        if not ((se <= size).all() and (so[1:] >= se[:-1]).all()):
+            return None
+        found: dict[int, tuple] = {}
+        # records between indexed messages: schemas, channels, messages the index omits
+        gap_starts = np.concatenate([[0], se])
+        gap_ends = np.concatenate([so, [size]])
+        gaps = gap_starts < gap_ends
+        extra: dict[int, list] = {}
+        try:
+            for b, e in zip(gap_starts[gaps].tolist(), gap_ends[gaps].tolist()):
+                self._walk(data, b, e, wanted, where, extra)
+        except BagError:
+            return None
+        for cid in np.unique(cids).tolist():
+            sel = cids == cid
+            self._counts[cid] = self._counts.get(cid, 0) + int(sel.sum())
+            if self._wanted(cid, wanted):
+                o, t, n = offs[sel], times[sel], reclen[sel]
+                srt = np.argsort(o, kind='stable')     # file order
+                found[cid] = (data, o[srt] + RECORD_HEADER + MESSAGE_HEADER,
+                              n[srt] - MESSAGE_HEADER, t[srt])
+        for cid, items in extra.items():
+            self._merge(found, cid, items, data, wanted)
+        return found
+
+    def _merge(self, found: dict, cid: int, items: list, data, wanted) -> None:
+        self._counts[cid] = self._counts.get(cid, 0) + len(items)
+        if not self._wanted(cid, wanted):
+            return
+        arr = np.array(items, dtype=np.int64).reshape(-1, 3)
+        if cid in found:
+            _, s, n, t = found[cid]
+            arr = np.concatenate([np.stack([t, s, n], axis=1), arr])
+            arr = arr[np.argsort(arr[:, 1], kind='stable')]
+        found[cid] = (data, arr[:, 1], arr[:, 2], arr[:, 0])
+
+
+def _skipped_text(skipped) -> str:
+    where, reason, lost = skipped
+    return (f'{where} damaged ({reason}), skipped: {lost} message(s) lost '
+            '(count from its message index)')
