@@ -109,8 +109,15 @@ class BagAnalysis:
 
 
 def infer_fs(stamps_ns: np.ndarray) -> float | None:
-    """Sample rate from stamps: 1 / mean of the regular steps (steps < 1.5 x median)."""
-    s = np.unique(stamps_ns)
+    """Sample rate from stamps: 1 / mean of the regular steps (steps < 1.5 x median).
+
+    Returns None for fewer than two distinct stamps; a rate within 1 ppm of
+    an integer is rounded to it.
+    """
+    # sort + mask rather than np.unique: numpy's hash-based unique is ~10x slower
+    # on 600k stamps (0.26 s of a 0.6 s analysis), and the stamps come sorted.
+    s = np.sort(np.asarray(stamps_ns, np.int64))
+    s = s[np.concatenate(([True], s[1:] != s[:-1]))] if len(s) else s
     if len(s) < 2:
         return None
     d = np.diff(s).astype(np.float64)

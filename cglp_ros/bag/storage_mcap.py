@@ -34,7 +34,6 @@ OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE = 0x02, 0x03, 0x04, 0x05
 OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x06, 0x07, 0x0F
 MESSAGE_HEADER = 22                 # channel id u16, sequence u32, log and publish time u64
 RECORD_HEADER = 9                   # opcode u8, length u64
-_AR2 = np.arange(2, dtype=np.int64)
 _AR8 = np.arange(8, dtype=np.int64)
 _U64 = struct.Struct('<Q').unpack_from
 _U32 = struct.Struct('<I').unpack_from
@@ -312,18 +311,26 @@ class McapReader:
         if not index:
             return None
         size = len(data)
-        cids = np.concatenate([np.full(len(v), c, np.int64) for c, v in index.items()])
-        offs = np.concatenate([v[:, 1] for v in index.values()]).astype(np.int64)
+        per_channel = [(cid, rows[:, 1].astype(np.int64), rows[:, 0].astype(np.int64))
+                       for cid, rows in index.items()]
+        offs = np.concatenate([o for _, o, _ in per_channel])
         valid = (offs >= 0) & (offs + RECORD_HEADER + MESSAGE_HEADER <= size)
         if not valid.all() or not (data[offs] == OP_MESSAGE).all():
             return None
-        # The index is outside the chunk's CRC: trust it only where the data agrees.
-        if not (_gather(data, offs + RECORD_HEADER, _AR2, '<u2') == cids).all():
+        # The index is outside the chunk's CRC: trust it only where the data agrees.  Two
+        # 1-byte gathers are much cheaper than one 2-byte-wide one.
+        cids = np.concatenate([np.full(len(o), cid, np.int64) for cid, o, _ in per_channel])
+        stored = (data[offs + RECORD_HEADER].astype(np.int64)
+                  | (data[offs + RECORD_HEADER + 1].astype(np.int64) << 8))
+        if not (stored == cids).all():
             return None
         reclen = _gather(data, offs + 1, _AR8, '<u8').astype(np.int64)
-        times = _gather(data, offs + 15, _AR8, '<u8').astype(np.int64)
-        order = np.argsort(offs, kind='stable')
-        so, se = offs[order], (offs + RECORD_HEADER + reclen)[order]
+        ends = offs + RECORD_HEADER + reclen
+        if (np.diff(offs) > 0).all():           # rosbags and rosbag2 write the index in order
+            so, se = offs, ends
+        else:
+            order = np.argsort(offs, kind='stable')
+            so, se = offs[order], ends[order]
         if not ((se <= size).all() and (so[1:] >= se[:-1]).all()):
             return None
         found: dict[int, tuple] = {}
@@ -337,14 +344,16 @@ class McapReader:
                 self._walk(data, b, e, wanted, where, extra)
         except BagError:
             return None
-        for cid in np.unique(cids).tolist():
-            sel = cids == cid
-            self._counts[cid] = self._counts.get(cid, 0) + int(sel.sum())
+        at = 0
+        for cid, o, t in per_channel:
+            n = reclen[at:at + len(o)]
+            at += len(o)
+            self._counts[cid] = self._counts.get(cid, 0) + len(o)
             if self._wanted(cid, wanted):
-                o, t, n = offs[sel], times[sel], reclen[sel]
-                srt = np.argsort(o, kind='stable')     # file order
-                found[cid] = (data, o[srt] + RECORD_HEADER + MESSAGE_HEADER,
-                              n[srt] - MESSAGE_HEADER, t[srt])
+                if not (np.diff(o) > 0).all():     # file order
+                    srt = np.argsort(o, kind='stable')
+                    o, t, n = o[srt], t[srt], n[srt]
+                found[cid] = (data, o + RECORD_HEADER + MESSAGE_HEADER, n - MESSAGE_HEADER, t)
         for cid, items in extra.items():
             self._merge(found, cid, items, data, wanted)
         return found
