@@ -72,10 +72,21 @@ class BagAnalysis:
     e: np.ndarray = field(repr=False, default=None)    # error [m]
 
     def to_dict(self) -> dict:
-        """Every field but ``t`` and ``e``, for JSON."""
+        """Every field but ``t`` and ``e``, for strict JSON.
+
+        A non-finite number (an inf or NaN sample makes e_RMS inf or NaN) is
+        not JSON: it becomes ``None`` and a note names the field and value.
+        """
         d = asdict(self)
         d.pop('t')
         d.pop('e')
+        notes = d['notes'] = list(d['notes'])
+        for key, value in d.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                d[key] = None
+                bad = int((~np.isfinite(self.e)).sum()) if self.e is not None else 0
+                notes.append(f'{key} is {value} ({bad} non-finite error sample(s)); '
+                             'written as null')
         return d
 
     def plot(self, target=None):
@@ -243,7 +254,19 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
     out_of_order = int((np.diff(stamps) < 0).sum()) if len(stamps) > 1 else 0
     order = np.argsort(stamps, kind='stable')
     stamps, e = stamps[order], e[order]
-    duplicates = int((np.diff(stamps) == 0).sum()) if len(stamps) > 1 else 0
+    notes = list(contents.notes)
+    # A sample recorded twice (a split copied in twice, two publishers) must count
+    # once: keep the first in bag order, and say so if the copies disagree.
+    first = np.concatenate(([True], stamps[1:] != stamps[:-1])) if len(stamps) else \
+        np.zeros(0, bool)
+    duplicates = int(len(stamps) - first.sum())
+    if duplicates:
+        group = np.cumsum(first) - 1
+        differ = int((e[~first] != e[first][group[~first]]).sum())
+        if differ:
+            notes.append(f'{differ} of {duplicates} duplicate stamp(s) carry another value '
+                         '(recordings of different runs mixed?); the first in bag order is kept')
+        stamps, e = stamps[first], e[first]
     fs_used = float(fs) if fs is not None else infer_fs(stamps)
     gaps, missing, largest = _gap_stats(stamps, fs_used)
     t = stamps / 1e9
@@ -264,7 +287,7 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
         duplicates=duplicates, out_of_order=out_of_order, unmatched=unmatched,
         diagnostics=summarize_diagnostics(diag), bag_messages=contents.message_count,
         topic_counts=dict(sorted(contents.topic_counts.items())), parts=len(contents.parts),
-        complete=not contents.truncated, notes=list(contents.notes),
+        complete=not contents.truncated, notes=notes,
         stamp_source='header' if header else 'bag', t=t, e=e)
 
 
@@ -282,7 +305,7 @@ def format_analysis(a: BagAnalysis) -> str:
                                          if a.expected_samples else ''),
         f'  time span    {a.t_start_s:.6f} .. {a.t_end_s:.6f} s ({a.span_s:.6g} s), fs {fs}',
         f'  gaps         {a.gaps} ({a.missing_samples} missing samples, largest '
-        f'{a.largest_gap_samples}), {a.duplicates} duplicate(s), '
+        f'{a.largest_gap_samples}), {a.duplicates} duplicate(s) (excluded), '
         f'{a.out_of_order} out of order',
     ]
     if a.unmatched and any(a.unmatched.values()):

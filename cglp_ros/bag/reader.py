@@ -42,6 +42,7 @@ __all__ = ['BagContents', 'BagReader', 'BagUnit', 'Signal', 'open_bag', 'read_ba
 
 ENGINES = ('fast', 'rosbags')
 STORAGE_READERS = {'mcap': McapReader, 'sqlite3': Sqlite3Reader}
+SPLIT_RE = re.compile(r'^split_(\d{4,})$')         # the recorder's split directories
 
 
 @dataclass
@@ -138,6 +139,35 @@ def load_metadata(path: Path) -> dict:
         topics[name] = (msgtype, topics.get(name, ('', 0))[1] + count)
     info['_topics'] = topics
     return info
+
+
+def split_gaps(path: Path) -> list[str]:
+    """Notes on the recorder splits under ``path`` that are missing or empty.
+
+    The recorder numbers its splits ``split_0000``, ``split_0001``, ... without
+    holes, so a missing index means a deleted split; a split directory with no
+    storage file means the writer stopped before anything reached the disk.
+    (Splits missing at the end leave no trace here.)
+    """
+    if not path.is_dir() or (path / 'metadata.yaml').is_file():
+        return []
+    splits = {int(m.group(1)): d for d in path.iterdir()
+              if d.is_dir() and (m := SPLIT_RE.match(d.name))}
+    if not splits:
+        return []
+    notes = []
+    width = len(next(iter(splits.values())).name) - len('split_')
+    missing = [i for i in range(max(splits) + 1) if i not in splits]
+    if missing:
+        names = ', '.join(f'split_{i:0{width}d}' for i in missing[:5])
+        notes.append(f'{path}: {len(missing)} split(s) missing ({names}'
+                     f'{" ..." if len(missing) > 5 else ""}; the recorder numbers them '
+                     f'0..{max(splits)} without holes)')
+    for i, d in sorted(splits.items()):
+        if not (d / 'metadata.yaml').is_file() and not _storage_files(d):
+            notes.append(f'{d}: empty split directory (the writer stopped before anything '
+                         'reached the disk)')
+    return notes
 
 
 def _storage_files(d: Path) -> list[Path]:
@@ -244,6 +274,7 @@ class BagReader:
         returned contents' ``notes``.
         """
         contents = BagContents(str(self.path))
+        contents.notes.extend(split_gaps(self.path))
         storages = set()
         for unit in self.units:
             if unit.metadata is not None:

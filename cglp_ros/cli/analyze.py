@@ -62,7 +62,7 @@ def run(args) -> int:
         out = {'bags': [a.to_dict() for a in analyses]}
         if args.plot:
             out['plot'] = args.plot
-        print(json.dumps(out, indent=1))
+        print(json.dumps(out, indent=1, allow_nan=False))   # to_dict() writes null instead
     else:
         print('\n'.join(format_analysis(a) for a in analyses))
         if args.plot:
