@@ -1,4 +1,4 @@
-"""The bag package's seams: storage readers, per-reader message definitions, the shared codec, plots."""
+"""The bag package's seams: storage protocol, per-reader definitions, shared codec, plots."""
 from __future__ import annotations
 
 import numpy as np

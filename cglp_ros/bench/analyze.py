@@ -1,7 +1,8 @@
 """Bench group ``analyze``: read speed of ``analyze_bag`` on a 60 s, 10 kHz bag.
 
 The bag (error, reference, encoder and command topics, 2.4 M messages, mcap)
-is written with the rosbags Writer (:class:`cglp_ros.bag.BagWriter`, chunk CRCs) into a temporary directory.  Figures:
+is written with :class:`cglp_ros.bag.BagWriter` (rosbags, chunk CRCs)
+into a temporary directory.  Figures:
 
 * ``analyze_msgs_per_s``: bag messages (all topics) per second of ``analyze_bag``
   (error topic decoded; the other topics are skipped via the chunk indexes);

@@ -1,0 +1,284 @@
+"""A damaged bag is never called complete: CRCs, counts, splits, duplicates, JSON (issue 13)."""
+from __future__ import annotations
+
+import json
+import shutil
+import sqlite3
+import struct
+import zlib
+
+import numpy as np
+import pytest
+
+from cglp_ros import cli
+from cglp_ros.bag import TruncatedBagError, analyze_bag, write_signal_bag
+from cglp_ros.wire import topics as T
+
+FS = 10_000
+N = 12_000              # 4 topics x 12k messages: five 1 MiB chunks
+TOPICS = (T.ERROR, T.REFERENCE, T.ENCODER, T.COMMAND)
+
+
+def _stamps(k):
+    return (np.asarray(k, np.int64) * 1_000_000_000) // FS
+
+
+def _signal(k):
+    k = np.asarray(k)
+    return 2e-9 * np.sin(2 * np.pi * 13 * k / FS) + 1e-9 * np.cos(k / 3.0)
+
+
+def _write(path, k=None, topics=TOPICS, e=None, storage='mcap'):
+    k = np.arange(N) if k is None else np.asarray(k)
+    e = _signal(k) if e is None else e
+    r = 1e-3 * np.sin(k / 1000.0)
+    data = {T.ERROR: (_stamps(k), e), T.REFERENCE: (_stamps(k), r),
+            T.ENCODER: (_stamps(k), r - e), T.COMMAND: (_stamps(k), 0.1 * r)}
+    write_signal_bag(path, {t: data[t] for t in topics}, command_topic=T.COMMAND,
+                     storage=storage)
+    return e
+
+
+def _rms_nm(e):
+    return float(np.sqrt(np.mean(np.square(e)))) * 1e9
+
+
+def _records(data: bytes):
+    """(opcode, record start, body length) of every top-level mcap record."""
+    pos = 8
+    while pos + 9 <= len(data):
+        op = data[pos]
+        (ln,) = struct.unpack_from('<Q', data, pos + 1)
+        yield op, pos, ln
+        pos += 9 + ln
+        if op == 0x02:
+            break
+
+
+def _chunks(data: bytes):
+    return [(pos, ln) for op, pos, ln in _records(data) if op == 0x06]
+
+
+def _cli(capsys, *argv):
+    code = cli.main(['analyze', *map(str, argv)])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _strict_json(text):
+    def refuse(name):
+        raise ValueError(f'{name} is not JSON')
+    return json.loads(text, parse_constant=refuse)
+
+
+# ------------------------------------------------------------------ chunk CRCs
+
+def test_writer_fills_in_chunk_crcs(tmp_path):
+    _write(tmp_path / 'bag')
+    data = (tmp_path / 'bag' / 'bag.mcap').read_bytes()
+    chunks = _chunks(data)
+    assert len(chunks) >= 3
+    for pos, ln in chunks:
+        body = data[pos + 9:pos + 9 + ln]
+        _, _, size, crc = struct.unpack_from('<QQQI', body, 0)
+        (clen,) = struct.unpack_from('<I', body, 28)
+        records = body[40 + clen:40 + clen + size]
+        assert crc != 0 and crc == zlib.crc32(records)
+
+
+def test_value_changed_inside_a_chunk_is_caught(tmp_path, capsys):
+    _write(tmp_path / 'bag')
+    mcap = tmp_path / 'bag' / 'bag.mcap'
+    data = bytearray(mcap.read_bytes())
+    pos, ln = _chunks(data)[1]
+    data[pos + 9 + ln // 2] ^= 0x40                      # one bit, mid-chunk
+    mcap.write_bytes(bytes(data))
+    code, out, err = _cli(capsys, tmp_path / 'bag')
+    assert code == 2 and err.count('\n') == 1
+    assert f'chunk at byte {pos} damaged (chunk CRC mismatch)' in err and 'bag.mcap' in err
+    with pytest.raises(TruncatedBagError):
+        analyze_bag(tmp_path / 'bag')
+    a = analyze_bag(tmp_path / 'bag', recover=True)
+    assert not a.complete and a.samples < N
+
+
+def test_recover_skips_a_bad_chunk_and_reads_the_rest(tmp_path):
+    e = _write(tmp_path / 'bag')
+    mcap = tmp_path / 'bag' / 'bag.mcap'
+    data = bytearray(mcap.read_bytes())
+    pos, _ = _chunks(data)[1]
+    struct.pack_into('<Q', data, pos + 9 + 16, 12345)    # uncompressed_size: wrong
+    mcap.write_bytes(bytes(data))
+    a = analyze_bag(tmp_path / 'bag', recover=True)
+    assert not a.complete
+    assert a.t_end_s == pytest.approx((N - 1) / FS)      # the chunks after it are read
+    assert a.gaps == 1 and 0 < a.missing_samples < N // 2
+    lost = int(a.notes[0].split('skipped: ')[1].split()[0])
+    assert a.bag_messages == 4 * N - lost
+    kept = np.rint(a.t * FS).astype(int)
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e[kept]), rel=1e-12)
+
+
+# ------------------------------------------------------------------ counts
+
+def test_message_index_pointing_at_another_channel_is_not_trusted(tmp_path):
+    """The chunk's CRC-protected records win over its (unprotected) message index."""
+    e = _write(tmp_path / 'bag')
+    mcap = tmp_path / 'bag' / 'bag.mcap'
+    data = bytearray(mcap.read_bytes())
+    index = [pos for op, pos, _ in _records(data) if op == 0x07]
+    (first_cid,) = struct.unpack_from('<H', data, index[0] + 9)
+    struct.pack_into('<H', data, index[1] + 9, first_cid)   # two bytes: reference -> error
+    mcap.write_bytes(bytes(data))
+    a = analyze_bag(tmp_path / 'bag')
+    assert a.complete and a.samples == N and a.duplicates == 0
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=1e-12)
+
+
+def test_per_topic_counts_checked_against_metadata(tmp_path, capsys):
+    _write(tmp_path / 'bag')
+    meta = tmp_path / 'bag' / 'metadata.yaml'
+    text = meta.read_text()
+    from ruamel.yaml import YAML
+    yaml = YAML()
+    info = yaml.load(text)
+    for t in info['rosbag2_bagfile_information']['topics_with_message_count']:
+        name = t['topic_metadata']['name']
+        t['message_count'] += {T.ERROR: 2901, T.REFERENCE: -2901}.get(name, 0)  # same total
+    with meta.open('w') as f:
+        yaml.dump(info, f)
+    code, out, err = _cli(capsys, tmp_path / 'bag')
+    assert code == 2 and err.count('\n') == 1
+    assert f'{T.ERROR}: {N} of {N + 2901} messages listed found (2901 lost)' in err
+    assert 'metadata.yaml' in err
+
+
+def test_metadata_with_bad_counts_is_one_line(tmp_path, capsys):
+    _write(tmp_path / 'bag', topics=(T.ERROR,))
+    meta = tmp_path / 'bag' / 'metadata.yaml'
+    meta.write_text(meta.read_text().replace(f'message_count: {N}', 'message_count: many'))
+    code, out, err = _cli(capsys, tmp_path / 'bag')
+    assert code == 2 and err.count('\n') == 1 and 'metadata.yaml' in err
+
+
+# ------------------------------------------------------------------ splits
+
+def _splits(root, parts):
+    k = np.arange(N)
+    e = _signal(k)
+    for i, sel in enumerate(parts):
+        _write(root / f'split_{i:04d}', k[sel], topics=(T.ERROR,), e=e[sel])
+    return e
+
+
+def test_garbage_or_empty_split_is_skipped_with_recover(tmp_path, capsys):
+    k = np.arange(N)
+    e = _splits(tmp_path / 'rec', [k < 4000, (k >= 4000) & (k < 8000), k >= 8000])
+    bad = tmp_path / 'rec' / 'split_0001' / 'split_0001.mcap'
+    bad.write_bytes(np.random.default_rng(1).bytes(bad.stat().st_size))
+    code, out, err = _cli(capsys, tmp_path / 'rec')
+    assert code == 2 and err.count('\n') == 1
+    assert 'split_0001/split_0001.mcap: not an mcap file' in err
+    a = analyze_bag(tmp_path / 'rec', recover=True)
+    assert not a.complete and a.samples == N - 4000 and a.missing_samples == 4000
+    assert a.e_rms_nm == pytest.approx(_rms_nm(np.delete(e, slice(4000, 8000))), rel=1e-12)
+    bad.write_bytes(b'')
+    a = analyze_bag(tmp_path / 'rec', recover=True)
+    assert not a.complete and a.samples == N - 4000
+
+
+@pytest.mark.parametrize('gone', [0, 1])
+def test_deleted_split_is_noted(tmp_path, capsys, gone):
+    k = np.arange(N)
+    _splits(tmp_path / 'rec', [k < 4000, (k >= 4000) & (k < 8000), k >= 8000])
+    shutil.rmtree(tmp_path / 'rec' / f'split_{gone:04d}')
+    code, out, err = _cli(capsys, tmp_path / 'rec')
+    assert code == 2 and err.count('\n') == 1
+    assert f'1 split(s) missing (split_{gone:04d}' in err
+
+
+def test_empty_split_directory_is_noted(tmp_path):
+    k = np.arange(N)
+    _splits(tmp_path / 'rec', [k < 6000, k >= 6000])
+    (tmp_path / 'rec' / 'split_0002').mkdir()            # killed between mkdir and open
+    with pytest.raises(TruncatedBagError, match='split_0002: empty split directory'):
+        analyze_bag(tmp_path / 'rec')
+
+
+# ------------------------------------------------------------------ duplicates
+
+def test_split_copied_in_twice_counts_once(tmp_path):
+    k = np.arange(N)
+    e = _splits(tmp_path / 'rec', [k < 3000, k >= 3000])
+    shutil.copytree(tmp_path / 'rec' / 'split_0000', tmp_path / 'rec' / 'split_0002')
+    a = analyze_bag(tmp_path / 'rec')
+    assert a.samples == N and a.duplicates == 3000 and a.complete
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=1e-12)
+    assert not any('another value' in n for n in a.notes)
+
+
+def test_duplicates_from_another_run_are_noted(tmp_path):
+    k = np.arange(N)
+    e = _splits(tmp_path / 'rec', [k < 3000, k >= 3000])
+    _write(tmp_path / 'rec' / 'split_0002', k[:100], topics=(T.ERROR,), e=np.full(100, 1e-6))
+    a = analyze_bag(tmp_path / 'rec')
+    assert a.samples == N and a.duplicates == 100
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=1e-12)     # first in bag order kept
+    assert any('100 of 100 duplicate stamp(s) carry another value' in n for n in a.notes)
+
+
+# ------------------------------------------------------------------ non-finite, sqlite
+
+def test_non_finite_values_are_null_in_json(tmp_path, capsys):
+    e = _signal(np.arange(N))
+    e[500] = np.inf
+    _write(tmp_path / 'bag', topics=(T.ERROR,), e=e)
+    code, out, err = _cli(capsys, tmp_path / 'bag', '--json')
+    assert code == 0, err
+    d = _strict_json(out)['bags'][0]
+    assert d['e_rms_nm'] is None and d['e_max_nm'] is None and d['e_mean_nm'] is None
+    assert any('e_rms_nm is inf (1 non-finite error sample(s))' in n for n in d['notes'])
+
+
+def test_sqlite_text_cell_is_a_damaged_row(tmp_path, capsys):
+    _write(tmp_path / 'bag', topics=(T.ERROR,), storage='sqlite3')
+    db = tmp_path / 'bag' / 'bag.db3'
+    con = sqlite3.connect(db)
+    con.execute("UPDATE messages SET data = 'garbage' WHERE id = 7")
+    con.commit()
+    con.close()
+    code, out, err = _cli(capsys, tmp_path / 'bag')
+    assert code == 2 and err.count('\n') == 1
+    assert 'bag.db3' in err and 'not a message' in err and 'id 7' in err
+    a = analyze_bag(tmp_path / 'bag', recover=True)
+    assert a.samples == N - 1 and not a.complete
+
+
+# ------------------------------------------------------------------ recorder
+
+def test_recorder_writes_chunk_crcs(tmp_path):
+    """The recorder writes through the same CRC-filling writer (in-process, no DDS traffic)."""
+    pytest.importorskip('rclpy')
+    import os
+    import rclpy
+    from rclpy.context import Context
+
+    from cglp_ros.bag import joint_state_cdr
+    from cglp_ros.nodes.recorder import BagRecorder
+    context = Context()
+    rclpy.init(context=context, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
+    try:
+        node = rclpy.create_node('crc_recorder', context=context)
+        rec = BagRecorder(node, tmp_path / 'rec', [T.ERROR], split_seconds=0)
+        callback = rec._make_callback(0)
+        for k in range(N):
+            callback(joint_state_cdr(int(_stamps(k)), (float(k),)))
+        rec.destroy()
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    data = (tmp_path / 'rec' / 'split_0000' / 'split_0000.mcap').read_bytes()
+    crcs = [struct.unpack_from('<I', data, pos + 9 + 24)[0] for pos, _ in _chunks(data)]
+    assert crcs and all(crcs)
+    a = analyze_bag(tmp_path / 'rec', fs=FS)
+    assert a.complete and a.samples == N
