@@ -212,7 +212,7 @@ def _diverged(analysis) -> bool:
 def analyze_run_dir(out_dir: Path, results: dict, designs=None, plant=None) -> dict:
     """Fill in each run's metrics from its bag, write results.json and the report."""
     from cglp_core.sim.metrics import DEFAULT_SKIP_S, metrics
-    from cglp_ros.bag import analyze_bag, open_bag
+    from cglp_ros.bag import analyze_bag, read_signal
     from cglp_ros.lab.report import performance_table, write_report
     out_dir = Path(out_dir)
     from cglp_core.sim.simulate import saturated_percent
@@ -235,7 +235,7 @@ def analyze_run_dir(out_dir: Path, results: dict, designs=None, plant=None) -> d
         m = None if run['diverged'] else metrics(analysis.e, fs, DEFAULT_SKIP_S)
         run['e_rms_nm'] = m and m['e_rms_nm']
         run['e_max_nm'] = m and m['e_max_nm']
-        u = open_bag(bag).signal(topics.COMMAND, 'effort[0]').values
+        _, u = read_signal(bag, topics.COMMAND, 'effort[0]')
         # The amplifier's limit explains runs whose error is far off the DF prediction.
         run['peak_u_v'] = float(np.max(np.abs(u))) if u.size else None
         run['saturated_pct'] = saturated_percent(u, (-limit, limit)) if u.size else None
@@ -258,9 +258,8 @@ def analyze_run_dir(out_dir: Path, results: dict, designs=None, plant=None) -> d
         return t - t[0], e
 
     def load_command(run):
-        command = open_bag(out_dir / run['bag']).signal(topics.COMMAND, 'effort[0]')
-        t = command.t
-        return t - t[0], command.values
+        k, u = read_signal(out_dir / run['bag'], topics.COMMAND, 'effort[0]')
+        return (k - k[0]) / fs if k.size else k, u
 
     write_report(out_dir, results, designs, plant, load_error, fs, load_command)
     results['performance_table'] = performance_table(results)
