@@ -76,7 +76,8 @@ def test_open_bag_signal_and_sample_indices(tmp_path):
     write_signal_bag(tmp_path / 'bag', {T.COMMAND: (_stamps(k), 0.25 * k)},
                      command_topic=T.COMMAND)
     reader = open_bag(tmp_path / 'bag')
-    assert reader.metadata_counts() == {T.COMMAND: N}
+    assert reader.metadata_counts() == reader.counts() == {T.COMMAND: N}
+    assert reader.topics() == {T.COMMAND: T.JOINT_STATE}
     sig = reader.signal(T.COMMAND, 'effort[0]')
     assert np.array_equal(sig.samples(FS), k) and np.array_equal(sig.values, 0.25 * k)
     assert sig.header_stamps and sig.t[1] == 1 / FS

@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from cglp_core.errors import ParameterError
 from cglp_ros.bag.errors import MissingTopicError
-from cglp_ros.bag.reader import BagReader, check_contents, topic_list
+from cglp_ros.bag.reader import ENGINES, BagReader, check_contents, topic_list
 from cglp_ros.bag.sinks import FieldSink, RawSink
 from cglp_ros.wire import topics as T
 
@@ -186,21 +187,51 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
                 engine: str = 'fast', skip_s: float = 0.0) -> BagAnalysis:
     """Tracking error of one bag: from ``error_topic``, or ``reference - position`` by stamp.
 
-    ``source``: 'auto' (error topic if it has messages, else r - y), 'error'
-    or 'reference-position'.  ``fs`` [Hz] overrides the rate inferred from
-    the stamps.  ``skip_s`` leaves the first seconds out of e_RMS and max|e|
-    with :func:`cglp_core.sim.metrics.metrics`, the simulator's own rule (its
-    default, 0.1 s, makes a bag comparable with ``cglp simulate``).  Raises a
-    :class:`BagError` subclass for unusable input.
+    Parameters
+    ----------
+    path : str or Path
+        Bag directory, recorder directory with splits, or storage file.
+    error_topic, reference_topic, position_topic : str or None
+        Where the error, or the reference and the position, are.
+    fs : float, optional
+        Sample rate [Hz] for gap counting; inferred from the stamps if None.
+    diagnostics_topic : str or None
+        ``diagnostic_msgs/DiagnosticArray`` topic to tally; None skips it.
+    field : str
+        The field holding the value (``position[0]``).
+    source : {'auto', 'error', 'reference-position'}
+        'auto' takes the error topic if it has messages, else r - y.
+    recover : bool
+        Analyse what a truncated or damaged bag still holds instead of
+        raising :class:`~cglp_ros.bag.errors.TruncatedBagError`.
+    engine : {'fast', 'rosbags'}
+        Reader (:class:`~cglp_ros.bag.reader.BagReader`).
+    skip_s : float
+        Leave the first seconds out of e_RMS and max|e| with
+        :func:`cglp_core.sim.metrics.metrics`, the simulator's own rule (its
+        default, 0.1 s, makes a bag comparable with ``cglp simulate``).
+
+    Returns
+    -------
+    BagAnalysis
+        Duplicated stamps count once (the first in bag order).
+
+    Raises
+    ------
+    BagError
+        Unusable input (a subclass says which: not a bag, truncated, missing
+        topic, empty).
+    ParameterError
+        A bad argument.
     """
-    if source not in ('auto', 'error', 'reference-position'):
-        raise ValueError(f'source: {source!r} is not auto, error or reference-position')
+    if source not in SOURCES:
+        raise ParameterError(f'source: {source!r} is not auto, error or reference-position')
     if fs is not None and not (math.isfinite(fs) and fs > 0):
-        raise ValueError(f'fs: {fs!r} must be a positive number of Hz')
-    if engine not in ('fast', 'rosbags'):
-        raise ValueError(f'engine: {engine!r} is not fast or rosbags')
+        raise ParameterError(f'fs: {fs!r} must be a positive number of Hz')
+    if engine not in ENGINES:
+        raise ParameterError(f'engine: {engine!r} is not fast or rosbags')
     if not (math.isfinite(skip_s) and skip_s >= 0):
-        raise ValueError(f'skip_s: {skip_s!r} must be a number of seconds >= 0')
+        raise ParameterError(f'skip_s: {skip_s!r} must be a number of seconds >= 0')
     path = Path(path)
     reader = BagReader(path, engine=engine)
     meta_counts = reader.metadata_counts()
@@ -213,7 +244,7 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
     if want_ry:
         for t in (reference_topic, position_topic):
             if not t:
-                raise ValueError('reference and position topics are needed for r - y')
+                raise ParameterError('reference and position topics are needed for r - y')
             sinks.setdefault(t, FieldSink(field))
     diag = None
     if diagnostics_topic:

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cglp_core.errors import ParameterError
 from cglp_ros.bag.errors import (BagError, EmptyBagError, MissingTopicError, NotABagError,
                                  TruncatedBagError, one_line)
 from cglp_ros.bag.msgtypes import MessageTypes
@@ -221,12 +222,13 @@ class BagReader:
 
     def __init__(self, path, *, engine: str = 'fast'):
         if engine not in ENGINES:
-            raise ValueError(f'engine: {engine!r} is not fast or rosbags')
+            raise ParameterError(f'engine: {engine!r} is not fast or rosbags')
         self.path = Path(path)
         self.engine = engine
         self.units = bag_units(self.path)
         self.types = MessageTypes()                # this reader's message definitions
         self._metadata: dict[Path, dict] = {}
+        self._survey: BagContents | None = None
 
     def metadata(self, unit: BagUnit) -> dict:
         """The parsed metadata.yaml of ``unit`` (cached)."""
@@ -247,6 +249,20 @@ class BagReader:
             for name, (_, n) in info['_topics'].items():
                 counts[name] = counts.get(name, 0) + n
         return counts
+
+    def survey(self) -> BagContents:
+        """Read every file without keeping a message: types, counts and notes (cached)."""
+        if self._survey is None:
+            self._survey = self.read({})
+        return self._survey
+
+    def topics(self) -> dict[str, str]:
+        """Topic -> message type, of every topic in the bag."""
+        return dict(self.survey().topic_types)
+
+    def counts(self) -> dict[str, int]:
+        """Topic -> messages found in the files (not what metadata.yaml claims)."""
+        return dict(self.survey().topic_counts)
 
     def signal(self, topic: str, field: str = 'position[0]', *, recover: bool = False) -> Signal:
         """One field of ``topic``, sorted by stamp.

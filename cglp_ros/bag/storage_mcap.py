@@ -23,7 +23,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cglp_ros.bag.errors import BagError, NotABagError
-from cglp_ros.bag.storage import (MCAP_MAGIC, MessageBatch, PartReport, decompress_messages)
+from cglp_ros.bag.storage import MCAP_MAGIC, MessageBatch, PartReport, decompress_messages
+from cglp_ros.wire.codec import AR8, gather
 
 if TYPE_CHECKING:
     from collections.abc import Collection, Iterator
@@ -34,15 +35,10 @@ OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE = 0x02, 0x03, 0x04, 0x05
 OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x06, 0x07, 0x0F
 MESSAGE_HEADER = 22                 # channel id u16, sequence u32, log and publish time u64
 RECORD_HEADER = 9                   # opcode u8, length u64
-_AR8 = np.arange(8, dtype=np.int64)
 _U64 = struct.Struct('<Q').unpack_from
 _U32 = struct.Struct('<I').unpack_from
 _U16 = struct.Struct('<H').unpack_from
 _MESSAGE = struct.Struct('<HIQQ').unpack_from
-
-
-def _gather(buf: np.ndarray, pos: np.ndarray, width: np.ndarray, dtype: str) -> np.ndarray:
-    return np.ascontiguousarray(buf[pos[:, None] + width]).view(dtype).ravel()
 
 
 def _string(v, pos: int) -> tuple[str, int]:
@@ -324,7 +320,7 @@ class McapReader:
                   | (data[offs + RECORD_HEADER + 1].astype(np.int64) << 8))
         if not (stored == cids).all():
             return None
-        reclen = _gather(data, offs + 1, _AR8, '<u8').astype(np.int64)
+        reclen = gather(data, offs + 1, AR8, '<u8').astype(np.int64)
         ends = offs + RECORD_HEADER + reclen
         if (np.diff(offs) > 0).all():           # rosbags and rosbag2 write the index in order
             so, se = offs, ends

@@ -16,7 +16,7 @@ import numpy as np
 
 from cglp_ros.bag.msgtypes import jazzy_typestore
 from cglp_ros.wire import topics as T
-from cglp_ros.wire.codec import encode_joint
+from cglp_ros.wire.codec import encode_joint, joint_encoder
 from cglp_ros.wire.stamps import split_stamp
 
 __all__ = ['BagWriter', 'joint_state_cdr', 'write_signal_bag']
@@ -124,14 +124,9 @@ def write_signal_bag(path, signals: dict, *, storage: str = 'mcap', diagnostics=
     try:
         topics = list(signals)
         conn_list = [writer.add_connection(t, T.JOINT_STATE, typestore=store) for t in topics]
-        # One template message per topic; each sample patches its stamp and value in.
-        marker = struct.unpack('<d', b'cglp\xfe\xed\xfa\xce')[0]
-        templates, value_at = [], []
-        for t in topics:
-            eff = t == command_topic
-            sample = joint_state_cdr(0, () if eff else (marker,), (), (marker,) if eff else ())
-            templates.append(sample)
-            value_at.append(sample.index(struct.pack('<d', marker)))
+        # the nodes' own fast encoders: what the recorder receives from them, byte for byte
+        encoders = [joint_encoder((0, 0, 1) if t == command_topic else (1, 0, 0))
+                    for t in topics]
         parts = [(np.asarray(s, np.int64), np.full(len(s), i), np.asarray(v, np.float64))
                  for i, (s, v) in enumerate(signals[t] for t in topics)]
         stamps = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, np.int64)
@@ -139,14 +134,9 @@ def write_signal_bag(path, signals: dict, *, storage: str = 'mcap', diagnostics=
         values = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0)
         order = np.lexsort((which, stamps))
         write = writer.write
-        pack_stamp = struct.Struct('<iI').pack_into
-        pack_value = struct.Struct('<d').pack_into
         for st, w, v in zip(stamps[order].tolist(), which[order].tolist(),
                             values[order].tolist()):
-            raw = bytearray(templates[w])
-            pack_stamp(raw, 4, *split_stamp(st))
-            pack_value(raw, value_at[w], v)
-            write(conn_list[w], st, bytes(raw))
+            write(conn_list[w], st, encoders[w](*split_stamp(st), v))
             count += 1
         diagnostics = list(diagnostics)
         if diagnostics:

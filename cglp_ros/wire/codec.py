@@ -32,7 +32,7 @@ from cglp_ros.wire.topics import AXIS
 
 __all__ = ['CdrError', 'JOINT_FIELDS', 'encode_joint', 'decode_joint', 'joint_encoder',
            'joint_decoder', 'parse_joint_field', 'encode_clock', 'decode_clock',
-           'decode_stamp']
+           'decode_stamp', 'gather']
 
 JOINT_FIELDS = ('position', 'velocity', 'effort')
 CDR_BODY = 4                              # the body (alignment origin) follows the header
@@ -243,12 +243,16 @@ def decode_clock(raw: bytes) -> tuple[int, int]:
 
 # --------------------------------------------------------------------------- vectorised
 
-_AR4 = np.arange(4, dtype=np.int64)
-_AR8 = np.arange(8, dtype=np.int64)
+AR4 = np.arange(4, dtype=np.int64)      # gather widths
+AR8 = np.arange(8, dtype=np.int64)
 
 
-def _gather(buf: np.ndarray, pos: np.ndarray, width: np.ndarray, dtype: str) -> np.ndarray:
-    """The ``dtype`` value at byte ``pos[i]`` of ``buf`` for every i (one fancy index)."""
+def gather(buf: np.ndarray, pos: np.ndarray, width: np.ndarray, dtype: str) -> np.ndarray:
+    """Read the ``dtype`` value at byte ``pos[i]`` of ``buf`` for every i (one fancy index).
+
+    ``width`` is ``np.arange(itemsize)``; the bytes are copied, so ``pos``
+    need not be aligned.
+    """
     return np.ascontiguousarray(buf[pos[:, None] + width]).view(dtype).ravel()
 
 
@@ -304,32 +308,32 @@ def parse_joint_field(buf, starts, lens, which: int = 0, index: int = 0):
     safe = lambda p, size: np.where(ok & (p + size <= ends), p, 0)  # noqa: E731
     ok &= (buf[np.where(ok, starts, 0)] == 0) & (buf[np.where(ok, starts + 1, 0)] == 1)
     body = starts + CDR_BODY
-    sec = _gather(buf, safe(body, 8), _AR4, '<i4').astype(np.int64)
-    nsec = _gather(buf, safe(body + 4, 4), _AR4, '<u4').astype(np.int64)
-    frame_len = _gather(buf, safe(body + 8, 4), _AR4, '<u4').astype(np.int64)
+    sec = gather(buf, safe(body, 8), AR4, '<i4').astype(np.int64)
+    nsec = gather(buf, safe(body + 4, 4), AR4, '<u4').astype(np.int64)
+    frame_len = gather(buf, safe(body + 8, 4), AR4, '<u4').astype(np.int64)
     p = _align(body + 12 + frame_len, body, 4)
     ok &= p + 4 <= ends
-    count = _gather(buf, safe(p, 4), _AR4, '<u4').astype(np.int64)
+    count = gather(buf, safe(p, 4), AR4, '<u4').astype(np.int64)
     p = p + 4
     ok &= count <= JOINT_MAX_NAMES
     for j in range(int(count[ok].max(initial=0))):     # skip the joint names
         has = ok & (count > j)
         q = _align(p, body, 4)
         ok &= ~has | (q + 4 <= ends)
-        name_len = _gather(buf, safe(q, 4), _AR4, '<u4').astype(np.int64)
+        name_len = gather(buf, safe(q, 4), AR4, '<u4').astype(np.int64)
         p = np.where(has, q + 4 + name_len, p)
     value = np.zeros(n, np.float64)
     for f in range(which + 1):                          # position, velocity, effort
         p = _align(p, body, 4)
         ok &= p + 4 <= ends
-        k = _gather(buf, safe(p, 4), _AR4, '<u4').astype(np.int64)
+        k = gather(buf, safe(p, 4), AR4, '<u4').astype(np.int64)
         p = p + 4
         first = np.where(k > 0, _align(p, body, 8), p)  # no padding before an empty sequence
         if f == which:
             ok &= k > index
             at = first + 8 * index
             ok &= at + 8 <= ends
-            value = _gather(buf, safe(at, 8), _AR8, '<f8')
+            value = gather(buf, safe(at, 8), AR8, '<f8')
         else:
             p = first + 8 * k
             ok &= p <= ends
