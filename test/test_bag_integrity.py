@@ -282,3 +282,26 @@ def test_recorder_writes_chunk_crcs(tmp_path):
     assert crcs and all(crcs)
     a = analyze_bag(tmp_path / 'rec', fs=FS)
     assert a.complete and a.samples == N
+
+
+# ------------------------------------------------------------------ one line, not a traceback
+
+def test_bad_inputs_are_one_line(tmp_path, capsys):
+    import os
+    _write(tmp_path / 'bag', topics=(T.ERROR, T.COMMAND))
+    os.mkfifo(tmp_path / 'fifo')
+    meta = tmp_path / 'nometa' / 'metadata.yaml'
+    shutil.copytree(tmp_path / 'bag', tmp_path / 'nometa')
+    meta.write_text(meta.read_text().replace('topic_metadata:', 'topic_metadata_gone:'))
+    for argv, what in [
+            (['/dev/null'], 'not a regular file or directory'),
+            ([tmp_path / 'fifo'], 'not a regular file or directory'),
+            ([tmp_path / 'nometa'], 'topics_with_message_count entry 0'),
+            ([tmp_path / 'bag', '--diagnostics-topic', T.ERROR], 'is also a signal topic'),
+            ([tmp_path / 'bag', '--diagnostics-topic', T.COMMAND],
+             f'{T.COMMAND} is a {T.JOINT_STATE}, not a'),
+            ([tmp_path / 'bag', '--field', 'position[99999999999999999999]'], 'not of the form'),
+            ([tmp_path / 'bag', '--plot', tmp_path / 'no' / 'such' / 'dir' / 'e.png'],
+             'cannot write the plot')]:
+        code, out, err = _cli(capsys, *argv)
+        assert code == 2 and err.count('\n') == 1 and what in err, (argv, err)

@@ -117,7 +117,9 @@ def test_analysis_plots_itself(tmp_path):
     write_signal_bag(tmp_path / 'bag', {T.ERROR: (_stamps(k), 1e-9 * np.sin(k / 5.0))})
     a = analyze_bag(tmp_path / 'bag')
     assert isinstance(a, BagAnalysis)
-    assert a.plot(tmp_path / 'e.png') is None and (tmp_path / 'e.png').stat().st_size > 10_000
+    assert a.plot(tmp_path / 'e.png') == tmp_path / 'e.png'
+    assert (tmp_path / 'e.png').stat().st_size > 10_000
+    assert a.plot(tmp_path / 'plain') == tmp_path / 'plain.png'
     fig, ax = plt.subplots()
     assert a.plot(ax) is fig and len(ax.lines) == 1
     fig2, (ax_t, ax_f) = plt.subplots(2, 1)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from cglp_core.errors import ParameterError
-from cglp_ros.bag.errors import MissingTopicError
+from cglp_ros.bag.errors import BagError, MissingTopicError
 from cglp_ros.bag.reader import ENGINES, BagReader, check_contents, topic_list
 from cglp_ros.bag.sinks import FieldSink, RawSink
 from cglp_ros.wire import topics as T
@@ -102,8 +102,9 @@ class BagAnalysis:
 
         Returns
         -------
-        matplotlib.figure.Figure or None
-            The figure drawn into (None when written to a file).
+        matplotlib.figure.Figure or Path
+            The figure drawn into, or the file written (``.png`` added to a
+            path without suffix).
 
         Examples
         --------
@@ -165,6 +166,10 @@ def summarize_diagnostics(sink: RawSink | None) -> dict:
         return out
     entries: dict[tuple, int] = {}
     levels: dict[str, int] = {}
+    for batch in sink.batches:
+        if batch.msgtype != T.DIAGNOSTIC_ARRAY:
+            raise BagError(f'{batch.source}: {batch.topic} is a {batch.msgtype}, not a '
+                           f'{T.DIAGNOSTIC_ARRAY}; choose the diagnostics topic')
     for msg in sink.messages():
         out['messages'] += 1
         for st in msg.status:
@@ -248,7 +253,10 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
             sinks.setdefault(t, FieldSink(field))
     diag = None
     if diagnostics_topic:
-        diag = sinks.setdefault(diagnostics_topic, RawSink())
+        if diagnostics_topic in sinks:
+            raise ParameterError(f'diagnostics_topic: {diagnostics_topic} is also a signal topic '
+                                 'of this analysis; choose another (or "" to skip diagnostics)')
+        diag = sinks[diagnostics_topic] = RawSink()
     contents = reader.read(sinks)
     check_contents(contents, recover)
 

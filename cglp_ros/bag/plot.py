@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cglp_core.errors import InputError
+
 __all__ = ['amplitude_spectrum', 'plot_analysis', 'plot_analyses']
 
 
@@ -62,14 +64,21 @@ def plot_analyses(analyses, path=None, axes=None):
     ----------
     analyses : list of cglp_ros.bag.analysis.BagAnalysis
     path : str or Path, optional
-        Write the figure there (png) and close it.
+        Write the figure there; a path without suffix gets ``.png`` (what
+        matplotlib would add anyway, made visible in the return value).
     axes : pair of matplotlib Axes, optional
         Draw into these (time, spectrum) instead of a new figure.
 
     Returns
     -------
-    matplotlib.figure.Figure or None
-        The figure, unless it was written to ``path``.
+    matplotlib.figure.Figure or Path
+        The figure drawn into, or the file written.
+
+    Raises
+    ------
+    InputError
+        The file cannot be written (missing or read-only directory); the
+        message names it.
     """
     if axes is not None:
         fig = axes[0].figure
@@ -86,6 +95,12 @@ def plot_analyses(analyses, path=None, axes=None):
         plot_analysis(a, axes[0], axes[1])
     if path is None:
         return fig
+    path = Path(path)
+    if not path.suffix:
+        path = path.with_suffix('.png')
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return None
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        raise InputError(f'{path}: cannot write the plot ({exc.strerror or exc})') from None
+    return path

@@ -56,15 +56,14 @@ def run(args) -> int:
                     source=args.source, recover=args.recover, engine=args.engine,
                     skip_s=args.skip_s)
         for bag in args.bags]
-    if args.plot:
-        plot_analyses(analyses, args.plot)
+    written = plot_analyses(analyses, args.plot) if args.plot else None
     if args.json:
         out = {'bags': [a.to_dict() for a in analyses]}
-        if args.plot:
-            out['plot'] = args.plot
+        if written:
+            out['plot'] = str(written)
         print(json.dumps(out, indent=1, allow_nan=False))   # to_dict() writes null instead
     else:
         print('\n'.join(format_analysis(a) for a in analyses))
-        if args.plot:
-            print(f'plot: {args.plot}')
+        if written:
+            print(f'plot: {written}')
     return 0
