@@ -52,6 +52,7 @@ class RawSink:
 
     def __init__(self):
         self.batches: list[MessageBatch] = []
+        self.types: MessageTypes | None = None
 
     def add(self, batch: MessageBatch, types: MessageTypes) -> None:
         """Keep ``batch`` (decoded later with ``types``)."""

@@ -21,7 +21,8 @@ if TYPE_CHECKING:
     from collections.abc import Collection, Iterator
 
 __all__ = ['MCAP_MAGIC', 'SQLITE_MAGIC', 'MessageBatch', 'PartReport', 'StorageReader',
-           'storage_of_file', 'concat_messages', 'decompress_file', 'zstd_decompress']
+           'storage_of_file', 'concat_messages', 'decompress_file', 'decompress_messages',
+           'zstd_decompress']
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 SQLITE_MAGIC = b'SQLite format 3\x00'

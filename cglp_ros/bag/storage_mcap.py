@@ -236,9 +236,14 @@ class McapReader:
         self._report = PartReport(str(self.path), 'mcap', complete, sum(self._counts.values()),
                                   None, pos, size, '' if complete else note)
 
-    def _record(self, op: int, v: memoryview, wanted, where: str, base=None,
-                out: dict | None = None, offset: int = 0) -> None:
-        """A schema, channel or (unchunked) message record."""
+    def _record(self, op: int, v: memoryview, wanted, where: str, out: dict | None = None,
+                offset: int = 0) -> None:
+        """Take in a schema, channel or message record (body ``v``).
+
+        A message inside a chunk walk goes to ``out`` as ``(log time, data
+        offset, data length)`` (``offset``: where ``v`` starts in the chunk);
+        an unchunked message is kept as a batch of its own.
+        """
         if op == OP_SCHEMA:
             (sid,) = _U16(v, 0)
             name, p = _string(v, 2)
