@@ -153,7 +153,7 @@ def _gap_stats(stamps_ns: np.ndarray, fs: float | None):
 
 
 def summarize_diagnostics(sink: RawSink | None) -> dict:
-    """Counts of ``/diagnostics`` statuses by level and by (level, name, message).
+    """Count ``/diagnostics`` statuses by level and by (level, name, message).
 
     Returns
     -------

@@ -17,7 +17,7 @@ _JAZZY = None
 
 
 def jazzy_typestore():
-    """The rosbags ROS 2 Jazzy typestore (built once, ~0.1 s; read only)."""
+    """Return the rosbags ROS 2 Jazzy typestore (built once, ~0.1 s; read only)."""
     global _JAZZY
     if _JAZZY is None:
         from rosbags.typesys import Stores, get_typestore
@@ -32,7 +32,7 @@ class MessageTypes:
         self._stores: dict[tuple[str, str, str], object] = {}
 
     def store_for(self, msgtype: str, definition: tuple[str, str] | None, source: str = ''):
-        """The typestore that decodes ``msgtype`` as ``definition`` says.
+        """Return the typestore that decodes ``msgtype`` as ``definition`` says.
 
         Parameters
         ----------
@@ -72,7 +72,7 @@ class MessageTypes:
         return store
 
     def deserialize(self, raw: bytes, msgtype: str, definition=None, where: str = ''):
-        """One message as a rosbags message object (``where`` names it in errors)."""
+        """Decode one message into a rosbags message object (``where`` names it in errors)."""
         store = self.store_for(msgtype, definition, where)
         try:
             return store.deserialize_cdr(raw, msgtype)

@@ -15,7 +15,7 @@ __all__ = ['amplitude_spectrum', 'plot_analysis', 'plot_analyses']
 
 
 def amplitude_spectrum(e: np.ndarray, fs: float):
-    """Single-sided amplitude spectrum with a Hann window, mean removed.
+    """Compute the single-sided amplitude spectrum with a Hann window, mean removed.
 
     Returns
     -------
@@ -58,7 +58,7 @@ def plot_analysis(a, ax_time, ax_spectrum=None) -> None:
 
 
 def plot_analyses(analyses, path=None, axes=None):
-    """Error vs time and its amplitude spectrum, one line per bag.
+    """Plot the error vs time and its amplitude spectrum, one line per bag.
 
     Parameters
     ----------

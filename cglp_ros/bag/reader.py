@@ -65,12 +65,12 @@ class BagContents:
 
     @property
     def truncated(self) -> bool:
-        """True if anything is missing, cut or damaged."""
+        """Return True if anything is missing, cut or damaged."""
         return bool(self.notes)
 
     @property
     def message_count(self) -> int:
-        """Messages found, all topics."""
+        """Count the messages found, all topics."""
         return sum(self.topic_counts.values())
 
 
@@ -106,11 +106,11 @@ class Signal:
 
     @property
     def t(self) -> np.ndarray:
-        """Stamps in seconds."""
+        """Return the stamps in seconds."""
         return self.stamps_ns / 1e9
 
     def samples(self, fs: float) -> np.ndarray:
-        """Sample index ``round(stamp fs)`` of every value, as ``wire.stamps.sample_of``."""
+        """Return the sample index ``round(stamp fs)`` of every value (``sample_of``)."""
         return np.rint(self.stamps_ns * fs * 1e-9).astype(np.int64)
 
 
@@ -119,7 +119,7 @@ def _natural_key(p: Path):
 
 
 def load_metadata(path: Path) -> dict:
-    """The ``rosbag2_bagfile_information`` of a metadata.yaml, validated enough to read."""
+    """Load the ``rosbag2_bagfile_information`` of a metadata.yaml, checked enough to read."""
     from ruamel.yaml import YAML
     try:
         data = YAML(typ='safe').load(path.read_text())
@@ -143,7 +143,7 @@ def load_metadata(path: Path) -> dict:
 
 
 def split_gaps(path: Path) -> list[str]:
-    """Notes on the recorder splits under ``path`` that are missing or empty.
+    """List the recorder splits under ``path`` that are missing or empty, as notes.
 
     The recorder numbers its splits ``split_0000``, ``split_0001``, ... without
     holes, so a missing index means a deleted split; a split directory with no
@@ -177,7 +177,7 @@ def _storage_files(d: Path) -> list[Path]:
 
 
 def bag_units(path: Path) -> list[BagUnit]:
-    """The bags an input path stands for (see the module docstring)."""
+    """List the bags an input path stands for (see the module docstring)."""
     if not path.exists():
         raise NotABagError(f'{path}: no such file or directory')
     if path.is_file():
@@ -231,13 +231,13 @@ class BagReader:
         self._survey: BagContents | None = None
 
     def metadata(self, unit: BagUnit) -> dict:
-        """The parsed metadata.yaml of ``unit`` (cached)."""
+        """Return the parsed metadata.yaml of ``unit`` (cached)."""
         if unit.metadata not in self._metadata:
             self._metadata[unit.metadata] = load_metadata(unit.metadata)
         return self._metadata[unit.metadata]
 
     def metadata_counts(self) -> dict[str, int] | None:
-        """Topic -> messages listed in metadata.yaml, if every unit has a readable one."""
+        """Return topic -> messages listed in metadata.yaml, if every unit has a readable one."""
         counts: dict[str, int] = {}
         for unit in self.units:
             if unit.metadata is None:
@@ -257,15 +257,15 @@ class BagReader:
         return self._survey
 
     def topics(self) -> dict[str, str]:
-        """Topic -> message type, of every topic in the bag."""
+        """Return topic -> message type, for every topic in the bag."""
         return dict(self.survey().topic_types)
 
     def counts(self) -> dict[str, int]:
-        """Topic -> messages found in the files (not what metadata.yaml claims)."""
+        """Return topic -> messages found in the files (not what metadata.yaml claims)."""
         return dict(self.survey().topic_counts)
 
     def signal(self, topic: str, field: str = 'position[0]', *, recover: bool = False) -> Signal:
-        """One field of ``topic``, sorted by stamp.
+        """Read one field of ``topic``, sorted by stamp.
 
         Raises
         ------
@@ -421,7 +421,7 @@ class BagReader:
 
 
 def open_bag(path, *, engine: str = 'fast') -> BagReader:
-    """A :class:`BagReader` of ``path`` (bag directory, recorder directory or storage file)."""
+    """Open ``path`` (bag directory, recorder directory or storage file) for reading."""
     return BagReader(path, engine=engine)
 
 
@@ -432,7 +432,7 @@ def read_bag(path, sinks: dict, *, engine: str = 'fast') -> BagContents:
 
 def read_signal(path, topic: str, field: str = 'position[0]', *, recover: bool = False,
                 engine: str = 'fast'):
-    """``(stamps_s, values)`` numpy arrays of one field of ``topic``, sorted by stamp.
+    """Read ``(stamps_s, values)`` of one field of ``topic``, sorted by stamp.
 
     Stamps are header stamps (bag receive times for types without header).
 
@@ -446,7 +446,7 @@ def read_signal(path, topic: str, field: str = 'position[0]', *, recover: bool =
 
 
 def topic_list(contents: BagContents) -> str:
-    """``'topics in the bag: /a (3), /b (0)'`` for error messages."""
+    """Describe the topics as ``'topics in the bag: /a (3), /b (0)'`` for error messages."""
     if not contents.topic_counts:
         return 'the bag has no topics'
     items = ', '.join(f'{t} ({n})' for t, n in sorted(contents.topic_counts.items()))

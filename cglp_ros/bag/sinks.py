@@ -26,14 +26,14 @@ _JOINT_RE = re.compile(r'^(position|velocity|effort)\[(\d+)\]$')
 
 
 def check_field(spec: str) -> str:
-    """``spec`` if it is of the form ``name[.name][i]`` (indices below 10**9), else BagError."""
+    """Return ``spec`` if it is ``name[.name][i]`` (indices below 10**9), else raise BagError."""
     if not isinstance(spec, str) or not _FIELD_RE.match(spec):
         raise BagError(f'field {spec!r} is not of the form name[.name][i]')
     return spec
 
 
 def joint_field(spec: str) -> tuple[int, int] | None:
-    """``(which, index)`` if ``spec`` is ``position|velocity|effort[i]``, else None."""
+    """Return ``(which, index)`` if ``spec`` is ``position|velocity|effort[i]``, else None."""
     m = _JOINT_RE.match(spec)
     return (JOINT_FIELDS.index(m.group(1)), int(m.group(2))) if m else None
 
@@ -60,13 +60,14 @@ class RawSink:
         self.types = types
 
     def messages(self):
-        """The messages as rosbags message objects, in bag order."""
+        """Yield the messages as rosbags message objects, in bag order."""
         for batch in self.batches:
             for i in range(len(batch)):
                 yield self.types.deserialize(batch.raw(i), batch.msgtype, batch.definition,
                                              batch.locate(i))
 
     def __len__(self) -> int:
+        """Count the messages kept."""
         return sum(len(b) for b in self.batches)
 
 
@@ -136,7 +137,7 @@ class FieldSink:
         return stamps, values, has_header
 
     def arrays(self):
-        """``(stamps_ns int64, values float64, log_times int64)``, in bag order."""
+        """Return ``(stamps_ns int64, values float64, log_times int64)``, in bag order."""
         def cat(xs, dt):
             return np.concatenate(xs).astype(dt, copy=False) if xs else np.zeros(0, dt)
         return cat(self.stamps, np.int64), cat(self.values, np.float64), \

@@ -61,15 +61,16 @@ class MessageBatch:
     definition: tuple[str, str] | None = None
 
     def __len__(self) -> int:
+        """Count the messages in the batch."""
         return len(self.starts)
 
     def raw(self, i: int) -> bytes:
-        """Message ``i`` as bytes."""
+        """Return message ``i`` as bytes."""
         s = int(self.starts[i])
         return self.buf[s:s + int(self.lens[i])].tobytes()
 
     def locate(self, i: int) -> str:
-        """``'FILE: WHERE, message i on TOPIC'`` for error messages."""
+        """Name message ``i`` as ``'FILE (WHERE): message i on TOPIC'`` for errors."""
         where = f' ({self.where})' if self.where else ''
         return f'{self.source}{where}: message {i} on {self.topic}'
 
@@ -105,28 +106,28 @@ class StorageReader(Protocol):
     storage: str
 
     def messages(self, topics: Collection[str]) -> Iterator[MessageBatch]:
-        """The messages of ``topics`` in file order, batch by batch."""
+        """Yield the messages of ``topics`` in file order, batch by batch."""
         ...
 
     def topics(self) -> dict[str, str]:
-        """Topic -> message type, every topic in the file."""
+        """Return topic -> message type, every topic in the file."""
         ...
 
     def counts(self) -> dict[str, int]:
-        """Topic -> messages found (all topics, read or not)."""
+        """Return topic -> messages found (all topics, read or not)."""
         ...
 
     def definitions(self) -> dict[str, tuple[str, str]]:
-        """Message type -> ``(encoding, text)`` of the definitions the file carries."""
+        """Return message type -> ``(encoding, text)`` of the definitions the file carries."""
         ...
 
     def report(self) -> PartReport:
-        """Complete or not, and why."""
+        """Say whether the file was complete, and if not why."""
         ...
 
 
 def storage_of_file(path: Path) -> str | None:
-    """``'mcap'``, ``'sqlite3'`` or None, from the file's magic bytes."""
+    """Tell ``'mcap'``, ``'sqlite3'`` or None from the file's magic bytes."""
     try:
         with path.open('rb') as f:
             head = f.read(16)
@@ -140,7 +141,7 @@ def storage_of_file(path: Path) -> str | None:
 
 
 def concat_messages(raws: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(buf, starts, lens)`` of messages laid end to end in one buffer."""
+    """Lay messages end to end in one buffer: ``(buf, starts, lens)``."""
     lens = np.fromiter((len(r) for r in raws), np.int64, len(raws))
     starts = np.zeros(len(raws), np.int64)
     if len(raws) > 1:
@@ -157,12 +158,12 @@ def _zstd():
 
 
 def zstd_decompress(data: bytes) -> bytes:
-    """One zstd frame, decompressed."""
+    """Decompress one zstd frame."""
     return _zstd().decompress(data)
 
 
 def decompress_file(src: Path, dst: Path, fmt: str) -> None:
-    """A file-compressed storage file (``compression_mode: file``) into ``dst``."""
+    """Decompress a file-compressed storage file (``compression_mode: file``) into ``dst``."""
     if fmt != 'zstd':
         raise NotABagError(f'{src}: file compression {fmt!r} not supported (zstd)')
     with src.open('rb') as fin, _zstd().open(fin, 'rb') as zin, dst.open('wb') as fout:
@@ -170,7 +171,7 @@ def decompress_file(src: Path, dst: Path, fmt: str) -> None:
 
 
 def decompress_messages(batch: MessageBatch) -> MessageBatch:
-    """A batch whose messages were zstd-compressed one by one (``compression_mode: message``)."""
+    """Decompress a batch whose messages were zstd-compressed one by one (mode ``message``)."""
     raws = [zstd_decompress(batch.raw(i)) for i in range(len(batch))]
     batch.buf, batch.starts, batch.lens = concat_messages(raws)
     return batch

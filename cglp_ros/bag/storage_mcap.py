@@ -47,7 +47,7 @@ def _string(v, pos: int) -> tuple[str, int]:
 
 
 def decompress_chunk(data: bytes, compression: str) -> bytes:
-    """The records of a chunk (mcap chunk compression '', 'zstd' or 'lz4')."""
+    """Decompress the records of a chunk (mcap chunk compression '', 'zstd' or 'lz4')."""
     if compression == '':
         return data
     if compression == 'zstd':
@@ -60,7 +60,7 @@ def decompress_chunk(data: bytes, compression: str) -> bytes:
 
 
 def chunk_records(rec: bytes) -> np.ndarray:
-    """The uncompressed, CRC-checked records of one chunk record body.
+    """Return the uncompressed, CRC-checked records of one chunk record body.
 
     Raises
     ------
@@ -116,7 +116,7 @@ class McapReader:
 
     # ------------------------------------------------------------ protocol
     def messages(self, topics: Collection[str]) -> Iterator[MessageBatch]:
-        """The messages of ``topics`` in file order (the file is read first)."""
+        """Yield the messages of ``topics`` in file order (the file is read first)."""
         self._scan(set(topics))
         chunks, self._chunks = self._chunks, []
         for where, found in chunks:
@@ -132,13 +132,13 @@ class McapReader:
                 yield decompress_messages(batch) if self.message_zstd else batch
 
     def topics(self) -> dict[str, str]:
-        """Topic -> message type."""
+        """Return topic -> message type."""
         self._ensure_scanned()
         return {topic: self._schemas.get(sid, ('', '', ''))[0]
                 for topic, sid in self._channels.values()}
 
     def counts(self) -> dict[str, int]:
-        """Topic -> messages found."""
+        """Return topic -> messages found."""
         self._ensure_scanned()
         out: dict[str, int] = {}
         for cid, (topic, _) in self._channels.items():
@@ -146,13 +146,13 @@ class McapReader:
         return out
 
     def definitions(self) -> dict[str, tuple[str, str]]:
-        """Message type -> ``(encoding, text)`` from the schema records."""
+        """Return message type -> ``(encoding, text)`` from the schema records."""
         self._ensure_scanned()
         return {name: (encoding, text) for name, encoding, text in self._schemas.values()
                 if text}
 
     def report(self) -> PartReport:
-        """What the read found."""
+        """Report what the read found."""
         self._ensure_scanned()
         return self._report
 
@@ -275,7 +275,7 @@ class McapReader:
 
     def _walk(self, data: np.ndarray, begin: int, end: int, wanted, where: str,
               out: dict) -> None:
-        """Python walk over the records in ``data[begin:end]`` (messages into ``out``)."""
+        """Walk the records in ``data[begin:end]`` in Python (messages into ``out``)."""
         view = memoryview(data)
         pos = begin
         while pos < end:
@@ -308,7 +308,7 @@ class McapReader:
         self._chunks.append((where, found))
 
     def _indexed(self, data: np.ndarray, index: dict, wanted, where: str) -> dict | None:
-        """Messages located through the chunk's message index, or None if it disagrees."""
+        """Locate the messages through the chunk's message index; None if it disagrees."""
         if not index:
             return None
         size = len(data)

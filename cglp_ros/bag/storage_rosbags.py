@@ -39,7 +39,7 @@ class RosbagsReader:
         self._report: PartReport | None = None
 
     def messages(self, topics: Collection[str]) -> Iterator[MessageBatch]:
-        """The messages of ``topics``, one batch per topic."""
+        """Yield the messages of ``topics``, one batch per topic."""
         from rosbags.rosbag2 import Reader
         try:
             reader = Reader(self.path)
@@ -72,22 +72,22 @@ class RosbagsReader:
                                    'rosbags Reader', self._definitions.get(self._topics[topic]))
 
     def topics(self) -> dict[str, str]:
-        """Topic -> message type."""
+        """Return topic -> message type."""
         self._ensure_read()
         return dict(self._topics)
 
     def counts(self) -> dict[str, int]:
-        """Topic -> messages (from the bag's metadata)."""
+        """Return topic -> messages (from the bag's metadata)."""
         self._ensure_read()
         return dict(self._counts)
 
     def definitions(self) -> dict[str, tuple[str, str]]:
-        """Message type -> ``(encoding, text)``."""
+        """Return message type -> ``(encoding, text)``."""
         self._ensure_read()
         return dict(self._definitions)
 
     def report(self) -> PartReport:
-        """Always complete: rosbags raises on what it cannot read."""
+        """Report the read: always complete, since rosbags raises on what it cannot read."""
         self._ensure_read()
         return self._report
 

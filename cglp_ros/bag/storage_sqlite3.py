@@ -47,7 +47,7 @@ class Sqlite3Reader:
         self._report: PartReport | None = None
 
     def messages(self, topics: Collection[str]) -> Iterator[MessageBatch]:
-        """The messages of ``topics``, one batch per topic, in row order."""
+        """Yield the messages of ``topics``, one batch per topic, in row order."""
         rows = self._read(set(topics))
         for tid, items in rows.items():
             if not items:
@@ -60,12 +60,12 @@ class Sqlite3Reader:
             yield decompress_messages(batch) if self.message_zstd else batch
 
     def topics(self) -> dict[str, str]:
-        """Topic -> message type."""
+        """Return topic -> message type."""
         self._ensure_read()
         return dict(self._topics.values())
 
     def counts(self) -> dict[str, int]:
-        """Topic -> messages found."""
+        """Return topic -> messages found."""
         self._ensure_read()
         out = {name: 0 for name, _ in self._topics.values()}
         for tid, n in self._counts.items():
@@ -74,12 +74,12 @@ class Sqlite3Reader:
         return out
 
     def definitions(self) -> dict[str, tuple[str, str]]:
-        """Message type -> ``(encoding, text)`` from the ``message_definitions`` table."""
+        """Return message type -> ``(encoding, text)`` from ``message_definitions``."""
         self._ensure_read()
         return dict(self._definitions)
 
     def report(self) -> PartReport:
-        """What the read found."""
+        """Report what the read found."""
         self._ensure_read()
         return self._report
 

@@ -61,7 +61,7 @@ _WRITER = None
 
 
 def BagWriter(path, *, version: int = 9, storage_plugin=None):  # noqa: N802 - a class factory
-    """A ``rosbags.rosbag2.Writer`` that writes mcap chunk CRCs.
+    """Create a ``rosbags.rosbag2.Writer`` that writes mcap chunk CRCs.
 
     Parameters
     ----------
@@ -87,7 +87,7 @@ def BagWriter(path, *, version: int = 9, storage_plugin=None):  # noqa: N802 - a
 
 def joint_state_cdr(stamp_ns: int, position=(), velocity=(), effort=(),
                     name: str = T.AXIS) -> bytes:
-    """Serialized one-joint ``sensor_msgs/JointState`` stamped ``stamp_ns`` (what rclpy writes)."""
+    """Serialize a one-joint ``sensor_msgs/JointState`` stamped ``stamp_ns``, as rclpy does."""
     return encode_joint(*split_stamp(stamp_ns), position, velocity, effort, name=name)
 
 
