@@ -136,3 +136,33 @@ def test_errors_name_the_file_and_message(tmp_path):
         read_signal(tmp_path / 'bag', T.ERROR, 'position[3]')
     with pytest.raises(BagError, match='not of the form'):
         read_signal(tmp_path / 'bag', T.ERROR, 'position[99999999999999999999]')
+
+
+def test_one_bag_of_several_files_reads_as_one_recording(tmp_path):
+    """Issue 12's layout: one metadata.yaml listing <name>_0.mcap, <name>_1.mcap, ..."""
+    from ruamel.yaml import YAML
+    k = np.arange(N)
+    e = 1e-9 * np.cos(k / 9.0)
+    half = k < N // 2
+    write_signal_bag(tmp_path / 'a', {T.ERROR: (_stamps(k[half]), e[half])})
+    write_signal_bag(tmp_path / 'b', {T.ERROR: (_stamps(k[~half]), e[~half])})
+    bag = tmp_path / 'a'
+    (bag / 'a.mcap').rename(bag / 'rec_0.mcap')
+    (tmp_path / 'b' / 'b.mcap').rename(bag / 'rec_1.mcap')
+    yaml = YAML()
+    info = yaml.load((bag / 'metadata.yaml').read_text())
+    meta = info['rosbag2_bagfile_information']
+    meta['relative_file_paths'] = ['rec_0.mcap', 'rec_1.mcap']
+    meta['files'] = [{'path': 'rec_0.mcap', 'message_count': N // 2},
+                     {'path': 'rec_1.mcap', 'message_count': N - N // 2}]
+    meta['message_count'] = N
+    meta['topics_with_message_count'][0]['message_count'] = N
+    with (bag / 'metadata.yaml').open('w') as f:
+        yaml.dump(info, f)
+    a = analyze_bag(bag)
+    assert a.complete and a.parts == 2 and a.samples == N and a.gaps == 0
+    (bag / 'rec_1.mcap').unlink()
+    a = analyze_bag(bag, recover=True)
+    assert not a.complete and a.samples == N // 2
+    assert any('rec_1.mcap listed in' in n for n in a.notes)
+    assert any(f'{T.ERROR}: {N // 2} of {N} messages listed found' in n for n in a.notes)
