@@ -33,7 +33,8 @@ def _crc_mcap_writer():
         """rosbags' mcap storage writer, with the CRC of every chunk filled in."""
 
         def close_chunk(self) -> None:
-            crc = zlib.crc32(self.chunk.bio.getvalue())
+            with self.chunk.bio.getbuffer() as records:      # no copy; released before close
+                crc = zlib.crc32(records)
             at = self.bio.tell()
             super().close_chunk()
             end = self.bio.tell()
