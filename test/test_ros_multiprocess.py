@@ -43,7 +43,9 @@ def test_separate_processes_match_offline(ros_context, tmp_path):
     executor.add_node(node)
     procs = [
         start('cglp_ros.nodes.stage', 'preset:=spyder', 'initial_position:=-0.0005',
-              'wait_for_subscribers:=1', 'start_settle_s:=1.0', *common, log=log),
+              # the monitor's subscriptions are discovered by the controller process only;
+              # settle long enough for that on a loaded machine
+              'wait_for_subscribers:=1', 'start_settle_s:=3.0', *common, log=log),
         start('cglp_ros.nodes.controller', 'element:=cglp-gsore', 'gamma:=0.4', *common, log=log),
         start('cglp_ros.nodes.trajectory', 'test:=tracking', 'wait_for_subscribers:=1', *common,
               log=log),

@@ -45,7 +45,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from cglp_ros.bag.analysis import analyze_bag, format_analysis, plot_analyses
+    from cglp_ros.bag import analyze_bag, format_analysis, plot_analyses
 
     if args.fs_hz is not None and not args.fs_hz > 0:
         raise ParameterError(f'--fs-hz {args.fs_hz:g}: must be a positive number of Hz')
@@ -57,15 +57,14 @@ def run(args) -> int:
                     source=args.source, recover=args.recover, engine=args.engine,
                     skip_s=args.skip_s)
         for bag in args.bags]
-    if args.plot:
-        plot_analyses(analyses, args.plot)
+    written = plot_analyses(analyses, args.plot) if args.plot else None
     if args.json:
         out = {'bags': [a.to_dict() for a in analyses]}
-        if args.plot:
-            out['plot'] = args.plot
-        print(json.dumps(out, indent=1))
+        if written:
+            out['plot'] = str(written)
+        print(json.dumps(out, indent=1, allow_nan=False))   # to_dict() writes null instead
     else:
         print('\n'.join(format_analysis(a) for a in analyses))
-        if args.plot:
-            print(f'plot: {args.plot}')
+        if written:
+            print(f'plot: {written}')
     return 0

@@ -269,7 +269,7 @@ def _diverged(analysis) -> bool:
 def analyze_run_dir(out_dir: Path, results: dict, designs=None, plant=None) -> dict:
     """Fill in each run's metrics from its bag, write results.json and the report."""
     from cglp_core.sim.metrics import DEFAULT_SKIP_S, metrics
-    from cglp_ros.bag.analysis import analyze_bag, read_signal
+    from cglp_ros.bag import analyze_bag, read_signal
     from cglp_ros.lab.report import performance_table, write_report
     out_dir = Path(out_dir)
     from cglp_core.sim.simulate import saturated_percent
