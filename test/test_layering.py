@@ -6,7 +6,7 @@ Layers, lowest first (a module may import its own layer and the ones below):
  0  cglp_core._jit, .validation, .errors        foundations
  1  cglp_core.model                             reset systems, elements, controllers, plant
  2  cglp_core.analysis                          loop analysis, stability
- 3  cglp_core.design                            loop-shaping design
+ 3  cglp_core.design, .design_file              loop-shaping design, design files
  4  cglp_core.runtime                           discretization, kernel, divergence
  5  cglp_core.sim                               simulator, experiment signals
  6  cglp_core (its __init__)                    the curated public API
@@ -40,7 +40,7 @@ LAYERS = (
     ('cglp_core._jit', 'cglp_core.validation', 'cglp_core.errors'),
     ('cglp_core.model',),
     ('cglp_core.analysis',),
-    ('cglp_core.design',),
+    ('cglp_core.design', 'cglp_core.design_file'),
     ('cglp_core.runtime',),
     ('cglp_core.sim',),
     ('cglp_core',),

@@ -43,8 +43,12 @@ def make_plant(config: ExperimentConfig):
     return make_stage(config.stage, config.fs, **overrides)
 
 
-def run_experiment(design, config: ExperimentConfig) -> SimResult:
+def run_experiment(design, config: ExperimentConfig, plant=None) -> SimResult:
     """Run one experiment for a :class:`~cglp_core.design.Design`.
+
+    ``plant`` replaces the emulator of ``config.stage`` (e.g. a variant of it
+    in a robustness set, :mod:`cglp_ros.lab.tune`); the command limits still
+    follow ``config``.
 
     Returns
     -------
@@ -60,7 +64,8 @@ def run_experiment(design, config: ExperimentConfig) -> SimResult:
     rc = RuntimeController(design, fs=config.fs, method=config.method, prewarp=config.prewarp,
                            u_min=command_limits(config)[0], u_max=command_limits(config)[1],
                            anti_windup=config.anti_windup, backend=config.backend)
-    result = simulate(rc, r, u_ff, noise, plant=make_plant(config), y0=float(r[0]),
+    result = simulate(rc, r, u_ff, noise, plant=make_plant(config) if plant is None else plant,
+                      y0=float(r[0]),
                       divergence=config.divergence(), skip_s=config.skip_s)
     result.info.update(design=design.to_dict(), test=config.test, stage=config.stage,
                        seed=config.seed)
