@@ -226,6 +226,10 @@ CONTROLLER = COMMON + (
        'for before it is a stall (sample time does not advance while waiting, so a wall-clock '
        'limit of a few sample periods would fire on scheduling jitter)', 0.001, 3600.0,
        unit='s'),
+    _p('design_file', '', 'design file (cglp tune --out DIR/best_design.json): the controller '
+       'takes its design numbers instead of designing from gamma, beta, wc_hz, ...; its '
+       "element must be this node's element; '' = design from the parameters",
+       read_only=True),
 )
 
 STAGE = COMMON + (

@@ -20,11 +20,20 @@ def register(sub) -> None:
                    help='with --sweep: sort by the predicted tracking ratio to the reference '
                         '(S_inf at the triangle fundamental, or the triangle e_RMS)')
     p.add_argument('--json', action='store_true', help='print JSON')
+    from cglp_ros.cli.designfile import add_design_file_argument
+    add_design_file_argument(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from cglp_ros.cli.errors import CliError
+    if args.sweep and getattr(args, 'design_file', None):
+        raise CliError('--design-file: give either --design-file or --sweep, not both')
+    if args.design_file:
+        from cglp_ros.cli.designfile import design_from_file_args
+        design = design_from_file_args(args, args.element)
+        print(json.dumps(design.to_dict()) if args.json else format_table([design.to_dict()]))
+        return 0
     if args.sweep:
         if args.element is not None:
             raise CliError('ELEMENT: give either ELEMENT or --sweep, not both')

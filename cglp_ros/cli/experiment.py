@@ -26,6 +26,8 @@ def register(sub) -> None:
     from cglp_ros.cli.common import add_saturation_argument, add_scale_rule_argument
     add_scale_rule_argument(p)
     add_saturation_argument(p)
+    from cglp_ros.cli.designfile import add_design_file_argument
+    add_design_file_argument(p)
     p.add_argument('--out', type=Path, help='output directory (default runs/<timestamp>)')
     p.add_argument('--from', dest='from_dir', type=Path, metavar='DIR',
                    help='re-analyse the bags of an earlier run instead of running')
@@ -52,10 +54,14 @@ def run(args) -> int:
             raise CliError(f'--seed must be >= 0, got {args.seed}')
         from cglp_ros.cli.common import saturation_from_args
         elements = tuple(args.elements or ExperimentPlan.elements)
+        if args.design_file and (args.gammas or args.elements or args.full):
+            raise CliError('--design-file runs the linear PID and that design: give no '
+                           '--gammas, --elements or --full with it')
         plan = ExperimentPlan(gammas=gammas, elements=elements,
                               tests=tuple(args.tests), stage=args.stage, duration=args.duration,
                               seed=args.seed, scale_rule=args.scale_rule,
-                              saturation=saturation_from_args(args))
+                              saturation=saturation_from_args(args),
+                              design_file=args.design_file)
         out = args.out or Path('runs') / _dt.datetime.now().strftime('%Y%m%d-%H%M%S')
         limit = plan.amplifier_limit
         print(f'cglp experiment: {len(plan.controllers)} controllers x {len(plan.tests)} tests '

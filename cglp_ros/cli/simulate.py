@@ -31,6 +31,8 @@ def register(sub) -> None:
                    default='conditional', help='anti-windup (default conditional)')
     p.add_argument('--json', action='store_true', help='print one JSON object')
     p.add_argument('--plot', metavar='FILE.png', help='write error and command plots')
+    from cglp_ros.cli.designfile import add_design_file_argument
+    add_design_file_argument(p)
     p.set_defaults(func=run)
 
 
@@ -45,7 +47,8 @@ def run(args) -> int:
     if args.stage not in PRESETS:
         raise ParameterError(f'--stage must be one of {", ".join(sorted(PRESETS))}, '
                          f'got {args.stage!r}')
-    design = design_from_args(args)
+    from cglp_ros.cli.designfile import design_from_file_args
+    design = design_from_file_args(args, args.element) or design_from_args(args)
     kw = dict(test=args.test, duration=args.duration, seed=args.seed, stage=args.stage,
               anti_windup=args.anti_windup, saturation=saturation_from_args(args))
     if args.noise_um is not None:

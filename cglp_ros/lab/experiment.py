@@ -65,6 +65,9 @@ class ExperimentPlan:
     saturation : float, optional
         Amplifier limit, V, for a saturation study; default the preset's (none on
         ``nominal``).  The controller saturates at the same limit.
+    design_file : str, optional
+        Run the linear PID and the design of this design file
+        (:mod:`cglp_core.design_file`, e.g. from ``cglp tune``) instead of the sweep.
     """
 
     gammas: tuple = QUICK_GAMMAS
@@ -79,8 +82,13 @@ class ExperimentPlan:
     scale_rule: str = 'paper'
     saturation: float | None = None
     controllers: list = field(default_factory=list)
+    design_file: str | None = None
 
     def __post_init__(self):
+        if self.design_file is not None and not self.controllers:
+            from cglp_core.design_file import load_design_file
+            tuned = load_design_file(self.design_file)
+            self.controllers = [('linear', 1.0), (tuned.element, float(tuned.gamma))]
         if not self.controllers:
             self.controllers = [('linear', 1.0)] + [(e, float(g)) for e in self.elements
                                                     for g in self.gammas]
@@ -102,7 +110,8 @@ class ExperimentPlan:
                 # JSON has no infinity: null is "no amplifier limit"
                 'amplifier_limit_v': limit if math.isfinite(limit) else None,
                 'saturation_study': self.saturation is not None,
-                'controllers': [list(c) for c in self.controllers], 'tests': list(self.tests)}
+                'controllers': [list(c) for c in self.controllers], 'tests': list(self.tests),
+                'design_file': self.design_file}
 
 
 class Progress:
@@ -138,7 +147,7 @@ def _run_name(element: str, gamma: float, test: str) -> str:
 
 def design_all(plan: ExperimentPlan):
     """Designs (same bandwidth and margin as the reference) and their H_beta verdicts."""
-    from cglp_core.design import design_same_bandwidth, reference_design
+    from cglp_core.design import reference_design
     from cglp_core.analysis.loop import loop_predictions
     from cglp_core.model.plant import stage_model
     from cglp_core.analysis.stability import h_beta_test
@@ -148,8 +157,8 @@ def design_all(plan: ExperimentPlan):
     f_low = 1.0 / triangle(fs=plan.fs).period
     designs, dicts = [], []
     for element, gamma in plan.controllers:
-        d = reference if element == 'linear' else design_same_bandwidth(
-            element, gamma, reference, plant, scale_rule=plan.scale_rule)
+        d = reference if element == 'linear' else _design_file_or_sweep(
+            plan.design_file, element, gamma, reference, plant, plan.scale_rule)
         verdict = h_beta_test(d.controller, plant).verdict
         row = d.to_dict()
         row['verdict'] = verdict
@@ -159,6 +168,15 @@ def design_all(plan: ExperimentPlan):
         designs.append(d)
         dicts.append(row)
     return designs, dicts, plant, f_low
+
+
+def _design_file_or_sweep(design_file, element, gamma, reference, plant, scale_rule):
+    """The design of ``design_file`` if there is one, else the sweep's at ``gamma``."""
+    if design_file:
+        from cglp_core.design_file import load_design_file
+        return load_design_file(design_file, element)
+    from cglp_core.design import design_same_bandwidth
+    return design_same_bandwidth(element, gamma, reference, plant, scale_rule=scale_rule)
 
 
 def _harmonic_predictions(design, reference, plant, plan: ExperimentPlan) -> dict:
@@ -206,9 +224,12 @@ def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) 
         for test in plan.tests:
             name = _run_name(element, gamma, test)
             bag = out_dir / 'bags' / name
+            run_params = params
+            if plan.design_file and element != 'linear':
+                run_params = {**params, 'controller.design_file': str(plan.design_file)}
             result = runner(element, gamma, test, plan.duration, plan.stage, bag_path=bag,
                                   seed=plan.seed, fs=plan.fs,
-                                  noise_amplitude=plan.noise_amplitude, params=params)
+                                  noise_amplitude=plan.noise_amplitude, params=run_params)
             runs.append({'element': element, 'gamma': gamma, 'test': test,
                          'bag': str(bag.relative_to(out_dir)),
                          'lockstep_samples': result.samples,
@@ -315,12 +336,13 @@ def _unlimited_reference(results: dict, designs) -> None:
 
 def _redesign(results: dict):
     """The Design objects behind ``results['designs']`` (for plots on ``--from``)."""
-    from cglp_core.design import design_same_bandwidth, reference_design
+    from cglp_core.design import reference_design
     cfg = results['config']
     ref = reference_design(scale_a=cfg.get('ref_scale', 2.9))
     rule = cfg.get('scale_rule', 'paper')
     return [ref if d['element'] == 'linear'
-            else design_same_bandwidth(d['element'], d['gamma'], ref, scale_rule=rule)
+            else _design_file_or_sweep(cfg.get('design_file'), d['element'], d['gamma'], ref,
+                                       None, rule)
             for d in results['designs']]
 
 

@@ -83,6 +83,9 @@ NS = 1_000_000_000
 def build_runtime(v: dict):
     """The :class:`~cglp_core.runtime.controller.RuntimeController` for parameter values ``v``."""
     from cglp_core.runtime.controller import RuntimeController
+    if v['design_file']:    # a tuned design's numbers, not a design from the parameters
+        from cglp_ros.lab.design_runtime import runtime_from_design_file
+        return runtime_from_design_file(v['design_file'], v)
     u_min, u_max = P.command_limits(v)
     return RuntimeController.from_params(
         v['element'], None if v['element'] == 'linear' else v['gamma'], beta=v['beta'],

@@ -1,0 +1,264 @@
+"""``cglp tune ELEMENT``: search gamma, the CgLp corners, beta and the scale rule (issue 16).
+
+The search, the cost and the constraints are :mod:`cglp_ros.lab.tune`'s.  This
+command checks the flags, runs the optuna study with a progress line per
+trial (and the best so far), re-evaluates the best design on held-out noise
+seeds and on the other stage preset, writes everything into ``--out`` and
+finally runs the best design over ROS in lockstep through the main job's path
+(:func:`cglp_ros.bringup.run_lockstep` with the controller parameter
+``design_file``), checking it against the offline simulation.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import sys
+from pathlib import Path
+
+from cglp_ros.cli.errors import CliError
+
+
+def register(sub) -> None:
+    from cglp_core.design import SCALE_RULES
+    from cglp_ros.cli.common import add_plant_frf_arguments, add_saturation_argument
+    p = sub.add_parser('tune', help='tune a reset PID automatically (optuna TPE on the '
+                                    'offline experiments)')
+    p.add_argument('element', choices=('ri', 'cglp-gfore', 'cglp-gsore'), metavar='ELEMENT',
+                   help='ri | cglp-gfore | cglp-gsore')
+    p.add_argument('--goal', choices=('tracking', 'bandwidth'), default='tracking',
+                   help='design procedure: tracking = the reference crossover; bandwidth = '
+                        'crossover solved from G_pre (default tracking)')
+    p.add_argument('--weights', nargs=2, type=float, default=(1.0, 1.0),
+                   metavar=('TRACKING', 'PRECISION'),
+                   help='cost = w_t tracking/linear + w_p precision/linear (default 1 1)')
+    p.add_argument('--trials', type=int, default=100,
+                   help='trials of the study in total; a resumed study runs the rest '
+                        '(default 100)')
+    p.add_argument('--workers', type=int, default=1,
+                   help='threads evaluating trials in parallel (default 1)')
+    p.add_argument('--batch', type=int, default=4,
+                   help='trials asked per round; the result depends on --seed and --batch, '
+                        'not on --workers (default 4)')
+    p.add_argument('--seed', type=int, default=0, help='seed of the TPE sampler (default 0)')
+    p.add_argument('--stage', choices=('nominal', 'spyder'), default='spyder',
+                   help='emulator preset of the experiments (default spyder)')
+    add_plant_frf_arguments(p)
+    add_saturation_argument(p)
+    p.add_argument('--duration', type=float, default=2.0,
+                   help='seconds per experiment (default 2)')
+    p.add_argument('--noise-seeds', type=int, default=3,
+                   help='precision-test noise seeds averaged per trial (seeds 0..N-1, '
+                        'default 3)')
+    p.add_argument('--heldout-seeds', type=int, default=5,
+                   help='held-out seeds of the re-evaluation (1000..1000+N-1, default 5)')
+    space = p.add_argument_group('search space')
+    space.add_argument('--gamma-range', nargs=2, type=float, default=(0.0, 1.0),
+                       metavar=('LO', 'HI'), help='gamma, within [0, 1] (default 0 1)')
+    space.add_argument('--wr-range', nargs=2, type=float, default=(0.1, 3.0),
+                       metavar=('LO', 'HI'), help='wr / wc, within (0, 100] (default 0.1 3)')
+    space.add_argument('--wf-range', nargs=2, type=float, default=(3.0, 30.0),
+                       metavar=('LO', 'HI'), help='wf / wr, within (1, 1000] (default 3 30)')
+    space.add_argument('--beta-range', nargs=2, type=float, default=(0.3, 2.0),
+                       metavar=('LO', 'HI'), help='GSORE beta, within (0, 10] (default 0.3 2)')
+    space.add_argument('--scale-rules', nargs='+', choices=SCALE_RULES,
+                       default=list(SCALE_RULES), help='scale rules to search (default both)')
+    p.add_argument('--prescreen', type=float, default=1.1,
+                   help='skip simulating a trial whose pseudo-sensitivity prediction exceeds '
+                        "this times the best design's; 0 = off (default 1.1)")
+    p.add_argument('--storage', default=None, metavar='URL',
+                   help='optuna RDB storage (default sqlite:///OUT/study.db; a database URL '
+                        'lets several machines share the study)')
+    p.add_argument('--study', default=None, metavar='NAME',
+                   help='study name (default tune-ELEMENT-GOAL-STAGE)')
+    p.add_argument('--out', type=Path, default=None,
+                   help='output directory (default runs/tune-ELEMENT-<timestamp>); run the '
+                        'same command with the same --out to resume')
+    p.add_argument('--no-ros', action='store_true',
+                   help='skip the final lockstep check over ROS')
+    p.add_argument('--json', action='store_true', help='print the summary as JSON')
+    p.set_defaults(func=run)
+
+
+def _range(values, flag: str, lo: float, hi: float, lo_open: bool = False) -> tuple:
+    a, b = values
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise CliError(f'{flag} must be two finite numbers, got {a:g} {b:g}')
+    if not a < b:
+        raise CliError(f'{flag}: [{a:g}, {b:g}] is an empty or inverted range (give LO < HI)')
+    if (a <= lo if lo_open else a < lo) or b > hi:
+        bound = f'{"(" if lo_open else "["}{lo:g}, {hi:g}]'
+        raise CliError(f'{flag}: [{a:g}, {b:g}] must lie within {bound}')
+    return a, b
+
+
+def _integer(value: int, flag: str, lo: int) -> int:
+    if value < lo:
+        raise CliError(f'{flag} must be an integer >= {lo}, got {value}')
+    return value
+
+
+def config_from_args(args):
+    """The :class:`~cglp_ros.lab.tune.TuneConfig` of the parsed flags (CliError naming a flag)."""
+    from cglp_ros.cli.common import plant_from_args, saturation_from_args
+    from cglp_ros.lab.tune import SearchSpace, TuneConfig
+    w_t, w_p = args.weights
+    if not all(math.isfinite(w) and w > 0 for w in (w_t, w_p)):
+        raise CliError(f'--weights: each weight must be a finite number > 0, got '
+                       f'{w_t:g} {w_p:g}')
+    _integer(args.trials, '--trials', 1)
+    _integer(args.workers, '--workers', 1)
+    _integer(args.batch, '--batch', 1)
+    _integer(args.seed, '--seed', 0)
+    _integer(args.noise_seeds, '--noise-seeds', 1)
+    _integer(args.heldout_seeds, '--heldout-seeds', 1)
+    if not math.isfinite(args.duration) or not 0.2 < args.duration <= 600:
+        raise CliError(f'--duration must lie in (0.2, 600] s, got {args.duration:g}')
+    if not math.isfinite(args.prescreen) or (args.prescreen != 0 and args.prescreen < 1):
+        raise CliError(f'--prescreen must be 0 (off) or a factor >= 1, got {args.prescreen:g}')
+    space = SearchSpace(gamma=_range(args.gamma_range, '--gamma-range', 0.0, 1.0),
+                        wr_ratio=_range(args.wr_range, '--wr-range', 0.0, 100.0, lo_open=True),
+                        wf_over_wr=_range(args.wf_range, '--wf-range', 1.0, 1000.0,
+                                          lo_open=True),
+                        beta=_range(args.beta_range, '--beta-range', 0.0, 10.0, lo_open=True),
+                        scale_rules=tuple(args.scale_rules))
+    plant = plant_from_args(args)
+    return TuneConfig(element=args.element, goal=args.goal, weights=(w_t, w_p),
+                      stage=args.stage, duration=args.duration,
+                      seeds=tuple(range(args.noise_seeds)),
+                      heldout_seeds=tuple(range(1000, 1000 + args.heldout_seeds)),
+                      space=space, prescreen=args.prescreen,
+                      saturation=saturation_from_args(args), plant=plant,
+                      plant_label=args.plant_frf or 'stage model')
+
+
+def _storage_url(args, out: Path) -> str:
+    if args.storage is None:
+        return f'sqlite:///{(out / "study.db").resolve()}'
+    if '://' not in args.storage:
+        raise CliError(f'--storage {args.storage}: not a database URL (e.g. '
+                       'sqlite:///study.db or postgresql://host/db)')
+    return args.storage
+
+
+def _progress_line(stream):
+    def report(ev, best, done, total):
+        params = ' '.join(f'{k}={v:.3g}' if isinstance(v, float) else f'{k}={v}'
+                          for k, v in ev.params.items())
+        score = f'cost {ev.cost:.4f}' if math.isfinite(ev.cost) else ev.reason
+        best_text = (f'best {best.cost:.4f} (#{best.number})' if best is not None
+                     else 'no feasible design yet')
+        print(f'[{done}/{total}] #{ev.number} {params}: {ev.verdict}; {score} | {best_text}',
+              file=stream, flush=True)
+    return report
+
+
+def lockstep_check(design_path: Path, config, seed: int) -> dict:
+    """Both tests of the design file over ROS in lockstep against the offline simulation.
+
+    Returns ``{test: {'samples', 'max_abs_diff_m', 'identical', 'controller_state',
+    'e_rms_nm'}}``.
+    """
+    import numpy as np
+    from cglp_core.design_file import load_design_file
+    from cglp_ros.bringup import quiet_node_logs, run_lockstep
+    from cglp_ros.lab.experiments import run_experiment
+    design = load_design_file(design_path)
+    quiet_node_logs()
+    params = {'controller.design_file': str(design_path)}
+    if config.saturation is not None:
+        params['stage_sim.saturation'] = float(config.saturation)
+    out = {}
+    for test in ('tracking', 'precision'):
+        offline = run_experiment(design, config.experiment(test, seed))
+        ros = run_lockstep(design.element, design.gamma, test, config.duration, config.stage,
+                           params=params, seed=seed)
+        n = min(ros.samples, offline.samples)
+        diff = float(np.max(np.abs(ros.e[:n] - offline.e[:n]))) if n else math.inf
+        out[test] = {'samples': int(ros.samples), 'offline_samples': int(offline.samples),
+                     'max_abs_diff_m': diff,
+                     'identical': bool(ros.samples == offline.samples and diff == 0.0
+                                       and np.array_equal(ros.u[:n], offline.u[:n])),
+                     'controller_state': ros.controller_state,
+                     'e_rms_nm': None if offline.diverged else float(offline.e_rms_nm)}
+    return out
+
+
+def run(args) -> int:
+    from cglp_core.errors import ParameterError
+    from cglp_ros.lab import tune as T
+    config = config_from_args(args)
+    out = args.out or Path('runs') / f'tune-{args.element}-' \
+        f'{_dt.datetime.now().strftime("%Y%m%d-%H%M%S")}'
+    out.mkdir(parents=True, exist_ok=True)
+    storage = _storage_url(args, out)
+    study_name = args.study or f'tune-{config.element}-{config.goal}-{config.stage}'
+    try:
+        T.open_study(storage, study_name, config, args.seed)
+    except ParameterError as exc:
+        msg = str(exc)
+        raise CliError(f'--{msg}' if msg.startswith('storage ') else msg) from None
+    log = sys.stderr
+    print(f'cglp tune: {config.element}, goal {config.goal}, {config.stage} stage, '
+          f'{args.trials} trials (batch {args.batch}, {args.workers} workers, seed {args.seed}) '
+          f'-> {out}; study {study_name!r} in {storage}', file=log, flush=True)
+    result = T.run_study(config, args.trials, seed=args.seed, storage=storage,
+                         study_name=study_name, workers=args.workers, batch=args.batch,
+                         progress=_progress_line(log))
+    if result.interrupted:
+        print(f'cglp tune: interrupted; {len(result.evaluations)} trials are stored in '
+              f'{storage}: run the same command to resume', file=log, flush=True)
+    print('cglp tune: the gamma sweep, held-out seeds and the other stage ...', file=log,
+          flush=True)
+    sweep = T.sweep_evaluations(T.Evaluator(config))
+    best_sweep = T.sweep_best(sweep)
+    checks = {}
+    if result.best is not None:
+        checks['tuning seeds'] = {'tuned': result.best, 'sweep': best_sweep}
+        for label, stage, seeds in (('held-out seeds', config.stage, config.heldout_seeds),
+                                    (f'{config.other_stage} stage, held-out seeds',
+                                     config.other_stage, config.heldout_seeds)):
+            checks[label] = {
+                'tuned': T.reevaluate(config, result.best.params, stage, seeds),
+                'sweep': None if best_sweep is None else
+                T.reevaluate(config, best_sweep.params, stage, seeds)}
+    summary = T.write_outputs(out, config, result, sweep, checks)
+    if result.best is not None and not args.no_ros and not result.interrupted:
+        print('cglp tune: lockstep check over ROS ...', file=log, flush=True)
+        summary['lockstep'] = lockstep_check(Path(summary['files']['design']), config,
+                                             config.seeds[0])
+        (out / 'summary.json').write_text(json.dumps(summary, indent=2, default=float) + '\n')
+    if args.json:
+        print(json.dumps(summary, default=float))
+    else:
+        _print_summary(summary, out)
+    return 130 if result.interrupted else 0
+
+
+def _print_summary(summary: dict, out: Path) -> None:
+    best = summary['best']
+    counts = ', '.join(f'{k} {v}' for k, v in summary['verdicts'].items() if v)
+    print(f'{summary["trials"]} trials: {counts}')
+    if best is None:
+        print('no feasible design: every trial violated a constraint (see trials.md)')
+    else:
+        print(f'best: trial #{best["number"]} cost {best["cost"]:.4f} '
+              f'(tracking {best["tracking_ratio"]:.4f}, precision {best["precision_ratio"]:.4f}'
+              f' of the linear PID), H_beta {best["stability"]}')
+    print()
+    print((out / 'comparison.md').read_text().rstrip())
+    ps = summary['prescreen']
+    print()
+    print(f'pre-screen: {ps["skipped"]} of {ps["screened"]} screened trials not simulated '
+          f'({ps["runs_avoided"]} runs avoided); net {ps["net_seconds_saved"]:+.1f} s '
+          f'({100 * ps["saved_fraction"]:+.0f} % of the evaluation time)')
+    for test, check in summary.get('lockstep', {}).items():
+        same = 'identical to' if check['identical'] else \
+            f'max |e| difference {check["max_abs_diff_m"]:.3g} m from'
+        print(f'lockstep over ROS, {test}: {check["samples"]} samples, {same} the offline '
+              f'simulation; controller {check["controller_state"]}')
+    print()
+    for key in ('design', 'comparison', 'pareto_plot', 'pareto_table', 'convergence_plot',
+                'trials_table'):
+        if key in summary['files']:
+            print(f'{key}: {summary["files"][key]}')

@@ -1,0 +1,39 @@
+"""The runtime controller of a design file, for the controller node's ``design_file``.
+
+Kept out of the node so that its one branch stays a line: the node's other
+parameters (rate, discretization, limits, anti-windup, backend) apply as they
+do to a controller designed from the parameters; the design numbers come
+from the file (:mod:`cglp_core.design_file`), whose element must be the
+node's ``element``.
+"""
+from __future__ import annotations
+
+from cglp_core.design_file import load_design_file
+from cglp_core.runtime.controller import RuntimeController
+from cglp_ros import params as P
+
+__all__ = ['runtime_from_design_file']
+
+
+def runtime_from_design_file(path, values: dict) -> RuntimeController:
+    """:class:`RuntimeController` of the design in ``path`` with the node's runtime options.
+
+    Parameters
+    ----------
+    path : str or Path
+        The design file.
+    values : dict
+        The controller node's parameter values (:data:`cglp_ros.params.CONTROLLER`).
+
+    Raises
+    ------
+    cglp_core.errors.InputError
+        The file is unreadable, not a design file, of an unknown schema
+        version or of another element than ``values['element']``.
+    """
+    design = load_design_file(path, element=values['element'])
+    u_min, u_max = P.command_limits(values)
+    return RuntimeController(design, fs=values['sample_rate_hz'], method=values['discretization'],
+                             prewarp=values['prewarp'], u_min=u_min, u_max=u_max,
+                             anti_windup=values['anti_windup'],
+                             aw_gain=values['aw_gain'] or None, backend=values['backend'])
