@@ -21,6 +21,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- optuna (cglp tune) has no rosdep key (rosdistro rosdep/python.yaml lists none,
+       neither python3-optuna nor python3-optuna-pip): install it with pip, as the README's
+       lab-PC section does.  Only `cglp tune` imports it. -->
 
   <test_depend>python3-pytest</test_depend>
 

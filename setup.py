@@ -36,6 +36,8 @@ setup(
         'clarabel>=0.7',
         'rosbags>=0.10',
         'matplotlib>=3.8',
+        # cglp tune (TPE sampler, RDB storage); pure Python.  3.1 is Debian bookworm's.
+        'optuna>=3.1',
         'setuptools',
     ],
     extras_require={

@@ -77,6 +77,8 @@ controller:
     stall_timeout_factor: 10.0
     # lockstep: wall time without the input the loop waits for before it is a stall (sample time does not advance while waiting, so a wall-clock limit of a few sample periods would fire on scheduling jitter) ([0.001, 3600], s, dynamic)
     lockstep_stall_timeout_s: 1.0
+    # design file (cglp tune --out DIR/best_design.json): the controller takes its design numbers instead of designing from gamma, beta, wc_hz, ...; its element must be this node's element; '' = design from the parameters
+    design_file: ""
 
 stage_sim:
   ros__parameters:

@@ -922,9 +922,6 @@ def plot_convergence(evaluations, sweep_best_cost, path, title: str) -> None:
         ax.plot(*zip(*ok), 'o', c='0.5', ms=4, label='feasible')
     if bad:
         ax.plot(*zip(*bad), 'x', c='tab:red', ms=5, label='measured, violating')
-    if skipped:
-        ax.plot(*zip(*skipped), '^', c='tab:purple', ms=4, alpha=0.6,
-                label='pre-screened (predicted cost)')
     best, line = math.inf, []
     for e in evaluations:
         if e.feasible:
@@ -937,6 +934,17 @@ def plot_convergence(evaluations, sweep_best_cost, path, title: str) -> None:
     if finite:
         lo, hi = min(finite), np.percentile(finite, 90)
         ax.set_ylim(lo - 0.05 * (hi - lo + 1e-9), hi + 0.2 * (hi - lo + 1e-9))
+    # trials without a measured cost sit on the top edge, so every trial shows
+    top = ax.get_ylim()[1]
+    if skipped:
+        ax.plot([k for k, _ in skipped], [min(c, top) for _, c in skipped], '^',
+                c='tab:purple', ms=5, alpha=0.7, clip_on=False,
+                label='pre-screened (predicted cost, capped)')
+    unmeasured = [e.number for e in evaluations
+                  if not e.feasible and e.verdict != 'prescreened' and not math.isfinite(e.cost)]
+    if unmeasured:
+        ax.plot(unmeasured, [top] * len(unmeasured), 'v', c='tab:red', ms=5, alpha=0.7,
+                clip_on=False, label='violated before simulation (no cost)')
     ax.set_xlabel('trial')
     ax.set_ylabel('cost (linear reference = w_t + w_p)')
     ax.set_title(title)
