@@ -76,6 +76,24 @@ def test_constraint_violations_are_never_reported_as_best(study):
     assert all(e.feasible for e in T.pareto_front(study.evaluations + [cheat]))
 
 
+def test_the_prescreen_skips_simulations_and_says_what_it_saved():
+    config = T.TuneConfig('cglp-gfore', stage='nominal', duration=0.5, seeds=(0,),
+                          heldout_seeds=(1000,), prescreen=1.05)
+    result = T.run_study(config, 16, seed=0)
+    skipped = [e for e in result.evaluations if e.verdict == 'prescreened']
+    assert skipped and all(e.runs == 0 and 'simulate' not in e.seconds for e in skipped)
+    best = result.best
+    for e in skipped:     # skipped because the prediction was worse than the best's then
+        assert e.predicted_cost > 1.05 * min(
+            o.predicted_cost for o in result.evaluations
+            if o.feasible and o.number < e.number)
+    savings = T.prescreen_savings(result.evaluations)
+    assert savings['skipped'] == len(skipped)
+    # at least the tracking and the precision run of each (more where H_beta cannot certify)
+    assert savings['runs_avoided'] >= 2 * len(skipped)
+    assert best.feasible
+
+
 def test_a_not_certified_design_must_survive_the_robustness_set():
     labels = [label for label, _ in T.robustness_set('spyder')]
     assert labels == ['gain -10 %', 'gain +10 %', 'mode -20 %', 'mode +20 %',

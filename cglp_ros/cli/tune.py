@@ -63,9 +63,10 @@ def register(sub) -> None:
                        metavar=('LO', 'HI'), help='GSORE beta, within (0, 10] (default 0.3 2)')
     space.add_argument('--scale-rules', nargs='+', choices=SCALE_RULES,
                        default=list(SCALE_RULES), help='scale rules to search (default both)')
-    p.add_argument('--prescreen', type=float, default=1.1,
+    p.add_argument('--prescreen', type=float, default=0.0, metavar='F',
                    help='skip simulating a trial whose pseudo-sensitivity prediction exceeds '
-                        "this times the best design's; 0 = off (default 1.1)")
+                        "F times the best design's (e.g. 1.1); 0 = off, the default: the "
+                        'prediction costs about what the simulation it spares does')
     p.add_argument('--storage', default=None, metavar='URL',
                    help='optuna RDB storage (default sqlite:///OUT/study.db; a database URL '
                         'lets several machines share the study)')

@@ -37,7 +37,11 @@ Pre-screen
     predicts ~1.7 where 1.25 is measured) but its ranking is useful, so a trial
     whose predicted cost exceeds ``prescreen`` times the *predicted* cost of the
     best measured design so far is not simulated (verdict ``prescreened``,
-    optuna state PRUNED); :func:`prescreen_savings` says what that saved.
+    optuna state PRUNED); :func:`prescreen_savings` says what that saved.  It
+    is off by default: the prediction (~0.17 s, most of it the triangle's
+    harmonics) costs about what the 2 s experiments it would spare cost
+    (0.1 s each on the spyder stage), so on this simulator it saves nothing
+    (the report of issue 16 has the measurements).
 
 Optimiser (:func:`run_study`)
     optuna TPE seeded by ``seed``.  Trials are asked in fixed batches of
@@ -204,7 +208,7 @@ class TuneConfig:
     seeds: tuple = (0, 1, 2)
     heldout_seeds: tuple = (1000, 1001, 1002, 1003, 1004)
     space: SearchSpace = field(default_factory=SearchSpace)
-    prescreen: float = 1.1
+    prescreen: float = 0.0
     saturation: float | None = None
     plant: object = field(default=None, compare=False, repr=False)
     plant_label: str = 'stage model'
@@ -460,11 +464,13 @@ class Evaluator:
         return cfg.weights[0] * tr + cfg.weights[1] * pr
 
     def evaluate(self, params: dict, best_predicted: float = math.nan,
-                 prescreen: bool = True) -> Evaluation:
+                 prescreen: bool = True, measure_violations: bool = False) -> Evaluation:
         """Score ``params``.
 
         ``best_predicted`` is the predicted cost of the best feasible design so
-        far; it arms the pre-screen (NaN: every trial is simulated).
+        far; it arms the pre-screen (NaN: every trial is simulated).  A trial
+        stops at its first violated constraint unless ``measure_violations``
+        (the seed's sweep designs are measured whatever their verdict).
         """
         from cglp_core.analysis.pseudo_sensitivity import base_loop_is_stable
         from cglp_core.analysis.stability import h_beta_test
@@ -485,22 +491,26 @@ class Evaluator:
                      'wf_ratio': design.wf_ratio, 'goal': design.goal}
         ev.seconds['design'] = clock() - t0
 
+        def violated(verdict: str, reason: str) -> bool:
+            """Record the first violation; True when the evaluation stops here."""
+            if ev.verdict == 'feasible':
+                ev.verdict, ev.reason = verdict, reason
+            return not measure_violations
+
         pm_ok = math.isfinite(design.pm_deg) and \
             design.pm_deg >= self.reference.pm_deg - PM_TOLERANCE_DEG
         checks['pm'] = bool(pm_ok)
-        if not pm_ok:
-            ev.verdict = 'pm_below_reference'
-            ev.reason = (f'DF phase margin {design.pm_deg:.2f} deg < the reference\'s '
-                         f'{self.reference.pm_deg:.2f} deg')
+        if not pm_ok and violated('pm_below_reference',
+                                  f'DF phase margin {design.pm_deg:.2f} deg < the '
+                                  f"reference's {self.reference.pm_deg:.2f} deg"):
             return ev
         base_ok = base_loop_is_stable(design.controller, self.plant if self.plant is not None
                                       else self._analysis_plant)
         checks['base_stable'] = bool(base_ok)
-        if not base_ok:
-            ev.verdict, ev.reason = 'base_unstable', 'the base linear loop is unstable'
+        if not base_ok and violated('base_unstable', 'the base linear loop is unstable'):
             return ev
 
-        if prescreen and cfg.prescreen:
+        if prescreen and cfg.prescreen and ev.verdict == 'feasible':
             t0 = clock()
             ev.predicted_cost = self.predicted_cost(design)
             ev.seconds['predict'] = clock() - t0
@@ -536,7 +546,7 @@ class Evaluator:
             ev.precision_ratio = p_nm / self.linear_precision_nm
         if not checks['no_divergence']:
             test = 'tracking' if t_nm is None else 'precision'
-            ev.verdict, ev.reason = 'diverged', f'the {test} run diverged on the {self.stage} stage'
+            violated('diverged', f'the {test} run diverged on the {self.stage} stage')
             return ev
         ev.cost = cfg.weights[0] * ev.tracking_ratio + cfg.weights[1] * ev.precision_ratio
 
@@ -546,8 +556,7 @@ class Evaluator:
             ev.seconds['robustness'] = clock() - t0
             checks['robust'] = failed is None
             if failed is not None:
-                ev.verdict = 'not_robust'
-                ev.reason = f'H_beta {ev.stability}; diverged with {failed}'
+                violated('not_robust', f'H_beta {ev.stability}; diverged with {failed}')
         return ev
 
     def _robustness_failure(self, design, ev: Evaluation) -> str | None:
@@ -761,7 +770,8 @@ def sweep_evaluations(evaluator: Evaluator, gammas: Sequence[float] = GAMMAS) ->
     out = []
     for g in gammas:
         ev = evaluator.evaluate({'gamma': float(g), 'wr_ratio': 1.0, 'wf_over_wr': 10.0,
-                                 'beta': 1.0, 'scale_rule': 'paper'}, prescreen=False)
+                                 'beta': 1.0, 'scale_rule': 'paper'}, prescreen=False,
+                                measure_violations=True)
         out.append(ev)
     return out
 
@@ -801,8 +811,10 @@ def prescreen_savings(evaluations) -> dict:
 
 
 def reevaluate(config: TuneConfig, params: dict, stage: str, seeds) -> Evaluation:
-    """``params`` scored on ``stage`` with precision ``seeds`` (no pre-screen)."""
-    return Evaluator(config, stage=stage, seeds=seeds).evaluate(params, prescreen=False)
+    """``params`` scored on ``stage`` with precision ``seeds`` (no pre-screen; a
+    violation does not stop the measurement, its verdict is kept)."""
+    return Evaluator(config, stage=stage, seeds=seeds).evaluate(params, prescreen=False,
+                                                                measure_violations=True)
 
 
 # ----------------------------------------------------------------- outputs
