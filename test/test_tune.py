@@ -221,3 +221,14 @@ def test_cglp_tune_writes_its_outputs(capsys, tmp_path):
     assert (tmp_path / 'study.db').is_file()
     assert main(argv) == 0                                              # resumes: nothing left
     assert '/4] #' not in capsys.readouterr().err
+
+
+def test_an_experiment_plan_runs_the_design_file_beside_the_linear_pid(tmp_path):
+    from cglp_ros.lab.experiment import ExperimentPlan, design_all
+    design = design_same_bandwidth('cglp-gfore', 0.25, wr_ratio=0.6, wf_ratio=9.0)
+    path = str(save_design_file(design, tmp_path / 'd.json'))
+    plan = ExperimentPlan(design_file=path, stage='nominal')
+    assert plan.controllers == [('linear', 1.0), ('cglp-gfore', 0.25)]
+    assert plan.config()['design_file'] == path
+    designs, rows, _, _ = design_all(plan)
+    assert designs[1] == design and rows[1]['verdict'] in ('certified', 'not_certified')
