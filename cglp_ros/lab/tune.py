@@ -86,8 +86,6 @@ PM_TOLERANCE_DEG = 1e-6
 #: also sees its constraint violation, so the value only has to be worse than any
 #: plausible cost: the reference costs w_t + w_p).
 _PENALTY_FACTOR = 10.0
-_STUDY_KEYS = ('element', 'goal', 'weights', 'stage', 'duration', 'seeds', 'space',
-               'saturation', 'prescreen', 'plant')
 
 
 def _check_range(rng, name: str, lo: float, hi: float) -> tuple[float, float]:
@@ -428,16 +426,19 @@ class Evaluator:
             return stage_model()
         return None if hasattr(self.plant, 'freq_hz') or hasattr(self.plant, 'w') else self.plant
 
-    def _measure(self, design, stage=None, seeds=None):
-        """``((tracking_nm, runs), (precision_nm, runs))``; nm is None if a run diverged."""
-        plant = stage
+    def _measure(self, design, emulator=None, seeds=None):
+        """``((tracking_nm, runs), (precision_nm, runs))``; nm is None if a run diverged.
+
+        ``emulator`` replaces the stage of ``self.stage`` (a robustness variant).
+        """
         cfg = self.config
-        track = run_experiment(design, cfg.experiment('tracking', 0, self.stage), plant=plant)
+        track = run_experiment(design, cfg.experiment('tracking', 0, self.stage),
+                               plant=emulator)
         t_nm = None if track.diverged else float(track.e_rms_nm)
         values = []
         for seed in (self.seeds if seeds is None else seeds):
             res = run_experiment(design, cfg.experiment('precision', seed, self.stage),
-                                 plant=plant)
+                                 plant=emulator)
             if res.diverged:
                 return (t_nm, 1), (None, len(values) + 1)
             values.append(float(res.e_rms_nm))
@@ -842,11 +843,6 @@ def trials_table(evaluations) -> str:
                      f'{_fmt(e.tracking_ratio)} | {_fmt(e.precision_ratio)} | {_fmt(e.cost)} | '
                      f'{_fmt(e.predicted_cost)} | {e.reason} |')
     return '\n'.join(lines)
-
-
-def comparison_rows(tuned: dict, sweep: dict) -> list[dict]:
-    """Rows of the tuned-vs-sweep table: ``{'check', 'tuned', 'sweep'}`` Evaluations."""
-    return [{'check': k, 'tuned': tuned[k], 'sweep': sweep.get(k)} for k in tuned]
 
 
 def comparison_table(rows, config: TuneConfig) -> str:
