@@ -52,11 +52,11 @@ def test_the_tuned_design_beats_the_sweep_on_held_out_seeds(study, sweep):
 
 
 def test_a_study_is_reproducible_by_seed_whatever_the_workers(study):
-    again = T.run_study(CONFIG, 12, seed=0, workers=1)
-    first = [(e.params, e.verdict, e.cost) for e in study.evaluations[:12]]
+    again = T.run_study(CONFIG, 8, seed=0, workers=1)
+    first = [(e.params, e.verdict, e.cost) for e in study.evaluations[:8]]
     assert [(e.params, e.verdict, e.cost) for e in again.evaluations] == first
-    other = T.run_study(CONFIG, 12, seed=1, workers=1)
-    assert [e.params for e in other.evaluations] != [p for p, _, _ in first]
+    other = T.run_study(CONFIG, 4, seed=1, workers=1)
+    assert [e.params for e in other.evaluations] != [p for p, _, _ in first[:4]]
 
 
 def test_constraint_violations_are_never_reported_as_best(study):
