@@ -906,6 +906,18 @@ def plot_pareto(evaluations, front, sweep, best, path, title: str) -> None:
         ax.plot([best.tracking_ratio], [best.precision_ratio], '*', c='tab:green', ms=16,
                 label=f'best tuned (#{best.number})')
     ax.plot([1.0], [1.0], 'kD', ms=6, label='linear reference')
+    # A few feasible but poor designs (limit-cycling tracking, 20x the noise) would
+    # squash the interesting corner: the view stops at the 90th percentile (at least
+    # the linear reference) and says how many trials lie beyond it.
+    xs = [e.tracking_ratio for e in measured] + [1.0]
+    ys = [e.precision_ratio for e in measured] + [1.0]
+    x_hi = 1.08 * max(1.05, float(np.percentile(xs, 90)))
+    y_hi = 1.08 * max(1.05, float(np.percentile(ys, 90)))
+    outside = sum(x > x_hi or y > y_hi for x, y in zip(xs, ys))
+    ax.set_xlim(0.0, x_hi)
+    ax.set_ylim(0.0, y_hi)
+    if outside:
+        title = f'{title} ({outside} trials beyond the view)'
     ax.set_xlabel('tracking e_RMS / linear')
     ax.set_ylabel('precision e_RMS / linear')
     ax.set_title(title)
