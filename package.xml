@@ -30,6 +30,9 @@
   <exec_depend>python-control-pip</exec_depend>
   <exec_depend>python3-cvxpy-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- optuna (cglp tune) has no rosdep key (rosdistro rosdep/python.yaml lists none,
+       neither python3-optuna nor python3-optuna-pip): install it with pip, as the README's
+       lab-PC section does.  Only `cglp tune` imports it. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>

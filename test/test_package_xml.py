@@ -23,8 +23,9 @@ KEYS = {
     'ruamel': 'python3-rosbags-pip', 'lz4': 'python3-rosbags-pip',
     'backports': 'python3-rosbags-pip', 'compression': 'python3-rosbags-pip',
     'clarabel': 'python3-cvxpy-pip', 'llvmlite': 'python3-numba',
-    'optuna': 'python3-optuna-pip',
 }
+#: Imports with no rosdep key at all, and why that is acceptable.
+WITHOUT_KEY = {'optuna': 'only cglp tune imports it; the README says to pip install it'}
 TEST_ONLY = {'pytest', 'hypothesis', 'ament_flake8', 'ament_pep257'}
 # test helpers of our own, imported by the tests by file name
 LOCAL_TEST_MODULES = {p.stem for p in (ROOT / 'test').glob('*.py')}
@@ -62,14 +63,14 @@ def test_every_runtime_import_is_an_exec_depend():
     imported = set()
     for folder in ('cglp_core', 'stage_sim', 'cglp_ros', 'launch'):
         imported |= _imports(folder)
-    missing = _undeclared(imported, run, TEST_ONLY)
+    missing = _undeclared(imported, run, TEST_ONLY | set(WITHOUT_KEY))
     assert not missing, f'package.xml lacks exec_depend for: {missing}'
 
 
 def test_every_test_import_is_declared():
     _, test = _declared()
     imported = _imports('test') - LOCAL_TEST_MODULES
-    missing = _undeclared(imported, test)
+    missing = _undeclared(imported, test, set(WITHOUT_KEY))
     assert not missing, f'package.xml lacks test_depend for: {missing}'
 
 

@@ -30,6 +30,7 @@ BASE_ARGS = {
     'frf': ['frf', 'ci'],
     'trajectory': ['trajectory', '--triangle'],
     'experiment': ['experiment'],
+    'tune': ['tune', 'cglp-gfore'],
     'predict': ['predict', 'ri', '--gamma=0.5', '--freq-hz', '10'],
     'recorder': [],
 }
@@ -58,6 +59,8 @@ MIRRORS += [
     ('experiment', '--stage', 'stage_sim', 'preset', SAME),
     ('experiment', '--scale-rule', 'controller', 'scale_rule', SAME),
     ('experiment', '--saturation', 'stage_sim', 'saturation', None),
+    ('tune', '--saturation', 'stage_sim', 'saturation', None),
+    ('tune', '--goal', 'controller', 'goal', SAME),
     ('df', '--gamma', 'controller', 'gamma', 0.0),
     ('df', '--beta', 'controller', 'beta', SAME),
     ('frf', '--gamma', 'controller', 'gamma', 0.0),
@@ -81,6 +84,14 @@ NOT_MIRRORS = {
     ('identify', 'amplitude'): 'excitation amplitude in V, not the triangle amplitude',
     ('identify', 'duration'): 'identification record length (bounded by cglp_ros.lab.identify)',
     ('recorder', 'topics'): 'TOPIC[=TYPE] words, checked by the recorder as the parameter is',
+    # --design-file is a path the command reads (cglp_core.design_file checks it), as the
+    # controller's design_file parameter is; there is no range to mirror
+    ('design', 'design_file'): 'a path, checked by cglp_core.design_file when read',
+    ('simulate', 'design_file'): 'a path, checked by cglp_core.design_file when read',
+    ('experiment', 'design_file'): 'a path, checked by cglp_core.design_file when read',
+    ('tune', 'element'): 'the tunable elements (SWEEP_ELEMENTS): linear has nothing to tune',
+    ('tune', 'duration'): 'seconds per tuning experiment (cglp_ros.lab.tune checks it)',
+    ('tune', 'storage'): 'an optuna storage URL, not the recorder storage plugin',
 }
 
 

@@ -33,6 +33,8 @@ def register(sub) -> None:
                help='integrator anti-windup at saturation (default conditional)')
     p.add_argument('--json', action='store_true', help='print one JSON object')
     add_plot_argument(p, 'write error and command plots')
+    from cglp_ros.cli.designfile import add_design_file_argument
+    add_design_file_argument(p)
     p.set_defaults(func=run)
 
 
@@ -43,7 +45,8 @@ def _num(v):
 def run(args) -> int:
     from cglp_core.sim.experiment import ExperimentConfig
     from cglp_ros.lab.experiments import amplifier_limit, run_experiment
-    design = design_from_args(args)
+    from cglp_ros.cli.designfile import design_from_file_args
+    design = design_from_file_args(args, args.element) or design_from_args(args)
     kw = dict(test=args.test, duration=args.duration, seed=args.seed, stage=args.stage,
               anti_windup=args.anti_windup, saturation=saturation_from_args(args))
     if args.noise_um is not None:
