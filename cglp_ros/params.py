@@ -552,3 +552,50 @@ if __name__ == '__main__':
     else:
         print('usage: python -m cglp_ros.params --yaml | --markdown', file=sys.stderr)
         sys.exit(2)
+
+
+# --------------------------------------------------------------------------- typed snapshots
+
+_PY_TYPES = {'bool': bool, 'int': int, 'double': float, 'string': str,
+             'string_array': tuple}
+_SNAPSHOT_CLASSES: dict = {}
+
+
+def snapshot_class(table, name: str):
+    """The frozen dataclass with one typed field per parameter of ``table`` (cached).
+
+    Nodes read ``self.p.sample_rate_hz`` instead of ``values['sample_rate_hz']``:
+    a misspelt name fails at once, and a snapshot cannot be changed by accident
+    (a parameter update builds a new one with :func:`snapshot`).
+    """
+    key = (name, tuple(p.name for p in table))
+    cls = _SNAPSHOT_CLASSES.get(key)
+    if cls is None:
+        from dataclasses import asdict, make_dataclass
+        fields = [(p.name, _PY_TYPES[p.kind]) for p in table]
+        cls = make_dataclass(name, fields, frozen=True, slots=True,
+                             namespace={'as_dict': lambda self: asdict(self),
+                                        '__doc__': f'Frozen parameter values ({name}).'})
+        _SNAPSHOT_CLASSES[key] = cls
+    return cls
+
+
+def snapshot(table, values: dict, name: str | None = None):
+    """A frozen, typed snapshot of ``values`` (as :func:`declare_all` or
+    :func:`check_update` return them) for the parameters of ``table``.
+
+    Doubles given as integers become floats, string arrays tuples.
+
+    Raises
+    ------
+    ParamError
+        A parameter of ``table`` missing from ``values``.
+    """
+    if name is None:
+        name = {id(CONTROLLER): 'ControllerParams', id(STAGE): 'StageParams',
+                id(TRAJECTORY): 'TrajectoryParams'}.get(id(table), 'NodeParams')
+    missing = [p.name for p in table if p.name not in values]
+    if missing:
+        raise ParamError(f'no value for parameter(s) {", ".join(missing)}')
+    cls = snapshot_class(table, name)
+    return cls(**{p.name: _PY_TYPES[p.kind](values[p.name]) for p in table})

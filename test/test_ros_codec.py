@@ -83,7 +83,7 @@ def test_stamps_round_trip(fs):
 def test_injected_noise_is_prefix_consistent():
     """The controller indexes measurement_noise by k and grows its buffer on demand."""
     from cglp_core.sim.simulate import measurement_noise
-    from cglp_ros.nodes.controller import _Noise
+    from cglp_core.runtime.sample_loop import MeasurementNoise as _Noise
     full = measurement_noise(5000, 5e-6, 3)
     noise = _Noise(5e-6, 3, n=100)
     assert [noise[k] for k in range(5000)] == full.tolist()
@@ -158,8 +158,8 @@ def test_nodes_accept_the_params_file(ros_context):
         c = ControllerNode(context=ctx)
         s = StageNode(context=ctx, parameter_overrides=[Parameter('autostart', value=False)])
         t = TrajectoryNode(context=ctx)
-        assert c.params['gamma'] == 0.25 and c.state_label == 'unconfigured'
-        assert s.params['hardening'] == 0.08 and s.params['preset'] == 'spyder'
+        assert c.p.gamma == 0.25 and c.state_label == 'unconfigured'
+        assert s.p.hardening == 0.08 and s.p.preset == 'spyder'
         assert t.params['preview_samples'] == 200
         for n in (c, s, t):
             n.destroy_node()

@@ -245,7 +245,7 @@ def test_configure_error_is_reported_and_a_later_configure_is_clean(ros_context,
 @pytest.mark.parametrize('chunk', [4096, 1000])
 def test_noise_by_counter_is_bit_equal_to_measurement_noise(chunk):
     from cglp_core.sim.simulate import measurement_noise
-    from cglp_ros.nodes.controller import _Noise
+    from cglp_core.runtime.sample_loop import MeasurementNoise as _Noise
     a, seed = 5e-6, 11
     n = 5 * chunk + 7
     full = measurement_noise(n, a, seed)
@@ -268,7 +268,7 @@ def test_noise_by_counter_is_bit_equal_to_measurement_noise(chunk):
 
 
 def test_noise_rejects_implausible_indices():
-    from cglp_ros.nodes.controller import _Noise
+    from cglp_core.runtime.sample_loop import MeasurementNoise as _Noise
     noise = _Noise(1e-6, 0)
     for k in (-1, 10 ** 13, 17_000_000_000_000):
         with pytest.raises(ValueError, match='outside'):

@@ -1,5 +1,9 @@
 """The ``stage_sim`` node: the stage emulator (:mod:`stage_sim.physics`) on ROS topics.
 
+The stepping rules (lockstep and realtime, late / duplicate / early commands,
+stall, end stops, the end of the run) are :class:`stage_sim.stepper.StageStepper`;
+this node decodes commands, runs its timers and publishes what the stepper returns.
+
 Publishes ``/cglp/encoder`` (y_k, stamped k/fs) and ``/clock``; subscribes to
 ``/cglp/command`` (u_k).  Parameters: :data:`cglp_ros.params.STAGE` (``preset``
 and every :class:`~stage_sim.physics.StageConfig` effect; each effect defaults
@@ -34,17 +38,18 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from cglp_ros import params as P
+from cglp_ros.nodes.common import ERROR, OK, LatencyStats, diagnostic_array, node_main, raw_publisher
 from cglp_ros.wire import topics as T
-from cglp_ros.nodes.common import (ERROR, OK, LatencyStats, diagnostic_array, node_main, raw_publisher)
 from cglp_ros.wire.codec import encode_clock, joint_decoder, joint_encoder
-from cglp_ros.wire.stamps import split_stamp, stamp_ns
+from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
+from stage_sim.stepper import OK as OK_LEVEL, Sample, StageEvent, StageStepper, StepperConfig
 
 __all__ = ['StageNode', 'main']
 
 DIAG_NAME = 'cglp stage_sim'
-_RING = 4096
+_LEVELS = {0: OK, 2: ERROR}
 
-# ROS parameter -> StageConfig field; 0 means "none" (inf) for the two limits.
+
 class StageNode(Node):
     """The emulator node (see the module docstring)."""
 
@@ -57,76 +62,82 @@ class StageNode(Node):
         reason = P.check_value(preset_p, preset)
         if reason:
             raise P.ParamError(reason)
-        self.params = P.declare_all(self, table, P.preset_defaults(preset))
+        self.p = P.snapshot(table, P.declare_all(self, table, P.preset_defaults(preset)))
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        v = self.params
-        self.fs = float(v['sample_rate_hz'])
-        self.mode = v['mode']
+        p = self.p
+        self.fs = p.sample_rate_hz
+        self.mode = p.mode
         self.realtime = self.mode == 'realtime'
-        self.n_samples = int(round(v['duration'] * self.fs))
-        self.stage = P.stage_from_params(v)
-        self._step_fn, self._state, self._kparams = self.stage.kernel()
-        self.stall_timeout = v['stall_timeout_factor'] / self.fs
+        self.n_samples = int(round(p.duration * self.fs))
+        self.stage = P.stage_from_params(p.as_dict())
+        self.stepper = StageStepper(self.stage, StepperConfig(
+            fs=self.fs, realtime=self.realtime, n_samples=self.n_samples,
+            stall_timeout_s=p.stall_timeout_factor / self.fs,
+            initial_position=p.initial_position), self._on_event)
 
         qos = T.data_qos()
         self._enc = joint_encoder((1, 0, 0))
         self.encoder_pub = self.create_publisher(_msg('JointState'), T.ENCODER, qos)
         self.clock_pub = (self.create_publisher(_msg('Clock'), T.CLOCK, qos)
-                          if v['publish_clock'] else None)
+                          if p.publish_clock else None)
         self.diag_pub = self.create_publisher(_msg('DiagnosticArray'), T.DIAGNOSTICS, 10)
         self._pub_encoder = raw_publisher(self.encoder_pub)
         self._pub_clock = raw_publisher(self.clock_pub) if self.clock_pub is not None else None
         self._dec = joint_decoder((0, 0, 1))
-        self._clock_every = int(v['clock_every'])
+        self._clock_every = int(p.clock_every)
         self.command_sub = self.create_subscription(_msg('JointState'), T.COMMAND,
                                                     self._on_command, qos, raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._diag_timer = self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics,
+        self._diag_timer = self.create_timer(p.diagnostics_period_s, self.publish_diagnostics,
                                              clock=steady)
         self._gate_timer = None
         self._tick_timer = None
-
-        # run state
-        self.k = 0
-        self.started = False
-        self.finished = False
-        self.y = math.nan
-        self.u_held = 0.0
-        self.t0 = 0.0
-        self._pub_time = [0.0] * _RING
-        self._last_cmd_time = 0.0
-        self._last_cmd_k = -1
         self.latency = LatencyStats()
-        self.counts = dict(duplicate_commands=0, early_commands=0, late_commands=0,
-                           nonfinite_commands=0, missed_ticks=0, saturated_samples=0,
-                           command_stalls=0, ignored_commands=0)
-        self._hits_reported = 0
-        self._fault = ''
-        self._stalled = False
         self._settle_until = None
-        self.stage.reset(v['initial_position'])
-        self.y = self.stage.measure()
-        if v['autostart']:
+        if p.autostart:
             self._gate_timer = self.create_timer(0.01, self._gate, clock=steady)
         self.get_logger().info(
             f'stage_sim: preset {preset}, {self.mode}, fs {self.fs:g} Hz, start at '
-            f'{v["initial_position"]:g} m, {self.n_samples or "unlimited"} samples')
+            f'{p.initial_position:g} m, {self.n_samples or "unlimited"} samples')
+
+    # ---------------------------------------------------------------- the stepper's state
+    @property
+    def k(self) -> int:
+        """The current sample (the newest y_k published)."""
+        return self.stepper.k
+
+    @property
+    def started(self) -> bool:
+        return self.stepper.started
+
+    @property
+    def finished(self) -> bool:
+        return self.stepper.finished
+
+    @property
+    def y(self) -> float:
+        return self.stepper.y
+
+    @property
+    def counts(self) -> dict:
+        return self.stepper.counts
 
     # ---------------------------------------------------------------- parameters
     def _on_set_parameters(self, parameters):
         from rcl_interfaces.msg import SetParametersResult
-        new, reason = P.check_update(P.STAGE, self.params, parameters)
+        new, reason = P.check_update(P.STAGE, self.p.as_dict(), parameters)
         if reason:
             return SetParametersResult(successful=False, reason=reason)
-        self.params = new
-        self.stall_timeout = new['stall_timeout_factor'] / self.fs
+        snap = P.snapshot(P.STAGE, new)
+        self.stepper.set_stall_timeout(snap.stall_timeout_factor / self.fs)
+        self.p = snap
         return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------- start
     def ready(self) -> bool:
         """The start condition: enough encoder subscribers, a command publisher and (with
         ``publish_clock``) a /clock subscriber -- the trajectory paces its preview on it."""
-        need = self.params['wait_for_subscribers']
+        need = self.p.wait_for_subscribers
         if need == 0:
             return True
         return (self.encoder_pub.get_subscription_count() >= need
@@ -139,7 +150,7 @@ class StageNode(Node):
         now = time.monotonic()
         if self._settle_until is None:
             if self.ready():
-                self._settle_until = now + self.params['start_settle_s']
+                self._settle_until = now + self.p.start_settle_s
             return
         if now >= self._settle_until:
             self.destroy_timer(self._gate_timer)
@@ -148,142 +159,65 @@ class StageNode(Node):
 
     def start(self) -> None:
         """Publish y_0 (and, in realtime mode, start the sample timer)."""
-        if self.started:
+        sample = self.stepper.start(time.monotonic())
+        if sample is None:
             return
-        self.started = True
-        self.t0 = time.monotonic()
-        self._last_cmd_time = self.t0
         self.get_logger().info(f'stage_sim: started ({self.mode})')
-        self._publish_sample()
+        self._publish(sample)
         if self.realtime:
             self._tick_timer = self.create_timer(1.0 / self.fs, self._tick,
                                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # ---------------------------------------------------------------- samples
-    def _publish_sample(self) -> None:
-        sec, nsec = split_stamp(stamp_ns(self.k, self.fs))
-        self._pub_time[self.k % _RING] = time.monotonic()
-        self._pub_encoder(self._enc(sec, nsec, self.y))       # first: it is on the loop's path
-        if self._pub_clock is not None and self.k % self._clock_every == 0:
+    def _publish(self, sample: Sample) -> None:
+        sec, nsec = split_stamp(stamp_ns(sample.k, self.fs))
+        self.stepper.published(time.monotonic())
+        self._pub_encoder(self._enc(sec, nsec, sample.y))     # first: it is on the loop's path
+        if self._pub_clock is not None and sample.k % self._clock_every == 0:
             self._pub_clock(encode_clock(sec, nsec))
 
-    def _advance(self, u: float) -> None:
-        """One physics sample with ``u`` held (the numba kernel of Stage.step)."""
-        self.y = self._step_fn(self._state, self._kparams, u)
-        self.k += 1
-        st = self.stage
-        if st.saturated:
-            self.counts['saturated_samples'] += 1
-        if st.end_stop_hits != self._hits_reported:
-            self._hits_reported = st.end_stop_hits
-            self._report(ERROR, f'end stop hit at sample {self.k} (position '
-                         f'{st.position():.6g} m, limit +/-{self.params["end_stop"]:g} m); '
-                         f'{self._hits_reported} hit(s)')
-        if self.n_samples and self.k >= self.n_samples:
-            self.finished = True
-            if self._tick_timer is not None:
-                self.destroy_timer(self._tick_timer)
-                self._tick_timer = None
-            self._report(OK, f'finished {self.k} samples')
-            self.get_logger().info(f'finished {self.k} samples')
-
     def _on_command(self, raw: bytes) -> None:
+        stepper = self.stepper
         try:
             sec, nsec, _, _, eff = self._dec(raw)
         except ValueError:
-            self.counts['ignored_commands'] += 1
+            stepper.on_garbage()
             return
-        j = int(round((sec * 1_000_000_000 + nsec) * self.fs * 1e-9))
-        u = eff[0] if eff else math.nan
-        if not self.started or self.finished:
-            self.counts['ignored_commands'] += 1
-            return
-        if u - u != 0.0:                                # NaN or inf: 0 V
-            self.counts['nonfinite_commands'] += 1
-            self._report(ERROR, f'non-finite command {u!r} for sample {j}: applying 0 V')
-            u = 0.0
-        elif self._fault.startswith('non-finite'):
-            self._report(OK, f'good command again at sample {j}')
-        if self.realtime:
-            self._command_realtime(j, u)
-            return
-        k = self.k
-        if j != k:
-            self.counts['duplicate_commands' if j < k else 'early_commands'] += 1
-            return
-        self.latency.add(time.monotonic() - self._pub_time[k % _RING])
-        self._advance(u)
-        if not self.finished:
-            self._publish_sample()
-
-    # ---------------------------------------------------------------- realtime
-    def _command_realtime(self, j: int, u: float) -> None:
-        now = time.monotonic()
-        if j < self._last_cmd_k:                        # older than one applied already
-            self.counts['duplicate_commands'] += 1
-            return
-        if j > self.k:
-            self.counts['early_commands'] += 1
-            return
-        if j < self.k:
-            self.counts['late_commands'] += 1
-        if self.k - j < _RING:
-            self.latency.add(now - self._pub_time[j % _RING])
-        self._last_cmd_k = j
-        self._last_cmd_time = now
-        self.u_held = u
-        if self._stalled:
-            self._stalled = False
-            self._report(OK, f'commands again at sample {self.k}')
+        sample = stepper.on_command(sample_of(sec, nsec, self.fs), eff[0] if eff else math.nan,
+                                    time.monotonic())
+        if stepper.last_latency is not None:
+            self.latency.add(stepper.last_latency)
+        if sample is not None:
+            self._publish(sample)
 
     def _tick(self) -> None:
-        if self.finished:
-            return
-        now = time.monotonic()
-        target = int((now - self.t0) * self.fs)
-        n = target - self.k
-        if n <= 0:
-            return
-        if n > 1:
-            self.counts['missed_ticks'] += n - 1
-        if now - self._last_cmd_time > self.stall_timeout:
-            if not self._stalled:
-                self._stalled = True
-                self.counts['command_stalls'] += 1
-                self._report(ERROR, f'no command for {1e3 * (now - self._last_cmd_time):.3g} ms '
-                             f'(> {self.params["stall_timeout_factor"]:g} sample periods): '
-                             'holding 0 V')
-            self.u_held = 0.0
-        if self.n_samples:
-            n = min(n, self.n_samples - self.k)
-        for _ in range(n):
-            self._advance(self.u_held)
-            if self.finished:
-                return
-        self._publish_sample()
+        sample = self.stepper.tick(time.monotonic())
+        if sample is not None:
+            self._publish(sample)
 
     # ---------------------------------------------------------------- diagnostics
-    def _report(self, level: bytes, message: str) -> None:
-        if level == OK:
-            self._fault = ''
-        else:
-            self._fault = message
-            self.get_logger().warning(message, throttle_duration_sec=1.0)
-        self.publish_diagnostics(level, message)
+    def _on_event(self, event: StageEvent) -> None:
+        if event.level != OK_LEVEL:
+            self.get_logger().warning(event.message, throttle_duration_sec=1.0)
+        if self.finished and self._tick_timer is not None:
+            self.close()
+        if event.message.startswith('finished'):
+            self.get_logger().info(event.message)
+        self.publish_diagnostics(_LEVELS[event.level], event.message)
 
     def status_values(self) -> dict:
         p50, p99 = self.latency.percentiles_us()
-        st = self.stage
-        return dict(mode=self.mode, sample=self.k, started=self.started, finished=self.finished,
-                    position_m=st.position(), measurement_m=self.y,
-                    end_stop_hits=st.end_stop_hits, at_end_stop=st.at_end_stop,
-                    latency_p50_us=p50, latency_p99_us=p99, **self.counts)
+        vals = dict(mode=self.mode)
+        vals.update(self.stepper.status())
+        vals.update(latency_p50_us=p50, latency_p99_us=p99)
+        return vals
 
     def publish_diagnostics(self, level: bytes | None = None, message: str | None = None):
         if level is None:
-            level = ERROR if self._fault else OK
-            message = self._fault or ('finished' if self.finished else
-                                      'running' if self.started else 'waiting for subscribers')
+            fault = self.stepper.fault
+            level = ERROR if fault else OK
+            message = fault or ('finished' if self.finished else
+                                'running' if self.started else 'waiting for subscribers')
         stamp = split_stamp(stamp_ns(self.k, self.fs))
         self.diag_pub.publish(diagnostic_array(self, DIAG_NAME, level, message,
                                                self.status_values(), stamp))

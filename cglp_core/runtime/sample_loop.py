@@ -1,0 +1,769 @@
+"""The controller's sample protocol without ROS: stamps in, commands out.
+
+:class:`SampleLoop` is everything the ``controller`` node does per message,
+as plain method calls, so every rule runs (and is tested) without DDS and a
+real-time runner can reuse it.  The node only decodes messages, calls
+:meth:`SampleLoop.on_measurement` / :meth:`SampleLoop.on_reference` /
+:meth:`SampleLoop.check_stall` and publishes the :class:`Command` they return.
+Times are arguments (seconds on any monotonic clock): nothing here reads a
+clock, so a test decides exactly when a stall happens.
+
+Per sample (the loop order of :func:`cglp_core.sim.simulate.simulate`, so a
+lockstep run reproduces the offline simulation to the bit)::
+
+    y_fb = y_k + n_k              (n_k: injected precision-test noise)
+    u_k  = ctrl.step(r_k - y_fb, u_ff,k)
+    e_k  = r_k - y_k
+
+Protocol rules
+    *Stamps.*  A sample index below 0, beyond the int32 seconds a ROS stamp
+    holds, or (with a run length) at or beyond the run is counted
+    (``invalid_stamps`` / ``invalid_reference_stamps``) and ignored.
+
+    *Order.*  ``k`` not after the last sample taken: a *duplicate* (the same
+    k) or *out of order*, counted and ignored -- except a *stage restart*: k
+    back to 0 after at least ``restart_gap_s`` without any measurement (or
+    after :meth:`SampleLoop.resync`).  A restart forgets the buffered
+    references (they belong to the old run), counts ``restarts`` and reports a
+    WARN; the loop continues from sample 0.
+
+    *Window.*  Once a sample was taken, only ``k`` up to ``window`` samples
+    after it is accepted; anything further is counted
+    (``out_of_window_samples``) and ignored, so one sample stamped far ahead
+    can never make the loop discard the real next one.  Lockstep uses a
+    window of 1 (the stage publishes y_{k+1} only after u_k).  With
+    ``follow_jumps`` (realtime: the stage really can jump when its timer was
+    late) ``JUMP_CONFIRM`` consecutive out-of-window samples, each within the
+    window of the one before, move the loop there (a WARN).  After
+    construction, :meth:`reset` and an activation that has no waiting sample
+    the first sample is taken whatever its index (it defines the run).
+
+    *References* are buffered by k (bounded: the newest
+    ``reference_capacity`` by index once twice that many are buffered).
+    Lockstep waits for r_k; realtime uses r_k if it is there, else the newest
+    reference if it is at most ``stall_samples`` samples old (a *late*
+    reference), else the trajectory has stalled.
+
+    *Gaps* between samples taken are counted as ``missed_samples`` (realtime:
+    also a waiting sample overtaken by a newer one).
+
+Faults
+    Non-finite y_k, r_k or u_ff,k: 0 V, the controller state is not touched,
+    an ERROR event; recovery (an OK event) at the next good sample.  An index
+    the injected noise cannot reach (a driver stamping with wall time): the
+    same.  A non-finite controller output resets the controller state (0 V).
+    Stall (:meth:`SampleLoop.check_stall`): no input for ``stall_timeout_s``:
+    0 V for the waiting sample (trajectory stall) or stamped with the last
+    sample (stage stall), one ERROR event per stall.  A faulted sample gets
+    its 0 V command and no error sample (``Command.e is None``); the counter
+    ``faulted_samples`` tells a short error record apart from a divergence.
+    Divergence (:class:`~cglp_core.runtime.divergence.DivergenceMonitor`):
+    0 V, ``Command.diverged`` and an ERROR event; the loop deactivates itself
+    (the node then makes the lifecycle transition).
+
+Activation
+    While inactive the loop keeps the references and the newest measurement;
+    :meth:`SampleLoop.activate` resets the controller and the counters and
+    continues from that measurement (a lockstep stage waiting for its command
+    resumes).  :meth:`SampleLoop.deactivate` commands 0 V for the waiting
+    sample (consumed: a lockstep stage steps on and its next sample waits for
+    the next activation).
+
+Examples
+--------
+>>> from cglp_core.runtime.controller import RuntimeController
+>>> loop = SampleLoop(RuntimeController.from_params('linear', backend='python'),
+...                   LoopConfig(fs=10e3, lockstep=True))
+>>> loop.activate(t=0.0) is None
+True
+>>> loop.on_measurement(0, 0.0, t=0.0) is None       # waits for r_0
+True
+>>> cmd = loop.on_reference(0, 1e-6, 0.0, t=0.0)
+>>> cmd.k, cmd.e, bool(cmd.u > 0.0)
+(0, 1e-06, True)
+>>> loop.on_measurement(0, 0.0, t=0.0) is None       # a duplicate: ignored
+True
+>>> loop.status()['duplicate_samples']
+1
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from cglp_core.errors import ParameterError
+from cglp_core.runtime.divergence import DivergenceMonitor, divergence_message
+
+__all__ = ['SampleLoop', 'LoopConfig', 'Command', 'Event', 'MeasurementNoise', 'OK', 'WARN',
+           'ERROR', 'COUNTERS', 'max_sample_index', 'JUMP_CONFIRM']
+
+#: Event levels (the values of ``diagnostic_msgs/DiagnosticStatus``).
+OK, WARN, ERROR = 0, 1, 2
+
+#: Consecutive in-order out-of-window samples that move a ``follow_jumps`` loop there.
+JUMP_CONFIRM = 3
+
+#: Largest seconds value of a ``builtin_interfaces/Time`` stamp (int32).
+_INT32_MAX = 2 ** 31 - 1
+
+#: Every counter of :meth:`SampleLoop.status`, zeroed at each activation.
+COUNTERS = ('duplicate_samples', 'out_of_order_samples', 'out_of_window_samples',
+            'missed_samples', 'invalid_stamps', 'garbage_measurements', 'restarts',
+            'late_references', 'duplicate_references', 'invalid_reference_stamps',
+            'garbage_references', 'nonfinite_measurements', 'nonfinite_references',
+            'nonfinite_commands', 'stalls', 'saturated_samples', 'faulted_samples')
+
+
+def max_sample_index(fs: float) -> int:
+    """The largest ``k`` whose stamp ``k / fs`` fits the int32 seconds of a ROS stamp.
+
+    Rounding a stamp to nanoseconds never carries it past the next second, so
+    ``k / fs < 2**31 - 1`` is safe with a margin of one second.
+    """
+    return int(math.floor(_INT32_MAX * float(fs))) - 1
+
+
+class Command(NamedTuple):
+    """What to publish for sample ``k``.
+
+    Attributes
+    ----------
+    k : int
+        Sample index (stamp ``k / fs``).
+    u : float
+        Command, V (0.0 for a faulted sample; always finite).
+    e : float or None
+        The error ``r_k - y_k`` to publish, m; None for a faulted sample
+        (no error sample is published for it).
+    t_sample : float or None
+        Arrival time of y_k (the latency runs from there); None for a 0 V
+        command that closes no sample (stage stall, deactivation).
+    diverged : bool
+        The divergence monitor tripped at this sample (``u`` is 0 V and the
+        loop is now inactive).
+    """
+
+    k: int
+    u: float
+    e: float | None
+    t_sample: float | None = None
+    diverged: bool = False
+
+
+class Event(NamedTuple):
+    """A diagnostic: ``level`` (:data:`OK`, :data:`WARN`, :data:`ERROR`), ``kind`` and text.
+
+    ``kind`` names the fault family (``'input'``, ``'index'``, ``'command'``,
+    ``'stall'``, ``'divergence'``, ``'restart'``, ``'jump'``, ``'recovered'``,
+    ``'finished'``) so a caller can throttle its log per kind.
+    """
+
+    level: int
+    kind: str
+    message: str
+
+
+def _number(value, name: str, lo: float, hi: float, lo_open: bool = False,
+            unit: str = '') -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if isinstance(value, bool) or not (lo < v if lo_open else lo <= v) or not v <= hi:
+        rng = f'{"(" if lo_open else "["}{lo:g}, {hi:g}]'
+        raise ParameterError(f'{name} must be a number in {rng}{" " + unit if unit else ""}, '
+                             f'got {value!r}')
+    return v
+
+
+def _integer(value, name: str, lo: int, hi: float) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) \
+            or not lo <= value <= hi:
+        raise ParameterError(f'{name} must be an integer in [{lo}, {hi:g}], got {value!r}')
+    return int(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """The settings of a :class:`SampleLoop` (validated on construction).
+
+    Parameters
+    ----------
+    fs : float
+        Sampling frequency, Hz, in [1, 1e6].
+    lockstep : bool
+        Lockstep (wait for r_k) or realtime (hold the newest reference).
+    n_samples : int
+        Run length in samples; 0 = unlimited.  Stamps at or beyond it are
+        invalid, and no stage stall is reported after the last sample.
+    stall_timeout_s : float
+        Time without input that is a stall, s, in (0, 3600].
+    stall_samples : float
+        Realtime: the newest reference may be this many samples old before
+        the trajectory counts as stalled, in [1, 1e6].
+    e_limit, u_limit : float
+        Divergence limits on ``|e|`` (m) and ``|u_unsat|`` (V), > 0.
+    hold_samples : int
+        Consecutive samples beyond a limit that are a divergence, >= 1.
+    noise_amplitude : float
+        Injected measurement noise half-width, m, in [0, 1e-3].
+    noise_seed : int
+        Its seed, >= 0.
+    window : int or None
+        Samples after the last one taken that are accepted, >= 1; None: 1 in
+        lockstep, ``max(100, 10 stall_samples)`` in realtime.
+    follow_jumps : bool or None
+        Follow a confirmed jump beyond the window; None: realtime only.
+    reference_capacity : int
+        References kept when pruning the buffer, >= 1.
+    restart_gap_s : float
+        Quiet time after which sample 0 is a stage restart, s, in (0, 3600].
+    """
+
+    fs: float = 10e3
+    lockstep: bool = True
+    n_samples: int = 0
+    stall_timeout_s: float = 1.0
+    stall_samples: float = 10.0
+    e_limit: float = 1e-3
+    u_limit: float = 200.0
+    hold_samples: int = 100
+    noise_amplitude: float = 0.0
+    noise_seed: int = 0
+    window: int | None = None
+    follow_jumps: bool | None = None
+    reference_capacity: int = 1000
+    restart_gap_s: float = 0.1
+
+    def __post_init__(self):
+        put = object.__setattr__
+        put(self, 'fs', _number(self.fs, 'fs', 1.0, 1e6, unit='Hz'))
+        put(self, 'lockstep', bool(self.lockstep))
+        put(self, 'n_samples', _integer(self.n_samples, 'n_samples', 0,
+                                        max_sample_index(self.fs) + 1))
+        put(self, 'stall_timeout_s', _number(self.stall_timeout_s, 'stall_timeout_s', 0.0,
+                                             3600.0, lo_open=True, unit='s'))
+        put(self, 'stall_samples', _number(self.stall_samples, 'stall_samples', 1.0, 1e6))
+        put(self, 'e_limit', _number(self.e_limit, 'e_limit', 0.0, math.inf, lo_open=True,
+                                     unit='m'))
+        put(self, 'u_limit', _number(self.u_limit, 'u_limit', 0.0, math.inf, lo_open=True,
+                                     unit='V'))
+        put(self, 'hold_samples', _integer(self.hold_samples, 'hold_samples', 1, 2 ** 63 - 1))
+        put(self, 'noise_amplitude', _number(self.noise_amplitude, 'noise_amplitude', 0.0, 1e-3,
+                                             unit='m'))
+        put(self, 'noise_seed', _integer(self.noise_seed, 'noise_seed', 0, 2 ** 63 - 1))
+        if self.window is None:
+            put(self, 'window', 1 if self.lockstep else max(100, int(10 * self.stall_samples)))
+        put(self, 'window', _integer(self.window, 'window', 1, 2 ** 63 - 1))
+        if self.follow_jumps is None:
+            put(self, 'follow_jumps', not self.lockstep)
+        put(self, 'follow_jumps', bool(self.follow_jumps))
+        put(self, 'reference_capacity', _integer(self.reference_capacity, 'reference_capacity',
+                                                 1, 2 ** 31))
+        put(self, 'restart_gap_s', _number(self.restart_gap_s, 'restart_gap_s', 0.0, 3600.0,
+                                           lo_open=True, unit='s'))
+
+
+class MeasurementNoise:
+    """``measurement_noise(n, amplitude, seed)[k]`` for any k, computed by counter.
+
+    :func:`cglp_core.sim.simulate.measurement_noise` is
+    ``Generator(PCG64(seed)).uniform(-a, a, n)`` and ``uniform`` takes one
+    64-bit draw per double, so chunk ``c`` of ``chunk`` samples is the same
+    generator advanced by ``c * chunk`` draws.  Two chunks are cached (the
+    current one and the one before), so memory is constant whatever k.
+
+    Raises
+    ------
+    cglp_core.errors.ParameterError
+        On indexing with ``k`` outside ``[0, K_MAX]`` (with a non-zero amplitude).
+    """
+
+    K_MAX = 10 ** 12
+
+    def __init__(self, amplitude: float, seed: int, n: int = 4096):
+        self.amplitude, self.seed = float(amplitude), int(seed)
+        self.chunk = max(1, int(n))
+        self._zero = not self.amplitude > 0.0
+        self._c0, self._v0 = None, None        # most recently used chunk
+        self._c1, self._v1 = None, None        # the one used before
+
+    def _values(self, c: int) -> list:
+        bits = np.random.PCG64(self.seed)
+        if c:
+            bits.advance(c * self.chunk)
+        a = self.amplitude
+        return np.random.Generator(bits).uniform(-a, a, self.chunk).tolist()
+
+    def __getitem__(self, k: int) -> float:
+        if self._zero:
+            return 0.0
+        c = k // self.chunk
+        if c == self._c0:
+            return self._v0[k - c * self.chunk]
+        return self._miss(k, c)
+
+    def _miss(self, k: int, c: int) -> float:
+        if not 0 <= k <= self.K_MAX:
+            raise ParameterError(f'sample index {k} is outside [0, {self.K_MAX:.0e}] of the '
+                                 'injected noise (are the encoder stamps sample times k/fs?)')
+        if c == self._c1:
+            values = self._v1
+        else:
+            values = self._values(c)
+        self._c1, self._v1 = self._c0, self._v0
+        self._c0, self._v0 = c, values
+        return values[k - c * self.chunk]
+
+
+class _Sample(NamedTuple):
+    k: int
+    y: float
+    t: float
+
+
+def _ignore(event: Event) -> None:
+    pass
+
+
+class SampleLoop:
+    """The controller's sample protocol (see the module notes).
+
+    Parameters
+    ----------
+    ctrl : cglp_core.runtime.controller.RuntimeController
+        The controller it runs (owned: the loop resets it on activation).
+    config : LoopConfig
+    report : callable, optional
+        ``report(event)`` for every :class:`Event` (faults, recoveries,
+        restarts, divergence); the events are not stored otherwise.
+
+    Attributes
+    ----------
+    active : bool
+    k_done : int
+        The last sample closed or consumed by a fault (-1: none).
+    refs : dict
+        Buffered references ``k -> (r, u_ff)``.
+    ref_latest : tuple or None
+        ``(k, r, u_ff)`` of the newest reference seen.
+    counts : dict
+        The counters (:data:`COUNTERS`) since the last activation.
+    samples : int
+        Samples closed with a controller step since the last activation.
+    fault, divergence : str
+        The current fault and divergence messages ('' when none).
+    gamma_switches : list of int
+        Samples at which an armed gamma change took effect.
+    """
+
+    def __init__(self, ctrl, config: LoopConfig | None = None,
+                 report: Callable[[Event], None] | None = None):
+        if not callable(getattr(ctrl, 'step', None)):
+            raise ParameterError(f'ctrl must be a RuntimeController, got {type(ctrl).__name__}')
+        config = LoopConfig() if config is None else config
+        if not isinstance(config, LoopConfig):
+            raise ParameterError(f'config must be a LoopConfig, got {type(config).__name__}')
+        self.ctrl = ctrl
+        self.report = _ignore if report is None else report
+        self.active = False
+        self.gamma_switches: list[int] = []
+        self._gamma_armed = False
+        self._apply(config)
+        self.reset()
+        self._reset_counts()
+
+    # ------------------------------------------------------------ configuration
+    def _apply(self, config: LoopConfig) -> None:
+        self.config = config
+        self.fs = config.fs
+        self.lockstep = config.lockstep
+        self._k_max = max_sample_index(config.fs)
+        if config.n_samples:
+            self._k_max = min(self._k_max, config.n_samples - 1)
+        self.monitor = DivergenceMonitor(config.e_limit, config.u_limit, config.hold_samples,
+                                         fs=config.fs)
+        self.noise = MeasurementNoise(config.noise_amplitude, config.noise_seed)
+
+    def update(self, **changes) -> None:
+        """Change settings while running: ``stall_timeout_s``, ``stall_samples``,
+        ``e_limit``, ``u_limit``, ``hold_samples``.
+
+        New divergence limits restart the divergence history.
+
+        Raises
+        ------
+        cglp_core.errors.ParameterError
+            An unknown name or a value out of range (nothing changes).
+        """
+        dynamic = {'stall_timeout_s', 'stall_samples', 'e_limit', 'u_limit', 'hold_samples'}
+        unknown = set(changes) - dynamic
+        if unknown:
+            raise ParameterError(f'{", ".join(sorted(unknown))} cannot change while running '
+                                 f'(dynamic: {", ".join(sorted(dynamic))})')
+        config = dataclasses.replace(self.config, **changes)     # validates
+        monitor = self.monitor
+        noise = self.noise
+        self._apply(config)
+        self.noise = noise                                       # keep its cached chunks
+        if not changes.keys() & {'e_limit', 'u_limit', 'hold_samples'}:
+            self.monitor = monitor
+
+    # ------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget every sample and reference (a new configuration); counters are kept."""
+        self.k_done = -1
+        self.pending: _Sample | None = None      # a sample waiting for its reference
+        self.refs: dict[int, tuple[float, float]] = {}
+        self.ref_latest: tuple[int, float, float] | None = None
+        self.idle_sample: _Sample | None = None  # newest measurement while inactive
+        self._synced = False                     # the next sample defines the run
+        self._jump: list[int] = []               # out-of-window samples that agree
+        self._t_measured: float | None = None    # last measurement of any kind
+        self._restart_armed = False
+
+    def _reset_counts(self) -> None:
+        self.counts = dict.fromkeys(COUNTERS, 0)
+        self.samples = 0
+        self.run_finished = False
+        self.fault = ''
+        self.divergence = ''
+        self._fault_kind = ''
+        self._stall_kind = ''
+
+    def activate(self, t: float) -> Command | None:
+        """Close the loop from now on; returns the command of the waiting sample, if any.
+
+        Zeroes the counters, resets the controller state (an armed gamma
+        change happens here) and the divergence history, and continues from
+        the newest measurement received while inactive.
+        """
+        start = self.idle_sample
+        self.ctrl.reset()
+        self.monitor.reset()
+        self._gamma_armed = False
+        self.idle_sample = None
+        self._reset_counts()
+        self.pending = None
+        self._jump = []
+        self._t_input = t
+        if start is not None:
+            self.k_done = start.k - 1
+            self._synced = True
+        else:
+            self._synced = False
+        self._prune()
+        self.active = True
+        if start is not None:
+            return self._take(start)
+        return None
+
+    def deactivate(self) -> Command | None:
+        """Stop closing the loop; returns the 0 V command (None if it was inactive).
+
+        A sample waiting for its reference is consumed by that command.
+        """
+        if not self.active:
+            return None
+        self.active = False
+        cmd = self._zero_command()
+        if self.pending is not None:
+            self.k_done = self.pending.k
+            self.pending = None
+            self.counts['faulted_samples'] += 1
+        return cmd
+
+    def resync(self, reason: str = 'new stage publisher') -> None:
+        """Take the next sample whatever its index (a new stage): a restart if it goes back."""
+        self._restart_armed = True
+        self._synced = False
+        self._jump = []
+        self.report(Event(WARN, 'restart', f'{reason}: resynchronising at its next sample'))
+
+    # ------------------------------------------------------------ gamma
+    def set_gamma(self, gamma: float) -> None:
+        """Redesign at ``gamma`` now; the switch happens at the next sample closed.
+
+        Raises
+        ------
+        cglp_core.errors.ParameterError
+            As :meth:`RuntimeController.set_gamma` (nothing changes).
+        """
+        self.ctrl.set_gamma(gamma)
+        self._gamma_armed = True
+
+    def set_prepared(self, prepared) -> None:
+        """Arm a :meth:`RuntimeController.prepare_gamma` result for the next sample."""
+        self.ctrl.set_pending(prepared)
+        self._gamma_armed = True
+
+    # ------------------------------------------------------------ inputs
+    def _valid(self, k) -> bool:
+        return isinstance(k, (int, np.integer)) and 0 <= k <= self._k_max
+
+    def on_garbage(self, topic: str) -> None:
+        """An undecodable message on ``topic`` (``'measurement'`` or ``'reference'``): counted."""
+        if topic == 'measurement':
+            self.counts['garbage_measurements'] += 1
+        elif topic == 'reference':
+            self.counts['garbage_references'] += 1
+        else:
+            raise ParameterError(f"topic must be 'measurement' or 'reference', got {topic!r}")
+
+    def on_measurement(self, k: int, y: float, t: float) -> Command | None:
+        """Encoder sample ``y_k`` (m) arrived at time ``t`` (s); returns u_k when it closes."""
+        self._t_input = t
+        if not self._valid(k):
+            self.counts['invalid_stamps'] += 1
+            return None
+        quiet = self._t_measured is None or t - self._t_measured >= self.config.restart_gap_s
+        self._t_measured = t
+        sample = _Sample(int(k), float(y), t)
+        if not self.active:
+            self.idle_sample = sample            # activate continues from the newest one
+            return None
+        if k == 0 and self._last() > 0 and (quiet or self._restart_armed):
+            self._restart()
+        return self._take(sample)
+
+    def _last(self) -> int:
+        return self.pending.k if self.pending is not None else self.k_done
+
+    def _restart(self) -> None:
+        last = self._last()
+        self.counts['restarts'] += 1
+        if self.pending is not None:             # the old stage will not take its command
+            self.counts['missed_samples'] += 1
+        self.pending = None
+        self.k_done = -1
+        self.refs.clear()
+        self.ref_latest = None
+        self._synced = False
+        self._restart_armed = False
+        self._jump = []
+        self.report(Event(WARN, 'restart', f'stage restarted: sample 0 after sample {last}; '
+                          'resynchronised, references of the old run dropped'))
+
+    def _take(self, sample: _Sample) -> Command | None:
+        k = sample.k
+        last = self._last()
+        if k <= last:
+            self.counts['duplicate_samples' if k == last else 'out_of_order_samples'] += 1
+            return None
+        if self._synced and k > last + self.config.window:
+            return self._out_of_window(sample, last)
+        self._synced = True
+        self._restart_armed = False
+        self._jump = []
+        if self.pending is not None:
+            # realtime: a newer sample overtook the one waiting; lockstep never gets here
+            self.counts['missed_samples'] += 1
+            self.pending = None
+        if last >= 0 and k > last + 1:
+            self.counts['missed_samples'] += k - last - 1
+        ref = self.refs.pop(k, None)
+        if ref is not None:
+            return self._close(sample, ref[0], ref[1])
+        if self.lockstep:
+            self.pending = sample
+            return None
+        latest = self.ref_latest
+        if latest is None or k - latest[0] > self.config.stall_samples:
+            return self._stall('trajectory', sample)
+        self.counts['late_references'] += 1
+        return self._close(sample, latest[1], latest[2])
+
+    def _out_of_window(self, sample: _Sample, last: int) -> Command | None:
+        self.counts['out_of_window_samples'] += 1
+        if not self.config.follow_jumps:
+            return None
+        jump = self._jump
+        if jump and not jump[-1] < sample.k <= jump[-1] + self.config.window:
+            jump.clear()
+        jump.append(sample.k)
+        if len(jump) < JUMP_CONFIRM:
+            return None
+        # the stage really moved on: follow it (the confirming samples were counted)
+        self.report(Event(WARN, 'jump', f'samples jumped from {last} to {sample.k} '
+                          f'({JUMP_CONFIRM} in a row beyond the window of '
+                          f'{self.config.window}): following'))
+        self._synced = False
+        return self._take(sample)
+
+    def on_reference(self, k: int, r: float, u_ff: float, t: float) -> Command | None:
+        """Reference ``r_k`` (m) and feedforward ``u_ff,k`` (V); returns u_k when it closes."""
+        if not self._valid(k):
+            self.counts['invalid_reference_stamps'] += 1
+            return None
+        k = int(k)
+        if k <= self.k_done:
+            self.counts['late_references'] += 1
+            return None
+        refs = self.refs
+        if k in refs:
+            self.counts['duplicate_references'] += 1
+            return None
+        r, u_ff = float(r), float(u_ff)
+        latest = self.ref_latest
+        if latest is None or k > latest[0]:
+            self.ref_latest = (k, r, u_ff)
+        pending = self.pending
+        if pending is not None and pending.k == k:
+            self._t_input = t
+            return self._close(pending, r, u_ff)
+        refs[k] = (r, u_ff)
+        if len(refs) > 2 * self.config.reference_capacity:
+            self._prune()
+        return None
+
+    def _prune(self) -> None:
+        """Drop the references closed already, then all but the newest capacity by index.
+
+        Bounds the buffer while inactive (references keep coming, none is
+        used) and in realtime mode (references of missed samples).
+        """
+        refs = self.refs
+        k = self.k_done
+        for key in [key for key in refs if key <= k]:
+            del refs[key]
+        excess = len(refs) - self.config.reference_capacity
+        if excess > 0:
+            for key in sorted(refs)[:excess]:
+                del refs[key]
+
+    # ------------------------------------------------------------ one sample
+    def _close(self, sample: _Sample, r: float, ff: float) -> Command:
+        """u_k and e_k for ``sample`` and reference r_k."""
+        k, y = sample.k, sample.y
+        self.pending = None
+        self.k_done = k
+        e = r - y
+        if e - e != 0.0 or ff - ff != 0.0:          # NaN/inf in y, r or u_ff
+            self._nonfinite(k, y, r, ff)
+            self.counts['faulted_samples'] += 1
+            return Command(k, 0.0, None, sample.t)
+        try:
+            n_k = self.noise[k]
+        except ParameterError as exc:                # implausible k (wall-time stamps?)
+            self.counts['faulted_samples'] += 1
+            if self._fault_kind != 'index':
+                self._set_fault('index', f'{exc}: commanding 0 V (controller state untouched)')
+            return Command(k, 0.0, None, sample.t)
+        ctrl = self.ctrl
+        if self._gamma_armed:
+            self._gamma_armed = False
+            self.gamma_switches.append(k)             # RuntimeController switches in this step
+        u = ctrl.step(r - (y + n_k), ff)              # the offline order: r - (y + n)
+        if u - u != 0.0:
+            self.counts['nonfinite_commands'] += 1
+            ctrl.reset()
+            u = 0.0
+            self._set_fault('command', f'non-finite controller output at sample {k}: '
+                            'controller state reset, commanding 0 V')
+        elif self._fault_kind:
+            self._clear_fault(k)
+        if self.monitor.update(e, ctrl.last_unsaturated):
+            self._diverged(k)
+            return Command(k, 0.0, e, sample.t, True)
+        self.samples += 1
+        if ctrl.saturated:
+            self.counts['saturated_samples'] += 1
+        return Command(k, u, e, sample.t)
+
+    def _nonfinite(self, k: int, y: float, r: float, ff: float) -> None:
+        if y - y != 0.0:
+            self.counts['nonfinite_measurements'] += 1
+            what = f'measurement y = {y!r}'
+        else:
+            self.counts['nonfinite_references'] += 1
+            what = f'reference r = {r!r}, u_ff = {ff!r}'
+        if self._fault_kind != 'input':
+            self._set_fault('input', f'non-finite {what} at sample {k}: commanding 0 V '
+                            '(controller state untouched)')
+
+    def _set_fault(self, kind: str, message: str) -> None:
+        self._fault_kind = kind
+        self.fault = message
+        self.report(Event(ERROR, kind, message))
+
+    def _clear_fault(self, k: int) -> None:
+        message = f'recovered at sample {k} ({self.fault})'
+        self._fault_kind = ''
+        self._stall_kind = ''
+        self.fault = ''
+        self.report(Event(OK, 'recovered', message))
+
+    def _zero_command(self) -> Command:
+        """0 V now, stamped with the last sample (realtime stages hold it)."""
+        return Command(max(self._last(), 0), 0.0, None)
+
+    # ------------------------------------------------------------ stall, divergence
+    def check_stall(self, t: float) -> Command | None:
+        """Call periodically with the time ``t``; returns a 0 V command on a stall."""
+        if not self.active:
+            return None
+        waited = t - self._t_input
+        if waited <= self.config.stall_timeout_s:
+            return None
+        if self.pending is not None:
+            return self._stall('trajectory', self.pending, waited, t)
+        n = self.config.n_samples
+        if n and self.k_done >= n - 1:
+            if not self.run_finished:
+                self.run_finished = True
+                self.report(Event(OK, 'finished', f'finished {n} samples'))
+            return None
+        if self._stall_kind != 'stage' and self._t_measured is not None:
+            return self._stall('stage', None, waited, t)
+        return None
+
+    def _stall(self, what: str, sample: _Sample | None, waited: float | None = None,
+               t: float | None = None) -> Command:
+        """Stalled input: 0 V for the waiting sample (lockstep: the loop goes on at 0 V)."""
+        if t is not None:
+            self._t_input = t
+        k = sample.k if sample is not None else self.k_done + 1
+        if self._stall_kind != what:
+            self._stall_kind = what
+            self.counts['stalls'] += 1
+            how = (f'for {1e3 * waited:.4g} ms' if waited is not None else
+                   f'for more than {self.config.stall_samples:g} sample periods')
+            self._set_fault('stall', f'{what} stalled: no '
+                            f'{"reference" if what == "trajectory" else "encoder sample"} '
+                            f'for sample {k} {how}; holding 0 V')
+        if sample is None:
+            return self._zero_command()
+        self.pending = None
+        self.k_done = sample.k
+        self.counts['faulted_samples'] += 1
+        return Command(sample.k, 0.0, None, sample.t)
+
+    def _diverged(self, k: int) -> None:
+        """Sample k was commanded 0 V; report why and go inactive."""
+        mon, c = self.monitor, self.config
+        reason = divergence_message(k, mon.signal, self.fs, c.e_limit, c.u_limit,
+                                    c.hold_samples)
+        self.active = False
+        self.divergence = reason
+        self._set_fault('divergence', f'{reason}: commanded 0 V, controller deactivated '
+                        '(activate again to resume from the next sample)')
+
+    # ------------------------------------------------------------ status
+    @property
+    def fault_kind(self) -> str:
+        """The current fault's kind ('' when none)."""
+        return self._fault_kind
+
+    def status(self) -> dict:
+        """Counters and state: a fresh dict (see :data:`COUNTERS`)."""
+        ctrl = self.ctrl
+        out = dict(active=self.active, sample=self.k_done, samples=self.samples,
+                   waiting=self.pending.k if self.pending is not None else None,
+                   fault=self.fault, divergence=self.divergence,
+                   run_finished=self.run_finished, buffered_references=len(self.refs),
+                   resets=ctrl.reset_count, gamma=ctrl.gamma)
+        out.update(self.counts)
+        return out

@@ -1,0 +1,312 @@
+"""The stage's side of the sample protocol without ROS: commands in, samples out.
+
+:class:`StageStepper` drives a :class:`stage_sim.physics.Stage` by the rules
+of the ``stage_sim`` node, as plain method calls (times are arguments, so
+tests decide when a stall happens); the node only decodes ``/cglp/command``,
+calls the stepper and publishes the :class:`Sample` it returns on
+``/cglp/encoder`` (stamped k).
+
+Modes
+    *lockstep*: :meth:`~StageStepper.start` gives y_0; a command stamped with
+    the current sample k advances the physics one sample and gives y_{k+1}.
+    A command for an earlier sample is a *duplicate*, for a later one
+    *early*; both are counted and ignored.  Nothing is dropped: the run is
+    deterministic and equals the offline simulator.
+
+    *realtime*: :meth:`~StageStepper.tick` (called on a timer) advances to
+    ``floor((t - t0) fs)`` holding the latest command (several steps when the
+    timer was late: the extra ones are *missed ticks*) and gives the newest
+    y_k.  A command for an older sample than the newest one given is *late*
+    (applied), one older than a command applied already a *duplicate*, one
+    for a sample not given yet *early* (both ignored).  No command for
+    ``stall_timeout_s``: hold 0 V and report (``command_stalls``).
+
+Either mode: a non-finite command is applied as 0 V (``nonfinite_commands``,
+an ERROR event; the next good one is an OK event); commands before the start
+or after the end, or undecodable, are ``ignored_commands``.  End-stop hits
+and the end of the run (``n_samples``) are events too.
+
+Examples
+--------
+>>> from stage_sim.physics import make_stage
+>>> st = StageStepper(make_stage('nominal', 10e3), StepperConfig(fs=10e3, n_samples=2))
+>>> st.start(t=0.0).k
+0
+>>> st.on_command(0, 1.0, t=0.0).k            # u_0 -> y_1
+1
+>>> st.on_command(0, 1.0, t=0.0) is None      # a duplicate: ignored
+True
+>>> st.on_command(1, 1.0, t=0.0) is None, st.finished
+(True, True)
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable, NamedTuple
+
+from cglp_core.errors import ParameterError
+
+__all__ = ['StageStepper', 'StepperConfig', 'Sample', 'StageEvent', 'COUNTERS', 'OK', 'ERROR']
+
+OK, ERROR = 0, 2
+
+#: Every counter of :meth:`StageStepper.status`.
+COUNTERS = ('duplicate_commands', 'early_commands', 'late_commands', 'nonfinite_commands',
+            'missed_ticks', 'saturated_samples', 'command_stalls', 'ignored_commands')
+
+#: Publication times kept for the latency of late commands.
+_RING = 4096
+
+
+class Sample(NamedTuple):
+    """A measurement to publish: ``y`` (m) of sample ``k``."""
+
+    k: int
+    y: float
+
+
+class StageEvent(NamedTuple):
+    """A diagnostic: ``level`` (:data:`OK` or :data:`ERROR`) and its text."""
+
+    level: int
+    message: str
+
+
+@dataclasses.dataclass(frozen=True)
+class StepperConfig:
+    """Settings of a :class:`StageStepper` (validated on construction).
+
+    Parameters
+    ----------
+    fs : float
+        Sampling frequency, Hz, in [1, 1e6].
+    realtime : bool
+        Step on :meth:`StageStepper.tick` (True) or on each command (lockstep).
+    n_samples : int
+        Stop after this many samples; 0 = run until stopped.
+    stall_timeout_s : float
+        Realtime: no command for this long holds 0 V, s, > 0.
+    initial_position : float
+        Start at rest here, m (finite).
+    """
+
+    fs: float = 10e3
+    realtime: bool = False
+    n_samples: int = 0
+    stall_timeout_s: float = 1e-3
+    initial_position: float = 0.0
+
+    def __post_init__(self):
+        fs = self.fs
+        if isinstance(fs, bool) or not isinstance(fs, (int, float)) or not 1.0 <= fs <= 1e6:
+            raise ParameterError(f'fs must be a number in [1, 1e6] Hz, got {fs!r}')
+        n = self.n_samples
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ParameterError(f'n_samples must be an integer >= 0, got {n!r}')
+        s = self.stall_timeout_s
+        if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0.0 < s < math.inf:
+            raise ParameterError(f'stall_timeout_s must be a number in (0, inf) s, got {s!r}')
+        x = self.initial_position
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise ParameterError(f'initial_position must be a finite number (m), got {x!r}')
+        object.__setattr__(self, 'fs', float(fs))
+        object.__setattr__(self, 'realtime', bool(self.realtime))
+
+
+def _ignore(event: StageEvent) -> None:
+    pass
+
+
+class StageStepper:
+    """The stage's sample protocol on a :class:`~stage_sim.physics.Stage` (module notes).
+
+    Parameters
+    ----------
+    stage : stage_sim.physics.Stage
+        The physics (owned: reset to ``initial_position`` here).
+    config : StepperConfig
+    report : callable, optional
+        ``report(event)`` for every :class:`StageEvent`.
+
+    Attributes
+    ----------
+    k : int
+        The current sample (the newest measurement given is y_k).
+    started, finished : bool
+    y : float
+        The newest measurement, m.
+    counts : dict
+        The counters (:data:`COUNTERS`).
+    fault : str
+        The current fault ('' when none).
+    """
+
+    def __init__(self, stage, config: StepperConfig | None = None,
+                 report: Callable[[StageEvent], None] | None = None):
+        config = StepperConfig() if config is None else config
+        if not isinstance(config, StepperConfig):
+            raise ParameterError(f'config must be a StepperConfig, got {type(config).__name__}')
+        if not callable(getattr(stage, 'kernel', None)):
+            raise ParameterError(f'stage must be a stage_sim.physics.Stage, '
+                                 f'got {type(stage).__name__}')
+        self.stage = stage
+        self.config = config
+        self.report = _ignore if report is None else report
+        self.fs = config.fs
+        self.realtime = config.realtime
+        self.n_samples = config.n_samples
+        self.stall_timeout_s = config.stall_timeout_s
+        self._step_fn, self._state, self._kparams = stage.kernel()
+        self.k = 0
+        self.started = False
+        self.finished = False
+        self.u_held = 0.0
+        self.t0 = 0.0
+        self._pub_time = [0.0] * _RING
+        self._last_cmd_time = 0.0
+        self._last_cmd_k = -1
+        self.counts = dict.fromkeys(COUNTERS, 0)
+        self._hits_reported = 0
+        self.fault = ''
+        self._stalled = False
+        self.last_latency: float | None = None  # of the last command applied, s
+        stage.reset(config.initial_position)
+        self.y = stage.measure()
+
+    def set_stall_timeout(self, seconds: float) -> None:
+        """Change the realtime command stall timeout, s (> 0).
+
+        Raises
+        ------
+        cglp_core.errors.ParameterError
+            Not a positive finite number (nothing changes).
+        """
+        self.config = dataclasses.replace(self.config, stall_timeout_s=seconds)
+        self.stall_timeout_s = self.config.stall_timeout_s
+
+    # ------------------------------------------------------------ events
+    def _report(self, level: int, message: str) -> None:
+        self.fault = '' if level == OK else message
+        self.report(StageEvent(level, message))
+
+    # ------------------------------------------------------------ samples
+    def start(self, t: float) -> Sample | None:
+        """Start the run at time ``t``; returns y_0 (None if started already)."""
+        if self.started:
+            return None
+        self.started = True
+        self.t0 = t
+        self._last_cmd_time = t
+        return self._sample(t)
+
+    def _sample(self, t: float) -> Sample:
+        self._pub_time[self.k % _RING] = t
+        return Sample(self.k, self.y)
+
+    def published(self, t: float) -> None:
+        """The newest sample went out at time ``t`` (the command latency starts there)."""
+        self._pub_time[self.k % _RING] = t
+
+    def _advance(self, u: float) -> None:
+        """One physics sample with ``u`` held (the numba kernel of Stage.step)."""
+        self.y = self._step_fn(self._state, self._kparams, u)
+        self.k += 1
+        st = self.stage
+        if st.saturated:
+            self.counts['saturated_samples'] += 1
+        if st.end_stop_hits != self._hits_reported:
+            self._hits_reported = st.end_stop_hits
+            limit = getattr(getattr(st, 'config', None), 'end_stop', math.nan)
+            self._report(ERROR, f'end stop hit at sample {self.k} (position '
+                         f'{st.position():.6g} m, limit +/-{limit:g} m); '
+                         f'{self._hits_reported} hit(s)')
+        if self.n_samples and self.k >= self.n_samples:
+            self.finished = True
+            self._report(OK, f'finished {self.k} samples')
+
+    def on_garbage(self) -> None:
+        """An undecodable command: counted as ignored."""
+        self.counts['ignored_commands'] += 1
+
+    def on_command(self, j: int, u: float, t: float) -> Sample | None:
+        """Command ``u`` (V) stamped with sample ``j`` arrived at ``t``.
+
+        Returns the next measurement to publish (lockstep), else None.
+        """
+        self.last_latency = None
+        if not self.started or self.finished:
+            self.counts['ignored_commands'] += 1
+            return None
+        if u - u != 0.0:                                # NaN or inf: 0 V
+            self.counts['nonfinite_commands'] += 1
+            self._report(ERROR, f'non-finite command {u!r} for sample {j}: applying 0 V')
+            u = 0.0
+        elif self.fault.startswith('non-finite'):
+            self._report(OK, f'good command again at sample {j}')
+        if self.realtime:
+            self._command_realtime(j, u, t)
+            return None
+        k = self.k
+        self.last_latency = None
+        if j != k:
+            self.counts['duplicate_commands' if j < k else 'early_commands'] += 1
+            return None
+        self.last_latency = t - self._pub_time[k % _RING]
+        self._advance(u)
+        if self.finished:
+            return None
+        return self._sample(t)
+
+    def _command_realtime(self, j: int, u: float, t: float) -> None:
+        self.last_latency = None
+        if j < self._last_cmd_k:                        # older than one applied already
+            self.counts['duplicate_commands'] += 1
+            return
+        if j > self.k:
+            self.counts['early_commands'] += 1
+            return
+        if j < self.k:
+            self.counts['late_commands'] += 1
+        if self.k - j < _RING:
+            self.last_latency = t - self._pub_time[j % _RING]
+        self._last_cmd_k = j
+        self._last_cmd_time = t
+        self.u_held = u
+        if self._stalled:
+            self._stalled = False
+            self._report(OK, f'commands again at sample {self.k}')
+
+    def tick(self, t: float) -> Sample | None:
+        """Realtime: advance to ``floor((t - t0) fs)``; returns the newest sample, if any."""
+        if self.finished or not self.started:
+            return None
+        target = int((t - self.t0) * self.fs)
+        n = target - self.k
+        if n <= 0:
+            return None
+        if n > 1:
+            self.counts['missed_ticks'] += n - 1
+        if t - self._last_cmd_time > self.stall_timeout_s:
+            if not self._stalled:
+                self._stalled = True
+                self.counts['command_stalls'] += 1
+                self._report(ERROR, f'no command for {1e3 * (t - self._last_cmd_time):.3g} ms '
+                             f'(> {self.stall_timeout_s * self.fs:g} sample periods): '
+                             'holding 0 V')
+            self.u_held = 0.0
+        if self.n_samples:
+            n = min(n, self.n_samples - self.k)
+        for _ in range(n):
+            self._advance(self.u_held)
+            if self.finished:
+                return None
+        return self._sample(t)
+
+    # ------------------------------------------------------------ status
+    def status(self) -> dict:
+        """State and counters: a fresh dict."""
+        st = self.stage
+        return dict(sample=self.k, started=self.started, finished=self.finished,
+                    position_m=st.position(), measurement_m=self.y,
+                    end_stop_hits=st.end_stop_hits, at_end_stop=st.at_end_stop, **self.counts)
