@@ -24,8 +24,9 @@ Protocol rules
     k) or *out of order*, counted and ignored -- except a *stage restart*: k
     back to 0 after at least ``restart_gap_s`` without any measurement (or
     after :meth:`SampleLoop.resync`).  A restart forgets the buffered
-    references (they belong to the old run), counts ``restarts`` and reports a
-    WARN; the loop continues from sample 0.
+    references (they belong to the old run), resets the controller and the
+    divergence history (a new run starts from rest, as on activation), counts
+    ``restarts`` and reports a WARN; the loop continues from sample 0.
 
     *Window.*  Once a sample was taken, only ``k`` up to ``window`` samples
     after it is accepted; anything further is counted
@@ -65,7 +66,8 @@ Activation
     While inactive the loop keeps the references and the newest measurement;
     :meth:`SampleLoop.activate` resets the controller and the counters and
     continues from that measurement (a lockstep stage waiting for its command
-    resumes).  :meth:`SampleLoop.deactivate` commands 0 V for the waiting
+    resumes).  A measurement that went back while inactive is a stage restart:
+    the references after the old run's last sample (its preview) are dropped.  :meth:`SampleLoop.deactivate` commands 0 V for the waiting
     sample (consumed: a lockstep stage steps on and its next sample waits for
     the next activation).
 
@@ -451,12 +453,23 @@ class SampleLoop:
         self._jump = []
         self._t_input = t
         if start is not None:
+            if start.k <= self.k_done:
+                # the stage went back while inactive: a restart.  References after the
+                # old run's last sample are its preview; the others came since (the
+                # old run had closed those indices), so they are the new run's.
+                old = self.k_done
+                for key in [key for key in self.refs if key > old]:
+                    del self.refs[key]
+                self.ref_latest = None
+                self.counts['restarts'] += 1
+                self.report(Event(WARN, 'restart', f'stage restarted while inactive: sample '
+                                  f'{start.k} after sample {old}; resynchronised'))
             self.k_done = start.k - 1
             self._synced = True
         else:
             self._synced = False
-        self._prune()
         self.active = True
+        self._prune()
         if start is not None:
             return self._take(start)
         return None
@@ -541,6 +554,8 @@ class SampleLoop:
         self.k_done = -1
         self.refs.clear()
         self.ref_latest = None
+        self.ctrl.reset()                        # a new run starts from rest, as activation
+        self.monitor.reset()
         self._synced = False
         self._restart_armed = False
         self._jump = []
@@ -599,7 +614,8 @@ class SampleLoop:
             self.counts['invalid_reference_stamps'] += 1
             return None
         k = int(k)
-        if k <= self.k_done:
+        if k <= self.k_done and self.active:
+            # (while inactive the stage may restart: activation sorts the buffer out)
             self.counts['late_references'] += 1
             return None
         refs = self.refs
@@ -626,9 +642,10 @@ class SampleLoop:
         used) and in realtime mode (references of missed samples).
         """
         refs = self.refs
-        k = self.k_done
-        for key in [key for key in refs if key <= k]:
-            del refs[key]
+        if self.active:
+            k = self.k_done
+            for key in [key for key in refs if key <= k]:
+                del refs[key]
         excess = len(refs) - self.config.reference_capacity
         if excess > 0:
             for key in sorted(refs)[:excess]:
