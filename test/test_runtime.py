@@ -436,3 +436,28 @@ def test_prepare_gamma_in_a_thread_while_stepping(gsore):
     ref.set_gamma(0.2)
     expected += list(ref.step_many(e[1500:]))
     assert us == expected
+
+
+@pytest.mark.parametrize('backend', ['numba', 'python'])
+def test_reset_rule_is_the_rule_controller_sample_applies(gsore, backend):
+    """controller_sample writes the reset rule out for speed; reset_rule (used at a gamma
+    switch) must be the same rule: applying it first leaves nothing for the sample to do."""
+    from cglp_core._jit import jit
+    from cglp_core.runtime.controller import controller_step, reset_rule
+    rc = RuntimeController(gsore, u_min=-5.0, u_max=5.0)
+    M, p, s0 = rc.packed
+    n = rc.n_states
+    step = jit(controller_step) if backend == 'numba' else controller_step
+    rule = jit(reset_rule) if backend == 'numba' else reset_rule
+    rng = np.random.default_rng(4)
+    e = 1e-5 * rng.standard_normal(400)
+    e[::7] = 0.0                                       # exact zeros: no reset, sign kept
+    a, b = s0.copy(), s0.copy()
+    resets = 0
+    for v in e:
+        u_a = step(M, p, a, v, 0.0)
+        resets += rule(M, b, v, n)
+        u_b = step(M, p, b, v, 0.0)                    # the sign is set: no second reset
+        assert u_a == u_b
+        np.testing.assert_array_equal(a[:n + 4], b[:n + 4])
+    assert resets == a[n + 1] > 50

@@ -72,8 +72,8 @@ from cglp_core.model.elements import check_gamma
 from cglp_core.design import design_from_params, redesign
 from cglp_core.errors import ParameterError
 
-__all__ = ['RuntimeController', 'PreparedGamma', 'ANTI_WINDUP', 'BACKENDS', 'pack_controller', 'controller_step', 'controller_run',
-           'bumpless_state']
+__all__ = ['RuntimeController', 'PreparedGamma', 'ANTI_WINDUP', 'BACKENDS', 'pack_controller',
+           'controller_sample', 'controller_step', 'controller_run', 'bumpless_state']
 
 ANTI_WINDUP = ('conditional', 'back-calculation', 'none')
 BACKENDS = ('auto', 'numba', 'python')
@@ -82,9 +82,9 @@ _AW_CODE = {'none': 0.0, 'conditional': 1.0, 'back-calculation': 2.0}
 # Layout of the packed parameter vector ``p``.
 P_D, P_UMIN, P_UMAX, P_AW, P_INT, P_AWK, P_CINT = range(7)
 N_P = 7
-# ``M`` (shape (n + 4, n)): rows 0..n-1 A, row n B, row n+1 C, row n+2 reset vector,
-# row n+3 the number of leading columns of each row of A that may be non-zero
-# (A is block lower triangular; the rest of the row is exactly zero).
+# ``M`` (shape (n + 3, n)): rows 0..n-1 A, row n B, row n+1 C, row n+2 reset vector.
+# (The product A x runs over all n columns: with n a compile-time constant in the
+# simulator it unrolls, which skipping A's structural zeros would prevent.)
 # ``s`` (length 2n + 4): x, last non-zero sign, reset count, u_unsat, saturation
 # side (+1, -1, 0), n scratch entries.
 
@@ -105,13 +105,22 @@ def _run_signature():
 def _reset_signature():
     from numba import types
     f8 = types.float64
-    return types.boolean(f8[:, ::1], f8[::1], f8)
+    return types.boolean(f8[:, ::1], f8[::1], f8, types.int64)
+
+
+def _sample_signature():
+    from numba import types
+    f8 = types.float64
+    return f8(f8[:, ::1], f8[::1], f8, f8, types.int64, f8, f8, f8, f8, types.int64, f8, f8)
 
 
 @kernel(signature=_reset_signature)
-def reset_rule(M, s, e):
-    """Apply the reset rule for input ``e`` to the packed state ``s``; True if it reset."""
-    n = M.shape[1]
+def reset_rule(M, s, e, n):
+    """Apply the reset rule for input ``e`` to the packed state ``s`` of ``n`` states.
+
+    Returns True if it reset.  ``n`` must equal ``M.shape[1]`` (an argument,
+    so that a caller with a compile-time ``n`` unrolls the reset).
+    """
     if e == 0.0:
         return False
     sg = 1.0 if e > 0.0 else -1.0
@@ -125,11 +134,23 @@ def reset_rule(M, s, e):
     return False
 
 
-@kernel(signature=_ctrl_signature)
-def controller_step(M, p, s, e, u_ff):
-    """One controller sample on packed arrays (see :func:`pack_controller`); returns ``u_k``."""
-    n = M.shape[1]
-    # the reset rule, written out (same as reset_rule; a call costs ~30 ns here)
+@kernel(signature=_sample_signature, inline='always')
+def controller_sample(M, s, e, u_ff, n, d, u_min, u_max, aw, ii, awk, c_int):
+    """One controller sample of ``n`` states; returns ``u_k``.
+
+    The only copy of the sample (reset, output, saturation, update,
+    anti-windup).  ``M`` and ``s`` are the packed matrices and state of
+    :func:`pack_controller`; the scalars are the entries of its ``p`` (``d =
+    p[P_D]``, ..., ``ii = int(p[P_INT])``), passed by value so that a loop
+    calling this per sample reads them once (stores to ``s`` may alias ``p``
+    for the compiler, so it would reload them every sample otherwise).
+    :func:`controller_step` calls it with ``n = M.shape[1]``, the simulator's
+    closed loop with ``n`` a compile-time constant; numba inlines it in both,
+    so the small products unroll.  ``n`` must equal ``M.shape[1]``.
+    """
+    # The reset rule is reset_rule written out (test_runtime checks that they agree):
+    # calling it, even marked inline='always', made the simulator's closed loop 2.8x
+    # slower (15 against 43 Msamples/s, cglp_core.sim.simulate, 6 states).
     if e != 0.0:
         sg = 1.0 if e > 0.0 else -1.0
         last = s[n]
@@ -138,37 +159,42 @@ def controller_step(M, p, s, e, u_ff):
             for i in range(n):
                 s[i] *= M[n + 2, i]
             s[n + 1] += 1.0
-    v = p[P_D] * e
+    v = d * e
     for i in range(n):
         v += M[n + 1, i] * s[i]
     u_unsat = v + u_ff
     u = u_unsat
     side = 0.0
-    if u_unsat > p[P_UMAX]:
-        u = p[P_UMAX]
+    if u_unsat > u_max:
+        u = u_max
         side = 1.0
-    elif u_unsat < p[P_UMIN]:
-        u = p[P_UMIN]
+    elif u_unsat < u_min:
+        u = u_min
         side = -1.0
     t = n + 4
     for i in range(n):
         acc = M[n, i] * e
-        for j in range(int(M[n + 3, i])):
+        for j in range(n):
             acc += M[i, j] * s[j]
         s[t + i] = acc
-    ii = int(p[P_INT])
     if ii >= 0 and side != 0.0:
-        mode = p[P_AW]
-        if mode == 1.0:
-            if side * p[P_CINT] * (s[t + ii] - s[ii]) > 0.0:
+        if aw == 1.0:
+            if side * c_int * (s[t + ii] - s[ii]) > 0.0:
                 s[t + ii] = s[ii]
-        elif mode == 2.0:
-            s[t + ii] += p[P_AWK] * (u - u_unsat)
+        elif aw == 2.0:
+            s[t + ii] += awk * (u - u_unsat)
     for i in range(n):
         s[i] = s[t + i]
     s[n + 2] = u_unsat
     s[n + 3] = side
     return u
+
+
+@kernel(signature=_ctrl_signature)
+def controller_step(M, p, s, e, u_ff):
+    """One controller sample on packed arrays (see :func:`pack_controller`); returns ``u_k``."""
+    return controller_sample(M, s, e, u_ff, M.shape[1], p[P_D], p[P_UMIN], p[P_UMAX], p[P_AW],
+                             int(p[P_INT]), p[P_AWK], p[P_CINT])
 
 
 @kernel(signature=_run_signature)
@@ -186,14 +212,11 @@ def pack_controller(dc: DiscreteController, u_min: float = -math.inf, u_max: flo
     ``s`` is a fresh zero state.  See the module notes for the layout.
     """
     n = dc.n_states
-    M = np.zeros((n + 4, n))
+    M = np.zeros((n + 3, n))
     M[:n] = dc.A
     M[n] = dc.B
     M[n + 1] = dc.C
     M[n + 2] = dc.reset_vector
-    for i in range(n):
-        nz = np.flatnonzero(dc.A[i])
-        M[n + 3, i] = nz[-1] + 1 if nz.size else 0
     p = np.zeros(N_P)
     p[P_D] = dc.D
     p[P_UMIN] = u_min
@@ -536,7 +559,7 @@ class RuntimeController:
         design, dc = self._pending
         n = self._n
         s = self._s
-        self._reset_fn(self._M, s, e)          # the old controller's reset decision
+        self._reset_fn(self._M, s, e, n)       # the old controller's reset decision
         s[:n] = bumpless_state(self._dc, dc, s[:n], e)
         state = s.copy()
         self._pending = None

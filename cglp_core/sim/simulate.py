@@ -42,7 +42,8 @@ import numpy as np
 from cglp_core._jit import jit, kernel
 from cglp_core.runtime.divergence import SIGNALS, DivergenceMonitor, divergence_message
 from cglp_core.sim.metrics import DEFAULT_SKIP_S, metrics
-from cglp_core.runtime.controller import (P_AW, P_AWK, P_CINT, P_D, P_INT, P_UMAX, P_UMIN, RuntimeController)
+from cglp_core.runtime.controller import (P_AW, P_AWK, P_CINT, P_D, P_INT, P_UMAX, P_UMIN,
+                                          RuntimeController, controller_sample, reset_rule)
 from cglp_core.design import default_plant
 from cglp_core.errors import ParameterError
 
@@ -199,8 +200,17 @@ def _loop_signature():
     return types.int64(plant_fn, v, v, f8, f8[:, ::1], v, v, v, v, v, v, v, v, v, v)
 
 
-#: Fingerprint of the packed-controller layout the loop is written against.
-_LAYOUT_TAG = zlib.crc32(repr((P_D, P_UMIN, P_UMAX, P_AW, P_INT, P_AWK, P_CINT)).encode())
+def _code_fingerprint(*funcs) -> bytes:
+    out = b''
+    for f in funcs:
+        code = f.__code__
+        out += code.co_code + repr(code.co_consts).encode() + repr(code.co_names).encode()
+    return out
+
+
+#: Fingerprint of the packed-controller layout and the controller sample the loop inlines.
+_LAYOUT_TAG = zlib.crc32(repr((P_D, P_UMIN, P_UMAX, P_AW, P_INT, P_AWK, P_CINT)).encode()
+                         + _code_fingerprint(controller_sample, reset_rule))
 
 _LOOPS: dict = {}
 _LOOP_LOCK = threading.Lock()
@@ -216,11 +226,11 @@ def closed_loop_kernel(n: int, compiled: bool = True):
     u_limit, hold]``; on divergence ``counts[2]`` holds the signal code (1:
     e, 2: u) and the run stops after that sample.
 
-    The controller sample is :func:`cglp_core.runtime.controller.controller_step`
-    written out in the loop with ``n`` a compile-time constant (a closure
-    constant): the small matrix products unroll completely and nothing is
-    called per sample but the plant, which makes the loop 2-3x faster than
-    calling the step kernel (tests check that both give the same numbers).
+    The controller sample is :func:`cglp_core.runtime.controller.controller_sample`,
+    the same function :meth:`RuntimeController.step` runs, with ``n`` a
+    compile-time constant (a closure constant) and the scalar parameters read
+    once before the loop: numba inlines it, the small matrix products unroll
+    and nothing is called per sample but the plant.
     ``compiled=False`` gives the same function as plain Python.  Each ``n``
     is compiled once and cached on disk under its own name.
     """
@@ -251,49 +261,13 @@ def _make_loop(n: int, compiled: bool):
         ii = int(p[P_INT])
         awk = p[P_AWK]
         c_int = p[P_CINT]
-        t = n + 4
         y = y0
         for k in range(r.size):
             y_fb = y + noise[k]
             e_fb = r[k] - y_fb
             e = r[k] - y
-            # ---- controller_step(M, p, s, e_fb, uff[k]), written out ----
-            if e_fb != 0.0:
-                sg = 1.0 if e_fb > 0.0 else -1.0
-                last = s[n]
-                s[n] = sg
-                if last != 0.0 and sg != last:
-                    for i in range(n):
-                        s[i] *= M[n + 2, i]
-                    s[n + 1] += 1.0
-            v = d * e_fb
-            for i in range(n):
-                v += M[n + 1, i] * s[i]
-            u_unsat = v + uff[k]
-            u = u_unsat
-            side = 0.0
-            if u_unsat > u_max:
-                u = u_max
-                side = 1.0
-            elif u_unsat < u_min:
-                u = u_min
-                side = -1.0
-            for i in range(n):
-                acc = M[n, i] * e_fb
-                for j in range(n):
-                    acc += M[i, j] * s[j]
-                s[t + i] = acc
-            if ii >= 0 and side != 0.0:
-                if aw == 1.0:
-                    if side * c_int * (s[t + ii] - s[ii]) > 0.0:
-                        s[t + ii] = s[ii]
-                elif aw == 2.0:
-                    s[t + ii] += awk * (u - u_unsat)
-            for i in range(n):
-                s[i] = s[t + i]
-            s[n + 2] = u_unsat
-            s[n + 3] = side
-            # ---- end of the controller sample ----
+            u = controller_sample(M, s, e_fb, uff[k], n, d, u_min, u_max, aw, ii, awk, c_int)
+            u_unsat = s[n + 2]
             e_out[k] = e
             u_out[k] = u
             y_out[k] = y
@@ -310,8 +284,9 @@ def _make_loop(n: int, compiled: bool):
         counts[1] = run_u
         return r.size
 
-    # numba's disk cache is invalidated by changes to this file only; the
-    # packed layout lives in runtime.py, so it is part of the cached name.
+    # numba's disk cache is invalidated by changes to this file only; the packed
+    # layout and the inlined controller sample live in runtime/controller.py, so
+    # their fingerprint is part of the cached name.
     tag = f'closed_loop_n{n}_p{_LAYOUT_TAG}'
     closed_loop.__qualname__ = tag
     closed_loop.__name__ = tag
@@ -319,8 +294,14 @@ def _make_loop(n: int, compiled: bool):
 
 
 def _compile_loop(func):
+    import types
     import numba
-    return numba.njit(_loop_signature(), cache=True, nogil=True)(func)
+    # the compiled sample (numba inlines it: it is marked inline='always')
+    glb = dict(func.__globals__, controller_sample=jit(controller_sample))
+    target = types.FunctionType(func.__code__, glb, func.__name__, func.__defaults__,
+                                func.__closure__)
+    target.__qualname__ = func.__qualname__
+    return numba.njit(_loop_signature(), cache=True, nogil=True)(target)
 
 
 @dataclass
