@@ -241,6 +241,38 @@ def test_configure_error_is_reported_and_a_later_configure_is_clean(ros_context,
         ex.shutdown(timeout_sec=1.0)
 
 
+# ---------------------------------------------------------------- 3. stage restart
+def test_a_new_encoder_publisher_resynchronises_the_loop(ros_context):
+    """A restarted stage (a new publisher) starts again at sample 0 with no quiet gap."""
+    from sensor_msgs.msg import JointState
+    from cglp_ros.wire import topics as T
+    h = Harness(ros_context, {'element': 'cglp-gfore', 'gamma': 0.5,
+                              'diagnostics_period_s': 3600.0})
+    try:
+        r, ff = tracking_signals(100)
+        plant = make_plant(r[0])
+        for k in range(50):
+            u = h.step(k, plant.measure(), r[k], ff[k])
+            assert u is not None
+            plant.step(u)
+        h.spin_for(0.2)                                   # queued match events come in
+        assert not any('new encoder publisher' in d[1] for d in h.diags), h.diags
+        h.node.destroy_publisher(h.enc_pub)               # the stage process goes away
+        h.enc_pub = h.node.create_publisher(JointState, T.ENCODER, T.data_qos())
+        assert h.wait(lambda: any(d[0] == 1 and 'new encoder publisher' in d[1]
+                                  for d in h.diags), 10.0), h.diags
+        h.u.clear()
+        plant = make_plant(r[0])
+        for k in range(20):                               # the new run, from sample 0
+            u = h.step(k, plant.measure(), r[k], ff[k])
+            assert u is not None, k
+            plant.step(u)
+        assert h.ctrl.counts['restarts'] == 1 and h.ctrl.counts['out_of_order_samples'] == 0
+        assert any('stage restarted' in d[1] for d in h.diags)
+    finally:
+        h.close()
+
+
 # ---------------------------------------------------------------- 5. injected noise
 @pytest.mark.parametrize('chunk', [4096, 1000])
 def test_noise_by_counter_is_bit_equal_to_measurement_noise(chunk):

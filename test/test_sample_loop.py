@@ -76,11 +76,13 @@ class Driver:
         return self.take(self.loop.on_measurement(k, y, self.t))
 
     def step(self, k, y, r, ff=0.0):
-        """r_k and y_k; returns u_k (None if the loop gave none)."""
+        """r_k and y_k; returns u_k (None if the loop gave no command for k now)."""
         self.t += TS
-        self.reference(k, r, ff)
-        cmd = self.measurement(k, y)
-        return self.u.get(k) if cmd is not None or k in self.u else None
+        cmds = [self.reference(k, r, ff), self.measurement(k, y)]
+        for cmd in cmds:
+            if cmd is not None and cmd.k == k:
+                return cmd.u
+        return None
 
     def run(self, r, ff, start, stop, st, y_override=None):
         us = []

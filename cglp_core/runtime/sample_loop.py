@@ -23,8 +23,10 @@ Protocol rules
     *Order.*  ``k`` not after the last sample taken: a *duplicate* (the same
     k) or *out of order*, counted and ignored -- except a *stage restart*: k
     back to 0 after at least ``restart_gap_s`` without any measurement (or
-    after :meth:`SampleLoop.resync`).  A restart forgets the buffered
-    references (they belong to the old run), resets the controller and the
+    after :meth:`SampleLoop.resync`).  Meanwhile references for samples
+    already closed are kept (they may be the new run's).  A restart drops the
+    references after the old run's last sample (its preview), resets the
+    controller and the
     divergence history (a new run starts from rest, as on activation), counts
     ``restarts`` and reports a WARN; the loop continues from sample 0.
 
@@ -67,9 +69,10 @@ Activation
     :meth:`SampleLoop.activate` resets the controller and the counters and
     continues from that measurement (a lockstep stage waiting for its command
     resumes).  A measurement that went back while inactive is a stage restart:
-    the references after the old run's last sample (its preview) are dropped.  :meth:`SampleLoop.deactivate` commands 0 V for the waiting
-    sample (consumed: a lockstep stage steps on and its next sample waits for
-    the next activation).
+    the references after the old run's last sample (its preview) are dropped.
+    :meth:`SampleLoop.deactivate` commands 0 V for the waiting sample
+    (consumed: a lockstep stage steps on and its next sample waits for the next
+    activation).
 
 Examples
 --------
@@ -542,6 +545,11 @@ class SampleLoop:
             self._restart()
         return self._take(sample)
 
+    def _restart_expected(self, t: float) -> bool:
+        """A stage restart may come: resync() was called, or no measurement for a while."""
+        return self._restart_armed or (self._t_measured is not None and
+                                       t - self._t_measured >= self.config.restart_gap_s)
+
     def _last(self) -> int:
         return self.pending.k if self.pending is not None else self.k_done
 
@@ -552,7 +560,10 @@ class SampleLoop:
             self.counts['missed_samples'] += 1
         self.pending = None
         self.k_done = -1
-        self.refs.clear()
+        # references after the old run's last sample are its preview; the others came
+        # since (the old run had closed those indices), so they are the new run's
+        for key in [key for key in self.refs if key > last]:
+            del self.refs[key]
         self.ref_latest = None
         self.ctrl.reset()                        # a new run starts from rest, as activation
         self.monitor.reset()
@@ -560,7 +571,7 @@ class SampleLoop:
         self._restart_armed = False
         self._jump = []
         self.report(Event(WARN, 'restart', f'stage restarted: sample 0 after sample {last}; '
-                          'resynchronised, references of the old run dropped'))
+                          "resynchronised, the old run's preview dropped"))
 
     def _take(self, sample: _Sample) -> Command | None:
         k = sample.k
@@ -614,8 +625,9 @@ class SampleLoop:
             self.counts['invalid_reference_stamps'] += 1
             return None
         k = int(k)
-        if k <= self.k_done and self.active:
-            # (while inactive the stage may restart: activation sorts the buffer out)
+        if k <= self.k_done and self.active and not self._restart_expected(t):
+            # (while inactive, resynchronising or quiet the stage may have restarted:
+            # the reference may be the new run's; the restart sorts the buffer out)
             self.counts['late_references'] += 1
             return None
         refs = self.refs
@@ -769,6 +781,11 @@ class SampleLoop:
                         '(activate again to resume from the next sample)')
 
     # ------------------------------------------------------------ status
+    @property
+    def seen_measurement(self) -> bool:
+        """True once a measurement with a valid stamp arrived (since construction)."""
+        return self._t_measured is not None
+
     @property
     def fault_kind(self) -> str:
         """The current fault's kind ('' when none)."""

@@ -119,6 +119,7 @@ class ControllerNode(LifecycleNode):
         self._dec_ref = joint_decoder((1, 1, 1))
         self._pub_command = self._pub_error = None
         self._last_stamp = (-1, 0, 0)    # (k, sec, nsec) of the newest encoder message
+        self._encoder_matches = 0        # encoder publishers matched so far (ever)
         self._logged: dict[str, float] = {}    # fault kind -> time of its last log line
         # realtime gamma changes: worker thread -> (seq, ctrl, gamma, prepared, error) -> here
         self._gamma_inbox = queue.SimpleQueue()
@@ -194,8 +195,11 @@ class ControllerNode(LifecycleNode):
             JointState = _msg('JointState')
             self.command_pub = self.create_publisher(JointState, T.COMMAND, qos)
             self.error_pub = self.create_publisher(JointState, T.ERROR, qos)
-            self.encoder_sub = self.create_subscription(JointState, T.ENCODER,
-                                                        self._on_encoder, qos, raw=True)
+            from rclpy.event_handler import SubscriptionEventCallbacks
+            self._encoder_matches = 0
+            self.encoder_sub = self.create_subscription(
+                JointState, T.ENCODER, self._on_encoder, qos, raw=True,
+                event_callbacks=SubscriptionEventCallbacks(matched=self._on_encoder_matched))
             self.reference_sub = self.create_subscription(JointState, T.REFERENCE,
                                                           self._on_reference, qos, raw=True)
             self._pub_command = raw_publisher(self.command_pub)
@@ -426,9 +430,24 @@ class ControllerNode(LifecycleNode):
             self._drain_gamma()
         k = sample_of(sec, nsec, self.fs)
         self._last_stamp = (k, sec, nsec)
+        if not loop.seen_measurement:
+            # the publishers matched now belong to this run (their match events may
+            # still be queued): only a later one is a new stage
+            self._encoder_matches = max(self._encoder_matches,
+                                        self.encoder_sub.get_publisher_count())
         cmd = loop.on_measurement(k, pos[0] if pos else math.nan, t)
         if cmd is not None:
             self._publish(cmd)
+
+    def _on_encoder_matched(self, status) -> None:
+        """A new encoder publisher after samples came: a restarted stage (or driver)."""
+        # total_count counts every match ever: the EventsExecutor reports the change
+        # fields as 0, and a publisher replaced between two events nets current_count 0
+        new = status.total_count > self._encoder_matches
+        self._encoder_matches = max(self._encoder_matches, status.total_count)
+        loop = self.loop
+        if new and loop is not None and loop.seen_measurement:
+            loop.resync('new encoder publisher')
 
     # ---------------------------------------------------------------- outputs
     def _publish(self, cmd: Command) -> None:
