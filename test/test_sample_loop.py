@@ -193,8 +193,8 @@ def test_lockstep_with_the_stage_stepper_equals_the_offline_simulator_to_the_bit
                                      noise_amplitude=config.noise_amplitude,
                                      noise_seed=config.seed, e_limit=div.e_limit,
                                      u_limit=div.u_limit, hold_samples=div.hold_samples))
-    stage = StageStepper(make_plant(config), StepperConfig(fs=config.fs, n_samples=r.size,
-                                                            initial_position=float(r[0])))
+    stage = StageStepper(make_plant(config),
+                         StepperConfig(fs=config.fs, n_samples=r.size, initial_position=float(r[0])))
     loop.activate(0.0)
     sample = stage.start(0.0)
     e, u = [], []
@@ -930,6 +930,109 @@ def test_property_random_interleavings_lockstep(actions):
                 stage_stall_counted = True
     got = loop.status()
     assert got['sample'] == expected - 1 and loop.active
+    for name in COUNTERS:
+        if name != 'saturated_samples':
+            assert got[name] == want[name], name
+
+
+_RT_ACTIONS = hs.one_of(
+    hs.tuples(hs.just('good'), _finite, _finite),
+    hs.tuples(hs.just('gap'), hs.integers(1, 50), _finite, _finite),
+    hs.tuples(hs.just('no_ref'), _finite),
+    hs.tuples(hs.just('bad_y'), _nonfinite, _finite),
+    hs.tuples(hs.just('dup'), _finite),
+    hs.tuples(hs.just('stale'), hs.integers(1, 10 ** 6), _finite),
+    hs.tuples(hs.just('future'), hs.integers(101, 10 ** 12), _finite),
+    hs.tuples(hs.just('invalid'), hs.integers(max_value=-1), hs.booleans()),
+    hs.tuples(hs.just('garbage'), hs.sampled_from(['measurement', 'reference'])),
+)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(hs.lists(_RT_ACTIONS, max_size=120))
+def test_property_random_interleavings_realtime(actions):
+    """Realtime rules: gaps are missed samples, a missing reference is a late one (the
+    newest, at most stall_samples old) or a trajectory stall; the same invariants."""
+    stall_samples = 20
+    loop = SampleLoop(_property_ctrl(), LoopConfig(
+        fs=FS, lockstep=False, e_limit=1.0, u_limit=math.inf, stall_samples=stall_samples,
+        window=100, follow_jumps=False, restart_gap_s=3600.0))
+    t = 0.0
+    loop.activate(t)
+    want = dict.fromkeys(COUNTERS, 0)
+    loop.on_reference(0, 0.0, 0.0, t)
+    assert loop.on_measurement(0, 0.0, t).k == 0
+    expected, newest_ref = 1, (0, 0.0)     # next sample, (k, r) of the newest reference
+    stalled = False
+
+    def check(cmd, k):
+        assert isinstance(cmd, Command) and cmd.k == k
+        assert math.isfinite(cmd.u) and -U_LIMIT <= cmd.u <= U_LIMIT
+        assert cmd.e is None or math.isfinite(cmd.e)
+        return cmd
+
+    for action in actions:
+        t += TS
+        kind = action[0]
+        if kind in ('good', 'gap'):
+            if kind == 'gap':
+                _, skip, y, r = action
+                want['missed_samples'] += skip
+                expected += skip
+            else:
+                _, y, r = action
+            loop.on_reference(expected, r, 0.0, t)
+            cmd = check(loop.on_measurement(expected, y, t), expected)
+            assert cmd.e == r - y
+            newest_ref = (expected, r)
+            stalled = False
+            expected += 1
+        elif kind == 'no_ref':
+            cmd = check(loop.on_measurement(expected, action[1], t), expected)
+            if expected - newest_ref[0] <= stall_samples:
+                assert cmd.e == newest_ref[1] - action[1]
+                want['late_references'] += 1
+                stalled = False
+            else:
+                assert cmd.u == 0.0 and cmd.e is None
+                want['faulted_samples'] += 1
+                if not stalled:
+                    want['stalls'] += 1
+                    stalled = True
+            expected += 1
+        elif kind == 'bad_y':
+            loop.on_reference(expected, action[2], 0.0, t)
+            cmd = check(loop.on_measurement(expected, action[1], t), expected)
+            assert cmd.u == 0.0 and cmd.e is None
+            newest_ref = (expected, action[2])
+            want['nonfinite_measurements'] += 1
+            want['faulted_samples'] += 1
+            expected += 1
+        elif kind == 'dup':
+            assert loop.on_measurement(expected - 1, action[1], t) is None
+            want['duplicate_samples'] += 1
+        elif kind == 'stale':
+            if expected < 2:
+                continue
+            assert loop.on_measurement(max(0, expected - 1 - action[1]), action[2], t) is None
+            want['out_of_order_samples'] += 1
+        elif kind == 'future':
+            k = expected - 1 + action[1]
+            assert loop.on_measurement(k, action[2], t) is None
+            want['out_of_window_samples' if k <= _K_MAX else 'invalid_stamps'] += 1
+        elif kind == 'invalid':
+            if action[2]:
+                assert loop.on_reference(action[1], 0.0, 0.0, t) is None
+                want['invalid_reference_stamps'] += 1
+            else:
+                assert loop.on_measurement(action[1], 0.0, t) is None
+                want['invalid_stamps'] += 1
+        elif kind == 'garbage':
+            loop.on_garbage(action[1])
+            want['garbage_measurements' if action[1] == 'measurement'
+                 else 'garbage_references'] += 1
+    got = loop.status()
+    assert got['sample'] == expected - 1
     for name in COUNTERS:
         if name != 'saturated_samples':
             assert got[name] == want[name], name

@@ -45,8 +45,8 @@ import traceback
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
-from cglp_core.errors import ParameterError
-from cglp_core.runtime.sample_loop import ERROR as LOOP_ERROR, Command, Event, LoopConfig, SampleLoop
+from cglp_core.runtime.sample_loop import (ERROR as LOOP_ERROR, Command, Event, LoopConfig,
+                                           SampleLoop)
 from cglp_ros import params as P
 from cglp_ros.nodes.common import (ERROR, OK, WARN, LatencyStats, diagnostic_array, node_main,
                                    raw_publisher)
@@ -63,7 +63,7 @@ LOG_THROTTLE_S = 1.0
 
 
 def build_runtime(p):
-    """The :class:`~cglp_core.runtime.controller.RuntimeController` for the parameter snapshot ``p``."""
+    """Build the :class:`~cglp_core.runtime.controller.RuntimeController` for snapshot ``p``."""
     from cglp_core.runtime.controller import RuntimeController
     u_min, u_max = P.command_limits(p.as_dict())
     return RuntimeController.from_params(
@@ -138,7 +138,7 @@ class ControllerNode(LifecycleNode):
     # ---------------------------------------------------------------- the loop's state
     @property
     def ctrl(self):
-        """The running :class:`~cglp_core.runtime.controller.RuntimeController` (None unconfigured)."""
+        """The running :class:`~cglp_core.runtime.controller.RuntimeController` (or None)."""
         return self.loop.ctrl if self.loop is not None else None
 
     @property

@@ -38,7 +38,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from cglp_ros import params as P
-from cglp_ros.nodes.common import ERROR, OK, LatencyStats, diagnostic_array, node_main, raw_publisher
+from cglp_ros.nodes.common import (ERROR, OK, LatencyStats, diagnostic_array, node_main,
+                                   raw_publisher)
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import encode_clock, joint_decoder, joint_encoder
 from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
