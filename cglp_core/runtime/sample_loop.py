@@ -386,6 +386,9 @@ class SampleLoop:
         self.config = config
         self.fs = config.fs
         self.lockstep = config.lockstep
+        self._window = config.window
+        self._prune_at = 2 * config.reference_capacity
+        self._restart_gap_s = config.restart_gap_s
         self._k_max = max_sample_index(config.fs)
         if config.n_samples:
             self._k_max = min(self._k_max, config.n_samples - 1)
@@ -518,7 +521,9 @@ class SampleLoop:
 
     # ------------------------------------------------------------ inputs
     def _valid(self, k) -> bool:
-        return isinstance(k, (int, np.integer)) and 0 <= k <= self._k_max
+        # type(k) is int first: this runs for every message
+        return ((type(k) is int or isinstance(k, (int, np.integer)))
+                and not isinstance(k, bool) and 0 <= k <= self._k_max)
 
     def on_garbage(self, topic: str) -> None:
         """An undecodable message on ``topic`` (``'measurement'`` or ``'reference'``): counted."""
@@ -532,10 +537,10 @@ class SampleLoop:
     def on_measurement(self, k: int, y: float, t: float) -> Command | None:
         """Encoder sample ``y_k`` (m) arrived at time ``t`` (s); returns u_k when it closes."""
         self._t_input = t
-        if not self._valid(k):
+        if not (type(k) is int and 0 <= k <= self._k_max) and not self._valid(k):
             self.counts['invalid_stamps'] += 1
             return None
-        quiet = self._t_measured is None or t - self._t_measured >= self.config.restart_gap_s
+        quiet = self._t_measured is None or t - self._t_measured >= self._restart_gap_s
         self._t_measured = t
         sample = _Sample(int(k), float(y), t)
         if not self.active:
@@ -548,7 +553,7 @@ class SampleLoop:
     def _restart_expected(self, t: float) -> bool:
         """A stage restart may come: resync() was called, or no measurement for a while."""
         return self._restart_armed or (self._t_measured is not None and
-                                       t - self._t_measured >= self.config.restart_gap_s)
+                                       t - self._t_measured >= self._restart_gap_s)
 
     def _last(self) -> int:
         return self.pending.k if self.pending is not None else self.k_done
@@ -579,7 +584,7 @@ class SampleLoop:
         if k <= last:
             self.counts['duplicate_samples' if k == last else 'out_of_order_samples'] += 1
             return None
-        if self._synced and k > last + self.config.window:
+        if self._synced and k > last + self._window:
             return self._out_of_window(sample, last)
         self._synced = True
         self._restart_armed = False
@@ -621,7 +626,7 @@ class SampleLoop:
 
     def on_reference(self, k: int, r: float, u_ff: float, t: float) -> Command | None:
         """Reference ``r_k`` (m) and feedforward ``u_ff,k`` (V); returns u_k when it closes."""
-        if not self._valid(k):
+        if not (type(k) is int and 0 <= k <= self._k_max) and not self._valid(k):
             self.counts['invalid_reference_stamps'] += 1
             return None
         k = int(k)
@@ -643,7 +648,7 @@ class SampleLoop:
             self._t_input = t
             return self._close(pending, r, u_ff)
         refs[k] = (r, u_ff)
-        if len(refs) > 2 * self.config.reference_capacity:
+        if len(refs) > self._prune_at:
             self._prune()
         return None
 
