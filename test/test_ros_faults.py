@@ -273,6 +273,31 @@ def test_a_new_encoder_publisher_resynchronises_the_loop(ros_context):
         h.close()
 
 
+def test_cleanup_and_configure_keep_the_waiting_lockstep_sample(ros_context):
+    """Issue 13: cleanup, configure, activate while a lockstep stage waits forgot its sample."""
+    h = Harness(ros_context, {'element': 'cglp-gfore', 'gamma': 0.5,
+                              'diagnostics_period_s': 3600.0})
+    try:
+        for k in range(10):
+            assert h.step(k, 0.0, 1e-6) is not None
+        h.ctrl.trigger_deactivate()
+        h.send_encoder(10, 0.0)                            # the stage waits for u_10
+        assert h.wait(lambda: h.ctrl.loop.idle_sample is not None)
+        from rclpy.lifecycle import TransitionCallbackReturn
+        assert h.ctrl.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        assert h.ctrl.loop is None
+        assert h.ctrl.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert h.wait(lambda: h.ctrl.encoder_sub.get_publisher_count() >= 1
+                      and h.ctrl.command_pub.get_subscription_count() >= 1
+                      and h.ctrl.error_pub.get_subscription_count() >= 1, 10.0)
+        h.ctrl.trigger_activate()
+        h.send_reference(10, 2e-6)
+        assert h.wait(lambda: 10 in h.e), 'the waiting sample was forgotten'
+        assert h.e[10] == 2e-6
+    finally:
+        h.close()
+
+
 # ---------------------------------------------------------------- 5. injected noise
 @pytest.mark.parametrize('chunk', [4096, 1000])
 def test_noise_by_counter_is_bit_equal_to_measurement_noise(chunk):

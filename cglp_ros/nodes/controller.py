@@ -120,6 +120,7 @@ class ControllerNode(LifecycleNode):
         self._pub_command = self._pub_error = None
         self._last_stamp = (-1, 0, 0)    # (k, sec, nsec) of the newest encoder message
         self._encoder_matches = 0        # encoder publishers matched so far (ever)
+        self._carried_sample = None      # the waiting sample across cleanup/configure
         self._logged: dict[str, float] = {}    # fault kind -> time of its last log line
         # realtime gamma changes: worker thread -> (seq, ctrl, gamma, prepared, error) -> here
         self._gamma_inbox = queue.SimpleQueue()
@@ -191,6 +192,9 @@ class ControllerNode(LifecycleNode):
     def on_configure(self, state) -> TransitionCallbackReturn:
         try:
             self.loop = SampleLoop(build_runtime(self.p), loop_config(self.p), self._on_event)
+            carried, self._carried_sample = self._carried_sample, None
+            if carried is not None:              # inactive: it becomes the idle sample
+                self.loop.on_measurement(carried.k, carried.y, carried.t)
             qos = T.data_qos()
             JointState = _msg('JointState')
             self.command_pub = self.create_publisher(JointState, T.COMMAND, qos)
@@ -299,8 +303,14 @@ class ControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _teardown(self) -> None:
-        """Back to the unconfigured state's resources: no topics, no loop."""
+        """Back to the unconfigured state's resources: no topics, no loop.
+
+        The newest measurement received while inactive is kept for the next
+        configuration: a lockstep stage waiting for its command sends no other.
+        """
         self._destroy_topics()
+        if self.loop is not None and self.loop.idle_sample is not None:
+            self._carried_sample = self.loop.idle_sample
         self.loop = None
 
     def _destroy_topics(self) -> None:
