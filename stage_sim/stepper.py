@@ -67,9 +67,14 @@ class Sample(NamedTuple):
 
 
 class StageEvent(NamedTuple):
-    """A diagnostic: ``level`` (:data:`OK` or :data:`ERROR`) and its text."""
+    """A diagnostic: ``level`` (:data:`OK` or :data:`ERROR`), ``kind`` and its text.
+
+    ``kind`` (``'end_stop'``, ``'command'``, ``'stall'``, ``'recovered'``,
+    ``'finished'``) lets a caller throttle its log per fault kind.
+    """
 
     level: int
+    kind: str
     message: str
 
 
@@ -186,9 +191,9 @@ class StageStepper:
         self.stall_timeout_s = self.config.stall_timeout_s
 
     # ------------------------------------------------------------ events
-    def _report(self, level: int, message: str) -> None:
+    def _report(self, level: int, kind: str, message: str) -> None:
         self.fault = '' if level == OK else message
-        self.report(StageEvent(level, message))
+        self.report(StageEvent(level, kind, message))
 
     # ------------------------------------------------------------ samples
     def start(self, t: float) -> Sample | None:
@@ -218,12 +223,12 @@ class StageStepper:
         if st.end_stop_hits != self._hits_reported:
             self._hits_reported = st.end_stop_hits
             limit = getattr(getattr(st, 'config', None), 'end_stop', math.nan)
-            self._report(ERROR, f'end stop hit at sample {self.k} (position '
+            self._report(ERROR, 'end_stop', f'end stop hit at sample {self.k} (position '
                          f'{st.position():.6g} m, limit +/-{limit:g} m); '
                          f'{self._hits_reported} hit(s)')
         if self.n_samples and self.k >= self.n_samples:
             self.finished = True
-            self._report(OK, f'finished {self.k} samples')
+            self._report(OK, 'finished', f'finished {self.k} samples')
 
     def on_garbage(self) -> None:
         """An undecodable command: counted as ignored."""
@@ -240,10 +245,10 @@ class StageStepper:
             return None
         if u - u != 0.0:                                # NaN or inf: 0 V
             self.counts['nonfinite_commands'] += 1
-            self._report(ERROR, f'non-finite command {u!r} for sample {j}: applying 0 V')
+            self._report(ERROR, 'command', f'non-finite command {u!r} for sample {j}: applying 0 V')
             u = 0.0
         elif self.fault.startswith('non-finite'):
-            self._report(OK, f'good command again at sample {j}')
+            self._report(OK, 'recovered', f'good command again at sample {j}')
         if self.realtime:
             self._command_realtime(j, u, t)
             return None
@@ -275,7 +280,7 @@ class StageStepper:
         self.u_held = u
         if self._stalled:
             self._stalled = False
-            self._report(OK, f'commands again at sample {self.k}')
+            self._report(OK, 'recovered', f'commands again at sample {self.k}')
 
     def tick(self, t: float) -> Sample | None:
         """Realtime: advance to ``floor((t - t0) fs)``; returns the newest sample, if any."""
@@ -291,7 +296,7 @@ class StageStepper:
             if not self._stalled:
                 self._stalled = True
                 self.counts['command_stalls'] += 1
-                self._report(ERROR, f'no command for {1e3 * (t - self._last_cmd_time):.3g} ms '
+                self._report(ERROR, 'stall', f'no command for {1e3 * (t - self._last_cmd_time):.3g} ms '
                              f'(> {self.stall_timeout_s * self.fs:g} sample periods): '
                              'holding 0 V')
             self.u_held = 0.0

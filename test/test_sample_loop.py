@@ -734,6 +734,7 @@ def test_stepper_realtime_ticks_late_commands_and_stall():
     st.tick(20 * TS)                                    # no command for 15.9 samples > 10
     assert st.u_held == 0.0 and st.counts['command_stalls'] == 1
     assert 'holding 0 V' in events[-1].message and events[-1].level == ERROR
+    assert events[-1].kind == 'stall'                   # the node throttles its log per kind
     st.on_command(20, 1.0, 20.5 * TS)
     assert events[-1].level == OK and 'commands again' in events[-1].message
     assert st.tick(1.0) is None                         # to the end of the run

@@ -49,6 +49,8 @@ __all__ = ['StageNode', 'main']
 
 DIAG_NAME = 'cglp stage_sim'
 _LEVELS = {0: OK, 2: ERROR}
+#: Minimum time between two log lines of the same fault kind, s (diagnostics are not throttled).
+LOG_THROTTLE_S = 1.0
 
 
 class StageNode(Node):
@@ -94,6 +96,7 @@ class StageNode(Node):
         self._gate_timer = None
         self._tick_timer = None
         self.latency = LatencyStats()
+        self._logged: dict[str, float] = {}    # fault kind -> time of its last log line
         self._settle_until = None
         if p.autostart:
             self._gate_timer = self.create_timer(0.01, self._gate, clock=steady)
@@ -198,11 +201,14 @@ class StageNode(Node):
 
     # ---------------------------------------------------------------- diagnostics
     def _on_event(self, event: StageEvent) -> None:
+        """A stepper event: the log (throttled per fault kind) and /diagnostics at once."""
         if event.level != OK_LEVEL:
-            self.get_logger().warning(event.message, throttle_duration_sec=1.0)
-        if self.finished and self._tick_timer is not None:
-            self.close()
-        if event.message.startswith('finished'):
+            now = time.monotonic()
+            if now - self._logged.get(event.kind, -math.inf) >= LOG_THROTTLE_S:
+                self._logged[event.kind] = now
+                self.get_logger().warning(event.message)
+        elif event.kind == 'finished':
+            self.close()                                   # no more ticks
             self.get_logger().info(event.message)
         self.publish_diagnostics(_LEVELS[event.level], event.message)
 
