@@ -253,6 +253,66 @@ def test_realtime_prepared_gamma_switches_where_it_is_armed():
     assert d.loop.gamma_switches == [300] and d.loop.status()['late_references'] == 0
 
 
+def _gated_prepare(ctrl, fail=None):
+    """Hold ``ctrl.prepare_gamma`` in its worker until the test releases it."""
+    import threading
+    release, entered = threading.Event(), threading.Event()
+    original = ctrl.prepare_gamma
+
+    def gated(gamma):
+        entered.set()
+        assert release.wait(60.0), 'never released'
+        if fail is not None:
+            raise fail
+        return original(gamma)
+
+    ctrl.prepare_gamma = gated
+    return release, entered
+
+
+def test_background_redesign_switches_at_the_first_sample_after_it_is_armed():
+    from cglp_core.runtime.sample_loop import BackgroundRedesign
+    r, ff = tracking()
+    d = Driver(lockstep=False, stall_samples=1000.0)
+    redesign = BackgroundRedesign(d.loop)
+    st = plant(r[0])
+    us = d.run(r, ff, 0, 200, st)
+    release, entered = _gated_prepare(d.ctrl)
+    redesign.request(0.2)
+    assert entered.wait(60.0) and redesign.drain() == []    # still redesigning
+    us += d.run(r, ff, 200, 300, st)                        # the old controller runs on
+    release.set()
+    redesign.worker.join(60.0)
+    assert redesign.waiting and redesign.drain() == [(0.2, None)] and not redesign.waiting
+    us += d.run(r, ff, 300, N, st)
+    assert d.loop.gamma_switches == [300] and d.ctrl.gamma == pytest.approx(0.2)
+    assert us == offline(controller(), r, ff, 0, N, plant(r[0]),
+                         events={300: lambda rc: rc.set_gamma(0.2)})
+
+
+def test_background_redesign_failure_and_superseded_requests_keep_the_controller():
+    from cglp_core.runtime.sample_loop import BackgroundRedesign
+    d = Driver(lockstep=False, stall_samples=1000.0)
+    redesign = BackgroundRedesign(d.loop)
+    release, entered = _gated_prepare(d.ctrl, fail=ValueError('no phase margin left'))
+    redesign.request(0.3)
+    release.set()
+    redesign.worker.join(60.0)
+    (gamma, exc), = redesign.drain()
+    assert gamma == 0.3 and 'no phase margin' in str(exc)
+    assert d.ctrl.gamma == 0.5 and d.loop.gamma_switches == []
+    # two requests: only the newer one is armed
+    del d.ctrl.prepare_gamma                                 # the real redesign again
+    redesign.request(0.4)
+    first = redesign.worker
+    redesign.request(0.2)
+    first.join(60.0)
+    redesign.worker.join(60.0)
+    assert redesign.drain() == [(0.2, None)]
+    d.step(0, 0.0, 1e-6)
+    assert d.ctrl.gamma == pytest.approx(0.2) and d.loop.gamma_switches == [0]
+
+
 def test_nonfinite_measurement_gives_zero_volts_and_recovers():
     r, ff = tracking()
     d = Driver()

@@ -95,6 +95,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import queue
+import threading
 from typing import Callable, NamedTuple
 
 import numpy as np
@@ -102,8 +104,9 @@ import numpy as np
 from cglp_core.errors import ParameterError
 from cglp_core.runtime.divergence import DivergenceMonitor, divergence_message
 
-__all__ = ['SampleLoop', 'LoopConfig', 'Command', 'Event', 'MeasurementNoise', 'OK', 'WARN',
-           'ERROR', 'COUNTERS', 'max_sample_index', 'JUMP_CONFIRM']
+__all__ = ['SampleLoop', 'LoopConfig', 'Command', 'Event', 'MeasurementNoise',
+           'BackgroundRedesign', 'OK', 'WARN', 'ERROR', 'COUNTERS', 'max_sample_index',
+           'JUMP_CONFIRM']
 
 #: Event levels (the values of ``diagnostic_msgs/DiagnosticStatus``).
 OK, WARN, ERROR = 0, 1, 2
@@ -806,3 +809,67 @@ class SampleLoop:
                    resets=ctrl.reset_count, gamma=ctrl.gamma)
         out.update(self.counts)
         return out
+
+
+class BackgroundRedesign:
+    """Realtime gamma changes: the redesign in a worker thread, the switch in the loop's.
+
+    :meth:`request` runs ``ctrl.prepare_gamma`` (milliseconds) in a daemon
+    thread so the thread closing the loop never waits for it; :meth:`drain`,
+    called from the loop's thread (cheap when nothing is :attr:`waiting`),
+    arms the newest finished redesign with :meth:`SampleLoop.set_prepared`, so
+    the switch happens at the next sample closed.  A newer request supersedes
+    an older one still running.
+
+    Parameters
+    ----------
+    loop : SampleLoop
+    """
+
+    def __init__(self, loop: SampleLoop):
+        self.loop = loop
+        self._inbox = queue.SimpleQueue()      # (seq, gamma, prepared, error) from workers
+        self._seq = 0
+        #: True once a worker queued a result that :meth:`drain` has not seen.
+        self.waiting = False
+        #: The newest worker thread (None before the first request).
+        self.worker: threading.Thread | None = None
+
+    def request(self, gamma: float) -> None:
+        """Start redesigning at ``gamma`` (checked already: ``ctrl.check_gamma``)."""
+        self._seq += 1
+        seq, ctrl, inbox = self._seq, self.loop.ctrl, self._inbox
+
+        def work():
+            try:
+                item = (seq, gamma, ctrl.prepare_gamma(gamma), None)
+            except Exception as exc:  # noqa: BLE001 - reported by drain() in the loop's thread
+                item = (seq, gamma, None, exc)
+            inbox.put(item)
+            self.waiting = True
+
+        self.worker = threading.Thread(target=work, name=f'cglp gamma {gamma:g}', daemon=True)
+        self.worker.start()
+
+    def drain(self) -> list:
+        """Arm the newest finished redesign; returns ``[(gamma, error or None), ...]``.
+
+        One entry per result of the newest request: ``None`` when armed (the
+        switch happens at the next sample), else the exception of a redesign
+        that failed (the running controller stays).
+        """
+        self.waiting = False
+        outcomes = []
+        while True:
+            try:
+                seq, gamma, prepared, exc = self._inbox.get_nowait()
+            except queue.Empty:
+                return outcomes
+            if seq != self._seq:
+                continue                         # superseded by a newer request
+            if exc is None:
+                try:
+                    self.loop.set_prepared(prepared)
+                except ValueError as err:
+                    exc = err
+            outcomes.append((gamma, exc))

@@ -36,17 +36,15 @@ to its gamma.
 from __future__ import annotations
 
 import math
-import queue
 import sys
-import threading
 import time
 import traceback
 
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
-from cglp_core.runtime.sample_loop import (ERROR as LOOP_ERROR, Command, Event, LoopConfig,
-                                           SampleLoop)
+from cglp_core.runtime.sample_loop import (ERROR as LOOP_ERROR, BackgroundRedesign, Command,
+                                           Event, LoopConfig, SampleLoop)
 from cglp_ros import params as P
 from cglp_ros.nodes.common import (ERROR, OK, WARN, LatencyStats, diagnostic_array, node_main,
                                    raw_publisher)
@@ -122,11 +120,7 @@ class ControllerNode(LifecycleNode):
         self._encoder_matches = 0        # encoder publishers matched so far (ever)
         self._carried_sample = None      # the waiting sample across cleanup/configure
         self._logged: dict[str, float] = {}    # fault kind -> time of its last log line
-        # realtime gamma changes: worker thread -> (seq, ctrl, gamma, prepared, error) -> here
-        self._gamma_inbox = queue.SimpleQueue()
-        self._gamma_seq = 0
-        self._gamma_waiting = False      # set by a worker after it queued its result
-        self._gamma_worker = None
+        self._redesign: BackgroundRedesign | None = None     # realtime gamma changes
         self._reverting_gamma = False
         self._transition_fault = ''
         self.latency = LatencyStats()
@@ -192,6 +186,7 @@ class ControllerNode(LifecycleNode):
     def on_configure(self, state) -> TransitionCallbackReturn:
         try:
             self.loop = SampleLoop(build_runtime(self.p), loop_config(self.p), self._on_event)
+            self._redesign = BackgroundRedesign(self.loop)
             carried, self._carried_sample = self._carried_sample, None
             if carried is not None:              # inactive: it becomes the idle sample
                 self.loop.on_measurement(carried.k, carried.y, carried.t)
@@ -312,6 +307,7 @@ class ControllerNode(LifecycleNode):
         if self.loop is not None and self.loop.idle_sample is not None:
             self._carried_sample = self.loop.idle_sample
         self.loop = None
+        self._redesign = None                    # a late worker result goes nowhere
 
     def _destroy_topics(self) -> None:
         for attr, kind in (('command_pub', 'publisher'), ('error_pub', 'publisher'),
@@ -362,48 +358,28 @@ class ControllerNode(LifecycleNode):
         if self.lockstep:
             self.get_logger().info(f'gamma -> {gamma:g} (switch at the next sample)')
         else:
-            self._prepare_gamma_async(gamma)
+            self._redesign.request(gamma)
             self.get_logger().info(f'gamma -> {gamma:g}: redesigning (switch at the first '
                                    'sample after it is done)')
         return None
 
-    def _prepare_gamma_async(self, gamma: float) -> None:
-        """Realtime: ``prepare_gamma`` in a worker thread; :meth:`_drain_gamma` arms it."""
-        self._gamma_seq += 1
-        seq, ctrl, inbox = self._gamma_seq, self.ctrl, self._gamma_inbox
+    @property
+    def _gamma_waiting(self) -> bool:
+        return self._redesign is not None and self._redesign.waiting
 
-        def work():
-            try:
-                item = (seq, ctrl, gamma, ctrl.prepare_gamma(gamma), None)
-            except Exception as exc:  # noqa: BLE001 - reported by the executor thread
-                item = (seq, ctrl, gamma, None, exc)
-            inbox.put(item)
-            self._gamma_waiting = True
-
-        self._gamma_worker = threading.Thread(target=work, name=f'cglp gamma {gamma:g}',
-                                              daemon=True)
-        self._gamma_worker.start()
+    @property
+    def _gamma_worker(self):
+        return self._redesign.worker if self._redesign is not None else None
 
     def _drain_gamma(self) -> None:
-        """Executor thread: arm the newest finished redesign (older ones are superseded)."""
-        self._gamma_waiting = False
-        inbox = self._gamma_inbox
-        while True:
-            try:
-                seq, ctrl, gamma, prepared, exc = inbox.get_nowait()
-            except queue.Empty:
-                return
-            if ctrl is not self.ctrl or seq != self._gamma_seq:
-                continue                     # a newer request, or the node was reconfigured
-            if exc is None:
-                try:
-                    self.loop.set_prepared(prepared)
-                except ValueError as err:
-                    exc = err
+        """Executor thread: arm the newest finished redesign, report one that failed."""
+        if self._redesign is None:
+            return
+        for gamma, exc in self._redesign.drain():
             if exc is None:
                 self.get_logger().info(f'gamma -> {gamma:g} ready (switch at the next sample)')
                 continue
-            running = ctrl.gamma
+            running = self.ctrl.gamma
             message = (f'gamma = {gamma:g} rejected: redesign failed: {exc}; keeping '
                        f'gamma = {running:g}')
             self.get_logger().error(message)
@@ -436,7 +412,8 @@ class ControllerNode(LifecycleNode):
         except ValueError:
             loop.on_garbage('measurement')
             return
-        if self._gamma_waiting:
+        redesign = self._redesign
+        if redesign is not None and redesign.waiting:
             self._drain_gamma()
         k = sample_of(sec, nsec, self.fs)
         self._last_stamp = (k, sec, nsec)
