@@ -1097,3 +1097,42 @@ def test_property_random_interleavings_realtime(actions):
     for name in COUNTERS:
         if name != 'saturated_samples':
             assert got[name] == want[name], name
+
+
+_ANY_FLOAT = hs.floats(allow_nan=True, allow_infinity=True)
+_ANY_K = hs.one_of(hs.integers(-5, 60), hs.integers(min_value=-2 ** 80, max_value=2 ** 80),
+                   hs.sampled_from([math.nan, None, 'k', 1.5, True]))
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(hs.booleans(), hs.lists(hs.tuples(hs.sampled_from(['m', 'r', 'stall', 'garbage',
+                                                          'off', 'on']),
+                                         _ANY_K, _ANY_FLOAT, _ANY_FLOAT), max_size=150))
+def test_property_anything_never_raises_and_commands_stay_finite(lockstep, events):
+    """Any value, any index, any order, lifecycle changes in between: the loop never
+    raises, and every command it returns is finite and within the limits."""
+    loop = SampleLoop(_property_ctrl(), LoopConfig(fs=FS, lockstep=lockstep, n_samples=50,
+                                                   stall_timeout_s=0.001))
+    t = 0.0
+    loop.activate(t)
+    for kind, k, a, b in events:
+        t += 0.0007
+        if kind == 'm':
+            cmd = loop.on_measurement(k, a, t)
+        elif kind == 'r':
+            cmd = loop.on_reference(k, a, b, t)
+        elif kind == 'stall':
+            cmd = loop.check_stall(t)
+        elif kind == 'garbage':
+            loop.on_garbage('measurement')
+            cmd = None
+        elif kind == 'off':
+            cmd = loop.deactivate()
+        else:
+            cmd = loop.activate(t) if not loop.active else None
+        if cmd is not None:
+            assert 0 <= cmd.k < 50
+            assert math.isfinite(cmd.u) and -U_LIMIT <= cmd.u <= U_LIMIT
+            assert cmd.e is None or math.isfinite(cmd.e)
+    status = loop.status()
+    assert all(isinstance(status[c], int) and status[c] >= 0 for c in COUNTERS)
