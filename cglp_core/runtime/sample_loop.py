@@ -337,6 +337,9 @@ def _ignore(event: Event) -> None:
     pass
 
 
+_new = tuple.__new__           # builds a NamedTuple without its Python-level __new__
+
+
 class SampleLoop:
     """The controller's sample protocol (see the module notes).
 
@@ -545,7 +548,7 @@ class SampleLoop:
             return None
         quiet = self._t_measured is None or t - self._t_measured >= self._restart_gap_s
         self._t_measured = t
-        sample = _Sample(int(k), float(y), t)
+        sample = _new(_Sample, (int(k), float(y), t))    # (no Python-level __new__: hot path)
         if not self.active:
             self.idle_sample = sample            # activate continues from the newest one
             return None
@@ -708,7 +711,7 @@ class SampleLoop:
         self.samples += 1
         if ctrl.saturated:
             self.counts['saturated_samples'] += 1
-        return Command(k, u, e, sample.t)
+        return _new(Command, (k, u, e, sample.t, False))
 
     def _nonfinite(self, k: int, y: float, r: float, ff: float) -> None:
         if y - y != 0.0:

@@ -118,6 +118,7 @@ class ControllerNode(LifecycleNode):
         self._pub_command = self._pub_error = None
         self._last_stamp = (-1, 0, 0)    # (k, sec, nsec) of the newest encoder message
         self._encoder_matches = 0        # encoder publishers matched so far (ever)
+        self._match_baseline = False     # _encoder_matches counts this run's publishers
         self._carried_sample = None      # the waiting sample across cleanup/configure
         self._logged: dict[str, float] = {}    # fault kind -> time of its last log line
         self._redesign: BackgroundRedesign | None = None     # realtime gamma changes
@@ -196,6 +197,7 @@ class ControllerNode(LifecycleNode):
             self.error_pub = self.create_publisher(JointState, T.ERROR, qos)
             from rclpy.event_handler import SubscriptionEventCallbacks
             self._encoder_matches = 0
+            self._match_baseline = False
             self.encoder_sub = self.create_subscription(
                 JointState, T.ENCODER, self._on_encoder, qos, raw=True,
                 event_callbacks=SubscriptionEventCallbacks(matched=self._on_encoder_matched))
@@ -417,9 +419,10 @@ class ControllerNode(LifecycleNode):
             self._drain_gamma()
         k = sample_of(sec, nsec, self.fs)
         self._last_stamp = (k, sec, nsec)
-        if not loop.seen_measurement:
+        if not self._match_baseline:
             # the publishers matched now belong to this run (their match events may
             # still be queued): only a later one is a new stage
+            self._match_baseline = True
             self._encoder_matches = max(self._encoder_matches,
                                         self.encoder_sub.get_publisher_count())
         cmd = loop.on_measurement(k, pos[0] if pos else math.nan, t)
