@@ -26,9 +26,9 @@ Protocol rules
     after :meth:`SampleLoop.resync`).  Meanwhile references for samples
     already closed are kept (they may be the new run's).  A restart drops the
     references after the old run's last sample (its preview), resets the
-    controller and the
-    divergence history (a new run starts from rest, as on activation), counts
-    ``restarts`` and reports a WARN; the loop continues from sample 0.
+    controller and the divergence history (a new run starts from rest, as on
+    activation), counts ``restarts`` and reports a WARN; the loop continues
+    from sample 0.
 
     *Window.*  Once a sample was taken, only ``k`` up to ``window`` samples
     after it is accepted; anything further is counted
@@ -38,8 +38,9 @@ Protocol rules
     ``follow_jumps`` (realtime: the stage really can jump when its timer was
     late) ``JUMP_CONFIRM`` consecutive out-of-window samples, each within the
     window of the one before, move the loop there (a WARN).  After
-    construction, :meth:`reset` and an activation that has no waiting sample
-    the first sample is taken whatever its index (it defines the run).
+    construction, :meth:`reset`, :meth:`resync` and an activation that has no
+    waiting sample the next sample after the last one taken is accepted
+    however far ahead (it defines the run; gaps still count as missed).
 
     *References* are buffered by k (bounded: the newest
     ``reference_capacity`` by index once twice that many are buffered).
