@@ -241,11 +241,68 @@ def test_configure_error_is_reported_and_a_later_configure_is_clean(ros_context,
         ex.shutdown(timeout_sec=1.0)
 
 
+# ---------------------------------------------------------------- 3. stage restart
+def test_a_new_encoder_publisher_resynchronises_the_loop(ros_context):
+    """A restarted stage (a new publisher) starts again at sample 0 with no quiet gap."""
+    from sensor_msgs.msg import JointState
+    from cglp_ros.wire import topics as T
+    h = Harness(ros_context, {'element': 'cglp-gfore', 'gamma': 0.5,
+                              'diagnostics_period_s': 3600.0})
+    try:
+        r, ff = tracking_signals(100)
+        plant = make_plant(r[0])
+        for k in range(50):
+            u = h.step(k, plant.measure(), r[k], ff[k])
+            assert u is not None
+            plant.step(u)
+        h.spin_for(0.2)                                   # queued match events come in
+        assert not any('new encoder publisher' in d[1] for d in h.diags), h.diags
+        h.node.destroy_publisher(h.enc_pub)               # the stage process goes away
+        h.enc_pub = h.node.create_publisher(JointState, T.ENCODER, T.data_qos())
+        assert h.wait(lambda: any(d[0] == 1 and 'new encoder publisher' in d[1]
+                                  for d in h.diags), 10.0), h.diags
+        h.u.clear()
+        plant = make_plant(r[0])
+        for k in range(20):                               # the new run, from sample 0
+            u = h.step(k, plant.measure(), r[k], ff[k])
+            assert u is not None, k
+            plant.step(u)
+        assert h.ctrl.counts['restarts'] == 1 and h.ctrl.counts['out_of_order_samples'] == 0
+        assert any('stage restarted' in d[1] for d in h.diags)
+    finally:
+        h.close()
+
+
+def test_cleanup_and_configure_keep_the_waiting_lockstep_sample(ros_context):
+    """Issue 13: cleanup, configure, activate while a lockstep stage waits forgot its sample."""
+    h = Harness(ros_context, {'element': 'cglp-gfore', 'gamma': 0.5,
+                              'diagnostics_period_s': 3600.0})
+    try:
+        for k in range(10):
+            assert h.step(k, 0.0, 1e-6) is not None
+        h.ctrl.trigger_deactivate()
+        h.send_encoder(10, 0.0)                            # the stage waits for u_10
+        assert h.wait(lambda: h.ctrl.loop.idle_sample is not None)
+        from rclpy.lifecycle import TransitionCallbackReturn
+        assert h.ctrl.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        assert h.ctrl.loop is None
+        assert h.ctrl.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert h.wait(lambda: h.ctrl.encoder_sub.get_publisher_count() >= 1
+                      and h.ctrl.command_pub.get_subscription_count() >= 1
+                      and h.ctrl.error_pub.get_subscription_count() >= 1, 10.0)
+        h.ctrl.trigger_activate()
+        h.send_reference(10, 2e-6)
+        assert h.wait(lambda: 10 in h.e), 'the waiting sample was forgotten'
+        assert h.e[10] == 2e-6
+    finally:
+        h.close()
+
+
 # ---------------------------------------------------------------- 5. injected noise
 @pytest.mark.parametrize('chunk', [4096, 1000])
 def test_noise_by_counter_is_bit_equal_to_measurement_noise(chunk):
     from cglp_core.sim.simulate import measurement_noise
-    from cglp_ros.nodes.controller import _Noise
+    from cglp_core.runtime.sample_loop import MeasurementNoise as _Noise
     a, seed = 5e-6, 11
     n = 5 * chunk + 7
     full = measurement_noise(n, a, seed)
@@ -268,7 +325,7 @@ def test_noise_by_counter_is_bit_equal_to_measurement_noise(chunk):
 
 
 def test_noise_rejects_implausible_indices():
-    from cglp_ros.nodes.controller import _Noise
+    from cglp_core.runtime.sample_loop import MeasurementNoise as _Noise
     noise = _Noise(1e-6, 0)
     for k in (-1, 10 ** 13, 17_000_000_000_000):
         with pytest.raises(ValueError, match='outside'):
