@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import os
+from pathlib import Path
 
 # Set before anything imports rclpy: DDS discovery stays on localhost, always.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -60,3 +61,12 @@ def ros_context(ros_domain_id):
     yield context
     if context.ok():
         rclpy.shutdown(context=context)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests that need ROS (``-m "not ros"`` runs the others)."""
+    ros_dir = Path(__file__).resolve().parent / 'ros'
+    for item in items:
+        uses_ros = {'ros_context', 'ros_domain_id'} & set(getattr(item, 'fixturenames', ()))
+        if uses_ros or ros_dir in Path(str(item.fspath)).resolve().parents:
+            item.add_marker(pytest.mark.ros)

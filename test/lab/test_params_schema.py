@@ -18,7 +18,7 @@ import pytest
 
 from cglp_ros import params as P
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SAME = object()          # the flag's default is the parameter's default
 
 #: Arguments that make each subcommand parse, before the flag under test.

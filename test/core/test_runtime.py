@@ -16,7 +16,7 @@ from cglp_core.design import design_from_params
 from cglp_core.sim.simulate import LTIPlant
 
 FS = 10e3
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.fixture(scope='module')

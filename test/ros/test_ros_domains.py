@@ -28,7 +28,7 @@ def test_a_domain_held_by_another_process_is_skipped(tmp_path):
         [sys.executable, '-c', 'import sys; sys.path.insert(0, sys.argv[1]); '
          'import ros_domains as R; fd = R._try_lock(int(sys.argv[2]), R.Path(sys.argv[3])); '
          'print("held" if fd is not None else "busy", flush=True); sys.stdin.read()',
-         str(Path(__file__).parent), str(first), str(tmp_path)],
+         str(Path(__file__).parents[1]), str(first), str(tmp_path)],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == 'held'
@@ -80,5 +80,5 @@ def test_conftest_honours_ros_domain_id_else_takes_a_free_one(domain_env):
         env['ROS_DOMAIN_ID'] = domain_env
     res = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider',
                           f'{HERE / "test_ros_domains.py"}::test_fixture_domain'],
-                         cwd=HERE.parent, env=env, capture_output=True, text=True, timeout=120)
+                         cwd=HERE.parents[1], env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and '1 passed' in res.stdout, res.stdout + res.stderr

@@ -26,7 +26,7 @@ from cglp_core.design import design_from_params
 from cglp_core.sim.simulate import (LTIPlant, linear_closed_loop, measurement_noise, simulate)
 
 FS = 10e3
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.fixture(scope='module')

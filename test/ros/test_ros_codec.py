@@ -20,7 +20,7 @@ from cglp_ros.wire.codec import (decode_clock, decode_joint, encode_clock,  # no
 from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns  # noqa: E402
 
 SHAPES = [(1, 0, 0), (0, 0, 1), (1, 1, 1), (0, 0, 0), (2, 3, 1), (3, 0, 2)]
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize('shape', SHAPES)

@@ -10,7 +10,7 @@ import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 OURS = {'cglp_core', 'cglp_ros', 'stage_sim'}
 # import name -> rosdep key (ROS packages are their own key)
 KEYS = {

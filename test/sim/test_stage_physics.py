@@ -22,7 +22,7 @@ FS = 10e3
 TS = 1 / FS
 # identified model, SI: m x'' + c x' + k x = b u
 M, C, K, B = 175.9, 7738.0, 1.361e6, 1.429e8 * 1e-6
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def _zoh_response(G, u):

@@ -18,7 +18,7 @@ from cglp_ros.wire import topics as T
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.timeout(60)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FS = 10_000
 JS_TOPICS = (T.ERROR, T.REFERENCE, T.ENCODER, T.COMMAND)
 

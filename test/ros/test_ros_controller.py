@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1]))   # test/: the shared helpers
 pytest.importorskip('rclpy')
 
 from ros_harness import Harness, make_plant, offline_controller, tracking_signals  # noqa: E402

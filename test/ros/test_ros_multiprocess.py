@@ -17,7 +17,7 @@ from cglp_ros.lab.experiments import run_experiment  # noqa: E402
 from cglp_core.design import design_from_params  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def start(module, *params, log):

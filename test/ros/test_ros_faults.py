@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1]))   # test/: the shared helpers
 pytest.importorskip('rclpy')
 
 from ros_harness import Harness, make_plant, tracking_signals  # noqa: E402
 
 pytestmark = pytest.mark.timeout(180)
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 HANG_S = 60.0
 
 

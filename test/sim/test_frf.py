@@ -12,7 +12,7 @@ import pytest
 from cglp_core.sim.frf import DF_TOLERANCE, estimate_frf, make_element
 
 FS = 10e3
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 FREQS = np.geomspace(2.0, 500.0, 9)      # up to fs/20
 
 
