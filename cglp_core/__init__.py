@@ -1,4 +1,19 @@
-"""cglp_core: the ROS-free reset-control library.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+cglp_core: the ROS-free reset-control library.
 
 Design CgLp-PID and reset-integrator controllers by loop shaping with the
 describing function, check them (margins, H_beta), run them sample by sample
@@ -16,19 +31,61 @@ Examples
 >>> d = cg.design_same_bandwidth('cglp-gfore', 0.4)
 >>> d.scale_a < 2.9, round(d.pm_deg, 1)
 (True, 44.6)
+
 """
-from cglp_core.analysis import LoopMargins, StabilityResult, gain_db_at, h_beta_test, \
-    open_loop_df, phase_margin
-from cglp_core.design import GAMMAS, SCALE_RULES, Design, design_from_params, \
-    design_more_bandwidth, design_same_bandwidth, gamma_sweep, reference_design
+from cglp_core.analysis import (
+    gain_db_at,
+    h_beta_test,
+    LoopMargins,
+    open_loop_df,
+    phase_margin,
+    StabilityResult,
+)
+from cglp_core.design import (
+    Design,
+    design_from_params,
+    design_more_bandwidth,
+    design_same_bandwidth,
+    gamma_sweep,
+    GAMMAS,
+    reference_design,
+    SCALE_RULES,
+)
 from cglp_core.errors import CglpError, DesignError, InputError, ParameterError, StructureError
-from cglp_core.model import ELEMENTS, ResetController, ResetSystem, cglp_gfore, cglp_gsore, \
-    cglp_phase_lead, cglp_series, clegg_integrator, corner_shift, describing_function, fore, \
-    frequency_response, generalized_ci, gfore, harmonics, hosidf, make_controller, series, \
-    sore, gsore, stage_model
-from cglp_core.runtime import DivergenceMonitor, RuntimeController, discretize
-from cglp_core.sim import ExperimentConfig, SimResult, experiment_signals, \
-    inverse_model_feedforward, measurement_noise, metrics, simulate, triangle
+from cglp_core.model import (
+    cglp_gfore,
+    cglp_gsore,
+    cglp_phase_lead,
+    cglp_series,
+    clegg_integrator,
+    corner_shift,
+    describing_function,
+    ELEMENTS,
+    fore,
+    frequency_response,
+    generalized_ci,
+    gfore,
+    gsore,
+    harmonics,
+    hosidf,
+    make_controller,
+    ResetController,
+    ResetSystem,
+    series,
+    sore,
+    stage_model,
+)
+from cglp_core.runtime import discretize, DivergenceMonitor, RuntimeController
+from cglp_core.sim import (
+    experiment_signals,
+    ExperimentConfig,
+    inverse_model_feedforward,
+    measurement_noise,
+    metrics,
+    SimResult,
+    simulate,
+    triangle,
+)
 
 __all__ = [
     # model

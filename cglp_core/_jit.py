@@ -1,4 +1,19 @@
-"""Lazy numba compilation with a pure-Python fallback (shared by cglp_core and stage_sim).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Lazy numba compilation with a pure-Python fallback (shared by cglp_core and stage_sim).
 
 Write a kernel as a plain Python function in the subset numba compiles (loops
 over float64 arrays, scalars, calls to other kernels) and mark it with
@@ -48,6 +63,7 @@ import os
 import threading
 import types
 import warnings
+
 from cglp_core.errors import ParameterError
 
 __all__ = ['kernel', 'jit', 'numba_available', 'is_kernel', 'numba_types']
@@ -59,7 +75,7 @@ _compiled: dict = {}
 
 
 def numba_available() -> bool:
-    """True when numba can be imported (imports it on the first call)."""
+    """Tell whether numba can be imported (imports it on the first call)."""
     global _numba, _warned
     with _lock:
         if _numba is None:
@@ -79,15 +95,19 @@ def numba_available() -> bool:
 
 
 def kernel(func=None, *, signature=None, **options):
-    """Mark a plain function as a lazily compiled kernel; returns it unchanged.
+    """
+    Mark a plain function as a lazily compiled kernel; returns it unchanged.
 
     Parameters
     ----------
+    func : callable, optional
+        The function to mark; without it, return a decorator that marks one.
     signature : str, numba signature or list, optional
         Explicit signature(s); see the module notes.
     **options
         Extra ``numba.njit`` options (``cache=True`` and ``nogil=True`` are the
         defaults).
+
     """
     def mark(f):
         f.__cglp_kernel__ = {'signature': signature, 'options': options}
@@ -106,7 +126,8 @@ def _resolve_signature(sig):
 
 
 def jit(func):
-    """The compiled version of kernel ``func`` (``func`` itself without numba).
+    """
+    Return the compiled version of kernel ``func`` (``func`` itself without numba).
 
     Thread-safe; compiles once per process.
     """
@@ -145,7 +166,7 @@ def jit(func):
 
 
 def numba_types():
-    """numba's ``types`` module (imports numba); None without numba."""
+    """Numba's ``types`` module (imports numba); None without numba."""
     if not numba_available():
         return None
     return _numba.types

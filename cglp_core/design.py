@@ -1,4 +1,19 @@
-"""CgLp-PID design by loop shaping with the describing function (SPEC section 3).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+CgLp-PID design by loop shaping with the describing function (SPEC section 3).
 
 Two procedures, both against a *reference design*: the linear PID with scale
 ``a`` (default 2.9) at crossover ``wc`` (default 2 pi 100 rad/s).
@@ -39,16 +54,15 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Sequence
 
-import numpy as np
-from scipy.optimize import brentq
-
 from cglp_core.analysis.loop import gain_db_at, open_loop_df, phase_margin
-from cglp_core.model.controllers import ELEMENTS, element_order, make_controller
-from cglp_core.model.elements import check_gamma, cglp_phase_lead, corner_shift
+from cglp_core.errors import DesignError, ParameterError
+from cglp_core.model.controllers import element_order, ELEMENTS, make_controller
+from cglp_core.model.elements import cglp_phase_lead, check_gamma, corner_shift
 from cglp_core.model.plant import stage_model
 from cglp_core.model.reset_system import ResetController
 from cglp_core.validation import positive
-from cglp_core.errors import DesignError, ParameterError
+import numpy as np
+from scipy.optimize import brentq
 
 __all__ = ['GAMMAS', 'GOALS', 'SWEEP_ELEMENTS', 'SCALE_RULES', 'W_HIGH', 'Design',
            'reference_design',
@@ -73,7 +87,7 @@ def check_scale_rule(scale_rule: str) -> str:
     """``scale_rule`` if it is one of :data:`SCALE_RULES`, else a ValueError naming it."""
     if scale_rule not in SCALE_RULES:
         raise ParameterError(f'scale_rule must be one of {", ".join(SCALE_RULES)}; '
-                         f'got {scale_rule!r}')
+                             f'got {scale_rule!r}')
     return scale_rule
 
 
@@ -83,7 +97,8 @@ def _default_plant(plant):
 
 @dataclass(frozen=True)
 class Design:
-    """A designed controller and the numbers behind it.
+    """
+    A designed controller and the numbers behind it.
 
     Attributes
     ----------
@@ -112,6 +127,7 @@ class Design:
         CgLp corners over ``wc``.
     scale_rule : {'paper', 'margin'}
         How ``scale_a`` was solved (module docstring).
+
     """
 
     element: str
@@ -136,7 +152,7 @@ class Design:
         return self.wc / (2 * np.pi)
 
     def to_dict(self) -> dict:
-        """The ``cglp design --json`` object."""
+        """Return the ``cglp design --json`` object."""
         return {
             'element': self.element, 'gamma': self.gamma, 'beta': self.beta,
             'alpha': self.alpha, 'phase_lead_deg': self.phase_lead_deg,
@@ -146,10 +162,10 @@ class Design:
         }
 
     def rebuild(self, **changes) -> ResetController:
-        """Controller with the same design numbers and some changed (e.g. kp)."""
-        args = dict(element=self.element, wc=self.wc, scale_a=self.scale_a, kp=self.kp,
-                    gamma=self.gamma, beta=self.beta, alpha=self.alpha,
-                    wr_ratio=self.wr_ratio, wf_ratio=self.wf_ratio)
+        """Build a controller with the same design numbers and some changed (e.g. kp)."""
+        args = {'element': self.element, 'wc': self.wc, 'scale_a': self.scale_a, 'kp': self.kp,
+                'gamma': self.gamma, 'beta': self.beta, 'alpha': self.alpha,
+                'wr_ratio': self.wr_ratio, 'wf_ratio': self.wf_ratio}
         args.update(changes)
         if args['element'] in ('linear', 'ri'):
             args.pop('alpha')
@@ -157,14 +173,15 @@ class Design:
 
 
 def scale_for_phase(phase_deg: float) -> float:
-    """Lead-lag scale ``a`` whose phase at ``wc`` is ``phase_deg``.
+    """
+    Lead-lag scale ``a`` whose phase at ``wc`` is ``phase_deg``.
 
     ``(1 + s a/wc)/(1 + s/(a wc))`` has phase ``atan(a) - atan(1/a) =
     2 atan(a) - 90 deg`` at ``wc``, so ``a = tan((phase + 90 deg)/2)``.
     """
     if not -90.0 < phase_deg < 90.0:
         raise ParameterError(f'the lead-lag must give a phase in (-90, 90) deg at wc; '
-                         f'the design needs {phase_deg:.2f} deg')
+                             f'the design needs {phase_deg:.2f} deg')
     return float(np.tan(np.radians(phase_deg + 90.0) / 2.0))
 
 
@@ -192,8 +209,9 @@ def _tune(element: str, gamma: float, pm_deg: float, wc: float, plant, beta: flo
     order = element_order(element)
     alpha = corner_shift(gamma, order) if element.startswith('cglp') else 1.0
     if not np.isfinite(alpha):
-        raise ParameterError('gamma = -1 makes the corner shift alpha unbounded; use gamma in (-1, 1]')
-    common = dict(gamma=gamma, beta=beta, wr_ratio=wr_ratio, wf_ratio=wf_ratio)
+        raise ParameterError(
+            'gamma = -1 makes the corner shift alpha unbounded; use gamma in (-1, 1]')
+    common = {'gamma': gamma, 'beta': beta, 'wr_ratio': wr_ratio, 'wf_ratio': wf_ratio}
     if element.startswith('cglp'):
         common['alpha'] = alpha
     # Margin without the lead-lag (a = 1 makes it unity) tells what it must add.
@@ -214,7 +232,8 @@ def design_for_phase_margin(element: str, gamma: float, pm_deg: float, wc: float
                             plant=None, beta: float = 1.0, wr_ratio: float = 1.0,
                             wf_ratio: float = 10.0, w_high: float = W_HIGH,
                             goal: str = 'tracking', scale_rule: str = 'paper') -> Design:
-    """Design ``element`` for DF phase margin ``pm_deg`` at crossover ``wc`` rad/s.
+    """
+    Design ``element`` for DF phase margin ``pm_deg`` at crossover ``wc`` rad/s.
 
     The scale ``a`` comes from the phase budget at ``wc`` by ``scale_rule``
     (module docstring) and ``Kp`` puts the open-loop DF gain at 1 there.
@@ -242,7 +261,8 @@ def design_for_phase_margin(element: str, gamma: float, pm_deg: float, wc: float
 
 def reference_design(wc: float = WC_DEFAULT, plant=None, scale_a: float | None = 2.9,
                      pm_deg: float | None = None, w_high: float = W_HIGH) -> Design:
-    """The linear reference PID: scale ``a = scale_a``, or ``a`` solved for ``pm_deg``.
+    """
+    Design the linear reference PID: scale ``a = scale_a``, or ``a`` solved for ``pm_deg``.
 
     With ``scale_a`` the target phase margin of the other designs is this
     design's own margin on the model.
@@ -263,7 +283,11 @@ def reference_design(wc: float = WC_DEFAULT, plant=None, scale_a: float | None =
 
 
 def _reference_margin(reference: Design) -> float:
-    """The reference's DF phase margin, the target of every design (DesignError if unusable)."""
+    """
+    Return the reference's DF phase margin, the target of every design.
+
+    Raises DesignError if it is unusable.
+    """
     pm = reference.pm_deg
     if not (np.isfinite(pm) and 0.0 < pm < 90.0):
         raise DesignError(
@@ -277,7 +301,8 @@ def design_same_bandwidth(element: str, gamma: float, reference: Design | None =
                           plant=None, beta: float = 1.0, wr_ratio: float = 1.0,
                           wf_ratio: float = 10.0, w_high: float = W_HIGH,
                           scale_rule: str = 'paper') -> Design:
-    """"Better tracking and precision": the reference's ``wc`` and phase margin.
+    """
+    "Better tracking and precision": the reference's ``wc`` and phase margin.
 
     ``scale_rule`` as in :func:`design_for_phase_margin`.
     """
@@ -296,7 +321,8 @@ def design_more_bandwidth(element: str, gamma: float, reference: Design | None =
                           plant=None, beta: float = 1.0, wr_ratio: float = 1.0,
                           wf_ratio: float = 10.0, w_high: float = W_HIGH,
                           scale_rule: str = 'paper') -> Design:
-    """"More bandwidth at the same precision": ``G_pre`` and phase margin of the reference.
+    """
+    "More bandwidth at the same precision": ``G_pre`` and phase margin of the reference.
 
     Iterates on ``wc`` (Brent's method on ``log wc``) until the open-loop gain at
     ``w_high`` equals the reference's.  At each ``wc`` the scale follows
@@ -321,8 +347,8 @@ def design_more_bandwidth(element: str, gamma: float, reference: Design | None =
     f_lo, f_hi = mismatch(lo), mismatch(hi)
     if f_lo * f_hi > 0:
         raise ParameterError(f'no crossover between {np.exp(lo) / 2 / np.pi:.1f} and '
-                         f'{np.exp(hi) / 2 / np.pi:.1f} Hz matches the reference G_pre '
-                         f'({reference.g_pre_db:.2f} dB) for {element} at gamma = {gamma}')
+                             f'{np.exp(hi) / 2 / np.pi:.1f} Hz matches the reference G_pre '
+                             f'({reference.g_pre_db:.2f} dB) for {element} at gamma = {gamma}')
     wc = float(np.exp(brentq(mismatch, lo, hi, xtol=1e-10)))
     return design_for_phase_margin(element, g, pm, wc, plant, beta, wr_ratio,
                                    wf_ratio, w_high, goal='bandwidth', scale_rule=scale_rule)
@@ -349,7 +375,7 @@ def gamma_sweep(goal: str = 'tracking', gammas: Sequence[float] = GAMMAS,
 # ---------------------------------------------------------------- flat parameters
 
 def default_plant():
-    """The stage model ``G(s)`` in m/V (:func:`cglp_core.model.plant.stage_model`)."""
+    """Return the stage model ``G(s)`` in m/V (:func:`cglp_core.model.plant.stage_model`)."""
     return stage_model()
 
 
@@ -357,7 +383,8 @@ def design_from_params(element: str, gamma: float | None = None, beta: float = 1
                        wc_hz: float = 100.0, pm_deg: float | None = None,
                        ref_scale: float = 2.9, wr_ratio: float = 1.0, wf_ratio: float = 10.0,
                        goal: str = 'tracking', plant=None, scale_rule: str = 'paper'):
-    """Design a controller from the flat parameters used by the CLI and the ROS nodes.
+    """
+    Design a controller from the flat parameters used by the CLI and the ROS nodes.
 
     The reference is the linear PID at ``wc_hz`` with lead-lag scale
     ``ref_scale`` (or, with ``pm_deg``, the scale that gives that phase
@@ -369,6 +396,7 @@ def design_from_params(element: str, gamma: float | None = None, beta: float = 1
     Parameters
     ----------
     element : {'linear', 'ri', 'cglp-gfore', 'cglp-gsore'}
+        Controller family to design (:data:`cglp_core.model.controllers.ELEMENTS`).
     gamma : float
         Reset value in [-1, 1]; required unless ``element='linear'``.
     beta : float
@@ -382,6 +410,7 @@ def design_from_params(element: str, gamma: float | None = None, beta: float = 1
     wr_ratio, wf_ratio : float
         CgLp corners relative to ``wc``.
     goal : {'tracking', 'bandwidth'}
+        What the design keeps from the reference (see above).
     plant : LTI, optional
         Plant model in m/V; the stage model by default.
     scale_rule : {'paper', 'margin'}
@@ -390,6 +419,7 @@ def design_from_params(element: str, gamma: float | None = None, beta: float = 1
     Returns
     -------
     cglp_core.design.Design
+
     """
     if element not in ELEMENTS:
         raise ParameterError(f'element must be one of {", ".join(ELEMENTS)}; got {element!r}')
@@ -397,7 +427,8 @@ def design_from_params(element: str, gamma: float | None = None, beta: float = 1
         raise ParameterError(f'goal must be one of {", ".join(GOALS)}, got {goal!r}')
     if gamma is None:
         if element != 'linear':
-            raise ParameterError(f'gamma is required for element {element!r} (a number in [-1, 1])')
+            raise ParameterError(
+                f'gamma is required for element {element!r} (a number in [-1, 1])')
         gamma = 1.0
     wc = 2.0 * np.pi * positive(wc_hz, 'wc_hz')
     plant = default_plant() if plant is None else plant
@@ -414,7 +445,8 @@ def design_from_params(element: str, gamma: float | None = None, beta: float = 1
 
 
 def redesign(design, gamma: float, plant=None, targets=None):
-    """``design``'s element redesigned at ``gamma`` with the same procedure and targets.
+    """
+    ``design``'s element redesigned at ``gamma`` with the same procedure and targets.
 
     ``goal='tracking'``: the same crossover ``wc`` and target phase margin;
     ``goal='bandwidth'``: the same ``G_pre`` (open-loop gain at ``w_high``)

@@ -1,4 +1,19 @@
-"""Design files: the numbers of one :class:`~cglp_core.design.Design` as versioned JSON.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Design files: the numbers of one :class:`~cglp_core.design.Design` as versioned JSON.
 
 A design file pins a controller down by its *design numbers* (gain, scale,
 corners, reset value, ...), not by the procedure that found them, so loading
@@ -34,7 +49,7 @@ import json
 import math
 from pathlib import Path
 
-from cglp_core.design import SCALE_RULES, Design
+from cglp_core.design import Design, SCALE_RULES
 from cglp_core.errors import InputError
 from cglp_core.model.controllers import ELEMENTS
 
@@ -56,17 +71,20 @@ _POSITIVE = ('beta', 'alpha', 'scale_a', 'kp', 'wc', 'wr_ratio', 'wf_ratio')
 
 
 def design_to_json(design: Design, source: dict | None = None) -> dict:
-    """The design-file object of ``design`` (see the module docstring).
+    """
+    Build the design-file object of ``design`` (see the module docstring).
 
     Parameters
     ----------
     design : Design
+        The design to write.
     source : dict, optional
         Provenance stored under ``"source"`` (must be JSON-serialisable).
 
     Returns
     -------
     dict
+
     """
     numbers = {name: float(getattr(design, name)) for name in _NUMBERS}
     numbers.update(goal=design.goal, scale_rule=design.scale_rule)
@@ -89,7 +107,8 @@ def _finite(numbers: dict, name: str, origin: str) -> float:
 
 
 def design_from_json(data, element: str | None = None, origin: str = 'design file') -> Design:
-    """The :class:`Design` a design-file object describes; its controller rebuilt.
+    """
+    Read the :class:`Design` a design-file object describes; its controller rebuilt.
 
     Parameters
     ----------
@@ -105,6 +124,7 @@ def design_from_json(data, element: str | None = None, origin: str = 'design fil
     InputError
         Not a design file, an unknown schema version, another element, or a
         missing or invalid number -- one line naming ``origin`` and the reason.
+
     """
     if not isinstance(data, dict) or data.get('schema') != SCHEMA:
         got = data.get('schema') if isinstance(data, dict) else type(data).__name__
@@ -153,13 +173,15 @@ def save_design_file(design: Design, path, source: dict | None = None) -> Path:
 
 
 def load_design_file(path, element: str | None = None) -> Design:
-    """Read a design file (:func:`design_from_json`); ``element`` as there.
+    """
+    Read a design file (:func:`design_from_json`); ``element`` as there.
 
     Raises
     ------
     InputError
         Unreadable file, invalid JSON, or any reason :func:`design_from_json`
         gives; the message starts with the path.
+
     """
     try:
         text = Path(path).read_text()

@@ -1,4 +1,19 @@
-"""Argument checks shared by the library: one wording for every range error.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Argument checks shared by the library: one wording for every range error.
 
 Each returns the value as ``float`` or raises ``ValueError`` naming the
 argument and the allowed range, before anything changes state.
@@ -6,6 +21,7 @@ argument and the allowed range, before anything changes state.
 from __future__ import annotations
 
 import math
+
 from cglp_core.errors import ParameterError
 
 __all__ = ['positive', 'in_range']

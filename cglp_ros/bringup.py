@@ -1,4 +1,19 @@
-"""All four nodes in one process on one executor, and :func:`run_lockstep` for scripts.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+All four nodes in one process on one executor, and :func:`run_lockstep` for scripts.
 
 ``bringup`` (console script) starts ``controller``, ``stage_sim``,
 ``trajectory`` and ``recorder`` in one process, one rclpy context and one
@@ -18,20 +33,19 @@ it can be called many times in one process.
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass, field
 import math
 import os
+from pathlib import Path
 import signal
 import sys
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 
-import numpy as np
-
+from cglp_core.errors import ParameterError
 from cglp_ros import params as P
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.stamps import sample_of
-from cglp_core.errors import ParameterError
+import numpy as np
 
 __all__ = ['LockstepResult', 'Bringup', 'run_lockstep', 'experiment_overrides',
            'read_bag_signal', 'main']
@@ -41,7 +55,8 @@ NODE_TABLES = P.TABLES
 
 @dataclass
 class LockstepResult:
-    """Outcome of :func:`run_lockstep`.
+    """
+    Outcome of :func:`run_lockstep`.
 
     Attributes
     ----------
@@ -61,6 +76,7 @@ class LockstepResult:
         Last ``/diagnostics`` status of each node: ``{name: (level, message, values)}``.
     messages : list
         Every non-OK diagnostic message seen, in order.
+
     """
 
     samples: int
@@ -110,15 +126,16 @@ def _split_params(params: dict | None) -> dict[str, dict]:
 
 def experiment_overrides(test: str, duration: float, stage: str, fs: float = 10e3,
                          seed: int = 0, noise_amplitude: float | None = None) -> dict:
-    """Parameters that make a ROS run the offline ``run_experiment`` of the same config.
+    """
+    Parameters that make a ROS run the offline ``run_experiment`` of the same config.
 
     The trajectory gets ``test``/``duration``; the stage the preset and the
     trajectory's first position; the controller the injected noise of the
     precision test (``ExperimentConfig.noise_amplitude``, ``seed``).
     """
-    from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
-    kw = dict(test=test, duration=float(duration), fs=float(fs), seed=int(seed), stage=stage,
-              skip_s=0.0)
+    from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
+    kw = {'test': test, 'duration': float(duration), 'fs': float(fs), 'seed': int(seed),
+          'stage': stage, 'skip_s': 0.0}
     if noise_amplitude is not None:
         kw['noise_amplitude'] = float(noise_amplitude)
     config = ExperimentConfig(**kw)
@@ -137,9 +154,9 @@ class _Monitor:
     """Collects /cglp/error, /cglp/command and /diagnostics in-process (raw, cheap)."""
 
     def __init__(self, node, fs: float, n: int, collect_u: bool = True):
+        from cglp_ros.wire.codec import joint_decoder
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
-        from cglp_ros.wire.codec import joint_decoder
         dec_e, dec_u = joint_decoder((1, 0, 0)), joint_decoder((0, 0, 1))
         self.fs = fs
         self.e = np.full(max(n, 1), np.nan)
@@ -184,7 +201,8 @@ class _Monitor:
 
 
 class Bringup:
-    """The four nodes (and an optional in-process monitor) in one context and executor.
+    """
+    The four nodes (and an optional in-process monitor) in one context and executor.
 
     ``overrides`` maps node name to a parameter dict (see :func:`_split_params`).
     """
@@ -192,12 +210,12 @@ class Bringup:
     def __init__(self, context, overrides: dict[str, dict], *, record: bool = True,
                  monitor_samples: int | None = None, executor: str = 'events',
                  collect_u: bool = True):
+        from cglp_ros.nodes.common import make_executor
+        from cglp_ros.nodes.controller import ControllerNode
+        from cglp_ros.nodes.stage import StageNode
+        from cglp_ros.nodes.trajectory import TrajectoryNode
         from rclpy.node import Node
         from rclpy.parameter import Parameter
-        from cglp_ros.nodes.controller import ControllerNode
-        from cglp_ros.nodes.common import make_executor
-        from cglp_ros.nodes.trajectory import TrajectoryNode
-        from cglp_ros.nodes.stage import StageNode
 
         def plist(d):
             return [Parameter(k, value=v) for k, v in d.items()]
@@ -241,7 +259,7 @@ class Bringup:
             raise
 
     def expected_matches(self) -> list[tuple[object, int, str]]:
-        """(publisher, matched subscriptions needed, label) for every data topic."""
+        """List (publisher, matched subscriptions needed, label) for every data topic."""
         rec = int(self.recorder is not None)
         mon = int(self.monitor is not None)
         c = self.controller
@@ -255,7 +273,8 @@ class Bringup:
         return out
 
     def wait_matched(self, timeout_s: float = 20.0, stop=None) -> bool:
-        """Spin until every data topic has its subscriptions (:meth:`expected_matches`).
+        """
+        Spin until every data topic has its subscriptions (:meth:`expected_matches`).
 
         Returns True when matched, False when ``stop()`` became true first (a
         signal: the caller returns cleanly).
@@ -264,6 +283,7 @@ class Bringup:
         ------
         TimeoutError
             Not matched within ``timeout_s`` (the message names what is missing).
+
         """
         deadline = time.monotonic() + timeout_s
         while True:
@@ -285,7 +305,8 @@ class Bringup:
 
     def spin_until_done(self, timeout_s: float | None = None, idle_s: float = 2.0,
                         stop=None) -> str:
-        """Spin until the stage finished and the last error arrived, or the loop stopped.
+        """
+        Spin until the stage finished and the last error arrived, or the loop stopped.
 
         Returns ``'finished'``, ``'stopped'`` (controller inactive / no progress
         for ``idle_s``), ``'timeout'`` or ``'signal'``.
@@ -352,7 +373,8 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
                  noise_amplitude: float | None = None, domain_id: int | None = None,
                  executor: str = 'events', timeout_s: float | None = None,
                  collect_u: bool = True, mode: str = 'lockstep') -> LockstepResult:
-    """One deterministic lockstep run of the four nodes in this process.
+    """
+    One deterministic lockstep run of the four nodes in this process.
 
     ``mode='realtime'`` runs the same nodes with the stage on its wall-clock
     timer instead (not deterministic; the diagnostics carry the timing).
@@ -370,6 +392,7 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
     Returns
     -------
     LockstepResult
+
     """
     import threading
 
@@ -395,7 +418,7 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
 
 def _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
                   timeout_s) -> LockstepResult:
-    """The run of :func:`run_lockstep` in an initialised context; a signal: KeyboardInterrupt."""
+    """Run :func:`run_lockstep` in an initialised context; a signal: KeyboardInterrupt."""
     bring = None
     try:
         bring = Bringup(context, overrides, record=bag_path is not None, monitor_samples=n,
@@ -432,7 +455,8 @@ def quiet_node_logs() -> None:
 
 def read_bag_signal(bag_path, topic: str = T.ERROR, field: str = 'position',
                     fs: float = 10e3) -> tuple[np.ndarray, np.ndarray]:
-    """``(k, values)``: sample index and ``field[0]`` of a JointState topic in a recorder bag.
+    """
+    ``(k, values)``: sample index and ``field[0]`` of a JointState topic in a recorder bag.
 
     Reads every split (``bag_path/split_NNNN``) in order, or a single bag,
     through :func:`cglp_ros.bag.open_bag`; sorted by stamp.
@@ -452,7 +476,7 @@ def main(argv=None) -> int:
         'executor; waits for the topics to match, starts the stage, runs until the stage '
         'finished (duration > 0) or SIGINT/SIGTERM.',
         epilog='Parameters: --ros-args --params-file config/cglp.yaml -p NAME:=VALUE (per '
-        'node: controller, stage_sim, trajectory, recorder; see each node\'s --help).')
+        "node: controller, stage_sim, trajectory, recorder; see each node's --help).")
     parser.add_argument('--no-record', action='store_true', help='run without the recorder')
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
                         help='rclpy executor (default events)')

@@ -1,4 +1,19 @@
-"""The one parameter schema of the cglp nodes: descriptor, default, range and validation.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The one parameter schema of the cglp nodes: descriptor, default, range and validation.
 
 One table per node (ros2_controllers / generate_parameter_library style):
 :data:`CONTROLLER`, :data:`STAGE`, :data:`TRAJECTORY` and :data:`RECORDER`.
@@ -41,8 +56,8 @@ Units are SI (m, s, V, Hz) unless the name says otherwise.
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import dataclass, field
+import math
 from typing import Any, Callable, Sequence
 
 from cglp_core.design import GOALS, SCALE_RULES
@@ -81,7 +96,8 @@ class ParamError(ParameterError):
 
 @dataclass(frozen=True)
 class Param:
-    """One ROS parameter.
+    """
+    One ROS parameter.
 
     Attributes
     ----------
@@ -108,6 +124,7 @@ class Param:
         user writes by hand, e.g. ``split_seconds:=2``.
     check : callable, optional
         ``check(value) -> problem or None`` for rules a range cannot express.
+
     """
 
     name: str
@@ -134,7 +151,7 @@ class Param:
 
     @property
     def kind(self) -> str:
-        """The ROS type: ``bool``, ``int``, ``double``, ``string`` or ``string_array``."""
+        """Return the ROS type: ``bool``, ``int``, ``double``, ``string`` or ``string_array``."""
         if isinstance(self.default, bool):
             return 'bool'
         if isinstance(self.default, int):
@@ -149,7 +166,7 @@ class Param:
 
     @property
     def read_only(self) -> bool:
-        """Fixed for the life of the node (rclpy refuses to set it in every state)."""
+        """Tell if fixed for the life of the node (rclpy refuses to set it in every state)."""
         return self.change == RESTART
 
     @property
@@ -158,7 +175,8 @@ class Param:
         return self.change == RUNNING
 
     def range_text(self, exclude_unset: bool = False) -> str:
-        """``'(0, 5000]'``, ``'a | b'`` or ``''``.
+        """
+        ``'(0, 5000]'``, ``'a | b'`` or ``''``.
 
         ``exclude_unset`` opens the bound that equals :attr:`unset` (a flag's view).
         """
@@ -182,9 +200,13 @@ class Param:
         return f'read-only: {self.why_fixed}'
 
     def descriptor(self):
-        """The rclpy ``ParameterDescriptor``."""
-        from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                        ParameterType)
+        """Build the rclpy ``ParameterDescriptor``."""
+        from rcl_interfaces.msg import (
+            FloatingPointRange,
+            IntegerRange,
+            ParameterDescriptor,
+            ParameterType,
+        )
         types = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
                  'double': ParameterType.PARAMETER_DOUBLE,
                  'string': ParameterType.PARAMETER_STRING,
@@ -209,7 +231,8 @@ class Param:
 
 
 def value_problem(p: Param, value, exclude_unset: bool = False) -> str | None:
-    """What is wrong with ``value`` for ``p`` (``'6000 is out of range (0, 5000] Hz'``), or None.
+    """
+    Say what is wrong with ``value`` for ``p`` (``'6000 is out of range (0, 5000] Hz'``), or None.
 
     ``exclude_unset``: the range is shown as a flag sees it (:meth:`Param.range_text`).
     """
@@ -255,8 +278,8 @@ def _p(*args, **kwargs) -> Param:
 
 
 def _common(change: str, why_fixed: str = '') -> tuple[Param, ...]:
-    """The parameters every node has; how they may change depends on the node."""
-    kw = dict(change=change, why_fixed=why_fixed)
+    """Return the parameters every node has; how they may change depends on the node."""
+    kw = {'change': change, 'why_fixed': why_fixed}
     return (
         _p('sample_rate_hz', 10000.0, 'sample (control) rate fs; stamps are k/fs', 1.0, 1e6,
            unit='Hz', **kw),
@@ -275,8 +298,8 @@ _TRAJECTORY_FIXED = ('trajectory computes the whole reference at start-up and ha
                      'configure transition; restart it')
 _RECORDER_FIXED = 'the recorder opens its bag and subscriptions at start-up; restart it'
 
-_CFG = dict(change=CONFIGURE)
-_RUN = dict(change=RUNNING)
+_CFG = {'change': CONFIGURE}
+_RUN = {'change': RUNNING}
 
 CONTROLLER = _common(CONFIGURE) + (
     _p('autostart', True, 'configure and activate at start-up (so a plain ros2 run closes '
@@ -347,7 +370,7 @@ CONTROLLER = _common(CONFIGURE) + (
        change=CONFIGURE),
 )
 
-_SF = dict(why_fixed=_STAGE_FIXED)
+_SF = {'why_fixed': _STAGE_FIXED}
 
 STAGE = _common(RESTART, _STAGE_FIXED) + (
     _p('preset', 'spyder', 'stage_sim preset: nominal = the identified linear model only; '
@@ -395,7 +418,7 @@ STAGE = _common(RESTART, _STAGE_FIXED) + (
        choices=INTEGRATORS, **_SF),
 )
 
-_TF = dict(why_fixed=_TRAJECTORY_FIXED)
+_TF = {'why_fixed': _TRAJECTORY_FIXED}
 
 TRAJECTORY = _common(RESTART, _TRAJECTORY_FIXED) + (
     _p('test', TESTS[0], 'tracking = fourth-order triangle reference with model '
@@ -429,7 +452,7 @@ def _split_seconds_problem(value) -> str | None:
     return None
 
 
-_RF = dict(why_fixed=_RECORDER_FIXED)
+_RF = {'why_fixed': _RECORDER_FIXED}
 
 RECORDER = (
     _p('bag_path', '', 'output directory (must be absent or empty); "" = '
@@ -485,7 +508,8 @@ def cross_check(table, values: dict) -> str | None:
 
 
 def command_limits(values: dict) -> tuple[float, float]:
-    """The controller's ``(u_min, u_max)`` in V: as set, else from ``amplifier_limit``.
+    """
+    Return the controller's ``(u_min, u_max)`` in V: as set, else from ``amplifier_limit``.
 
     0 means "not set": the limit is then the amplifier's, and no limit at all when
     ``amplifier_limit`` is 0 too (the ``nominal`` stage).
@@ -544,7 +568,8 @@ def stage_from_params(values: dict):
 # --------------------------------------------------------------------------- node glue
 
 def declare_all(node, table, defaults: dict | None = None) -> dict:
-    """Declare every parameter of ``table`` on ``node``; return the values.
+    """
+    Declare every parameter of ``table`` on ``node``; return the values.
 
     ``defaults`` replaces table defaults (e.g. a stage preset's values).
     Overrides from ``--params-file`` / ``-p`` are applied by rclpy; values
@@ -567,13 +592,14 @@ def declare_all(node, table, defaults: dict | None = None) -> dict:
 
 
 def values(node, table) -> dict:
-    """The node's current values of the parameters of ``table``."""
+    """Read the node's current values of the parameters of ``table``."""
     return {p.name: node.get_parameter(p.name).value for p in table}
 
 
 def check_update(table, current: dict, parameters,
                  configurable: bool = False) -> tuple[dict, str | None]:
-    """Validate a set request against ``table``: ``(new values, reason or None)``.
+    """
+    Validate a set request against ``table``: ``(new values, reason or None)``.
 
     Only parameters of ``table`` are checked (others, e.g. ``use_sim_time``,
     pass).  Read-only parameters are refused by rclpy before this runs.
@@ -581,6 +607,7 @@ def check_update(table, current: dict, parameters,
     Parameters
     ----------
     table : tuple of Param
+        The node's parameters.
     current : dict
         The node's values now.
     parameters : iterable of rclpy ``Parameter``
@@ -589,6 +616,7 @@ def check_update(table, current: dict, parameters,
         The lifecycle node is unconfigured or inactive, so the ``configure``
         parameters may change (they take effect at the next configure).  False
         (active, or a caller that does not say): a change to one is refused.
+
     """
     names = by_name(table)
     new = dict(current)
@@ -612,12 +640,15 @@ def check_update(table, current: dict, parameters,
 # --------------------------------------------------------------------------- command lines
 
 def parse_value(p: Param, text: str, exclude_unset: bool = False):
-    """A command-line word as a value of ``p``.
+    """
+    Parse a command-line word as a value of ``p``.
 
     Parameters
     ----------
     p : Param
+        The parameter the flag mirrors.
     text : str
+        The word from the command line.
     exclude_unset : bool
         Refuse :attr:`Param.unset` (a flag left out already means "not set").
 
@@ -625,6 +656,7 @@ def parse_value(p: Param, text: str, exclude_unset: bool = False):
     ------
     ParamError
         Not a value of ``p``; the message says why and gives the range.
+
     """
     kind = p.kind
     value: Any = text
@@ -661,7 +693,8 @@ class _FlagType:
 
 
 class _StoreGiven(argparse.Action):
-    """argparse's store, and the flag noted in ``namespace.given_flags``.
+    """
+    argparse's store, and the flag noted in ``namespace.given_flags``.
 
     A default cannot tell "left out" from "given the default value"; commands
     that refuse flags which do not apply need to know what the user wrote.
@@ -675,16 +708,22 @@ class _StoreGiven(argparse.Action):
 
 
 def given_flags(args) -> set[str]:
-    """The flags made by :func:`add_flag` that the command line gave (e.g. ``{'--beta'}``)."""
+    """
+    Return the flags made by :func:`add_flag` that the command line gave.
+
+    E.g. ``{'--beta'}``.
+    """
     return set(getattr(args, 'given_flags', ()))
 
 
 _SAME = object()
 
 
-def add_flag(parser, p: Param, flag: str | None = None, *, default=_SAME, help: str | None = None,
+def add_flag(parser, p: Param, flag: str | None = None, *, default=_SAME,
+             help: str | None = None,  # noqa: A002 - argparse's keyword
              **kwargs):
-    """Add a command-line flag that mirrors parameter ``p``; return the argparse action.
+    """
+    Add a command-line flag that mirrors parameter ``p``; return the argparse action.
 
     The flag (default ``--`` + the name with dashes) takes the parameter's
     type, range and choices, checked while parsing; its default is the
@@ -731,7 +770,7 @@ _CHANGE_CELL = {RUNNING: 'any time', CONFIGURE: 'unconfigured or inactive',
 
 
 def markdown_table(table) -> str:
-    """The same as a Markdown table (README)."""
+    """Format the same parameter table as Markdown (README)."""
     rows = ['| parameter | type | default | range | may change | meaning |',
             '|---|---|---|---|---|---|']
 
@@ -754,7 +793,7 @@ def markdown_tables() -> str:
 
 # --------------------------------------------------------------------------- config/cglp.yaml
 
-_YAML_HEAD = '''\
+_YAML_HEAD = """\
 # cglp ROS 2 parameters: documented defaults of every node.
 #
 #   ros2 run cglp_ros controller --ros-args --params-file config/cglp.yaml
@@ -770,7 +809,7 @@ _YAML_HEAD = '''\
 # (they take effect at the next configure); the others are read-only for the
 # life of the node: restart it to change them.
 # Generated by: python -m cglp_ros.params --yaml > config/cglp.yaml
-'''
+"""
 
 
 def _yaml_value(v) -> str:
@@ -798,7 +837,11 @@ def _yaml_param(p: Param, commented: bool = False, value=None, when: bool = True
 
 
 def yaml_text() -> str:
-    """The text of ``config/cglp.yaml`` (every node's parameters with their documentation)."""
+    """
+    Return the text of ``config/cglp.yaml``.
+
+    Every node's parameters with their documentation.
+    """
     common = {p.name for p in _common(RUNNING)} | {'duration'}
     out = [_YAML_HEAD, '/**:', '  ros__parameters:']
     for p in _common(RUNNING):
@@ -817,7 +860,7 @@ def yaml_text() -> str:
                 continue
             if name == 'stage_sim' and p.name in STAGE_EFFECTS:
                 if first_effect:
-                    out.append('    # --- effects: each defaults to the preset\'s value; '
+                    out.append("    # --- effects: each defaults to the preset's value; "
                                'uncomment to override (values shown: spyder)')
                     first_effect = False
                 out += _yaml_param(p, commented=True, value=spyder[p.name])
@@ -845,7 +888,8 @@ _SNAPSHOT_CLASSES: dict = {}
 
 
 def snapshot_class(table, name: str):
-    """The frozen dataclass with one typed field per parameter of ``table`` (cached).
+    """
+    Return the frozen dataclass with one typed field per parameter of ``table`` (cached).
 
     Nodes read ``self.p.sample_rate_hz`` instead of ``values['sample_rate_hz']``:
     a misspelt name fails at once, and a snapshot cannot be changed by accident
@@ -864,8 +908,10 @@ def snapshot_class(table, name: str):
 
 
 def snapshot(table, values: dict, name: str | None = None):
-    """A frozen, typed snapshot of ``values`` (as :func:`declare_all` or
-    :func:`check_update` return them) for the parameters of ``table``.
+    """
+    Return a frozen, typed snapshot of ``values`` for the parameters of ``table``.
+
+    ``values`` as :func:`declare_all` or :func:`check_update` return them.
 
     Doubles given as integers become floats, string arrays tuples.
 
@@ -873,6 +919,7 @@ def snapshot(table, values: dict, name: str | None = None):
     ------
     ParamError
         A parameter of ``table`` missing from ``values``.
+
     """
     if name is None:
         name = {id(CONTROLLER): 'ControllerParams', id(STAGE): 'StageParams',

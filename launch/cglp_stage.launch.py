@@ -1,4 +1,19 @@
-"""Lab PC: controller, stage_sim, trajectory and recorder as separate processes.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Lab PC: controller, stage_sim, trajectory and recorder as separate processes.
 
     ros2 launch cglp_ros cglp_stage.launch.py                      # lockstep emulation
     ros2 launch cglp_ros cglp_stage.launch.py mode:=realtime params_file:=/path/my.yaml
@@ -24,7 +39,7 @@ from launch_ros.parameter_descriptions import ParameterValue
 
 
 def _amplifier_limit(context) -> float:
-    """The controller's amplifier_limit: the launch argument, else the preset's."""
+    """Return the controller's amplifier_limit: the launch argument, else the preset's."""
     from stage_sim.presets import amplifier_limit
     given = context.launch_configurations.get('amplifier_limit', '')
     if given != '':
@@ -65,7 +80,7 @@ def generate_launch_description():
         DeclareLaunchArgument('preset', default_value='spyder',
                               description='stage_sim preset (nominal | spyder)'),
         DeclareLaunchArgument('amplifier_limit', default_value='',
-                              description="controller amplifier_limit in V (default: the "
+                              description='controller amplifier_limit in V (default: the '
                                           "preset's; 0 = none)"),
         OpaqueFunction(function=_nodes),
     ])

@@ -1,4 +1,19 @@
-"""The stage emulator as a :class:`cglp_core.runtime.hardware.Hardware` (and its compiled fast path).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The stage emulator as a :class:`cglp_core.runtime.hardware.Hardware` (and its compiled fast path).
 
 :class:`EmulatedStage` wraps a :class:`stage_sim.physics.Stage` as a
 *sample-clocked* device: its physics advances one sample per sample period of
@@ -21,13 +36,17 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from cglp_core._jit import jit, kernel
-from cglp_core.runtime.hardware import (IO_COMMAND, IO_MEASUREMENT, IO_SAMPLE, IO_SIZE, IO_T0_NS,
-                                HardwareLimits)
-
-from stage_sim.physics import Stage, make_stage, stage_step
+from cglp_core.runtime.hardware import (
+    HardwareLimits,
+    IO_COMMAND,
+    IO_MEASUREMENT,
+    IO_SAMPLE,
+    IO_SIZE,
+    IO_T0_NS,
+)
+import numpy as np
+from stage_sim.physics import make_stage, Stage, stage_step
 
 __all__ = ['EmulatedStage', 'advance_to']
 
@@ -52,7 +71,8 @@ def advance_to(state, params, io, k_target):
 
 
 class EmulatedStage:
-    """The stage emulator behind the runner's hardware interface.
+    """
+    The stage emulator behind the runner's hardware interface.
 
     Parameters
     ----------
@@ -74,6 +94,7 @@ class EmulatedStage:
     -----
     ``limits``: the amplifier range is the stage's ``saturation`` (infinite
     for the nominal preset), the end stops its ``end_stop``.
+
     """
 
     def __init__(self, stage: Stage | None = None, preset: str = 'nominal', fs: float = 10e3,
@@ -83,7 +104,8 @@ class EmulatedStage:
         elif overrides:
             raise ValueError(f'stage options {sorted(overrides)} need preset=, not a Stage')
         if not isinstance(stage, Stage):
-            raise ValueError(f'stage must be a stage_sim.physics.Stage, got {type(stage).__name__}')
+            raise ValueError(
+                f'stage must be a stage_sim.physics.Stage, got {type(stage).__name__}')
         self.stage = stage
         x0 = float(initial_position)
         lim = stage.config.end_stop
@@ -104,7 +126,7 @@ class EmulatedStage:
         self.is_open = False
 
     # ------------------------------------------------------------ Hardware
-    def open(self) -> None:
+    def open(self) -> None:  # noqa: A003 (the Hardware protocol method name)
         """At rest at ``initial_position``, 0 V held, sample 0 now."""
         self.stage.reset(self.initial_position)
         io = self.io
@@ -115,7 +137,8 @@ class EmulatedStage:
         self.is_open = True
 
     def sync_clock(self, clock, t0_ns: int) -> None:
-        """Run the sample clock on ``clock`` with sample 0 at ``t0_ns`` (the runner's start).
+        """
+        Run the sample clock on ``clock`` with sample 0 at ``t0_ns`` (the runner's start).
 
         The physical state carries on; only the sample count restarts at 0.
         """
@@ -160,12 +183,12 @@ class EmulatedStage:
     # ------------------------------------------------------------ inspection
     @property
     def output_v(self) -> float:
-        """The command the amplifier holds now, V."""
+        """Return the command the amplifier holds now, V."""
         return float(self.io[IO_COMMAND])
 
     @property
     def sample(self) -> int:
-        """The device's sample index."""
+        """Return the device's sample index."""
         return int(self.io[IO_SAMPLE])
 
     def __repr__(self) -> str:

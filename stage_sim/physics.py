@@ -1,4 +1,19 @@
-"""Emulator of one axis of the Spyder stage: the identified model plus real effects.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Emulator of one axis of the Spyder stage: the identified model plus real effects.
 
 The nominal model (SPEC section 4, :func:`cglp_core.model.plant.stage_model`) read as
 a mass on a spring, in the identified units::
@@ -28,17 +43,15 @@ the exact zero-order-hold discretization; otherwise fixed-step RK4 with
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
-
-import numpy as np
-import scipy.linalg
+import math
 
 from cglp_core._jit import jit, kernel, numba_types
-from cglp_core.model.plant import MODEL_DEN, MODEL_NUM_UM_PER_V, UM, stage_model
-
-from stage_sim.presets import PRESETS
 from cglp_core.errors import ParameterError
+from cglp_core.model.plant import MODEL_DEN, MODEL_NUM_UM_PER_V, stage_model, UM
+import numpy as np
+import scipy.linalg
+from stage_sim.presets import PRESETS
 
 __all__ = ['StageConfig', 'Stage', 'make_stage', 'nominal_plant', 'stage_step',
            'stage_step_py', 'step_signature', 'INTEGRATORS']
@@ -53,7 +66,8 @@ INTEGRATORS = ('auto', 'zoh', 'rk4')
 
 
 def step_signature():
-    """numba signature of :func:`stage_step`, for ``numba.types.FunctionType``.
+    """
+    Numba signature of :func:`stage_step`, for ``numba.types.FunctionType``.
 
     Imports numba; None without it.  See :meth:`Stage.kernel`.
     """
@@ -107,7 +121,7 @@ def _uniform(state):
 
 @kernel
 def _sample(state, params):
-    """Encoder reading of the current position, with noise (no delay)."""
+    """Read the encoder at the current position, with noise (no delay)."""
     y = state[S_X1]
     q = params[P_Q]
     if q > 0.0:
@@ -134,7 +148,8 @@ def _deriv(x1, v1, x2, v2, u, params):
 
 @kernel
 def stage_step(state, params, u):
-    """Advance the stage one sample with command ``u`` (V) held; return the measurement.
+    """
+    Advance the stage one sample with command ``u`` (V) held; return the measurement.
 
     Parameters
     ----------
@@ -148,6 +163,7 @@ def stage_step(state, params, u):
     float
         The new encoder measurement in metres (quantized, noisy and delayed as
         configured); also stored in ``state``.
+
     """
     usat = params[P_USAT]
     sat = 0.0
@@ -242,12 +258,14 @@ def _run_open_loop(state, params, u):
 
 
 def nominal_plant():
-    """The linear model the ``nominal`` preset reproduces exactly, in m/V.
+    """
+    Return the linear model the ``nominal`` preset reproduces exactly, in m/V.
 
     Returns
     -------
     control.TransferFunction
         :func:`cglp_core.model.plant.stage_model`.
+
     """
     return stage_model()
 
@@ -265,14 +283,16 @@ def _number(value, name, lo, hi, *, lo_open=False, allow_inf=False, rng=None):
 
 
 def _integer(value, name, lo, hi):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) \
+            or not lo <= value <= hi:
         raise ParameterError(f'{name} must be an integer in [{lo}, {hi}], got {value!r}')
     return int(value)
 
 
 @dataclass(frozen=True)
 class StageConfig:
-    """Parameters of the stage emulator (SI units); defaults are the ``nominal`` preset.
+    """
+    Parameters of the stage emulator (SI units); defaults are the ``nominal`` preset.
 
     Parameters
     ----------
@@ -318,6 +338,7 @@ class StageConfig:
     ------
     ValueError
         A parameter outside its range; the message names it and the range.
+
     """
 
     fs: float = 10e3
@@ -344,8 +365,8 @@ class StageConfig:
         f = _number(self.mode_frequency, 'mode_frequency', 0.0, self.fs / 2,
                     rng=f'0 (off) or [100, fs/2 = {self.fs / 2:g}] Hz')
         if 0.0 < f < 100.0:
-            raise ParameterError(f'mode_frequency must be 0 (off) or in [100, fs/2 = {self.fs / 2:g}]'
-                             f' Hz, got {self.mode_frequency!r}')
+            raise ParameterError('mode_frequency must be 0 (off) or in '
+                                 f'[100, fs/2 = {self.fs / 2:g}] Hz, got {self.mode_frequency!r}')
         set_('mode_frequency', f)
         set_('mode_damping', _number(self.mode_damping, 'mode_damping', 0.0, 1.0,
                                      lo_open=True, rng='(0, 1]'))
@@ -367,23 +388,24 @@ class StageConfig:
                                  f'got {self.method!r}')
         if self.method == 'zoh' and not self.linear:
             raise ParameterError("method='zoh' is exact only for linear dynamics: it needs "
-                             'hardening = 0 and end_stop = inf')
+                                 'hardening = 0 and end_stop = inf')
 
     @property
     def linear(self) -> bool:
-        """True when the dynamics (not the sensor/actuator effects) are linear."""
+        """Tell whether the dynamics (not the sensor/actuator effects) are linear."""
         return self.hardening == 0.0 and math.isinf(self.end_stop)
 
     @property
     def integrator(self) -> str:
-        """The stepping actually used: ``'zoh'`` or ``'rk4'``."""
+        """Return the stepping actually used: ``'zoh'`` or ``'rk4'``."""
         if self.method == 'auto':
             return 'zoh' if self.linear else 'rk4'
         return self.method
 
 
 class Stage:
-    """One emulated stage axis; see the module docstring for the physics.
+    """
+    One emulated stage axis; see the module docstring for the physics.
 
     Parameters
     ----------
@@ -396,6 +418,7 @@ class Stage:
     quantity lives in one float64 ``state`` array advanced by the kernel
     :func:`stage_step`, so :meth:`step` in Python and a compiled loop over
     :meth:`kernel` produce the same numbers and see the same stage.
+
     """
 
     def __init__(self, config: StageConfig | None = None):
@@ -475,7 +498,8 @@ class Stage:
         return 1.0 / self.config.fs
 
     def holding_command(self, position: float) -> float:
-        """Constant command (V) that holds the stage at rest at ``position`` (m).
+        """
+        Constant command (V) that holds the stage at rest at ``position`` (m).
 
         At rest every velocity is zero and the second-mode spring is relaxed
         (``x2 = x1``), so the only forces are the flexure and the actuator; the
@@ -490,7 +514,8 @@ class Stage:
         return p['k'] * x * (1.0 + self.config.hardening * r * r) / p['b']
 
     def reset(self, position: float = 0.0, seed: int | None = None) -> None:
-        """Put the stage at rest at ``position`` (m), in static equilibrium.
+        """
+        Put the stage at rest at ``position`` (m), in static equilibrium.
 
         Velocities are zero, the second mass sits at the same position (its
         spring relaxed), end-stop counter and flags are cleared, the noise
@@ -502,6 +527,7 @@ class Stage:
         ------
         ValueError
             ``position`` is not finite or lies beyond the end stops.
+
         """
         lim = self.config.end_stop
         x = _number(position, 'position', -lim, lim, rng=f'[-{lim:g}, {lim:g}] m (end stops)')
@@ -521,18 +547,21 @@ class Stage:
         st[S_MEAS] = y
 
     def step(self, u_volts: float) -> None:
-        """Advance one sample with ``u_volts`` held (ZOH); saturation is applied.
+        """
+        Advance one sample with ``u_volts`` held (ZOH); saturation is applied.
 
         Raises
         ------
         ValueError
             ``u_volts`` is not a finite number.
+
         """
         u = _number(u_volts, 'u_volts', -math.inf, math.inf, rng='(-inf, inf) V (finite)')
         jit(stage_step)(self._state, self._params, u)
 
     def run(self, u) -> np.ndarray:
-        """Open-loop: apply the commands ``u`` (V) in turn, return the measurements.
+        """
+        Open-loop: apply the commands ``u`` (V) in turn, return the measurements.
 
         Equivalent to ``[step(v) or measure() for v in u]`` but in compiled code.
         """
@@ -542,37 +571,39 @@ class Stage:
         return jit(_run_open_loop)(self._state, self._params, u)
 
     def measure(self) -> float:
-        """Encoder reading (m) at the current sample: quantized, noisy, delayed as configured.
+        """
+        Read the encoder (m) at the current sample: quantized, noisy, delayed as configured.
 
         Reading twice returns the same value; the noise is drawn once per sample.
         """
         return float(self._state[S_MEAS])
 
     def position(self) -> float:
-        """True position of the encoder body (m)."""
+        """Return the true position of the encoder body (m)."""
         return float(self._state[S_X1])
 
     def velocity(self) -> float:
-        """True velocity of the encoder body (m/s)."""
+        """Return the true velocity of the encoder body (m/s)."""
         return float(self._state[S_V1])
 
     @property
     def at_end_stop(self) -> bool:
-        """True if the stage touched an end stop during the last step."""
+        """Tell whether the stage touched an end stop during the last step."""
         return bool(self._state[S_ATSTOP])
 
     @property
     def end_stop_hits(self) -> int:
-        """Number of times the stage ran into an end stop since :meth:`reset`."""
+        """Count the times the stage ran into an end stop since :meth:`reset`."""
         return int(self._state[S_HITS])
 
     @property
     def saturated(self) -> bool:
-        """True if the last step's command was clipped by the amplifier."""
+        """Tell whether the last step's command was clipped by the amplifier."""
         return bool(self._state[S_SAT])
 
     def kernel(self):
-        """The compiled fast path: ``(step_fn, state, params)``.
+        """
+        Return the compiled fast path: ``(step_fn, state, params)``.
 
         ``step_fn(state, params, u) -> float`` advances one sample in place and
         returns the new measurement; it is :func:`stage_step`, the function
@@ -592,6 +623,7 @@ class Stage:
         there as is.  The indirect call costs nothing measurable next to the
         RK4 step: a 200 000-sample ``spyder`` loop took 0.083 s either way.
         Without numba, ``step_fn`` is the plain Python function.
+
         """
         return jit(stage_step), self._state, self._params
 
@@ -603,7 +635,8 @@ class Stage:
 
 
 def make_stage(preset: str = 'nominal', fs: float = 10e3, **overrides) -> Stage:
-    """Build a :class:`Stage` from a named preset.
+    """
+    Build a :class:`Stage` from a named preset.
 
     Parameters
     ----------
@@ -619,6 +652,7 @@ def make_stage(preset: str = 'nominal', fs: float = 10e3, **overrides) -> Stage:
     ------
     ValueError
         Unknown preset or field, or a parameter out of range.
+
     """
     if preset not in PRESETS:
         raise ParameterError(f'preset must be one of {sorted(PRESETS)}, got {preset!r}')
@@ -627,4 +661,3 @@ def make_stage(preset: str = 'nominal', fs: float = 10e3, **overrides) -> Stage:
     if unknown:
         raise ParameterError(f'unknown stage parameter(s) {unknown}; allowed: {sorted(names)}')
     return Stage(StageConfig(**{**PRESETS[preset], 'fs': fs, **overrides}))
-

@@ -1,4 +1,19 @@
-"""Named parameter sets for :func:`stage_sim.physics.make_stage`.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Named parameter sets for :func:`stage_sim.physics.make_stage`.
 
 ``nominal``
     The identified linear model and nothing else: exact ZOH stepping, no
@@ -61,6 +76,7 @@
 from __future__ import annotations
 
 import math
+
 from cglp_core.errors import ParameterError
 
 __all__ = ['PRESETS', 'amplifier_limit']
@@ -82,12 +98,14 @@ PRESETS: dict[str, dict] = {
 
 
 def amplifier_limit(preset: str) -> float:
-    """The amplifier limit of ``preset`` in V (``inf``: none), the controller's default range.
+    """
+    Return the amplifier limit of ``preset`` in V (``inf``: none), the controller's default range.
 
     Raises
     ------
     ValueError
         ``preset`` is not one of :data:`PRESETS`.
+
     """
     if preset not in PRESETS:
         raise ParameterError(f'preset must be one of {", ".join(PRESETS)}; got {preset!r}')

@@ -1,4 +1,19 @@
-"""The stage's side of the sample protocol without ROS: commands in, samples out.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The stage's side of the sample protocol without ROS: commands in, samples out.
 
 :class:`StageStepper` drives a :class:`stage_sim.physics.Stage` by the rules
 of the ``stage_sim`` node, as plain method calls (times are arguments, so
@@ -38,6 +53,7 @@ Examples
 True
 >>> st.on_command(1, 1.0, t=0.0) is None, st.finished
 (True, True)
+
 """
 from __future__ import annotations
 
@@ -67,7 +83,8 @@ class Sample(NamedTuple):
 
 
 class StageEvent(NamedTuple):
-    """A diagnostic: ``level`` (:data:`OK` or :data:`ERROR`), ``kind`` and its text.
+    """
+    A diagnostic: ``level`` (:data:`OK` or :data:`ERROR`), ``kind`` and its text.
 
     ``kind`` (``'end_stop'``, ``'command'``, ``'stall'``, ``'recovered'``,
     ``'finished'``) lets a caller throttle its log per fault kind.
@@ -80,7 +97,8 @@ class StageEvent(NamedTuple):
 
 @dataclasses.dataclass(frozen=True)
 class StepperConfig:
-    """Settings of a :class:`StageStepper` (validated on construction).
+    """
+    Settings of a :class:`StageStepper` (validated on construction).
 
     Parameters
     ----------
@@ -94,6 +112,7 @@ class StepperConfig:
         Realtime: no command for this long holds 0 V, s, > 0.
     initial_position : float
         Start at rest here, m (finite).
+
     """
 
     fs: float = 10e3
@@ -124,7 +143,8 @@ def _ignore(event: StageEvent) -> None:
 
 
 class StageStepper:
-    """The stage's sample protocol on a :class:`~stage_sim.physics.Stage` (module notes).
+    """
+    The stage's sample protocol on a :class:`~stage_sim.physics.Stage` (module notes).
 
     Parameters
     ----------
@@ -145,6 +165,7 @@ class StageStepper:
         The counters (:data:`COUNTERS`).
     fault : str
         The current fault ('' when none).
+
     """
 
     def __init__(self, stage, config: StepperConfig | None = None,
@@ -180,12 +201,14 @@ class StageStepper:
         self.y = stage.measure()
 
     def set_stall_timeout(self, seconds: float) -> None:
-        """Change the realtime command stall timeout, s (> 0).
+        """
+        Change the realtime command stall timeout, s (> 0).
 
         Raises
         ------
         cglp_core.errors.ParameterError
             Not a positive finite number (nothing changes).
+
         """
         self.config = dataclasses.replace(self.config, stall_timeout_s=seconds)
         self.stall_timeout_s = self.config.stall_timeout_s
@@ -210,7 +233,7 @@ class StageStepper:
         return Sample(self.k, self.y)
 
     def published(self, t: float) -> None:
-        """The newest sample went out at time ``t`` (the command latency starts there)."""
+        """Record that the newest sample went out at ``t`` (the command latency starts there)."""
         self._pub_time[self.k % _RING] = t
 
     def _advance(self, u: float) -> None:
@@ -231,11 +254,12 @@ class StageStepper:
             self._report(OK, 'finished', f'finished {self.k} samples')
 
     def on_garbage(self) -> None:
-        """An undecodable command: counted as ignored."""
+        """Count an undecodable command as ignored."""
         self.counts['ignored_commands'] += 1
 
     def on_command(self, j: int, u: float, t: float) -> Sample | None:
-        """Command ``u`` (V) stamped with sample ``j`` arrived at ``t``.
+        """
+        Command ``u`` (V) stamped with sample ``j`` arrived at ``t``.
 
         Returns the next measurement to publish (lockstep), else None.
         """
@@ -245,7 +269,8 @@ class StageStepper:
             return None
         if u - u != 0.0:                                # NaN or inf: 0 V
             self.counts['nonfinite_commands'] += 1
-            self._report(ERROR, 'command', f'non-finite command {u!r} for sample {j}: applying 0 V')
+            self._report(ERROR, 'command',
+                         f'non-finite command {u!r} for sample {j}: applying 0 V')
             u = 0.0
         elif self.fault.startswith('non-finite'):
             self._report(OK, 'recovered', f'good command again at sample {j}')
@@ -296,7 +321,8 @@ class StageStepper:
             if not self._stalled:
                 self._stalled = True
                 self.counts['command_stalls'] += 1
-                self._report(ERROR, 'stall', f'no command for {1e3 * (t - self._last_cmd_time):.3g} ms '
+                self._report(ERROR, 'stall',
+                             f'no command for {1e3 * (t - self._last_cmd_time):.3g} ms '
                              f'(> {self.stall_timeout_s * self.fs:g} sample periods): '
                              'holding 0 V')
             self.u_held = 0.0

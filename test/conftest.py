@@ -1,4 +1,19 @@
-"""Test configuration: keep DDS on this machine and give each test a domain no other run uses.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Test configuration: keep DDS on this machine and give each test a domain no other run uses.
 
 ``ROS_DOMAIN_ID`` set (a CI job, a developer): every test uses it.  Not set:
 each test takes a free domain (:mod:`ros_domains`: a lock file per domain plus
@@ -15,7 +30,6 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('MPLBACKEND', 'Agg')
 
 import pytest  # noqa: E402
-
 from ros_domains import take_domain  # noqa: E402  (pytest puts test/ on sys.path)
 
 #: The user's choice, read once: the fixture below exports a domain per test.
@@ -30,7 +44,7 @@ _held = [_SESSION]
 
 
 def next_domain_id() -> int:
-    """A domain for a module-scoped fixture: the chosen one, or a free one held to the end."""
+    """Take a domain for a module-scoped fixture: the chosen one, or a free one held to the end."""
     lock = take_domain(_CHOSEN, start=next(_next_start))
     _held.append(lock)              # released when this process exits
     return lock.domain
@@ -38,7 +52,7 @@ def next_domain_id() -> int:
 
 @pytest.fixture
 def ros_domain_id() -> int:
-    """The test's ROS_DOMAIN_ID (also exported for child processes)."""
+    """Yield the test's ROS_DOMAIN_ID (also exported for child processes)."""
     lock = take_domain(_CHOSEN, start=next(_next_start))
     old = os.environ.get('ROS_DOMAIN_ID')
     os.environ['ROS_DOMAIN_ID'] = str(lock.domain)
@@ -54,7 +68,7 @@ def ros_domain_id() -> int:
 
 @pytest.fixture
 def ros_context(ros_domain_id):
-    """An initialised rclpy context on the test's own domain."""
+    """Yield an initialised rclpy context on the test's own domain."""
     rclpy = pytest.importorskip('rclpy')
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=ros_domain_id)

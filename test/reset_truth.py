@@ -1,4 +1,19 @@
-"""Independent truth for the describing-function tests.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Independent truth for the describing-function tests.
 
 The periodic steady state of a reset system driven by ``sin(w t)``, computed in
 the time domain: exact state transition between the zero crossings (an
@@ -14,7 +29,8 @@ from scipy.linalg import expm
 
 
 def steady_state_half_period(sys, w: float, points: int = 4001):
-    """Output over the first half period ``[0, pi/w]`` of the steady state.
+    """
+    Output over the first half period ``[0, pi/w]`` of the steady state.
 
     The reset happens at ``t = 0`` (the value there is the post-reset one) and
     the last sample is the value just before the next reset; the second half
@@ -42,7 +58,8 @@ def steady_state_half_period(sys, w: float, points: int = 4001):
 
 
 def harmonic_from_time_domain(sys, w: float, n: int, points: int = 4001) -> complex:
-    """Complex gain of harmonic ``n``: output ``|H| sin(n w t + angle H)``.
+    """
+    Complex gain of harmonic ``n``: output ``|H| sin(n w t + angle H)``.
 
     Even harmonics vanish by the half-wave symmetry; for odd ``n`` the second
     half period contributes as much as the first, so only the first (smooth)

@@ -1,4 +1,19 @@
-"""Test helper: which ROS domain a test runs in, so that parallel test runs never meet.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Test helper: which ROS domain a test runs in, so that parallel test runs never meet.
 
 Not a test module (no ``test_`` prefix); ``conftest.py`` uses it.
 
@@ -17,21 +32,21 @@ from __future__ import annotations
 import errno
 import fcntl
 import os
+from pathlib import Path
 import socket
 import tempfile
-from pathlib import Path
 
 DOMAINS = range(1, 102)
 LOCK_DIR = Path(tempfile.gettempdir()) / 'cglp-ros-domains'
 
 
 def discovery_port(domain: int) -> int:
-    """The unicast discovery port of participant 0 in ``domain`` (RTPS default mapping)."""
+    """Return the unicast discovery port of participant 0 in ``domain`` (RTPS default mapping)."""
     return 7400 + 250 * domain + 10
 
 
 def port_in_use(port: int) -> bool:
-    """A UDP socket on this host already has ``port`` (a DDS participant is in the domain)."""
+    """Tell whether a UDP socket on this host has ``port`` (a DDS participant is in the domain)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         try:
             sock.bind(('0.0.0.0', port))
@@ -67,7 +82,8 @@ def _try_lock(domain: int, lock_dir: Path) -> int | None:
 
 
 def take_domain(environ=os.environ, lock_dir: Path = LOCK_DIR, start: int = 0) -> DomainLock:
-    """The domain for one test: ``ROS_DOMAIN_ID`` if set, else a free one, held until released.
+    """
+    Take the domain for one test: ``ROS_DOMAIN_ID`` if set, else a free one, held until released.
 
     ``start`` rotates where the search begins (so consecutive tests of one
     process do not reuse a domain whose participants may still be shutting
@@ -77,6 +93,7 @@ def take_domain(environ=os.environ, lock_dir: Path = LOCK_DIR, start: int = 0) -
     ------
     RuntimeError
         Every domain is taken.
+
     """
     chosen = environ.get('ROS_DOMAIN_ID', '').strip()
     if chosen:

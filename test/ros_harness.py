@@ -1,4 +1,19 @@
-"""Test helper: the controller node driven sample by sample by a test-side stage.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Test helper: the controller node driven sample by sample by a test-side stage.
 
 Not a test module (no ``test_`` prefix).  The harness plays stage and
 trajectory over real DDS topics: it publishes r_k then y_k, waits for u_k and
@@ -11,18 +26,18 @@ import time
 
 
 class Harness:
+
     def __init__(self, context, params: dict | None = None, fs: float = 10e3):
+        from cglp_ros.nodes.common import make_executor
+        from cglp_ros.nodes.controller import ControllerNode
+        from cglp_ros.wire import topics as T
+        from cglp_ros.wire.codec import joint_decoder, joint_encoder
+        from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.node import Node
         from rclpy.parameter import Parameter
         from rclpy.parameter_client import AsyncParameterClient
         from sensor_msgs.msg import JointState
-
-        from cglp_ros.wire import topics as T
-        from cglp_ros.nodes.controller import ControllerNode
-        from cglp_ros.wire.codec import joint_decoder, joint_encoder
-        from cglp_ros.nodes.common import make_executor
-        from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
         self.fs = fs
         overrides = dict(params or {})
         self.ctrl = ControllerNode(context=context, parameter_overrides=[
@@ -87,7 +102,7 @@ class Harness:
         return future.result()
 
     def set_params(self, **values):
-        """SetParameters service call; returns the list of SetParametersResult."""
+        """Call the SetParameters service; return the list of SetParametersResult."""
         from rclpy.parameter import Parameter
         resp = self.call(self.params.set_parameters(
             [Parameter(k, value=v) for k, v in values.items()]))
@@ -119,8 +134,8 @@ class Harness:
 
 
 def tracking_signals(n: int, fs: float = 10e3):
-    """The tracking reference and feedforward of the experiment (first n samples)."""
-    from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
+    """Return the tracking reference and feedforward of the experiment (first n samples)."""
+    from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
     r, u_ff, _ = experiment_signals(ExperimentConfig(test='tracking', duration=n / fs, fs=fs,
                                                      skip_s=0.0))
     return r, u_ff

@@ -1,4 +1,19 @@
-"""Open-loop describing-function analysis of a reset control loop.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Open-loop describing-function analysis of a reset control loop.
 
 The open-loop DF is ``L(jw) = DF_C(w) G(jw)``: the controller's DF times the
 plant's frequency response.  Crossover, phase margin and the gain at a high
@@ -9,18 +24,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-from scipy.optimize import brentq
-
 from cglp_core.model.describing_function import harmonics
 from cglp_core.model.frf_data import as_frf_data, model_response
+import numpy as np
+from scipy.optimize import brentq
 
 __all__ = ['plant_response', 'open_loop_df', 'crossovers', 'phase_margin', 'gain_db_at',
            'LoopMargins']
 
 
 def plant_response(plant, w) -> np.ndarray:
-    """Frequency response of a plant at ``w`` rad/s: the one place plants are evaluated.
+    """
+    Frequency response of a plant at ``w`` rad/s: the one place plants are evaluated.
 
     ``plant`` is a continuous python-control LTI model (evaluated at
     ``s = jw``), a discrete one (at ``z = exp(jw dt)``, e.g. the ZOH-sampled
@@ -47,14 +62,16 @@ def crossovers(controller, plant, w_min: float, w_max: float, points: int = 400)
     log_gain = np.log(np.abs(open_loop_df(controller, plant, grid)))
     found = []
     for i in np.flatnonzero(np.sign(log_gain[:-1]) != np.sign(log_gain[1:])):
-        f = lambda lw: float(np.log(np.abs(open_loop_df(controller, plant, [np.exp(lw)])[0])))
+        def f(lw):
+            return float(np.log(np.abs(open_loop_df(controller, plant, [np.exp(lw)])[0])))
         found.append(np.exp(brentq(f, np.log(grid[i]), np.log(grid[i + 1]), xtol=1e-12)))
     return np.asarray(found)
 
 
 @dataclass(frozen=True)
 class LoopMargins:
-    """Phase margin and where it is taken.
+    """
+    Phase margin and where it is taken.
 
     Attributes
     ----------
@@ -64,6 +81,7 @@ class LoopMargins:
         Crossover frequency of that margin, rad/s.
     crossovers : ndarray
         Every gain crossover found, rad/s.
+
     """
 
     pm_deg: float
@@ -88,12 +106,15 @@ def gain_db_at(controller, plant, w: float) -> float:
 
 
 def loop_predictions(controller, plant, wc: float, w_low: float, w_high: float) -> dict:
-    """DF predictions that sit beside measured tracking and precision.
+    """
+    DF predictions that sit beside measured tracking and precision.
 
     Parameters
     ----------
     controller : ResetController
+        The controller of the loop.
     plant : LTI
+        The plant of the loop.
     wc : float
         Design crossover, rad/s.
     w_low : float
@@ -107,6 +128,7 @@ def loop_predictions(controller, plant, wc: float, w_low: float, w_high: float) 
         ``l_low_db`` (|L| at ``w_low``), ``g_pre_db`` (|L| at ``w_high``),
         ``h3_wc_db`` (|H3 of the open loop| at ``wc``) and ``h3_ratio_wc``
         (controller ``|H3| / |H1|`` at ``wc``, the nonlinearity measure).
+
     """
     h = harmonics(controller, np.array([wc]), (1, 3))
     l3 = h[3][0] * plant_response(plant, [3 * wc])[0]

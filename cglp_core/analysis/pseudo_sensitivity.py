@@ -1,4 +1,19 @@
-"""Closed-loop higher-order harmonics of a reset loop: the pseudo-sensitivity (SPEC section 6).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Closed-loop higher-order harmonics of a reset loop: the pseudo-sensitivity (SPEC section 6).
 
 For the series loop ``r -> e -> R -> C_L -> P -> y``, ``e = r - y``, with
 ``R`` the reset element fed by the error and ``C_L`` the linear rest of the
@@ -41,17 +56,15 @@ open-loop stable (:func:`base_loop_is_stable`).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import numbers
-from dataclasses import dataclass
-
-import numpy as np
-
-from cglp_core.errors import DesignError, InputError, ParameterError
 
 from cglp_core.analysis.loop import plant_response
+from cglp_core.errors import DesignError, InputError, ParameterError
 from cglp_core.model.describing_function import harmonics
-from cglp_core.model.reset_system import ResetController, ResetSystem, as_state_space
+from cglp_core.model.reset_system import as_state_space, ResetController, ResetSystem
+import numpy as np
 
 __all__ = ['PseudoSensitivity', 'pseudo_sensitivity', 'plant_frequency_response',
            'base_loop_is_stable', 'error_waveform', 'peak_of_odd_series', 'as_reset_controller',
@@ -66,7 +79,8 @@ MAX_HARMONICS = 4096
 
 
 def as_reset_controller(controller) -> ResetController:
-    """A :class:`ResetController` from a controller, a bare reset element or a Design.
+    """
+    Build a :class:`ResetController` from a controller, a bare reset element or a Design.
 
     Parameters
     ----------
@@ -77,6 +91,7 @@ def as_reset_controller(controller) -> ResetController:
     ------
     ValueError
         For anything else.
+
     """
     if isinstance(controller, ResetController):
         return controller
@@ -86,7 +101,7 @@ def as_reset_controller(controller) -> ResetController:
     if isinstance(inner, ResetController):
         return inner
     raise ParameterError(f'controller must be a ResetController, a ResetSystem or a Design, '
-                     f'got {type(controller).__name__}')
+                         f'got {type(controller).__name__}')
 
 
 def _is_lti_model(plant) -> bool:
@@ -101,7 +116,10 @@ def _is_lti_model(plant) -> bool:
 
 
 def plant_frequency_response(plant, w) -> np.ndarray:
-    """The plant's complex frequency response at ``w`` rad/s (the one place a plant is evaluated).
+    """
+    Return the plant's complex frequency response at ``w`` rad/s.
+
+    This is the one place a plant is evaluated.
 
     Parameters
     ----------
@@ -121,6 +139,7 @@ def plant_frequency_response(plant, w) -> np.ndarray:
     ValueError
         The plant cannot be evaluated at ``w`` (e.g. FRF data that does not
         cover it), or returns non-finite values.
+
     """
     w = np.asarray(w, dtype=float)
     flat = w.reshape(-1)
@@ -137,7 +156,8 @@ def plant_frequency_response(plant, w) -> np.ndarray:
 
 
 def _closed_loop_poles(controller: ResetController, plant) -> np.ndarray:
-    """Eigenvalues of the base linear loop (negative unity feedback, ``r = 0``).
+    """
+    Eigenvalues of the base linear loop (negative unity feedback, ``r = 0``).
 
     ``u = Cc xc + Dc e`` and ``e = -(Cp xp + Dp u)`` give
     ``u = (Cc xc - Dc Cp xp) / (1 + Dc Dp)``.
@@ -158,12 +178,13 @@ def _closed_loop_poles(controller: ResetController, plant) -> np.ndarray:
 
 
 def _wrap(angle: float) -> float:
-    """An angle in (-pi, pi]."""
+    """Wrap an angle into (-pi, pi]."""
     return float(np.angle(np.exp(1j * angle)))
 
 
 def _nyquist_is_stable(controller: ResetController, plant) -> bool:
-    """Nyquist count for a frequency-response plant assumed open-loop stable.
+    """
+    Nyquist count for a frequency-response plant assumed open-loop stable.
 
     Contour: the imaginary axis indented around the controller's poles at the
     origin (its integrators, ``k`` of them).  With ``D`` the change of
@@ -198,11 +219,13 @@ def _nyquist_is_stable(controller: ResetController, plant) -> bool:
 
 
 def base_loop_is_stable(controller, plant) -> bool:
-    """Whether the base linear loop (every ``A_rho`` replaced by ``I``) is stable.
+    """
+    Whether the base linear loop (every ``A_rho`` replaced by ``I``) is stable.
 
     Parameters
     ----------
     controller : ResetController, ResetSystem or Design
+        The controller of the loop (see :func:`as_reset_controller`).
     plant : LTI model or frequency-response data
         LTI: exact closed-loop eigenvalues.  Frequency-response data or a
         callable: the Nyquist criterion, assuming the plant itself is
@@ -211,6 +234,7 @@ def base_loop_is_stable(controller, plant) -> bool:
     Returns
     -------
     bool
+
     """
     controller = as_reset_controller(controller)
     if _is_lti_model(plant):
@@ -236,7 +260,8 @@ def _fft_size(highest_order: int) -> int:
 
 
 def error_waveform(s_n: np.ndarray, orders: np.ndarray, points: int | None = None) -> np.ndarray:
-    """``e(theta)/|r| = sum_n |S_n| sin(n theta + angle S_n)`` on a uniform grid over one period.
+    """
+    ``e(theta)/|r| = sum_n |S_n| sin(n theta + angle S_n)`` on a uniform grid over one period.
 
     Parameters
     ----------
@@ -251,12 +276,13 @@ def error_waveform(s_n: np.ndarray, orders: np.ndarray, points: int | None = Non
     Returns
     -------
     ndarray, shape ``(..., points)``
+
     """
     orders = np.asarray(orders, dtype=int)
     points = _fft_size(int(orders.max())) if points is None else int(points)
     if points <= 2 * int(orders.max()):
         raise ParameterError(f'points must exceed twice the highest harmonic ({orders.max()}), '
-                         f'got {points}')
+                             f'got {points}')
     spectrum = np.zeros(s_n.shape[:-1] + (points // 2 + 1,), dtype=complex)
     # sin(n th + phi) = Re(-j S_n e^{j n th}); irfft scales bin n by 2/points.
     spectrum[..., orders] = -1j * s_n * (points / 2.0)
@@ -264,7 +290,8 @@ def error_waveform(s_n: np.ndarray, orders: np.ndarray, points: int | None = Non
 
 
 def peak_of_odd_series(s_n: np.ndarray, orders: np.ndarray) -> np.ndarray:
-    """``max over theta of |sum_n |S_n| sin(n theta + angle S_n)|``, refined between grid points.
+    """
+    ``max over theta of |sum_n |S_n| sin(n theta + angle S_n)|``, refined between grid points.
 
     The grid maximum is refined by a parabola through it and its neighbours
     (the waveform is smooth, so the error is far below the 0.1 % the harmonic
@@ -273,6 +300,7 @@ def peak_of_odd_series(s_n: np.ndarray, orders: np.ndarray) -> np.ndarray:
     wave = np.abs(error_waveform(s_n, orders))
     i = np.argmax(wave, axis=-1)
     size = wave.shape[-1]
+
     def take(index):
         return np.take_along_axis(wave, (index % size)[..., None], axis=-1)[..., 0]
     mid, left, right = take(i), take(i - 1), take(i + 1)
@@ -284,7 +312,8 @@ def peak_of_odd_series(s_n: np.ndarray, orders: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PseudoSensitivity:
-    """Closed-loop harmonics of a reset loop at a set of frequencies.
+    """
+    Closed-loop harmonics of a reset loop at a set of frequencies.
 
     Attributes
     ----------
@@ -306,6 +335,7 @@ class PseudoSensitivity:
         Sensitivity of the base linear loop at ``w``, ``S_bl(j w)``.
     rtol : float
         The convergence tolerance on ``S_inf``.
+
     """
 
     w: np.ndarray
@@ -350,7 +380,8 @@ def _loop_harmonics(controller: ResetController, plant, w: np.ndarray, orders: n
 def pseudo_sensitivity(controller, plant, w, rtol: float = DEFAULT_RTOL,
                        n_harmonics: int | None = None, max_harmonics: int = MAX_HARMONICS,
                        check_stability: bool = True) -> PseudoSensitivity:
-    """Closed-loop harmonics ``S_n``, ``S_inf`` and ``sigma_2`` of a reset loop (SPEC section 6).
+    """
+    Closed-loop harmonics ``S_n``, ``S_inf`` and ``sigma_2`` of a reset loop (SPEC section 6).
 
     Parameters
     ----------
@@ -385,6 +416,7 @@ def pseudo_sensitivity(controller, plant, w, rtol: float = DEFAULT_RTOL,
         Bad frequencies or tolerance; the base linear loop (``gamma = 1``
         counterpart) is unstable, where ``S_bl`` and therefore the prediction
         mean nothing; or no convergence within ``max_harmonics``.
+
     """
     ctrl = as_reset_controller(controller)
     w = _check_frequencies(w)
@@ -392,8 +424,8 @@ def pseudo_sensitivity(controller, plant, w, rtol: float = DEFAULT_RTOL,
         raise ParameterError(f'rtol must be a number in (0, 0.1], got {rtol!r}')
     if check_stability and not base_loop_is_stable(ctrl, plant):
         raise DesignError(f'the base linear loop (every A_rho = I, the gamma = 1 counterpart) of '
-                         f'{ctrl.name} with this plant is unstable: its sensitivity S_bl, and so '
-                         'the pseudo-sensitivity, is meaningless; refusing the prediction')
+                          f'{ctrl.name} with this plant is unstable: its sensitivity S_bl, and so '
+                          'the pseudo-sensitivity, is meaningless; refusing the prediction')
     if n_harmonics is not None:
         if isinstance(n_harmonics, bool) or int(n_harmonics) != n_harmonics or n_harmonics < 1:
             raise ParameterError(f'n_harmonics must be an integer >= 1, got {n_harmonics!r}')
@@ -435,7 +467,7 @@ def pseudo_sensitivity(controller, plant, w, rtol: float = DEFAULT_RTOL,
     if np.any(used == 0):
         bad = w[used == 0] / (2 * np.pi)
         raise DesignError(f'S_inf did not converge to rtol = {rtol:g} within max_harmonics = '
-                         f'{max_harmonics} odd harmonics at {bad.tolist()} Hz')
+                          f'{max_harmonics} odd harmonics at {bad.tolist()} Hz')
     keep = int(used.max())
     s_all = np.concatenate(columns, axis=1)[:, :keep]
     orders = _odd_orders(keep)

@@ -1,4 +1,19 @@
-"""Quadratic stability of a reset control loop: the H_beta condition.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Quadratic stability of a reset control loop: the H_beta condition.
 
 The loop (SPEC section 3, "Stability") is negative unity feedback ``e = r - y``
 around a strictly proper linear plant ``(A_p, B_p, C_p)``; the controller
@@ -76,16 +91,15 @@ loop comes out 'not_certified'; scaled, it is certified with margin 2.5e-3.
 """
 from __future__ import annotations
 
-import math
-import warnings
 from dataclasses import dataclass, field
+import math
 from typing import Any
+import warnings
 
+from cglp_core.errors import ParameterError
+from cglp_core.model.reset_system import as_state_space, ResetController, ResetSystem
 import numpy as np
 import scipy.linalg
-
-from cglp_core.model.reset_system import ResetController, ResetSystem, as_state_space
-from cglp_core.errors import ParameterError
 
 __all__ = ['StabilityResult', 'h_beta_test', 'closed_loop_matrix']
 
@@ -119,7 +133,8 @@ def _jsonable(value):
 
 @dataclass
 class StabilityResult:
-    """Outcome of :func:`h_beta_test`.
+    """
+    Outcome of :func:`h_beta_test`.
 
     Matrices refer to the reordered closed-loop state ``[x_p; x_nr; x_rho]``
     in the original units; ``nonreset_states`` / ``reset_states`` give the
@@ -147,6 +162,7 @@ class StabilityResult:
         certificate when not certified).
     scaling : dict
         ``time_scale`` ``w0`` (rad/s) and ``state_scale`` (diagonal of ``T``).
+
     """
 
     verdict: str
@@ -203,13 +219,13 @@ def _controller_system(controller) -> ResetSystem:
     if isinstance(controller, ResetSystem):
         return controller
     raise ParameterError('controller must be a ResetController or ResetSystem, got '
-                     f'{type(controller).__name__}')
+                         f'{type(controller).__name__}')
 
 
 def _plant_matrices(plant):
     if isinstance(plant, (ResetSystem, ResetController)):
         raise ParameterError('plant must be a linear LTI system (python-control StateSpace or '
-                         'TransferFunction), not a reset system')
+                             'TransferFunction), not a reset system')
     if getattr(plant, 'ninputs', 1) != 1 or getattr(plant, 'noutputs', 1) != 1:
         raise ParameterError('plant must be single-input single-output')
     try:
@@ -218,17 +234,19 @@ def _plant_matrices(plant):
         raise ParameterError(f'plant: {exc}') from None
     A, B, C, D = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (sys.A, sys.B, sys.C, sys.D))
     if A.size == 0 or A.shape[0] == 0:
-        raise ParameterError('plant must have at least one state (a static gain is not a plant here)')
+        raise ParameterError(
+            'plant must have at least one state (a static gain is not a plant here)')
     if not all(np.all(np.isfinite(m)) for m in (A, B, C, D)):
         raise ParameterError('plant matrices must be finite')
     if D.shape != (1, 1) or D[0, 0] != 0.0:
         raise ParameterError('plant must be strictly proper (D = 0): the reset surface e = 0 '
-                         'is then C_p x_p = 0')
+                             'is then C_p x_p = 0')
     return A, B.reshape(-1, 1), C.reshape(1, -1)
 
 
 def closed_loop_matrix(controller, plant):
-    """Closed-loop base matrix, reordered ``[x_p; x_nr; x_rho]``.
+    """
+    Closed-loop base matrix, reordered ``[x_p; x_nr; x_rho]``.
 
     Returns ``(A_cl, C_p, n_plant, nonreset_idx, reset_idx, gammas)`` where the
     index arrays refer to the flattened controller's states.
@@ -268,7 +286,8 @@ def _sym(M):
 
 
 def _eig_checks(M: np.ndarray, sign: int) -> dict:
-    """Sign-definiteness of symmetric ``M`` (sign +1: > 0, -1: < 0).
+    """
+    Sign-definiteness of symmetric ``M`` (sign +1: > 0, -1: < 0).
 
     Raw eigenvalues in original units, plus the eigenvalues of the
     diagonally equilibrated ``D^-1/2 M D^-1/2`` (a congruence, so the same
@@ -294,7 +313,8 @@ def _eig_checks(M: np.ndarray, sign: int) -> dict:
 
 
 def _structured_p(n_z: int, n_rho: int, c_row):
-    """The LMI unknown ``P`` with the H_beta structure ``B0^T P = [beta C_p, 0, P_rho]``.
+    """
+    Build the LMI unknown ``P`` with the H_beta structure ``B0^T P = [beta C_p, 0, P_rho]``.
 
     Returns ``(P, P_rho, beta)`` as cvxpy expressions/variables.
     """
@@ -320,7 +340,7 @@ def _solve_margin(At, c_row, n_z, n_rho, G, scalar_reset, solver):
     prob = cp.Problem(cp.Maximize(t), cons)
     kwargs = {}
     if solver == 'SCS':
-        kwargs = dict(eps_abs=1e-9, eps_rel=1e-9, max_iters=200000)
+        kwargs = {'eps_abs': 1e-9, 'eps_rel': 1e-9, 'max_iters': 200000}
     with warnings.catch_warnings():  # 'inaccurate' is reported through the status
         warnings.simplefilter('ignore', UserWarning)
         prob.solve(solver=solver, **kwargs)
@@ -328,8 +348,8 @@ def _solve_margin(At, c_row, n_z, n_rho, G, scalar_reset, solver):
     if status not in _OK or t.value is None:
         return status, None
     duals = [None if c.dual_value is None else _sym(np.asarray(c.dual_value)) for c in cons]
-    return status, dict(t=float(t.value), P=_sym(np.asarray(P.value)),
-                        beta=np.asarray(bt.value).reshape(-1), duals=duals)
+    return status, {'t': float(t.value), 'P': _sym(np.asarray(P.value)),
+                    'beta': np.asarray(bt.value).reshape(-1), 'duals': duals}
 
 
 def _solve_feasibility(At, c_row, n_z, n_rho, G, scalar_reset, solver):
@@ -350,7 +370,8 @@ def _solve_feasibility(At, c_row, n_z, n_rho, G, scalar_reset, solver):
 
 
 def _farkas_check(At, c_row, n_z, n_rho, G, scalar_reset, duals) -> dict:
-    """Check a dual (Farkas) certificate of infeasibility of the strict LMI.
+    """
+    Check a dual (Farkas) certificate of infeasibility of the strict LMI.
 
     ``Y, Z >= 0``, not both 0, with ``<Y - (A Z + Z A^T), F> + <X - G X G, F_rho> = 0``
     for every ``F`` in the structured subspace, make the strict system
@@ -384,7 +405,8 @@ def _farkas_check(At, c_row, n_z, n_rho, G, scalar_reset, duals) -> dict:
 
 
 def _structural_diagnosis(A_cl, Cp, n_p, n_z) -> str:
-    """Explain a structural failure of the (rho, rho) block, if there is one.
+    """
+    Explain a structural failure of the (rho, rho) block, if there is one.
 
     ``B0^T (A^T P + P A) B0 = sym(P_rho A_rr + beta C_p A_p,rho)`` because the
     last row of ``P`` is ``[beta C_p, 0, P_rho]``.  If ``C_p A_p,rho = 0``
@@ -401,7 +423,7 @@ def _structural_diagnosis(A_cl, Cp, n_p, n_z) -> str:
         if re >= -1e-12 * max(np.linalg.norm(A_rr), 1e-300):
             return ('necessary condition fails: C_p A_p,rho = 0 (the reset states do not act '
                     'on the plant output derivative, e.g. plant relative degree >= 2) and the '
-                    'reset states\' own dynamics A_rho,rho are not Hurwitz (max Re eig '
+                    "reset states' own dynamics A_rho,rho are not Hurwitz (max Re eig "
                     f'{re:.3g}), so the (rho, rho) block of A^T P + P A cannot be negative '
                     'definite for any beta, P_rho')
     return ''
@@ -447,8 +469,8 @@ def _attempt(pb, solver, T, attempts, rnd):
               and ver['equality_ok'] and ver.get('jump_ok', True))
     ver['ok'] = ok
     entry['verified'] = ok
-    return dict(solver=solver, status=status, sol=sol, t=sol['t'], P=P, beta=beta,
-                P_rho=P_rho, ver=ver, ok=ok, T=T, At=At, c_row=c_row)
+    return {'solver': solver, 'status': status, 'sol': sol, 't': sol['t'], 'P': P, 'beta': beta,
+            'P_rho': P_rho, 'ver': ver, 'ok': ok, 'T': T, 'At': At, 'c_row': c_row}
 
 
 # --------------------------------------------------------------------------- API
@@ -456,7 +478,8 @@ def _attempt(pb, solver, T, attempts, rnd):
 def h_beta_test(controller, plant, *, scale: bool = True, solvers=('CLARABEL', 'SCS'),
                 min_margin: float = 1e-7, eq_rtol: float = 1e-9, refine: int = 1
                 ) -> StabilityResult:
-    """H_beta (quadratic) stability test of a reset control loop.
+    """
+    H_beta (quadratic) stability test of a reset control loop.
 
     Parameters
     ----------
@@ -492,6 +515,7 @@ def h_beta_test(controller, plant, *, scale: bool = True, solvers=('CLARABEL', '
     ValueError
         For a controller that is not a reset system/controller or a plant that
         is not a strictly proper SISO LTI system.
+
     """
     if isinstance(solvers, str):
         solvers = (solvers,)
@@ -504,10 +528,10 @@ def h_beta_test(controller, plant, *, scale: bool = True, solvers=('CLARABEL', '
     order = np.argsort(-eigs.real)
     eigs = eigs[order]
     max_re = float(eigs.real.max())
-    common = dict(base_eigenvalues=eigs, max_real_eig=max_re, A_cl=A_cl, n_plant=n_p,
-                  nonreset_states=tuple(int(i) for i in nr_idx),
-                  reset_states=tuple(int(i) for i in r_idx),
-                  reset_values=tuple(float(g) for g in gammas))
+    common = {'base_eigenvalues': eigs, 'max_real_eig': max_re, 'A_cl': A_cl, 'n_plant': n_p,
+              'nonreset_states': tuple(int(i) for i in nr_idx),
+              'reset_states': tuple(int(i) for i in r_idx),
+              'reset_values': tuple(float(g) for g in gammas)}
     hurwitz = max_re < -1e-10 * float(np.max(np.abs(eigs)))
     if not hurwitz:
         msg = (f'{_MESSAGES["base_unstable"]}: A_cl has an eigenvalue with Re >= 0 '
@@ -522,8 +546,9 @@ def h_beta_test(controller, plant, *, scale: bool = True, solvers=('CLARABEL', '
     if not scale:
         w0, T, At = _scaling(A_cl, False)
     scalar_reset = bool(np.all(gammas == gammas[0]))
-    problem = dict(A_cl=A_cl, Cp=Cp, n_p=n_p, n_z=n_z, n_rho=n_rho, gammas=gammas,
-                   scalar_reset=scalar_reset, w0=w0, min_margin=min_margin, eq_rtol=eq_rtol)
+    problem = {'A_cl': A_cl, 'Cp': Cp, 'n_p': n_p, 'n_z': n_z, 'n_rho': n_rho, 'gammas': gammas,
+               'scalar_reset': scalar_reset, 'w0': w0, 'min_margin': min_margin,
+               'eq_rtol': eq_rtol}
 
     attempts = []
     best = None

@@ -1,13 +1,48 @@
-"""The systems: reset elements, controllers and the stage model.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The systems: reset elements, controllers and the stage model.
 
 A reset system's describing function lives here too, not in
 :mod:`cglp_core.analysis`: the CgLp constructors need the DF's corner shift
 ``alpha`` to build the element at all.
 """
-from cglp_core.model.reset_system import ResetSystem, ResetController, series, as_state_space
-from cglp_core.model.describing_function import (describing_function, hosidf, harmonics, frequency_response)
-from cglp_core.model.elements import (clegg_integrator, generalized_ci, fore, gfore, sore, gsore, cglp_gfore, cglp_gsore, cglp_series, corner_shift, cglp_phase_lead)
 from cglp_core.model.controllers import ELEMENTS, make_controller
+from cglp_core.model.describing_function import (
+    describing_function,
+    frequency_response,
+    harmonics,
+    hosidf,
+)
+from cglp_core.model.elements import (
+    cglp_gfore,
+    cglp_gsore,
+    cglp_phase_lead,
+    cglp_series,
+    clegg_integrator,
+    corner_shift,
+    fore,
+    generalized_ci,
+    gfore,
+    gsore,
+    sore,
+)
 from cglp_core.model.plant import stage_model
+from cglp_core.model.reset_system import as_state_space, ResetController, ResetSystem, series
 
-__all__ = ['ResetSystem', 'ResetController', 'series', 'as_state_space', 'describing_function', 'hosidf', 'harmonics', 'frequency_response', 'clegg_integrator', 'generalized_ci', 'fore', 'gfore', 'sore', 'gsore', 'cglp_gfore', 'cglp_gsore', 'cglp_series', 'corner_shift', 'cglp_phase_lead', 'ELEMENTS', 'make_controller', 'stage_model']
+__all__ = ['ResetSystem', 'ResetController', 'series', 'as_state_space', 'describing_function',
+           'hosidf', 'harmonics', 'frequency_response', 'clegg_integrator', 'generalized_ci',
+           'fore', 'gfore', 'sore', 'gsore', 'cglp_gfore', 'cglp_gsore', 'cglp_series',
+           'corner_shift', 'cglp_phase_lead', 'ELEMENTS', 'make_controller', 'stage_model']

@@ -1,4 +1,19 @@
-"""Series PID, CgLp-PID and reset-integrator controllers (SPEC section 3).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Series PID, CgLp-PID and reset-integrator controllers (SPEC section 3).
 
     PID(s) = Kp (s + wi)/s * (1 + s/wd)/(1 + s/wt) * 1/(1 + s/wf)
     wd = wc/a, wt = a wc, wi = wc/10, wf = 10 wc
@@ -11,13 +26,12 @@ path serves all four elements.
 """
 from __future__ import annotations
 
-import control
-import numpy as np
-
+from cglp_core.errors import ParameterError
 from cglp_core.model.elements import check_gamma, corner_shift, generalized_ci, gfore, gsore
 from cglp_core.model.reset_system import ResetController
 from cglp_core.validation import positive
-from cglp_core.errors import ParameterError
+import control
+import numpy as np
 
 __all__ = ['ELEMENTS', 'element_order', 'pi_block', 'lead_lag_block', 'make_controller']
 
@@ -55,7 +69,8 @@ def lead_lag_block(wc: float, a: float) -> control.TransferFunction:
 def make_controller(element: str, wc: float, scale_a: float, kp: float, gamma: float = 1.0,
                     beta: float = 1.0, wr_ratio: float = 1.0, wf_ratio: float = 10.0,
                     wi_ratio: float = 0.1, alpha: float | None = None) -> ResetController:
-    """Build one of the four controllers of SPEC section 3.
+    """
+    Build one of the four controllers of SPEC section 3.
 
     Parameters
     ----------
@@ -75,6 +90,7 @@ def make_controller(element: str, wc: float, scale_a: float, kp: float, gamma: f
         ``wr = wr_ratio wc``, ``wf = wf_ratio wc``, ``wi = wi_ratio wc``.
     alpha : float, optional
         Corner shift; computed from ``gamma`` when omitted.
+
     """
     _check_element(element)
     wc = _check_positive(wc, 'wc')
@@ -102,7 +118,7 @@ def make_controller(element: str, wc: float, scale_a: float, kp: float, gamma: f
         alpha = corner_shift(g, order)
         if not np.isfinite(alpha):
             raise ParameterError('gamma = -1 makes the corner shift alpha unbounded; '
-                             'give alpha explicitly or use gamma in (-1, 1]')
+                                 'give alpha explicitly or use gamma in (-1, 1]')
     wra = wr / _check_positive(alpha, 'alpha')
     if order == 1:
         reset = gfore(wra, g)

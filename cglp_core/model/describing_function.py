@@ -1,4 +1,19 @@
-"""Sinusoidal-input describing function (DF) and higher-order harmonics (HOSIDF).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Sinusoidal-input describing function (DF) and higher-order harmonics (HOSIDF).
 
 For ``e = sin(w t)`` the steady-state output of a reset system (SPEC section 2)
 has the first harmonic::
@@ -12,17 +27,17 @@ harmonics vanish.  All functions are vectorised over frequency.
 """
 from __future__ import annotations
 
+from cglp_core.errors import ParameterError
+from cglp_core.model.reset_system import ResetController, ResetSystem
 import numpy as np
 from scipy.linalg import expm
-
-from cglp_core.model.reset_system import ResetController, ResetSystem
-from cglp_core.errors import ParameterError
 
 __all__ = ['theta', 'describing_function', 'hosidf', 'harmonics', 'frequency_response']
 
 
 def _expm_stack(M: np.ndarray) -> np.ndarray:
-    """``expm`` of a stack of matrices; closed form for 1x1 and 2x2.
+    """
+    ``expm`` of a stack of matrices; closed form for 1x1 and 2x2.
 
     Reset elements have one or two states, and the stacked Pade expm costs
     most of a DF evaluation; the Cayley-Hamilton form is exact and ~10x faster.
@@ -57,7 +72,7 @@ def _frequencies(w) -> np.ndarray:
 
 
 def theta(sys: ResetSystem, w) -> np.ndarray:
-    """The ``Theta(w)`` matrices of SPEC section 2, shape ``(len(w), n, n)``."""
+    """Return the ``Theta(w)`` matrices of SPEC section 2, shape ``(len(w), n, n)``."""
     w = _frequencies(w)
     n = sys.n_states
     eye = np.eye(n)
@@ -93,7 +108,8 @@ def _harmonic(reset: ResetSystem, w: np.ndarray, n: int, th: np.ndarray) -> np.n
 
 
 def hosidf(sys, w, n: int = 1) -> np.ndarray:
-    """The ``n``-th harmonic of the steady-state response to ``sin(w t)``.
+    """
+    Return the ``n``-th harmonic of the steady-state response to ``sin(w t)``.
 
     Parameters
     ----------
@@ -111,12 +127,14 @@ def hosidf(sys, w, n: int = 1) -> np.ndarray:
     ndarray of complex
         The harmonic's complex gain (output amplitude and phase relative to
         the input sine), one per frequency.
+
     """
     return harmonics(sys, w, (n,))[n]
 
 
 def harmonics(sys, w, ns=(1, 3, 5)) -> dict[int, np.ndarray]:
-    """Several harmonics at once, sharing one ``Theta(w)`` evaluation.
+    """
+    Several harmonics at once, sharing one ``Theta(w)`` evaluation.
 
     Returns a dict ``{n: complex array}``; see :func:`hosidf`.
     """
@@ -146,7 +164,8 @@ def describing_function(sys, w) -> np.ndarray:
 
 
 def frequency_response(sys, w, n: int = 1):
-    """The ``n``-th harmonic as a :class:`control.FrequencyResponseData`.
+    """
+    Return the ``n``-th harmonic as a :class:`control.FrequencyResponseData`.
 
     The result plots and analyses with python-control (``control.bode_plot``,
     ``control.stability_margins`` for the DF of an open loop, ...).

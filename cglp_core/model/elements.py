@@ -1,4 +1,19 @@
-"""Reset elements of SPEC section 1, the CgLp element, and its corner shift.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Reset elements of SPEC section 1, the CgLp element, and its corner shift.
 
 Frequencies are in rad/s.  ``gamma`` is the reset value of the resetting
 states, meaningful on [-1, 1]; ``gamma = 1`` gives the base linear system.
@@ -7,12 +22,11 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-import numpy as np
-
+from cglp_core.errors import ParameterError
 from cglp_core.model.describing_function import hosidf
 from cglp_core.model.reset_system import ResetSystem
 from cglp_core.validation import positive
-from cglp_core.errors import ParameterError
+import numpy as np
 
 __all__ = [
     'clegg_integrator', 'generalized_ci', 'fore', 'gfore', 'sore', 'gsore',
@@ -90,7 +104,8 @@ def _corner_shift(order: int, gamma: float) -> float:
 
 
 def corner_shift(gamma: float, order: int = 1) -> float:
-    """Corner-frequency shift ``alpha(gamma)`` of a reset lag filter.
+    """
+    Corner-frequency shift ``alpha(gamma)`` of a reset lag filter.
 
     ``alpha = (|DF(w)| / |linear(w)|)^(1/order)`` in the limit ``w >> wr``
     (SPEC section 2). It is 1 at ``gamma = 1`` and unbounded as ``gamma -> -1``.
@@ -101,6 +116,7 @@ def corner_shift(gamma: float, order: int = 1) -> float:
         Reset value in [-1, 1].
     order : {1, 2}
         1 for GFORE, 2 for GSORE.
+
     """
     g = check_gamma(gamma)
     if order not in (1, 2):
@@ -113,7 +129,7 @@ def _alpha_or_default(alpha, gamma: float, order: int) -> float:
         alpha = corner_shift(gamma, order)
         if not np.isfinite(alpha):
             raise ParameterError('gamma = -1 makes the corner shift alpha unbounded; '
-                             'give alpha explicitly or use gamma in (-1, 1]')
+                                 'give alpha explicitly or use gamma in (-1, 1]')
         return alpha
     return _positive(alpha, 'alpha')
 
@@ -127,7 +143,8 @@ def _check_corners(wr: float, wf: float) -> tuple[float, float]:
 
 
 def cglp_gfore(wr: float, wf: float, gamma: float, alpha: float | None = None) -> ResetSystem:
-    """First-order CgLp as one reset system (SPEC section 1).
+    """
+    First-order CgLp as one reset system (SPEC section 1).
 
     ``R = 1/(s/wra + 1)`` with ``A_rho = gamma`` in series with
     ``L = (s/wr + 1)/(s/wf + 1)``; ``wra = wr/alpha``, with ``alpha`` from
@@ -161,15 +178,15 @@ def cglp_gsore(wr: float, wf: float, gamma: float, beta: float = 1.0,
 
 def cglp_series(order: int, wr: float, wf: float, gamma: float, beta: float = 1.0,
                 alpha: float | None = None):
-    """CgLp as a reset lag filter followed by its linear lead filter.
+    """
+    Build CgLp as a reset lag filter followed by its linear lead filter.
 
     The same element as :func:`cglp_gfore` / :func:`cglp_gsore` (their DFs
     agree), kept as two blocks: the reset filter has only 1 or 2 states, so
     its DF is several times cheaper to evaluate than the flat form's.
     """
-    import control
-
     from cglp_core.model.reset_system import ResetController
+    import control
     wr, wf = _check_corners(wr, wf)
     g = check_gamma(gamma)
     s = control.tf('s')
@@ -189,7 +206,8 @@ def cglp_series(order: int, wr: float, wf: float, gamma: float, beta: float = 1.
 
 def cglp_phase_lead(w, wr: float, wf: float, gamma: float, order: int = 1,
                     beta: float = 1.0) -> np.ndarray:
-    """Phase lead of CgLp over its linear counterpart (gamma = 1), in degrees.
+    """
+    Phase lead of CgLp over its linear counterpart (gamma = 1), in degrees.
 
     ``DF phase(gamma) - phase(gamma = 1)`` at each frequency in ``w`` (rad/s).
     """

@@ -1,4 +1,19 @@
-"""Measured frequency-response data of a plant, usable wherever a plant model is.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Measured frequency-response data of a plant, usable wherever a plant model is.
 
 A lab designs on the stage's measured frequency response function (FRF), not
 on a fitted model.  :class:`FRFData` holds such a measurement (frequencies in
@@ -57,13 +72,12 @@ the row and the problem.
 from __future__ import annotations
 
 import csv
+from dataclasses import dataclass
 import math
 import sys
-from dataclasses import dataclass
-
-import numpy as np
 
 from cglp_core.errors import InputError
+import numpy as np
 
 __all__ = ['FRFData', 'Asymptote', 'CSV_COLUMNS', 'COHERENCE_THRESHOLD',
            'MIN_POINTS_BELOW_WC', 'as_frf_data', 'model_response', 'h1_estimate']
@@ -86,7 +100,8 @@ def _hz(w: float) -> str:
 
 @dataclass(frozen=True)
 class Asymptote:
-    """Integrator asymptote ``K / w^n * exp(j phase)`` used beyond one edge of the data.
+    """
+    Integrator asymptote ``K / w^n * exp(j phase)`` used beyond one edge of the data.
 
     Attributes
     ----------
@@ -102,6 +117,7 @@ class Asymptote:
         The range of data it was fitted on, rad/s.
     edge : float
         The measured frequency it continues from, rad/s.
+
     """
 
     integrators: int
@@ -113,7 +129,7 @@ class Asymptote:
     edge: float
 
     def response(self, w) -> np.ndarray:
-        """The asymptote at ``w`` rad/s (> 0)."""
+        """Return the asymptote at ``w`` rad/s (> 0)."""
         w = np.asarray(w, dtype=float)
         return self.gain * w ** (-float(self.integrators)) * np.exp(1j * self.phase)
 
@@ -127,7 +143,7 @@ class Asymptote:
 
 def _fit_asymptote(w: np.ndarray, log_mag: np.ndarray, phase: np.ndarray, high: bool
                    ) -> Asymptote:
-    """The integrator asymptote of the decade next to the high (or low) edge."""
+    """Fit the integrator asymptote of the decade next to the high (or low) edge."""
     if high:
         sel = w >= w[-1] / 10.0
         edge_index = -1
@@ -189,7 +205,8 @@ def _check_data(freq_hz, response, coherence, where=_point) -> None:
 
 
 class FRFData:
-    """A plant's frequency response at measured frequencies (see the module notes).
+    """
+    A plant's frequency response at measured frequencies (see the module notes).
 
     Parameters
     ----------
@@ -214,6 +231,7 @@ class FRFData:
     ValueError
         Arrays of different lengths, or any entry rejected by the rules of
         the module notes (the message names the point).
+
     """
 
     def __init__(self, omega, response, coherence=None, fs: float | None = None,
@@ -247,7 +265,7 @@ class FRFData:
     # ------------------------------------------------------------ views
     @property
     def freq_hz(self) -> np.ndarray:
-        """The measured frequencies in Hz."""
+        """Return the measured frequencies in Hz."""
         return self.omega / _TWO_PI
 
     @property
@@ -270,11 +288,13 @@ class FRFData:
 
     # ------------------------------------------------------------ evaluation
     def response_at(self, w) -> np.ndarray:
-        """The response at ``w`` rad/s (> 0): interpolated inside, asymptote outside.
+        """
+        Return the response at ``w`` rad/s (> 0): interpolated inside, asymptote outside.
 
         Returns
         -------
         ndarray of complex, the shape of ``w``.
+
         """
         w = np.asarray(w, dtype=float)
         flat = np.atleast_1d(w).ravel()
@@ -299,18 +319,20 @@ class FRFData:
         return self.response_at(s.imag)
 
     def extrapolated(self, w) -> np.ndarray:
-        """True where ``w`` (rad/s) lies outside the measured range."""
+        """Tell where ``w`` (rad/s) lies outside the measured range (True there)."""
         w = np.asarray(w, dtype=float)
         return (w < self.omega[0]) | (w > self.omega[-1])
 
     def extrapolation_note(self, frequencies: dict) -> str | None:
-        """One sentence for the results read outside the data, or None.
+        """
+        One sentence for the results read outside the data, or None.
 
         Parameters
         ----------
         frequencies : dict
             ``{label: w}`` (rad/s) of the results to check, e.g.
             ``{'G_pre': W_HIGH, 'wc': design.wc}``.
+
         """
         parts = []
         for label, w in frequencies.items():
@@ -331,7 +353,8 @@ class FRFData:
         return f'FRF data{name}: ' + '; '.join(parts)
 
     def coherence_at(self, w: float) -> float:
-        """Coherence at ``w`` rad/s: interpolated in log frequency inside the data.
+        """
+        Coherence at ``w`` rad/s: interpolated in log frequency inside the data.
 
         Outside the data, the median coherence of the decade the asymptote is
         fitted on: that is the data the extrapolated value rests on.
@@ -362,7 +385,7 @@ class FRFData:
         return out
 
     def points_below(self, w: float) -> int:
-        """Number of measured frequencies below ``w`` rad/s."""
+        """Count the measured frequencies below ``w`` rad/s."""
         return int(np.count_nonzero(self.omega < float(w)))
 
     def check_points_below(self, wc: float, minimum: int = MIN_POINTS_BELOW_WC) -> None:
@@ -376,7 +399,11 @@ class FRFData:
     @classmethod
     def from_model(cls, plant, omega, source: str = 'model', fs: float | None = None
                    ) -> 'FRFData':
-        """Sample a model (any plant :func:`cglp_core.analysis.loop.plant_response` takes) at ``omega``."""
+        """
+        Sample a model at ``omega``.
+
+        Any plant :func:`cglp_core.analysis.loop.plant_response` takes.
+        """
         omega = np.asarray(omega, dtype=float)
         data = as_frf_data(plant)
         response = data.response_at(omega) if data is not None else model_response(plant, omega)
@@ -391,7 +418,11 @@ class FRFData:
                    np.asarray(frd.complex, dtype=complex).reshape(-1), source=source)
 
     def to_frd(self):
-        """The data as ``control.FrequencyResponseData`` (which interpolates its own way)."""
+        """
+        Return the data as ``control.FrequencyResponseData``.
+
+        That class interpolates its own way.
+        """
         import control
         return control.frd(self.response, self.omega)
 
@@ -407,7 +438,8 @@ class FRFData:
 
     @classmethod
     def from_csv(cls, path, fs: float | None = None) -> 'FRFData':
-        """Read the CSV file (module notes).
+        """
+        Read the CSV file (module notes).
 
         Raises
         ------
@@ -415,6 +447,7 @@ class FRFData:
             One line naming the file and the problem: missing file or columns,
             a non-numeric or non-finite entry, coherence outside [0, 1],
             non-monotonic or duplicate frequencies.
+
         """
         try:
             with open(path, newline='') as fh:
@@ -458,8 +491,10 @@ class FRFData:
 
     # ------------------------------------------------------------ plot
     def plot(self, path=None, reference=None, reference_label: str = 'model',
-             title: str | None = None, format: str | None = None):
-        """Bode magnitude, phase and coherence, optionally against a reference plant.
+             title: str | None = None,
+             format: str | None = None):  # noqa: A002 (public keyword, passed to savefig)
+        """
+        Bode magnitude, phase and coherence, optionally against a reference plant.
 
         Parameters
         ----------
@@ -470,13 +505,16 @@ class FRFData:
             ZOH-sampled model, a discrete ``control.TransferFunction``),
             drawn as a line at the same frequencies.
         reference_label : str
+            Legend label of the reference line.
         title : str, optional
+            Figure title (none by default).
         format : str, optional
             Image format for ``savefig`` (default: from the suffix of ``path``).
 
         Returns
         -------
         matplotlib.figure.Figure
+
         """
         import matplotlib
         if path is not None:
@@ -515,7 +553,8 @@ class FRFData:
 
 
 def as_frf_data(plant) -> FRFData | None:
-    """``plant`` as :class:`FRFData` if it is frequency-response data, else None.
+    """
+    ``plant`` as :class:`FRFData` if it is frequency-response data, else None.
 
     Accepts :class:`FRFData` (returned as is) and a SISO
     ``control.FrequencyResponseData`` (converted; coherence 1).
@@ -538,7 +577,8 @@ def _signal(x, name: str) -> np.ndarray:
 def h1_estimate(command, position, fs: float, excitation=None, nperseg: int | None = None,
                 window='hann', noverlap: int | None = None, freqs_hz=None, skip: int = 0,
                 source: str = '') -> FRFData:
-    """H1 estimate of the plant from recorded command and position (SPEC section 7).
+    """
+    H1 estimate of the plant from recorded command and position (SPEC section 7).
 
     Open loop (``excitation`` None): ``H = S_uy / S_uu`` with coherence
     ``|S_uy|^2 / (S_uu S_yy)``.  Closed loop (``excitation`` = the signal ``d``
@@ -587,6 +627,7 @@ def h1_estimate(command, position, fs: float, excitation=None, nperseg: int | No
     ValueError
         Arrays of unequal length, non-finite samples, a record shorter than
         two segments after ``skip``, or an unexcited requested frequency.
+
     """
     from scipy.signal import coherence, csd, welch
     fs = float(fs)
@@ -608,7 +649,7 @@ def h1_estimate(command, position, fs: float, excitation=None, nperseg: int | No
     if nperseg < 8 or u.size < 2 * nperseg:
         raise InputError(f'the record after skip ({u.size} samples) must hold at least two '
                          f'segments of nperseg = {nperseg} (>= 8) samples for a coherence')
-    kw = dict(fs=fs, window=window, nperseg=nperseg, noverlap=noverlap)
+    kw = {'fs': fs, 'window': window, 'nperseg': nperseg, 'noverlap': noverlap}
     ref = u if d is None else d
     freq, p_ref = welch(ref, **kw)
     _, p_ref_y = csd(ref, y, **kw)
@@ -642,7 +683,8 @@ def h1_estimate(command, position, fs: float, excitation=None, nperseg: int | No
 
 
 def model_response(plant, w) -> np.ndarray:
-    """Frequency response of a plant *model* at ``w`` rad/s (no FRF data).
+    """
+    Frequency response of a plant *model* at ``w`` rad/s (no FRF data).
 
     A continuous python-control LTI model is evaluated at ``s = jw``, a discrete
     one at ``z = exp(jw dt)`` (only below its Nyquist frequency), ``(num, den)``

@@ -1,4 +1,19 @@
-"""The identified model of one axis of the Spyder stage (SPEC section 4).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The identified model of one axis of the Spyder stage (SPEC section 4).
 
 The identification gives, from actuator command in volts to position in
 micrometres::
@@ -31,7 +46,8 @@ UM = 1e-6
 
 
 def stage_model() -> control.TransferFunction:
-    """Nominal stage model from command (V) to position (m).
+    """
+    Nominal stage model from command (V) to position (m).
 
     Returns
     -------
@@ -49,5 +65,6 @@ def stage_model() -> control.TransferFunction:
     >>> G = stage_model()
     >>> round(float(G.dcgain()) * 1e6, 2)   # um/V
     105.0
+
     """
     return control.tf([MODEL_NUM_UM_PER_V * UM], list(MODEL_DEN))

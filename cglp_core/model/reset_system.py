@@ -1,4 +1,19 @@
-"""Reset systems: a linear state-space base whose state jumps at zero crossings.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Reset systems: a linear state-space base whose state jumps at zero crossings.
 
 A reset system (SPEC section 1) is the SISO base ``(A, B, C, D)`` and a
 diagonal reset matrix ``A_rho``::
@@ -14,12 +29,12 @@ can flatten itself into one :class:`ResetSystem`.
 """
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass, field
+import numbers
 from typing import Iterable, Sequence
 
-import numpy as np
 from cglp_core.errors import ParameterError
+import numpy as np
 
 __all__ = ['ResetSystem', 'ResetController', 'series', 'as_state_space']
 
@@ -40,7 +55,8 @@ def _matrix(value, name: str, shape: tuple[int, int] | None = None) -> np.ndarra
 
 @dataclass(frozen=True)
 class ResetSystem:
-    """A single-input single-output reset system.
+    """
+    A single-input single-output reset system.
 
     Parameters
     ----------
@@ -59,6 +75,7 @@ class ResetSystem:
         When a matrix has the wrong shape, is not finite, or ``A_rho`` is not
         diagonal or has an entry outside [-1, 1].  The message names the
         argument.
+
     """
 
     A: np.ndarray
@@ -89,9 +106,11 @@ class ResetSystem:
         elif rho.ndim <= 1:
             rho = np.atleast_1d(rho)
             if rho.shape != (n,):
-                raise ParameterError(f'A_rho must have one entry per state ({n}), got {rho.shape[0]}')
+                raise ParameterError(
+                    f'A_rho must have one entry per state ({n}), got {rho.shape[0]}')
         else:
-            raise ParameterError(f'A_rho must be a diagonal matrix or a vector, got shape {rho.shape}')
+            raise ParameterError(
+                f'A_rho must be a diagonal matrix or a vector, got shape {rho.shape}')
         if not np.all(np.isfinite(rho)):
             raise ParameterError('A_rho must be finite (no NaN or inf)')
         if np.any(np.abs(rho) > 1.0):
@@ -112,11 +131,11 @@ class ResetSystem:
 
     @property
     def is_linear(self) -> bool:
-        """True when no state resets (``A_rho = I``)."""
+        """Tell whether no state resets (``A_rho = I``)."""
         return bool(np.all(self.reset_vector == 1.0))
 
     def base(self):
-        """The base linear system as a :class:`control.StateSpace`."""
+        """Return the base linear system as a :class:`control.StateSpace`."""
         import control
         return control.ss(self.A, self.B, self.C, self.D)
 
@@ -129,7 +148,7 @@ class ResetSystem:
         return (self.C @ x)[:, 0, 0] + self.D[0, 0]
 
     def with_reset(self, A_rho) -> 'ResetSystem':
-        """The same base system with another reset matrix."""
+        """Return the same base system with another reset matrix."""
         return ResetSystem(self.A, self.B, self.C, self.D, A_rho, self.name)
 
     def __repr__(self) -> str:
@@ -138,7 +157,8 @@ class ResetSystem:
 
 
 def _state_space_response(sys, w: np.ndarray) -> np.ndarray:
-    """``C (jwI - A)^-1 B + D`` for a SISO state space, batched over ``w``.
+    """
+    ``C (jwI - A)^-1 B + D`` for a SISO state space, batched over ``w``.
 
     python-control evaluates one frequency at a time; the DF of a controller
     needs its tail at every harmonic frequency, so this is on the hot path.
@@ -152,7 +172,8 @@ def _state_space_response(sys, w: np.ndarray) -> np.ndarray:
 
 
 def as_state_space(block):
-    """Convert a linear block to :class:`control.StateSpace`.
+    """
+    Convert a linear block to :class:`control.StateSpace`.
 
     Accepts python-control LTI objects (``StateSpace``, ``TransferFunction``),
     ``scipy.signal`` LTI objects, ``(num, den)`` tuples and scalars.
@@ -173,7 +194,7 @@ def as_state_space(block):
         sys = control.ss(ss.A, ss.B, ss.C, ss.D)
     else:
         raise ParameterError(f'cannot use {type(block).__name__} as a linear block; give a '
-                         'python-control StateSpace/TransferFunction, (num, den) or a scalar')
+                             'python-control StateSpace/TransferFunction, (num, den) or a scalar')
     if sys.ninputs != 1 or sys.noutputs != 1:
         raise ParameterError('linear blocks must be single-input single-output')
     if not sys.isctime():
@@ -183,7 +204,8 @@ def as_state_space(block):
 
 @dataclass(frozen=True)
 class ResetController:
-    """A reset element fed by the error, followed in series by linear blocks.
+    """
+    A reset element fed by the error, followed in series by linear blocks.
 
     Parameters
     ----------
@@ -199,6 +221,7 @@ class ResetController:
         reset element itself (reset integrator), ``k`` for
         ``linear_blocks[k]`` (a one-state PI block whose state is the
         integral), ``None`` when there is no integrator.
+
     """
 
     reset_element: ResetSystem
@@ -213,7 +236,7 @@ class ResetController:
         blocks = tuple(as_state_space(b) for b in linear_blocks)
         if integrator_block is not None and not -1 <= integrator_block < len(blocks):
             raise ParameterError(f'integrator_block must be None, -1 or a block index '
-                             f'in [0, {len(blocks) - 1}], got {integrator_block}')
+                                 f'in [0, {len(blocks) - 1}], got {integrator_block}')
         object.__setattr__(self, 'reset_element', reset_element)
         object.__setattr__(self, 'linear_blocks', blocks)
         object.__setattr__(self, 'name', str(name))

@@ -1,4 +1,19 @@
-"""The real-time reset controller kernel (what the ROS controller node calls).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The real-time reset controller kernel (what the ROS controller node calls).
 
 :class:`RuntimeController` runs a designed controller (a
 :class:`cglp_core.design.Design`), discretized block by block by
@@ -64,13 +79,12 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import numpy as np
-
 from cglp_core._jit import jit, kernel, numba_available
-from cglp_core.runtime.discretize import DiscreteController, discretize
-from cglp_core.model.elements import check_gamma
 from cglp_core.design import design_from_params, redesign
 from cglp_core.errors import ParameterError
+from cglp_core.model.elements import check_gamma
+from cglp_core.runtime.discretize import DiscreteController, discretize
+import numpy as np
 
 __all__ = ['RuntimeController', 'PreparedGamma', 'ANTI_WINDUP', 'BACKENDS', 'pack_controller',
            'controller_sample', 'controller_step', 'controller_run', 'bumpless_state']
@@ -116,7 +130,8 @@ def _sample_signature():
 
 @kernel(signature=_reset_signature)
 def reset_rule(M, s, e, n):
-    """Apply the reset rule for input ``e`` to the packed state ``s`` of ``n`` states.
+    """
+    Apply the reset rule for input ``e`` to the packed state ``s`` of ``n`` states.
 
     Returns True if it reset.  ``n`` must equal ``M.shape[1]`` (an argument,
     so that a caller with a compile-time ``n`` unrolls the reset).
@@ -136,7 +151,8 @@ def reset_rule(M, s, e, n):
 
 @kernel(signature=_sample_signature, inline='always')
 def controller_sample(M, s, e, u_ff, n, d, u_min, u_max, aw, ii, awk, c_int):
-    """One controller sample of ``n`` states; returns ``u_k``.
+    """
+    One controller sample of ``n`` states; returns ``u_k``.
 
     The only copy of the sample (reset, output, saturation, update,
     anti-windup).  ``M`` and ``s`` are the packed matrices and state of
@@ -207,7 +223,8 @@ def controller_run(M, p, s, e, u_ff, out):
 def pack_controller(dc: DiscreteController, u_min: float = -math.inf, u_max: float = math.inf,
                     anti_windup: str = 'none', aw_gain: float | None = None,
                     wc: float | None = None):
-    """Pack a discrete controller for the kernels: ``(M, p, s)`` arrays.
+    """
+    Pack a discrete controller for the kernels: ``(M, p, s)`` arrays.
 
     ``s`` is a fresh zero state.  See the module notes for the layout.
     """
@@ -231,16 +248,17 @@ def pack_controller(dc: DiscreteController, u_min: float = -math.inf, u_max: flo
         if mode == 'back-calculation':
             kb = aw_gain if aw_gain is not None else wc
             if kb is None:
-                raise ParameterError('aw_gain is required for back-calculation without a design wc')
+                raise ParameterError(
+                    'aw_gain is required for back-calculation without a design wc')
             kb = float(kb)
             # Kb Ts > 1 overshoots the limit every sample instead of contracting to it.
             if not (math.isfinite(kb) and 0.0 < kb * dc.dt <= 1.0):
                 source = 'aw_gain' if aw_gain is not None else 'aw_gain (default: the design wc)'
                 raise ParameterError(f'{source} must lie in (0, fs] = (0, {dc.fs:g}] 1/s, '
-                                 f'got {kb!r}')
+                                     f'got {kb!r}')
             if c_int == 0.0:
                 raise ParameterError('back-calculation needs an integrator with a non-zero '
-                                 'output gain')
+                                     'output gain')
             p[P_AWK] = kb * dc.dt / c_int
     s = np.zeros(2 * n + 4)
     return M, p, s
@@ -248,7 +266,8 @@ def pack_controller(dc: DiscreteController, u_min: float = -math.inf, u_max: flo
 
 def bumpless_state(old: DiscreteController, new: DiscreteController, x, e: float
                    ) -> np.ndarray:
-    """State for ``new`` whose output at input ``e`` equals ``old``'s at state ``x``.
+    """
+    State for ``new`` whose output at input ``e`` equals ``old``'s at state ``x``.
 
     Every state is kept except the integrator's, which absorbs the output
     difference: ``x_I += (u_old - u_new) / C'_I`` with ``u = C x + D e``.
@@ -293,7 +312,8 @@ class PreparedGamma:
 
 
 class RuntimeController:
-    """A designed reset controller running sample by sample (see the module notes).
+    """
+    A designed reset controller running sample by sample (see the module notes).
 
     Parameters
     ----------
@@ -322,6 +342,7 @@ class RuntimeController:
     ------
     ValueError
         Any parameter out of range (named in the message).
+
     """
 
     def __init__(self, design, fs: float = 10e3, method: str = 'tustin', prewarp=False,
@@ -330,15 +351,15 @@ class RuntimeController:
                  aw_gain: float | None = None, backend: str = 'auto', plant=None):
         if not hasattr(design, 'controller') or not hasattr(design, 'element'):
             raise ParameterError(f'design must be a cglp_core.design.Design, '
-                             f'got {type(design).__name__}')
+                                 f'got {type(design).__name__}')
         u_min = _check_limit(u_min, 'u_min')
         u_max = _check_limit(u_max, 'u_max')
         if not u_min < u_max:
             raise ParameterError(f'u_min must be below u_max, got u_min = {u_min!r}, '
-                             f'u_max = {u_max!r}')
+                                 f'u_max = {u_max!r}')
         if anti_windup not in ANTI_WINDUP:
             raise ParameterError(f'anti_windup must be one of {", ".join(ANTI_WINDUP)}; '
-                             f'got {anti_windup!r}')
+                                 f'got {anti_windup!r}')
         if backend not in BACKENDS:
             raise ParameterError(f'backend must be one of {", ".join(BACKENDS)}; got {backend!r}')
         dc = discretize(design, fs, method, prewarp)
@@ -347,12 +368,12 @@ class RuntimeController:
                 aw_gain = float(aw_gain)
             except (TypeError, ValueError):
                 raise ParameterError(f'aw_gain must be a number in (0, fs] 1/s, '
-                                 f'got {aw_gain!r}') from None
+                                     f'got {aw_gain!r}') from None
         if backend == 'numba' and not numba_available():
             raise ParameterError("backend='numba' needs numba installed; use 'auto' or 'python'")
         use_numba = backend != 'python' and numba_available()
-        self._options = dict(fs=dc.fs, method=method, prewarp=prewarp, u_min=u_min,
-                             u_max=u_max, anti_windup=anti_windup, aw_gain=aw_gain)
+        self._options = {'fs': dc.fs, 'method': method, 'prewarp': prewarp, 'u_min': u_min,
+                         'u_max': u_max, 'anti_windup': anti_windup, 'aw_gain': aw_gain}
         self._backend = 'numba' if use_numba else 'python'
         self._plant = plant
         self._targets = design
@@ -383,7 +404,8 @@ class RuntimeController:
                     wr_ratio: float = 1.0, wf_ratio: float = 10.0, goal: str = 'tracking',
                     plant=None, scale_rule: str = 'paper',
                     **runtime_kwargs) -> 'RuntimeController':
-        """Design with :func:`design_from_params` and build the runtime controller.
+        """
+        Design with :func:`design_from_params` and build the runtime controller.
 
         ``runtime_kwargs`` go to the constructor (``fs``, ``method``, ...).
         """
@@ -393,7 +415,8 @@ class RuntimeController:
 
     # ------------------------------------------------------------ stepping
     def step(self, e: float, u_ff: float = 0.0) -> float:
-        """One sample: error ``e`` (m) and feedforward ``u_ff`` (V) in, command (V) out.
+        """
+        One sample: error ``e`` (m) and feedforward ``u_ff`` (V) in, command (V) out.
 
         Returns the saturated command ``u_k = sat(C(e) + u_ff)``.
 
@@ -401,22 +424,26 @@ class RuntimeController:
         ------
         ValueError
             ``e`` or ``u_ff`` is not finite (the state is left unchanged).
+
         """
         e = float(e)
         u_ff = float(u_ff)
         if e - e != 0.0 or u_ff - u_ff != 0.0:
-            raise ParameterError(f'e and u_ff must be finite numbers, got e = {e!r}, u_ff = {u_ff!r}')
+            raise ParameterError(
+                f'e and u_ff must be finite numbers, got e = {e!r}, u_ff = {u_ff!r}')
         if self._pending is not None:
             self._switch(e)
         return self._step_fn(self._M, self._p, self._s, e, u_ff)
 
     def step_many(self, e, u_ff=None) -> np.ndarray:
-        """:meth:`step` over arrays; returns the commands.
+        """
+        :meth:`step` over arrays; returns the commands.
 
         Raises
         ------
         ValueError
             ``e`` (and ``u_ff``) not one-dimensional finite arrays of equal length.
+
         """
         e = np.ascontiguousarray(e, dtype=float)
         if e.ndim != 1 or not np.all(np.isfinite(e)):
@@ -427,7 +454,7 @@ class RuntimeController:
             u_ff = np.ascontiguousarray(u_ff, dtype=float)
             if u_ff.shape != e.shape or not np.all(np.isfinite(u_ff)):
                 raise ParameterError(f'u_ff must be a finite array of the same length as e '
-                                 f'({e.size}), got shape {u_ff.shape}')
+                                     f'({e.size}), got shape {u_ff.shape}')
         out = np.empty(e.size)
         if e.size == 0:
             return out
@@ -440,7 +467,8 @@ class RuntimeController:
 
     # ------------------------------------------------------------ state
     def reset(self) -> None:
-        """Zero the state, the last input sign, the reset count and the flags.
+        """
+        Zero the state, the last input sign, the reset count and the flags.
 
         A pending :meth:`set_gamma` takes effect at once (zero state: nothing to
         keep continuous).
@@ -456,22 +484,25 @@ class RuntimeController:
         return self._s[:self._n].copy()
 
     def set_state(self, x) -> None:
-        """Set the controller state (the last input sign and counters are kept).
+        """
+        Set the controller state (the last input sign and counters are kept).
 
         Raises
         ------
         ValueError
             ``x`` is not a finite vector of length :attr:`n_states`.
+
         """
         x = np.asarray(x, dtype=float)
         if x.shape != (self._n,) or not np.all(np.isfinite(x)):
             raise ParameterError(f'x must be a finite vector of length {self._n}, '
-                             f'got shape {x.shape}')
+                                 f'got shape {x.shape}')
         self._s[:self._n] = x
 
     # ------------------------------------------------------------ gamma
     def set_gamma(self, gamma: float) -> None:
-        """Redesign at ``gamma`` and switch bumplessly at the next sample.
+        """
+        Redesign at ``gamma`` and switch bumplessly at the next sample.
 
         ``set_pending(prepare_gamma(gamma))``: the redesign repeats the original
         design's procedure and targets (:func:`redesign`).  Calling it again
@@ -482,17 +513,20 @@ class RuntimeController:
         ValueError
             ``gamma`` outside [-1, 1], a linear design, or a redesign that fails
             (the running controller is left unchanged).
+
         """
         self.set_pending(self.prepare_gamma(gamma))
 
     def check_gamma(self, gamma: float) -> float:
-        """The cheap checks of :meth:`prepare_gamma` (no redesign); returns gamma as float.
+        """
+        Run the cheap checks of :meth:`prepare_gamma` (no redesign); return gamma as float.
 
         Raises
         ------
         ValueError
             A linear design, ``gamma`` outside [-1, 1], or ``gamma = -1`` for a
             CgLp element (corner shift unbounded).
+
         """
         element = self._design.element
         if element == 'linear':
@@ -500,11 +534,12 @@ class RuntimeController:
         g = check_gamma(gamma)
         if g == -1.0 and element.startswith('cglp'):
             raise ParameterError('gamma = -1 makes the corner shift alpha unbounded; '
-                             'use gamma in (-1, 1]')
+                                 'use gamma in (-1, 1]')
         return g
 
     def prepare_gamma(self, gamma: float) -> 'PreparedGamma':
-        """Redesign and discretize at ``gamma`` without touching the running controller.
+        """
+        Redesign and discretize at ``gamma`` without touching the running controller.
 
         Pure (no state change) and safe to call from another thread while
         :meth:`step` runs: it reads only what a switch does not change (the
@@ -515,6 +550,7 @@ class RuntimeController:
         ------
         ValueError
             As :meth:`set_gamma`.
+
         """
         g = self.check_gamma(gamma)
         current, targets, dc_now = self._design, self._targets, self._dc
@@ -526,7 +562,8 @@ class RuntimeController:
         return PreparedGamma(design, dc)
 
     def set_pending(self, prepared: 'PreparedGamma') -> None:
-        """Switch to a :meth:`prepare_gamma` result bumplessly at the next :meth:`step`.
+        """
+        Switch to a :meth:`prepare_gamma` result bumplessly at the next :meth:`step`.
 
         Cheap (no redesign).  Replaces an earlier pending switch.
 
@@ -535,10 +572,11 @@ class RuntimeController:
         ValueError
             ``prepared`` is not a :class:`PreparedGamma` of this controller's
             structure.
+
         """
         if not isinstance(prepared, PreparedGamma):
             raise ParameterError(f'prepared must come from prepare_gamma, '
-                             f'got {type(prepared).__name__}')
+                                 f'got {type(prepared).__name__}')
         dc = prepared.discrete
         if (dc.n_states != self._n or dc.integrator_index != self._dc.integrator_index
                 or dc.fs != self._dc.fs):
@@ -546,7 +584,8 @@ class RuntimeController:
         self._pending = (prepared.design, dc)
 
     def apply_pending(self, e: float) -> None:
-        """Make a pending :meth:`set_gamma` switch now, at a sample with input ``e``.
+        """
+        Make a pending :meth:`set_gamma` switch now, at a sample with input ``e``.
 
         :meth:`step` does this itself; code that runs the packed kernels
         directly (the offline simulator) calls it with the first input first.
@@ -568,7 +607,11 @@ class RuntimeController:
     # ------------------------------------------------------------ properties
     @property
     def design(self):
-        """The :class:`~cglp_core.design.Design` in effect (the pending one after set_gamma)."""
+        """
+        Return the :class:`~cglp_core.design.Design` in effect.
+
+        That is the pending one after set_gamma.
+        """
         return self._pending[0] if self._pending is not None else self._design
 
     @property
@@ -577,7 +620,7 @@ class RuntimeController:
 
     @property
     def discrete(self) -> DiscreteController:
-        """The discretized controller running now."""
+        """Return the discretized controller running now."""
         return self._dc
 
     @property
@@ -607,17 +650,17 @@ class RuntimeController:
 
     @property
     def saturated(self) -> bool:
-        """True if the last step's command was clipped."""
+        """Tell whether the last step's command was clipped."""
         return bool(self._s[self._n + 3] != 0.0)
 
     @property
     def reset_count(self) -> int:
-        """Resets since construction or :meth:`reset`."""
+        """Count the resets since construction or :meth:`reset`."""
         return int(self._s[self._n + 1])
 
     @property
     def last_unsaturated(self) -> float:
-        """The last step's command before saturation, ``C x + D e + u_ff`` (V)."""
+        """Return the last step's command before saturation, ``C x + D e + u_ff`` (V)."""
         return float(self._s[self._n + 2])
 
     @property

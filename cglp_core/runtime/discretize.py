@@ -1,4 +1,19 @@
-"""Discretization of a reset controller, block by block.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Discretization of a reset controller, block by block.
 
 Every block of a :class:`~cglp_core.model.reset_system.ResetController` (the reset
 element first, then each linear block) is discretized on its own at the
@@ -19,7 +34,8 @@ ZOH state is the continuous state at the sample, and a Tustin state is
 ``gamma`` equals the continuous reset up to a term ``(1 - gamma) h B e`` that
 is small because ``e`` is near zero at a crossing (the stepped-sine check
 against the DF in ``test_frf`` bounds its effect).  A combined realization
-would mix reset and linear states and make the reset basis dependent.  It also keeps the integrator state identifiable:
+would mix reset and linear states and make the reset basis dependent.  It
+also keeps the integrator state identifiable:
 :attr:`DiscreteController.integrator_index` is its index in the combined
 state, used by anti-windup and bumpless switching.
 """
@@ -27,12 +43,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-from scipy.signal import cont2discrete
-
+from cglp_core.errors import ParameterError
 from cglp_core.model.reset_system import ResetController, ResetSystem
 from cglp_core.validation import positive
-from cglp_core.errors import ParameterError
+import numpy as np
+from scipy.signal import cont2discrete
 
 __all__ = ['METHODS', 'DiscreteController', 'discretize', 'discretize_block', 'series_blocks']
 
@@ -51,7 +66,8 @@ def _check_method(method) -> str:
 
 def discretize_block(A, B, C, D, dt: float, method: str = 'tustin',
                      prewarp: float | None = None):
-    """Discretize one continuous SISO block; returns ``(Ad, Bd, Cd, Dd)`` arrays.
+    """
+    Discretize one continuous SISO block; returns ``(Ad, Bd, Cd, Dd)`` arrays.
 
     Parameters
     ----------
@@ -61,10 +77,12 @@ def discretize_block(A, B, C, D, dt: float, method: str = 'tustin',
     dt : float
         Sampling period, s.
     method : {'tustin', 'zoh'}
+        Bilinear (Tustin) transform or zero-order hold.
     prewarp : float, optional
         Tustin prewarp frequency in rad/s, in (0, pi/dt).  Implemented as the
         bilinear transform with the effective period ``2 tan(w0 dt/2)/w0``,
         which is the prewarped substitution.
+
     """
     _check_method(method)
     A = np.atleast_2d(np.asarray(A, dtype=float))
@@ -84,7 +102,7 @@ def discretize_block(A, B, C, D, dt: float, method: str = 'tustin',
             w0 = float(prewarp)
             if not np.isfinite(w0) or not 0.0 < w0 < np.pi / dt:
                 raise ParameterError(f'prewarp must be a frequency in (0, {np.pi / dt:g}) rad/s '
-                                 f'(below Nyquist), got {prewarp!r}')
+                                     f'(below Nyquist), got {prewarp!r}')
             t_eff = 2.0 * np.tan(w0 * dt / 2.0) / w0
         Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, C, D), t_eff, method='bilinear')
     return (np.asarray(Ad, dtype=float), np.asarray(Bd, dtype=float),
@@ -92,7 +110,8 @@ def discretize_block(A, B, C, D, dt: float, method: str = 'tustin',
 
 
 def series_blocks(blocks):
-    """Series connection of discrete SISO blocks, first block first.
+    """
+    Series connection of discrete SISO blocks, first block first.
 
     Returns ``(A, B, C, D)`` with the state of block 0 first.  Block ``k``'s
     input is block ``k-1``'s output: ``x_k+ = A_k x_k + B_k y_{k-1}``.
@@ -109,7 +128,8 @@ def series_blocks(blocks):
 
 @dataclass(frozen=True, eq=False)
 class DiscreteController:
-    """A reset controller discretized at ``fs``: one state-space and a reset vector.
+    """
+    A reset controller discretized at ``fs``: one state-space and a reset vector.
 
     Attributes
     ----------
@@ -136,6 +156,7 @@ class DiscreteController:
     prewarp : float or None
         Tustin prewarp frequency, rad/s.
     name : str
+
     """
 
     A: np.ndarray
@@ -166,7 +187,7 @@ class DiscreteController:
         return float(self.reset_vector[0]) if self.n_reset else 1.0
 
     def base(self):
-        """The base linear discrete system (no reset) as :class:`control.StateSpace`."""
+        """Return the base linear discrete system (no reset) as :class:`control.StateSpace`."""
         import control
         return control.ss(self.A, self.B.reshape(-1, 1), self.C.reshape(1, -1),
                           [[self.D]], self.dt)
@@ -178,7 +199,8 @@ class DiscreteController:
 
 def discretize(controller, fs: float = 10e3, method: str = 'tustin', prewarp=False
                ) -> DiscreteController:
-    """Discretize a designed controller block by block (see the module notes).
+    """
+    Discretize a designed controller block by block (see the module notes).
 
     Parameters
     ----------
@@ -188,6 +210,7 @@ def discretize(controller, fs: float = 10e3, method: str = 'tustin', prewarp=Fal
     fs : float
         Sampling frequency, Hz.
     method : {'tustin', 'zoh'}
+        Bilinear (Tustin) transform or zero-order hold, for every block.
     prewarp : bool or float
         Tustin only.  ``False``: plain Tustin; ``True``: prewarp at the design
         crossover ``wc`` (needs a ``Design``); a float: prewarp frequency in
@@ -196,6 +219,7 @@ def discretize(controller, fs: float = 10e3, method: str = 'tustin', prewarp=Fal
     Returns
     -------
     DiscreteController
+
     """
     fs = _check_fs(fs)
     _check_method(method)
@@ -206,11 +230,11 @@ def discretize(controller, fs: float = 10e3, method: str = 'tustin', prewarp=Fal
         controller = ResetController(controller, [], name=controller.name)
     if not isinstance(controller, ResetController):
         raise ParameterError(f'controller must be a Design, ResetController or ResetSystem, '
-                         f'got {type(controller).__name__}')
+                             f'got {type(controller).__name__}')
     if prewarp is True:
         if wc is None:
             raise ParameterError('prewarp=True needs a Design (its crossover wc); '
-                             'give the prewarp frequency in rad/s instead')
+                                 'give the prewarp frequency in rad/s instead')
         w0 = float(wc)
     elif prewarp is False or prewarp is None:
         w0 = None
@@ -219,7 +243,7 @@ def discretize(controller, fs: float = 10e3, method: str = 'tustin', prewarp=Fal
             w0 = float(prewarp)
         except (TypeError, ValueError):
             raise ParameterError(f'prewarp must be True, False or a frequency in rad/s, '
-                             f'got {prewarp!r}') from None
+                                 f'got {prewarp!r}') from None
     if w0 is not None and method != 'tustin':
         raise ParameterError("prewarp applies to method='tustin' only")
     dt = 1.0 / fs
@@ -242,7 +266,7 @@ def discretize(controller, fs: float = 10e3, method: str = 'tustin', prewarp=Fal
         sl = slices[0] if ib == -1 else slices[ib + 1]
         if sl.stop - sl.start != 1:
             raise ParameterError(f'the integrator block must have one state, '
-                             f'it has {sl.stop - sl.start}')
+                                 f'it has {sl.stop - sl.start}')
         integrator = sl.start
     B, C = B[:, 0].copy(), C[0, :].copy()
     for arr in (A, B, C, rho):

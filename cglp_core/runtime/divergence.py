@@ -1,4 +1,19 @@
-"""Divergence detection for closed-loop runs (simulator and ROS controller node).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Divergence detection for closed-loop runs (simulator and ROS controller node).
 
 A loop has *diverged* when ``|e|`` stays above ``e_limit`` or ``|u_unsat|``
 (the controller command before saturation) stays above ``u_limit`` for
@@ -13,10 +28,9 @@ compiled simulator inlines, so offline and online detection agree exactly.
 """
 from __future__ import annotations
 
-import numpy as np
-
 from cglp_core._jit import kernel
 from cglp_core.errors import ParameterError
+import numpy as np
 
 __all__ = ['DivergenceMonitor', 'divergence_update', 'SIGNALS', 'U_LIMIT_DEFAULT']
 
@@ -38,7 +52,8 @@ def _update_signature():
 
 @kernel(signature=_update_signature)
 def divergence_update(counts, e, u_unsat, e_limit, u_limit, hold):
-    """Advance the two run-length counters; return 0, 1 (e diverged) or 2 (u diverged).
+    """
+    Advance the two run-length counters; return 0, 1 (e diverged) or 2 (u diverged).
 
     ``counts`` is a float64 array ``[run of |e| > e_limit, run of |u| > u_limit]``.
     """
@@ -68,7 +83,8 @@ def _positive(value, name, unit):
 
 
 class DivergenceMonitor:
-    """Report when ``|e|`` or ``|u_unsat|`` stays beyond its limit.
+    """
+    Report when ``|e|`` or ``|u_unsat|`` stays beyond its limit.
 
     Parameters
     ----------
@@ -88,10 +104,11 @@ class DivergenceMonitor:
     [False, False, False, True]
     >>> mon.sample, mon.signal, mon.time
     (3, 'e', 0.3)
+
     """
 
-    def __init__(self, e_limit: float = 1e-3, u_limit: float = U_LIMIT_DEFAULT, hold_samples: int = 100,
-                 fs: float | None = None):
+    def __init__(self, e_limit: float = 1e-3, u_limit: float = U_LIMIT_DEFAULT,
+                 hold_samples: int = 100, fs: float | None = None):
         self.e_limit = _positive(e_limit, 'e_limit', 'm')
         self.u_limit = _positive(u_limit, 'u_limit', 'V')
         if isinstance(hold_samples, bool) or int(hold_samples) != hold_samples \
@@ -119,7 +136,7 @@ class DivergenceMonitor:
 
     @property
     def time(self) -> float | None:
-        """Detection time ``sample / fs`` in s (None before divergence or without fs)."""
+        """Return the detection time ``sample / fs``, s (None before divergence or without fs)."""
         if self.sample is None or self.fs is None:
             return None
         return self.sample / self.fs
@@ -149,4 +166,3 @@ def divergence_message(sample: int, signal: str, fs, e_limit: float, u_limit: fl
     where = f't = {sample / fs:.4f} s' if fs else f'sample {sample}'
     what = (f'|e| > {e_limit:g} m' if signal == 'e' else f'|u_unsat| > {u_limit:g} V')
     return f'diverged at {where} (sample {sample}: {what} for {hold} samples)'
-

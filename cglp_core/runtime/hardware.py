@@ -1,4 +1,19 @@
-"""The hardware interface of the real-time runner (ROS-free), its watchdog and a driver template.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The hardware interface of the real-time runner (ROS-free), its watchdog and a driver template.
 
 A :class:`Hardware` is one actuator/sensor axis sampled by
 :class:`cglp_core.runtime.rt_runner.RealtimeRunner`:
@@ -38,10 +53,10 @@ runner runs its whole tick loop in one GIL-free numba function.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import threading
 import time
-from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 __all__ = ['HardwareLimits', 'Hardware', 'KernelHardware', 'Watchdog', 'DriverTemplate',
@@ -55,7 +70,8 @@ IO_SIZE = 4
 
 @dataclass(frozen=True)
 class HardwareLimits:
-    """What the hardware can take and reach (SI units).
+    """
+    What the hardware can take and reach (SI units).
 
     Parameters
     ----------
@@ -70,6 +86,7 @@ class HardwareLimits:
     ------
     ValueError
         A bound that is NaN, or bounds in the wrong order (named in the message).
+
     """
 
     command_min_v: float = -10.0
@@ -104,7 +121,7 @@ class Hardware(Protocol):
 
     limits: HardwareLimits
 
-    def open(self) -> None: ...
+    def open(self) -> None: ...  # noqa: A003 (the public Hardware protocol method name)
 
     def read(self) -> tuple[float, float]: ...
 
@@ -117,7 +134,8 @@ class Hardware(Protocol):
 
 @runtime_checkable
 class KernelHardware(Hardware, Protocol):
-    """Hardware whose read/write are a numba kernel: the runner's GIL-free fast path.
+    """
+    Hardware whose read/write are a numba kernel: the runner's GIL-free fast path.
 
     ``loop_kernel()`` returns ``(step_fn, state, params, io)``: ``step_fn(state,
     params, u) -> y`` advances the device one sample holding ``u`` (signature
@@ -139,7 +157,8 @@ class KernelHardware(Hardware, Protocol):
 
 
 class Watchdog:
-    """Commands 0 V when the loop has not written for longer than ``timeout_s``.
+    """
+    Commands 0 V when the loop has not written for longer than ``timeout_s``.
 
     A daemon thread checks every ``timeout_s / 4`` the time of the last write
     (``last_write_ns()``, monotonic ns, 0 = nothing written yet) and calls
@@ -158,6 +177,7 @@ class Watchdog:
         ``() -> None``: command 0 V; must not block.
     on_trip : callable, optional
         ``(silence_s) -> None``, called after ``trip`` (logging, counters).
+
     """
 
     def __init__(self, timeout_s: float, last_write_ns, trip, on_trip=None):
@@ -188,7 +208,7 @@ class Watchdog:
             thread.join()
 
     def check(self, now_ns: int | None = None) -> bool:
-        """One check (the thread's body); True if it tripped now."""
+        """Run one check, the thread's body; return True if it tripped now."""
         last = int(self._last_write_ns())
         if last <= 0 or last == self._tripped_at:
             return False
@@ -210,7 +230,8 @@ class Watchdog:
 
 
 class DriverTemplate:
-    """Where a real DAQ or EtherCAT driver plugs in (a template: every call raises).
+    """
+    Where a real DAQ or EtherCAT driver plugs in (a template: every call raises).
 
     Copy this class, keep the signatures and fill in each method; the runner
     needs nothing else.  Each method says what it must do and how long it may
@@ -221,13 +242,15 @@ class DriverTemplate:
     ----------
     limits : HardwareLimits
         The amplifier range and the end stops of the rig.
+
     """
 
     def __init__(self, limits: HardwareLimits = HardwareLimits()):
         self.limits = limits
 
-    def open(self) -> None:
-        """Acquire the device and leave its output at 0 V.
+    def open(self) -> None:  # noqa: A003 (the Hardware protocol method name)
+        """
+        Acquire the device and leave its output at 0 V.
 
         E.g. a DAQ: open the card, configure one analog input (encoder
         counter) and one analog output, set the output to 0 V, and arm the
@@ -239,7 +262,8 @@ class DriverTemplate:
                                   'the hardware watchdog (see the docstring)')
 
     def read(self) -> tuple[float, float]:
-        """The newest position (m, converted from counts) and its device timestamp (s).
+        """
+        Return the newest position (m, converted from counts) and its device timestamp (s).
 
         Bounded time (a few microseconds: a register read, or the process
         image of the last EtherCAT frame).  Raise on a device error; return
@@ -250,7 +274,8 @@ class DriverTemplate:
                                   'sample, bounded in time')
 
     def write(self, command_v: float) -> None:
-        """Latch ``command_v`` (V, already within ``limits``) on the amplifier output.
+        """
+        Latch ``command_v`` (V, already within ``limits``) on the amplifier output.
 
         Bounded time; the output must hold until the next write.  This also
         feeds the hardware watchdog.

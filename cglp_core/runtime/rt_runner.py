@@ -1,4 +1,19 @@
-"""The real-time loop runner (ROS-free): it owns the sample clock and closes the loop.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The real-time loop runner (ROS-free): it owns the sample clock and closes the loop.
 
 Each tick ``k`` (deadline ``t0 + k/fs``, absolute, so lateness never accumulates)::
 
@@ -103,12 +118,23 @@ import os
 import threading
 import time
 
-import numpy as np
-
 from cglp_core._jit import jit, kernel, numba_available
-from cglp_core.runtime.hardware import IO_COMMAND, IO_MEASUREMENT, IO_SAMPLE, HardwareLimits, Watchdog
-from cglp_core.runtime.divergence import DivergenceMonitor, divergence_update
-from cglp_core.runtime.controller import (P_D, RuntimeController, controller_step, pack_controller, reset_rule)
+from cglp_core.runtime.controller import (
+    controller_step,
+    P_D,
+    pack_controller,
+    reset_rule,
+    RuntimeController,
+)
+from cglp_core.runtime.divergence import divergence_update, DivergenceMonitor
+from cglp_core.runtime.hardware import (
+    HardwareLimits,
+    IO_COMMAND,
+    IO_MEASUREMENT,
+    IO_SAMPLE,
+    Watchdog,
+)
+import numpy as np
 
 __all__ = ['RealtimeRunner', 'MonotonicClock', 'SimulatedClock', 'TelemetryRing',
            'TELEMETRY_FIELDS', 'ENGINES', 'deadline_ns', 'tick_index', 'apply_realtime_policy',
@@ -164,7 +190,8 @@ class MonotonicClock:
 
 
 class SimulatedClock:
-    """A clock that moves only when slept on: each tick runs at its deadline.
+    """
+    A clock that moves only when slept on: each tick runs at its deadline.
 
     ``advance(ns)`` lets a test model a slow call exactly (instead of sleeping).
     """
@@ -192,7 +219,7 @@ def deadline_ns(t0, k, period_ns):
 
 @kernel
 def tick_index(t0, t, period_ns):
-    """The tick whose period contains ``t``: the largest k with ``deadline(k) <= t`` (>= 0)."""
+    """Return the tick whose period contains ``t``: the largest k >= 0 with deadline(k) <= t."""
     k = int(math.floor((t - t0) / period_ns))
     if k < 0:
         return 0
@@ -239,7 +266,8 @@ def ring_push(ring, ridx, k, t, r, y, e, u, flags):
 
 @kernel
 def apply_switch(M, p, s, Mb, pb, bump, e):
-    """Bumpless switch to the controller ``(Mb, pb)`` at a sample with input ``e``.
+    """
+    Bumpless switch to the controller ``(Mb, pb)`` at a sample with input ``e``.
 
     :meth:`cglp_core.runtime.controller.RuntimeController.set_gamma` on packed arrays: the
     old controller's reset decision, then :func:`cglp_core.runtime.controller.bumpless_state`
@@ -284,7 +312,7 @@ _NUMBA_GLOBALS = {}
 
 
 def _numba_loop():
-    """The compiled tick loop (engine ``'numba'``); builds the libc bindings first."""
+    """Return the compiled tick loop (engine ``'numba'``); build the libc bindings first."""
     if 'loop' in _NUMBA_GLOBALS:
         return _NUMBA_GLOBALS['loop']
     from numba import types
@@ -343,7 +371,8 @@ def _wait(tb, target, margin, stuck_polls, stats):
 @kernel(signature=_loop_signature)
 def rt_loop(plant_fn, pstate, pparams, io, M, p, s, Mb, pb, bump, r, uff, noise, cfg, ctl,
             stats, hist, ring, ridx, div, tb):
-    """The tick loop of the module notes, emulator inline; returns the ticks run.
+    """
+    Run the tick loop of the module notes, emulator inline; return the ticks run.
 
     Runs until ``ctl[C_STOP]`` is set or ``cfg[F_N_TICKS]`` ticks (< 0:
     unlimited) are scheduled; a set ``ctl[C_PENDING]`` switches to ``(Mb, pb)``
@@ -478,7 +507,8 @@ def rt_loop(plant_fn, pstate, pparams, io, M, p, s, Mb, pb, bump, r, uff, noise,
 
 # ---------------------------------------------------------------- telemetry
 class TelemetryRing:
-    """Preallocated ring of telemetry rows (:data:`TELEMETRY_FIELDS`), one producer, one consumer.
+    """
+    Preallocated ring of telemetry rows (:data:`TELEMETRY_FIELDS`), one producer, one consumer.
 
     The loop appends (:func:`ring_push`, never blocking: when the consumer is
     ``capacity`` rows behind, new rows are dropped and counted in
@@ -491,6 +521,7 @@ class TelemetryRing:
     data, index : ndarray, optional
         Backing arrays (e.g. on shared memory): float64 ``(capacity, 7)`` and
         int64 ``(3,)``; fresh zeros by default.
+
     """
 
     def __init__(self, capacity: int = 1 << 16, data=None, index=None):
@@ -519,7 +550,7 @@ class TelemetryRing:
         return int(self.index[R_WRITTEN] - self.index[R_READ])
 
     def drain(self, max_rows: int | None = None) -> np.ndarray:
-        """A copy of the rows not read yet (oldest first, at most ``max_rows``), marked read."""
+        """Return a copy of the unread rows (oldest first, at most ``max_rows``), marked read."""
         r = int(self.index[R_READ])
         w = int(self.index[R_WRITTEN])
         if max_rows is not None:
@@ -551,7 +582,8 @@ def _set_timer_slack(ns: int) -> bool:
 
 def apply_realtime_policy(cpu: int | None = None, fifo_priority: int | None = None,
                           logger=None) -> dict:
-    """Pin the calling thread to ``cpu`` and/or give it ``SCHED_FIFO`` at ``fifo_priority``.
+    """
+    Pin the calling thread to ``cpu`` and/or give it ``SCHED_FIFO`` at ``fifo_priority``.
 
     Always sets the thread's timer slack to 1 ns (the default 50 us is added
     to every sleep: half a 10 kHz period).  Each is best effort: without
@@ -601,7 +633,10 @@ def _seconds(value, name: str, lo: float, hi: float, lo_open: bool = False) -> f
 
 
 class RealtimeRunner:
-    """Closes the loop at ``fs`` between a controller and a :class:`~cglp_core.runtime.hardware.Hardware`.
+    """
+    Closes the loop at ``fs`` between a controller and a hardware axis.
+
+    The hardware is a :class:`~cglp_core.runtime.hardware.Hardware`.
 
     Parameters
     ----------
@@ -660,6 +695,7 @@ class RealtimeRunner:
     ------
     ValueError
         Any parameter out of range (named in the message).
+
     """
 
     def __init__(self, controller, hardware, r=None, u_ff=None, noise=None,
@@ -715,8 +751,8 @@ class RealtimeRunner:
             _seconds(supervisor_timeout_s, 'supervisor_timeout_s', 0.0, 3600.0, lo_open=True)
         self.supervisor_timeout_s = supervisor_timeout_s
         if divergence is not None and not isinstance(divergence, DivergenceMonitor):
-            raise ValueError(f'divergence must be a cglp_core.runtime.divergence.DivergenceMonitor or '
-                             f'None, got {type(divergence).__name__}')
+            raise ValueError('divergence must be a cglp_core.runtime.divergence.DivergenceMonitor'
+                             f' or None, got {type(divergence).__name__}')
         self.divergence = divergence
         self._div = np.zeros(2)
         self.cpu = None if cpu is None else _index(cpu, 'cpu', 0, (os.cpu_count() or 1) - 1)
@@ -775,7 +811,7 @@ class RealtimeRunner:
         self.opened = False
 
     # ------------------------------------------------------------ lifecycle
-    def open(self) -> None:
+    def open(self) -> None:  # noqa: A003 (public runner API, mirrors Hardware.open)
         """Open the hardware (0 V held).  :meth:`start`/:meth:`run` call it if needed."""
         if not self.opened:
             self.hardware.open()
@@ -887,7 +923,11 @@ class RealtimeRunner:
             self.opened = False
 
     def kick(self) -> None:
-        """The owner is alive (with ``supervisor_timeout_s``: call more often than that)."""
+        """
+        Signal that the owner is alive.
+
+        With ``supervisor_timeout_s``: call more often than that.
+        """
         self.ctl[C_KICK_NS] = time.monotonic_ns()
 
     @property
@@ -896,7 +936,8 @@ class RealtimeRunner:
 
     # ------------------------------------------------------------ gamma
     def request_gamma(self, gamma: float) -> None:
-        """Redesign at ``gamma`` (in the caller's thread) and switch bumplessly at the next tick.
+        """
+        Redesign at ``gamma`` (in the caller's thread) and switch bumplessly at the next tick.
 
         A switch still waiting is replaced.  The loop is never blocked: the
         redesign is :meth:`RuntimeController.prepare_gamma` (milliseconds), the
@@ -907,6 +948,7 @@ class RealtimeRunner:
         ValueError
             As :meth:`RuntimeController.prepare_gamma` (gamma outside [-1, 1],
             a linear design, a failed redesign); nothing changes.
+
         """
         prepared = self.controller.prepare_gamma(gamma)
         dc = prepared.discrete
@@ -948,7 +990,8 @@ class RealtimeRunner:
             self.ctl[C_PENDING] = 1
 
     def poll_switch(self) -> tuple[int, float] | None:
-        """``(tick, gamma)`` of a switch the loop made since the last poll (None if none).
+        """
+        ``(tick, gamma)`` of a switch the loop made since the last poll (None if none).
 
         Also updates :attr:`gamma` (the gamma in effect) and :attr:`switch_log`;
         :meth:`status` polls too.  (The :class:`RuntimeController` keeps
@@ -1018,7 +1061,7 @@ class RealtimeRunner:
         self.last_fault = message
 
     def _python_kernels(self):
-        """The kernels the Python engine calls: compiled with the numba backend."""
+        """Return the kernels the Python engine calls: compiled with the numba backend."""
         if self.controller.backend == 'numba':
             jit(divergence_update)
             return jit(controller_step), jit(apply_switch), jit(ring_push)
@@ -1162,7 +1205,7 @@ class RealtimeRunner:
         return cpu / wall if wall > 0 else math.nan
 
     def status(self) -> dict:
-        """The accounting (see the module notes) and the jitter percentiles."""
+        """Return the accounting (see the module notes) and the jitter percentiles."""
         self.poll_switch()
         st = {name: int(v) for name, v in zip(STAT_NAMES, self.stats)}
         hist = self.hist.copy()
@@ -1182,8 +1225,12 @@ class RealtimeRunner:
         return st
 
     def divergence_message(self) -> str:
-        """``'diverged at t = ... s (...)'`` of :func:`cglp_core.runtime.divergence.divergence_message`."""
-        from cglp_core.runtime.divergence import SIGNALS, divergence_message
+        """
+        Return ``'diverged at t = ... s (...)'``.
+
+        The message of :func:`cglp_core.runtime.divergence.divergence_message`.
+        """
+        from cglp_core.runtime.divergence import divergence_message, SIGNALS
         code = int(self.stats[S_DIVERGED])
         if not code or self.divergence is None:
             return 'ok'
@@ -1193,5 +1240,5 @@ class RealtimeRunner:
 
     @property
     def error(self):
-        """The exception that ended the loop thread, if any."""
+        """Return the exception that ended the loop thread, if any."""
         return self._error

@@ -1,4 +1,19 @@
-"""The controller's sample protocol without ROS: stamps in, commands out.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The controller's sample protocol without ROS: stamps in, commands out.
 
 :class:`SampleLoop` is everything the ``controller`` node does per message,
 as plain method calls, so every rule runs (and is tested) without DDS and a
@@ -91,6 +106,7 @@ True
 True
 >>> loop.status()['duplicate_samples']
 1
+
 """
 from __future__ import annotations
 
@@ -100,10 +116,9 @@ import queue
 import threading
 from typing import Callable, NamedTuple
 
-import numpy as np
-
 from cglp_core.errors import ParameterError
-from cglp_core.runtime.divergence import DivergenceMonitor, divergence_message
+from cglp_core.runtime.divergence import divergence_message, DivergenceMonitor
+import numpy as np
 
 __all__ = ['SampleLoop', 'LoopConfig', 'Command', 'Event', 'MeasurementNoise',
            'BackgroundRedesign', 'OK', 'WARN', 'ERROR', 'COUNTERS', 'max_sample_index',
@@ -127,7 +142,8 @@ COUNTERS = ('duplicate_samples', 'out_of_order_samples', 'out_of_window_samples'
 
 
 def max_sample_index(fs: float) -> int:
-    """The largest ``k`` whose stamp ``k / fs`` fits the int32 seconds of a ROS stamp.
+    """
+    Return the largest ``k`` whose stamp ``k / fs`` fits the int32 seconds of a ROS stamp.
 
     Rounding a stamp to nanoseconds never carries it past the next second, so
     ``k / fs < 2**31 - 1`` is safe with a margin of one second.
@@ -136,7 +152,8 @@ def max_sample_index(fs: float) -> int:
 
 
 class Command(NamedTuple):
-    """What to publish for sample ``k``.
+    """
+    What to publish for sample ``k``.
 
     Attributes
     ----------
@@ -153,6 +170,7 @@ class Command(NamedTuple):
     diverged : bool
         The divergence monitor tripped at this sample (``u`` is 0 V and the
         loop is now inactive).
+
     """
 
     k: int
@@ -163,7 +181,8 @@ class Command(NamedTuple):
 
 
 class Event(NamedTuple):
-    """A diagnostic: ``level`` (:data:`OK`, :data:`WARN`, :data:`ERROR`), ``kind`` and text.
+    """
+    A diagnostic: ``level`` (:data:`OK`, :data:`WARN`, :data:`ERROR`), ``kind`` and text.
 
     ``kind`` names the fault family (``'input'``, ``'index'``, ``'command'``,
     ``'stall'``, ``'divergence'``, ``'restart'``, ``'jump'``, ``'recovered'``,
@@ -197,7 +216,8 @@ def _integer(value, name: str, lo: int, hi: float) -> int:
 
 @dataclasses.dataclass(frozen=True)
 class LoopConfig:
-    """The settings of a :class:`SampleLoop` (validated on construction).
+    """
+    The settings of a :class:`SampleLoop` (validated on construction).
 
     Parameters
     ----------
@@ -230,6 +250,7 @@ class LoopConfig:
         References kept when pruning the buffer, >= 1.
     restart_gap_s : float
         Quiet time after which sample 0 is a stage restart, s, in (0, 3600].
+
     """
 
     fs: float = 10e3
@@ -277,7 +298,8 @@ class LoopConfig:
 
 
 class MeasurementNoise:
-    """``measurement_noise(n, amplitude, seed)[k]`` for any k, computed by counter.
+    """
+    ``measurement_noise(n, amplitude, seed)[k]`` for any k, computed by counter.
 
     :func:`cglp_core.sim.simulate.measurement_noise` is
     ``Generator(PCG64(seed)).uniform(-a, a, n)`` and ``uniform`` takes one
@@ -289,6 +311,7 @@ class MeasurementNoise:
     ------
     cglp_core.errors.ParameterError
         On indexing with ``k`` outside ``[0, K_MAX]`` (with a non-zero amplitude).
+
     """
 
     K_MAX = 10 ** 12
@@ -342,7 +365,8 @@ _new = tuple.__new__           # builds a NamedTuple without its Python-level __
 
 
 class SampleLoop:
-    """The controller's sample protocol (see the module notes).
+    """
+    The controller's sample protocol (see the module notes).
 
     Parameters
     ----------
@@ -370,6 +394,7 @@ class SampleLoop:
         The current fault and divergence messages ('' when none).
     gamma_switches : list of int
         Samples at which an armed gamma change took effect.
+
     """
 
     def __init__(self, ctrl, config: LoopConfig | None = None,
@@ -404,8 +429,11 @@ class SampleLoop:
         self.noise = MeasurementNoise(config.noise_amplitude, config.noise_seed)
 
     def update(self, **changes) -> None:
-        """Change settings while running: ``stall_timeout_s``, ``stall_samples``,
-        ``e_limit``, ``u_limit``, ``hold_samples``.
+        """
+        Change settings while running.
+
+        The settings: ``stall_timeout_s``, ``stall_samples``, ``e_limit``,
+        ``u_limit``, ``hold_samples``.
 
         New divergence limits restart the divergence history.
 
@@ -413,6 +441,7 @@ class SampleLoop:
         ------
         cglp_core.errors.ParameterError
             An unknown name or a value out of range (nothing changes).
+
         """
         dynamic = {'stall_timeout_s', 'stall_samples', 'e_limit', 'u_limit', 'hold_samples'}
         unknown = set(changes) - dynamic
@@ -450,7 +479,8 @@ class SampleLoop:
         self._stall_kind = ''
 
     def activate(self, t: float) -> Command | None:
-        """Close the loop from now on; returns the command of the waiting sample, if any.
+        """
+        Close the loop from now on; returns the command of the waiting sample, if any.
 
         Zeroes the counters, resets the controller state (an armed gamma
         change happens here) and the divergence history, and continues from
@@ -488,7 +518,8 @@ class SampleLoop:
         return None
 
     def deactivate(self) -> Command | None:
-        """Stop closing the loop; returns the 0 V command (None if it was inactive).
+        """
+        Stop closing the loop; returns the 0 V command (None if it was inactive).
 
         A sample waiting for its reference is consumed by that command.
         """
@@ -511,12 +542,14 @@ class SampleLoop:
 
     # ------------------------------------------------------------ gamma
     def set_gamma(self, gamma: float) -> None:
-        """Redesign at ``gamma`` now; the switch happens at the next sample closed.
+        """
+        Redesign at ``gamma`` now; the switch happens at the next sample closed.
 
         Raises
         ------
         cglp_core.errors.ParameterError
             As :meth:`RuntimeController.set_gamma` (nothing changes).
+
         """
         self.ctrl.set_gamma(gamma)
         self._gamma_armed = True
@@ -533,7 +566,7 @@ class SampleLoop:
                 and not isinstance(k, bool) and 0 <= k <= self._k_max)
 
     def on_garbage(self, topic: str) -> None:
-        """An undecodable message on ``topic`` (``'measurement'`` or ``'reference'``): counted."""
+        """Count an undecodable message on ``topic`` (``'measurement'`` or ``'reference'``)."""
         if topic == 'measurement':
             self.counts['garbage_measurements'] += 1
         elif topic == 'reference':
@@ -542,7 +575,7 @@ class SampleLoop:
             raise ParameterError(f"topic must be 'measurement' or 'reference', got {topic!r}")
 
     def on_measurement(self, k: int, y: float, t: float) -> Command | None:
-        """Encoder sample ``y_k`` (m) arrived at time ``t`` (s); returns u_k when it closes."""
+        """Take encoder sample ``y_k`` (m) that arrived at ``t`` (s); return u_k when it closes."""
         self._t_input = t
         if not (type(k) is int and 0 <= k <= self._k_max) and not self._valid(k):
             self.counts['invalid_stamps'] += 1
@@ -558,7 +591,7 @@ class SampleLoop:
         return self._take(sample)
 
     def _restart_expected(self, t: float) -> bool:
-        """A stage restart may come: resync() was called, or no measurement for a while."""
+        """Tell whether a stage restart may come: resync() was called, or no measurement lately."""
         return self._restart_armed or (self._t_measured is not None and
                                        t - self._t_measured >= self._restart_gap_s)
 
@@ -632,7 +665,7 @@ class SampleLoop:
         return self._take(sample)
 
     def on_reference(self, k: int, r: float, u_ff: float, t: float) -> Command | None:
-        """Reference ``r_k`` (m) and feedforward ``u_ff,k`` (V); returns u_k when it closes."""
+        """Take reference ``r_k`` (m) and feedforward ``u_ff,k`` (V); return u_k when it closes."""
         if not (type(k) is int and 0 <= k <= self._k_max) and not self._valid(k):
             self.counts['invalid_reference_stamps'] += 1
             return None
@@ -660,7 +693,8 @@ class SampleLoop:
         return None
 
     def _prune(self) -> None:
-        """Drop the references closed already, then all but the newest capacity by index.
+        """
+        Drop the references closed already, then all but the newest capacity by index.
 
         Bounds the buffer while inactive (references keep coming, none is
         used) and in realtime mode (references of missed samples).
@@ -795,28 +829,29 @@ class SampleLoop:
     # ------------------------------------------------------------ status
     @property
     def seen_measurement(self) -> bool:
-        """True once a measurement with a valid stamp arrived (since construction)."""
+        """Tell whether a measurement with a valid stamp arrived (since construction)."""
         return self._t_measured is not None
 
     @property
     def fault_kind(self) -> str:
-        """The current fault's kind ('' when none)."""
+        """Return the current fault's kind ('' when none)."""
         return self._fault_kind
 
     def status(self) -> dict:
         """Counters and state: a fresh dict (see :data:`COUNTERS`)."""
         ctrl = self.ctrl
-        out = dict(active=self.active, sample=self.k_done, samples=self.samples,
-                   waiting=self.pending.k if self.pending is not None else None,
-                   fault=self.fault, divergence=self.divergence,
-                   run_finished=self.run_finished, buffered_references=len(self.refs),
-                   resets=ctrl.reset_count, gamma=ctrl.gamma)
+        out = {'active': self.active, 'sample': self.k_done, 'samples': self.samples,
+               'waiting': self.pending.k if self.pending is not None else None,
+               'fault': self.fault, 'divergence': self.divergence,
+               'run_finished': self.run_finished, 'buffered_references': len(self.refs),
+               'resets': ctrl.reset_count, 'gamma': ctrl.gamma}
         out.update(self.counts)
         return out
 
 
 class BackgroundRedesign:
-    """Realtime gamma changes: the redesign in a worker thread, the switch in the loop's.
+    """
+    Realtime gamma changes: the redesign in a worker thread, the switch in the loop's.
 
     :meth:`request` runs ``ctrl.prepare_gamma`` (milliseconds) in a daemon
     thread so the thread closing the loop never waits for it; :meth:`drain`,
@@ -828,6 +863,7 @@ class BackgroundRedesign:
     Parameters
     ----------
     loop : SampleLoop
+
     """
 
     def __init__(self, loop: SampleLoop):
@@ -856,7 +892,8 @@ class BackgroundRedesign:
         self.worker.start()
 
     def drain(self) -> list:
-        """Arm the newest finished redesign; returns ``[(gamma, error or None), ...]``.
+        """
+        Arm the newest finished redesign; returns ``[(gamma, error or None), ...]``.
 
         One entry per result of the newest request: ``None`` when armed (the
         switch happens at the next sample), else the exception of a redesign

@@ -1,4 +1,19 @@
-"""The two experiments of SPEC section 5, offline, deterministic for a seed.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The two experiments of SPEC section 5, offline, deterministic for a seed.
 
 ``precision``
     Zero reference, no feedforward; uniform noise in
@@ -24,16 +39,15 @@ reproduces the offline one.  Metrics skip the first ``skip_s`` seconds
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
-import numpy as np
-
-from cglp_core.runtime.divergence import U_LIMIT_DEFAULT, DivergenceMonitor
+from cglp_core.errors import ParameterError
+from cglp_core.runtime.divergence import DivergenceMonitor, U_LIMIT_DEFAULT
 from cglp_core.sim.metrics import DEFAULT_SKIP_S
 from cglp_core.sim.simulate import measurement_noise
 from cglp_core.validation import in_range
-from cglp_core.errors import ParameterError
+import numpy as np
 
 __all__ = ['TESTS', 'ExperimentConfig', 'experiment_signals']
 
@@ -47,7 +61,8 @@ def _number(value, name, lo, hi, lo_open=False, unit=''):
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    """One offline (or lockstep ROS) experiment.
+    """
+    One offline (or lockstep ROS) experiment.
 
     Parameters
     ----------
@@ -82,6 +97,7 @@ class ExperimentConfig:
         Passed to :class:`~cglp_core.runtime.controller.RuntimeController`.
     e_limit, u_limit, hold_samples
         Divergence limits (:class:`~cglp_core.runtime.divergence.DivergenceMonitor`).
+
     """
 
     test: str
@@ -125,14 +141,14 @@ class ExperimentConfig:
             if value is not None and (isinstance(value, bool) or not isinstance(
                     value, (int, float, np.floating)) or math.isnan(value)):
                 raise ParameterError(f'{name} must be a number of volts (or None for the '
-                                 f"stage's amplifier limit), got {value!r}")
+                                     f"stage's amplifier limit), got {value!r}")
         if self.u_min is not None and self.u_max is not None and not self.u_min < self.u_max:
             raise ParameterError(f'u_min must be below u_max, got u_min = {self.u_min!r}, '
-                             f'u_max = {self.u_max!r}')
+                                 f'u_max = {self.u_max!r}')
         skip = _number(self.skip_s, 'skip_s', 0.0, math.inf, unit=' s')
         if round(skip * self.fs) >= self.samples:
             raise ParameterError(f'skip_s must lie in [0, duration = {self.duration:g}) s, '
-                             f'got {self.skip_s!r}')
+                                 f'got {self.skip_s!r}')
 
     @property
     def samples(self) -> int:
@@ -158,7 +174,8 @@ def _tracking_reference(config: ExperimentConfig) -> np.ndarray:
 
 
 def experiment_signals(config: ExperimentConfig):
-    """``(r, u_ff, noise)``: reference (m), feedforward (V), injected noise (m).
+    """
+    ``(r, u_ff, noise)``: reference (m), feedforward (V), injected noise (m).
 
     The exact arrays of the experiment, one entry per sample
     (``config.samples``).  Precision: ``r = u_ff = 0`` and

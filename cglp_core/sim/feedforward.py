@@ -1,4 +1,19 @@
-"""Model-based feedforward for the stage (SPEC section 5).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Model-based feedforward for the stage (SPEC section 5).
 
 Two forms of the same idea, "apply the command the model needs to follow the
 reference":
@@ -26,12 +41,11 @@ from __future__ import annotations
 
 import math
 
+from cglp_core.errors import ParameterError
+from cglp_core.model.plant import stage_model
 import control
 import numpy as np
 import scipy.signal
-
-from cglp_core.model.plant import stage_model
-from cglp_core.errors import ParameterError
 
 __all__ = ['inverse_model_feedforward', 'analytic_feedforward', 'feedforward_filter']
 
@@ -40,7 +54,8 @@ def _plant_polys(plant):
     if plant is None:
         plant = stage_model()
     if not isinstance(plant, control.TransferFunction):
-        raise ParameterError(f'plant must be a control.TransferFunction, got {type(plant).__name__}')
+        raise ParameterError(
+            f'plant must be a control.TransferFunction, got {type(plant).__name__}')
     if plant.ninputs != 1 or plant.noutputs != 1:
         raise ParameterError('plant must be single-input single-output')
     if not plant.isctime(strict=True):
@@ -54,7 +69,8 @@ def _plant_polys(plant):
 
 def feedforward_filter(fs: float, plant=None,
                        lowpass_hz: float = 1000.0) -> control.TransferFunction:
-    """The discrete feedforward filter ``G^-1 (w/(s+w))^3`` (m -> V) at ``fs``.
+    """
+    Build the discrete feedforward filter ``G^-1 (w/(s+w))^3`` (m -> V) at ``fs``.
 
     Parameters
     ----------
@@ -78,6 +94,7 @@ def feedforward_filter(fs: float, plant=None,
     ------
     ValueError
         A parameter outside its range, named in the message.
+
     """
     try:
         fs = float(fs)
@@ -90,16 +107,17 @@ def feedforward_filter(fs: float, plant=None,
     except (TypeError, ValueError):
         f_lp = math.nan
     if not math.isfinite(f_lp) or not 0.0 < f_lp < fs / 2:
-        raise ParameterError(f'lowpass_hz must be in (0, fs/2 = {fs / 2:g}) Hz, got {lowpass_hz!r}')
+        raise ParameterError(
+            f'lowpass_hz must be in (0, fs/2 = {fs / 2:g}) Hz, got {lowpass_hz!r}')
     plant, num, den = _plant_polys(plant)
     rel_degree = den.size - num.size
     if rel_degree not in (1, 2):
         raise ParameterError(f'plant must have relative degree 1 or 2 for a strictly proper '
-                         f'inverse with a third-order low-pass, got {rel_degree}')
+                             f'inverse with a third-order low-pass, got {rel_degree}')
     zeros = np.roots(num) if num.size > 1 else np.array([])
     if np.any(zeros.real >= 0.0):
-        raise ParameterError('plant must be minimum phase (all zeros in the open left half-plane): '
-                         'its inverse would be unstable')
+        raise ParameterError('plant must be minimum phase (all zeros in the open left '
+                             'half-plane): its inverse would be unstable')
     if den[-1] == 0.0 or num[-1] == 0.0:
         raise ParameterError('plant must have a finite non-zero static gain')
     w = 2.0 * math.pi * f_lp
@@ -110,7 +128,8 @@ def feedforward_filter(fs: float, plant=None,
 
 def inverse_model_feedforward(reference, fs: float, plant=None,
                               lowpass_hz: float = 1000.0) -> np.ndarray:
-    """Feedforward command (V) from a sampled position reference (m).
+    """
+    Feedforward command (V) from a sampled position reference (m).
 
     The filter :func:`feedforward_filter` starts in steady state for the first
     reference value, so a reference that starts at rest anywhere (for example
@@ -132,11 +151,12 @@ def inverse_model_feedforward(reference, fs: float, plant=None,
     -------
     ndarray
         Command in volts, same length as ``reference``.
+
     """
     r = np.asarray(reference, dtype=float)
     if r.ndim != 1 or r.size == 0 or not np.all(np.isfinite(r)):
         raise ParameterError('reference must be a non-empty one-dimensional array of finite '
-                         'positions (m)')
+                             'positions (m)')
     Fd = feedforward_filter(fs, plant, lowpass_hz)
     b = np.asarray(Fd.num[0][0], dtype=float)
     a = np.asarray(Fd.den[0][0], dtype=float)
@@ -146,7 +166,8 @@ def inverse_model_feedforward(reference, fs: float, plant=None,
 
 
 def analytic_feedforward(traj, plant=None) -> np.ndarray:
-    """Feedforward command (V) from a trajectory's derivatives.
+    """
+    Feedforward command (V) from a trajectory's derivatives.
 
     ``u = (a_n x^(n) + ... + a_1 x' + a_0 x) / b`` for a plant
     ``b / (a_n s^n + ... + a_0)`` with constant numerator and ``n <= 4``
@@ -165,13 +186,14 @@ def analytic_feedforward(traj, plant=None) -> np.ndarray:
     -------
     ndarray
         Command in volts, one per sample of ``traj``.
+
     """
     _, num, den = _plant_polys(plant)
     if num.size != 1:
         raise ParameterError('plant must have a constant numerator for the analytic feedforward')
     if den.size > 5:
         raise ParameterError(f'plant denominator must have degree <= 4 (derivatives up to snap), '
-                         f'got {den.size - 1}')
+                             f'got {den.size - 1}')
     derivs = [traj.pos, traj.vel, traj.acc, traj.jerk, traj.snap]
     u = np.zeros(np.shape(traj.pos))
     for order, coef in enumerate(den[::-1]):

@@ -1,4 +1,19 @@
-"""Frequency-response verification of a discretized reset element against its DF.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Frequency-response verification of a discretized reset element against its DF.
 
 The element (a :class:`~cglp_core.model.reset_system.ResetSystem`: CI, GCI, FORE,
 GFORE, SORE, GSORE, CgLp-GFORE, CgLp-GSORE) is discretized at ``fs``
@@ -40,16 +55,15 @@ a fraction) and Tustin warps frequency by about ``(w T)^2/12``.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
-import numpy as np
-
+from cglp_core.errors import ParameterError
 from cglp_core.model import elements as el
 from cglp_core.model.describing_function import describing_function
-from cglp_core.runtime.discretize import discretize
 from cglp_core.model.reset_system import ResetSystem
-from cglp_core.errors import ParameterError
+from cglp_core.runtime.discretize import discretize
+import numpy as np
 
 __all__ = ['FRF_ELEMENTS', 'EXCITATIONS', 'DF_TOLERANCE', 'make_element', 'FRFResult',
            'estimate_frf', 'element_response']
@@ -63,7 +77,8 @@ DF_TOLERANCE = (0.3, 1.5)
 
 def make_element(element: str, gamma: float = 0.0, wr: float = 2 * math.pi * 100.0,
                  wf: float | None = None, beta: float = 1.0) -> ResetSystem:
-    """One reset element by name (frequencies in rad/s; ``wf`` default ``10 wr``).
+    """
+    One reset element by name (frequencies in rad/s; ``wf`` default ``10 wr``).
 
     ``ci`` and ``fore``/``sore`` are the full-reset elements (``gamma`` unused).
     """
@@ -103,7 +118,8 @@ def element_response(system: ResetSystem, e, fs: float = 10e3, method: str = 'tu
 
 @dataclass
 class FRFResult:
-    """Estimated frequency response and the DF at the same frequencies.
+    """
+    Estimated frequency response and the DF at the same frequencies.
 
     Attributes
     ----------
@@ -117,6 +133,7 @@ class FRFResult:
     element : str
     gamma : float
     fs : float
+
     """
 
     freq_hz: np.ndarray
@@ -192,7 +209,7 @@ def _stepped_sine(system, freqs, fs, amplitude, periods, settle, method, backend
         x = amplitude * np.sin(2 * np.pi * f_exact * (k + 0.5) / fs)
         y = element_response(system, x, fs, method, backend)
         xs, ys = x[n_settle:], y[n_settle:]
-        kw = dict(fs=fs, window='boxcar', nperseg=n_seg, noverlap=0, detrend='constant')
+        kw = {'fs': fs, 'window': 'boxcar', 'nperseg': n_seg, 'noverlap': 0, 'detrend': 'constant'}
         fr, pxy = csd(xs, ys, **kw)
         _, pxx = welch(xs, **kw)
         _, cxy = coherence(xs, ys, **kw)
@@ -216,7 +233,7 @@ def _broadband(system, freqs, fs, amplitude, excitation, duration, seed, method,
     xs, ys = x[skip:], y[skip:]
     nper = int(2 ** math.ceil(math.log2(max(256, 4 * fs / freqs[0]))))
     nper = min(nper, xs.size)
-    kw = dict(fs=fs, nperseg=nper)
+    kw = {'fs': fs, 'nperseg': nper}
     fr, pxy = csd(xs, ys, **kw)
     _, pxx = welch(xs, **kw)
     _, cxy = coherence(xs, ys, **kw)
@@ -229,17 +246,20 @@ def estimate_frf(system: ResetSystem, freqs_hz, fs: float = 10e3,
                  periods: int = 16, settle_periods: int = 8, duration: float = 20.0,
                  seed: int = 0, method: str = 'tustin', backend: str = 'auto',
                  element: str = '', gamma: float = float('nan')) -> FRFResult:
-    """H1 estimate and coherence of the discretized element, and its DF.
+    """
+    H1 estimate and coherence of the discretized element, and its DF.
 
     Parameters
     ----------
     system : ResetSystem
+        The reset element to measure.
     freqs_hz : array_like
         Frequencies, Hz, in (0, fs/2).  Stepped sines round them to
         ``fs / N`` with an even number of samples ``N`` per period.
     fs : float
         Sampling frequency, Hz.
     excitation : {'stepped-sine', 'chirp', 'noise'}
+        Input signal of the estimate.
     amplitude : float
         Excitation amplitude (> 0; the result does not depend on it).
     periods, settle_periods : int
@@ -248,12 +268,21 @@ def estimate_frf(system: ResetSystem, freqs_hz, fs: float = 10e3,
         Chirp/noise record length, s.
     seed : int
         Noise seed.
+    method : {'tustin', 'zoh'}
+        Discretization method (:func:`cglp_core.runtime.discretize.discretize`).
+    backend : {'auto', 'numba', 'python'}
+        Kernel backend; ``'python'`` never compiles with numba.
+    element : str
+        Element name stored in the result (default: ``system.name``).
+    gamma : float
+        Reset value stored in the result (NaN by default).
+
     """
     if not isinstance(system, ResetSystem):
         raise ParameterError(f'system must be a ResetSystem, got {type(system).__name__}')
     if excitation not in EXCITATIONS:
         raise ParameterError(f'excitation must be one of {", ".join(EXCITATIONS)}; '
-                         f'got {excitation!r}')
+                             f'got {excitation!r}')
     fs = float(fs)
     if not math.isfinite(fs) or fs <= 0:
         raise ParameterError(f'fs must be a finite frequency > 0 Hz, got {fs!r}')

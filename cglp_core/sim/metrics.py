@@ -1,4 +1,19 @@
-"""Error metrics shared by the simulator and the bag analysis.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Error metrics shared by the simulator and the bag analysis.
 
 Both report the RMS and the maximum absolute error of ``e = r - y`` (the
 encoder reading, without injected noise) after skipping an initial settling
@@ -15,8 +30,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from cglp_core.errors import ParameterError
+import numpy as np
 
 __all__ = ['DEFAULT_SKIP_S', 'metrics']
 
@@ -25,7 +40,8 @@ DEFAULT_SKIP_S = 0.1
 
 
 def metrics(e, fs: float, skip_s: float = DEFAULT_SKIP_S) -> dict:
-    """RMS and maximum absolute error after the first ``skip_s`` seconds.
+    """
+    RMS and maximum absolute error after the first ``skip_s`` seconds.
 
     Parameters
     ----------
@@ -42,6 +58,7 @@ def metrics(e, fs: float, skip_s: float = DEFAULT_SKIP_S) -> dict:
     dict
         ``e_rms``, ``e_max`` (m), ``e_rms_nm``, ``e_max_nm`` (nm),
         ``samples`` (samples used) and ``skipped`` (samples dropped).
+
     """
     e = np.asarray(e, dtype=float)
     if e.ndim != 1:
@@ -58,7 +75,7 @@ def metrics(e, fs: float, skip_s: float = DEFAULT_SKIP_S) -> dict:
     n_skip = int(round(skip * fs))
     if n_skip >= e.size:
         raise ParameterError(f'skip_s = {skip:g} s drops all {e.size} samples; '
-                         f'it must lie in [0, {e.size / fs:g}) s')
+                             f'it must lie in [0, {e.size / fs:g}) s')
     used = e[n_skip:]
     rms = float(np.sqrt(np.mean(used * used)))
     emax = float(np.max(np.abs(used)))

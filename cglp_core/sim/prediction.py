@@ -1,4 +1,19 @@
-"""Pseudo-sensitivity predictions of the two experiments (SPEC section 5), for the report.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Pseudo-sensitivity predictions of the two experiments (SPEC section 5), for the report.
 
 Tracking
 --------
@@ -48,11 +63,13 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
+from cglp_core.analysis.pseudo_sensitivity import (
+    base_loop_is_stable,
+    plant_frequency_response,
+    pseudo_sensitivity,
+)
 from cglp_core.errors import DesignError, ParameterError
-
-from cglp_core.analysis.pseudo_sensitivity import base_loop_is_stable, plant_frequency_response, pseudo_sensitivity
+import numpy as np
 
 __all__ = ['tracking_residual_harmonics', 'tracking_prediction', 'precision_prediction',
            'rank_by_prediction', 'gamma_where_improvement_stops']
@@ -62,18 +79,20 @@ def _triangle_period(trajectory, fs: float) -> np.ndarray:
     period = getattr(trajectory, 'period', None)
     pos = np.asarray(getattr(trajectory, 'pos', trajectory), dtype=float)
     if period is None or not np.isfinite(period):
-        raise ParameterError('trajectory must be a cglp_core.sim.trajectory.triangle (it has a period)')
+        raise ParameterError(
+            'trajectory must be a cglp_core.sim.trajectory.triangle (it has a period)')
     n = int(round(period * fs))
     if pos.size < n:
         raise ParameterError(f'trajectory must hold at least one period ({n} samples), '
-                         f'has {pos.size}')
+                             f'has {pos.size}')
     return pos[:n]
 
 
 def tracking_residual_harmonics(trajectory, fs: float = 10e3, plant=None,
                                 feedforward: bool = True, max_harmonics: int = 400,
                                 energy_tol: float = 1e-8):
-    """Harmonics of the residual the feedback loop sees in the tracking test.
+    """
+    Harmonics of the residual the feedback loop sees in the tracking test.
 
     Parameters
     ----------
@@ -96,11 +115,11 @@ def tracking_residual_harmonics(trajectory, fs: float = 10e3, plant=None,
     (w0, k, phasors)
         Fundamental (rad/s), harmonic numbers, and complex amplitudes in the
         sine convention (``|D_k| sin(k w0 t + angle D_k)``), m.
-    """
-    import control
 
-    from cglp_core.sim.feedforward import feedforward_filter
+    """
     from cglp_core.model.plant import stage_model
+    from cglp_core.sim.feedforward import feedforward_filter
+    import control
     plant = stage_model() if plant is None else plant
     one = _triangle_period(trajectory, fs)
     n = one.size
@@ -123,7 +142,8 @@ def tracking_residual_harmonics(trajectory, fs: float = 10e3, plant=None,
 
 
 def _superposed_rms(k: np.ndarray, phasors: np.ndarray, ps, rows: slice) -> float:
-    """RMS of ``sum_k sum_n |D_k| S_n(k w0) e^{j n phi_k}`` on frequencies ``n k w0``.
+    """
+    RMS of ``sum_k sum_n |D_k| S_n(k w0) e^{j n phi_k}`` on frequencies ``n k w0``.
 
     ``ps.s_n[rows]`` holds ``S_n`` at ``k w0``, one row per residual harmonic.
     """
@@ -140,11 +160,13 @@ def _superposed_rms(k: np.ndarray, phasors: np.ndarray, ps, rows: slice) -> floa
 
 def tracking_prediction(design, trajectory, reference=None, fs: float = 10e3, plant=None,
                         feedforward: bool = True) -> dict:
-    """Predicted tracking figures of ``design`` for the triangle (see the module notes).
+    """
+    Predicted tracking figures of ``design`` for the triangle (see the module notes).
 
     Parameters
     ----------
     design : cglp_core.design.Design or ResetController
+        The controller to predict.
     trajectory : cglp_core.sim.trajectory.Trajectory
         :func:`cglp_core.sim.trajectory.triangle` sampled at ``fs``.
     reference : Design or ResetController, optional
@@ -170,6 +192,7 @@ def tracking_prediction(design, trajectory, reference=None, fs: float = 10e3, pl
     ValueError
         As :func:`cglp_core.analysis.pseudo_sensitivity.pseudo_sensitivity` (e.g. an
         unstable base linear loop).
+
     """
     from cglp_core.design import reference_design
     from cglp_core.model.plant import stage_model
@@ -196,7 +219,7 @@ class _HalfSampleLag:
         self.plant, self.half_period = plant, 0.5 / fs
 
     def __call__(self, s):
-        """The response at ``s = j w`` (how a plant model is evaluated)."""
+        """Return the response at ``s = j w`` (how a plant model is evaluated)."""
         omega = np.imag(np.asarray(s, dtype=complex))
         return plant_frequency_response(self.plant, omega) * np.exp(-1j * omega * self.half_period)
 
@@ -204,11 +227,13 @@ class _HalfSampleLag:
 def precision_prediction(design, noise_amplitude: float = 5e-6, fs: float = 10e3, plant=None,
                          reference=None, points: int = 400, n_harmonics: int = 16,
                          zoh_lag: bool = True) -> dict:
-    """Predicted precision-test RMS error from the noise's flat spectrum (see the module notes).
+    """
+    Predicted precision-test RMS error from the noise's flat spectrum (see the module notes).
 
     Parameters
     ----------
     design : Design or ResetController
+        The controller to predict.
     noise_amplitude : float
         Half-width ``a`` of the uniform noise, m (> 0).
     fs : float
@@ -231,9 +256,11 @@ def precision_prediction(design, noise_amplitude: float = 5e-6, fs: float = 10e3
         ``e_rms`` (m), ``e_rms_ref`` (m, the reference's ``|T|``-weighted
         noise), ``e_rms_ratio``, ``harmonic_share`` (fraction of the design's
         predicted error power in ``n >= 3``).
+
     """
     if not math.isfinite(noise_amplitude) or noise_amplitude <= 0:
-        raise ParameterError(f'noise_amplitude must be a finite number > 0 m, got {noise_amplitude!r}')
+        raise ParameterError(
+            f'noise_amplitude must be a finite number > 0 m, got {noise_amplitude!r}')
     from cglp_core.design import reference_design
     from cglp_core.model.plant import stage_model
     plant = stage_model() if plant is None else plant
@@ -247,7 +274,7 @@ def precision_prediction(design, noise_amplitude: float = 5e-6, fs: float = 10e3
     def noise_power(controller):
         if not base_loop_is_stable(controller, plant):
             raise DesignError('the base linear loop (gamma = 1 counterpart) is unstable: '
-                             'no precision prediction')
+                              'no precision prediction')
         ps = pseudo_sensitivity(controller, evaluated, w, n_harmonics=n_harmonics,
                                 check_stability=False)
         first = np.abs(1.0 - ps.s1) ** 2
@@ -264,13 +291,22 @@ def precision_prediction(design, noise_amplitude: float = 5e-6, fs: float = 10e3
 
 def rank_by_prediction(designs, trajectory=None, fs: float = 10e3, plant=None,
                        reference=None, key: str = 's_inf_ratio') -> list[tuple]:
-    """Designs sorted by a tracking prediction, best (smallest) first.
+    """
+    Designs sorted by a tracking prediction, best (smallest) first.
 
     Parameters
     ----------
     designs : sequence of Design
+        The designs to rank.
     trajectory : Trajectory, optional
         Default :func:`cglp_core.sim.trajectory.triangle` at ``fs`` (1 mm, 0.27 s).
+    fs : float
+        Sampling frequency, Hz.
+    plant : LTI, optional
+        Default the stage model.
+    reference : Design or ResetController, optional
+        The linear reference PID (default :func:`cglp_core.design.reference_design`
+        on ``plant``).
     key : {'s_inf_ratio', 'e_rms_ratio'}
         The prediction to rank by.
 
@@ -279,6 +315,7 @@ def rank_by_prediction(designs, trajectory=None, fs: float = 10e3, plant=None,
     list of (design, prediction dict or None, reason)
         Designs the prediction refuses (unstable base loop) come last with
         ``None`` and the reason.
+
     """
     if key not in ('s_inf_ratio', 'e_rms_ratio'):
         raise ParameterError(f"key must be 's_inf_ratio' or 'e_rms_ratio', got {key!r}")
@@ -299,7 +336,8 @@ def rank_by_prediction(designs, trajectory=None, fs: float = 10e3, plant=None,
 
 
 def gamma_where_improvement_stops(gammas, values, rtol: float = 0.01):
-    """The gamma at which lowering gamma stops paying, for a "smaller is better" figure.
+    """
+    Find the gamma at which lowering gamma stops paying, for a "smaller is better" figure.
 
     The best value over the sweep, and among the gammas within ``rtol`` of it
     the largest (the least reset that gets there).  Use it on a prediction
@@ -310,6 +348,7 @@ def gamma_where_improvement_stops(gammas, values, rtol: float = 0.01):
     Parameters
     ----------
     gammas : sequence of float
+        The reset values of the sweep.
     values : sequence of float or None
         One per gamma; None or non-finite (a refused prediction, a diverged
         run) is skipped.
@@ -320,6 +359,7 @@ def gamma_where_improvement_stops(gammas, values, rtol: float = 0.01):
     -------
     float or None
         None when no value is usable.
+
     """
     if not math.isfinite(rtol) or rtol < 0:
         raise ParameterError(f'rtol must be a finite number >= 0, got {rtol!r}')

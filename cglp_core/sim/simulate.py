@@ -1,4 +1,19 @@
-"""Offline closed-loop simulation of a reset controller and the stage, at ``fs``.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Offline closed-loop simulation of a reset controller and the stage, at ``fs``.
 
 The loop, per sample ``k`` (this is the order the ROS lockstep loop uses too;
 reproduce it to get the same error sequence)::
@@ -31,28 +46,38 @@ Plants
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import math
 import threading
-import zlib
 import warnings
-from dataclasses import dataclass, field
-
-import numpy as np
+import zlib
 
 from cglp_core._jit import jit, kernel
-from cglp_core.runtime.divergence import SIGNALS, DivergenceMonitor, divergence_message
-from cglp_core.sim.metrics import DEFAULT_SKIP_S, metrics
-from cglp_core.runtime.controller import (P_AW, P_AWK, P_CINT, P_D, P_INT, P_UMAX, P_UMIN,
-                                          RuntimeController, controller_sample, reset_rule)
 from cglp_core.design import default_plant
 from cglp_core.errors import ParameterError
+from cglp_core.runtime.controller import (
+    controller_sample,
+    P_AW,
+    P_AWK,
+    P_CINT,
+    P_D,
+    P_INT,
+    P_UMAX,
+    P_UMIN,
+    reset_rule,
+    RuntimeController,
+)
+from cglp_core.runtime.divergence import divergence_message, DivergenceMonitor, SIGNALS
+from cglp_core.sim.metrics import DEFAULT_SKIP_S, metrics
+import numpy as np
 
-__all__ = ['measurement_noise', 'saturated_percent', 'LTIPlant', 'SimResult', 'simulate', 'linear_closed_loop',
-           'discretize_plant', 'closed_loop_kernel', 'lti_plant_step']
+__all__ = ['measurement_noise', 'saturated_percent', 'LTIPlant', 'SimResult', 'simulate',
+           'linear_closed_loop', 'discretize_plant', 'closed_loop_kernel', 'lti_plant_step']
 
 
 def measurement_noise(n: int, amplitude: float, seed: int) -> np.ndarray:
-    """Uniform measurement noise in ``[-amplitude, amplitude]`` (m), reproducible.
+    """
+    Uniform measurement noise in ``[-amplitude, amplitude]`` (m), reproducible.
 
     Exactly ``numpy.random.default_rng(seed).uniform(-amplitude, amplitude, n)``.
     """
@@ -75,7 +100,8 @@ def _plant_signature():
 
 @kernel(signature=_plant_signature)
 def lti_plant_step(state, params, u):
-    """ZOH step of a discrete LTI plant; returns the (quantized) next output.
+    """
+    ZOH step of a discrete LTI plant; returns the (quantized) next output.
 
     ``params = [n, q, Ad (row-major), Bd, Cd]``, ``state = [x, n scratch]``.
     """
@@ -114,7 +140,7 @@ def discretize_plant(plant, fs: float):
     A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
     if np.any(D != 0.0):
         raise ParameterError('plant must be strictly proper (D = 0): a feedthrough would make '
-                         'the sampled loop algebraic')
+                             'the sampled loop algebraic')
     dt = 1.0 / fs
     if sys.isctime():
         Ad, Bd, Cd, _, _ = cont2discrete((A, B, C, D), dt, method='zoh')
@@ -126,7 +152,8 @@ def discretize_plant(plant, fs: float):
 
 
 class LTIPlant:
-    """A linear plant stepped exactly with ZOH, with the Stage hook interface.
+    """
+    A linear plant stepped exactly with ZOH, with the Stage hook interface.
 
     Parameters
     ----------
@@ -137,6 +164,7 @@ class LTIPlant:
     quantization : float
         Encoder resolution, m (0: none); the reading is
         ``floor(y/q + 0.5) q`` like :mod:`stage_sim`.
+
     """
 
     def __init__(self, plant=None, fs: float = 10e3, quantization: float = 0.0):
@@ -145,7 +173,8 @@ class LTIPlant:
             raise ParameterError(f'fs must be a finite frequency > 0 Hz, got {fs!r}')
         q = float(quantization)
         if not math.isfinite(q) or q < 0.0:
-            raise ParameterError(f'quantization must be a finite step >= 0 (m), got {quantization!r}')
+            raise ParameterError(
+                f'quantization must be a finite step >= 0 (m), got {quantization!r}')
         self.fs = fs
         self.Ad, self.Bd, self.Cd = discretize_plant(default_plant() if plant is None
                                                      else plant, fs)
@@ -187,7 +216,7 @@ class LTIPlant:
         return self._y
 
     def kernel(self):
-        """``(step_fn, state, params)``: the plain kernel (the simulator compiles it)."""
+        """Return ``(step_fn, state, params)``, the plain kernel; the simulator compiles it."""
         return lti_plant_step, self._state, self._params
 
 
@@ -217,7 +246,8 @@ _LOOP_LOCK = threading.Lock()
 
 
 def closed_loop_kernel(n: int, compiled: bool = True):
-    """The closed-loop kernel for a controller of ``n`` states.
+    """
+    Return the closed-loop kernel for a controller of ``n`` states.
 
     Returns ``closed_loop(plant_fn, pstate, pparams, y0, M, p, s, r, uff,
     noise, div, e_out, u_out, y_out, counts) -> samples run``: the loop of
@@ -295,6 +325,7 @@ def _make_loop(n: int, compiled: bool):
 
 def _compile_loop(func):
     import types
+
     import numba
     # the compiled sample (numba inlines it: it is marked inline='always')
     glb = dict(func.__globals__, controller_sample=jit(controller_sample))
@@ -306,7 +337,8 @@ def _compile_loop(func):
 
 @dataclass
 class SimResult:
-    """Outcome of :func:`simulate`.
+    """
+    Outcome of :func:`simulate`.
 
     Attributes
     ----------
@@ -331,6 +363,7 @@ class SimResult:
     message : str
     command_limits : tuple of float
         The controller's ``(u_min, u_max)``, V (infinite: no limit).
+
     """
 
     t: np.ndarray
@@ -364,7 +397,7 @@ class SimResult:
         return saturated_percent(self.u, self.command_limits)
 
     def summary(self) -> dict:
-        """JSON-ready summary (NaN metrics become None)."""
+        """Return a JSON-ready summary; NaN metrics become None."""
         def num(v):
             return None if v is None or not math.isfinite(v) else float(v)
         return {'e_rms_nm': num(self.e_rms_nm), 'e_max_nm': num(self.e_max_nm),
@@ -392,7 +425,7 @@ def _as_signal(x, n, name):
     a = np.ascontiguousarray(x, dtype=float)
     if a.shape != (n,) or not np.all(np.isfinite(a)):
         raise ParameterError(f'{name} must be a finite array of the same length as r ({n}), '
-                         f'got shape {a.shape}')
+                             f'got shape {a.shape}')
     return a
 
 
@@ -404,7 +437,8 @@ def simulate(controller, r, u_ff=None, noise=None, plant=None, fs: float | None 
              quantization: float = 0.0, y0: float | None = None, reset_plant: bool = True,
              divergence: DivergenceMonitor | None | str = 'default',
              skip_s: float = DEFAULT_SKIP_S, **runtime_kwargs) -> SimResult:
-    """Simulate the sampled closed loop (order in the module notes).
+    """
+    Simulate the sampled closed loop (order in the module notes).
 
     Parameters
     ----------
@@ -435,15 +469,19 @@ def simulate(controller, r, u_ff=None, noise=None, plant=None, fs: float | None 
         ``DivergenceMonitor()``.
     skip_s : float
         Settling window for the metrics, s.
+    **runtime_kwargs
+        Options of the :class:`~cglp_core.runtime.controller.RuntimeController` built
+        when ``controller`` is a Design (``method``, ``u_min``, ...).
 
     Returns
     -------
     SimResult
+
     """
     if isinstance(controller, RuntimeController):
         if runtime_kwargs:
             raise ParameterError(f'runtime options {sorted(runtime_kwargs)} need a Design, '
-                             'not a RuntimeController')
+                                 'not a RuntimeController')
         rc = controller
         if fs is not None and abs(float(fs) - rc.fs) > 1e-9 * rc.fs:
             raise ParameterError(f'fs = {fs!r} differs from the controller rate {rc.fs:g} Hz')
@@ -459,7 +497,7 @@ def simulate(controller, r, u_ff=None, noise=None, plant=None, fs: float | None 
     skip = float(skip_s)
     if not math.isfinite(skip) or skip < 0.0 or round(skip * fs) >= n:
         raise ParameterError(f'skip_s must lie in [0, {n / fs:g}) s (the run length), '
-                         f'got {skip_s!r}')
+                             f'got {skip_s!r}')
     u_ff = _as_signal(u_ff, n, 'u_ff')
     noise = _as_signal(noise, n, 'noise')
     if divergence == 'default':
@@ -469,7 +507,8 @@ def simulate(controller, r, u_ff=None, noise=None, plant=None, fs: float | None 
     if plant is None or not hasattr(plant, 'kernel'):
         plant = LTIPlant(plant, fs, quantization)
     elif quantization:
-        raise ParameterError('quantization applies to LTI plants; configure the plant hook instead')
+        raise ParameterError(
+            'quantization applies to LTI plants; configure the plant hook instead')
     if abs(getattr(plant, 'fs', fs) - fs) > 1e-9 * fs:
         raise ParameterError(f'the plant runs at {plant.fs:g} Hz, the controller at {fs:g} Hz')
     start = float(r[0]) if y0 is None else float(y0)
@@ -522,7 +561,8 @@ def simulate(controller, r, u_ff=None, noise=None, plant=None, fs: float | None 
 
 
 def linear_closed_loop(dc, plant=None, fs: float | None = None):
-    """The sampled loop without reset and saturation, as a discrete ``control.StateSpace``.
+    """
+    Build the sampled loop without reset and saturation, as a discrete ``control.StateSpace``.
 
     State ``[x_plant; x_controller]``, inputs ``[r, n, u_ff]``, outputs
     ``[e, u]`` (``e = r - y``), same timing as :func:`simulate`.  At
@@ -531,10 +571,12 @@ def linear_closed_loop(dc, plant=None, fs: float | None = None):
     Parameters
     ----------
     dc : DiscreteController
+        The discretized controller (its reset is ignored).
     plant : LTI, optional
         Default the stage model.
     fs : float, optional
         Default ``dc.fs``.
+
     """
     import control
     fs = dc.fs if fs is None else float(fs)

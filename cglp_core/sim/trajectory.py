@@ -1,4 +1,19 @@
-"""Fourth-order (snap-limited) point-to-point trajectories.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Fourth-order (snap-limited) point-to-point trajectories.
 
 The symmetric 15-segment profile of Lambrechts, Boerlage and Steinbuch,
 "Trajectory planning and feedforward design for electromechanical motion
@@ -36,13 +51,12 @@ Units are SI: m, m/s, m/s^2, m/s^3, m/s^4, s.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
-import numpy as np
-
-from cglp_core.validation import positive
 from cglp_core.errors import ParameterError
+from cglp_core.validation import positive
+import numpy as np
 
 __all__ = ['Profile4Timing', 'Trajectory', 'make4', 'profile', 'evaluate', 'boxcar_profile',
            'triangle', 'DEFAULT_V', 'DEFAULT_A', 'DEFAULT_J', 'DEFAULT_D']
@@ -80,7 +94,8 @@ def _nonnegative(value, name: str, meaning: str) -> float:
 
 @dataclass(frozen=True)
 class Profile4Timing:
-    """Timing of a symmetric fourth-order profile (result of :func:`make4`).
+    """
+    Timing of a symmetric fourth-order profile (result of :func:`make4`).
 
     Attributes
     ----------
@@ -99,6 +114,7 @@ class Profile4Timing:
         The bounds that shaped the profile, in the order they were met:
         ``'snap'`` always, then ``'jerk'``, ``'acceleration'``, ``'velocity'``
         as applicable.  In continuous time these peaks equal their bounds.
+
     """
 
     t: tuple
@@ -122,7 +138,7 @@ class Profile4Timing:
 
     @property
     def switching_times(self) -> np.ndarray:
-        """The 16 segment boundaries, from 0 to :attr:`duration` (s)."""
+        """Return the 16 segment boundaries, from 0 to :attr:`duration` (s)."""
         return np.concatenate([[0.0], np.cumsum([self.t[i] for i in _SEGMENT_PHASE])])
 
     @property
@@ -136,7 +152,8 @@ class Profile4Timing:
 
 @dataclass(frozen=True, eq=False)
 class Trajectory:
-    """A sampled trajectory: time and position with four derivatives (SI).
+    """
+    A sampled trajectory: time and position with four derivatives (SI).
 
     Attributes
     ----------
@@ -149,6 +166,7 @@ class Trajectory:
         Timing of the (single or repeated) move.
     period : float or None
         Period (s) of a periodic trajectory.
+
     """
 
     t: np.ndarray
@@ -179,7 +197,8 @@ def _round_up(t: float, ts: float) -> float:
 
 
 def _phase(d0: float, constraints, ts: float, minimum: float = 0.0):
-    """Longest phase time allowed by ``constraints`` (checked in order), and the snap.
+    """
+    Longest phase time allowed by ``constraints`` (checked in order), and the snap.
 
     Each constraint is ``(name, bound, candidate(d), product(t))`` where the
     constrained quantity is ``d * product(t)``, increasing in ``t``.
@@ -217,7 +236,8 @@ def _stable_quadratic(b: float, c: float) -> float:
 
 def make4(distance: float, v: float = DEFAULT_V, a: float = DEFAULT_A, j: float = DEFAULT_J,
           d: float = DEFAULT_D, ts: float = 0.0) -> Profile4Timing:
-    """Timing of the symmetric fourth-order profile for one move.
+    """
+    Compute the timing of the symmetric fourth-order profile for one move.
 
     Parameters
     ----------
@@ -245,6 +265,7 @@ def make4(distance: float, v: float = DEFAULT_V, a: float = DEFAULT_A, j: float 
     >>> tm = make4(1e-3, 0.01, 0.5, 50.0, 1e4, 1e-4)
     >>> [round(x * 1e3, 3) for x in tm.t], round(tm.duration, 4)
     ([5.0, 5.0, 5.0, 65.0], 0.135)
+
     """
     try:
         dist = float(distance)
@@ -306,7 +327,8 @@ def _check_fs(fs) -> float:
 
 
 def evaluate(timing: Profile4Timing, t, start: float = 0.0) -> Trajectory:
-    """Evaluate a profile at arbitrary times ``t`` (s) by exact integration of the snap.
+    """
+    Evaluate a profile at arbitrary times ``t`` (s) by exact integration of the snap.
 
     Before 0 the trajectory rests at ``start``; after the end at
     ``start + distance`` (exactly).  At a segment boundary the snap of the
@@ -351,7 +373,8 @@ def _sample_times(timing: Profile4Timing, fs: float) -> np.ndarray:
 
 
 def profile(timing: Profile4Timing, fs: float = 10e3, start: float = 0.0) -> Trajectory:
-    """Sample a profile at ``fs`` from 0 up to and including its end.
+    """
+    Sample a profile at ``fs`` from 0 up to and including its end.
 
     Parameters
     ----------
@@ -368,6 +391,7 @@ def profile(timing: Profile4Timing, fs: float = 10e3, start: float = 0.0) -> Tra
     Trajectory
         The last sample is at or just after the end of the move, at
         ``start + distance`` exactly, with zero derivatives.
+
     """
     fs = _check_fs(fs)
     traj = evaluate(timing, _sample_times(timing, fs), start)
@@ -376,7 +400,8 @@ def profile(timing: Profile4Timing, fs: float = 10e3, start: float = 0.0) -> Tra
 
 
 def boxcar_profile(timing: Profile4Timing, fs: float = 10e3, start: float = 0.0) -> Trajectory:
-    """The same profile as a step filtered by four moving averages (second formulation).
+    """
+    Build the same profile as a step filtered by four moving averages (second formulation).
 
     Convolving a step of height ``distance`` with normalised boxcars of widths
     ``T1..T4`` gives, with ``x_+ = max(x, 0)``::
@@ -428,7 +453,8 @@ def boxcar_profile(timing: Profile4Timing, fs: float = 10e3, start: float = 0.0)
 def triangle(amplitude_pp: float = 1e-3, period: float | None = None, v: float | None = None,
              a: float = DEFAULT_A, j: float = DEFAULT_J, d: float = DEFAULT_D,
              dwell: float = 0.0, periods: int = 1, fs: float = 10e3) -> Trajectory:
-    """Periodic back-and-forth moves: a triangle of ``amplitude_pp`` peak-to-peak centred on 0.
+    """
+    Periodic back-and-forth moves: a triangle of ``amplitude_pp`` peak-to-peak centred on 0.
 
     Each period is: a move from ``-amplitude_pp/2`` to ``+amplitude_pp/2``, a
     dwell, the move back, a dwell.  The trajectory starts at
@@ -467,6 +493,7 @@ def triangle(amplitude_pp: float = 1e-3, period: float | None = None, v: float |
     ValueError
         A bad parameter (named), both ``period`` and ``v`` given, or a
         ``period`` too short for the bounds.
+
     """
     pp = _positive(amplitude_pp, 'amplitude_pp')
     fs = _check_fs(fs)
@@ -479,7 +506,8 @@ def triangle(amplitude_pp: float = 1e-3, period: float | None = None, v: float |
         raise ParameterError(f'periods must be an integer >= 1, got {periods!r}')
     n_dwell = round(dw * fs)
     if period is not None and v is not None:
-        raise ParameterError('give either period or v (the velocity bound follows from the period)')
+        raise ParameterError(
+            'give either period or v (the velocity bound follows from the period)')
     if period is None:
         timing = make4(pp, DEFAULT_V if v is None else v, a, j, d, ts)
         n_move = round(timing.duration * fs)
@@ -491,8 +519,8 @@ def triangle(amplitude_pp: float = 1e-3, period: float | None = None, v: float |
         fastest = make4(pp, 1e3 * pp / ts, a, j, d, ts)
         if budget <= 0.0 or fastest.duration > budget * (1 + 1e-9):
             shortest = 2 * (fastest.duration + n_dwell * ts)
-            raise ParameterError(f'period must be >= {shortest:.6g} s for dwell={dw:g} s and bounds '
-                             f'a={a:g}, j={j:g}, d={d:g}, got {period!r}')
+            raise ParameterError(f'period must be >= {shortest:.6g} s for dwell={dw:g} s and '
+                                 f'bounds a={a:g}, j={j:g}, d={d:g}, got {period!r}')
         # duration falls as v rises (until v stops binding): bisect in log(v)
         lo, hi = pp / budget, fastest.bounds['velocity']
         if make4(pp, lo, a, j, d, ts).duration <= budget * (1 + 1e-9):

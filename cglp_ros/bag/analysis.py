@@ -1,4 +1,19 @@
-"""Tracking error of a bag: :func:`analyze_bag` and its result, :class:`BagAnalysis`.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Tracking error of a bag: :func:`analyze_bag` and its result, :class:`BagAnalysis`.
 
 The error comes from the error topic, or from ``reference - position``
 aligned by stamp.  e_RMS and max|e| follow the simulator's metric rule
@@ -10,17 +25,16 @@ and its spectrum, as python-control's response objects plot themselves.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
+import math
 from pathlib import Path
-
-import numpy as np
 
 from cglp_core.errors import ParameterError
 from cglp_ros.bag.errors import BagError, MissingTopicError
-from cglp_ros.bag.reader import ENGINES, BagReader, check_contents, topic_list
+from cglp_ros.bag.reader import BagReader, check_contents, ENGINES, topic_list
 from cglp_ros.bag.sinks import FieldSink, RawSink
 from cglp_ros.wire import topics as T
+import numpy as np
 
 __all__ = ['BagAnalysis', 'analyze_bag', 'format_analysis', 'infer_fs', 'summarize_diagnostics',
            'SOURCES', 'LEVELS']
@@ -31,7 +45,8 @@ LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
 @dataclass
 class BagAnalysis:
-    """Tracking-error summary of one bag, as :func:`analyze_bag` returns it.
+    """
+    Tracking-error summary of one bag, as :func:`analyze_bag` returns it.
 
     Errors are in nanometres, times in seconds.  ``samples`` counts the error
     samples analysed; ``gaps``/``missing_samples`` are counted against
@@ -73,7 +88,8 @@ class BagAnalysis:
     e: np.ndarray = field(repr=False, default=None)    # error [m]
 
     def to_dict(self) -> dict:
-        """Every field but ``t`` and ``e``, for strict JSON.
+        """
+        Every field but ``t`` and ``e``, for strict JSON.
 
         A non-finite number (an inf or NaN sample makes e_RMS inf or NaN) is
         not JSON: it becomes ``None`` and a note names the field and value.
@@ -91,7 +107,8 @@ class BagAnalysis:
         return d
 
     def plot(self, target=None):
-        """Plot the error against time and its amplitude spectrum.
+        """
+        Plot the error against time and its amplitude spectrum.
 
         Parameters
         ----------
@@ -110,6 +127,7 @@ class BagAnalysis:
         --------
         >>> analysis = analyze_bag('bag')             # doctest: +SKIP
         >>> analysis.plot('error.png')                # doctest: +SKIP
+
         """
         from cglp_ros.bag.plot import plot_analyses, plot_analysis
         if target is None or isinstance(target, (str, Path)):
@@ -122,7 +140,8 @@ class BagAnalysis:
 
 
 def infer_fs(stamps_ns: np.ndarray) -> float | None:
-    """Sample rate from stamps: 1 / mean of the regular steps (steps < 1.5 x median).
+    """
+    Sample rate from stamps: 1 / mean of the regular steps (steps < 1.5 x median).
 
     Returns None for fewer than two distinct stamps; a rate within 1 ppm of
     an integer is rounded to it.
@@ -153,13 +172,15 @@ def _gap_stats(stamps_ns: np.ndarray, fs: float | None):
 
 
 def summarize_diagnostics(sink: RawSink | None) -> dict:
-    """Count ``/diagnostics`` statuses by level and by (level, name, message).
+    """
+    Count ``/diagnostics`` statuses by level and by (level, name, message).
 
     Returns
     -------
     dict
         ``messages``, ``statuses``, ``levels`` (level name -> count) and
         ``entries`` (most frequent first).
+
     """
     out = {'messages': 0, 'statuses': 0, 'levels': {}, 'entries': []}
     if sink is None or not len(sink):
@@ -190,7 +211,8 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
                 diagnostics_topic: str | None = T.DIAGNOSTICS, field: str = 'position[0]',
                 source: str = 'auto', recover: bool = False,
                 engine: str = 'fast', skip_s: float = 0.0) -> BagAnalysis:
-    """Tracking error of one bag: from ``error_topic``, or ``reference - position`` by stamp.
+    """
+    Tracking error of one bag: from ``error_topic``, or ``reference - position`` by stamp.
 
     Parameters
     ----------
@@ -228,6 +250,7 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
         topic, empty).
     ParameterError
         A bad argument.
+
     """
     if source not in SOURCES:
         raise ParameterError(f'source: {source!r} is not auto, error or reference-position')
@@ -362,5 +385,3 @@ def format_analysis(a: BagAnalysis) -> str:
     for note in a.notes:
         lines.append(f'  note         {note}')
     return '\n'.join(lines)
-
-

@@ -1,4 +1,19 @@
-"""The errors of bag I/O: every one is an :class:`~cglp_core.errors.InputError`.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The errors of bag I/O: every one is an :class:`~cglp_core.errors.InputError`.
 
 Messages are one line and name the file (and the chunk, row or message where
 known), so that ``cglp analyze`` can print them as they are.
@@ -20,7 +35,8 @@ class NotABagError(BagError):
 
 
 class TruncatedBagError(BagError):
-    """Part of the bag is missing, cut or damaged.
+    """
+    Part of the bag is missing, cut or damaged.
 
     Parameters
     ----------
@@ -28,6 +44,7 @@ class TruncatedBagError(BagError):
         What is missing, naming the file.
     readable : int, optional
         How many messages (all topics) could still be read.
+
     """
 
     def __init__(self, message: str, readable: int = 0):
@@ -44,7 +61,8 @@ class EmptyBagError(BagError):
 
 
 def one_line(text) -> str:
-    """``text`` with every run of whitespace (newlines too) collapsed to one space.
+    """
+    ``text`` with every run of whitespace (newlines too) collapsed to one space.
 
     Third-party exceptions (yaml, sqlite3, rosbags) carry multi-line messages;
     the CLI promises one line per error.

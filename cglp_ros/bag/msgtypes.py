@@ -1,4 +1,19 @@
-"""Message types a bag carries, for the messages the fast JointState codec does not cover.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Message types a bag carries, for the messages the fast JointState codec does not cover.
 
 Each :class:`MessageTypes` belongs to one reader and keys its rosbags
 typestores by the *definition text*, not by the type name: two bags (or two
@@ -20,7 +35,7 @@ def jazzy_typestore():
     """Return the rosbags ROS 2 Jazzy typestore (built once, ~0.1 s; read only)."""
     global _JAZZY
     if _JAZZY is None:
-        from rosbags.typesys import Stores, get_typestore
+        from rosbags.typesys import get_typestore, Stores
         _JAZZY = get_typestore(Stores.ROS2_JAZZY)
     return _JAZZY
 
@@ -32,7 +47,8 @@ class MessageTypes:
         self._stores: dict[tuple[str, str, str], object] = {}
 
     def store_for(self, msgtype: str, definition: tuple[str, str] | None, source: str = ''):
-        """Return the typestore that decodes ``msgtype`` as ``definition`` says.
+        """
+        Return the typestore that decodes ``msgtype`` as ``definition`` says.
 
         Parameters
         ----------
@@ -48,13 +64,14 @@ class MessageTypes:
         BagError
             No definition in the file and the type is not a Jazzy type, or the
             definition does not parse.
+
         """
         where = f'{source}: ' if source else ''
         if definition is not None and definition[0] == 'ros2msg' and definition[1].strip():
             key = (msgtype, *definition)
             store = self._stores.get(key)
             if store is None:
-                from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+                from rosbags.typesys import get_types_from_msg, get_typestore, Stores
                 store = get_typestore(Stores.EMPTY)
                 try:
                     store.register(get_types_from_msg(definition[1], msgtype))

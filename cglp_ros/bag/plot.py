@@ -1,4 +1,19 @@
-"""Plots of bag analyses: the error against time and its amplitude spectrum.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Plots of bag analyses: the error against time and its amplitude spectrum.
 
 matplotlib is imported only when a plot is drawn, so the reader and the
 analysis work without it.
@@ -7,15 +22,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from cglp_core.errors import InputError
+import numpy as np
 
 __all__ = ['amplitude_spectrum', 'plot_analysis', 'plot_analyses']
 
 
 def amplitude_spectrum(e: np.ndarray, fs: float):
-    """Compute the single-sided amplitude spectrum with a Hann window, mean removed.
+    """
+    Compute the single-sided amplitude spectrum with a Hann window, mean removed.
 
     Returns
     -------
@@ -23,6 +38,7 @@ def amplitude_spectrum(e: np.ndarray, fs: float):
         Frequencies [Hz].
     amplitude : numpy.ndarray
         Amplitudes, in the unit of ``e``.
+
     """
     n = len(e)
     w = np.hanning(n) if n > 1 else np.ones(1)
@@ -36,7 +52,8 @@ def _label(a) -> str:
 
 
 def plot_analysis(a, ax_time, ax_spectrum=None) -> None:
-    """Draw a :class:`~cglp_ros.bag.analysis.BagAnalysis`'s error and its spectrum.
+    """
+    Draw a :class:`~cglp_ros.bag.analysis.BagAnalysis`'s error and its spectrum.
 
     The error against time goes into ``ax_time``, the amplitude spectrum
     into ``ax_spectrum`` (if given).  (No type annotation: the analysis
@@ -58,11 +75,13 @@ def plot_analysis(a, ax_time, ax_spectrum=None) -> None:
 
 
 def plot_analyses(analyses, path=None, axes=None):
-    """Plot the error vs time and its amplitude spectrum, one line per bag.
+    """
+    Plot the error vs time and its amplitude spectrum, one line per bag.
 
     Parameters
     ----------
     analyses : list of cglp_ros.bag.analysis.BagAnalysis
+        The analysed bags, one line each.
     path : str or Path, optional
         Write the figure there; a path without suffix gets ``.png`` (what
         matplotlib would add anyway, made visible in the return value).
@@ -79,6 +98,7 @@ def plot_analyses(analyses, path=None, axes=None):
     InputError
         The file cannot be written (missing or read-only directory); the
         message names it.
+
     """
     if axes is not None:
         fig = axes[0].figure

@@ -1,4 +1,19 @@
-"""The one way cglp reads bags: :func:`open_bag`, :func:`read_signal`, :func:`read_bag`.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The one way cglp reads bags: :func:`open_bag`, :func:`read_signal`, :func:`read_bag`.
 
 Accepted inputs (``path``):
 
@@ -20,23 +35,33 @@ Message definitions found in the files are kept per reader
 """
 from __future__ import annotations
 
-import re
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
+import re
+import tempfile
 
 from cglp_core.errors import ParameterError
-from cglp_ros.bag.errors import (BagError, EmptyBagError, MissingTopicError, NotABagError,
-                                 TruncatedBagError, one_line)
+from cglp_ros.bag.errors import (
+    BagError,
+    EmptyBagError,
+    MissingTopicError,
+    NotABagError,
+    one_line,
+    TruncatedBagError,
+)
 from cglp_ros.bag.msgtypes import MessageTypes
 from cglp_ros.bag.sinks import FieldSink
-from cglp_ros.bag.storage import (MCAP_MAGIC, SQLITE_MAGIC, PartReport, decompress_file,
-                                  storage_of_file)
+from cglp_ros.bag.storage import (
+    decompress_file,
+    MCAP_MAGIC,
+    PartReport,
+    SQLITE_MAGIC,
+    storage_of_file,
+)
 from cglp_ros.bag.storage_mcap import McapReader
 from cglp_ros.bag.storage_rosbags import RosbagsReader
 from cglp_ros.bag.storage_sqlite3 import Sqlite3Reader
+import numpy as np
 
 __all__ = ['BagContents', 'BagReader', 'BagUnit', 'Signal', 'open_bag', 'read_bag',
            'read_signal', 'check_contents', 'topic_list', 'ENGINES']
@@ -48,7 +73,8 @@ SPLIT_RE = re.compile(r'^split_(\d{4,})$')         # the recorder's split direct
 
 @dataclass
 class BagContents:
-    """What one read found: per-topic counts and types, the parts, what is missing.
+    """
+    What one read found: per-topic counts and types, the parts, what is missing.
 
     ``notes`` lists data that is missing, cut or damaged (the bag is then
     *truncated*); ``info`` lists remarks that lose no data.
@@ -85,7 +111,8 @@ class BagUnit:
 
 @dataclass
 class Signal:
-    """One field of one topic, sorted by stamp (stable: bag order among equal stamps).
+    """
+    One field of one topic, sorted by stamp (stable: bag order among equal stamps).
 
     Attributes
     ----------
@@ -97,6 +124,7 @@ class Signal:
         Bag (receive) times [ns].
     header_stamps : bool
         Whether ``stamps_ns`` are header stamps.
+
     """
 
     stamps_ns: np.ndarray
@@ -143,7 +171,8 @@ def load_metadata(path: Path) -> dict:
 
 
 def split_gaps(path: Path) -> list[str]:
-    """List the recorder splits under ``path`` that are missing or empty, as notes.
+    """
+    List the recorder splits under ``path`` that are missing or empty, as notes.
 
     The recorder numbers its splits ``split_0000``, ``split_0001``, ... without
     holes, so a missing index means a deleted split; a split directory with no
@@ -204,7 +233,8 @@ def bag_units(path: Path) -> list[BagUnit]:
 
 
 class BagReader:
-    """A bag (or recorder directory, or storage file) opened for reading.
+    """
+    A bag (or recorder directory, or storage file) opened for reading.
 
     Parameters
     ----------
@@ -218,6 +248,7 @@ class BagReader:
     ------
     NotABagError
         The path is not a bag.
+
     """
 
     def __init__(self, path, *, engine: str = 'fast'):
@@ -265,13 +296,15 @@ class BagReader:
         return dict(self.survey().topic_counts)
 
     def signal(self, topic: str, field: str = 'position[0]', *, recover: bool = False) -> Signal:
-        """Read one field of ``topic``, sorted by stamp.
+        """
+        Read one field of ``topic``, sorted by stamp.
 
         Raises
         ------
         MissingTopicError, EmptyBagError, TruncatedBagError
             No messages on ``topic``; none at all; part of the bag is missing
             (unless ``recover``).
+
         """
         sink = FieldSink(field)
         contents = self.read({topic: sink})
@@ -284,7 +317,8 @@ class BagReader:
         return Signal(stamps[order], values[order], log_times[order], sink.header_stamps)
 
     def read(self, sinks: dict) -> BagContents:
-        """Feed the messages of the topics in ``sinks`` (topic -> sink) to their sinks.
+        """
+        Feed the messages of the topics in ``sinks`` (topic -> sink) to their sinks.
 
         Raises :class:`NotABagError` only; what is missing or damaged is in the
         returned contents' ``notes``.
@@ -432,7 +466,8 @@ def read_bag(path, sinks: dict, *, engine: str = 'fast') -> BagContents:
 
 def read_signal(path, topic: str, field: str = 'position[0]', *, recover: bool = False,
                 engine: str = 'fast'):
-    """Read ``(stamps_s, values)`` of one field of ``topic``, sorted by stamp.
+    """
+    Read ``(stamps_s, values)`` of one field of ``topic``, sorted by stamp.
 
     Stamps are header stamps (bag receive times for types without header).
 
@@ -440,6 +475,7 @@ def read_signal(path, topic: str, field: str = 'position[0]', *, recover: bool =
     ------
     MissingTopicError, EmptyBagError, TruncatedBagError, NotABagError
         See :meth:`BagReader.signal`.
+
     """
     signal = BagReader(path, engine=engine).signal(topic, field, recover=recover)
     return signal.t, signal.values

@@ -1,4 +1,19 @@
-"""Sinks: what the reader does with the messages of one topic.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Sinks: what the reader does with the messages of one topic.
 
 :class:`FieldSink` extracts ``(stamp, value)`` of one numeric field, batch by
 batch (vectorised for JointState through :func:`cglp_ros.wire.codec.parse_joint_field`);
@@ -9,13 +24,12 @@ from __future__ import annotations
 
 import re
 
-import numpy as np
-
 from cglp_ros.bag.errors import BagError
 from cglp_ros.bag.msgtypes import MessageTypes
 from cglp_ros.bag.storage import MessageBatch
 from cglp_ros.wire import topics as T
-from cglp_ros.wire.codec import JOINT_FIELDS, CdrError, parse_joint_field
+from cglp_ros.wire.codec import CdrError, JOINT_FIELDS, parse_joint_field
+import numpy as np
 
 __all__ = ['FieldSink', 'RawSink', 'check_field']
 
@@ -72,7 +86,8 @@ class RawSink:
 
 
 class FieldSink:
-    """Extracts ``(stamp, value)`` of one field of a topic, batch by batch.
+    """
+    Extracts ``(stamp, value)`` of one field of a topic, batch by batch.
 
     Parameters
     ----------
@@ -86,6 +101,7 @@ class FieldSink:
         False if the type has no header: the stamps are then the bag times.
     count : int
         Messages extracted so far.
+
     """
 
     def __init__(self, field_spec: str = 'position[0]'):

@@ -1,4 +1,19 @@
-"""What every storage reader gives the bag reader: batches of raw messages and a report.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+What every storage reader gives the bag reader: batches of raw messages and a report.
 
 A storage reader reads one storage file (or, for the rosbags fallback, one
 bag directory) and implements :class:`StorageReader`.  Messages come out in
@@ -8,14 +23,13 @@ whole mcap chunk or sqlite3 query.
 """
 from __future__ import annotations
 
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
-
-import numpy as np
+import shutil
+from typing import Protocol, TYPE_CHECKING
 
 from cglp_ros.bag.errors import NotABagError
+import numpy as np
 
 if TYPE_CHECKING:
     from collections.abc import Collection, Iterator
@@ -30,7 +44,8 @@ SQLITE_MAGIC = b'SQLite format 3\x00'
 
 @dataclass
 class MessageBatch:
-    """Raw messages of one topic, read from one place in one file.
+    """
+    Raw messages of one topic, read from one place in one file.
 
     Attributes
     ----------
@@ -48,6 +63,7 @@ class MessageBatch:
         Where in ``source`` (``'chunk at byte 4242'``, ``'messages table'``).
     definition : tuple of str or None
         ``(encoding, text)`` of the message definition the file carries.
+
     """
 
     topic: str
@@ -77,7 +93,8 @@ class MessageBatch:
 
 @dataclass
 class PartReport:
-    """What was read from one storage file.
+    """
+    What was read from one storage file.
 
     ``complete`` is False when part of the file is cut or damaged; ``note``
     then says what (naming the byte offset or row where known).
@@ -94,7 +111,8 @@ class PartReport:
 
 
 class StorageReader(Protocol):
-    """One storage file read once, in file order.
+    """
+    One storage file read once, in file order.
 
     :meth:`messages` reads the file; :meth:`topics`, :meth:`counts`,
     :meth:`definitions` and :meth:`report` describe what that read found (an

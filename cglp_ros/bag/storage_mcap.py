@@ -1,4 +1,19 @@
-"""Fast mcap storage reader: one pass over the records, no summary needed.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Fast mcap storage reader: one pass over the records, no summary needed.
 
 The file is scanned record by record, so a file without summary and footer
 (the writer was killed) is read up to where it ends.  Each chunk's message
@@ -15,16 +30,15 @@ intact.  A record cut by the end of the file ends the scan.
 """
 from __future__ import annotations
 
-import struct
-import zlib
 from pathlib import Path
+import struct
 from typing import TYPE_CHECKING
-
-import numpy as np
+import zlib
 
 from cglp_ros.bag.errors import BagError, NotABagError
-from cglp_ros.bag.storage import MCAP_MAGIC, MessageBatch, PartReport, decompress_messages
+from cglp_ros.bag.storage import decompress_messages, MCAP_MAGIC, MessageBatch, PartReport
 from cglp_ros.wire.codec import AR8, gather
+import numpy as np
 
 if TYPE_CHECKING:
     from collections.abc import Collection, Iterator
@@ -60,13 +74,15 @@ def decompress_chunk(data: bytes, compression: str) -> bytes:
 
 
 def chunk_records(rec: bytes) -> np.ndarray:
-    """Return the uncompressed, CRC-checked records of one chunk record body.
+    """
+    Return the uncompressed, CRC-checked records of one chunk record body.
 
     Raises
     ------
     BagError
         The chunk is damaged: cut, undecompressable, of the wrong size or
         failing its CRC (a CRC of 0 means "not computed" and is not checked).
+
     """
     if len(rec) < 40:
         raise BagError('chunk record too short')
@@ -91,7 +107,8 @@ def chunk_records(rec: bytes) -> np.ndarray:
 
 
 class McapReader:
-    """:class:`~cglp_ros.bag.storage.StorageReader` of one mcap file.
+    """
+    :class:`~cglp_ros.bag.storage.StorageReader` of one mcap file.
 
     Parameters
     ----------
@@ -100,6 +117,7 @@ class McapReader:
     message_zstd : bool
         Messages are zstd-compressed one by one (rosbag2 ``compression_mode:
         message``).
+
     """
 
     storage = 'mcap'
@@ -238,7 +256,8 @@ class McapReader:
 
     def _record(self, op: int, v: memoryview, wanted, where: str, out: dict | None = None,
                 offset: int = 0) -> None:
-        """Take in a schema, channel or message record (body ``v``).
+        """
+        Take in a schema, channel or message record (body ``v``).
 
         A message inside a chunk walk goes to ``out`` as ``(log time, data
         offset, data length)`` (``offset``: where ``v`` starts in the chunk);

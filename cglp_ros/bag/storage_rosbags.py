@@ -1,4 +1,19 @@
-"""The rosbags fallback: a whole bag directory through ``rosbags.rosbag2.Reader``.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The rosbags fallback: a whole bag directory through ``rosbags.rosbag2.Reader``.
 
 About five times slower than the fast readers (a Python object per message);
 kept as a reference implementation (``engine='rosbags'``), which the tests
@@ -9,10 +24,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from cglp_ros.bag.errors import one_line, TruncatedBagError
+from cglp_ros.bag.storage import concat_messages, MessageBatch, PartReport
 import numpy as np
-
-from cglp_ros.bag.errors import TruncatedBagError, one_line
-from cglp_ros.bag.storage import MessageBatch, PartReport, concat_messages
 
 if TYPE_CHECKING:
     from collections.abc import Collection, Iterator
@@ -21,12 +35,14 @@ __all__ = ['RosbagsReader']
 
 
 class RosbagsReader:
-    """:class:`~cglp_ros.bag.storage.StorageReader` of one bag directory, through rosbags.
+    """
+    :class:`~cglp_ros.bag.storage.StorageReader` of one bag directory, through rosbags.
 
     Parameters
     ----------
     bagdir : Path
         A rosbag2 bag directory (with metadata.yaml).
+
     """
 
     storage = 'rosbags'

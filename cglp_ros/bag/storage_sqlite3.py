@@ -1,4 +1,19 @@
-"""Fast sqlite3 storage reader: the stdlib ``sqlite3`` and one query per read.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Fast sqlite3 storage reader: the stdlib ``sqlite3`` and one query per read.
 
 The input is opened read-only.  A hot journal or WAL next to it (the writer
 did not close) is replayed or rolled back by sqlite on a temporary copy, never
@@ -7,17 +22,15 @@ what was read before the damage.
 """
 from __future__ import annotations
 
+from pathlib import Path
 import shutil
 import sqlite3
 import tempfile
-from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from cglp_ros.bag.errors import one_line
-from cglp_ros.bag.storage import (MessageBatch, PartReport, concat_messages,
-                                  decompress_messages)
+from cglp_ros.bag.storage import concat_messages, decompress_messages, MessageBatch, PartReport
+import numpy as np
 
 if TYPE_CHECKING:
     from collections.abc import Collection, Iterator
@@ -26,7 +39,8 @@ __all__ = ['Sqlite3Reader']
 
 
 class Sqlite3Reader:
-    """:class:`~cglp_ros.bag.storage.StorageReader` of one rosbag2 ``.db3`` file.
+    """
+    :class:`~cglp_ros.bag.storage.StorageReader` of one rosbag2 ``.db3`` file.
 
     Parameters
     ----------
@@ -34,6 +48,7 @@ class Sqlite3Reader:
         The file.
     message_zstd : bool
         Messages are zstd-compressed one by one (``compression_mode: message``).
+
     """
 
     storage = 'sqlite3'

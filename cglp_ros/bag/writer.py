@@ -1,4 +1,19 @@
-"""Writing bags: the rosbags writer with mcap chunk CRCs, and :func:`write_signal_bag`.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Writing bags: the rosbags writer with mcap chunk CRCs, and :func:`write_signal_bag`.
 
 rosbags' mcap writer leaves every chunk's CRC at 0 ("not computed"), so a
 value changed inside a chunk went unnoticed.  :class:`BagWriter` is
@@ -12,12 +27,11 @@ from __future__ import annotations
 import struct
 import zlib
 
-import numpy as np
-
 from cglp_ros.bag.msgtypes import jazzy_typestore
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import encode_joint, joint_encoder
 from cglp_ros.wire.stamps import split_stamp
+import numpy as np
 
 __all__ = ['BagWriter', 'joint_state_cdr', 'write_signal_bag']
 
@@ -62,7 +76,8 @@ _WRITER = None
 
 
 def BagWriter(path, *, version: int = 9, storage_plugin=None):  # noqa: N802 - a class factory
-    """Create a ``rosbags.rosbag2.Writer`` that writes mcap chunk CRCs.
+    """
+    Create a ``rosbags.rosbag2.Writer`` that writes mcap chunk CRCs.
 
     Parameters
     ----------
@@ -77,6 +92,7 @@ def BagWriter(path, *, version: int = 9, storage_plugin=None):  # noqa: N802 - a
     -----
     A function rather than a class at import time, so that importing this
     module does not import rosbags (the lab tools and the CLI start faster).
+
     """
     global _WRITER
     from rosbags.rosbag2 import StoragePlugin
@@ -94,7 +110,8 @@ def joint_state_cdr(stamp_ns: int, position=(), velocity=(), effort=(),
 
 def write_signal_bag(path, signals: dict, *, storage: str = 'mcap', diagnostics=(),
                      diagnostics_topic: str = T.DIAGNOSTICS, command_topic: str | None = None):
-    """Write a rosbag2 bag of one-joint JointState signals (tests, benchmarks).
+    """
+    Write a rosbag2 bag of one-joint JointState signals (tests, benchmarks).
 
     Parameters
     ----------
@@ -105,9 +122,12 @@ def write_signal_bag(path, signals: dict, *, storage: str = 'mcap', diagnostics=
         ``effort[0]`` for ``command_topic``); bag time = stamp; topics
         interleaved by sample.
     storage : {'mcap', 'sqlite3'}
+        The storage plugin of the bag.
     diagnostics : iterable
         ``(stamp_ns, [(level, name, message), ...])`` written as
         ``diagnostic_msgs/DiagnosticArray`` on ``diagnostics_topic``.
+    diagnostics_topic : str
+        The topic of the ``diagnostics`` messages.
     command_topic : str, optional
         The topic whose value goes into ``effort[0]``.
 
@@ -115,6 +135,7 @@ def write_signal_bag(path, signals: dict, *, storage: str = 'mcap', diagnostics=
     -------
     int
         Messages written.
+
     """
     from rosbags.rosbag2 import StoragePlugin
     store = jazzy_typestore()

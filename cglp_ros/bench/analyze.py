@@ -1,4 +1,19 @@
-"""Bench group ``analyze``: read speed of ``analyze_bag`` on a 60 s, 10 kHz bag.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Bench group ``analyze``: read speed of ``analyze_bag`` on a 60 s, 10 kHz bag.
 
 The bag (error, reference, encoder and command topics, 2.4 M messages, mcap)
 is written with :class:`cglp_ros.bag.BagWriter` (rosbags, chunk CRCs)
@@ -17,13 +32,12 @@ into a temporary directory.  Figures:
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import tempfile
 import time
-from pathlib import Path
-
-import numpy as np
 
 from cglp_ros.wire import topics as T
+import numpy as np
 
 FS = 10_000
 SECONDS = 60
@@ -45,11 +59,10 @@ def _timed(fn):
 
 
 def _recorder_write_rate(tmp: Path, n: int = 50_000) -> float:
-    import rclpy
-    from rclpy.context import Context
-
     from cglp_ros.bag import joint_state_cdr
     from cglp_ros.nodes.recorder import BagRecorder
+    import rclpy
+    from rclpy.context import Context
     context = Context()
     rclpy.init(context=context, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
     try:

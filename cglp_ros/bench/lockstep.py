@@ -1,4 +1,19 @@
-"""``cglp bench --only lockstep``: the ROS loop rate and the real-time loop latency.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``cglp bench --only lockstep``: the ROS loop rate and the real-time loop latency.
 
 Figures (wall-clock, noisy on a shared 2-core machine; each rate is the best of
 ``REPEAT`` runs of a 2 s, 10 kHz tracking experiment on the spyder stage):
@@ -26,11 +41,11 @@ Figures (wall-clock, noisy on a shared 2-core machine; each rate is the best of
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 REPEAT = 2
 DURATION = 2.0
@@ -55,10 +70,10 @@ def inprocess(bag: bool = False) -> float:
 
 def multiprocess(duration: float = DURATION, params: tuple = ()) -> float:
     """Three node processes; returns samples per wall second of the loop."""
-    import rclpy
-    from rclpy.node import Node
     from cglp_ros.bringup import _Monitor
     from cglp_ros.nodes.common import make_executor, stop_processes
+    import rclpy
+    from rclpy.node import Node
     root = Path(__file__).resolve().parents[2]
     n = int(round(duration * 1e4))
     domain = _domain()

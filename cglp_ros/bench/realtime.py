@@ -1,4 +1,19 @@
-"""``cglp bench --only realtime``: the real-time runner against today's topic-based realtime mode.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``cglp bench --only realtime``: the real-time runner against today's topic-based realtime mode.
 
 Every variant closes the same 10 kHz loop (CgLp-GFORE gamma 0.5, tracking, spyder
 emulator, ``DURATION`` s) under the same load: a second Python thread in this
@@ -47,16 +62,16 @@ FIFO_PRIORITY = 50
 
 
 def _signals(duration=None):
-    from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
+    from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
     duration = DURATION if duration is None else duration
     return experiment_signals(ExperimentConfig(test='tracking', duration=duration,
                                                stage='spyder', skip_s=0.0))
 
 
 def _runner(engine: str, shared=None, fifo_priority=None, clock=None, duration=None):
-    from cglp_core.runtime.rt_runner import RealtimeRunner
-    from cglp_core.runtime.controller import RuntimeController
     from cglp_core.design import design_from_params
+    from cglp_core.runtime.controller import RuntimeController
+    from cglp_core.runtime.rt_runner import RealtimeRunner
     from stage_sim.hardware import EmulatedStage
     r, u_ff, noise = _signals(duration)
     rc = RuntimeController(design_from_params('cglp-gfore', 0.5))
@@ -139,7 +154,7 @@ def _shared_layout():
     from cglp_core.runtime.rt_runner import HIST_BINS, N_CTL, N_STATS, TELEMETRY_FIELDS
     return {'ctl': ((N_CTL,), np.int64), 'stats': ((N_STATS,), np.int64),
             'hist': ((HIST_BINS,), np.int64), 'ring': ((1 << 15, len(TELEMETRY_FIELDS)),
-                                                      np.float64),
+                                                       np.float64),
             'ring_index': ((3,), np.int64), 'result': ((2,), np.float64)}
 
 
@@ -172,7 +187,8 @@ def _child(names: dict, fifo_priority=None, duration=None) -> None:
 def process_variant(fifo_priority=None) -> dict:
     import multiprocessing as mp
     from multiprocessing import shared_memory
-    from cglp_core.runtime.rt_runner import STAT_NAMES, TelemetryRing, hist_percentile_us
+
+    from cglp_core.runtime.rt_runner import hist_percentile_us, STAT_NAMES, TelemetryRing
     layout = _shared_layout()
     created, names = [], {}
     try:
@@ -184,8 +200,9 @@ def process_variant(fifo_priority=None) -> dict:
             names[key] = shm.name
         shms, arrays = _attach(names)
         ring = TelemetryRing(arrays['ring'].shape[0], arrays['ring'], arrays['ring_index'])
-        proc = mp.get_context('spawn').Process(target=_child, args=(names, fifo_priority, DURATION),
-                                              daemon=True)
+        proc = mp.get_context('spawn').Process(target=_child,
+                                               args=(names, fifo_priority, DURATION),
+                                               daemon=True)
         with _Load():
             steal0 = _steal_ms()
             proc.start()

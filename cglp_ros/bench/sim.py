@@ -1,4 +1,19 @@
-"""Benchmark group ``sim``: offline closed-loop throughput.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Benchmark group ``sim``: offline closed-loop throughput.
 
 * ``sim_msamples_per_s``: compiled closed loop (CgLp-GSORE PID at gamma 0.4,
   nominal stage model, divergence monitor on), million samples per second;
@@ -26,12 +41,16 @@ def _best(fn, repeat: int) -> float:
 
 
 def run() -> dict:
-    from scipy.signal import dlsim
-    from cglp_core.runtime.controller import RuntimeController
-    from cglp_core.design import design_from_params
-    from cglp_core.sim.simulate import (LTIPlant, closed_loop_kernel, linear_closed_loop,
-                                    lti_plant_step)
     from cglp_core._jit import jit, numba_available
+    from cglp_core.design import design_from_params
+    from cglp_core.runtime.controller import RuntimeController
+    from cglp_core.sim.simulate import (
+        closed_loop_kernel,
+        linear_closed_loop,
+        lti_plant_step,
+        LTIPlant,
+    )
+    from scipy.signal import dlsim
 
     n = 1_000_000
     r = 1e-4 * np.sin(2 * np.pi * 5 * np.arange(n) / 10e3)

@@ -1,4 +1,19 @@
-"""The ``cglp`` command-line tool.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``cglp`` command-line tool.
 
 Each subcommand lives in its own module ``cglp_ros.cli.<name>`` exposing
 ``register(subparsers)``; that keeps this file free of merge conflicts and the
@@ -56,4 +71,3 @@ def main(argv=None) -> int:
         return 2
     except BrokenPipeError:
         return 0
-

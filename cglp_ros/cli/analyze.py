@@ -1,4 +1,19 @@
-"""``cglp analyze BAG [BAG ...]``: tracking error, stamps, gaps and diagnostics of bags.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``cglp analyze BAG [BAG ...]``: tracking error, stamps, gaps and diagnostics of bags.
 
 BAG is a rosbag2 bag directory, a recorder output directory with split_NNNN
 bags, or a bare .mcap/.db3 file.  Bad input (not a bag, truncated, missing
@@ -9,8 +24,8 @@ from __future__ import annotations
 
 import json
 
-from cglp_ros.wire import topics as T
 from cglp_core.errors import ParameterError
+from cglp_ros.wire import topics as T
 
 
 def register(sub) -> None:

@@ -1,4 +1,19 @@
-"""Argument parsing shared by the commands that design a controller.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Argument parsing shared by the commands that design a controller.
 
 ``cglp design``, ``cglp simulate`` and the experiment commands take the same
 design flags::
@@ -42,7 +57,8 @@ ELEMENT_CHOICES = _CONTROLLER['element'].choices
 
 
 def add_design_arguments(parser: argparse.ArgumentParser, element: bool = True) -> None:
-    """Add the design flags (and the positional ``element`` unless ``element=False``).
+    """
+    Add the design flags (and the positional ``element`` unless ``element=False``).
 
     Each flag mirrors the controller parameter of the same name
     (:mod:`cglp_ros.params`): the same range, choices and default, checked
@@ -69,7 +85,8 @@ def add_design_arguments(parser: argparse.ArgumentParser, element: bool = True) 
 
 
 def add_element_arguments(parser, elements) -> None:
-    """ELEMENT, ``--gamma``, ``--beta``, ``--wr-hz``, ``--wf-hz`` of one reset element (df, frf).
+    """
+    ELEMENT, ``--gamma``, ``--beta``, ``--wr-hz``, ``--wf-hz`` of one reset element (df, frf).
 
     ``--gamma`` and ``--beta`` have the ranges of the controller parameters of
     the same name (the same element); ``--gamma`` defaults to 0 here.
@@ -86,7 +103,8 @@ def add_element_arguments(parser, elements) -> None:
 
 
 def plot_path(text: str) -> str:
-    """argparse ``type=`` of ``--plot``: the file to write, checked before any work is done.
+    """
+    Argparse ``type=`` of ``--plot``: the file to write, checked before any work is done.
 
     Exactly the path given; ``.png`` is added only when it has no suffix.  The
     directory must exist and be writable, and the suffix must be a format
@@ -96,6 +114,7 @@ def plot_path(text: str) -> str:
     ------
     argparse.ArgumentTypeError
         Naming the path and what is wrong (argparse: one line, exit status 2).
+
     """
     path = Path(text)
     if path.is_dir() or not path.name:
@@ -108,7 +127,7 @@ def plot_path(text: str) -> str:
     if not parent.is_dir():
         raise argparse.ArgumentTypeError(f'{path}: directory {parent} does not exist')
     if not os.access(parent, os.W_OK | os.X_OK) or (path.exists()
-                                                   and not os.access(path, os.W_OK)):
+                                                    and not os.access(path, os.W_OK)):
         raise argparse.ArgumentTypeError(f'{path}: not writable')
     if path.suffix.lower() != '.png':
         from matplotlib.backend_bases import FigureCanvasBase
@@ -120,7 +139,7 @@ def plot_path(text: str) -> str:
     return str(path)
 
 
-def add_plot_argument(parser, help: str) -> None:
+def add_plot_argument(parser, help: str) -> None:  # noqa: A002 - argparse's keyword
     """``--plot FILE``: checked by :func:`plot_path` while parsing."""
     parser.add_argument('--plot', type=plot_path, metavar='FILE.png',
                         help=f'{help} (.png added when FILE has no suffix)')
@@ -141,7 +160,8 @@ def add_saturation_argument(parser) -> None:
                     'the controller saturates at the same limit')
 
 
-def add_stage_argument(parser, default: str | None = None, help: str | None = None) -> None:
+def add_stage_argument(parser, default: str | None = None,
+                       help: str | None = None) -> None:  # noqa: A002 - argparse's keyword
     """``--stage PRESET``: the emulator preset (stage_sim ``preset``)."""
     kw = {} if default is None else {'default': default}
     P.add_flag(parser, P.by_name(P.STAGE)['preset'], '--stage',
@@ -149,7 +169,8 @@ def add_stage_argument(parser, default: str | None = None, help: str | None = No
 
 
 class number_in:  # noqa: N801 - used like the type name float in add_argument(type=...)
-    """argparse ``type=``: a finite number in ``[lo, hi]``, else one line giving the range.
+    """
+    argparse ``type=``: a finite number in ``[lo, hi]``, else one line giving the range.
 
     For flags that mirror no parameter; the bounds keep float arithmetic finite
     (a corner at 1e300 Hz overflows the DF), far outside any sensible value.
@@ -176,7 +197,8 @@ FREQUENCY_HZ = number_in(1e-6, 1e9, 'Hz')
 
 
 def check_samples(n: float, what: str) -> None:
-    """Refuse a run of ``n`` samples beyond :data:`MAX_SAMPLES` before allocating it.
+    """
+    Refuse a run of ``n`` samples beyond :data:`MAX_SAMPLES` before allocating it.
 
     ``what`` names the flags that set ``n`` (e.g. ``'--duration 1e12 s at --fs-hz 10000'``).
     """
@@ -199,12 +221,14 @@ _APPLIES_TO = {
 
 
 def check_flags_apply(args: argparse.Namespace) -> None:
-    """Refuse a design flag the chosen ELEMENT does not have (it would be ignored silently).
+    """
+    Refuse a design flag the chosen ELEMENT does not have (it would be ignored silently).
 
     Raises
     ------
     ParameterError
         Naming the flag, the element and the elements that take it.
+
     """
     for flag in sorted(P.given_flags(args) & set(_APPLIES_TO)):
         elements, what = _APPLIES_TO[flag]
@@ -214,7 +238,8 @@ def check_flags_apply(args: argparse.Namespace) -> None:
 
 
 def design_from_args(args: argparse.Namespace, plant=None, check_applies: bool = True):
-    """The :class:`cglp_core.design.Design` the parsed design flags ask for.
+    """
+    Build the :class:`cglp_core.design.Design` the parsed design flags ask for.
 
     The ranges are checked while parsing (:func:`add_design_arguments`); the
     rules between flags are checked here.  ``check_applies=False`` lets a
@@ -226,6 +251,7 @@ def design_from_args(args: argparse.Namespace, plant=None, check_applies: bool =
         ``--gamma`` missing, a flag that does not apply to ELEMENT
         (:func:`check_flags_apply`), or ``--wf-ratio`` not above
         ``--wr-ratio``; the flag is named.
+
     """
     from cglp_core.design import design_from_params
     if check_applies:
@@ -257,20 +283,22 @@ def add_plant_frf_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def plant_from_args(args: argparse.Namespace):
-    """The plant ``--plant-frf`` names (:class:`cglp_core.model.frf_data.FRFData`), or None.
+    """
+    Load the plant ``--plant-frf`` names (:class:`cglp_core.model.frf_data.FRFData`), or None.
 
     Raises
     ------
     CliError
         The file is unreadable or invalid, or it has fewer than 20 points below
         the crossover ``--wc-hz``: one line naming the file and the problem.
+
     """
     path = getattr(args, 'plant_frf', None)
     if path is None:
         return None
     from cglp_core.model.frf_data import FRFData
-    from cglp_ros.cli.errors import CliError
     from cglp_core.validation import in_range
+    from cglp_ros.cli.errors import CliError
     in_range(args.min_coherence, '--min-coherence', 0.0, 1.0)
     try:
         frf = FRFData.from_csv(path)
@@ -282,7 +310,8 @@ def plant_from_args(args: argparse.Namespace):
 
 
 def plant_frf_report(args: argparse.Namespace, plant, designs) -> dict | None:
-    """Extrapolation note and coherence warnings for designs made on ``--plant-frf`` data.
+    """
+    Extrapolation note and coherence warnings for designs made on ``--plant-frf`` data.
 
     Prints each warning to stderr (``cglp <command>: warning: ...``) and
     returns ``{'frf': file, 'extrapolated': bool, 'note': str|None,
@@ -291,6 +320,7 @@ def plant_frf_report(args: argparse.Namespace, plant, designs) -> dict | None:
     if plant is None:
         return None
     import sys
+
     from cglp_core.design import W_HIGH
     points = {'w_high (G_pre)': W_HIGH}
     for d in designs:

@@ -1,11 +1,31 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """``cglp design``: one CgLp-PID design, or the whole gamma sweep."""
 from __future__ import annotations
 
 import json
 
-from cglp_ros.cli.common import (format_table, ELEMENT_CHOICES, add_design_arguments, add_plant_frf_arguments,
-                                 design_from_args, plant_from_args, plant_frf_report)
-
+from cglp_ros.cli.common import (
+    add_design_arguments,
+    add_plant_frf_arguments,
+    design_from_args,
+    ELEMENT_CHOICES,
+    format_table,
+    plant_frf_report,
+    plant_from_args,
+)
 
 
 def register(sub) -> None:

@@ -1,4 +1,19 @@
-"""``--design-file FILE``: take a design's numbers from a design file (``cglp tune`` writes one).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``--design-file FILE``: take a design's numbers from a design file (``cglp tune`` writes one).
 
 Shared by ``cglp design``, ``cglp simulate`` and ``cglp experiment``; the
 format is :mod:`cglp_core.design_file`.  (A module of its own, not a
@@ -15,7 +30,8 @@ def add_design_file_argument(parser) -> None:
 
 
 def design_from_file_args(args, element: str | None = None):
-    """The Design of ``--design-file`` (None without it); design flags are refused beside it.
+    """
+    Load the Design of ``--design-file`` (None without it); design flags are refused beside it.
 
     Raises
     ------
@@ -23,6 +39,7 @@ def design_from_file_args(args, element: str | None = None):
         ``--gamma`` given as well (the file fixes it).
     cglp_core.errors.InputError
         The file is refused (another element, unknown schema version, ...).
+
     """
     path = getattr(args, 'design_file', None)
     if path is None:

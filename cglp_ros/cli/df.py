@@ -1,10 +1,24 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """``cglp df``: describing function and higher harmonics of a reset element."""
 from __future__ import annotations
 
 import json
 
 from cglp_core.sim.frf import FRF_ELEMENTS
-from cglp_ros.cli.common import FREQUENCY_HZ, add_element_arguments, add_plot_argument
+from cglp_ros.cli.common import add_element_arguments, add_plot_argument, FREQUENCY_HZ
 
 #: The elements of cglp_core.sim.frf, where ``ci`` takes ``--gamma`` (so no separate gci).
 ELEMENTS = tuple(e for e in FRF_ELEMENTS if e != 'gci')
@@ -23,7 +37,7 @@ def register(sub) -> None:
 
 
 def build_element(name: str, gamma: float, beta: float, wr: float, wf: float | None):
-    """The reset system the ``df`` subcommand analyses (frequencies in rad/s)."""
+    """Build the reset system the ``df`` subcommand analyses (frequencies in rad/s)."""
     from cglp_core.model import elements as el
     from cglp_core.sim.frf import make_element
     from cglp_ros.cli.errors import CliError
@@ -42,10 +56,9 @@ def build_element(name: str, gamma: float, beta: float, wr: float, wf: float | N
 
 
 def run(args) -> int:
-    import numpy as np
-
     from cglp_core.model.describing_function import harmonics
     from cglp_ros.cli.errors import CliError
+    import numpy as np
 
     two_pi = 2.0 * np.pi
     for flag, value in (('--wr-hz', args.wr_hz), ('--wf-hz', args.wf_hz)):

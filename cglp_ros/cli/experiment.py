@@ -1,9 +1,23 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """``cglp experiment``: gamma sweep on the emulated stage over ROS 2, with a report."""
 from __future__ import annotations
 
 import datetime as _dt
-import sys
 from pathlib import Path
+import sys
 
 
 def register(sub) -> None:
@@ -16,8 +30,11 @@ def register(sub) -> None:
                       help='every element at gamma 1, .8, .6, .4, .2, 0')
     from cglp_core.design import SWEEP_ELEMENTS
     from cglp_core.sim.experiment import TESTS
-    from cglp_ros.cli.common import (add_saturation_argument, add_scale_rule_argument,
-                                     add_stage_argument)
+    from cglp_ros.cli.common import (
+        add_saturation_argument,
+        add_scale_rule_argument,
+        add_stage_argument,
+    )
     add_stage_argument(p, help='emulator preset (default spyder)')
     p.add_argument('--duration', type=float, default=2.0, help='seconds per run (default 2)')
     p.add_argument('--seed', type=int, default=0, help='seed of the precision noise')
@@ -39,10 +56,16 @@ def register(sub) -> None:
 def run(args) -> int:
     import math
 
-    from cglp_ros.cli.errors import CliError
     from cglp_core.design import GAMMAS
-    from cglp_ros.lab.experiment import (QUICK_GAMMAS, ExperimentInterrupted, ExperimentPlan,
-                                         analyze_run_dir, load_results, run_plan)
+    from cglp_ros.cli.errors import CliError
+    from cglp_ros.lab.experiment import (
+        analyze_run_dir,
+        ExperimentInterrupted,
+        ExperimentPlan,
+        load_results,
+        QUICK_GAMMAS,
+        run_plan,
+    )
     if args.from_dir is not None:
         results = analyze_run_dir(args.from_dir, load_results(args.from_dir))
         out = args.from_dir

@@ -1,4 +1,19 @@
-"""``cglp frf``: estimate a discretized reset element's frequency response and compare with its DF.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``cglp frf``: estimate a discretized reset element's frequency response and compare with its DF.
 
 Prints a JSON object whose ``rows`` are ``{freq_hz, h1_gain_db, h1_phase_deg,
 df_gain_db, df_phase_deg, coherence}``; ``--plot FILE.png`` writes the DF,
@@ -22,7 +37,8 @@ def register(sub) -> None:
     from cglp_core.sim.frf import EXCITATIONS, FRF_ELEMENTS
     p = sub.add_parser('frf', help='H1 frequency-response estimate of a reset element vs its DF')
     add_element_arguments(p, FRF_ELEMENTS)
-    p.add_argument('--fs-hz', type=float, default=10e3, help='sampling frequency, Hz (default 10k)')
+    p.add_argument('--fs-hz', type=float, default=10e3,
+                   help='sampling frequency, Hz (default 10k)')
     p.add_argument('--f-min-hz', type=float, default=1.0, help='lowest frequency, Hz (default 1)')
     p.add_argument('--f-max-hz', type=float, default=1000.0, help='highest frequency, Hz '
                    '(default 1000)')
@@ -39,9 +55,9 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    import numpy as np
     from cglp_core.model.elements import check_gamma
     from cglp_core.sim.frf import DF_TOLERANCE, estimate_frf, make_element
+    import numpy as np
     gamma = check_gamma(args.gamma, '--gamma')
     for flag, value in (('--wr-hz', args.wr_hz), ('--fs-hz', args.fs_hz),
                         ('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz)):
@@ -49,7 +65,7 @@ def run(args) -> int:
             raise ParameterError(f'{flag} must be a finite number > 0, got {value!r}')
     if not args.f_min_hz < args.f_max_hz < args.fs_hz / 2:
         raise ParameterError(f'need --f-min-hz < --f-max-hz < fs/2 = {args.fs_hz / 2:g} Hz, got '
-                         f'{args.f_min_hz:g}, {args.f_max_hz:g}')
+                             f'{args.f_min_hz:g}, {args.f_max_hz:g}')
     if not 1 <= args.points <= MAX_POINTS:
         raise ParameterError(f'--points must be an integer in [1, {MAX_POINTS}], got '
                              f'{args.points}')

@@ -1,4 +1,19 @@
-"""``cglp identify``: measure the emulated stage's FRF (command V -> position m).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``cglp identify``: measure the emulated stage's FRF (command V -> position m).
 
 Runs :func:`cglp_ros.lab.identify.identify` on ``stage_sim``'s ``nominal`` or
 ``spyder`` preset at 10 kHz, open loop or (``--closed-loop``) with the
@@ -25,8 +40,12 @@ CHECK_BAND_HZ = (10.0, 1000.0)
 
 
 def register(sub) -> None:
-    from cglp_ros.lab.identify import (DEFAULT_AMPLITUDE_V, EXCITATIONS, MAX_AMPLITUDE_V,
-                                   MAX_DURATION_S)
+    from cglp_ros.lab.identify import (
+        DEFAULT_AMPLITUDE_V,
+        EXCITATIONS,
+        MAX_AMPLITUDE_V,
+        MAX_DURATION_S,
+    )
     p = sub.add_parser('identify', help="identify the emulated stage's frequency response "
                                         '(command V to position m)')
     p.add_argument('--stage', choices=('nominal', 'spyder'), default='nominal',
@@ -58,19 +77,24 @@ def register(sub) -> None:
 
 
 def plot_path(path: str) -> Path:
-    """The path a ``--plot`` flag writes: as given, ``.png`` added only without a suffix."""
+    """
+    Return the path a ``--plot`` flag writes.
+
+    As given, ``.png`` added only without a suffix.
+    """
     p = Path(path)
     return p if p.suffix else p.with_suffix('.png')
 
 
 def reference_on(plant, controller=None) -> dict:
-    """Reference PID margin and ``G_pre`` on ``plant``.
+    """
+    Compute the reference PID margin and ``G_pre`` on ``plant``.
 
     Without ``controller``: the reference designed on ``plant`` (``Kp`` for
     unit gain at wc there); with it: that controller evaluated on ``plant``.
     """
-    from cglp_core.design import W_HIGH, reference_design
     from cglp_core.analysis.loop import gain_db_at, phase_margin
+    from cglp_core.design import reference_design, W_HIGH
     if controller is None:
         d = reference_design(plant=plant)
         return {'pm_deg': d.pm_deg, 'g_pre_db': d.g_pre_db, 'kp': d.kp, 'wc_hz': d.wc_hz}
@@ -80,12 +104,12 @@ def reference_on(plant, controller=None) -> dict:
 
 
 def run(args) -> int:
-    import numpy as np
-    from cglp_core.design import W_HIGH, reference_design
     from cglp_core.analysis.loop import plant_response
+    from cglp_core.design import reference_design, W_HIGH
     from cglp_core.model.plant import stage_model
     from cglp_ros.cli.errors import CliError
     from cglp_ros.lab.identify import identify, zoh_model
+    import numpy as np
     from stage_sim.physics import make_stage
 
     for flag, value in (('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz)):

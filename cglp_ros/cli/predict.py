@@ -1,4 +1,19 @@
-"""``cglp predict``: closed-loop harmonics (pseudo-sensitivity) of a design, optionally validated.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``cglp predict``: closed-loop harmonics (pseudo-sensitivity) of a design, optionally validated.
 
 Designs exactly as ``cglp design`` with the same flags, then computes at each
 ``--freq-hz`` the closed-loop harmonics ``S_n``, ``|S_1|``, ``S_inf`` and
@@ -11,8 +26,8 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
+import sys
 
 from cglp_ros.cli.common import add_design_arguments, design_from_args, format_table
 
@@ -69,11 +84,10 @@ def _check_frequencies(freqs, validate: bool) -> None:
 
 
 def prediction_rows(design, freqs_hz, validate: bool = False) -> list[dict]:
-    """The ``cglp predict --json`` rows for a design (stage-model plant)."""
-    import numpy as np
-
-    from cglp_core.model.plant import stage_model
+    """Compute the ``cglp predict --json`` rows for a design (stage-model plant)."""
     from cglp_core.analysis.pseudo_sensitivity import pseudo_sensitivity
+    from cglp_core.model.plant import stage_model
+    import numpy as np
     freqs = np.asarray(freqs_hz, dtype=float)
     ps = pseudo_sensitivity(design, stage_model(), 2 * np.pi * freqs)
     rows = []
@@ -135,6 +149,7 @@ def _table(rows, validate: bool, design) -> str:
     if validate:
         head += f' {"sim":>10} {"pred/sim-1":>10} {"resets":>6} {"shift_w":>7}  valid'
     lines.append(head)
+
     def fmt(value, spec):
         return 'n/a' if value is None else format(value, spec)
     for r in rows:
@@ -167,7 +182,8 @@ def run(args) -> int:
 
 
 def print_ranked_sweep(designs, reference, rank_by: str, as_json: bool) -> int:
-    """``cglp design --sweep --rank-by ...``: the sweep sorted by the tracking prediction.
+    """
+    ``cglp design --sweep --rank-by ...``: the sweep sorted by the tracking prediction.
 
     ``rank_by='prediction'`` sorts by ``S_inf`` at the triangle's fundamental
     over the reference PID's ``|S|``; ``'prediction-rms'`` by the predicted
@@ -188,10 +204,12 @@ def print_ranked_sweep(designs, reference, rank_by: str, as_json: bool) -> int:
         print(json.dumps(_clean(rows), allow_nan=False))
         return 0
     ref = reference.to_dict()
-    print(f'reference: linear PID, a = {ref["scale_a"]:.3f}, wc = {ref["wc_hz"]:.1f} Hz; ranked by '
-          f'predicted {"S_inf" if key == "s_inf_ratio" else "triangle e_RMS"} ratio to it '
+    print(f'reference: linear PID, a = {ref["scale_a"]:.3f}, wc = {ref["wc_hz"]:.1f} Hz; '
+          f'ranked by predicted {"S_inf" if key == "s_inf_ratio" else "triangle e_RMS"} '
+          'ratio to it '
           '(triangle fundamental 3.7 Hz)')
     table = format_table(rows).splitlines()
+
     def fmt(value):
         return '   refused' if value is None else f'{value:10.3f}'
     print(f'{table[0]} {"S_inf/ref":>10} {"eRMS/ref":>10}')

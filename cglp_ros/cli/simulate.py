@@ -1,4 +1,19 @@
-"""``cglp simulate``: one offline closed-loop experiment (SPEC section 5).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``cglp simulate``: one offline closed-loop experiment (SPEC section 5).
 
 Designs the controller with the same flags as ``cglp design``
 (:mod:`cglp_ros.cli.common`), runs :func:`cglp_core.sim.experiment.run_experiment`
@@ -11,9 +26,14 @@ import json
 import math
 
 from cglp_ros import params as P
-from cglp_ros.cli.common import (add_design_arguments, add_plot_argument,
-                                 add_saturation_argument, add_stage_argument, design_from_args,
-                                 saturation_from_args)
+from cglp_ros.cli.common import (
+    add_design_arguments,
+    add_plot_argument,
+    add_saturation_argument,
+    add_stage_argument,
+    design_from_args,
+    saturation_from_args,
+)
 
 
 def register(sub) -> None:
@@ -44,11 +64,11 @@ def _num(v):
 
 def run(args) -> int:
     from cglp_core.sim.experiment import ExperimentConfig
-    from cglp_ros.lab.experiments import amplifier_limit, run_experiment
     from cglp_ros.cli.designfile import design_from_file_args
+    from cglp_ros.lab.experiments import amplifier_limit, run_experiment
     design = design_from_file_args(args, args.element) or design_from_args(args)
-    kw = dict(test=args.test, duration=args.duration, seed=args.seed, stage=args.stage,
-              anti_windup=args.anti_windup, saturation=saturation_from_args(args))
+    kw = {'test': args.test, 'duration': args.duration, 'seed': args.seed, 'stage': args.stage,
+          'anti_windup': args.anti_windup, 'saturation': saturation_from_args(args)}
     if args.noise_um is not None:
         kw['noise_amplitude'] = args.noise_um * 1e-6
     config = ExperimentConfig(**kw)

@@ -1,10 +1,29 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """``cglp stability``: design as ``cglp design`` does, then run the H_beta test."""
 from __future__ import annotations
 
 import json
 
-from cglp_ros.cli.common import (add_design_arguments, add_plant_frf_arguments, design_from_args,
-                                 plant_from_args, plant_frf_report)
+from cglp_ros.cli.common import (
+    add_design_arguments,
+    add_plant_frf_arguments,
+    design_from_args,
+    plant_frf_report,
+    plant_from_args,
+)
 
 
 def register(sub) -> None:
@@ -16,8 +35,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from cglp_core.model.plant import stage_model
     from cglp_core.analysis.stability import h_beta_test
+    from cglp_core.model.plant import stage_model
 
     plant = plant_from_args(args)
     design = design_from_args(args, plant=plant)
@@ -46,7 +65,7 @@ FRF_ONLY_MESSAGE = ('H_beta: not tested: the H_beta condition needs a state-spac
 
 
 def _frf_only(args, design, plant) -> int:
-    """The design on FRF data, and the statement that H_beta cannot be tested on it."""
+    """Report the design on FRF data, and the statement that H_beta cannot be tested on it."""
     report = plant_frf_report(args, plant, [design])
     message = FRF_ONLY_MESSAGE.format(file=args.plant_frf)
     if args.json:

@@ -1,4 +1,19 @@
-"""``cglp tune ELEMENT``: search gamma, the CgLp corners, beta and the scale rule (issue 16).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``cglp tune ELEMENT``: search gamma, the CgLp corners, beta and the scale rule (issue 16).
 
 The search, the cost and the constraints are :mod:`cglp_ros.lab.tune`'s.  This
 command checks the flags, runs the optuna study with a progress line per
@@ -13,8 +28,8 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
-import sys
 from pathlib import Path
+import sys
 
 from cglp_ros.cli.errors import CliError
 
@@ -100,7 +115,11 @@ def _integer(value: int, flag: str, lo: int) -> int:
 
 
 def config_from_args(args):
-    """The :class:`~cglp_ros.lab.tune.TuneConfig` of the parsed flags (CliError naming a flag)."""
+    """
+    Build the :class:`~cglp_ros.lab.tune.TuneConfig` of the parsed flags.
+
+    A bad flag raises CliError naming it.
+    """
     from cglp_ros.cli.common import plant_from_args, saturation_from_args
     from cglp_ros.lab.tune import SearchSpace, TuneConfig
     w_t, w_p = args.weights
@@ -155,15 +174,16 @@ def _progress_line(stream):
 
 
 def lockstep_check(design_path: Path, config, seed: int) -> dict:
-    """Both tests of the design file over ROS in lockstep against the offline simulation.
+    """
+    Both tests of the design file over ROS in lockstep against the offline simulation.
 
     Returns ``{test: {'samples', 'max_abs_diff_m', 'identical', 'controller_state',
     'e_rms_nm'}}``.
     """
-    import numpy as np
     from cglp_core.design_file import load_design_file
     from cglp_ros.bringup import quiet_node_logs, run_lockstep
     from cglp_ros.lab.experiments import run_experiment
+    import numpy as np
     design = load_design_file(design_path)
     quiet_node_logs()
     params = {'controller.design_file': str(design_path)}

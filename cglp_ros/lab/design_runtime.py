@@ -1,4 +1,19 @@
-"""The runtime controller of a design file, for the controller node's ``design_file``.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The runtime controller of a design file, for the controller node's ``design_file``.
 
 Kept out of the node so that its one branch stays a line: the node's other
 parameters (rate, discretization, limits, anti-windup, backend) apply as they
@@ -16,7 +31,8 @@ __all__ = ['runtime_from_design_file']
 
 
 def runtime_from_design_file(path, values: dict) -> RuntimeController:
-    """:class:`RuntimeController` of the design in ``path`` with the node's runtime options.
+    """
+    :class:`RuntimeController` of the design in ``path`` with the node's runtime options.
 
     Parameters
     ----------
@@ -30,6 +46,7 @@ def runtime_from_design_file(path, values: dict) -> RuntimeController:
     cglp_core.errors.InputError
         The file is unreadable, not a design file, of an unknown schema
         version or of another element than ``values['element']``.
+
     """
     design = load_design_file(path, element=values['element'])
     u_min, u_max = P.command_limits(values)

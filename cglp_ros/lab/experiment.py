@@ -1,30 +1,45 @@
-"""``cglp experiment``: the gamma sweep on the emulated stage, then the report.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``cglp experiment``: the gamma sweep on the emulated stage, then the report.
 
 For each controller (the linear PID, then the reset integrator, CgLp-GFORE and
 CgLp-GSORE at each gamma) the tracking and the precision test run through a
 *runner*, each recorded to its own bag.  ``cglp experiment`` passes
 :func:`cglp_ros.bringup.run_lockstep`, so the runs go through the ROS nodes in
 lockstep; this module itself imports no ROS, which keeps the plan, the
-analysis and the report usable (and testable) without it.  The bags are then analysed (the same metrics as the offline
-simulator, :func:`cglp_core.sim.metrics.metrics`) into ``results.json``,
+analysis and the report usable (and testable) without it.  The bags are then
+analysed (the same metrics as the offline simulator,
+:func:`cglp_core.sim.metrics.metrics`) into ``results.json``,
 ``report.md`` and PNG plots.  ``--from DIR`` re-analyses the bags of an
 earlier run without running anything.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import json
 import math
+from pathlib import Path
 import sys
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
-
-import numpy as np
 
 from cglp_core.design import SWEEP_ELEMENTS
 from cglp_core.errors import ParameterError
 from cglp_core.sim.experiment import TESTS
 from cglp_ros.wire import topics
+import numpy as np
 
 __all__ = ['ExperimentPlan', 'ExperimentInterrupted', 'QUICK_GAMMAS', 'run_plan',
            'analyze_run_dir', 'load_results']
@@ -39,7 +54,8 @@ LIMIT_CYCLE_PCT = 1.0
 
 @dataclass
 class ExperimentPlan:
-    """What to run.
+    """
+    What to run.
 
     Attributes
     ----------
@@ -69,6 +85,7 @@ class ExperimentPlan:
     design_file : str, optional
         Run the linear PID and the design of this design file
         (:mod:`cglp_core.design_file`, e.g. from ``cglp tune``) instead of the sweep.
+
     """
 
     gammas: tuple = QUICK_GAMMAS
@@ -96,7 +113,7 @@ class ExperimentPlan:
 
     @property
     def amplifier_limit(self) -> float:
-        """The amplifier limit of the runs, V (inf: none)."""
+        """Return the amplifier limit of the runs, V (inf: none)."""
         if self.saturation is not None:
             return float(self.saturation)
         from stage_sim.presets import amplifier_limit
@@ -143,7 +160,8 @@ class Progress:
 
 
 class ExperimentInterrupted(Exception):
-    """Ctrl-C during :func:`run_plan`; ``results.json`` already says which runs finished.
+    """
+    Ctrl-C during :func:`run_plan`; ``results.json`` already says which runs finished.
 
     Not a :class:`~cglp_core.errors.CglpError`: the user stopped a correct run
     (``cglp experiment`` exits 130, as a shell does for SIGINT).
@@ -154,6 +172,7 @@ class ExperimentInterrupted(Exception):
         The ``results.json`` written (finished runs only, not analysed).
     finished, planned : int
         Runs that finished, runs the plan has.
+
     """
 
     def __init__(self, results_path: Path, finished: int, planned: int, run: str):
@@ -168,10 +187,10 @@ def _run_name(element: str, gamma: float, test: str) -> str:
 
 def design_all(plan: ExperimentPlan):
     """Designs (same bandwidth and margin as the reference) and their H_beta verdicts."""
-    from cglp_core.design import reference_design
     from cglp_core.analysis.loop import loop_predictions
-    from cglp_core.model.plant import stage_model
     from cglp_core.analysis.stability import h_beta_test
+    from cglp_core.design import reference_design
+    from cglp_core.model.plant import stage_model
     from cglp_core.sim.trajectory import triangle
     plant = stage_model()
     reference = reference_design(plant=plant, scale_a=plan.ref_scale)
@@ -192,7 +211,7 @@ def design_all(plan: ExperimentPlan):
 
 
 def _design_file_or_sweep(design_file, element, gamma, reference, plant, scale_rule):
-    """The design of ``design_file`` if there is one, else the sweep's at ``gamma``."""
+    """Return the design of ``design_file`` if there is one, else the sweep's at ``gamma``."""
     if design_file:
         from cglp_core.design_file import load_design_file
         return load_design_file(design_file, element)
@@ -201,7 +220,8 @@ def _design_file_or_sweep(design_file, element, gamma, reference, plant, scale_r
 
 
 def _harmonic_predictions(design, reference, plant, plan: ExperimentPlan) -> dict:
-    """Closed-loop predictions beyond the DF (:mod:`cglp_core.sim.prediction`).
+    """
+    Closed-loop predictions beyond the DF (:mod:`cglp_core.sim.prediction`).
 
     Tracking: the pseudo-sensitivity S_inf at the triangle's fundamental and the
     triangle's e_RMS by superposing its residual harmonics, both over the
@@ -225,7 +245,8 @@ def _harmonic_predictions(design, reference, plant, plan: ExperimentPlan) -> dic
 
 
 def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) -> dict:
-    """Run every controller and test, then analyse and report; returns the results.
+    """
+    Run every controller and test, then analyse and report; returns the results.
 
     ``runner(element, gamma, test, duration, stage, bag_path=, seed=, fs=,
     noise_amplitude=, params=)`` runs one experiment, records its bag and returns
@@ -275,7 +296,8 @@ def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) 
 
 
 def _diverged(analysis) -> bool:
-    """A run diverged when the controller said so on /diagnostics.
+    """
+    Check whether a run diverged: the controller said so on /diagnostics.
 
     A short error record alone is not divergence: the controller publishes no
     error for a faulted (stalled or non-finite) sample; those runs are kept,
@@ -345,7 +367,8 @@ def analyze_run_dir(out_dir: Path, results: dict, designs=None, plant=None) -> d
 
 
 def _unlimited_reference(results: dict, designs) -> None:
-    """Each run's e_RMS without the amplifier limit, from the offline simulator.
+    """
+    Each run's e_RMS without the amplifier limit, from the offline simulator.
 
     A saturation study asks what the limit costs; the same design on the same
     stage without it answers that (the simulator equals the lockstep run to
@@ -367,7 +390,7 @@ def _unlimited_reference(results: dict, designs) -> None:
 
 
 def _redesign(results: dict):
-    """The Design objects behind ``results['designs']`` (for plots on ``--from``)."""
+    """Rebuild the Design objects behind ``results['designs']`` (for plots on ``--from``)."""
     from cglp_core.design import reference_design
     cfg = results['config']
     ref = reference_design(scale_a=cfg.get('ref_scale', 2.9))
@@ -381,7 +404,8 @@ def _redesign(results: dict):
 def load_results(run_dir: Path) -> dict:
     path = Path(run_dir) / 'results.json'
     if not path.is_file():
-        raise ParameterError(f'--from: {run_dir} has no results.json (not a cglp experiment directory)')
+        raise ParameterError(f'--from: {run_dir} has no results.json '
+                             '(not a cglp experiment directory)')
     results = json.loads(path.read_text())
     results.pop('performance_table', None)
     return results

@@ -1,4 +1,19 @@
-"""The offline experiments of SPEC section 5 on the stage emulator.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The offline experiments of SPEC section 5 on the stage emulator.
 
 Above both :mod:`cglp_core` (controllers, simulator, experiment signals) and
 :mod:`stage_sim` (the emulator), since it needs both: the configuration and
@@ -9,20 +24,24 @@ compiled kernels, deterministic for a seed.
 """
 from __future__ import annotations
 
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 import dataclasses
 import os
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
-from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
+from cglp_core.errors import ParameterError
+from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
 from cglp_core.sim.simulate import SimResult, simulate
 from stage_sim import presets
-from cglp_core.errors import ParameterError
 
 __all__ = ['amplifier_limit', 'command_limits', 'make_plant', 'run_experiment', 'run_sweep']
 
 
 def amplifier_limit(config: ExperimentConfig) -> float:
-    """The stage's amplifier limit, V: ``config.saturation`` or the preset's (inf = none)."""
+    """
+    Return the stage's amplifier limit, V.
+
+    ``config.saturation`` or the preset's (inf = none).
+    """
     if config.saturation is not None:
         return float(config.saturation)
     return presets.amplifier_limit(config.stage)
@@ -37,14 +56,19 @@ def command_limits(config: ExperimentConfig) -> tuple[float, float]:
 
 
 def make_plant(config: ExperimentConfig):
-    """The stage emulator of ``config.stage`` at ``config.fs`` (its ``saturation`` applied)."""
+    """
+    Build the stage emulator of ``config.stage`` at ``config.fs``.
+
+    The config's ``saturation`` is applied.
+    """
     from stage_sim.physics import make_stage
     overrides = {} if config.saturation is None else {'saturation': float(config.saturation)}
     return make_stage(config.stage, config.fs, **overrides)
 
 
 def run_experiment(design, config: ExperimentConfig, plant=None) -> SimResult:
-    """Run one experiment for a :class:`~cglp_core.design.Design`.
+    """
+    Run one experiment for a :class:`~cglp_core.design.Design`.
 
     ``plant`` replaces the emulator of ``config.stage`` (e.g. a variant of it
     in a robustness set, :mod:`cglp_ros.lab.tune`); the command limits still
@@ -56,6 +80,7 @@ def run_experiment(design, config: ExperimentConfig, plant=None) -> SimResult:
         ``e_rms_nm``, ``e_max_nm`` (NaN if diverged), ``diverged``,
         ``diverged_at`` (s), ``samples``, ``t``, ``e``, ``u``, ``y``, ...;
         ``info`` holds the design summary and the config.
+
     """
     from cglp_core.runtime.controller import RuntimeController
     if not isinstance(config, ExperimentConfig):
@@ -78,14 +103,19 @@ def _run_one(args):
 
 
 def _run_portable(args):
-    """Process-pool worker: the controller is rebuilt from the design numbers
-    (python-control systems do not pickle)."""
+    """
+    Run one case as a process-pool worker.
+
+    The controller is rebuilt from the design numbers (python-control systems
+    do not pickle).
+    """
     design, config = args
     return run_experiment(dataclasses.replace(design, controller=design.rebuild()), config)
 
 
 def run_sweep(designs, config: ExperimentConfig, workers: int | None = None) -> list:
-    """Run ``config`` for every design, in parallel; results in the order of ``designs``.
+    """
+    Run ``config`` for every design, in parallel; results in the order of ``designs``.
 
     With numba the compiled loops release the GIL, so a thread pool runs the
     cases on all cores without process start-up or pickling; without numba a
@@ -94,9 +124,12 @@ def run_sweep(designs, config: ExperimentConfig, workers: int | None = None) -> 
     Parameters
     ----------
     designs : sequence of Design
+        The controllers to run.
     config : ExperimentConfig
+        The experiment every design runs.
     workers : int, optional
         Parallel workers (default: the number of CPUs, at most ``len(designs)``).
+
     """
     from cglp_core._jit import numba_available
     designs = list(designs)

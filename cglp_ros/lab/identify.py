@@ -1,4 +1,19 @@
-"""Frequency-response identification of the emulated stage (ROS-free).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Frequency-response identification of the emulated stage (ROS-free).
 
 The lab's first step (SPEC section 7): excite the stage, record command and
 measured position, and estimate the FRF from actuator command (V) to measured
@@ -79,14 +94,12 @@ shows it there.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
-
-import numpy as np
+import math
 
 from cglp_core.errors import ParameterError
-
 from cglp_core.model.frf_data import FRFData, h1_estimate
+import numpy as np
 
 __all__ = ['EXCITATIONS', 'DEFAULT_AMPLITUDE_V', 'MAX_AMPLITUDE_V', 'MAX_DURATION_S',
            'MAX_SAMPLES', 'MAX_PERIOD_SAMPLES', 'PEAK_MARGIN', 'ExcitationPlan',
@@ -122,7 +135,8 @@ def _in(value, name, lo, hi, unit, lo_open=True):
 
 @dataclass
 class ExcitationPlan:
-    """An excitation record and how to estimate the FRF from its response.
+    """
+    An excitation record and how to estimate the FRF from its response.
 
     Attributes
     ----------
@@ -146,6 +160,7 @@ class ExcitationPlan:
         Peak over RMS of one steady period.
     seed : int
         Noise seed.
+
     """
 
     signal: np.ndarray = field(repr=False)
@@ -173,7 +188,8 @@ class ExcitationPlan:
         return self.period_samples // 2 if self.kind == 'noise' else 0
 
     def estimate(self, command, position, excitation=None, source: str = '') -> FRFData:
-        """FRF from the recorded arrays (:func:`cglp_core.model.frf_data.h1_estimate`).
+        """
+        FRF from the recorded arrays (:func:`cglp_core.model.frf_data.h1_estimate`).
 
         ``command`` and ``position`` are aligned as the controller sees them
         (``position[k]`` read before ``command[k]`` is applied); give the
@@ -198,9 +214,9 @@ class ExcitationPlan:
                         crest_factor=self.crest_factor)
         return frf
 
-
     def _disturbance_coherence(self, x: np.ndarray, neighbours: int = 4) -> np.ndarray:
-        """Per line, ``1 - D / S``: the coherence the disturbance next to it allows.
+        """
+        Per line, ``1 - D / S``: the coherence the disturbance next to it allows.
 
         ``S`` is the power of ``x`` at the line and ``D`` the mean power at up
         to ``neighbours`` unexcited bins on each side within 10 % of its
@@ -234,7 +250,8 @@ def _crest(x: np.ndarray) -> float:
 
 
 def _schroeder_multisine(bins: np.ndarray, n: int) -> np.ndarray:
-    """One period (``n`` samples) of equal cosines at ``bins``, low crest factor, peak 1.
+    """
+    One period (``n`` samples) of equal cosines at ``bins``, low crest factor, peak 1.
 
     Schroeder's phases for lines that are not consecutive harmonics: line
     ``k`` of ``K`` gets the group delay ``k/K`` of a period, so the multisine
@@ -267,13 +284,15 @@ def plan_excitation(fs: float, kind: str = 'multisine', amplitude: float = 1.0,
                     w_min: float = _TWO_PI * 1.0, w_max: float | None = None,
                     duration: float = 10.0, points: int = 200, seed: int = 0,
                     settle_time: float = 0.0) -> ExcitationPlan:
-    """Design the excitation record (module notes).
+    """
+    Design the excitation record (module notes).
 
     Parameters
     ----------
     fs : float
         Sample rate, Hz.
     kind : {'multisine', 'chirp', 'noise'}
+        Excitation signal.
     amplitude : float
         Peak excitation, V, in (0, :data:`MAX_AMPLITUDE_V`].
     w_min, w_max : float
@@ -295,6 +314,7 @@ def plan_excitation(fs: float, kind: str = 'multisine', amplitude: float = 1.0,
     ValueError
         A parameter out of its range, or a duration too short for the
         settling periods plus two averages; the message states the limit.
+
     """
     if kind not in EXCITATIONS:
         raise ParameterError(f'excitation must be one of {", ".join(EXCITATIONS)}; got {kind!r}')
@@ -308,22 +328,22 @@ def plan_excitation(fs: float, kind: str = 'multisine', amplitude: float = 1.0,
     w_max = _in(w_max, 'w_max', w_min, nyquist, ' rad/s (above w_min, below the Nyquist '
                 'frequency pi fs)')
     if w_max >= nyquist:
-        raise ParameterError(f'w_max must lie below the Nyquist frequency pi fs = {nyquist:g} rad/s '
-                         f'({fs / 2:g} Hz), got {w_max!r}')
+        raise ParameterError(f'w_max must lie below the Nyquist frequency pi fs = {nyquist:g} '
+                             f'rad/s ({fs / 2:g} Hz), got {w_max!r}')
     if isinstance(points, bool) or int(points) != points or not 2 <= points <= 10000:
         raise ParameterError(f'points must be an integer in [2, 10000], got {points!r}')
     total = int(math.floor(duration * fs))
     if total > MAX_SAMPLES:
         raise ParameterError(f'duration {duration:g} s at {fs:g} Hz is {total} samples; at most '
-                         f'{MAX_SAMPLES} are allowed')
+                             f'{MAX_SAMPLES} are allowed')
     n = int(round(_TWO_PI * fs / w_min))
     fade = n
     settle = 1 + max(1, int(math.ceil(float(settle_time) * fs / n)))
     periods = total // n
     if periods < settle + 2:
         raise ParameterError(f'duration must hold {settle} settling period(s) plus 2 averaged '
-                         f'ones of 1/f_min = {n / fs:g} s: at least {(settle + 2) * n / fs:g} s, '
-                         f'got {duration:g} s')
+                             f'ones of 1/f_min = {n / fs:g} s: at least '
+                             f'{(settle + 2) * n / fs:g} s, got {duration:g} s')
     resolution = fs / n
     wanted = np.geomspace(w_min, w_max, int(points)) / _TWO_PI
     bins = np.unique(np.clip(np.round(wanted / resolution).astype(int), 1, n // 2 - 1))
@@ -356,15 +376,20 @@ def zoh_model(model, fs: float):
 
 
 def _discrete_controller(design, fs: float):
-    """The controller as a discrete ``control.StateSpace`` (its runtime discretization)."""
-    import control
+    """
+    Build the controller as a discrete ``control.StateSpace``.
+
+    It is the runtime's discretization.
+    """
     from cglp_core.runtime.discretize import discretize
+    import control
     dc = discretize(design, fs, 'tustin')
     return control.ss(dc.A, dc.B.reshape(-1, 1), dc.C.reshape(1, -1), dc.D, 1.0 / fs)
 
 
 def predict_peaks(plan: ExcitationPlan, model, design=None) -> dict:
-    """Predicted peak position (m) and command (V) for ``plan`` on ``model``.
+    """
+    Predicted peak position (m) and command (V) for ``plan`` on ``model``.
 
     Each steady period's spectrum times the ZOH model's response (open
     loop), or times process sensitivity and sensitivity with ``design``
@@ -393,11 +418,13 @@ def predict_peaks(plan: ExcitationPlan, model, design=None) -> dict:
 
 def check_limits(plan: ExcitationPlan, saturation: float, end_stop: float, model,
                  design=None) -> dict:
-    """Refuse ``plan`` if it would exceed the amplifier limit or the end stops.
+    """
+    Refuse ``plan`` if it would exceed the amplifier limit or the end stops.
 
     Parameters
     ----------
     plan : ExcitationPlan
+        The planned excitation (:func:`plan_excitation`).
     saturation : float
         Amplifier limit, V (inf: none).
     end_stop : float
@@ -416,24 +443,26 @@ def check_limits(plan: ExcitationPlan, saturation: float, end_stop: float, model
     ------
     ValueError
         Naming the limit, the predicted value and the margin.
+
     """
     peaks = predict_peaks(plan, model, design)
     if design is None and plan.amplitude > saturation:
         raise ParameterError(f'amplitude {plan.amplitude:g} V exceeds the amplifier limit '
-                         f'(saturation) {saturation:g} V')
+                             f'(saturation) {saturation:g} V')
     if design is not None and peaks['command_v'] * PEAK_MARGIN > saturation:
         raise ParameterError(f'the predicted closed-loop command peak {peaks["command_v"]:.3g} V '
-                         f'times the margin {PEAK_MARGIN:g} exceeds the amplifier limit '
-                         f'(saturation) {saturation:g} V; lower the amplitude')
+                             f'times the margin {PEAK_MARGIN:g} exceeds the amplifier limit '
+                             f'(saturation) {saturation:g} V; lower the amplitude')
     if peaks['position_m'] * PEAK_MARGIN > end_stop:
         raise ParameterError(f'the predicted peak displacement {peaks["position_m"] * 1e3:.3g} mm '
-                         f'times the margin {PEAK_MARGIN:g} exceeds the end stops at '
-                         f'+/-{end_stop * 1e3:g} mm (end_stop); lower the amplitude')
+                             f'times the margin {PEAK_MARGIN:g} exceeds the end stops at '
+                             f'+/-{end_stop * 1e3:g} mm (end_stop); lower the amplitude')
     return peaks
 
 
 def run_open_loop(stage, signal) -> tuple[np.ndarray, np.ndarray]:
-    """Apply ``signal`` (V) to ``stage`` from rest at 0; return ``(command, position)``.
+    """
+    Apply ``signal`` (V) to ``stage`` from rest at 0; return ``(command, position)``.
 
     ``position[k]`` is the reading before ``command[k]`` is applied.
     """
@@ -444,7 +473,8 @@ def run_open_loop(stage, signal) -> tuple[np.ndarray, np.ndarray]:
 
 
 def run_closed_loop(stage, signal, design) -> tuple[np.ndarray, np.ndarray]:
-    """Run ``design`` (regulating to 0) around ``stage`` with ``signal`` added at the plant input.
+    """
+    Run ``design`` (regulating to 0) around ``stage`` with ``signal`` added at the plant input.
 
     The controller is :class:`cglp_core.runtime.controller.RuntimeController` at the
     stage's rate with its command limited to the stage's saturation; the
@@ -477,7 +507,8 @@ def _slowest_decay(model, design, fs: float) -> float:
 
 def auto_amplitude(plan: ExcitationPlan, saturation: float, end_stop: float, model,
                    design=None, ceiling: float = DEFAULT_AMPLITUDE_V) -> float:
-    """Largest amplitude up to ``ceiling`` V that :func:`check_limits` accepts for ``plan``.
+    """
+    Largest amplitude up to ``ceiling`` V that :func:`check_limits` accepts for ``plan``.
 
     The predicted peaks scale with the amplitude (the prediction is linear),
     so the limit is read from ``plan``'s prediction and rounded down to 0.01 V.
@@ -486,6 +517,7 @@ def auto_amplitude(plan: ExcitationPlan, saturation: float, end_stop: float, mod
     ------
     ValueError
         Not even 0.01 V fits.
+
     """
     peaks = predict_peaks(plan, model, design)
     per_volt_x = peaks['position_m'] / plan.amplitude
@@ -495,9 +527,9 @@ def auto_amplitude(plan: ExcitationPlan, saturation: float, end_stop: float, mod
                 end_stop / (per_volt_x * PEAK_MARGIN) if per_volt_x > 0 else math.inf)
     amplitude = math.floor(bound * 100.0) / 100.0
     if amplitude < 0.01:
-        raise ParameterError(f'no amplitude of at least 0.01 V keeps the predicted peaks times the '
-                         f'margin {PEAK_MARGIN:g} within the amplifier limit (saturation) '
-                         f'{saturation:g} V and the end stops (end_stop) +/-{end_stop:g} m')
+        raise ParameterError(f'no amplitude of at least 0.01 V keeps the predicted peaks times '
+                             f'the margin {PEAK_MARGIN:g} within the amplifier limit (saturation) '
+                             f'{saturation:g} V and the end stops (end_stop) +/-{end_stop:g} m')
     return amplitude
 
 
@@ -505,7 +537,8 @@ def identify(stage, excitation: str = 'multisine', amplitude: float | None = Non
              w_min: float = _TWO_PI * 1.0, w_max: float | None = None,
              duration: float = 10.0, closed_loop: bool = False, design=None,
              points: int = 200, seed: int = 0, model=None) -> FRFData:
-    """Identify ``stage``'s FRF from command (V) to measured position (m).
+    """
+    Identify ``stage``'s FRF from command (V) to measured position (m).
 
     Parameters
     ----------
@@ -513,6 +546,7 @@ def identify(stage, excitation: str = 'multisine', amplitude: float | None = Non
         The emulated stage (``make_stage(preset, fs)``); its rate is the
         identification's.
     excitation : {'multisine', 'chirp', 'noise'}
+        Excitation signal (:func:`plan_excitation`).
     amplitude : float, optional
         Peak excitation, V.  Default: :data:`DEFAULT_AMPLITUDE_V`, lowered
         (:func:`auto_amplitude`) as far as the stage's limits require.
@@ -546,16 +580,19 @@ def identify(stage, excitation: str = 'multisine', amplitude: float | None = Non
     ValueError
         A parameter out of range, or a plan that would exceed the stage's
         amplifier limit or end stops (the message names the limit).
+
     """
     from cglp_core.model.plant import stage_model
     if not all(hasattr(stage, name) for name in ('config', 'fs', 'run', 'kernel')):
-        raise ParameterError(f'stage must be a stage_sim.physics.Stage, got {type(stage).__name__}')
+        raise ParameterError('stage must be a stage_sim.physics.Stage, '
+                             f'got {type(stage).__name__}')
     model = stage_model() if model is None else model
     if closed_loop and design is None:
         from cglp_core.design import reference_design
         design = reference_design()
     if not closed_loop and design is not None:
-        raise ParameterError('design is the controller of a closed-loop run; pass closed_loop=True')
+        raise ParameterError('design is the controller of a closed-loop run; '
+                             'pass closed_loop=True')
     settle_time = 10.0 / _slowest_decay(model, design, stage.fs)
     cfg = stage.config
     automatic = amplitude is None

@@ -1,4 +1,19 @@
-"""Check the pseudo-sensitivity prediction against the sampled time-domain loop.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Check the pseudo-sensitivity prediction against the sampled time-domain loop.
 
 For each reference frequency the offline simulator
 (:func:`cglp_core.sim.simulate.simulate` with a
@@ -57,15 +72,13 @@ imports the emulator); it does not need ROS.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from fractions import Fraction
-
-import numpy as np
-
-from cglp_core.errors import ParameterError
+import math
 
 from cglp_core.analysis.pseudo_sensitivity import pseudo_sensitivity
+from cglp_core.errors import ParameterError
+import numpy as np
 
 __all__ = ['SineValidation', 'simulate_sine', 'validate_prediction',
            'MAX_WEIGHTED_SHIFT_DEG', 'MAX_SIGMA2', 'ANALYSIS_PERIODS', 'CLUSTER_HALF_WIDTH_DEG']
@@ -87,7 +100,8 @@ MAX_PERIODS_PER_REPEAT = 8
 
 @dataclass(frozen=True)
 class SineValidation:
-    """One frequency of :func:`validate_prediction` (see the module notes).
+    """
+    One frequency of :func:`validate_prediction` (see the module notes).
 
     Attributes
     ----------
@@ -114,6 +128,7 @@ class SineValidation:
         Whether the run stays inside the prediction's assumptions.
     reason : str
         Why not (empty when valid).
+
     """
 
     sim_freq_hz: float
@@ -142,8 +157,12 @@ def _first_harmonic(e: np.ndarray, t: np.ndarray, w: float) -> complex:
 
 
 def _reset_samples(e: np.ndarray, last_sign: float) -> np.ndarray:
-    """Samples where the runtime kernel resets: ``e`` non-zero with the other sign than the
-    last non-zero ``e`` (exact zeros neither reset nor forget; ``cglp_core.runtime.controller``)."""
+    """
+    Find the samples where the runtime kernel resets.
+
+    Those are where ``e`` is non-zero with the other sign than the last non-zero
+    ``e`` (exact zeros neither reset nor forget; ``cglp_core.runtime.controller``).
+    """
     sign = np.sign(e)
     nonzero = np.flatnonzero(sign)
     held = sign[nonzero]
@@ -153,7 +172,8 @@ def _reset_samples(e: np.ndarray, last_sign: float) -> np.ndarray:
 
 def _controller_jumps(design, fs: float, e: np.ndarray, resets: np.ndarray,
                       **runtime) -> np.ndarray:
-    """Command jump ``C (A_rho - I) x`` (V) at each reset sample, by replaying ``e``.
+    """
+    Command jump ``C (A_rho - I) x`` (V) at each reset sample, by replaying ``e``.
 
     The controller is deterministic in ``e`` (no saturation here), so a fresh
     copy fed the recorded error reproduces the simulated state exactly.
@@ -178,11 +198,13 @@ def simulate_sine(design, freq_hz: float, fs: float = 10e3, amplitude: float = 1
                   min_duration: float = 0.3, max_periods: int = 400, max_duration: float = 20.0,
                   stage: str = 'nominal',
                   backend: str = 'auto') -> dict:
-    """Run the sampled loop with ``r = amplitude sin(2 pi freq_hz t)`` to periodic steady state.
+    """
+    Run the sampled loop with ``r = amplitude sin(2 pi freq_hz t)`` to periodic steady state.
 
     Parameters
     ----------
     design : cglp_core.design.Design
+        The controller in the loop.
     freq_hz : float
         Reference frequency, Hz, in (0, fs/2).
     fs : float
@@ -208,13 +230,15 @@ def simulate_sine(design, freq_hz: float, fs: float = 10e3, amplitude: float = 1
         ``t``, ``r``, ``e`` (whole run), ``samples_per_period`` (float),
         ``periodic`` (bool), ``periods_run`` (int), ``last_sign`` (the sign
         state before the run, 0).
+
     """
     from cglp_core.runtime.controller import RuntimeController
     from cglp_core.sim.simulate import simulate
     from stage_sim.physics import make_stage
     f = float(freq_hz)
     if not math.isfinite(f) or not 0.0 < f < fs / 2.0:
-        raise ParameterError(f'freq_hz must lie in (0, {fs / 2:g}) Hz (below Nyquist), got {freq_hz!r}')
+        raise ParameterError(f'freq_hz must lie in (0, {fs / 2:g}) Hz (below Nyquist), '
+                             f'got {freq_hz!r}')
     if not math.isfinite(amplitude) or amplitude <= 0.0:
         raise ParameterError(f'amplitude must be a finite number > 0 m, got {amplitude!r}')
     # Sampled periodic steady state repeats after q periods of p/q samples
@@ -271,6 +295,7 @@ def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
     # Zero crossings of the first harmonic c sin(w t) + ...: w t + angle(c) = m pi.
     c = _first_harmonic(e[window], t[window], w)
     phi = np.angle(c)
+
     def phase_of(sample):
         """First-harmonic phase (rad) at a sample; its zero crossings are at m pi."""
         return w * sample / fs + phi
@@ -327,11 +352,13 @@ def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
 
 def validate_prediction(design, freq_hz, fs: float = 10e3, amplitude: float = 1e-4,
                         stage: str = 'nominal', backend: str = 'auto') -> list[dict]:
-    """Prediction and simulation side by side, one row per frequency.
+    """
+    Compare prediction and simulation side by side, one row per frequency.
 
     Parameters
     ----------
     design : cglp_core.design.Design
+        The controller whose prediction is checked.
     freq_hz : sequence of float
         Reference frequencies, Hz, in (0, fs/2).
     fs : float
@@ -349,6 +376,7 @@ def validate_prediction(design, freq_hz, fs: float = 10e3, amplitude: float = 1e
         ``freq_hz`` (as asked), :meth:`SineValidation.to_dict`, ``pred_s_inf``
         (the pseudo-sensitivity with the stage model at ``sim_freq_hz``) and
         ``rel_error`` (``pred / sim - 1``).
+
     """
     freqs = np.atleast_1d(np.asarray(freq_hz, dtype=float))
     if freqs.ndim != 1 or not np.all(np.isfinite(freqs)) or np.any(freqs <= 0) \

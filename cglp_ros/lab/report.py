@@ -1,4 +1,19 @@
-"""The experiment report: ``report.md`` with its tables and PNG plots.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The experiment report: ``report.md`` with its tables and PNG plots.
 
 Input is the ``results.json`` structure of ``cglp experiment``::
 
@@ -12,11 +27,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
 from cglp_core.design import SWEEP_ELEMENTS
 from cglp_core.sim.experiment import TESTS
 from cglp_ros.lab.plots import _pyplot
+import numpy as np
 
 ELEMENT_LABELS = {'linear': 'linear PID', 'ri': 'reset integrator', 'cglp-gfore': 'CgLp-GFORE',
                   'cglp-gsore': 'CgLp-GSORE'}
@@ -73,7 +87,7 @@ def performance_rows(results: dict) -> list[dict]:
 
 
 def performance_table(results: dict) -> str:
-    """The performance table as markdown (also printed by ``cglp experiment``)."""
+    """Format the performance table as markdown (also printed by ``cglp experiment``)."""
     lines = ['| controller | gamma | tracking e_RMS [nm] | ratio | precision e_RMS [nm] | ratio '
              '| precision max abs e [nm] | ratio | peak \\|u\\| [V] tracking / precision '
              '| saturated [%] tracking / precision |',
@@ -89,7 +103,8 @@ def performance_table(results: dict) -> str:
             f'| {cell(row["precision_rms_ratio"], row["precision_diverged"], ".3f")} '
             f'| {cell(row["precision_max_nm"], row["precision_diverged"])} '
             f'| {cell(row["precision_max_ratio"], row["precision_diverged"], ".3f")} '
-            f'| {_fmt(row["tracking_peak_u_v"], ".2f")} / {_fmt(row["precision_peak_u_v"], ".2f")} '
+            f'| {_fmt(row["tracking_peak_u_v"], ".2f")} '
+            f'/ {_fmt(row["precision_peak_u_v"], ".2f")} '
             f'| {_fmt(row["tracking_saturated_pct"])} / {_fmt(row["precision_saturated_pct"])} |')
     return '\n'.join(lines)
 
@@ -114,7 +129,8 @@ def limit_text(results: dict) -> str:
 
 
 def saturation_rows(results: dict) -> list[dict]:
-    """Per run of a saturation study: its verdict and what the limit cost.
+    """
+    Per run of a saturation study: its verdict and what the limit cost.
 
     ``verdict`` is ``'diverged'`` (the controller stopped the loop),
     ``'limit cycle'`` (the command sits at the limit in more than
@@ -142,7 +158,7 @@ def saturation_rows(results: dict) -> list[dict]:
 
 
 def worst_saturated_run(results: dict) -> dict | None:
-    """The run the limit hurts most: a diverged one, else the largest e_RMS cost ratio."""
+    """Find the run the limit hurts most: a diverged one, else the largest e_RMS cost ratio."""
     rows = [r for r in saturation_rows(results) if r['verdict'] != 'free']
     if not rows:
         return None
@@ -191,7 +207,7 @@ def harmonic_prediction_table(results: dict) -> str:
             pred = ['refused: base linear loop unstable'] + ['-', '-']
         else:
             pred = [_fmt(p.get('s_inf_ratio'), '.3f'), _fmt(p.get('tracking_rms_ratio_pred'),
-                                                             '.3f'),
+                                                            '.3f'),
                     _fmt(p.get('precision_rms_ratio_pred'), '.3f')]
         lines.append(
             f'| {ELEMENT_LABELS[row["element"]]} | {row["gamma"]:.1f} | {pred[0]} | {pred[1]} '
@@ -205,7 +221,8 @@ def improvement_stop_table(results: dict) -> str:
     from cglp_core.sim.prediction import gamma_where_improvement_stops
     rows = performance_rows(results)
     columns = (('S_inf (pred.)', lambda r: r['predictions'].get('s_inf_ratio')),
-               ('tracking e_RMS (pred.)', lambda r: r['predictions'].get('tracking_rms_ratio_pred')),
+               ('tracking e_RMS (pred.)',
+                lambda r: r['predictions'].get('tracking_rms_ratio_pred')),
                ('tracking (measured)', lambda r: r['tracking_ratio']),
                ('precision (pred.)', lambda r: r['predictions'].get('precision_rms_ratio_pred')),
                ('precision (measured)', lambda r: r['precision_rms_ratio']))
@@ -225,7 +242,7 @@ def improvement_stop_table(results: dict) -> str:
 
 
 def best_cglp(results: dict, test: str = 'tracking') -> dict | None:
-    """The CgLp run with the lowest e_RMS in ``test`` (not diverged)."""
+    """Find the CgLp run with the lowest e_RMS in ``test`` (not diverged)."""
     runs = [r for r in results['runs'] if r['test'] == test and r['element'].startswith('cglp')
             and not r['diverged'] and r['gamma'] != 1.0]
     return min(runs, key=lambda r: r['e_rms_nm'], default=None)
@@ -329,7 +346,7 @@ def plot_performance_vs_gamma(results, path: Path) -> bool:
 
 
 def plot_worst_saturated(results, load_error, load_command, path: Path) -> bool:
-    """e and u of the run a saturation study's limit hurts most."""
+    """E and u of the run a saturation study's limit hurts most."""
     run = worst_saturated_run(results)
     if run is None or load_command is None:
         return False
@@ -366,8 +383,8 @@ def plot_open_loops(designs, plant, path: Path) -> bool:
     for design in designs:
         L = open_loop_df(design.controller, plant, w)
         shade = 0.35 + 0.65 * (1 - design.gamma) if design.element != 'linear' else 1.0
-        kw = dict(color=COLORS[design.element], alpha=shade,
-                  lw=1.6 if design.element == 'linear' else 1.0)
+        kw = {'color': COLORS[design.element], 'alpha': shade,
+              'lw': 1.6 if design.element == 'linear' else 1.0}
         ax_m.semilogx(f, 20 * np.log10(np.abs(L)), **kw,
                       label=f'{ELEMENT_LABELS[design.element]} gamma={design.gamma:.1f}')
         ax_p.semilogx(f, np.degrees(np.unwrap(np.angle(L))), **kw)
@@ -388,7 +405,8 @@ def plot_open_loops(designs, plant, path: Path) -> bool:
 
 def write_report(out_dir: Path, results: dict, designs, plant, load_error: Callable,
                  fs: float, load_command: Callable | None = None) -> Path:
-    """Write ``report.md`` and its plots into ``out_dir``; returns the report's path.
+    """
+    Write ``report.md`` and its plots into ``out_dir``; returns the report's path.
 
     ``load_command(run)`` gives a run's command ``(t, u)``; the saturation
     study's plot needs it.
@@ -404,7 +422,7 @@ def write_report(out_dir: Path, results: dict, designs, plant, load_error: Calla
             'the command sits at the limit in more than 1 % of the samples after the settling '
             'window; "ratio" is e_RMS over that of the same design without the limit (offline '
             'simulator, which equals the lockstep run to the bit). Reset elements whose lead '
-            'amplifies the reset spikes (CgLp-GSORE) saturate on the precision test\'s noisy '
+            "amplifies the reset spikes (CgLp-GSORE) saturate on the precision test's noisy "
             'feedback; once the command is clipped, the reset loop is no longer the one the DF '
             'describes and it can lock into a large periodic orbit. That is a property of '
             'reset control with a saturating actuator and noisy feedback, not of the emulator.',
@@ -425,9 +443,9 @@ def write_report(out_dir: Path, results: dict, designs, plant, load_error: Calla
         if make(out_dir / name):
             plots.append((title, name))
     rule = meta.get('scale_rule', 'paper')
-    rule_text = ('the paper\'s rule (SPEC step 5: the derivative gives the reference '
-                 'derivative\'s phase minus Ph_nl, so gamma = 1 gives the reference a; '
-                 'CgLp-GSORE\'s extra lead pole is not paid for and its PM falls short of the '
+    rule_text = ("the paper's rule (SPEC step 5: the derivative gives the reference "
+                 "derivative's phase minus Ph_nl, so gamma = 1 gives the reference a; "
+                 "CgLp-GSORE's extra lead pole is not paid for and its PM falls short of the "
                  'target)' if rule == 'paper' else
                  'the margin rule (every design meets the target phase margin exactly)')
     lines = [
@@ -442,7 +460,7 @@ def write_report(out_dir: Path, results: dict, designs, plant, load_error: Calla
         '## Designs', '',
         'Same crossover and phase margin as the reference (linear PID, a = '
         f'{meta.get("ref_scale", 2.9)}); lead-lag scale by {rule_text}. Ph_nl is the reset '
-        'element\'s DF phase lead at wc over its linear counterpart. H_beta is sufficient '
+        "element's DF phase lead at wc over its linear counterpart. H_beta is sufficient "
         'only: "not certified" does not mean unstable.', '',
         design_table(results), '',
         '## Performance', '',
@@ -453,16 +471,16 @@ def write_report(out_dir: Path, results: dict, designs, plant, load_error: Calla
         *saturation_lines,
         '## DF predictions beside the measurements', '',
         f'f_low = {meta.get("f_low_hz", 0):.2f} Hz (the triangle\'s fundamental); G_pre at '
-        '10 kHz decides precision. |H3|/|H1| is the controller\'s third harmonic relative to '
+        "10 kHz decides precision. |H3|/|H1| is the controller's third harmonic relative to "
         'its DF at wc: the nonlinearity the DF ignores.', '',
         prediction_table(results), '',
         '## Beyond the DF: closed-loop harmonics beside the measurements', '',
         'The pseudo-sensitivity (SPEC section 6) predicts the closed loop with the higher '
-        'harmonics the DF ignores. Tracking: S_inf at the triangle\'s fundamental, and the '
-        'triangle\'s e_RMS by superposing the pseudo-sensitivity at each harmonic of what the '
-        'feedforward leaves over. Precision: the uniform noise\'s flat spectrum through '
+        "harmonics the DF ignores. Tracking: S_inf at the triangle's fundamental, and the "
+        "triangle's e_RMS by superposing the pseudo-sensitivity at each harmonic of what the "
+        "feedforward leaves over. Precision: the uniform noise's flat spectrum through "
         '1 - S_1 plus the higher harmonics. Its assumptions (two resets per period at the '
-        'first harmonic\'s zero crossings) fail in the precision test, where the noise makes '
+        "first harmonic's zero crossings) fail in the precision test, where the noise makes "
         'the controller reset almost every sample, so that column is the weak one.', '',
         harmonic_prediction_table(results), '',
         'Where lowering gamma stops paying (the largest gamma within 1 % of the best value of '

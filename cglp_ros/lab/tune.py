@@ -1,4 +1,19 @@
-"""Automatic tuning of a reset PID (issue 16): search corners, gamma, beta and the scale rule.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Automatic tuning of a reset PID (issue 16): search corners, gamma, beta and the scale rule.
 
 The seed fixes ``wr = wc``, ``wf = 10 wc`` and ``beta = 1`` and sweeps only
 gamma.  This module searches the whole space with optuna's TPE sampler and
@@ -54,21 +69,28 @@ Optimiser (:func:`run_study`)
 """
 from __future__ import annotations
 
-import dataclasses
-import math
-import time
 from concurrent.futures import ThreadPoolExecutor
+import dataclasses
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
+import time
 from typing import Callable, Sequence
 
-import numpy as np
-
-from cglp_core.design import (GAMMAS, GOALS, SCALE_RULES, SWEEP_ELEMENTS, Design, design_more_bandwidth,
-                              design_same_bandwidth, reference_design)
+from cglp_core.design import (
+    Design,
+    design_more_bandwidth,
+    design_same_bandwidth,
+    GAMMAS,
+    GOALS,
+    reference_design,
+    SCALE_RULES,
+    SWEEP_ELEMENTS,
+)
 from cglp_core.errors import CglpError, ParameterError
-from cglp_core.sim.experiment import TESTS, ExperimentConfig
+from cglp_core.sim.experiment import ExperimentConfig, TESTS
 from cglp_ros.lab.experiments import run_experiment
+import numpy as np
 from stage_sim import presets
 
 __all__ = ['SearchSpace', 'TuneConfig', 'Evaluation', 'Evaluator', 'TuneResult',
@@ -107,7 +129,8 @@ def _check_range(rng, name: str, lo: float, hi: float) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class SearchSpace:
-    """Where the tuner looks.  Ranges are ``(lo, hi)`` with ``lo < hi``.
+    """
+    Where the tuner looks.  Ranges are ``(lo, hi)`` with ``lo < hi``.
 
     Attributes
     ----------
@@ -122,6 +145,7 @@ class SearchSpace:
         CgLp-GSORE damping, within (0, 10].
     scale_rules : tuple of str
         Lead-lag scale rules to choose from (:data:`cglp_core.design.SCALE_RULES`).
+
     """
 
     gamma: tuple = (0.0, 1.0)
@@ -168,7 +192,8 @@ class SearchSpace:
 
 @dataclass(frozen=True)
 class TuneConfig:
-    """What is tuned, on what, and how it is scored.
+    """
+    What is tuned, on what, and how it is scored.
 
     Parameters
     ----------
@@ -197,6 +222,7 @@ class TuneConfig:
         experiments still run on the emulator.
     plant_label : str
         Names ``plant`` in the study settings (e.g. the FRF file).
+
     """
 
     element: str
@@ -243,7 +269,7 @@ class TuneConfig:
 
     @property
     def other_stage(self) -> str:
-        """The other emulator preset (the over-fitting check)."""
+        """Return the other emulator preset (the over-fitting check)."""
         return next(p for p in presets.PRESETS if p != self.stage)
 
     def experiment(self, test: str, seed: int, stage: str | None = None) -> ExperimentConfig:
@@ -252,7 +278,7 @@ class TuneConfig:
                                 saturation=self.saturation)
 
     def settings(self) -> dict:
-        """The settings a stored study must match to be resumed."""
+        """Return the settings a stored study must match to be resumed."""
         return {'element': self.element, 'goal': self.goal, 'weights': list(self.weights),
                 'stage': self.stage, 'duration': self.duration, 'seeds': list(self.seeds),
                 'space': self.space.to_dict(), 'saturation': self.saturation,
@@ -262,7 +288,8 @@ class TuneConfig:
 # ----------------------------------------------------------------- robustness set
 
 def stage_variant(preset: str, fs: float, gain: float = 1.0, **overrides):
-    """The emulator of ``preset`` with its actuator gain times ``gain`` (and ``overrides``).
+    """
+    Build the emulator of ``preset`` with its actuator gain times ``gain`` (and ``overrides``).
 
     :class:`stage_sim.physics.StageConfig` has no gain parameter, so the
     variant subclasses :class:`~stage_sim.physics.Stage` and scales the
@@ -270,7 +297,7 @@ def stage_variant(preset: str, fs: float, gain: float = 1.0, **overrides):
     (``_physical``): the ZOH matrices, the RK4 forces and the holding command
     then all see the same gain, as a real plant with another gain would.
     """
-    from stage_sim.physics import Stage, make_stage
+    from stage_sim.physics import make_stage, Stage
     if gain == 1.0:
         return make_stage(preset, fs, **overrides)
 
@@ -284,7 +311,8 @@ def stage_variant(preset: str, fs: float, gain: float = 1.0, **overrides):
 
 
 def robustness_set(stage: str, fs: float = 10e3, saturation: float | None = None) -> list:
-    """``[(label, stage), ...]``: the variants a not-certified design must survive.
+    """
+    ``[(label, stage), ...]``: the variants a not-certified design must survive.
 
     Plant gain -/+10 %, second-mode frequency -/+20 % (only where the preset
     has a second mode: the nominal stage has none to move) and one extra
@@ -308,7 +336,8 @@ def robustness_set(stage: str, fs: float = 10e3, saturation: float | None = None
 
 @dataclass
 class Evaluation:
-    """One scored point of the search space.
+    """
+    One scored point of the search space.
 
     Attributes
     ----------
@@ -337,6 +366,7 @@ class Evaluation:
     seconds : dict
         Time spent per stage (``design``, ``predict``, ``stability``,
         ``simulate``, ``robustness``), for the pre-screen report.
+
     """
 
     params: dict
@@ -380,7 +410,7 @@ class Evaluation:
 
 
 def design_for(element: str, params: dict, goal: str, reference: Design, plant=None) -> Design:
-    """The design of ``element`` at a search point (raises DesignError/ParameterError)."""
+    """Design ``element`` at a search point (raises DesignError/ParameterError)."""
     procedure = design_same_bandwidth if goal == 'tracking' else design_more_bandwidth
     wr = float(params.get('wr_ratio', 1.0))
     wf = wr * float(params.get('wf_over_wr', 10.0))
@@ -390,7 +420,8 @@ def design_for(element: str, params: dict, goal: str, reference: Design, plant=N
 
 
 class Evaluator:
-    """Scores search points for one :class:`TuneConfig` (thread-safe, deterministic).
+    """
+    Scores search points for one :class:`TuneConfig` (thread-safe, deterministic).
 
     Builds the reference design and measures it once: the linear PID's
     tracking and precision e_RMS on the configured stage are the cost's
@@ -403,6 +434,7 @@ class Evaluator:
         Run the experiments on this preset instead of ``config.stage``.
     seeds : sequence of int, optional
         Precision seeds instead of ``config.seeds``.
+
     """
 
     def __init__(self, config: TuneConfig, stage: str | None = None,
@@ -421,14 +453,15 @@ class Evaluator:
         self.linear_tracking_nm, self.linear_precision_nm = ref_track[0], ref_prec[0]
 
     def _lti_plant(self):
-        """The plant as an LTI model for H_beta, or None for FRF data (no state space)."""
+        """Get the plant as an LTI model for H_beta, or None for FRF data (no state space)."""
         if self.plant is None:
             from cglp_core.model.plant import stage_model
             return stage_model()
         return None if hasattr(self.plant, 'freq_hz') or hasattr(self.plant, 'w') else self.plant
 
     def _measure(self, design, emulator=None, seeds=None):
-        """``((tracking_nm, runs), (precision_nm, runs))``; nm is None if a run diverged.
+        """
+        ``((tracking_nm, runs), (precision_nm, runs))``; nm is None if a run diverged.
 
         ``emulator`` replaces the stage of ``self.stage`` (a robustness variant).
         """
@@ -467,7 +500,8 @@ class Evaluator:
 
     def evaluate(self, params: dict, best_predicted: float = math.nan,
                  prescreen: bool = True, measure_violations: bool = False) -> Evaluation:
-        """Score ``params``.
+        """
+        Score ``params``.
 
         ``best_predicted`` is the predicted cost of the best feasible design so
         far; it arms the pre-screen (NaN: every trial is simulated).  A trial
@@ -524,7 +558,7 @@ class Evaluator:
                     and ev.predicted_cost > limit:
                 ev.verdict = 'prescreened'
                 ev.reason = (f'predicted cost {ev.predicted_cost:.3f} > {cfg.prescreen:g} x '
-                             f'{best_predicted:.3f}, the best design\'s: not simulated')
+                             f"{best_predicted:.3f}, the best design's: not simulated")
                 return ev
 
         t0 = clock()
@@ -562,7 +596,11 @@ class Evaluator:
         return ev
 
     def _robustness_failure(self, design, ev: Evaluation) -> str | None:
-        """The first robustness variant (and test) under which ``design`` diverges, or None."""
+        """
+        Find the first robustness variant (and test) under which ``design`` diverges.
+
+        None when it diverges under none.
+        """
         cfg = self.config
         for label, stage in robustness_set(self.stage, saturation=cfg.saturation):
             for test in TESTS:
@@ -591,13 +629,15 @@ def _constraints(trial) -> list:
 
 
 def open_study(storage: str, study_name: str, config: TuneConfig, seed: int):
-    """Create or load the optuna study; refuse to resume one made with other settings.
+    """
+    Create or load the optuna study; refuse to resume one made with other settings.
 
     Raises
     ------
     ParameterError
         The storage cannot be opened (message starts with ``storage``), or the
         stored study was made with other settings.
+
     """
     optuna = _import_optuna()
     import warnings
@@ -633,7 +673,7 @@ def _jsonable(value):
 
 
 def stored_evaluations(study) -> list[Evaluation]:
-    """The evaluations of every finished trial, in trial order."""
+    """Collect the evaluations of every finished trial, in trial order."""
     out = []
     for t in study.get_trials(deepcopy=False):
         if t.state.name in ('COMPLETE', 'PRUNED') and 'verdict' in t.user_attrs:
@@ -642,7 +682,7 @@ def stored_evaluations(study) -> list[Evaluation]:
 
 
 def best_feasible(evaluations) -> Evaluation | None:
-    """The lowest-cost *feasible* evaluation (never a constraint violation), or None."""
+    """Return the lowest-cost *feasible* evaluation (never a constraint violation), or None."""
     feasible = [e for e in evaluations if e.feasible and math.isfinite(e.cost)]
     return min(feasible, key=lambda e: (e.cost, e.number if e.number is not None else 0),
                default=None)
@@ -682,11 +722,13 @@ def run_study(config: TuneConfig, trials: int, seed: int = 0, storage: str | Non
               study_name: str | None = None, workers: int = 1, batch: int = 4,
               progress: Callable[[Evaluation, Evaluation | None, int, int], None] | None = None,
               evaluator: Evaluator | None = None) -> TuneResult:
-    """Run (or resume) the study until it holds ``trials`` finished trials.
+    """
+    Run (or resume) the study until it holds ``trials`` finished trials.
 
     Parameters
     ----------
     config : TuneConfig
+        What is tuned, on what, and how it is scored.
     trials : int
         Total trials of the study (>= 1); a resumed study runs only the rest.
     seed : int
@@ -701,11 +743,14 @@ def run_study(config: TuneConfig, trials: int, seed: int = 0, storage: str | Non
         Trials asked before any is told; fixed so the result does not depend on ``workers``.
     progress : callable, optional
         ``progress(evaluation, best, done, trials)`` after each trial.
+    evaluator : Evaluator, optional
+        Scores the trials; default ``Evaluator(config)``.
 
     Returns
     -------
     TuneResult
         ``interrupted`` is True after Ctrl-C (the trials told so far are stored).
+
     """
     for name, value in (('trials', trials), ('workers', workers), ('batch', batch)):
         if isinstance(value, bool) or int(value) != value or value < 1:
@@ -767,8 +812,11 @@ def pareto_front(evaluations) -> list[Evaluation]:
 
 
 def sweep_evaluations(evaluator: Evaluator, gammas: Sequence[float] = GAMMAS) -> list:
-    """The seed's gamma sweep of the element (wr = wc, wf = 10 wc, beta = 1, paper rule),
-    scored like the trials (no pre-screen)."""
+    """
+    Score the seed's gamma sweep of the element like the trials (no pre-screen).
+
+    The sweep's designs: wr = wc, wf = 10 wc, beta = 1, paper rule.
+    """
     out = []
     for g in gammas:
         ev = evaluator.evaluate({'gamma': float(g), 'wr_ratio': 1.0, 'wf_over_wr': 10.0,
@@ -779,7 +827,8 @@ def sweep_evaluations(evaluator: Evaluator, gammas: Sequence[float] = GAMMAS) ->
 
 
 def sweep_best(sweep) -> Evaluation | None:
-    """The sweep's best design: lowest measured cost among the runs that did not diverge.
+    """
+    Pick the sweep's best design: lowest measured cost among the runs that did not diverge.
 
     The seed ran these designs without our constraints, so a violation (e.g. a
     GSORE's paper-rule margin) does not exclude it; its verdict is reported.
@@ -789,7 +838,8 @@ def sweep_best(sweep) -> Evaluation | None:
 
 
 def prescreen_savings(evaluations) -> dict:
-    """How much the pre-screen saved: trials skipped, simulations and seconds avoided.
+    """
+    How much the pre-screen saved: trials skipped, simulations and seconds avoided.
 
     The saving per skipped trial is the mean of what a simulated trial spent
     past the cheap checks (H_beta, experiments, robustness set); the cost is
@@ -813,8 +863,11 @@ def prescreen_savings(evaluations) -> dict:
 
 
 def reevaluate(config: TuneConfig, params: dict, stage: str, seeds) -> Evaluation:
-    """``params`` scored on ``stage`` with precision ``seeds`` (no pre-screen; a
-    violation does not stop the measurement, its verdict is kept)."""
+    """
+    Score ``params`` on ``stage`` with precision ``seeds``.
+
+    No pre-screen; a violation does not stop the measurement, its verdict is kept.
+    """
     return Evaluator(config, stage=stage, seeds=seeds).evaluate(params, prescreen=False,
                                                                 measure_violations=True)
 
@@ -978,13 +1031,15 @@ def plot_convergence(evaluations, sweep_best_cost, path, title: str) -> None:
 
 def write_outputs(out: Path, config: TuneConfig, result: TuneResult, sweep, checks: dict,
                   extra: dict | None = None) -> dict:
-    """Write the design file, tables, plots and ``summary.json`` into ``out``.
+    """
+    Write the design file, tables, plots and ``summary.json`` into ``out``.
 
     ``checks`` maps an evaluation label (``'tuning seeds'``, ``'held-out seeds'``,
     ``'<other> stage'``) to ``{'tuned': Evaluation, 'sweep': Evaluation}``.
     Returns the summary dict.
     """
     import json
+
     from cglp_core.design_file import save_design_file
     out.mkdir(parents=True, exist_ok=True)
     evaluations, best = result.evaluations, result.best

@@ -1,4 +1,19 @@
-"""The sample protocol shared by the cglp nodes, and a fast codec for its messages.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The sample protocol shared by the cglp nodes, and a fast codec for its messages.
 
 Lockstep protocol (deterministic, nothing dropped)
 ---------------------------------------------------
@@ -33,9 +48,8 @@ import math
 import signal
 import sys
 
-import numpy as np
-
 from cglp_core.errors import ParameterError
+import numpy as np
 
 __all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array', 'make_executor',
            'StopFlag', 'ros_process', 'spin_until', 'one_line_error', 'node_main',
@@ -43,7 +57,8 @@ __all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array'
 
 
 def raw_publisher(publisher):
-    """``publish(raw_bytes)`` bound to the rclpy C publisher (skips ~1.5 us of Python checks).
+    """
+    ``publish(raw_bytes)`` bound to the rclpy C publisher (skips ~1.5 us of Python checks).
 
     Falls back to ``publisher.publish`` when rclpy's internals differ.
     """
@@ -88,7 +103,7 @@ OK, WARN, ERROR = b'\x00', b'\x01', b'\x02'
 
 def diagnostic_array(node, name: str, level: bytes, message: str, values: dict,
                      stamp: tuple[int, int] | None = None):
-    """A ``diagnostic_msgs/DiagnosticArray`` with one status (values rendered with str)."""
+    """Build a ``diagnostic_msgs/DiagnosticArray`` with one status (values rendered with str)."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     arr = DiagnosticArray()
     if stamp is not None:
@@ -106,7 +121,8 @@ def _fmt(v) -> str:
 
 
 def make_executor(context=None, kind: str = 'events'):
-    """``EventsExecutor`` (default: ~3x the callback rate) or ``SingleThreadedExecutor``.
+    """
+    ``EventsExecutor`` (default: ~3x the callback rate) or ``SingleThreadedExecutor``.
 
     ``'events'`` falls back to the ``SingleThreadedExecutor`` with a
     ``RuntimeWarning`` when rclpy has no ``rclpy.experimental.EventsExecutor``
@@ -129,7 +145,8 @@ def make_executor(context=None, kind: str = 'events'):
 
 
 class StopFlag:
-    """Set by the signal handlers of :func:`ros_process`; the spin loops poll it.
+    """
+    Set by the signal handlers of :func:`ros_process`; the spin loops poll it.
 
     Attributes
     ----------
@@ -137,6 +154,7 @@ class StopFlag:
         The first signal received.
     count : int
         How many signals arrived (a second one may cut a drain short).
+
     """
 
     def __init__(self):
@@ -154,7 +172,8 @@ class StopFlag:
 
 @contextlib.contextmanager
 def ros_process(argv, signals=(signal.SIGINT, signal.SIGTERM), domain_id: int | None = None):
-    """rclpy for one process that stops cleanly on a signal: ``with ... as (context, stop)``.
+    """
+    Rclpy for one process that stops cleanly on a signal: ``with ... as (context, stop)``.
 
     ``rclpy.init(signal_handler_options=NO)`` in a fresh context: rclpy
     installs no handlers, so neither ``KeyboardInterrupt`` nor
@@ -169,6 +188,7 @@ def ros_process(argv, signals=(signal.SIGINT, signal.SIGTERM), domain_id: int | 
     ------
     ParameterError
         ``argv`` holds ROS arguments rcl cannot parse.
+
     """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -193,7 +213,8 @@ def ros_process(argv, signals=(signal.SIGINT, signal.SIGTERM), domain_id: int | 
 
 
 def spin_until(executor, stop, done=None, period_s: float = 0.1) -> None:
-    """Spin ``executor`` until ``stop`` (a signal) or ``done()``, checking every ``period_s``.
+    """
+    Spin ``executor`` until ``stop`` (a signal) or ``done()``, checking every ``period_s``.
 
     The executor runs in its own loop (no return to Python per event) and
     wakes every ``period_s`` to look at the flags.
@@ -212,12 +233,14 @@ def one_line_error(prog: str, exc: BaseException) -> int:
 
 def node_main(prog: str, description: str, table, factory, argv=None, extra_args=None,
               epilog_extra: str = '') -> int:
-    """``main()`` of one node: ``--help`` without ROS, then spin until SIGINT/SIGTERM.
+    """
+    Run ``main()`` of one node: ``--help`` without ROS, then spin until SIGINT/SIGTERM.
 
     ``factory(args, context) -> node``; ``extra_args(parser)`` adds non-ROS
     options.  Parameter errors print one line and exit 2.
     """
     import argparse
+
     from cglp_ros import params as P
 
     argv = list(sys.argv if argv is None else argv)
@@ -259,7 +282,8 @@ def node_main(prog: str, description: str, table, factory, argv=None, extra_args
 
 
 def stop_processes(procs, timeout_s: float = 10.0) -> None:
-    """SIGTERM every node process, wait up to ``timeout_s`` each, SIGKILL what is left.
+    """
+    SIGTERM every node process, wait up to ``timeout_s`` each, SIGKILL what is left.
 
     All are signalled first, so they close (bags, participants) in parallel.
     """
@@ -274,7 +298,8 @@ def stop_processes(procs, timeout_s: float = 10.0) -> None:
 
 
 def strip_ros_args(args: list[str]) -> list[str]:
-    """Remove ``--ros-args ... [--]`` sections, so argparse sees only the node's own flags.
+    """
+    Remove ``--ros-args ... [--]`` sections, so argparse sees only the node's own flags.
 
     Plain list work (rclpy's ``remove_ros_args`` does the same but needs
     rclpy importable): ``--help`` must answer without ROS.

@@ -1,4 +1,19 @@
-"""The ``controller`` lifecycle node: ROS topics around a :class:`SampleLoop`.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``controller`` lifecycle node: ROS topics around a :class:`SampleLoop`.
 
 The sample protocol -- the reference buffer, stamps to samples, the
 duplicate / out-of-order / out-of-window / missed counters, stage restarts,
@@ -40,17 +55,29 @@ import sys
 import time
 import traceback
 
-from rclpy.clock import Clock, ClockType
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-
-from cglp_core.runtime.sample_loop import (ERROR as LOOP_ERROR, BackgroundRedesign, Command,
-                                           Event, LoopConfig, SampleLoop)
+from cglp_core.runtime.sample_loop import (
+    BackgroundRedesign,
+    Command,
+    Event,
+    LoopConfig,
+    SampleLoop,
+)
+from cglp_core.runtime.sample_loop import ERROR as LOOP_ERROR
 from cglp_ros import params as P
-from cglp_ros.nodes.common import (ERROR, OK, WARN, LatencyStats, diagnostic_array, node_main,
-                                   raw_publisher)
+from cglp_ros.nodes.common import (
+    diagnostic_array,
+    ERROR,
+    LatencyStats,
+    node_main,
+    OK,
+    raw_publisher,
+    WARN,
+)
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import joint_decoder, joint_encoder
 from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
+from rclpy.clock import Clock, ClockType
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 __all__ = ['ControllerNode', 'build_runtime', 'loop_config', 'main']
 
@@ -77,7 +104,11 @@ def build_runtime(p):
 
 
 def loop_config(p) -> LoopConfig:
-    """The :class:`~cglp_core.runtime.sample_loop.LoopConfig` for the parameter snapshot ``p``."""
+    """
+    Build the :class:`~cglp_core.runtime.sample_loop.LoopConfig` for a parameter snapshot.
+
+    ``p`` is the snapshot.
+    """
     lockstep = p.mode == 'lockstep'
     return LoopConfig(
         fs=p.sample_rate_hz, lockstep=lockstep,
@@ -137,7 +168,7 @@ class ControllerNode(LifecycleNode):
     # ---------------------------------------------------------------- the loop's state
     @property
     def ctrl(self):
-        """The running :class:`~cglp_core.runtime.controller.RuntimeController` (or None)."""
+        """Get the running :class:`~cglp_core.runtime.controller.RuntimeController` (or None)."""
         return self.loop.ctrl if self.loop is not None else None
 
     @property
@@ -146,7 +177,7 @@ class ControllerNode(LifecycleNode):
 
     @property
     def fault(self) -> str:
-        """A failed transition's message, else the loop's current fault ('' when none)."""
+        """Return a failed transition's message, else the loop's current fault, '' when none."""
         return self._transition_fault or (self.loop.fault if self.loop is not None else '')
 
     @property
@@ -303,7 +334,8 @@ class ControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _teardown(self) -> None:
-        """Back to the unconfigured state's resources: no topics, no loop.
+        """
+        Back to the unconfigured state's resources: no topics, no loop.
 
         The newest measurement received while inactive is kept for the next
         configuration: a lockstep stage waiting for its command sends no other.
@@ -433,7 +465,7 @@ class ControllerNode(LifecycleNode):
             self._publish(cmd)
 
     def _on_encoder_matched(self, status) -> None:
-        """A new encoder publisher after samples came: a restarted stage (or driver)."""
+        """Handle a new encoder publisher after samples came: a restarted stage (or driver)."""
         # total_count counts every match ever: the EventsExecutor reports the change
         # fields as 0, and a publisher replaced between two events nets current_count 0
         new = status.total_count > self._encoder_matches
@@ -460,7 +492,7 @@ class ControllerNode(LifecycleNode):
             self.trigger_deactivate()
 
     def _on_event(self, event: Event) -> None:
-        """A loop event: the log (throttled per fault kind) and /diagnostics at once."""
+        """Report a loop event: the log (throttled per fault kind) and /diagnostics at once."""
         now = time.monotonic()
         if now - self._logged.get(event.kind, -math.inf) >= LOG_THROTTLE_S:
             self._logged[event.kind] = now
@@ -486,20 +518,20 @@ class ControllerNode(LifecycleNode):
         p50, p99 = self.latency.percentiles_us()
         loop = self.loop
         if loop is None:
-            return dict(state=self.state_label, mode=self.p.mode, element=self.p.element,
-                        gamma=math.nan, sample=-1, samples=0)
+            return {'state': self.state_label, 'mode': self.p.mode, 'element': self.p.element,
+                    'gamma': math.nan, 'sample': -1, 'samples': 0}
         st = loop.status()
         resets, samples = st['resets'], st['samples']
         n0, r0, s0 = self._window
         dn = samples - n0
         sat = st['saturated_samples']
-        vals = dict(state=self.state_label, mode=self.p.mode, element=self.p.element,
-                    gamma=st['gamma'], sample=st['sample'], samples=samples, resets=resets,
-                    resets_per_s=(resets - r0) * self.fs / dn if dn > 0 else 0.0,
-                    saturation_time_s=sat / self.fs,
-                    saturation_fraction=(sat - s0) / dn if dn > 0 else 0.0,
-                    latency_p50_us=p50, latency_p99_us=p99,
-                    buffered_references=st['buffered_references'])
+        vals = {'state': self.state_label, 'mode': self.p.mode, 'element': self.p.element,
+                'gamma': st['gamma'], 'sample': st['sample'], 'samples': samples, 'resets': resets,
+                'resets_per_s': (resets - r0) * self.fs / dn if dn > 0 else 0.0,
+                'saturation_time_s': sat / self.fs,
+                'saturation_fraction': (sat - s0) / dn if dn > 0 else 0.0,
+                'latency_p50_us': p50, 'latency_p99_us': p99,
+                'buffered_references': st['buffered_references']}
         vals.update(loop.counts)
         self._window = (samples, resets, sat)
         return vals

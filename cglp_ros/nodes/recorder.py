@@ -1,4 +1,19 @@
-"""The ``recorder`` node: write cglp topics to rosbag2 bags with ``rosbags``.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``recorder`` node: write cglp topics to rosbag2 bags with ``rosbags``.
 
 Raw CDR from raw subscriptions goes straight into a ``rosbags.rosbag2.Writer``
 (:class:`cglp_ros.bag.writer.BagWriter`: mcap chunks carry their CRC; bag
@@ -40,26 +55,30 @@ from __future__ import annotations
 
 import argparse
 import atexit
+from dataclasses import dataclass
 import datetime
 import importlib
+from pathlib import Path
 import re
 import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass
-from pathlib import Path
-
-from rclpy.node import Node
 
 from cglp_core.errors import ParameterError
 from cglp_ros import params as P
 from cglp_ros.bag.writer import BagWriter
+from cglp_ros.nodes.common import (
+    make_executor,
+    one_line_error,
+    ros_process,
+    spin_until,
+    strip_ros_args,
+)
 from cglp_ros.params import STAMP_SOURCES, STORAGES
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import decode_stamp
-from cglp_ros.nodes.common import (make_executor, one_line_error, ros_process, spin_until,
-                                   strip_ros_args)
+from rclpy.node import Node
 
 DEFAULT_SPLIT_SECONDS = P.by_name(P.RECORDER)['split_seconds'].default
 BAG_VERSION = 9                     # rosbag2 metadata version written by Jazzy
@@ -105,7 +124,8 @@ _TYPESTORE = None
 
 
 def typestore():
-    """The recorder's typestore: Jazzy, extended with installed types on demand.
+    """
+    Return the recorder's typestore: Jazzy, extended with installed types on demand.
 
     A copy of its own, so that registering an installed type here never
     changes how a bag reader decodes (the readers keep their definitions per
@@ -113,7 +133,7 @@ def typestore():
     """
     global _TYPESTORE
     if _TYPESTORE is None:
-        from rosbags.typesys import Stores, get_typestore
+        from rosbags.typesys import get_typestore, Stores
         _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
     return _TYPESTORE
 
@@ -169,7 +189,11 @@ def topic_spec(topic: str, msgtype: str) -> TopicSpec:
 
 
 def parse_topics(entries) -> list[tuple[str, str]]:
-    """``['/a', '/b=pkg/msg/T']`` -> ``[('/a', type), ('/b', 'pkg/msg/T')]`` (validated)."""
+    """
+    Parse and validate the topic entries.
+
+    ``['/a', '/b=pkg/msg/T']`` -> ``[('/a', type), ('/b', 'pkg/msg/T')]``.
+    """
     if isinstance(entries, str):
         entries = [entries]
     out: list[tuple[str, str]] = []
@@ -213,9 +237,15 @@ def _message_class(msgtype: str):
 
 
 def _bag_qos(qos):
-    """rosbags Qos describing an rclpy QoSProfile (stored as offered_qos_profiles)."""
-    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
-                                    QosReliability, QosTime)
+    """Rosbags Qos describing an rclpy QoSProfile (stored as offered_qos_profiles)."""
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
 
     def t(d):
         ns = d.nanoseconds
@@ -230,7 +260,7 @@ def _bag_qos(qos):
 
 
 def check_bag_path(bag_path) -> Path:
-    """The output directory: absent or empty (rosbags never overwrites)."""
+    """Check the output directory: absent or empty (rosbags never overwrites)."""
     if not str(bag_path).strip():
         raise RecorderError('bag_path: empty')
     path = Path(bag_path).expanduser()
@@ -259,7 +289,8 @@ def check_choice(name: str, value, choices) -> str:
 # --------------------------------------------------------------------------- core
 
 class BagRecorder:
-    """Record topics of ``node`` into split rosbag2 bags under ``bag_path``.
+    """
+    Record topics of ``node`` into split rosbag2 bags under ``bag_path``.
 
     Usable in any node/process (one executor): it adds raw subscriptions and a
     steady-clock split timer to ``node``.  Call :meth:`close` (idempotent,

@@ -1,4 +1,19 @@
-"""The ``rt_controller`` lifecycle node: ROS supervises a real-time runner; it is not in the loop.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``rt_controller`` lifecycle node: ROS supervises a real-time runner; it is not in the loop.
 
 The sample loop runs in :class:`cglp_core.runtime.rt_runner.RealtimeRunner` next to
 the hardware (by default the stage emulator, :class:`stage_sim.hardware.EmulatedStage`,
@@ -18,6 +33,7 @@ Lifecycle
     (default) the node configures and activates itself.
 
 Parameters
+----------
     the design parameters of :data:`cglp_ros.params.CONTROLLER` (``element``,
     ``gamma``, ``wc_hz``, ... ``u_min``, ``u_max``, ``noise_amplitude``) and
     :data:`RT_PARAMS`.  ``gamma`` may be set while active: the node redesigns
@@ -67,6 +83,7 @@ Faults
     0 V when this node stops kicking it for ``supervisor_timeout_s`` (a hung
     executor).  ``close()`` (called by ``node_main`` on any exit) stops the
     loop at 0 V.
+
 """
 from __future__ import annotations
 
@@ -77,13 +94,12 @@ import sys
 import time
 import traceback
 
-from rclpy.clock import Clock, ClockType
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-
 from cglp_core.runtime.rt_runner import ENGINES
 from cglp_ros import params as P
-from cglp_ros.nodes.common import ERROR, OK, WARN, diagnostic_array, node_main
+from cglp_ros.nodes.common import diagnostic_array, ERROR, node_main, OK, WARN
 from cglp_ros.wire.stamps import split_stamp
+from rclpy.clock import Clock, ClockType
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 __all__ = ['RtControllerNode', 'RT_PARAMS', 'TELEMETRY_LAYOUT', 'TELEMETRY_TOPIC',
            'LIVE_TOPIC', 'DIAG_NAME', 'main']
@@ -109,7 +125,8 @@ _FIXED = 'rt_controller reads it once, at start-up; restart the node to change i
 _LIMITS = ('e_limit', 'u_limit', 'divergence_hold_samples')
 
 RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + tuple(
-    dataclasses.replace(p, change=P.RESTART, why_fixed=_FIXED) for p in P.CONTROLLER if p.name in _LIMITS) + (
+    dataclasses.replace(p, change=P.RESTART, why_fixed=_FIXED)
+    for p in P.CONTROLLER if p.name in _LIMITS) + (
     P.Param('test', 'tracking', 'reference: tracking = fourth-order triangle with model '
             'feedforward; precision = zero reference (with noise_amplitude)',
             choices=P.TESTS, change=P.RESTART, why_fixed=_FIXED),
@@ -117,11 +134,13 @@ RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + tuple(
             'and the loop runs on until deactivated', 0.0, 3600.0, lo_open=True,
             change=P.RESTART, why_fixed=_FIXED, unit='s'),
     P.Param('hardware', 'emulator', "the hardware behind the loop: 'emulator' (stage_sim) or "
-            "'package.module:Class', a cglp_core.runtime.hardware.Hardware built without arguments "
-            "(see cglp_core.runtime.hardware.DriverTemplate)", change=P.RESTART, why_fixed=_FIXED,
+            "'package.module:Class', a cglp_core.runtime.hardware.Hardware built without "
+            'arguments (see cglp_core.runtime.hardware.DriverTemplate)', change=P.RESTART,
+            why_fixed=_FIXED,
             check=lambda v: None if v == 'emulator' or (isinstance(v, str) and v.count(':') == 1)
             else f"hardware must be 'emulator' or 'package.module:Class', got {v!r}"),
-    P.Param('preset', 'spyder', 'stage emulator preset', choices=P.PRESETS, change=P.RESTART, why_fixed=_FIXED),
+    P.Param('preset', 'spyder', 'stage emulator preset', choices=P.PRESETS, change=P.RESTART,
+            why_fixed=_FIXED),
     P.Param('engine', 'auto', 'runner engine: numba = the whole tick loop in one GIL-free '
             'compiled function (needs the emulator); python = a Python thread; auto = numba '
             'when possible', choices=ENGINES, change=P.RESTART, why_fixed=_FIXED),
@@ -135,7 +154,8 @@ RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + tuple(
     P.Param('watchdog_timeout_s', 0.02, 'no command written for this long: the watchdog '
             'commands 0 V', 0.0, 60.0, lo_open=True, change=P.RESTART, why_fixed=_FIXED, unit='s'),
     P.Param('supervisor_timeout_s', 1.0, 'this node not heard from for this long: the loop '
-            'stops itself at 0 V', 0.0, 3600.0, lo_open=True, change=P.RESTART, why_fixed=_FIXED, unit='s'),
+            'stops itself at 0 V', 0.0, 3600.0, lo_open=True, change=P.RESTART, why_fixed=_FIXED,
+            unit='s'),
     P.Param('batch_samples', 1000, 'samples per /cglp/rt/telemetry message', 1, 1_000_000,
             change=P.RESTART, why_fixed=_FIXED, unit='samples'),
     P.Param('live_decimation', 100, '/cglp/rt/live every this many samples; 0 = off', 0,
@@ -143,7 +163,8 @@ RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + tuple(
     P.Param('publish_period_s', 0.02, 'how often the node drains the telemetry ring', 0.001,
             1.0, change=P.RESTART, why_fixed=_FIXED, unit='s'),
     P.Param('telemetry_capacity', 1 << 17, 'telemetry ring rows (a consumer this far '
-            'behind drops rows, counted)', 16, 1 << 26, change=P.RESTART, why_fixed=_FIXED, unit='samples'),
+            'behind drops rows, counted)', 16, 1 << 26, change=P.RESTART, why_fixed=_FIXED,
+            unit='samples'),
 )
 
 
@@ -197,7 +218,7 @@ class RtControllerNode(LifecycleNode):
     def on_configure(self, state) -> TransitionCallbackReturn:
         v = self.params
         try:
-            from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
+            from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
             from stage_sim.hardware import EmulatedStage
             self.ctrl = self._runtime()
             config = ExperimentConfig(test=v['test'], duration=v['duration'], fs=self.fs,
@@ -235,7 +256,11 @@ class RtControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _runtime(self):
-        """The runtime controller for the current parameters (as the controller node builds it)."""
+        """
+        Build the runtime controller for the current parameters.
+
+        As the controller node builds it.
+        """
         from cglp_ros.nodes.controller import build_runtime
         from stage_sim.presets import amplifier_limit
         v = self.params
@@ -351,7 +376,7 @@ class RtControllerNode(LifecycleNode):
             return SetParametersResult(successful=False, reason=reason)
         if new['gamma'] != self.params['gamma'] and self.ctrl is not None:
             if self.params['element'] == 'linear':
-                return SetParametersResult(successful=False, reason="gamma cannot change for "
+                return SetParametersResult(successful=False, reason='gamma cannot change for '
                                            "element 'linear' (it has no reset element)")
             runner = self.runner
             try:
@@ -427,7 +452,11 @@ class RtControllerNode(LifecycleNode):
             self.live_pub.publish(msg)
 
     def _loop_ended(self) -> None:
-        """The loop stopped by itself (supervisor lost, an exception): report, go inactive."""
+        """
+        Handle the loop stopping by itself: report, go inactive.
+
+        It stops when the supervisor is lost or on an exception.
+        """
         st = self.runner.status()
         err = self.runner.error
         if st['diverged']:
@@ -443,9 +472,9 @@ class RtControllerNode(LifecycleNode):
 
     # ---------------------------------------------------------------- diagnostics
     def status_values(self) -> dict:
-        vals = dict(state=self.state_label, element=self.params['element'],
-                    gamma=self.params['gamma'], published_samples=self.published_samples,
-                    published_batches=self.published_batches)
+        vals = {'state': self.state_label, 'element': self.params['element'],
+                'gamma': self.params['gamma'], 'published_samples': self.published_samples,
+                'published_batches': self.published_batches}
         runner = self.runner
         if runner is not None:
             st = runner.status()
@@ -481,7 +510,7 @@ class RtControllerNode(LifecycleNode):
 
 
 def _driver(spec: str):
-    """The Hardware ``package.module:Class()`` (a driver written after DriverTemplate)."""
+    """Load the Hardware ``package.module:Class()`` (a driver written after DriverTemplate)."""
     import importlib
     module, _, name = spec.partition(':')
     try:

@@ -1,4 +1,19 @@
-"""The ``stage_sim`` node: the stage emulator (:mod:`stage_sim.physics`) on ROS topics.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``stage_sim`` node: the stage emulator (:mod:`stage_sim.physics`) on ROS topics.
 
 The stepping rules (lockstep and realtime, late / duplicate / early commands,
 stall, end stops, the end of the run) are :class:`stage_sim.stepper.StageStepper`;
@@ -34,16 +49,22 @@ import math
 import sys
 import time
 
-from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
-
 from cglp_ros import params as P
-from cglp_ros.nodes.common import (ERROR, OK, LatencyStats, diagnostic_array, node_main,
-                                   raw_publisher)
+from cglp_ros.nodes.common import (
+    diagnostic_array,
+    ERROR,
+    LatencyStats,
+    node_main,
+    OK,
+    raw_publisher,
+)
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import encode_clock, joint_decoder, joint_encoder
 from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
-from stage_sim.stepper import OK as OK_LEVEL, Sample, StageEvent, StageStepper, StepperConfig
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from stage_sim.stepper import OK as OK_LEVEL
+from stage_sim.stepper import Sample, StageEvent, StageStepper, StepperConfig
 
 __all__ = ['StageNode', 'main']
 
@@ -107,7 +128,7 @@ class StageNode(Node):
     # ---------------------------------------------------------------- the stepper's state
     @property
     def k(self) -> int:
-        """The current sample (the newest y_k published)."""
+        """Return the current sample (the newest y_k published)."""
         return self.stepper.k
 
     @property
@@ -139,8 +160,12 @@ class StageNode(Node):
 
     # ---------------------------------------------------------------- start
     def ready(self) -> bool:
-        """The start condition: enough encoder subscribers, a command publisher and (with
-        ``publish_clock``) a /clock subscriber -- the trajectory paces its preview on it."""
+        """
+        Check the start condition.
+
+        Enough encoder subscribers, a command publisher and (with ``publish_clock``)
+        a /clock subscriber -- the trajectory paces its preview on it.
+        """
         need = self.p.wait_for_subscribers
         if need == 0:
             return True
@@ -201,7 +226,7 @@ class StageNode(Node):
 
     # ---------------------------------------------------------------- diagnostics
     def _on_event(self, event: StageEvent) -> None:
-        """A stepper event: the log (throttled per fault kind) and /diagnostics at once."""
+        """Report a stepper event: the log (throttled per fault kind) and /diagnostics at once."""
         if event.level != OK_LEVEL:
             now = time.monotonic()
             if now - self._logged.get(event.kind, -math.inf) >= LOG_THROTTLE_S:
@@ -214,7 +239,7 @@ class StageNode(Node):
 
     def status_values(self) -> dict:
         p50, p99 = self.latency.percentiles_us()
-        vals = dict(mode=self.mode)
+        vals = {'mode': self.mode}
         vals.update(self.stepper.status())
         vals.update(latency_p50_us=p50, latency_p99_us=p99)
         return vals

@@ -1,4 +1,19 @@
-"""The ``trajectory`` node: publishes the experiment reference and its feedforward.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``trajectory`` node: publishes the experiment reference and its feedforward.
 
 The samples come from :func:`cglp_core.sim.experiment.experiment_signals`, so they
 are the offline run's, bit for bit: ``test=tracking`` is the fourth-order
@@ -17,15 +32,14 @@ from __future__ import annotations
 import sys
 import time
 
+from cglp_ros import params as P
+from cglp_ros.nodes.common import diagnostic_array, node_main, OK, raw_publisher
+from cglp_ros.wire import topics as T
+from cglp_ros.wire.codec import decode_clock, joint_encoder
+from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-
-from cglp_ros import params as P
-from cglp_ros.wire import topics as T
-from cglp_ros.nodes.common import OK, diagnostic_array, node_main, raw_publisher
-from cglp_ros.wire.codec import decode_clock, joint_encoder
-from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
 
 __all__ = ['TrajectoryNode', 'signals_from_params', 'main']
 
@@ -33,12 +47,13 @@ DIAG_NAME = 'cglp trajectory'
 
 
 def experiment_config(values: dict):
-    """The :class:`cglp_core.sim.experiment.ExperimentConfig` for the node's parameters."""
+    """Build the :class:`cglp_core.sim.experiment.ExperimentConfig` for the node's parameters."""
     import dataclasses
+
     from cglp_core.sim.experiment import ExperimentConfig
     fields = {f.name for f in dataclasses.fields(ExperimentConfig)}
-    kw = dict(test=values['test'], duration=float(values['duration']),
-              fs=float(values['sample_rate_hz']), skip_s=0.0)
+    kw = {'test': values['test'], 'duration': float(values['duration']),
+          'fs': float(values['sample_rate_hz']), 'skip_s': 0.0}
     if 'amplitude' in fields:
         kw['amplitude'] = values['amplitude']
     elif 'amplitude_pp' in fields:
@@ -147,9 +162,9 @@ class TrajectoryNode(Node):
         self.next_k = k
 
     def publish_diagnostics(self):
-        values = dict(test=self.params['test'], samples=self.n, published=self.next_k,
-                      clock_sample=self.clock_k, started=self.started,
-                      holding=self.next_k > self.n)
+        values = {'test': self.params['test'], 'samples': self.n, 'published': self.next_k,
+                  'clock_sample': self.clock_k, 'started': self.started,
+                  'holding': self.next_k > self.n}
         self.diag_pub.publish(diagnostic_array(
             self, DIAG_NAME, OK, 'publishing' if self.started else 'waiting for subscribers',
             values, split_stamp(stamp_ns(self.clock_k, self.fs))))

@@ -1,4 +1,19 @@
-"""Raw CDR codec of the one-joint messages the nodes exchange.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Raw CDR codec of the one-joint messages the nodes exchange.
 
 rclpy converts a ``JointState`` between Python and C in ~10 us each way; the
 nodes instead publish and subscribe *raw* CDR and pack/unpack the one-joint
@@ -22,13 +37,12 @@ doubles has no padding after its count.
 """
 from __future__ import annotations
 
-import struct
 from functools import lru_cache
-
-import numpy as np
+import struct
 
 from cglp_core.errors import InputError
 from cglp_ros.wire.topics import AXIS
+import numpy as np
 
 __all__ = ['CdrError', 'JOINT_FIELDS', 'encode_joint', 'decode_joint', 'joint_encoder',
            'joint_decoder', 'parse_joint_field', 'encode_clock', 'decode_clock',
@@ -40,7 +54,8 @@ JOINT_MAX_NAMES = 64                      # more joint names than this: not a cg
 
 
 class CdrError(InputError):
-    """A buffer that is not the CDR of the message it should be.
+    """
+    A buffer that is not the CDR of the message it should be.
 
     Parameters
     ----------
@@ -48,11 +63,13 @@ class CdrError(InputError):
         What is wrong.
     row : int or None
         Index of the bad message in the batch given to :func:`parse_joint_field`.
+
     """
 
     def __init__(self, message: str, row: int | None = None):
         super().__init__(message)
         self.row = row
+
 
 _HEADER_LE = b'\x00\x01\x00\x00'          # CDR (XCDR1) little endian, options 0
 
@@ -63,7 +80,8 @@ def _pad(offset: int, align: int) -> int:
 
 @lru_cache(maxsize=64)
 def _joint_struct(name: str, n_pos: int, n_vel: int, n_eff: int) -> tuple[struct.Struct, bytes]:
-    """struct for one JointState with ``frame_id=''`` and one joint ``name``.
+    """
+    Struct for one JointState with ``frame_id=''`` and one joint ``name``.
 
     Pack arguments: header, sec, nanosec, 1 (frame_id length), 0 (its NUL),
     1 (joint count), len(name)+1, name + NUL, then for position, velocity and
@@ -89,14 +107,15 @@ def _joint_struct(name: str, n_pos: int, n_vel: int, n_eff: int) -> tuple[struct
 
 def encode_joint(sec: int, nanosec: int, position=(), velocity=(), effort=(),
                  name: str = AXIS) -> bytes:
-    """Serialized ``sensor_msgs/JointState`` (one joint ``name``, empty frame_id)."""
+    """Serialize a ``sensor_msgs/JointState`` (one joint ``name``, empty frame_id)."""
     s, name_b = _joint_struct(name, len(position), len(velocity), len(effort))
     return s.pack(_HEADER_LE, sec, nanosec, 1, 0, 1, len(name_b), name_b,
                   len(position), *position, len(velocity), *velocity, len(effort), *effort)
 
 
 def joint_encoder(shape=(1, 0, 0), name: str = AXIS):
-    """A fast ``enc(sec, nanosec, *values) -> bytes`` for one message shape.
+    """
+    Build a fast ``enc(sec, nanosec, *values) -> bytes`` for one message shape.
 
     ``shape = (n_pos, n_vel, n_eff)``; ``values`` are the doubles in order.
     """
@@ -126,7 +145,8 @@ _FAST_D = struct.Struct('<d').unpack_from
 
 
 def decode_joint(raw: bytes):
-    """``(sec, nanosec, position, velocity, effort)`` of a serialized JointState.
+    """
+    ``(sec, nanosec, position, velocity, effort)`` of a serialized JointState.
 
     The arrays are tuples of floats.  Raises ``ValueError`` on a malformed
     buffer.
@@ -175,7 +195,8 @@ def decode_joint(raw: bytes):
 
 
 def joint_decoder(shape=(1, 0, 0)):
-    """A fast ``decode_joint`` for messages of one expected shape (falls back otherwise).
+    """
+    Build a fast ``decode_joint`` for messages of one expected shape (falls back otherwise).
 
     ``shape = (n_pos, n_vel, n_eff)``; the fast path needs ``frame_id=''`` and one
     joint named :data:`~cglp_ros.wire.topics.AXIS`, as every cglp node publishes.
@@ -218,12 +239,13 @@ _CLOCK = struct.Struct('<4siI')
 
 
 def encode_clock(sec: int, nanosec: int) -> bytes:
-    """Serialized ``rosgraph_msgs/Clock``."""
+    """Serialize a ``rosgraph_msgs/Clock``."""
     return _CLOCK.pack(_HEADER_LE, sec, nanosec)
 
 
 def decode_stamp(raw: bytes) -> tuple[int, int]:
-    """``(sec, nanosec)`` of the time a message starts with.
+    """
+    ``(sec, nanosec)`` of the time a message starts with.
 
     A ``builtin_interfaces/Time`` is the first field of ``std_msgs/Header`` and
     of ``rosgraph_msgs/Clock``, so this is the header stamp of every message
@@ -248,7 +270,8 @@ AR8 = np.arange(8, dtype=np.int64)
 
 
 def gather(buf: np.ndarray, pos: np.ndarray, width: np.ndarray, dtype: str) -> np.ndarray:
-    """Read the ``dtype`` value at byte ``pos[i]`` of ``buf`` for every i (one fancy index).
+    """
+    Read the ``dtype`` value at byte ``pos[i]`` of ``buf`` for every i (one fancy index).
 
     ``width`` is ``np.arange(itemsize)``; the bytes are copied, so ``pos``
     need not be aligned.
@@ -262,7 +285,8 @@ def _align(pos: np.ndarray, body: np.ndarray, size: int) -> np.ndarray:
 
 
 def parse_joint_field(buf, starts, lens, which: int = 0, index: int = 0):
-    """Header stamps and ``<position|velocity|effort>[index]`` of many JointState messages.
+    """
+    Header stamps and ``<position|velocity|effort>[index]`` of many JointState messages.
 
     Parameters
     ----------
@@ -294,6 +318,7 @@ def parse_joint_field(buf, starts, lens, which: int = 0, index: int = 0):
     (any frame_id, any number of joint names, every access bounds-checked);
     messages that fail a check (big endian, XCDR2, cut) go through
     :func:`decode_joint` one by one, so both paths read the same layout.
+
     """
     buf = np.frombuffer(buf, dtype=np.uint8) if not isinstance(buf, np.ndarray) else buf
     starts = np.asarray(starts, dtype=np.int64)

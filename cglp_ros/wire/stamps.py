@@ -1,4 +1,19 @@
-"""Sample stamps: every message of sample ``k`` is stamped with the sample time ``k / fs``.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Sample stamps: every message of sample ``k`` is stamped with the sample time ``k / fs``.
 
 One conversion each way, so that the nodes, the recorder and the bag reader
 agree on which sample a stamp is.

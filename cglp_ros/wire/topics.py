@@ -1,4 +1,19 @@
-"""Topic names, message types and QoS shared by every node, the recorder and the analysis.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Topic names, message types and QoS shared by every node, the recorder and the analysis.
 
 All messages are common_interfaces types in SI units, stamped with the sample
 time ``k / fs`` (so the sample index is ``round(stamp * fs)``).  Each scalar
@@ -47,8 +62,8 @@ QOS_DEPTH = 1000
 
 
 def data_qos():
-    """QoS profile for the sample topics (reliable, volatile, keep last QOS_DEPTH)."""
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy
+    """Get the QoS profile of the sample topics (reliable, volatile, keep last QOS_DEPTH)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)

@@ -1,13 +1,31 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Describing function and HOSIDF against analytic values and a time-domain steady state."""
 from __future__ import annotations
 
+from cglp_core.model import elements as el
+from cglp_core.model.describing_function import (
+    describing_function,
+    frequency_response,
+    harmonics,
+    hosidf,
+)
+from cglp_core.model.reset_system import series
 import control
 import numpy as np
 import pytest
-
-from cglp_core.model import elements as el
-from cglp_core.model.describing_function import describing_function, frequency_response, harmonics, hosidf
-from cglp_core.model.reset_system import series
 from reset_truth import harmonic_from_time_domain
 
 W = np.geomspace(0.01, 1e4, 57)

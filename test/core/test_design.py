@@ -1,14 +1,27 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Controllers and both design procedures (SPEC section 3)."""
 from __future__ import annotations
 
+from cglp_core import design as dz
+from cglp_core.analysis.loop import gain_db_at, open_loop_df, phase_margin
+from cglp_core.model.controllers import make_controller
+from cglp_core.model.describing_function import describing_function
 import control
 import numpy as np
 import pytest
-
-from cglp_core import design as dz
-from cglp_core.model.controllers import make_controller
-from cglp_core.model.describing_function import describing_function
-from cglp_core.analysis.loop import gain_db_at, open_loop_df, phase_margin
 
 PLANT = control.tf([1.429e2], [175.9, 7738, 1.361e6])     # SPEC section 4, in m/V
 WC = 2 * np.pi * 100
@@ -16,7 +29,7 @@ W = np.geomspace(1, 1e5, 200)
 
 
 def spec_pid(kp, a, wc=WC):
-    """SPEC's linear PID written out from its formula."""
+    """Write out SPEC's linear PID from its formula."""
     s = control.tf('s')
     wi, wf, wd, wt = wc / 10, 10 * wc, wc / a, a * wc
     return kp * (s + wi) / s * (1 + s / wd) / (1 + s / wt) / (1 + s / wf)
@@ -84,7 +97,7 @@ def test_paper_rule_gives_the_reference_scale_at_gamma_one(element):
     """Seed Table I, first row: a = 2.9 at gamma = 1 for every element."""
     ref = dz.reference_design(plant=PLANT)
     assert dz.design_same_bandwidth(element, 1.0, ref, PLANT).scale_a == pytest.approx(2.9,
-                                                                                        rel=1e-9)
+                                                                                       rel=1e-9)
     margin = dz.design_same_bandwidth(element, 1.0, ref, PLANT, scale_rule='margin').scale_a
     if element == 'cglp-gsore':
         # pays atan(0.1) more: 2 atan(a) - 90 = 51.94 + 5.71 deg -> a = 3.45
@@ -138,15 +151,15 @@ def test_phase_margin_reads_a_known_linear_loop():
 
 
 @pytest.mark.parametrize('kwargs,match', [
-    (dict(element='nope'), 'element must be one of'),
-    (dict(gamma=1.5), 'gamma must lie in'),
-    (dict(scale_a=-1.0), 'scale_a must be'),
-    (dict(kp=0.0), 'kp must be'),
-    (dict(wc=np.nan), 'wc must be'),
-    (dict(wf_ratio=0.5), 'wf_ratio must exceed'),
+    ({'element': 'nope'}, 'element must be one of'),
+    ({'gamma': 1.5}, 'gamma must lie in'),
+    ({'scale_a': -1.0}, 'scale_a must be'),
+    ({'kp': 0.0}, 'kp must be'),
+    ({'wc': np.nan}, 'wc must be'),
+    ({'wf_ratio': 0.5}, 'wf_ratio must exceed'),
 ])
 def test_bad_controller_arguments_name_the_parameter(kwargs, match):
-    args = dict(element='cglp-gfore', wc=WC, scale_a=2.0, kp=1.0, gamma=0.5)
+    args = {'element': 'cglp-gfore', 'wc': WC, 'scale_a': 2.0, 'kp': 1.0, 'gamma': 0.5}
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         make_controller(**args)

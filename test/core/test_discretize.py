@@ -1,12 +1,25 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Block-wise discretization of the designed controllers (cglp_core.runtime.discretize)."""
 from __future__ import annotations
 
+from cglp_core.design import design_from_params
+from cglp_core.runtime.discretize import discretize, discretize_block
 import control
 import numpy as np
 import pytest
-
-from cglp_core.runtime.discretize import discretize, discretize_block
-from cglp_core.design import design_from_params
 
 FS = 10e3
 DT = 1.0 / FS
@@ -62,7 +75,8 @@ def test_prewarp_matches_python_control(designs):
         np.testing.assert_allclose(_dresp(mine, np.array([zc])), cont, rtol=1e-9)
 
 
-@pytest.mark.filterwarnings('ignore::scipy.linalg.LinAlgWarning')  # the whole PID is ill-conditioned
+# the whole PID is ill-conditioned
+@pytest.mark.filterwarnings('ignore::scipy.linalg.LinAlgWarning')
 @pytest.mark.parametrize('element', ['linear', 'cglp-gfore', 'cglp-gsore', 'ri'])
 def test_combined_tustin_equals_sampled_linear_controller(element):
     # at gamma = 1 the controller is the linear PID; Tustin is a substitution, so
@@ -114,8 +128,8 @@ def test_zoh_block_is_exact_sampling():
 
 
 @pytest.mark.parametrize('kwargs,match', [
-    (dict(fs=0.0), 'fs'), (dict(fs=float('nan')), 'fs'), (dict(method='euler'), 'method'),
-    (dict(method='zoh', prewarp=True), 'prewarp'), (dict(prewarp=1e9), 'prewarp'),
+    ({'fs': 0.0}, 'fs'), ({'fs': float('nan')}, 'fs'), ({'method': 'euler'}, 'method'),
+    ({'method': 'zoh', 'prewarp': True}, 'prewarp'), ({'prewarp': 1e9}, 'prewarp'),
 ])
 def test_bad_arguments(designs, kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -1,18 +1,31 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """FRF data as a design plant: interpolation, extrapolation, CSV, and the design on it."""
 from __future__ import annotations
 
 import json
 
+from cglp_core import design as dz
+from cglp_core.analysis.loop import plant_response
+from cglp_core.model.frf_data import CSV_COLUMNS, FRFData, h1_estimate
+from cglp_core.model.plant import stage_model
+from cglp_ros.cli import main
 import control
 import numpy as np
 import pytest
 import scipy.signal
-
-from cglp_core import design as dz
-from cglp_core.model.frf_data import CSV_COLUMNS, FRFData, h1_estimate
-from cglp_core.analysis.loop import plant_response
-from cglp_core.model.plant import stage_model
-from cglp_ros.cli import main
 
 MODEL = stage_model()
 NUM, DEN = [1.429e2], [175.9, 7738.0, 1.361e6]           # SPEC section 4, m/V

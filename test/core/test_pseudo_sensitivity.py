@@ -1,4 +1,19 @@
-"""Pseudo-sensitivity (cglp_core.analysis.pseudo_sensitivity) against independent truths.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Pseudo-sensitivity (cglp_core.analysis.pseudo_sensitivity) against independent truths.
 
 * gamma = 1: the linear sensitivity 1/(1 + L) exactly, every S_n (n >= 3) zero;
 * the sampled time-domain loop (cglp_ros.lab.predict_validate): where the
@@ -12,18 +27,24 @@ from __future__ import annotations
 import json
 import math
 
+from cglp_core.analysis.pseudo_sensitivity import (
+    base_loop_is_stable,
+    error_waveform,
+    peak_of_odd_series,
+    plant_frequency_response,
+    pseudo_sensitivity,
+)
+from cglp_core.design import design_from_params
+from cglp_core.model.plant import stage_model
+from cglp_core.sim.prediction import (
+    gamma_where_improvement_stops,
+    precision_prediction,
+    tracking_prediction,
+)
+from cglp_ros.cli import main
 import control
 import numpy as np
 import pytest
-
-from cglp_core.sim.prediction import (gamma_where_improvement_stops,
-                                             precision_prediction, tracking_prediction)
-from cglp_core.model.plant import stage_model
-from cglp_core.analysis.pseudo_sensitivity import (base_loop_is_stable, error_waveform,
-                                          peak_of_odd_series, plant_frequency_response,
-                                          pseudo_sensitivity)
-from cglp_core.design import design_from_params
-from cglp_ros.cli import main
 
 PLANT = stage_model()
 W = 2 * np.pi * np.array([1.0, 5.0, 20.0, 50.0, 100.0, 300.0])
@@ -138,7 +159,11 @@ def validation(designs):
 
 @pytest.fixture(scope='module')
 def validation_margin_rule(designs):
-    """The SPEC figures were measured on the first round's designs, which met the margin."""
+    """
+    Validate the first round's designs, which met the margin.
+
+    The SPEC figures were measured on them.
+    """
     from cglp_ros.lab.predict_validate import validate_prediction
     return {(el, g): validate_prediction(designs(el, g, 'margin'), VALIDATION_FREQS)
             for el, g in [('cglp-gfore', 0.4), ('cglp-gfore', 0.0), ('cglp-gsore', 0.4)]}
@@ -160,6 +185,7 @@ def test_where_flagged_valid_the_prediction_is_within_ten_percent(validation, el
 
 def test_validation_reproduces_the_spec_figures(validation_margin_rule):
     validation = validation_margin_rule
+
     # SPEC section 6: within 3 % at 5 and 20 Hz; at 50 Hz S_inf underestimates
     # by 3 % (GFORE 0.4), 18 % (GFORE 0) and 21 % (GSORE 0.4).
     def at(key, f):
@@ -187,8 +213,8 @@ def test_gsore_gamma_zero_is_refused_not_validated(designs):
 # ------------------------------------------------------------ experiments
 def test_linear_triangle_e_rms_prediction_equals_the_simulated_tracking_test(designs):
     from cglp_core.sim.experiment import ExperimentConfig
-    from cglp_ros.lab.experiments import run_experiment
     from cglp_core.sim.trajectory import triangle
+    from cglp_ros.lab.experiments import run_experiment
     reference = designs('linear')
     pred = tracking_prediction(reference, triangle(fs=10e3), reference)
     assert pred['s_inf_ratio'] == pytest.approx(1.0) and pred['e_rms_ratio'] == pytest.approx(1.0)

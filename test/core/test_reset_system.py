@@ -1,14 +1,28 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Reset-system constructors and validation, including property-based tests."""
 from __future__ import annotations
 
-import control
-import numpy as np
-import pytest
-from hypothesis import given, settings, strategies as st
-
 from cglp_core.model import elements as el
 from cglp_core.model.describing_function import describing_function
-from cglp_core.model.reset_system import ResetSystem, as_state_space, series
+from cglp_core.model.reset_system import as_state_space, ResetSystem, series
+import control
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
 
 finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 gammas = st.floats(-1.0, 1.0, allow_nan=False)
@@ -71,19 +85,19 @@ def test_lead_pole_must_exceed_corner(wr, factor):
 
 
 @pytest.mark.parametrize('kwargs,match', [
-    (dict(A=[[1.0, 2.0]]), 'A must be a non-empty square'),
-    (dict(B=[1.0, 2.0]), 'B must have shape'),
-    (dict(C=[[1.0], [1.0]]), 'C must have shape'),
-    (dict(D=[1.0, 2.0]), 'D must have shape'),
-    (dict(A=[[np.nan]]), 'A must be finite'),
-    (dict(A_rho=[[0.5, 0.1], [0.0, 1.0]], A=np.eye(2), B=[1, 0], C=[1, 0]),
+    ({'A': [[1.0, 2.0]]}, 'A must be a non-empty square'),
+    ({'B': [1.0, 2.0]}, 'B must have shape'),
+    ({'C': [[1.0], [1.0]]}, 'C must have shape'),
+    ({'D': [1.0, 2.0]}, 'D must have shape'),
+    ({'A': [[np.nan]]}, 'A must be finite'),
+    ({'A_rho': [[0.5, 0.1], [0.0, 1.0]], 'A': np.eye(2), 'B': [1, 0], 'C': [1, 0]},
      'A_rho must be diagonal'),
-    (dict(A_rho=[0.5, 0.5]), 'one entry per state'),
-    (dict(A_rho=None), 'A_rho is required'),
-    (dict(A='abc'), 'A must be a real numeric array'),
+    ({'A_rho': [0.5, 0.5]}, 'one entry per state'),
+    ({'A_rho': None}, 'A_rho is required'),
+    ({'A': 'abc'}, 'A must be a real numeric array'),
 ])
 def test_bad_matrices_name_the_argument(kwargs, match):
-    args = dict(A=[[-1.0]], B=[1.0], C=[1.0], D=0.0, A_rho=[0.0])
+    args = {'A': [[-1.0]], 'B': [1.0], 'C': [1.0], 'D': 0.0, 'A_rho': [0.0]}
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         ResetSystem(**args)

@@ -1,3 +1,17 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The real-time kernel (cglp_core.runtime.controller.RuntimeController)."""
 from __future__ import annotations
 
@@ -7,13 +21,12 @@ import subprocess
 import sys
 import textwrap
 
+from cglp_core.design import design_from_params
+from cglp_core.runtime.controller import RuntimeController
+from cglp_core.sim.simulate import LTIPlant
 import control
 import numpy as np
 import pytest
-
-from cglp_core.runtime.controller import RuntimeController
-from cglp_core.design import design_from_params
-from cglp_core.sim.simulate import LTIPlant
 
 FS = 10e3
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -30,7 +43,7 @@ def ri0():
 
 
 def _reference_run(dc, e, u_min=-np.inf, u_max=np.inf):
-    """The documented per-sample rule in plain numpy (no anti-windup)."""
+    """Run the documented per-sample rule in plain numpy (no anti-windup)."""
     x = np.zeros(dc.n_states)
     last = 0.0
     out, resets = [], 0
@@ -268,9 +281,9 @@ def test_bad_inputs_raise_and_keep_state(gsore):
 
 
 @pytest.mark.parametrize('kwargs,match', [
-    (dict(u_min=1.0, u_max=-1.0), 'u_min'), (dict(anti_windup='clamp'), 'anti_windup'),
-    (dict(backend='cuda'), 'backend'), (dict(fs=-1.0), 'fs'), (dict(method='euler'), 'method'),
-    (dict(u_max=float('nan')), 'u_max'),
+    ({'u_min': 1.0, 'u_max': -1.0}, 'u_min'), ({'anti_windup': 'clamp'}, 'anti_windup'),
+    ({'backend': 'cuda'}, 'backend'), ({'fs': -1.0}, 'fs'), ({'method': 'euler'}, 'method'),
+    ({'u_max': float('nan')}, 'u_max'),
 ])
 def test_constructor_validation(gsore, kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -292,7 +305,7 @@ def test_from_params_and_state_roundtrip():
 
 
 # ------------------------------------------------------------------ numba lazy + cache
-_PROBE = textwrap.dedent('''
+_PROBE = textwrap.dedent("""
     import json, sys, time, warnings
     t0 = time.perf_counter()
     import cglp_core.runtime.controller as rt
@@ -319,7 +332,7 @@ _PROBE = textwrap.dedent('''
                                    if issubclass(w.category, RuntimeWarning)],
                       'build_s': t1 - t0, 'first_step_s': t2 - t1,
                       'step_us': (t3 - t2) / 1000 * 1e6, **stats}))
-''')
+""")
 
 
 def _probe(env_extra=None):
@@ -349,8 +362,8 @@ def test_works_without_numba_and_warns_once():
 
 def test_simulate_applies_a_pending_gamma_change_at_the_first_sample():
     from cglp_core.design import design_same_bandwidth
-    from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
     from cglp_core.runtime.controller import RuntimeController
+    from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
     from cglp_core.sim.simulate import simulate
     cfg = ExperimentConfig('tracking', duration=0.2)
     r, u_ff, noise = experiment_signals(cfg)
@@ -440,8 +453,12 @@ def test_prepare_gamma_in_a_thread_while_stepping(gsore):
 
 @pytest.mark.parametrize('backend', ['numba', 'python'])
 def test_reset_rule_is_the_rule_controller_sample_applies(gsore, backend):
-    """controller_sample writes the reset rule out for speed; reset_rule (used at a gamma
-    switch) must be the same rule: applying it first leaves nothing for the sample to do."""
+    """
+    Check that reset_rule is the rule controller_sample applies.
+
+    controller_sample writes the reset rule out for speed; reset_rule (used at a gamma
+    switch) must be the same rule: applying it first leaves nothing for the sample to do.
+    """
     from cglp_core._jit import jit
     from cglp_core.runtime.controller import controller_step, reset_rule
     rc = RuntimeController(gsore, u_min=-5.0, u_max=5.0)

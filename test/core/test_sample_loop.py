@@ -1,5 +1,22 @@
-"""The sample protocol without DDS: every fault case of the ROS tests on SampleLoop and
-StageStepper, the robustness rules of issue 13 and property tests.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Test the sample protocol without DDS.
+
+Every fault case of the ROS tests on SampleLoop and StageStepper, the robustness
+rules of issue 13 and property tests.
 
 The truth each test compares with is independent of the loop: the offline
 simulator (:func:`cglp_core.sim.simulate.simulate`), a plain
@@ -10,15 +27,23 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-import pytest
-
 from cglp_core.errors import ParameterError
 from cglp_core.runtime.controller import RuntimeController
-from cglp_core.runtime.sample_loop import (COUNTERS, ERROR, JUMP_CONFIRM, OK, WARN, Command,
-                                           LoopConfig, MeasurementNoise, SampleLoop,
-                                           max_sample_index)
-from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
+from cglp_core.runtime.sample_loop import (
+    Command,
+    COUNTERS,
+    ERROR,
+    JUMP_CONFIRM,
+    LoopConfig,
+    max_sample_index,
+    MeasurementNoise,
+    OK,
+    SampleLoop,
+    WARN,
+)
+from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
+import numpy as np
+import pytest
 from stage_sim.physics import make_stage
 from stage_sim.stepper import StageStepper, StepperConfig
 
@@ -46,7 +71,8 @@ def plant(position):
 
 
 class Driver:
-    """Plays stage and trajectory for a SampleLoop: r_k, then y_k, then steps with u_k.
+    """
+    Plays stage and trajectory for a SampleLoop: r_k, then y_k, then steps with u_k.
 
     ``t`` is the test's clock; each sample advances it by one sample period.
     """
@@ -101,7 +127,7 @@ class Driver:
 
 
 def offline(rc, r, ff, start, stop, st, skip=(), events=None):
-    """The same loop with RuntimeController.step and nothing else (the truth)."""
+    """Run the same loop with RuntimeController.step and nothing else (the truth)."""
     us = []
     for k in range(start, stop):
         if events and k in events:
@@ -177,10 +203,14 @@ def _measurements(us, y0):
 
 
 def test_lockstep_with_the_stage_stepper_equals_the_offline_simulator_to_the_bit():
-    """The ROS lockstep loop (test_ros_lockstep) without DDS: SampleLoop + StageStepper
-    on the spyder stage with injected noise against cglp_core.sim.simulate."""
-    from cglp_ros.lab.experiments import command_limits, make_plant, run_experiment
+    """
+    Run the ROS lockstep loop (test_ros_lockstep) without DDS.
+
+    SampleLoop + StageStepper on the spyder stage with injected noise against
+    cglp_core.sim.simulate.
+    """
     from cglp_core.design import design_from_params
+    from cglp_ros.lab.experiments import command_limits, make_plant, run_experiment
     config = ExperimentConfig(test='precision', duration=0.3, stage='spyder', seed=3)
     r, u_ff, noise = experiment_signals(config)
     assert np.any(noise != 0.0)
@@ -194,7 +224,8 @@ def test_lockstep_with_the_stage_stepper_equals_the_offline_simulator_to_the_bit
                                      noise_seed=config.seed, e_limit=div.e_limit,
                                      u_limit=div.u_limit, hold_samples=div.hold_samples))
     stage = StageStepper(make_plant(config),
-                         StepperConfig(fs=config.fs, n_samples=r.size, initial_position=float(r[0])))
+                         StepperConfig(fs=config.fs, n_samples=r.size,
+                                       initial_position=float(r[0])))
     loop.activate(0.0)
     sample = stage.start(0.0)
     e, u = [], []
@@ -637,8 +668,12 @@ def test_largest_valid_stamp_fits_a_ros_time():
 
 
 def test_the_int32_stall_crash_of_issue_13_cannot_happen():
-    """A sample stamped sec=2147483647, nanosec=999999999 used to be taken; the stall
-    0 V was then stamped beyond int32 and killed the node."""
+    """
+    Check that the int32 stall crash of issue 13 cannot happen.
+
+    A sample stamped sec=2147483647, nanosec=999999999 used to be taken; the stall
+    0 V was then stamped beyond int32 and killed the node.
+    """
     from cglp_ros.wire.stamps import sample_of
     d = Driver(stall_timeout_s=0.1)
     k = sample_of(2 ** 31 - 1, 999_999_999, FS)
@@ -843,7 +878,8 @@ def test_divergence_stops_the_lockstep_stage():
 
 # ---------------------------------------------------------------- property tests (issue 13)
 hypothesis = pytest.importorskip('hypothesis')
-from hypothesis import HealthCheck, given, settings, strategies as hs  # noqa: E402
+hs = pytest.importorskip('hypothesis.strategies')
+given, HealthCheck, settings = hypothesis.given, hypothesis.HealthCheck, hypothesis.settings
 
 U_LIMIT = 10.0
 _PROPERTY_CTRL = []
@@ -879,8 +915,12 @@ _ACTIONS = hs.one_of(
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(hs.lists(_ACTIONS, max_size=120))
 def test_property_random_interleavings_lockstep(actions):
-    """Never raises; every command finite and within the limits; every good in-order
-    sample closed with e = r - y; every counter equals the events of its kind injected."""
+    """
+    Check the lockstep invariants on random interleavings.
+
+    Never raises; every command finite and within the limits; every good in-order
+    sample closed with e = r - y; every counter equals the events of its kind injected.
+    """
     timeout = 0.01
     loop = SampleLoop(_property_ctrl(), LoopConfig(fs=FS, e_limit=1.0, u_limit=math.inf,
                                                    stall_timeout_s=timeout, restart_gap_s=3600.0))
@@ -1012,8 +1052,12 @@ _RT_ACTIONS = hs.one_of(
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(hs.lists(_RT_ACTIONS, max_size=120))
 def test_property_random_interleavings_realtime(actions):
-    """Realtime rules: gaps are missed samples, a missing reference is a late one (the
-    newest, at most stall_samples old) or a trajectory stall; the same invariants."""
+    """
+    Check the realtime rules on random interleavings.
+
+    Gaps are missed samples, a missing reference is a late one (the newest, at most
+    stall_samples old) or a trajectory stall; the same invariants.
+    """
     stall_samples = 20
     loop = SampleLoop(_property_ctrl(), LoopConfig(
         fs=FS, lockstep=False, e_limit=1.0, u_limit=math.inf, stall_samples=stall_samples,
@@ -1109,8 +1153,11 @@ _ANY_K = hs.one_of(hs.integers(-5, 60), hs.integers(min_value=-2 ** 80, max_valu
                                                           'off', 'on']),
                                          _ANY_K, _ANY_FLOAT, _ANY_FLOAT), max_size=150))
 def test_property_anything_never_raises_and_commands_stay_finite(lockstep, events):
-    """Any value, any index, any order, lifecycle changes in between: the loop never
-    raises, and every command it returns is finite and within the limits."""
+    """
+    Feed anything: any value, any index, any order, lifecycle changes in between.
+
+    The loop never raises, and every command it returns is finite and within the limits.
+    """
     loop = SampleLoop(_property_ctrl(), LoopConfig(fs=FS, lockstep=lockstep, n_samples=50,
                                                    stall_timeout_s=0.001))
     t = 0.0

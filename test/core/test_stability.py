@@ -1,4 +1,19 @@
-"""Tests of the H_beta stability test (cglp_core.analysis.stability).
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Tests of the H_beta stability test (cglp_core.analysis.stability).
 
 The truths used here are independent of the module: closed-loop poles from
 python-control, hand-derived Lyapunov certificates, a structural identity that
@@ -9,16 +24,15 @@ from __future__ import annotations
 
 import json
 
+from cglp_core.analysis.stability import h_beta_test, StabilityResult
+from cglp_core.model.describing_function import hosidf
+from cglp_core.model.elements import cglp_gfore, cglp_gsore, clegg_integrator, fore, generalized_ci
+from cglp_core.model.reset_system import ResetSystem, series
 import control
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
-
-from cglp_core.model.describing_function import hosidf
-from cglp_core.model.elements import (cglp_gfore, cglp_gsore, clegg_integrator, fore,
-                                generalized_ci)
-from cglp_core.model.reset_system import ResetSystem, series
-from cglp_core.analysis.stability import StabilityResult, h_beta_test
 
 S = control.tf('s')
 # Stage model (SPEC section 4) in SI units: m/V.  Passed as a StateSpace so that
@@ -191,9 +205,13 @@ def test_per_state_reset_values_add_jump_condition():
 # ----------------------------------------------------------------------------- not certified
 
 def test_reset_integrator_on_relative_degree_two_plant_cannot_pass():
-    """Base stable, H_beta impossible: for every admissible P the (rho, rho) entry of
+    """
+    Check that a reset integrator on a relative-degree-two plant cannot pass.
+
+    Base stable, H_beta impossible: for every admissible P the (rho, rho) entry of
     A^T P + P A is 2 (beta C_p A_p,rho + P_rho A_rho,rho) = 0, because C_p B_p = 0
-    (relative degree 2) and the integrator has A_rho,rho = 0."""
+    (relative degree 2) and the integrator has A_rho,rho = 0.
+    """
     ctrl, _ = stage_design('ri', 0.5)
     assert max(closed_loop_poles(ctrl, G_SS).real) < 0          # base stable
     A, Cp, n_p, n_rho = reordered_closed_loop(ctrl, G_SS)
@@ -219,7 +237,8 @@ def test_reset_integrator_on_relative_degree_two_plant_cannot_pass():
 
 
 def _frequency_grid_relaxation(A, Cp, n_p, n_rho, w):
-    """max t with He H_beta(jw_k) >= t I on a grid, P_rho >= t I, bounded variables.
+    """
+    Max t with He H_beta(jw_k) >= t I on a grid, P_rho >= t I, bounded variables.
 
     SPR needs positivity at every frequency, so t* <= 0 on a finite grid shows
     that no (beta, P_rho) exists -- solved here with cvxpy directly from the

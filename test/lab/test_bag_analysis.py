@@ -1,18 +1,40 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Bag analysis: exact statistics on bags written here, corrupt-bag errors via the CLI."""
 from __future__ import annotations
 
 import json
 import shutil
 
+from cglp_ros import cli
+from cglp_ros.bag import (
+    analyze_bag,
+    EmptyBagError,
+    FieldSink,
+    joint_state_cdr,
+    MissingTopicError,
+    NotABagError,
+    read_bag,
+    read_signal,
+    TruncatedBagError,
+    write_signal_bag,
+)
+from cglp_ros.wire import topics as T
+from cglp_ros.wire.codec import parse_joint_field
 import numpy as np
 import pytest
-
-from cglp_ros import cli
-from cglp_ros.wire import topics as T
-from cglp_ros.bag import (EmptyBagError, FieldSink, MissingTopicError, NotABagError,
-                         TruncatedBagError, analyze_bag, joint_state_cdr, read_bag, read_signal,
-                         write_signal_bag)
-from cglp_ros.wire.codec import parse_joint_field
 
 FS = 10_000
 N = 4_000
@@ -24,7 +46,7 @@ def _stamps(k):
 
 @pytest.fixture
 def known():
-    """A known error signal e_k (metres) with r_k and y_k = r_k - e_k, k = 0..N-1."""
+    """Give a known error signal e_k (metres) with r_k and y_k = r_k - e_k, k = 0..N-1."""
     rng = np.random.default_rng(7)
     k = np.arange(N)
     e = 3e-9 * rng.standard_normal(N) + 2e-9 * np.sin(2 * np.pi * 50 * k / FS)
@@ -118,7 +140,7 @@ def test_engines_and_rosbags_deserialisation_agree(tmp_path, known):
 
 
 def test_vectorised_cdr_matches_rosbags_on_irregular_messages():
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
     store = get_typestore(Stores.ROS2_JAZZY)
     types = store.types
     rng = np.random.default_rng(3)
@@ -206,7 +228,7 @@ def test_truncated_mcap_with_metadata(tmp_path, known, capsys):
 def test_killed_writer_metadata_missing(tmp_path, known, capsys):
     """What SIGKILL leaves: no metadata.yaml, mcap without summary/footer (cut after a chunk)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
     store = get_typestore(Stores.ROS2_JAZZY)
     w = Writer(tmp_path / 'rec' / 'split_0000', version=9, storage_plugin=StoragePlugin.MCAP)
     w.open()
@@ -302,9 +324,9 @@ def test_split_killed_before_anything_reached_disk(tmp_path, known, capsys):
                                            ('FILE', 'MCAP'), ('MESSAGE', 'SQLITE3'),
                                            ('FILE', 'SQLITE3')])
 def test_compressed_bags(tmp_path, known, mode, storage):
-    """zstd chunks (as ros2 bag record presets write), per-message and whole-file modes."""
+    """Zstd chunks (as ros2 bag record presets write), per-message and whole-file modes."""
     from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
     store = get_typestore(Stores.ROS2_JAZZY)
     w = Writer(tmp_path / 'bag', version=9, storage_plugin=StoragePlugin[storage])
     w.set_compression(CompressionMode[mode], CompressionFormat.ZSTD)

@@ -1,3 +1,17 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """A damaged bag is never called complete: CRCs, counts, splits, duplicates, JSON (issue 13)."""
 from __future__ import annotations
 
@@ -7,12 +21,11 @@ import sqlite3
 import struct
 import zlib
 
+from cglp_ros import cli
+from cglp_ros.bag import analyze_bag, TruncatedBagError, write_signal_bag
+from cglp_ros.wire import topics as T
 import numpy as np
 import pytest
-
-from cglp_ros import cli
-from cglp_ros.bag import TruncatedBagError, analyze_bag, write_signal_bag
-from cglp_ros.wire import topics as T
 
 FS = 10_000
 N = 12_000              # 4 topics x 12k messages: five 1 MiB chunks
@@ -263,11 +276,11 @@ def test_recorder_writes_chunk_crcs(tmp_path):
     """The recorder writes through the same CRC-filling writer (in-process, no DDS traffic)."""
     pytest.importorskip('rclpy')
     import os
-    import rclpy
-    from rclpy.context import Context
 
     from cglp_ros.bag import joint_state_cdr
     from cglp_ros.nodes.recorder import BagRecorder
+    import rclpy
+    from rclpy.context import Context
     context = Context()
     rclpy.init(context=context, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
     try:

@@ -1,15 +1,34 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The bag package's seams: storage protocol, per-reader definitions, shared codec, plots."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
-from cglp_ros.bag import (BagAnalysis, analyze_bag, joint_state_cdr, open_bag, read_signal,
-                          write_signal_bag)
+from cglp_ros.bag import (
+    analyze_bag,
+    BagAnalysis,
+    joint_state_cdr,
+    open_bag,
+    read_signal,
+    write_signal_bag,
+)
 from cglp_ros.bag.storage_mcap import McapReader
 from cglp_ros.bag.storage_sqlite3 import Sqlite3Reader
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import decode_joint, parse_joint_field
+import numpy as np
+import pytest
 
 FS = 10_000
 N = 3_000
@@ -20,9 +39,9 @@ def _stamps(k):
 
 
 def _custom_bag(path, definition: str, fields: dict, n: int = 50):
-    """A bag of ``cglp_test/msg/Sample`` messages whose definition is ``definition``."""
+    """Write a bag of ``cglp_test/msg/Sample`` messages whose definition is ``definition``."""
     from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from rosbags.typesys import get_types_from_msg, get_typestore, Stores
     store = get_typestore(Stores.EMPTY)
     store.register(get_types_from_msg(definition, 'cglp_test/msg/Sample'))
     cls = store.types['cglp_test/msg/Sample']
@@ -85,7 +104,7 @@ def test_open_bag_signal_and_sample_indices(tmp_path):
 
 def test_vectorised_parse_and_struct_codec_read_one_layout():
     """Big-endian and XCDR2 messages leave the vectorised path for decode_joint, same values."""
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
     store = get_typestore(Stores.ROS2_JAZZY)
     types = store.types
     raws = []

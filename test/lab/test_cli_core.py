@@ -1,12 +1,25 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The df and design command-line contract."""
 from __future__ import annotations
 
 import json
 
+from cglp_ros.cli import main
 import numpy as np
 import pytest
-
-from cglp_ros.cli import main
 
 
 def run_json(capsys, *argv):
@@ -85,9 +98,9 @@ def test_design_sweep_lists_eighteen_designs(capsys):
 
 
 def test_stability_verdicts_through_the_cli(capsys):
-    import control
     from cglp_core.design import design_same_bandwidth
     from cglp_core.model.plant import stage_model
+    import control
     out = run_json(capsys, 'stability', 'cglp-gfore', '--gamma', '0.4', '--json')
     assert out['verdict'] == 'certified'
     assert out['design']['gamma'] == 0.4

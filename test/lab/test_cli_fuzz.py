@@ -1,4 +1,19 @@
-"""Bad numbers on the command line: one line naming the flag and exit 2, never a traceback.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Bad numbers on the command line: one line naming the flag and exit 2, never a traceback.
 
 The inputs the adversarial pass of issue 13 found, then hypothesis drawing
 random values (NaN, infinities, huge, tiny, negative, integers beyond int64)
@@ -10,11 +25,10 @@ from __future__ import annotations
 
 import argparse
 
-import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
 from cglp_ros.cli import build_parser, main
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
+import pytest
 
 
 def _exit_status(argv) -> int:

@@ -1,17 +1,30 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Identification of the emulated stage against the ZOH-sampled model (SPEC section 7)."""
 from __future__ import annotations
 
 import json
 import math
 
-import numpy as np
-import pytest
-import scipy.signal
-
 from cglp_core.model.frf_data import CSV_COLUMNS, FRFData
 from cglp_core.model.plant import MODEL_DEN, MODEL_NUM_UM_PER_V, UM
 from cglp_ros.cli import main
-from cglp_ros.lab.identify import MAX_SAMPLES, identify, plan_excitation
+from cglp_ros.lab.identify import identify, MAX_SAMPLES, plan_excitation
+import numpy as np
+import pytest
+import scipy.signal
 from stage_sim.physics import make_stage
 
 FS = 10e3
@@ -124,11 +137,11 @@ def test_predicted_peak_displacement_matches_the_run():
 
 
 @pytest.mark.parametrize('kwargs,limit', [
-    (dict(amplitude=500.0), r'amplitude must lie in \(0, 100\] V'),
-    (dict(duration=1e4), r'duration must lie in \(0, 600\] s'),
-    (dict(duration=3.0), r'at least 4 s'),
-    (dict(w_max=TWO_PI * 6e3), r'w_max must lie'),
-    (dict(kind='square'), 'excitation must be one of'),
+    ({'amplitude': 500.0}, r'amplitude must lie in \(0, 100\] V'),
+    ({'duration': 1e4}, r'duration must lie in \(0, 600\] s'),
+    ({'duration': 3.0}, r'at least 4 s'),
+    ({'w_max': TWO_PI * 6e3}, r'w_max must lie'),
+    ({'kind': 'square'}, 'excitation must be one of'),
 ])
 def test_bad_plans_name_the_limit(kwargs, limit):
     with pytest.raises(ValueError, match=limit):
@@ -158,7 +171,7 @@ def test_cli_identify_writes_csv_json_and_plot(tmp_path, capsys):
     # the exact path given is written when it has a suffix
     other = tmp_path / 'plot.img'
     assert main(['identify', '--duration', '4', '--amplitude', '1', '--plot', str(other)]) == 0
-    assert other.read_bytes()[:4] == b"\x89PNG" and f"wrote {other}" in capsys.readouterr().out
+    assert other.read_bytes()[:4] == b'\x89PNG' and f'wrote {other}' in capsys.readouterr().out
     # and the file designs: identify -> design --plant-frf
     assert main(['design', 'cglp-gfore', '--gamma', '0', '--plant-frf', str(csv_path),
                  '--json']) == 0

@@ -1,4 +1,19 @@
-"""One parameter schema: CLI flags, README, choice lists and lifecycle rules follow it.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+One parameter schema: CLI flags, README, choice lists and lifecycle rules follow it.
 
 The command-line flags that mirror a ROS parameter are listed here by hand
 (which flag stands for which parameter is the independent fact); the test then
@@ -11,12 +26,11 @@ from __future__ import annotations
 import argparse
 import ast
 import math
-import re
 from pathlib import Path
-
-import pytest
+import re
 
 from cglp_ros import params as P
+import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SAME = object()          # the flag's default is the parameter's default
@@ -109,7 +123,8 @@ def parsers():
 
 
 def _parse(parsers, command, *extra, element=None):
-    """The namespace, or None when the parser refuses (exit status 2).
+    """
+    Return the namespace, or None when the parser refuses (exit status 2).
 
     ``element`` replaces the positional ELEMENT of the base arguments.
     """
@@ -135,7 +150,7 @@ def _action(parsers, command, flag):
 
 
 def _in_range(p: P.Param, value: float, unset_allowed: bool) -> bool:
-    """The range as written in the schema, evaluated here (not by the schema's own code)."""
+    """Apply the range as written in the schema, here (not by the schema's own code)."""
     if math.isnan(value):
         return False
     if p.lo is not None and (value < p.lo or (p.lo_open and value == p.lo)):

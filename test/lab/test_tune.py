@@ -1,4 +1,19 @@
-"""cglp tune (issue 16): the tuner beats the gamma sweep, design files round-trip, bad input.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+cglp tune (issue 16): the tuner beats the gamma sweep, design files round-trip, bad input.
 
 Budgets are small (0.5 s experiments, two noise seeds, 40 trials) so the file
 stays well under a minute; every assertion is deterministic by seed.
@@ -8,19 +23,22 @@ from __future__ import annotations
 import json
 import math
 
+from cglp_core.design import design_same_bandwidth
+from cglp_core.design_file import (
+    design_to_json,
+    load_design_file,
+    save_design_file,
+    SCHEMA_VERSION,
+)
+from cglp_core.errors import InputError, ParameterError
+from cglp_core.sim.experiment import ExperimentConfig
+from cglp_ros.cli import main
+from cglp_ros.lab import tune as T
+from cglp_ros.lab.experiments import run_experiment
 import numpy as np
 import pytest
 
-pytest.importorskip('optuna')
-
-from cglp_core.design import design_same_bandwidth  # noqa: E402
-from cglp_core.design_file import (SCHEMA_VERSION, design_to_json, load_design_file,  # noqa: E402
-                                   save_design_file)
-from cglp_core.errors import InputError, ParameterError  # noqa: E402
-from cglp_core.sim.experiment import ExperimentConfig  # noqa: E402
-from cglp_ros.cli import main  # noqa: E402
-from cglp_ros.lab import tune as T  # noqa: E402
-from cglp_ros.lab.experiments import run_experiment  # noqa: E402
+pytest.importorskip('optuna')   # cglp_ros.lab.tune imports it only when it tunes
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -224,7 +242,7 @@ def test_cglp_tune_writes_its_outputs(capsys, tmp_path):
 
 
 def test_an_experiment_plan_runs_the_design_file_beside_the_linear_pid(tmp_path):
-    from cglp_ros.lab.experiment import ExperimentPlan, design_all
+    from cglp_ros.lab.experiment import design_all, ExperimentPlan
     design = design_same_bandwidth('cglp-gfore', 0.25, wr_ratio=0.6, wf_ratio=9.0)
     path = str(save_design_file(design, tmp_path / 'd.json'))
     plan = ExperimentPlan(design_file=path, stage='nominal')

@@ -1,4 +1,19 @@
-"""The folder order is the import order: every import of every module obeys the layers.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The folder order is the import order: every import of every module obeys the layers.
 
 Layers, lowest first (a module may import its own layer and the ones below):
 
@@ -27,9 +42,9 @@ from __future__ import annotations
 
 import ast
 import json
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -104,7 +119,7 @@ OURS = set(MODULES)
 
 
 def _ours(imported: str) -> str | None:
-    """The module of ours that ``imported`` names (longest match), if any."""
+    """Return the module of ours that ``imported`` names (longest match), if any."""
     parts = imported.split('.')
     for n in range(len(parts), 0, -1):
         candidate = '.'.join(parts[:n])

@@ -1,4 +1,19 @@
-"""package.xml declares every third-party import of the package and its tests as a rosdep key.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+package.xml declares every third-party import of the package and its tests as a rosdep key.
 
 rosdep reads package.xml, not setup.py: an import missing here is an ImportError
 on the first ``ros2 run`` of a lab PC set up with ``rosdep install``.
@@ -6,9 +21,9 @@ on the first ``ros2 run`` of a lab PC set up with ``rosdep install``.
 from __future__ import annotations
 
 import ast
+from pathlib import Path
 import sys
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 OURS = {'cglp_core', 'cglp_ros', 'stage_sim'}

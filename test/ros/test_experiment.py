@@ -1,12 +1,25 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """``cglp experiment`` end to end: ROS lockstep runs, bags, results.json, report, --from."""
 from __future__ import annotations
 
 import json
 import math
 
-import pytest
-
 from cglp_ros.cli import main
+import pytest
 
 DURATION = 0.5
 
@@ -14,6 +27,7 @@ DURATION = 0.5
 @pytest.fixture(scope='module')
 def experiment_dir(tmp_path_factory):
     import os
+
     from conftest import next_domain_id
     os.environ['ROS_DOMAIN_ID'] = str(next_domain_id())
     out = tmp_path_factory.mktemp('experiment')
@@ -73,13 +87,14 @@ def test_from_a_directory_that_is_not_an_experiment(tmp_path, capsys):
 
 
 def test_a_run_that_stopped_early_is_reported_diverged(tmp_path):
-    """A diverged run can end inside the settling window; it must not break the analysis.
+    """
+    A diverged run can end inside the settling window; it must not break the analysis.
 
     Divergence is what the controller reports on /diagnostics, not a short record.
     """
-    import numpy as np
     from cglp_ros.bag import write_signal_bag
-    from cglp_ros.lab.experiment import ExperimentPlan, analyze_run_dir
+    from cglp_ros.lab.experiment import analyze_run_dir, ExperimentPlan
+    import numpy as np
     fs, n_full, n_short = 10e3, 5000, 600
     plan = ExperimentPlan(gammas=(0.4,), elements=('cglp-gfore',), tests=('precision',),
                           duration=n_full / fs)
@@ -108,7 +123,7 @@ def test_a_run_that_stopped_early_is_reported_diverged(tmp_path):
 
 
 def _runner_interrupted_at(stop_at: int, calls: list):
-    """A stand-in for run_lockstep that is stopped by Ctrl-C in its ``stop_at``-th run."""
+    """Make a stand-in for run_lockstep that is stopped by Ctrl-C in its ``stop_at``-th run."""
     from types import SimpleNamespace
 
     def runner(element, gamma, test, duration, stage, bag_path, **kw):

@@ -1,4 +1,19 @@
-"""The lab-PC launch file's per-node overrides win over config/cglp.yaml.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The lab-PC launch file's per-node overrides win over config/cglp.yaml.
 
 launch_ros cannot run here; this checks the rcl rule the launch file relies
 on, with the files launch_ros would pass: the installed parameter file, then
@@ -53,12 +68,13 @@ def test_launch_file_keys_overrides_by_full_name_and_types_duration():
     for call in node_calls:
         kw = {k.arg: k.value for k in call.keywords}
         assert isinstance(kw.get('namespace'), ast.Constant) and kw['namespace'].value == '/'
-    assert 'ParameterValue(LaunchConfiguration(\'duration\'), value_type=float)' in \
+    assert "ParameterValue(LaunchConfiguration('duration'), value_type=float)" in \
         (ROOT / 'launch' / 'cglp_stage.launch.py').read_text()
 
 
 def _launch_module(monkeypatch):
-    """The launch file's module with launch/launch_ros stood in (they are not installed here).
+    """
+    Load the launch file's module with launch/launch_ros stood in (not installed here).
 
     Only the file's own logic runs: which amplifier limit the controller gets.
     """

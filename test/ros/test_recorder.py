@@ -1,19 +1,32 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The recorder as a real subprocess over localhost DDS, stopped by real signals."""
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
-
-import numpy as np
-import pytest
 
 from cglp_ros import cli
 from cglp_ros.wire import topics as T
+import numpy as np
+import pytest
 
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.timeout(60)
@@ -74,9 +87,9 @@ class Recorder:
 
 @pytest.fixture
 def publisher(ros_context):
-    """A node in the test process with publishers for the recorded topics."""
-    import rclpy
+    """Make a node in the test process with publishers for the recorded topics."""
     from diagnostic_msgs.msg import DiagnosticArray
+    import rclpy
     from sensor_msgs.msg import JointState
     node = rclpy.create_node('test_publisher', context=ros_context)
     pubs = {t: node.create_publisher(JointState, t, T.data_qos()) for t in JS_TOPICS}
@@ -134,7 +147,7 @@ def _check_complete_bag(bag: Path, n: int, n_diag: int, storage: str, node):
     assert (splits[0] / f'split_0000.{"mcap" if storage == "mcap" else "db3"}').is_file()
     with Reader(splits[0]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-        assert counts == {**{t: n for t in JS_TOPICS}, T.DIAGNOSTICS: n_diag}
+        assert counts == {**dict.fromkeys(JS_TOPICS, n), T.DIAGNOSTICS: n_diag}
         assert reader.message_count == 4 * n + n_diag
         for c in reader.connections:      # definitions and hashes, as ros2 bag needs them
             assert c.msgdef.data.startswith('std_msgs/Header header')
@@ -274,11 +287,10 @@ def test_sigkill_loses_only_the_open_split(tmp_path, ros_domain_id, publisher):
 
 
 def test_bag_recorder_in_process(tmp_path, ros_context):
-    """BagRecorder on a node of the caller's own process and executor (bringup use)."""
+    """Run a BagRecorder on a node of the caller's own process and executor (bringup use)."""
+    from cglp_ros.nodes.recorder import BagRecorder
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-
-    from cglp_ros.nodes.recorder import BagRecorder
     node = rclpy.create_node('host', context=ros_context)
     from cglp_ros.nodes.recorder import RecorderError
     with pytest.raises(RecorderError, match='/extra has no header'):
@@ -310,9 +322,8 @@ def test_bag_recorder_in_process(tmp_path, ros_context):
 
 
 def test_types_outside_the_typestore_come_from_installed_msg_files():
-    from rosbags.typesys import Stores, get_typestore
-
-    from cglp_ros.nodes.recorder import RecorderError, _register_installed, parse_topics
+    from cglp_ros.nodes.recorder import _register_installed, parse_topics, RecorderError
+    from rosbags.typesys import get_typestore, Stores
     store = get_typestore(Stores.EMPTY)
     _register_installed('trajectory_msgs/msg/JointTrajectory', store)
     assert store.hash_rihs01('trajectory_msgs/msg/JointTrajectory') == \

@@ -1,10 +1,34 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The raw-CDR codec against rclpy, the stamps, and the parameter table (no DDS traffic)."""
 from __future__ import annotations
 
 import math
-import random
 from pathlib import Path
+import random
 
+from cglp_ros import params as P
+from cglp_ros.wire.codec import (
+    decode_clock,
+    decode_joint,
+    encode_clock,
+    encode_joint,
+    joint_decoder,
+    joint_encoder,
+)
+from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
 import numpy as np
 import pytest
 
@@ -13,11 +37,6 @@ pytest.importorskip('rclpy')
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
-
-from cglp_ros import params as P  # noqa: E402
-from cglp_ros.wire.codec import (decode_clock, decode_joint, encode_clock,  # noqa: E402
-                                 encode_joint, joint_decoder, joint_encoder)
-from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns  # noqa: E402
 
 SHAPES = [(1, 0, 0), (0, 0, 1), (1, 1, 1), (0, 0, 0), (2, 3, 1), (3, 0, 2)]
 ROOT = Path(__file__).resolve().parents[2]
@@ -82,8 +101,8 @@ def test_stamps_round_trip(fs):
 
 def test_injected_noise_is_prefix_consistent():
     """The controller indexes measurement_noise by k and grows its buffer on demand."""
-    from cglp_core.sim.simulate import measurement_noise
     from cglp_core.runtime.sample_loop import MeasurementNoise as _Noise
+    from cglp_core.sim.simulate import measurement_noise
     full = measurement_noise(5000, 5e-6, 3)
     noise = _Noise(5e-6, 3, n=100)
     assert [noise[k] for k in range(5000)] == full.tolist()
@@ -145,16 +164,16 @@ def test_config_yaml_is_generated_from_the_table():
 
 
 def test_nodes_accept_the_params_file(ros_context):
-    from rclpy.parameter import Parameter  # noqa: F401
     import rclpy
+    from rclpy.parameter import Parameter  # noqa: F401
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=ros_context.get_domain_id(),
                args=['--ros-args', '--params-file', str(ROOT / 'config' / 'cglp.yaml'),
                      '-p', 'controller:gamma:=0.25', '-p', 'controller:autostart:=false'])
     try:
         from cglp_ros.nodes.controller import ControllerNode
-        from cglp_ros.nodes.trajectory import TrajectoryNode
         from cglp_ros.nodes.stage import StageNode
+        from cglp_ros.nodes.trajectory import TrajectoryNode
         c = ControllerNode(context=ctx)
         s = StageNode(context=ctx, parameter_overrides=[Parameter('autostart', value=False)])
         t = TrajectoryNode(context=ctx)

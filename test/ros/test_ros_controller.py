@@ -1,4 +1,19 @@
-"""The controller node over real DDS, driven sample by sample by a test-side stage.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The controller node over real DDS, driven sample by sample by a test-side stage.
 
 The harness (test/ros_harness.py) publishes r_k and y_k, waits for u_k and
 steps a nominal stage model, so each test can replay the same loop offline
@@ -7,8 +22,8 @@ with ``RuntimeController`` and compare the command sequences exactly.
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
+import sys
 
 import numpy as np
 import pytest
@@ -217,7 +232,7 @@ def rt_harness(ros_context):
 
 
 def rt_loop(h, r, ff, start, stop, plant):
-    """The realtime node closes on what it holds: hand it r_k before y_k."""
+    """Run the realtime node, which closes on what it holds: hand it r_k before y_k."""
     us = []
     for k in range(start, stop):
         h.send_reference(k, r[k], ff[k])

@@ -1,14 +1,27 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The test domain chooser: honours ROS_DOMAIN_ID, else never hands out a domain in use."""
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import socket
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-
 import ros_domains as R
 
 HERE = Path(__file__).resolve().parent
@@ -74,7 +87,7 @@ def test_fixture_domain(ros_domain_id):
 @pytest.mark.parametrize('domain_env', ['42', None])
 def test_conftest_honours_ros_domain_id_else_takes_a_free_one(domain_env):
     env = {k: v for k, v in os.environ.items() if k not in ('ROS_DOMAIN_ID',
-                                                             'ROS_AUTOMATIC_DISCOVERY_RANGE')}
+                                                            'ROS_AUTOMATIC_DISCOVERY_RANGE')}
     env['CGLP_EXPECT_DOMAIN'] = domain_env or 'free'
     if domain_env is not None:
         env['ROS_DOMAIN_ID'] = domain_env

@@ -1,5 +1,22 @@
-"""Controller faults and lifecycle over real rclpy: re-activation, bounded buffers,
-transitions that raise, implausible stamps, the executor fallback, bringup's signals.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Controller faults and lifecycle over real rclpy.
+
+Re-activation, bounded buffers, transitions that raise, implausible stamps, the
+executor fallback, bringup's signals.
 
 Time limits here only guard against hangs; no assertion depends on how fast a
 run is.
@@ -7,11 +24,11 @@ run is.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -44,7 +61,7 @@ def spin_for(executor, seconds: float) -> None:
 
 def lockstep_bringup(context, n, element='cglp-gfore', **params):
     """Stage, trajectory, controller and a monitor of n samples (no recorder), started."""
-    from cglp_ros.bringup import Bringup, _split_params, experiment_overrides
+    from cglp_ros.bringup import _split_params, Bringup, experiment_overrides
     base = experiment_overrides('tracking', n / 1e4, 'nominal')
     base.update({'controller.element': element, 'controller.gamma': 0.5,
                  'controller.diagnostics_period_s': 3600.0})
@@ -176,13 +193,13 @@ def test_references_stay_bounded_while_inactive_and_activate_uses_them(ros_conte
 
 # ---------------------------------------------------------------- 4. lifecycle errors
 def test_configure_error_is_reported_and_a_later_configure_is_clean(ros_context, monkeypatch):
+    from cglp_ros.nodes import controller as C
+    from cglp_ros.nodes.common import make_executor
+    from cglp_ros.wire import topics as T
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.lifecycle import TransitionCallbackReturn
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-    from cglp_ros.nodes import controller as C
-    from cglp_ros.wire import topics as T
-    from cglp_ros.nodes.common import make_executor
 
     ctrl = C.ControllerNode(context=ros_context, parameter_overrides=[
         Parameter('autostart', value=False), Parameter('diagnostics_period_s', value=3600.0)])
@@ -244,8 +261,8 @@ def test_configure_error_is_reported_and_a_later_configure_is_clean(ros_context,
 # ---------------------------------------------------------------- 3. stage restart
 def test_a_new_encoder_publisher_resynchronises_the_loop(ros_context):
     """A restarted stage (a new publisher) starts again at sample 0 with no quiet gap."""
-    from sensor_msgs.msg import JointState
     from cglp_ros.wire import topics as T
+    from sensor_msgs.msg import JointState
     h = Harness(ros_context, {'element': 'cglp-gfore', 'gamma': 0.5,
                               'diagnostics_period_s': 3600.0})
     try:
@@ -301,8 +318,8 @@ def test_cleanup_and_configure_keep_the_waiting_lockstep_sample(ros_context):
 # ---------------------------------------------------------------- 5. injected noise
 @pytest.mark.parametrize('chunk', [4096, 1000])
 def test_noise_by_counter_is_bit_equal_to_measurement_noise(chunk):
-    from cglp_core.sim.simulate import measurement_noise
     from cglp_core.runtime.sample_loop import MeasurementNoise as _Noise
+    from cglp_core.sim.simulate import measurement_noise
     a, seed = 5e-6, 11
     n = 5 * chunk + 7
     full = measurement_noise(n, a, seed)
@@ -351,8 +368,8 @@ def test_wall_clock_stamps_with_noise_give_a_diagnostic_not_a_crash(ros_context)
 
 # ---------------------------------------------------------------- 6. executor fallback
 def test_make_executor_falls_back_without_the_events_executor(ros_context, monkeypatch):
-    from rclpy.executors import SingleThreadedExecutor
     from cglp_ros.nodes.common import make_executor
+    from rclpy.executors import SingleThreadedExecutor
     monkeypatch.setitem(sys.modules, 'rclpy.experimental', None)   # as in rclpy < 7.1.4
     with pytest.warns(RuntimeWarning, match='EventsExecutor'):
         ex = make_executor(ros_context)
@@ -367,11 +384,15 @@ def test_make_executor_falls_back_without_the_events_executor(ros_context, monke
 
 # ---------------------------------------------------------------- 7. bringup and signals
 def test_bringup_waiting_for_topics_stops_cleanly_on_sigint(ros_context, tmp_path):
-    """The recorder leaves /cglp/encoder unrecorded: bringup waits for a match that never
-    comes; SIGINT must end it with status 0 and no traceback."""
-    from rclpy.node import Node
-    from cglp_ros.wire import topics as T
+    """
+    Check that bringup waiting for topics stops cleanly on SIGINT.
+
+    The recorder leaves /cglp/encoder unrecorded: bringup waits for a match that never
+    comes; SIGINT must end it with status 0 and no traceback.
+    """
     from cglp_ros.nodes.common import make_executor
+    from cglp_ros.wire import topics as T
+    from rclpy.node import Node
     probe = Node('probe', context=ros_context)
     ex = make_executor(ros_context)
     ex.add_node(probe)
@@ -399,7 +420,7 @@ def test_bringup_waiting_for_topics_stops_cleanly_on_sigint(ros_context, tmp_pat
 
 
 def test_wait_matched_returns_false_on_stop(ros_context):
-    from cglp_ros.bringup import Bringup, _split_params
+    from cglp_ros.bringup import _split_params, Bringup
     bring = Bringup(ros_context, _split_params({}), record=False, monitor_samples=None)
     try:
         extra = bring.controller.create_publisher(

@@ -1,15 +1,28 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """In-process bringup: the lockstep ROS loop reproduces the offline simulation exactly."""
 from __future__ import annotations
 
+from cglp_core.design import design_from_params
+from cglp_core.sim.experiment import ExperimentConfig
+from cglp_ros.bringup import read_bag_signal, run_lockstep
+from cglp_ros.lab.experiments import run_experiment
 import numpy as np
 import pytest
 
-pytest.importorskip('rclpy')
-
-from cglp_core.sim.experiment import ExperimentConfig
-from cglp_ros.lab.experiments import run_experiment  # noqa: E402
-from cglp_core.design import design_from_params  # noqa: E402
-from cglp_ros.bringup import read_bag_signal, run_lockstep  # noqa: E402
+pytest.importorskip('rclpy')   # the imports above do not need it; the tests do
 
 pytestmark = pytest.mark.timeout(180)
 

@@ -1,20 +1,33 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Each node in its own process (``python -m ...``), own ROS_DOMAIN_ID: same result as offline."""
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import subprocess
 import sys
 import time
-from pathlib import Path
 
+from cglp_core.design import design_from_params
+from cglp_core.sim.experiment import ExperimentConfig
+from cglp_ros.lab.experiments import run_experiment
 import numpy as np
 import pytest
 
-pytest.importorskip('rclpy')
-
-from cglp_core.sim.experiment import ExperimentConfig
-from cglp_ros.lab.experiments import run_experiment  # noqa: E402
-from cglp_core.design import design_from_params  # noqa: E402
+pytest.importorskip('rclpy')   # the imports above do not need it; the tests do
 
 pytestmark = pytest.mark.timeout(240)
 ROOT = Path(__file__).resolve().parents[2]
@@ -29,10 +42,10 @@ def start(module, *params, log):
 
 
 def test_separate_processes_match_offline(ros_context, tmp_path):
-    import rclpy
-    from rclpy.node import Node
     from cglp_ros.bringup import _Monitor
     from cglp_ros.nodes.common import make_executor, stop_processes
+    import rclpy
+    from rclpy.node import Node
 
     duration, n = 1.0, 10000
     common = [f'duration:={duration}', 'mode:=lockstep', 'sample_rate_hz:=10000.0']

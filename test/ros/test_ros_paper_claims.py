@@ -1,4 +1,19 @@
-"""The paper's claims over ROS: a quick lockstep experiment on the spyder preset.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The paper's claims over ROS: a quick lockstep experiment on the spyder preset.
 
 The same checks as ``test_paper_claims.py``, but through the nodes, the bags and
 the analysis that ``bash scripts/main.sh`` runs; and the saturation study that
@@ -8,15 +23,15 @@ from __future__ import annotations
 
 import json
 
-import pytest
-
 from cglp_ros.cli import main
+import pytest
 
 DURATION = 0.6
 
 
 def _experiment(tmp_path_factory, name, *flags):
     import os
+
     from conftest import next_domain_id
     os.environ['ROS_DOMAIN_ID'] = str(next_domain_id())
     out = tmp_path_factory.mktemp(name)

@@ -1,4 +1,19 @@
-"""The rt_controller node over real DDS (localhost): every sample published once, gamma, 0 V.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The rt_controller node over real DDS (localhost): every sample published once, gamma, 0 V.
 
 The node runs its real-time loop against the stage emulator for a few seconds
 of wall time; the assertions are on accounting (what the loop ran equals what
@@ -8,12 +23,11 @@ from __future__ import annotations
 
 import time
 
+from cglp_core.runtime.rt_runner import FLAG_SWITCH
 import numpy as np
 import pytest
 
-pytest.importorskip('rclpy')
-
-from cglp_core.runtime.rt_runner import FLAG_SWITCH  # noqa: E402
+pytest.importorskip('rclpy')   # the import above does not need it; the tests do
 
 BATCH = 500
 
@@ -32,19 +46,22 @@ def _spin_for(executor, seconds):
 
 
 def test_rt_node_publishes_every_sample_once_switches_gamma_and_stops_at_zero(ros_context):
+    from cglp_ros.nodes.common import make_executor
+    from cglp_ros.nodes.rt_controller import (
+        DIAG_NAME,
+        LIVE_TOPIC,
+        RtControllerNode,
+        TELEMETRY_LAYOUT,
+        TELEMETRY_TOPIC,
+    )
+    from cglp_ros.wire import topics as T
     from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.lifecycle import TransitionCallbackReturn
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-    from rclpy.lifecycle import TransitionCallbackReturn
     from rclpy.parameter_client import AsyncParameterClient
-    from std_msgs.msg import Float64MultiArray
-
-    from cglp_ros.wire import topics as T
-    from cglp_ros.nodes.common import make_executor
     from sensor_msgs.msg import JointState
-
-    from cglp_ros.nodes.rt_controller import (DIAG_NAME, LIVE_TOPIC, TELEMETRY_LAYOUT, TELEMETRY_TOPIC,
-                                  RtControllerNode)
+    from std_msgs.msg import Float64MultiArray
 
     node = RtControllerNode(context=ros_context, parameter_overrides=[
         Parameter('autostart', value=False), Parameter('duration', value=5.0),
@@ -143,13 +160,12 @@ def test_rt_node_publishes_every_sample_once_switches_gamma_and_stops_at_zero(ro
 
 def test_rt_node_reports_a_failing_read_as_error_and_recovers(ros_context):
     """A driver whose read() raises for 1000 calls: ERROR diagnostics, 0 V, then recovery."""
+    from cglp_ros.nodes.common import make_executor
+    from cglp_ros.nodes.rt_controller import DIAG_NAME, RtControllerNode
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.lifecycle import TransitionCallbackReturn
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-
-    from cglp_ros.nodes.common import make_executor
-    from cglp_ros.nodes.rt_controller import DIAG_NAME, RtControllerNode
 
     node = RtControllerNode(context=ros_context, parameter_overrides=[
         Parameter('autostart', value=False), Parameter('diagnostics_period_s', value=0.1),
@@ -174,7 +190,7 @@ def test_rt_node_reports_a_failing_read_as_error_and_recovers(ros_context):
 
         class FailingRead:
             limits, fs = inner.limits, inner.fs
-            open, write, close = inner.open, inner.write, inner.close
+            open, write, close = inner.open, inner.write, inner.close  # noqa: A003 (Hardware)
             safe_output, sync_clock = inner.safe_output, inner.sync_clock
 
             @property
@@ -210,10 +226,9 @@ def test_rt_node_reports_a_failing_read_as_error_and_recovers(ros_context):
 
 
 def test_a_driver_class_plugs_in_by_name_and_the_template_says_what_is_missing(ros_context):
+    from cglp_ros.nodes.rt_controller import RtControllerNode
     from rclpy.lifecycle import TransitionCallbackReturn
     from rclpy.parameter import Parameter
-
-    from cglp_ros.nodes.rt_controller import RtControllerNode
 
     node = RtControllerNode(context=ros_context, parameter_overrides=[
         Parameter('autostart', value=False),
@@ -228,11 +243,10 @@ def test_a_driver_class_plugs_in_by_name_and_the_template_says_what_is_missing(r
 
 
 def test_rt_node_goes_inactive_with_an_error_when_the_loop_diverges(ros_context):
-    from rclpy.lifecycle import TransitionCallbackReturn
-    from rclpy.parameter import Parameter
-
     from cglp_ros.nodes.common import make_executor
     from cglp_ros.nodes.rt_controller import RtControllerNode
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
 
     # a 0.2 um error limit: the tracking run "diverges" within the first samples
     node = RtControllerNode(context=ros_context, parameter_overrides=[

@@ -1,16 +1,32 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Feedforward: inverse model with low-pass vs the analytic derivative form."""
 from __future__ import annotations
 
 import math
 
+from cglp_core.model.plant import stage_model
+from cglp_core.sim.feedforward import (
+    analytic_feedforward,
+    feedforward_filter,
+    inverse_model_feedforward,
+)
+from cglp_core.sim.trajectory import make4, profile, triangle
 import control
 import numpy as np
 import pytest
-
-from cglp_core.sim.feedforward import (analytic_feedforward, feedforward_filter,
-                                   inverse_model_feedforward)
-from cglp_core.model.plant import stage_model
-from cglp_core.sim.trajectory import make4, profile, triangle
 from stage_sim import make_stage
 
 FS = 10e3
@@ -18,7 +34,7 @@ W_LP = 2 * math.pi * 1000.0
 
 
 def _um_formula(traj):
-    """SPEC's model in its identified units: position in um, command in V."""
+    """Evaluate SPEC's model in its identified units: position in um, command in V."""
     return (175.9 * 1e6 * traj.acc + 7738 * 1e6 * traj.vel + 1.361e6 * 1e6 * traj.pos) / 1.429e8
 
 

@@ -1,4 +1,19 @@
-"""The seed paper's headline claims, and the command limits that decide whether they hold.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The seed paper's headline claims, and the command limits that decide whether they hold.
 
 "Better tracking and precision at the same bandwidth": every CgLp-PID of the
 gamma sweep beats the linear PID in both tests, while the reset integrator,
@@ -11,13 +26,17 @@ from __future__ import annotations
 
 import math
 
-import pytest
-
-from cglp_core.design import GAMMAS, SCALE_RULES, design_same_bandwidth, gamma_sweep, \
-    reference_design
+from cglp_core.design import (
+    design_same_bandwidth,
+    gamma_sweep,
+    GAMMAS,
+    reference_design,
+    SCALE_RULES,
+)
 from cglp_core.runtime.divergence import U_LIMIT_DEFAULT
 from cglp_core.sim.experiment import ExperimentConfig
 from cglp_ros.lab.experiments import command_limits, run_experiment, run_sweep
+import pytest
 from stage_sim.presets import amplifier_limit
 
 CLAIM_GAMMAS = tuple(g for g in GAMMAS if g < 1.0)
@@ -119,11 +138,11 @@ def test_an_explicit_command_limit_wins_over_the_stage():
 
 
 @pytest.mark.parametrize('kwargs, match', [
-    (dict(saturation=0.0), 'saturation must lie in'),
-    (dict(saturation=-3.0), 'saturation must lie in'),
-    (dict(saturation=math.nan), 'saturation must lie in'),
-    (dict(u_min=math.nan), 'u_min must be a number'),
-    (dict(u_min=3.0, u_max=2.0), 'u_min must be below u_max'),
+    ({'saturation': 0.0}, 'saturation must lie in'),
+    ({'saturation': -3.0}, 'saturation must lie in'),
+    ({'saturation': math.nan}, 'saturation must lie in'),
+    ({'u_min': math.nan}, 'u_min must be a number'),
+    ({'u_min': 3.0, 'u_max': 2.0}, 'u_min must be below u_max'),
 ])
 def test_bad_limits_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):

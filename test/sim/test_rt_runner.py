@@ -1,4 +1,19 @@
-"""The real-time runner against the emulator: determinism, exact overrun accounting, faults.
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The real-time runner against the emulator: determinism, exact overrun accounting, faults.
 
 Independent truth: the offline simulator (``cglp_core.sim.experiment.run_experiment``)
 and a plain replay of the loop with ``RuntimeController.step`` and
@@ -12,17 +27,25 @@ import math
 import threading
 import time
 
+from cglp_core.design import design_from_params
+from cglp_core.runtime.controller import RuntimeController
+from cglp_core.runtime.hardware import DriverTemplate, HardwareLimits, Watchdog
+from cglp_core.runtime.rt_runner import (
+    deadline_ns,
+    FLAG_FAULT,
+    FLAG_MISSED,
+    FLAG_SWITCH,
+    hist_percentile_us,
+    RealtimeRunner,
+    SimulatedClock,
+    STUCK_POLLS,
+    TelemetryRing,
+    tick_index,
+)
+from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
+from cglp_ros.lab.experiments import run_experiment
 import numpy as np
 import pytest
-
-from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
-from cglp_ros.lab.experiments import run_experiment
-from cglp_core.runtime.hardware import HardwareLimits, Watchdog, DriverTemplate
-from cglp_core.runtime.rt_runner import (FLAG_FAULT, FLAG_MISSED, FLAG_SWITCH, STUCK_POLLS,
-                                 RealtimeRunner, SimulatedClock, TelemetryRing, deadline_ns,
-                                 hist_percentile_us, tick_index)
-from cglp_core.runtime.controller import RuntimeController
-from cglp_core.design import design_from_params
 from stage_sim.hardware import EmulatedStage
 from stage_sim.physics import make_stage
 
@@ -53,7 +76,7 @@ class Wrapped:
         self.limits, self.fs = inner.limits, inner.fs
         self.reads = self.writes = 0
 
-    def open(self):
+    def open(self):  # noqa: A003 (the Hardware protocol method name)
         self.inner.open()
 
     def sync_clock(self, clock, t0_ns):
@@ -152,9 +175,13 @@ def test_a_rejected_gamma_changes_nothing(design):
 
 # ---------------------------------------------------------------- overruns, exactly
 def _expected_slow_read_accounting(n_ticks, every, stall_periods):
-    """Independent model: the read call number ``every-1 (mod every)`` takes
+    """
+    Count what slow reads cost, by an independent model.
+
+    The read call number ``every-1 (mod every)`` takes
     ``stall_periods`` periods; its command is late and the ticks whose deadlines
-    passed meanwhile are skipped (never run)."""
+    passed meanwhile are skipped (never run).
+    """
     k = reads = skipped = late_writes = 0
     while k < n_ticks:
         slow = reads % every == every - 1
@@ -165,8 +192,8 @@ def _expected_slow_read_accounting(n_ticks, every, stall_periods):
             k += stall_periods
         else:
             k += 1
-    return dict(ticks=reads, late_writes=late_writes, skipped=skipped,
-                missed=late_writes + skipped)
+    return {'ticks': reads, 'late_writes': late_writes, 'skipped': skipped,
+            'missed': late_writes + skipped}
 
 
 def test_slow_read_every_50th_tick_counts_missed_deadlines_exactly(design):
@@ -224,8 +251,11 @@ def test_slow_write_counted(design):
 
 
 class StuckClock(SimulatedClock):
-    """A 'real' clock (the runner polls it) that advances 1 us per reading, and
-    freezes on demand for ``polls`` readings (sleeping on it does not help)."""
+    """
+    A 'real' clock (the runner polls it) that advances 1 us per reading.
+
+    It freezes on demand for ``polls`` readings (sleeping on it does not help).
+    """
 
     simulated = False
 
@@ -351,7 +381,7 @@ def test_watchdog_commands_zero_volts_when_the_loop_hangs(design):
 def test_watchdog_check_is_exact():
     state = {'last': 0, 'zeroed': 0}
     wd = Watchdog(0.01, lambda: state['last'], lambda: state.__setitem__('zeroed',
-                                                                        state['zeroed'] + 1))
+                                                                         state['zeroed'] + 1))
     assert not wd.check(now_ns=10**9)                 # nothing written yet: not armed
     state['last'] = 1_000_000_000
     assert not wd.check(now_ns=1_010_000_000)         # exactly the timeout: not yet
@@ -441,12 +471,16 @@ def test_a_silent_supervisor_stops_the_loop_at_zero_volts(design, engine):
 
 
 def test_separate_process_option_delivers_every_row_over_shared_memory(monkeypatch):
-    """Option (b) of the benchmark: the loop in a child process, accounting and telemetry
-    on shared memory; every tick it ran reaches the parent exactly once."""
+    """
+    Run option (b) of the benchmark: the loop in a child process.
+
+    Accounting and telemetry go over shared memory; every tick it ran reaches the
+    parent exactly once.
+    """
     from cglp_ros.bench import realtime as bench
     monkeypatch.setattr(bench, 'DURATION', 0.2)
     out = bench.process_variant()
-    assert 0 < out["ticks"] <= 2000 and out["rows"] == out["ticks"]
+    assert 0 < out['ticks'] <= 2000 and out['rows'] == out['ticks']
     assert 0.0 <= out['missed_fraction'] <= 1.0
 
 
@@ -473,14 +507,19 @@ def test_gamma_requests_in_a_row_while_running_are_each_applied_once(design, eng
 
 
 def test_real_clock_slow_reads_are_each_a_missed_deadline(design):
-    """Real clock, read() sleeping 300 us every 50th call: each of those ticks is flagged
-    missed (its write comes after the next deadline), whatever else the machine does."""
+    """
+    Run on the real clock with read() sleeping 300 us every 50th call.
+
+    Each of those ticks is flagged missed (its write comes after the next deadline),
+    whatever else the machine does.
+    """
     config = ExperimentConfig(test='tracking', duration=0.5, skip_s=0.0)
     r, u_ff, noise = experiment_signals(config)
     inner = EmulatedStage(initial_position=float(r[0]))
     slow_ticks = []
 
     class SlowRead(Wrapped):
+
         def read(self):
             y, t = self.inner.read()
             n = self.reads

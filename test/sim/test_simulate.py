@@ -1,3 +1,17 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Offline closed-loop simulator, experiments, divergence and metrics."""
 from __future__ import annotations
 
@@ -8,22 +22,20 @@ import os
 import subprocess
 import sys
 
+from cglp_core.design import design_from_params, GAMMAS
+from cglp_core.model.describing_function import describing_function
+from cglp_core.model.plant import stage_model
+from cglp_core.runtime.controller import RuntimeController
+from cglp_core.runtime.divergence import DivergenceMonitor
+from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
+from cglp_core.sim.frf import element_response, make_element
+from cglp_core.sim.metrics import DEFAULT_SKIP_S, metrics
+from cglp_core.sim.simulate import linear_closed_loop, LTIPlant, measurement_noise, simulate
+from cglp_ros.lab.experiments import run_experiment, run_sweep
 import control
 import numpy as np
 import pytest
 from scipy.signal import dlsim
-
-from cglp_core.design import GAMMAS
-from cglp_core.runtime.divergence import DivergenceMonitor
-from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
-from cglp_ros.lab.experiments import run_experiment, run_sweep
-from cglp_core.sim.frf import element_response, make_element
-from cglp_core.model.describing_function import describing_function
-from cglp_core.sim.metrics import DEFAULT_SKIP_S, metrics
-from cglp_core.model.plant import stage_model
-from cglp_core.runtime.controller import RuntimeController
-from cglp_core.design import design_from_params
-from cglp_core.sim.simulate import (LTIPlant, linear_closed_loop, measurement_noise, simulate)
 
 FS = 10e3
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -120,7 +132,7 @@ def test_loop_kernel_equals_step_kernel(element, gamma, aw):
     cfg = ExperimentConfig('tracking', duration=0.3)
     r, u_ff, _ = experiment_signals(cfg)
     noise = measurement_noise(r.size, 5e-6, 9)
-    kw = dict(u_min=-5.2, u_max=5.2, anti_windup=aw)      # saturates during the moves
+    kw = {'u_min': -5.2, 'u_max': 5.2, 'anti_windup': aw}      # saturates during the moves
     res = simulate(design, r, u_ff, noise, quantization=100e-9, **kw)
     rc = RuntimeController(design, **kw)
     plant = LTIPlant(None, FS, quantization=100e-9)
@@ -230,8 +242,8 @@ def test_divergence_monitor_semantics():
     assert 'diverged at t = 0.0500 s' in mon.message()
     mon.reset()
     assert not mon.diverged and mon.message() == 'ok'
-    for bad in (dict(e_limit=0.0), dict(u_limit=-1.0), dict(hold_samples=0),
-                dict(hold_samples=1.5)):
+    for bad in ({'e_limit': 0.0}, {'u_limit': -1.0}, {'hold_samples': 0},
+                {'hold_samples': 1.5}):
         with pytest.raises(ValueError):
             DivergenceMonitor(**bad)
 

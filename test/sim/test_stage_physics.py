@@ -1,3 +1,17 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Stage emulator physics against independent truth (python-control, closed forms)."""
 from __future__ import annotations
 
@@ -7,14 +21,13 @@ import os
 import subprocess
 import sys
 
+from cglp_core._jit import numba_available
+from cglp_core.model.plant import stage_model
 import control
 import numpy as np
 import pytest
 import scipy.stats
-
-from cglp_core.model.plant import stage_model
-from cglp_core._jit import numba_available
-from stage_sim import StageConfig, make_stage, nominal_plant
+from stage_sim import make_stage, nominal_plant, StageConfig
 from stage_sim.physics import S_MEAS, stage_step_py
 from stage_sim.presets import amplifier_limit
 
@@ -26,8 +39,11 @@ REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 
 def _zoh_response(G, u):
-    """python-control's ZOH discretization of ``G``, simulated (its transfer-function
-    round trips cost ~1e-8 relative accuracy)."""
+    """
+    Simulate python-control's ZOH discretization of ``G``.
+
+    Its transfer-function round trips cost ~1e-8 relative accuracy.
+    """
     Gd = control.sample_system(G, TS, method='zoh')
     # output k of the stage is the position after step k, i.e. sample k + 1
     u = np.append(u, 0.0)
@@ -115,7 +131,7 @@ def test_nominal_step_response_matches_model():
 def test_rk4_matches_exact_zoh_when_effects_are_off(mode):
     rng = np.random.default_rng(3)
     u = np.repeat(rng.uniform(-3, 3, 200), 10)  # staircase with content up to ~1 kHz
-    extra = dict(mode_frequency=2500.0) if mode else {}
+    extra = {'mode_frequency': 2500.0} if mode else {}
     rk4 = make_stage('nominal', method='rk4', **extra).run(u)
     zoh = make_stage('nominal', **extra).run(u)
     truth = _exact_zoh_longdouble(mode, u)
@@ -350,7 +366,6 @@ def test_python_step_and_python_kernel_give_the_same_numbers():
 def test_kernel_can_be_passed_into_compiled_code(typed):
     import numba
     from numba import types
-
     from stage_sim import step_signature
 
     def closed_loop(step_fn, state, params, ref, kp):
@@ -416,15 +431,15 @@ def test_spyder_preset_defaults():
 
 
 @pytest.mark.parametrize('kwargs, name', [
-    (dict(fs=0.0), 'fs'), (dict(hardening=-0.1), 'hardening'), (dict(hardening=2.0), 'hardening'),
-    (dict(hardening_ref=0.0), 'hardening_ref'), (dict(mode_frequency=50.0), 'mode_frequency'),
-    (dict(mode_frequency=6000.0), 'mode_frequency'), (dict(mode_damping=0.0), 'mode_damping'),
-    (dict(mode_mass_ratio=1.0), 'mode_mass_ratio'), (dict(quantization=-1e-9), 'quantization'),
-    (dict(saturation=0.0), 'saturation'), (dict(delay=-1), 'delay'), (dict(delay=1.5), 'delay'),
-    (dict(noise_amplitude=math.nan), 'noise_amplitude'), (dict(noise_seed=-1), 'noise_seed'),
-    (dict(end_stop=0.0), 'end_stop'), (dict(substeps=5), 'substeps'),
-    (dict(method='euler'), 'method'),
-    (dict(method='zoh', hardening=0.1), 'method'),
+    ({'fs': 0.0}, 'fs'), ({'hardening': -0.1}, 'hardening'), ({'hardening': 2.0}, 'hardening'),
+    ({'hardening_ref': 0.0}, 'hardening_ref'), ({'mode_frequency': 50.0}, 'mode_frequency'),
+    ({'mode_frequency': 6000.0}, 'mode_frequency'), ({'mode_damping': 0.0}, 'mode_damping'),
+    ({'mode_mass_ratio': 1.0}, 'mode_mass_ratio'), ({'quantization': -1e-9}, 'quantization'),
+    ({'saturation': 0.0}, 'saturation'), ({'delay': -1}, 'delay'), ({'delay': 1.5}, 'delay'),
+    ({'noise_amplitude': math.nan}, 'noise_amplitude'), ({'noise_seed': -1}, 'noise_seed'),
+    ({'end_stop': 0.0}, 'end_stop'), ({'substeps': 5}, 'substeps'),
+    ({'method': 'euler'}, 'method'),
+    ({'method': 'zoh', 'hardening': 0.1}, 'method'),
 ])
 def test_config_validation_names_parameter(kwargs, name):
     with pytest.raises(ValueError, match=rf'^{name}'):

@@ -1,14 +1,27 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Tracking on the Spyder preset is feedforward-limited: the model-based FF is never exact."""
 from __future__ import annotations
 
+from cglp_core.design import reference_design
+from cglp_core.runtime.controller import RuntimeController
+from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
+from cglp_core.sim.simulate import simulate
+from cglp_ros.lab.experiments import run_experiment
 import numpy as np
 import pytest
-
-from cglp_core.design import reference_design
-from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
-from cglp_ros.lab.experiments import run_experiment
-from cglp_core.runtime.controller import RuntimeController
-from cglp_core.sim.simulate import simulate
 from stage_sim.physics import make_stage
 
 DURATION = 0.6

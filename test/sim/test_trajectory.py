@@ -1,15 +1,37 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Fourth-order trajectory: make4 timing, the two formulations, the triangle."""
 from __future__ import annotations
 
 import math
 
-import numpy as np
-import pytest
+from cglp_core.sim.trajectory import (
+    boxcar_profile,
+    DEFAULT_A,
+    DEFAULT_D,
+    DEFAULT_J,
+    DEFAULT_V,
+    evaluate,
+    make4,
+    profile,
+    triangle,
+)
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from cglp_core.sim.trajectory import (DEFAULT_A, DEFAULT_D, DEFAULT_J, DEFAULT_V, boxcar_profile,
-                                  evaluate, make4, profile, triangle)
+import numpy as np
+import pytest
 
 BOUND_OF = {'velocity': 'vel', 'acceleration': 'acc', 'jerk': 'jerk', 'snap': 'snap'}
 SIGNALS = ('pos', 'vel', 'acc', 'jerk', 'snap')
@@ -182,7 +204,8 @@ def test_triangle_with_period_and_dwell():
     assert tr.timing.bounds['velocity'] < DEFAULT_V  # a slower period needs less velocity
     _assert_continuous_joins(tr)
     # the velocity bound found is the lowest that fits: a bit lower does not
-    slower = make4(1e-3, tr.timing.bounds['velocity'] * 0.99, DEFAULT_A, DEFAULT_J, DEFAULT_D, 1e-4)
+    slower = make4(1e-3, tr.timing.bounds['velocity'] * 0.99, DEFAULT_A, DEFAULT_J, DEFAULT_D,
+                   1e-4)
     assert slower.duration > (n_half - 200) * 1e-4
 
 
@@ -195,21 +218,21 @@ def test_triangle_peaks_match_timing():
 
 
 @pytest.mark.parametrize('kwargs, name', [
-    (dict(distance=0.0), 'distance'), (dict(distance=math.inf), 'distance'),
-    (dict(distance=math.nan), 'distance'), (dict(v=0.0), 'v'), (dict(a=-1.0), 'a'),
-    (dict(j=math.nan), 'j'), (dict(d=0.0), 'd'), (dict(ts=-1e-4), 'ts'), (dict(ts=math.inf), 'ts'),
+    ({'distance': 0.0}, 'distance'), ({'distance': math.inf}, 'distance'),
+    ({'distance': math.nan}, 'distance'), ({'v': 0.0}, 'v'), ({'a': -1.0}, 'a'),
+    ({'j': math.nan}, 'j'), ({'d': 0.0}, 'd'), ({'ts': -1e-4}, 'ts'), ({'ts': math.inf}, 'ts'),
 ])
 def test_make4_bad_input(kwargs, name):
-    args = dict(distance=1e-3, v=0.01, a=0.5, j=50.0, d=1e4, ts=1e-4)
+    args = {'distance': 1e-3, 'v': 0.01, 'a': 0.5, 'j': 50.0, 'd': 1e4, 'ts': 1e-4}
     args.update(kwargs)
     with pytest.raises(ValueError, match=rf'^{name} '):
         make4(**args)
 
 
 @pytest.mark.parametrize('kwargs, name', [
-    (dict(amplitude_pp=0.0), 'amplitude_pp'), (dict(dwell=-1.0), 'dwell'),
-    (dict(periods=0), 'periods'), (dict(period=0.01), 'period'), (dict(fs=0.0), 'fs'),
-    (dict(period=0.3, v=0.01), 'give either'),
+    ({'amplitude_pp': 0.0}, 'amplitude_pp'), ({'dwell': -1.0}, 'dwell'),
+    ({'periods': 0}, 'periods'), ({'period': 0.01}, 'period'), ({'fs': 0.0}, 'fs'),
+    ({'period': 0.3, 'v': 0.01}, 'give either'),
 ])
 def test_triangle_bad_input(kwargs, name):
     with pytest.raises(ValueError, match=rf'^{name}'):

@@ -1,0 +1,30 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The ament_python template's pep257 test: zero findings (the "ament" convention)."""
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.linter
+@pytest.mark.pep257
+def test_pep257(monkeypatch):
+    main = pytest.importorskip('ament_pep257.main').main
+    monkeypatch.chdir(ROOT)
+    rc = main(argv=['cglp_core', 'stage_sim', 'cglp_ros', 'test', 'launch', 'setup.py'])
+    assert rc == 0, 'Found code style errors / warnings'
