@@ -11,6 +11,7 @@ NODES = {
     'trajectory': 'cglp_ros.nodes.trajectory:main',
     'recorder': 'cglp_ros.nodes.recorder:main',
     'bringup': 'cglp_ros.bringup:main',
+    'rt_controller': 'cglp_ros.nodes.rt_controller:main',
 }
 
 setup(
@@ -35,6 +36,8 @@ setup(
         'clarabel>=0.7',
         'rosbags>=0.10',
         'matplotlib>=3.8',
+        # cglp tune (TPE sampler, RDB storage); pure Python.  3.1 is Debian bookworm's.
+        'optuna>=3.1',
         'setuptools',
     ],
     extras_require={

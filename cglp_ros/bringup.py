@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -29,13 +30,13 @@ import numpy as np
 
 from cglp_ros import params as P
 from cglp_ros.wire import topics as T
+from cglp_ros.wire.stamps import sample_of
 from cglp_core.errors import ParameterError
 
 __all__ = ['LockstepResult', 'Bringup', 'run_lockstep', 'experiment_overrides',
            'read_bag_signal', 'main']
 
-NS = 1_000_000_000
-NODE_TABLES = {'controller': P.CONTROLLER, 'stage_sim': P.STAGE, 'trajectory': P.TRAJECTORY}
+NODE_TABLES = P.TABLES
 
 
 @dataclass
@@ -149,11 +150,10 @@ class _Monitor:
         self.diagnostics: dict = {}
         self.messages: list = []
         e, u = self.e, self.u
-        scale = fs * 1e-9
 
         def on_error(raw):
             sec, nsec, pos, _, _ = dec_e(raw)
-            k = int(round((sec * NS + nsec) * scale))
+            k = sample_of(sec, nsec, fs)
             if 0 <= k < e.size:
                 e[k] = pos[0]
             self.count += 1
@@ -162,7 +162,7 @@ class _Monitor:
 
         def on_command(raw):
             sec, nsec, _, _, eff = dec_u(raw)
-            k = int(round((sec * NS + nsec) * scale))
+            k = sample_of(sec, nsec, fs)
             if 0 <= k < u.size:
                 u[k] = eff[0]
 
@@ -371,7 +371,9 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
     -------
     LockstepResult
     """
-    import rclpy
+    import threading
+
+    from cglp_ros.nodes.common import ros_process
     base = experiment_overrides(test, duration, stage, fs, seed, noise_amplitude)
     base.update({'controller.element': element, 'controller.gamma': float(gamma),
                  'mode': mode})
@@ -382,18 +384,30 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
     n = int(round(float(duration) * float(fs)))
     if domain_id is None:
         domain_id = int(os.environ.get('ROS_DOMAIN_ID', '0'))
-    context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=domain_id)
+    # Ctrl-C must stop the run, not vanish inside an executor callback: our handlers
+    # only set a flag that the spin loops check (main thread only; Python's rule).
+    signals = (signal.SIGINT, signal.SIGTERM) \
+        if threading.current_thread() is threading.main_thread() else ()
+    with ros_process(None, signals, domain_id=domain_id) as (context, stop):
+        return _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
+                             timeout_s)
+
+
+def _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
+                  timeout_s) -> LockstepResult:
+    """The run of :func:`run_lockstep` in an initialised context; a signal: KeyboardInterrupt."""
     bring = None
     try:
         bring = Bringup(context, overrides, record=bag_path is not None, monitor_samples=n,
                         executor=executor, collect_u=collect_u)
         if bring.controller.state_label != 'active':
             raise ParameterError(f'controller did not activate: {bring.controller.fault}')
-        bring.wait_matched()
+        if not bring.wait_matched(stop=lambda: bool(stop)):
+            raise KeyboardInterrupt
         t0 = time.monotonic()
         bring.start()
-        bring.spin_until_done(timeout_s)
+        if bring.spin_until_done(timeout_s, stop=lambda: bool(stop)) == 'signal':
+            raise KeyboardInterrupt      # after the teardown below: the bag is closed
         mon = bring.monitor
         wall = max(mon.t_last - t0, 1e-9) if mon.count else 0.0
         samples = mon.count
@@ -407,8 +421,6 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
     finally:
         if bring is not None:
             bring.destroy()
-        if context.ok():
-            rclpy.shutdown(context=context)
 
 
 def quiet_node_logs() -> None:
@@ -422,25 +434,12 @@ def read_bag_signal(bag_path, topic: str = T.ERROR, field: str = 'position',
                     fs: float = 10e3) -> tuple[np.ndarray, np.ndarray]:
     """``(k, values)``: sample index and ``field[0]`` of a JointState topic in a recorder bag.
 
-    Reads every split (``bag_path/split_NNNN``) in order, or a single bag.
+    Reads every split (``bag_path/split_NNNN``) in order, or a single bag,
+    through :func:`cglp_ros.bag.open_bag`; sorted by stamp.
     """
-    from rosbags.rosbag2 import Reader
-    from cglp_ros.wire.codec import decode_joint
-    root = Path(bag_path)
-    if (root / 'metadata.yaml').exists():
-        splits = [root]
-    else:
-        splits = sorted(p for p in root.iterdir() if (p / 'metadata.yaml').exists())
-    which = {'position': 2, 'velocity': 3, 'effort': 4}[field]
-    ks, vals = [], []
-    for split in splits:
-        with Reader(split) as reader:
-            conns = [c for c in reader.connections if c.topic == topic]
-            for _conn, _t, raw in reader.messages(connections=conns):
-                d = decode_joint(bytes(raw))
-                ks.append(int(round((d[0] * NS + d[1]) * fs * 1e-9)))
-                vals.append(d[which][0] if d[which] else math.nan)
-    return np.asarray(ks, dtype=np.int64), np.asarray(vals, dtype=float)
+    from cglp_ros.bag import open_bag
+    signal = open_bag(bag_path).signal(topic, f'{field}[0]')
+    return signal.samples(fs), signal.values
 
 
 # --------------------------------------------------------------------------- main
@@ -459,50 +458,46 @@ def main(argv=None) -> int:
                         help='rclpy executor (default events)')
     parser.add_argument('--timeout', type=float, default=None, metavar='S',
                         help='stop after S wall seconds')
-    from cglp_ros.nodes.common import strip_ros_args
+    from cglp_ros.nodes.common import one_line_error, ros_process, strip_ros_args
     args = parser.parse_args(strip_ros_args(argv[1:]))
 
-    import signal
-    import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.signals import SignalHandlerOptions
-    stop = []
-    previous = {s: signal.signal(s, lambda signum, frame: stop.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
-    context = rclpy.context.Context()
-    rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
     bring = None
     try:
-        try:
-            bring = Bringup(context, {}, record=not args.no_record, monitor_samples=None,
-                            executor=args.executor)
-        except (ValueError, TypeError, ParameterException) as exc:
-            print(f'bringup: error: {" ".join(str(exc).split())}', file=sys.stderr)
-            return 2
-        log = bring.stage.get_logger()
-        try:
-            matched = bring.wait_matched(stop=lambda: bool(stop))
-        except TimeoutError as exc:
-            print(f'bringup: error: {exc}', file=sys.stderr)
-            return 1
-        if not matched:
-            log.info('bringup: stopped by a signal while waiting for the topics')
-            return 0
-        t0 = time.monotonic()
-        bring.start()
-        why = bring.spin_until_done(args.timeout, idle_s=math.inf if bring.stage.n_samples == 0
-                                    else 2.0, stop=lambda: bool(stop))
-        wall = time.monotonic() - t0
-        log.info(f'bringup: {why} after {bring.stage.k} samples in {wall:.3f} s '
-                 f'({bring.stage.k / max(wall, 1e-9):.0f} samples/s)')
-        return 0 if why in ('finished', 'signal') else 1
-    finally:
-        if bring is not None:
-            bring.destroy()
-        if context.ok():
-            rclpy.shutdown(context=context)
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        with ros_process(argv) as (context, stop):
+            try:
+                try:
+                    bring = Bringup(context, {}, record=not args.no_record,
+                                    monitor_samples=None, executor=args.executor)
+                except (ValueError, TypeError, ParameterException) as exc:
+                    return one_line_error('bringup', exc)
+                return _run(bring, args.timeout, stop)
+            finally:
+                if bring is not None:
+                    bring.destroy()
+    except ParameterError as exc:        # unparsable --ros-args
+        return one_line_error('bringup', exc)
+
+
+def _run(bring: Bringup, timeout: float | None, stop) -> int:
+    """Wait for the topics, start the stage, spin until done: bringup's exit status."""
+    log = bring.stage.get_logger()
+    try:
+        matched = bring.wait_matched(stop=lambda: bool(stop))
+    except TimeoutError as exc:
+        print(f'bringup: error: {exc}', file=sys.stderr)
+        return 1
+    if not matched:
+        log.info('bringup: stopped by a signal while waiting for the topics')
+        return 0
+    t0 = time.monotonic()
+    bring.start()
+    why = bring.spin_until_done(timeout, idle_s=math.inf if bring.stage.n_samples == 0
+                                else 2.0, stop=lambda: bool(stop))
+    wall = time.monotonic() - t0
+    log.info(f'bringup: {why} after {bring.stage.k} samples in {wall:.3f} s '
+             f'({bring.stage.k / max(wall, 1e-9):.0f} samples/s)')
+    return 0 if why in ('finished', 'signal') else 1
 
 
 if __name__ == '__main__':

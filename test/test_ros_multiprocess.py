@@ -32,7 +32,7 @@ def test_separate_processes_match_offline(ros_context, tmp_path):
     import rclpy
     from rclpy.node import Node
     from cglp_ros.bringup import _Monitor
-    from cglp_ros.nodes.common import make_executor
+    from cglp_ros.nodes.common import make_executor, stop_processes
 
     duration, n = 1.0, 10000
     common = [f'duration:={duration}', 'mode:=lockstep', 'sample_rate_hz:=10000.0']
@@ -43,7 +43,9 @@ def test_separate_processes_match_offline(ros_context, tmp_path):
     executor.add_node(node)
     procs = [
         start('cglp_ros.nodes.stage', 'preset:=spyder', 'initial_position:=-0.0005',
-              'wait_for_subscribers:=1', 'start_settle_s:=1.0', *common, log=log),
+              # the monitor's subscriptions are discovered by the controller process only;
+              # settle long enough for that on a loaded machine
+              'wait_for_subscribers:=1', 'start_settle_s:=3.0', *common, log=log),
         start('cglp_ros.nodes.controller', 'element:=cglp-gsore', 'gamma:=0.4', *common, log=log),
         start('cglp_ros.nodes.trajectory', 'test:=tracking', 'wait_for_subscribers:=1', *common,
               log=log),
@@ -57,13 +59,7 @@ def test_separate_processes_match_offline(ros_context, tmp_path):
             assert all(p.poll() is None for p in procs), (tmp_path / 'nodes.log').read_text()
         assert mon.count == n, (tmp_path / 'nodes.log').read_text()[-3000:]
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_processes(procs)
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         log.close()

@@ -39,12 +39,13 @@ def register(sub) -> None:
     p.add_argument('--engine', choices=('fast', 'rosbags'), default='fast',
                    help='reader: fast (own mcap scan, vectorised CDR) or rosbags Reader')
     p.add_argument('--json', action='store_true', help='print {"bags": [...]} as JSON')
-    p.add_argument('--plot', metavar='FILE.png', help='error vs time and its spectrum')
+    from cglp_ros.cli.common import add_plot_argument
+    add_plot_argument(p, 'error vs time and its spectrum')
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from cglp_ros.bag.analysis import analyze_bag, format_analysis, plot_analyses
+    from cglp_ros.bag import analyze_bag, format_analysis, plot_analyses
 
     if args.fs_hz is not None and not args.fs_hz > 0:
         raise ParameterError(f'--fs-hz {args.fs_hz:g}: must be a positive number of Hz')
@@ -56,15 +57,14 @@ def run(args) -> int:
                     source=args.source, recover=args.recover, engine=args.engine,
                     skip_s=args.skip_s)
         for bag in args.bags]
-    if args.plot:
-        plot_analyses(analyses, args.plot)
+    written = plot_analyses(analyses, args.plot) if args.plot else None
     if args.json:
         out = {'bags': [a.to_dict() for a in analyses]}
-        if args.plot:
-            out['plot'] = args.plot
-        print(json.dumps(out, indent=1))
+        if written:
+            out['plot'] = str(written)
+        print(json.dumps(out, indent=1, allow_nan=False))   # to_dict() writes null instead
     else:
         print('\n'.join(format_analysis(a) for a in analyses))
-        if args.plot:
-            print(f'plot: {args.plot}')
+        if written:
+            print(f'plot: {written}')
     return 0

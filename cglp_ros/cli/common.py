@@ -4,112 +4,322 @@
 design flags::
 
     ELEMENT                      linear | ri | cglp-gfore | cglp-gsore
-    --gamma G                    reset value in [-1, 1] (required unless linear)
-    --beta B                     GSORE damping (default 1)
+    --gamma G                    reset value in (-1, 1] (required unless linear)
+    --beta B                     GSORE damping in [0.001, 10] (default 1)
     --goal tracking|bandwidth    same crossover and PM as the reference, or
                                  same G_pre and PM (more bandwidth)
-    --wc-hz F                    reference crossover, Hz (default 100)
+    --wc-hz F                    reference crossover in (0, 5000] Hz (default 100)
     --ref-scale A | --pm-deg P   reference PID: lead-lag scale a (default 2.9)
                                  or the phase margin to solve a for
     --wr-ratio, --wf-ratio       CgLp corners relative to wc (default 1, 10)
     --scale-rule paper|margin    lead-lag scale rule (cglp_core.design; default
                                  paper, the seed's Table I)
 
-Use :func:`add_design_arguments` on a sub-parser and :func:`design_from_args`
-on the parsed namespace; the latter raises ``ValueError`` naming the flag, which
-``cglp`` reports as a one-line error with exit status 2.
+Each flag mirrors the controller parameter of the same name in
+:mod:`cglp_ros.params` (range, choices, default: ``--wc-hz`` accepts what
+``wc_hz`` accepts, (0, 5000] Hz); a value outside is refused while parsing,
+one line naming the flag, exit status 2.  Use :func:`add_design_arguments` on
+a sub-parser and :func:`design_from_args` on the parsed namespace; the latter
+checks the rules between flags and raises ``ParameterError`` naming the flag.
 """
 from __future__ import annotations
 
 import argparse
 import math
-from cglp_core.errors import ParameterError
+import os
+from pathlib import Path
 
-ELEMENT_CHOICES = ('linear', 'ri', 'cglp-gfore', 'cglp-gsore')
+from cglp_core.errors import ParameterError
+from cglp_ros import params as P
+
+#: The most samples one command computes: a few float64 arrays of this length stay
+#: within a few hundred MB (2000 s at 10 kHz), and such a run takes minutes, not days.
+MAX_SAMPLES = 20_000_000
+
+#: The controller parameters the design flags mirror (same range, choices, default).
+_CONTROLLER = P.by_name(P.CONTROLLER)
+ELEMENT_CHOICES = _CONTROLLER['element'].choices
 
 
 def add_design_arguments(parser: argparse.ArgumentParser, element: bool = True) -> None:
-    """Add the design flags (and the positional ``element`` unless ``element=False``)."""
+    """Add the design flags (and the positional ``element`` unless ``element=False``).
+
+    Each flag mirrors the controller parameter of the same name
+    (:mod:`cglp_ros.params`): the same range, choices and default, checked
+    while parsing, so a value the node would refuse is refused here too.
+    """
+    c = _CONTROLLER
     if element:
         parser.add_argument('element', choices=ELEMENT_CHOICES, metavar='ELEMENT',
                             help=f'controller: {" | ".join(ELEMENT_CHOICES)}')
     group = parser.add_argument_group('design')
-    group.add_argument('--gamma', type=float, default=None,
-                       help='reset value in [-1, 1] (required unless ELEMENT is linear)')
-    group.add_argument('--beta', type=float, default=1.0, help='GSORE damping (default 1)')
-    group.add_argument('--goal', choices=('tracking', 'bandwidth'), default='tracking',
-                       help='tracking: same crossover and phase margin as the reference; '
-                            'bandwidth: same G_pre and phase margin (default tracking)')
-    group.add_argument('--wc-hz', type=float, default=100.0,
-                       help='reference crossover frequency, Hz (default 100)')
+    P.add_flag(group, c['gamma'], default=None,
+               help='reset value (required unless ELEMENT is linear)')
+    P.add_flag(group, c['beta'], help='GSORE damping')
+    P.add_flag(group, c['goal'], help='tracking: same crossover and phase margin as the '
+               'reference; bandwidth: same G_pre and phase margin')
+    P.add_flag(group, c['wc_hz'], help='reference crossover frequency')
     ref = group.add_mutually_exclusive_group()
-    ref.add_argument('--ref-scale', type=float, default=2.9,
-                     help='reference PID lead-lag scale a > 1 (default 2.9)')
-    ref.add_argument('--pm-deg', type=float, default=None,
-                     help='reference phase margin in (0, 90) deg (solves a instead of --ref-scale)')
-    group.add_argument('--wr-ratio', type=float, default=1.0,
-                       help='CgLp corner wr / wc (default 1)')
-    group.add_argument('--wf-ratio', type=float, default=10.0,
-                       help='CgLp lead pole wf / wc (default 10)')
+    P.add_flag(ref, c['ref_scale'], help='reference PID lead-lag scale a')
+    P.add_flag(ref, c['pm_deg'], default=None,
+               help='reference phase margin (solves a instead of --ref-scale)')
+    P.add_flag(group, c['wr_ratio'], help='CgLp corner wr / wc')
+    P.add_flag(group, c['wf_ratio'], help='CgLp lead pole wf / wc (must exceed --wr-ratio)')
     add_scale_rule_argument(group)
 
 
-def add_scale_rule_argument(parser) -> None:
-    """``--scale-rule paper|margin`` (``cglp_core.design.SCALE_RULES``)."""
-    from cglp_core.design import SCALE_RULES
-    parser.add_argument('--scale-rule', choices=SCALE_RULES, default=SCALE_RULES[0],
-                        help='lead-lag scale: paper = SPEC step 5 as the seed\'s Table I '
-                             '(gamma = 1 gives the reference a for every element); margin = '
-                             'meet the reference phase margin exactly (default paper)')
+def add_element_arguments(parser, elements) -> None:
+    """ELEMENT, ``--gamma``, ``--beta``, ``--wr-hz``, ``--wf-hz`` of one reset element (df, frf).
+
+    ``--gamma`` and ``--beta`` have the ranges of the controller parameters of
+    the same name (the same element); ``--gamma`` defaults to 0 here.
+    """
+    c = _CONTROLLER
+    parser.add_argument('element', choices=elements, metavar='ELEMENT',
+                        help=f'reset element: {" | ".join(elements)}')
+    P.add_flag(parser, c['gamma'], default=0.0, help='reset value')
+    P.add_flag(parser, c['beta'], help='damping of second-order elements')
+    parser.add_argument('--wr-hz', type=FREQUENCY_HZ, default=100.0,
+                        help='corner wr, Hz (default 100)')
+    parser.add_argument('--wf-hz', type=FREQUENCY_HZ, default=None,
+                        help='CgLp lead pole, Hz (default 10 wr)')
 
 
-def add_saturation_argument(parser) -> None:
-    """``--saturation V``: the stage's amplifier limit, overriding the preset's."""
-    parser.add_argument('--saturation', type=float, default=None, metavar='V',
-                        help="amplifier limit of the stage, V > 0 (default: the preset's: "
-                             'none on nominal); the controller saturates at the same limit')
+def plot_path(text: str) -> str:
+    """argparse ``type=`` of ``--plot``: the file to write, checked before any work is done.
 
-
-def saturation_from_args(args) -> float | None:
-    """``--saturation`` checked: None (the preset's) or a finite number of volts > 0."""
-    value = getattr(args, 'saturation', None)
-    if value is None:
-        return None
-    from cglp_core.validation import positive
-    return positive(value, '--saturation', unit=' V')
-
-
-def _check(value, flag: str, lo: float, hi: float, lo_open: bool = True,
-           hi_open: bool = True) -> float:
-    from cglp_core.validation import in_range
-    return in_range(value, flag, lo, hi, lo_open, hi_open)
-
-
-def design_from_args(args: argparse.Namespace, plant=None):
-    """The :class:`cglp_core.design.Design` the parsed design flags ask for.
+    Exactly the path given; ``.png`` is added only when it has no suffix.  The
+    directory must exist and be writable, and the suffix must be a format
+    matplotlib writes.
 
     Raises
     ------
-    ValueError
-        A flag out of range, with the flag named.
+    argparse.ArgumentTypeError
+        Naming the path and what is wrong (argparse: one line, exit status 2).
+    """
+    path = Path(text)
+    if path.is_dir() or not path.name:
+        raise argparse.ArgumentTypeError(f'{text} is a directory; give a file name')
+    if not path.suffix:
+        path = path.with_suffix('.png')
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f'{path} is a directory; give a file name')
+    parent = path.parent
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f'{path}: directory {parent} does not exist')
+    if not os.access(parent, os.W_OK | os.X_OK) or (path.exists()
+                                                   and not os.access(path, os.W_OK)):
+        raise argparse.ArgumentTypeError(f'{path}: not writable')
+    if path.suffix.lower() != '.png':
+        from matplotlib.backend_bases import FigureCanvasBase
+        formats = FigureCanvasBase.get_supported_filetypes()
+        if path.suffix.lower().lstrip('.') not in formats:
+            raise argparse.ArgumentTypeError(
+                f'{path}: matplotlib cannot write {path.suffix!r} files; use one of '
+                f'{", ".join("." + f for f in sorted(formats))}')
+    return str(path)
+
+
+def add_plot_argument(parser, help: str) -> None:
+    """``--plot FILE``: checked by :func:`plot_path` while parsing."""
+    parser.add_argument('--plot', type=plot_path, metavar='FILE.png',
+                        help=f'{help} (.png added when FILE has no suffix)')
+
+
+def add_scale_rule_argument(parser) -> None:
+    """``--scale-rule paper|margin`` (the controller's ``scale_rule``)."""
+    P.add_flag(parser, _CONTROLLER['scale_rule'],
+               help="lead-lag scale: paper = SPEC step 5 as the seed's Table I (gamma = 1 "
+                    'gives the reference a for every element); margin = meet the reference '
+                    'phase margin exactly')
+
+
+def add_saturation_argument(parser) -> None:
+    """``--saturation V``: the stage's amplifier limit (stage_sim ``saturation``)."""
+    P.add_flag(parser, P.by_name(P.STAGE)['saturation'], default=None, metavar='V',
+               help="amplifier limit of the stage (default: the preset's: none on nominal); "
+                    'the controller saturates at the same limit')
+
+
+def add_stage_argument(parser, default: str | None = None, help: str | None = None) -> None:
+    """``--stage PRESET``: the emulator preset (stage_sim ``preset``)."""
+    kw = {} if default is None else {'default': default}
+    P.add_flag(parser, P.by_name(P.STAGE)['preset'], '--stage',
+               help=help or 'stage emulator preset', **kw)
+
+
+class number_in:  # noqa: N801 - used like the type name float in add_argument(type=...)
+    """argparse ``type=``: a finite number in ``[lo, hi]``, else one line giving the range.
+
+    For flags that mirror no parameter; the bounds keep float arithmetic finite
+    (a corner at 1e300 Hz overflows the DF), far outside any sensible value.
+    """
+
+    def __init__(self, lo: float, hi: float, unit: str = ''):
+        self.lo, self.hi, self.unit = lo, hi, unit
+        self.__name__ = 'number'
+
+    def __call__(self, text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = None
+        if value is None or not self.lo <= value <= self.hi:
+            unit = f' {self.unit}' if self.unit else ''
+            raise argparse.ArgumentTypeError(f'{text!r} is not a number in '
+                                             f'[{self.lo:g}, {self.hi:g}]{unit}')
+        return value
+
+
+#: Frequencies the element tools take, Hz: from a millionth of a hertz to a gigahertz.
+FREQUENCY_HZ = number_in(1e-6, 1e9, 'Hz')
+
+
+def check_samples(n: float, what: str) -> None:
+    """Refuse a run of ``n`` samples beyond :data:`MAX_SAMPLES` before allocating it.
+
+    ``what`` names the flags that set ``n`` (e.g. ``'--duration 1e12 s at --fs-hz 10000'``).
+    """
+    if not n <= MAX_SAMPLES:
+        raise ParameterError(f'{what} is {n:.3g} samples; the limit is {MAX_SAMPLES:.3g} '
+                             f'samples ({MAX_SAMPLES / 1e4:g} s at 10 kHz)')
+
+
+def saturation_from_args(args) -> float | None:
+    """``--saturation``: None (the preset's) or the amplifier limit in V (checked when parsed)."""
+    return getattr(args, 'saturation', None)
+
+
+#: Design flags that only some controllers have: flag -> (elements, what it is).
+_APPLIES_TO = {
+    '--gamma': (tuple(e for e in ELEMENT_CHOICES if e != 'linear'), 'the reset value'),
+    '--beta': (('cglp-gsore',), 'the damping of the second-order CgLp'),
+    '--wr-ratio': (tuple(e for e in ELEMENT_CHOICES if e.startswith('cglp')), 'the CgLp corner'),
+}
+
+
+def check_flags_apply(args: argparse.Namespace) -> None:
+    """Refuse a design flag the chosen ELEMENT does not have (it would be ignored silently).
+
+    Raises
+    ------
+    ParameterError
+        Naming the flag, the element and the elements that take it.
+    """
+    for flag in sorted(P.given_flags(args) & set(_APPLIES_TO)):
+        elements, what = _APPLIES_TO[flag]
+        if args.element not in elements:
+            raise ParameterError(f'{flag} does not apply to {args.element} ({what}, only for '
+                                 f'{", ".join(elements)})')
+
+
+def design_from_args(args: argparse.Namespace, plant=None, check_applies: bool = True):
+    """The :class:`cglp_core.design.Design` the parsed design flags ask for.
+
+    The ranges are checked while parsing (:func:`add_design_arguments`); the
+    rules between flags are checked here.  ``check_applies=False`` lets a
+    sweep pass flags that apply to some of its elements only.
+
+    Raises
+    ------
+    ParameterError
+        ``--gamma`` missing, a flag that does not apply to ELEMENT
+        (:func:`check_flags_apply`), or ``--wf-ratio`` not above
+        ``--wr-ratio``; the flag is named.
     """
     from cglp_core.design import design_from_params
+    if check_applies:
+        check_flags_apply(args)
     element = args.element
     gamma = getattr(args, 'gamma', None)
     if gamma is None and element != 'linear':
-        raise ParameterError(f'--gamma is required for {element} (a number in [-1, 1])')
-    if gamma is not None:
-        _check(gamma, '--gamma', -1.0, 1.0, lo_open=False, hi_open=False)
-    _check(args.beta, '--beta', 0.0, math.inf)
-    _check(args.wc_hz, '--wc-hz', 0.0, math.inf)
-    if args.pm_deg is not None:
-        _check(args.pm_deg, '--pm-deg', 0.0, 90.0)
-    else:
-        _check(args.ref_scale, '--ref-scale', 1.0, math.inf)
-    _check(args.wr_ratio, '--wr-ratio', 0.0, math.inf)
-    _check(args.wf_ratio, '--wf-ratio', args.wr_ratio, math.inf)
+        raise ParameterError(f'--gamma is required for {element} '
+                             f'(a number in {_CONTROLLER["gamma"].range_text()})')
+    if not args.wf_ratio > args.wr_ratio:
+        raise ParameterError(f'--wf-ratio ({args.wf_ratio:g}) must exceed --wr-ratio '
+                             f'({args.wr_ratio:g})')
     return design_from_params(element, gamma, beta=args.beta, wc_hz=args.wc_hz,
                               pm_deg=args.pm_deg, ref_scale=args.ref_scale,
                               wr_ratio=args.wr_ratio, wf_ratio=args.wf_ratio,
                               goal=args.goal, plant=plant,
                               scale_rule=getattr(args, 'scale_rule', 'paper'))
+
+
+def add_plant_frf_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--plant-frf FRF.csv`` and ``--min-coherence C`` (design on measured FRF data)."""
+    group = parser.add_argument_group('plant')
+    group.add_argument('--plant-frf', metavar='FRF.csv', default=None,
+                       help='design on this measured FRF (freq_hz,re,im,coherence; '
+                            '`cglp identify --out`) instead of the stage model')
+    group.add_argument('--min-coherence', type=float, default=0.8,
+                       help='warn when the FRF coherence at wc or at w_high is below this '
+                            '(default 0.8)')
+
+
+def plant_from_args(args: argparse.Namespace):
+    """The plant ``--plant-frf`` names (:class:`cglp_core.model.frf_data.FRFData`), or None.
+
+    Raises
+    ------
+    CliError
+        The file is unreadable or invalid, or it has fewer than 20 points below
+        the crossover ``--wc-hz``: one line naming the file and the problem.
+    """
+    path = getattr(args, 'plant_frf', None)
+    if path is None:
+        return None
+    from cglp_core.model.frf_data import FRFData
+    from cglp_ros.cli.errors import CliError
+    from cglp_core.validation import in_range
+    in_range(args.min_coherence, '--min-coherence', 0.0, 1.0)
+    try:
+        frf = FRFData.from_csv(path)
+        frf.check_points_below(2.0 * math.pi * args.wc_hz)
+    except ValueError as exc:
+        msg = str(exc)
+        raise CliError(msg if msg.startswith(f'{path}:') else f'{path}: {msg}') from None
+    return frf
+
+
+def plant_frf_report(args: argparse.Namespace, plant, designs) -> dict | None:
+    """Extrapolation note and coherence warnings for designs made on ``--plant-frf`` data.
+
+    Prints each warning to stderr (``cglp <command>: warning: ...``) and
+    returns ``{'frf': file, 'extrapolated': bool, 'note': str|None,
+    'warnings': [...]}`` for the JSON output; None without ``--plant-frf``.
+    """
+    if plant is None:
+        return None
+    import sys
+    from cglp_core.design import W_HIGH
+    points = {'w_high (G_pre)': W_HIGH}
+    for d in designs:
+        points.setdefault(f'wc ({d.element} gamma {d.gamma:g})', d.wc)
+    # one entry per distinct frequency keeps the messages short for a sweep
+    seen, unique = set(), {}
+    for label, w in points.items():
+        key = round(float(w), 6)
+        if key not in seen:
+            seen.add(key)
+            unique[label] = w
+    note = plant.extrapolation_note(unique)
+    warnings = plant.coherence_warnings(unique, args.min_coherence)
+    for w in warnings:
+        print(f'cglp {args.command}: warning: {args.plant_frf}: {w}', file=sys.stderr)
+    return {'frf': args.plant_frf, 'extrapolated': note is not None, 'note': note,
+            'warnings': warnings}
+
+
+# (key, width, format): the table of `cglp design` and of the experiment report.
+COLUMNS = (('element', 11, '<'), ('gamma', 5, '>.2f'), ('alpha', 7, '>.4f'),
+           ('phase_lead_deg', 14, '>.2f'), ('scale_a', 7, '>.3f'), ('kp', 11, '>.4g'),
+           ('wc_hz', 8, '>.2f'), ('pm_deg', 7, '>.2f'), ('g_pre_db', 9, '>.2f'))
+
+
+def format_table(designs) -> str:
+    """Fixed-width table of design dicts (as printed by ``cglp design``)."""
+    lines = [' '.join(f'{name:{fmt[0]}{width}}' for name, width, fmt in COLUMNS)]
+    for d in designs:
+        lines.append(' '.join(f'{d[name]:{fmt[0]}{width}{fmt[1:]}}'
+                              for name, width, fmt in COLUMNS))
+    return '\n'.join(lines)

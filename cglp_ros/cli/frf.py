@@ -9,18 +9,19 @@ from __future__ import annotations
 
 import json
 import math
+
 from cglp_core.errors import ParameterError
+from cglp_ros import params as P
+from cglp_ros.cli.common import add_element_arguments, add_plot_argument, check_samples
+
+#: More frequencies than a plot can show apart; each one is a stepped-sine run.
+MAX_POINTS = 1000
 
 
 def register(sub) -> None:
     from cglp_core.sim.frf import EXCITATIONS, FRF_ELEMENTS
     p = sub.add_parser('frf', help='H1 frequency-response estimate of a reset element vs its DF')
-    p.add_argument('element', choices=FRF_ELEMENTS, metavar='ELEMENT',
-                   help=f'reset element: {" | ".join(FRF_ELEMENTS)}')
-    p.add_argument('--gamma', type=float, default=0.0, help='reset value in [-1, 1] (default 0)')
-    p.add_argument('--beta', type=float, default=1.0, help='second-order damping (default 1)')
-    p.add_argument('--wr-hz', type=float, default=100.0, help='corner wr, Hz (default 100)')
-    p.add_argument('--wf-hz', type=float, default=None, help='CgLp lead pole, Hz (default 10 wr)')
+    add_element_arguments(p, FRF_ELEMENTS)
     p.add_argument('--fs-hz', type=float, default=10e3, help='sampling frequency, Hz (default 10k)')
     p.add_argument('--f-min-hz', type=float, default=1.0, help='lowest frequency, Hz (default 1)')
     p.add_argument('--f-max-hz', type=float, default=1000.0, help='highest frequency, Hz '
@@ -30,10 +31,10 @@ def register(sub) -> None:
                    help='stepped-sine (default, comparable with the DF) | chirp | noise')
     p.add_argument('--amplitude', type=float, default=1.0,
                    help='excitation amplitude (a reset element is homogeneous: no effect)')
-    p.add_argument('--method', choices=('tustin', 'zoh'), default='tustin')
+    P.add_flag(p, P.by_name(P.CONTROLLER)['discretization'], '--method')
     p.add_argument('--duration', type=float, default=20.0, help='chirp/noise length, s')
     p.add_argument('--seed', type=int, default=0, help='noise seed')
-    p.add_argument('--plot', metavar='FILE.png', help='write the comparison plot')
+    add_plot_argument(p, 'write the comparison plot')
     p.set_defaults(func=run)
 
 
@@ -43,18 +44,26 @@ def run(args) -> int:
     from cglp_core.sim.frf import DF_TOLERANCE, estimate_frf, make_element
     gamma = check_gamma(args.gamma, '--gamma')
     for flag, value in (('--wr-hz', args.wr_hz), ('--fs-hz', args.fs_hz),
-                        ('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz),
-                        ('--beta', args.beta)):
+                        ('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz)):
         if not (math.isfinite(value) and value > 0):
             raise ParameterError(f'{flag} must be a finite number > 0, got {value!r}')
     if not args.f_min_hz < args.f_max_hz < args.fs_hz / 2:
         raise ParameterError(f'need --f-min-hz < --f-max-hz < fs/2 = {args.fs_hz / 2:g} Hz, got '
                          f'{args.f_min_hz:g}, {args.f_max_hz:g}')
-    if args.points < 1:
-        raise ParameterError(f'--points must be an integer >= 1, got {args.points}')
+    if not 1 <= args.points <= MAX_POINTS:
+        raise ParameterError(f'--points must be an integer in [1, {MAX_POINTS}], got '
+                             f'{args.points}')
+    freqs = np.geomspace(args.f_min_hz, args.f_max_hz, args.points)
+    if args.excitation == 'stepped-sine':
+        # each frequency runs (periods + settle periods) of its sine: 24 periods by default
+        check_samples(float(np.sum(np.ceil(24 * args.fs_hz / freqs))),
+                      f'--points {args.points} stepped sines from {args.f_min_hz:g} Hz at '
+                      f'--fs-hz {args.fs_hz:g}')
+    else:
+        check_samples(args.duration * args.fs_hz,
+                      f'--duration {args.duration:g} s at --fs-hz {args.fs_hz:g}')
     wf = None if args.wf_hz is None else 2 * math.pi * args.wf_hz
     system = make_element(args.element, gamma, 2 * math.pi * args.wr_hz, wf, args.beta)
-    freqs = np.geomspace(args.f_min_hz, args.f_max_hz, args.points)
     res = estimate_frf(system, freqs, fs=args.fs_hz, excitation=args.excitation,
                        amplitude=args.amplitude, duration=args.duration, seed=args.seed,
                        method=args.method, element=args.element, gamma=gamma)

@@ -21,16 +21,17 @@ from pathlib import Path
 
 import numpy as np
 
-from cglp_ros.wire import topics
+from cglp_core.design import SWEEP_ELEMENTS
 from cglp_core.errors import ParameterError
+from cglp_core.sim.experiment import TESTS
+from cglp_ros.wire import topics
 
-__all__ = ['ExperimentPlan', 'QUICK_GAMMAS', 'run_plan', 'analyze_run_dir', 'load_results']
+__all__ = ['ExperimentPlan', 'ExperimentInterrupted', 'QUICK_GAMMAS', 'run_plan',
+           'analyze_run_dir', 'load_results']
 
-#: gamma values of ``--quick``: the ends and the middle of the sweep.
+#: gamma values of ``--quick``: the ends and the middle of the sweep (``--full``:
+#: :data:`cglp_core.design.GAMMAS`).
 QUICK_GAMMAS = (0.8, 0.4, 0.0)
-FULL_GAMMAS = (1.0, 0.8, 0.6, 0.4, 0.2, 0.0)
-ELEMENTS = ('ri', 'cglp-gfore', 'cglp-gsore')
-TESTS = ('tracking', 'precision')
 #: A run whose command sits at the amplifier limit for more than this share of its
 #: samples after the settling window is limit-cycling, not passing through a limit.
 LIMIT_CYCLE_PCT = 1.0
@@ -65,10 +66,13 @@ class ExperimentPlan:
     saturation : float, optional
         Amplifier limit, V, for a saturation study; default the preset's (none on
         ``nominal``).  The controller saturates at the same limit.
+    design_file : str, optional
+        Run the linear PID and the design of this design file
+        (:mod:`cglp_core.design_file`, e.g. from ``cglp tune``) instead of the sweep.
     """
 
     gammas: tuple = QUICK_GAMMAS
-    elements: tuple = ELEMENTS
+    elements: tuple = SWEEP_ELEMENTS
     tests: tuple = TESTS
     stage: str = 'spyder'
     duration: float = 2.0
@@ -79,8 +83,13 @@ class ExperimentPlan:
     scale_rule: str = 'paper'
     saturation: float | None = None
     controllers: list = field(default_factory=list)
+    design_file: str | None = None
 
     def __post_init__(self):
+        if self.design_file is not None and not self.controllers:
+            from cglp_core.design_file import load_design_file
+            tuned = load_design_file(self.design_file)
+            self.controllers = [('linear', 1.0), (tuned.element, float(tuned.gamma))]
         if not self.controllers:
             self.controllers = [('linear', 1.0)] + [(e, float(g)) for e in self.elements
                                                     for g in self.gammas]
@@ -102,7 +111,8 @@ class ExperimentPlan:
                 # JSON has no infinity: null is "no amplifier limit"
                 'amplifier_limit_v': limit if math.isfinite(limit) else None,
                 'saturation_study': self.saturation is not None,
-                'controllers': [list(c) for c in self.controllers], 'tests': list(self.tests)}
+                'controllers': [list(c) for c in self.controllers], 'tests': list(self.tests),
+                'design_file': self.design_file}
 
 
 class Progress:
@@ -132,13 +142,33 @@ class Progress:
         self.stream.flush()
 
 
+class ExperimentInterrupted(Exception):
+    """Ctrl-C during :func:`run_plan`; ``results.json`` already says which runs finished.
+
+    Not a :class:`~cglp_core.errors.CglpError`: the user stopped a correct run
+    (``cglp experiment`` exits 130, as a shell does for SIGINT).
+
+    Attributes
+    ----------
+    results_path : Path
+        The ``results.json`` written (finished runs only, not analysed).
+    finished, planned : int
+        Runs that finished, runs the plan has.
+    """
+
+    def __init__(self, results_path: Path, finished: int, planned: int, run: str):
+        super().__init__(f'interrupted during {run}: {finished} of {planned} runs finished '
+                         f'({results_path}; the interrupted bag is partial)')
+        self.results_path, self.finished, self.planned = results_path, finished, planned
+
+
 def _run_name(element: str, gamma: float, test: str) -> str:
     return f'{element}_g{gamma:.1f}_{test}'
 
 
 def design_all(plan: ExperimentPlan):
     """Designs (same bandwidth and margin as the reference) and their H_beta verdicts."""
-    from cglp_core.design import design_same_bandwidth, reference_design
+    from cglp_core.design import reference_design
     from cglp_core.analysis.loop import loop_predictions
     from cglp_core.model.plant import stage_model
     from cglp_core.analysis.stability import h_beta_test
@@ -148,16 +178,50 @@ def design_all(plan: ExperimentPlan):
     f_low = 1.0 / triangle(fs=plan.fs).period
     designs, dicts = [], []
     for element, gamma in plan.controllers:
-        d = reference if element == 'linear' else design_same_bandwidth(
-            element, gamma, reference, plant, scale_rule=plan.scale_rule)
+        d = reference if element == 'linear' else _design_file_or_sweep(
+            plan.design_file, element, gamma, reference, plant, plan.scale_rule)
         verdict = h_beta_test(d.controller, plant).verdict
         row = d.to_dict()
         row['verdict'] = verdict
         row['predictions'] = loop_predictions(d.controller, plant, d.wc, 2 * np.pi * f_low,
                                               2 * np.pi * 10e3)
+        row['predictions'].update(_harmonic_predictions(d, reference, plant, plan))
         designs.append(d)
         dicts.append(row)
     return designs, dicts, plant, f_low
+
+
+def _design_file_or_sweep(design_file, element, gamma, reference, plant, scale_rule):
+    """The design of ``design_file`` if there is one, else the sweep's at ``gamma``."""
+    if design_file:
+        from cglp_core.design_file import load_design_file
+        return load_design_file(design_file, element)
+    from cglp_core.design import design_same_bandwidth
+    return design_same_bandwidth(element, gamma, reference, plant, scale_rule=scale_rule)
+
+
+def _harmonic_predictions(design, reference, plant, plan: ExperimentPlan) -> dict:
+    """Closed-loop predictions beyond the DF (:mod:`cglp_core.sim.prediction`).
+
+    Tracking: the pseudo-sensitivity S_inf at the triangle's fundamental and the
+    triangle's e_RMS by superposing its residual harmonics, both over the
+    reference's.  Precision: the noise's flat spectrum through ``1 - S_1`` plus
+    the higher harmonics.  A design whose base linear loop is unstable has no
+    prediction (its S_bl is meaningless); the reason is kept instead.
+    """
+    from cglp_core.errors import CglpError
+    from cglp_core.sim.prediction import precision_prediction, tracking_prediction
+    from cglp_core.sim.trajectory import triangle
+    try:
+        track = tracking_prediction(design, triangle(fs=plan.fs), reference, fs=plan.fs,
+                                    plant=plant)
+        prec = precision_prediction(design, plan.noise_amplitude, fs=plan.fs, plant=plant,
+                                    reference=reference)
+    except CglpError as exc:
+        return {'hosidf_refused': ' '.join(str(exc).split())}
+    return {'s_inf_ratio': track['s_inf_ratio'], 'tracking_rms_ratio_pred': track['e_rms_ratio'],
+            'precision_rms_ratio_pred': prec['e_rms_ratio'],
+            'precision_harmonic_share': prec['harmonic_share']}
 
 
 def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) -> dict:
@@ -181,9 +245,23 @@ def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) 
         for test in plan.tests:
             name = _run_name(element, gamma, test)
             bag = out_dir / 'bags' / name
-            result = runner(element, gamma, test, plan.duration, plan.stage, bag_path=bag,
-                                  seed=plan.seed, fs=plan.fs,
-                                  noise_amplitude=plan.noise_amplitude, params=params)
+            run_params = params
+            if plan.design_file and element != 'linear':
+                run_params = {**params, 'controller.design_file': str(plan.design_file)}
+            try:
+                result = runner(element, gamma, test, plan.duration, plan.stage, bag_path=bag,
+                                seed=plan.seed, fs=plan.fs,
+                                noise_amplitude=plan.noise_amplitude, params=run_params)
+            except KeyboardInterrupt:
+                # The runner's teardown closed the bag; keep what finished, name what did not.
+                path = out_dir / 'results.json'
+                planned = len(plan.controllers) * len(plan.tests)
+                path.write_text(json.dumps({
+                    'config': plan.config() | {'f_low_hz': f_low}, 'designs': design_dicts,
+                    'runs': runs, 'interrupted': {
+                        'run': name, 'bag': str(bag.relative_to(out_dir)), 'partial': True,
+                        'finished_runs': len(runs), 'planned_runs': planned}}, indent=1))
+                raise ExperimentInterrupted(path, len(runs), planned, name) from None
             runs.append({'element': element, 'gamma': gamma, 'test': test,
                          'bag': str(bag.relative_to(out_dir)),
                          'lockstep_samples': result.samples,
@@ -212,7 +290,7 @@ def _diverged(analysis) -> bool:
 def analyze_run_dir(out_dir: Path, results: dict, designs=None, plant=None) -> dict:
     """Fill in each run's metrics from its bag, write results.json and the report."""
     from cglp_core.sim.metrics import DEFAULT_SKIP_S, metrics
-    from cglp_ros.bag.analysis import analyze_bag, read_signal
+    from cglp_ros.bag import analyze_bag, read_signal
     from cglp_ros.lab.report import performance_table, write_report
     out_dir = Path(out_dir)
     from cglp_core.sim.simulate import saturated_percent
@@ -258,8 +336,8 @@ def analyze_run_dir(out_dir: Path, results: dict, designs=None, plant=None) -> d
         return t - t[0], e
 
     def load_command(run):
-        k, u = read_signal(out_dir / run['bag'], topics.COMMAND, 'effort[0]')
-        return (k - k[0]) / fs if k.size else k, u
+        t, u = read_signal(out_dir / run['bag'], topics.COMMAND, 'effort[0]')   # t in s
+        return t - t[0] if t.size else t, u
 
     write_report(out_dir, results, designs, plant, load_error, fs, load_command)
     results['performance_table'] = performance_table(results)
@@ -290,12 +368,13 @@ def _unlimited_reference(results: dict, designs) -> None:
 
 def _redesign(results: dict):
     """The Design objects behind ``results['designs']`` (for plots on ``--from``)."""
-    from cglp_core.design import design_same_bandwidth, reference_design
+    from cglp_core.design import reference_design
     cfg = results['config']
     ref = reference_design(scale_a=cfg.get('ref_scale', 2.9))
     rule = cfg.get('scale_rule', 'paper')
     return [ref if d['element'] == 'linear'
-            else design_same_bandwidth(d['element'], d['gamma'], ref, scale_rule=rule)
+            else _design_file_or_sweep(cfg.get('design_file'), d['element'], d['gamma'], ref,
+                                       None, rule)
             for d in results['designs']]
 
 

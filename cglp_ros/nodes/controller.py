@@ -63,6 +63,9 @@ LOG_THROTTLE_S = 1.0
 def build_runtime(p):
     """Build the :class:`~cglp_core.runtime.controller.RuntimeController` for snapshot ``p``."""
     from cglp_core.runtime.controller import RuntimeController
+    if p.design_file:    # a tuned design's numbers, not a design from the parameters
+        from cglp_ros.lab.design_runtime import runtime_from_design_file
+        return runtime_from_design_file(p.design_file, p.as_dict())
     u_min, u_max = P.command_limits(p.as_dict())
     return RuntimeController.from_params(
         p.element, None if p.element == 'linear' else p.gamma, beta=p.beta,
