@@ -248,7 +248,7 @@ def apply_switch(M, p, s, Mb, pb, bump, e):
     ``Mb``/``pb`` copied into the live arrays.
     """
     n = M.shape[1]
-    reset_rule(M, s, e)
+    reset_rule(M, s, e, n)
     u_old = 0.0
     u_new = 0.0
     for i in range(n):
