@@ -441,7 +441,8 @@ def test_prepare_gamma_in_a_thread_while_stepping(gsore):
 @pytest.mark.parametrize('backend', ['numba', 'python'])
 def test_reset_rule_is_the_rule_controller_sample_applies(gsore, backend):
     """controller_sample writes the reset rule out for speed; reset_rule (used at a gamma
-    switch) must be the same rule: applying it first leaves nothing for the sample to do."""
+    switch) must be the same rule: applying it first leaves nothing for the sample to do
+    (it marks the sample decided)."""
     from cglp_core._jit import jit
     from cglp_core.runtime.controller import controller_step, reset_rule
     rc = RuntimeController(gsore, u_min=-5.0, u_max=5.0)
@@ -456,8 +457,8 @@ def test_reset_rule_is_the_rule_controller_sample_applies(gsore, backend):
     resets = 0
     for v in e:
         u_a = step(M, p, a, v, 0.0)
-        resets += rule(M, b, v, n)
-        u_b = step(M, p, b, v, 0.0)                    # the sign is set: no second reset
+        resets += rule(M, p, b, v, n)
+        u_b = step(M, p, b, v, 0.0)                    # decided: no second reset
         assert u_a == u_b
-        np.testing.assert_array_equal(a[:n + 4], b[:n + 4])
+        np.testing.assert_array_equal(a[:n + 8], b[:n + 8])   # all but the scratch
     assert resets == a[n + 1] > 50

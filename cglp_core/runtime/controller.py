@@ -11,6 +11,7 @@ Per sample ``k`` (input ``e_k``, feedforward ``u_ff,k``):
    element's states, 1 elsewhere).  At most one reset per sample.  An exact
    zero (frequent with a 100 nm encoder) neither resets nor forgets the last
    sign, so ``+, 0, 0, -`` resets once (at the ``-``) and ``+, 0, +`` never.
+   With a reset variant (below) the same rule runs on a trigger signal.
 2. **Output** -- ``v = C x + D e_k``, ``u_unsat = v + u_ff,k`` and the command
    ``u_k = min(max(u_unsat, u_min), u_max)``.
 3. **Update** -- ``x <- A x + B e_k``, then anti-windup on the integrator state
@@ -37,6 +38,27 @@ their compiled versions (lazy import, on-disk cache: a fresh process loads
 them in milliseconds; see :mod:`cglp_core._jit`), ``backend='python'`` the
 functions themselves; ``'auto'`` picks numba when it is installed and warns
 once otherwise.  The two agree to rounding (bitwise in practice).
+
+Reset variants (SPEC section 6; all off by default, and then bit-identical to
+the plain zero-crossing rule above):
+
+``reset_band`` delta (m)
+    Reset when the trigger crosses ``-delta`` going up or ``+delta`` going
+    down.  Two sides are remembered, the last non-zero sign of ``z - delta``
+    and of ``z + delta``; a sample exactly on a band edge (frequent: the
+    encoder quantizes e to whole counts) keeps that side's last sign, as an
+    exact zero does for ``delta = 0``.  So with a band of one count the
+    one-count chatter ``0, +1, 0, -1, 0`` (counts) never resets, while a
+    swing from ``+2`` to ``0`` does.
+``reset_min_interval`` rho (s)
+    Time regularisation: a crossing less than ``rho`` after the previous
+    reset is dropped (not deferred), i.e. the next reset may come ``j``
+    samples after the last one only if ``j / fs >= rho``
+    (:func:`reset_hold_samples`).
+``reset_filter_hz`` (Hz)
+    The trigger ``z`` is a first-order low-pass of e, ``z_k = z_{k-1} + c
+    (e_k - z_{k-1})``, ``c = 1 - exp(-2 pi f Ts)``; without it ``z = e``.
+    Only the reset decision uses ``z``; the controller input stays e.
 
 Bumpless gamma change (:meth:`RuntimeController.set_gamma`): the controller is
 redesigned with the same procedure and targets (goal, crossover, phase
@@ -73,20 +95,26 @@ from cglp_core.design import design_from_params, redesign
 from cglp_core.errors import ParameterError
 
 __all__ = ['RuntimeController', 'PreparedGamma', 'ANTI_WINDUP', 'BACKENDS', 'pack_controller',
-           'controller_sample', 'controller_step', 'controller_run', 'bumpless_state']
+           'controller_sample', 'controller_step', 'controller_run', 'bumpless_state',
+           'check_reset_variant', 'reset_hold_samples', 'reset_rule']
 
 ANTI_WINDUP = ('conditional', 'back-calculation', 'none')
 BACKENDS = ('auto', 'numba', 'python')
 _AW_CODE = {'none': 0.0, 'conditional': 1.0, 'back-calculation': 2.0}
 
 # Layout of the packed parameter vector ``p``.
-P_D, P_UMIN, P_UMAX, P_AW, P_INT, P_AWK, P_CINT = range(7)
-N_P = 7
+P_D, P_UMIN, P_UMAX, P_AW, P_INT, P_AWK, P_CINT, P_BAND, P_HOLD, P_FILT = range(10)
+N_P = 10
 # ``M`` (shape (n + 3, n)): rows 0..n-1 A, row n B, row n+1 C, row n+2 reset vector.
 # (The product A x runs over all n columns: with n a compile-time constant in the
 # simulator it unrolls, which skipping A's structural zeros would prevent.)
-# ``s`` (length 2n + 4): x, last non-zero sign, reset count, u_unsat, saturation
-# side (+1, -1, 0), n scratch entries.
+# ``s`` (length 2n + 8): x, last side of +band (the last non-zero sign of e for
+# band 0), reset count, u_unsat, saturation side (+1, -1, 0), then (at these
+# offsets from n) the last side of -band, the samples left in the reset hold,
+# the filtered trigger and the "reset decided" flag of a bumpless switch, then
+# n scratch entries.
+S_LOW, S_HOLD, S_FILT, S_DECIDED = 4, 5, 6, 7
+S_SCRATCH = 8
 
 
 # ---------------------------------------------------------------- kernels
@@ -105,37 +133,62 @@ def _run_signature():
 def _reset_signature():
     from numba import types
     f8 = types.float64
-    return types.boolean(f8[:, ::1], f8[::1], f8, types.int64)
+    return types.boolean(f8[:, ::1], f8[::1], f8[::1], f8, types.int64)
 
 
 def _sample_signature():
     from numba import types
     f8 = types.float64
-    return f8(f8[:, ::1], f8[::1], f8, f8, types.int64, f8, f8, f8, f8, types.int64, f8, f8)
+    return f8(f8[:, ::1], f8[::1], f8, f8, types.int64, f8, f8, f8, f8, types.int64, f8, f8,
+              f8, f8, f8)
 
 
 @kernel(signature=_reset_signature)
-def reset_rule(M, s, e, n):
-    """Apply the reset rule for input ``e`` to the packed state ``s`` of ``n`` states.
+def reset_rule(M, p, s, e, n):
+    """Decide and apply this sample's reset for input ``e``; True if it reset.
 
-    Returns True if it reset.  ``n`` must equal ``M.shape[1]`` (an argument,
-    so that a caller with a compile-time ``n`` unrolls the reset).
+    The reset stage of :func:`controller_sample` on its own (the module notes,
+    "Reset variants"), for a bumpless switch: it marks the sample as decided,
+    so the :func:`controller_sample` that follows at the same input skips its
+    reset stage (the hold count and the trigger filter advance once per
+    sample).  ``n`` must equal ``M.shape[1]`` (an argument, so that a caller
+    with a compile-time ``n`` unrolls the reset).
     """
-    if e == 0.0:
-        return False
-    sg = 1.0 if e > 0.0 else -1.0
-    last = s[n]
-    s[n] = sg
-    if last != 0.0 and sg != last:
+    band = p[P_BAND]
+    z = e
+    if p[P_FILT] != 0.0:
+        z = s[n + S_FILT] + p[P_FILT] * (e - s[n + S_FILT])
+        s[n + S_FILT] = z
+    trigger = False
+    side = z - band            # side of +band; exactly on it keeps the last side
+    if side != 0.0:
+        sg = 1.0 if side > 0.0 else -1.0
+        if s[n] == 1.0 and sg == -1.0:
+            trigger = True     # crossed +band going down
+        s[n] = sg
+    side = z + band            # side of -band
+    if side != 0.0:
+        sg = 1.0 if side > 0.0 else -1.0
+        if s[n + S_LOW] == -1.0 and sg == 1.0:
+            trigger = True     # crossed -band going up
+        s[n + S_LOW] = sg
+    hold = s[n + S_HOLD]
+    if hold > 0.0:
+        hold -= 1.0
+    did = False
+    if trigger and hold <= 0.0:
         for i in range(n):
             s[i] *= M[n + 2, i]
         s[n + 1] += 1.0
-        return True
-    return False
+        hold = p[P_HOLD]
+        did = True
+    s[n + S_HOLD] = hold
+    s[n + S_DECIDED] = 1.0
+    return did
 
 
 @kernel(signature=_sample_signature, inline='always')
-def controller_sample(M, s, e, u_ff, n, d, u_min, u_max, aw, ii, awk, c_int):
+def controller_sample(M, s, e, u_ff, n, d, u_min, u_max, aw, ii, awk, c_int, band, hold, filt):
     """One controller sample of ``n`` states; returns ``u_k``.
 
     The only copy of the sample (reset, output, saturation, update,
@@ -148,17 +201,38 @@ def controller_sample(M, s, e, u_ff, n, d, u_min, u_max, aw, ii, awk, c_int):
     closed loop with ``n`` a compile-time constant; numba inlines it in both,
     so the small products unroll.  ``n`` must equal ``M.shape[1]``.
     """
-    # The reset rule is reset_rule written out (test_runtime checks that they agree):
-    # calling it, even marked inline='always', made the simulator's closed loop 2.8x
-    # slower (15 against 43 Msamples/s, cglp_core.sim.simulate, 6 states).
-    if e != 0.0:
-        sg = 1.0 if e > 0.0 else -1.0
-        last = s[n]
-        s[n] = sg
-        if last != 0.0 and sg != last:
+    # The reset stage is reset_rule written out (test_runtime and test_reset_variants
+    # check that they agree): calling it, even marked inline='always', made the
+    # simulator's closed loop 2.8x slower (15 against 43 Msamples/s, 6 states).
+    if s[n + S_DECIDED] != 0.0:
+        s[n + S_DECIDED] = 0.0         # a bumpless switch already decided this sample
+    else:
+        z = e
+        if filt != 0.0:
+            z = s[n + S_FILT] + filt * (e - s[n + S_FILT])
+            s[n + S_FILT] = z
+        trigger = False
+        side = z - band
+        if side != 0.0:
+            sg = 1.0 if side > 0.0 else -1.0
+            if s[n] == 1.0 and sg == -1.0:
+                trigger = True
+            s[n] = sg
+        side = z + band
+        if side != 0.0:
+            sg = 1.0 if side > 0.0 else -1.0
+            if s[n + S_LOW] == -1.0 and sg == 1.0:
+                trigger = True
+            s[n + S_LOW] = sg
+        hold_left = s[n + S_HOLD]
+        if hold_left > 0.0:
+            hold_left -= 1.0
+        if trigger and hold_left <= 0.0:
             for i in range(n):
                 s[i] *= M[n + 2, i]
             s[n + 1] += 1.0
+            hold_left = hold
+        s[n + S_HOLD] = hold_left
     v = d * e
     for i in range(n):
         v += M[n + 1, i] * s[i]
@@ -171,7 +245,7 @@ def controller_sample(M, s, e, u_ff, n, d, u_min, u_max, aw, ii, awk, c_int):
     elif u_unsat < u_min:
         u = u_min
         side = -1.0
-    t = n + 4
+    t = n + S_SCRATCH
     for i in range(n):
         acc = M[n, i] * e
         for j in range(n):
@@ -194,7 +268,8 @@ def controller_sample(M, s, e, u_ff, n, d, u_min, u_max, aw, ii, awk, c_int):
 def controller_step(M, p, s, e, u_ff):
     """One controller sample on packed arrays (see :func:`pack_controller`); returns ``u_k``."""
     return controller_sample(M, s, e, u_ff, M.shape[1], p[P_D], p[P_UMIN], p[P_UMAX], p[P_AW],
-                             int(p[P_INT]), p[P_AWK], p[P_CINT])
+                             int(p[P_INT]), p[P_AWK], p[P_CINT], p[P_BAND], p[P_HOLD],
+                             p[P_FILT])
 
 
 @kernel(signature=_run_signature)
@@ -204,12 +279,61 @@ def controller_run(M, p, s, e, u_ff, out):
         out[k] = controller_step(M, p, s, e[k], u_ff[k])
 
 
+def check_reset_variant(reset_band=0.0, reset_min_interval=0.0, reset_filter_hz=0.0,
+                        fs: float | None = None) -> tuple[float, float, float]:
+    """Validate the reset-variant options; returns them as floats.
+
+    Parameters
+    ----------
+    reset_band : float
+        Reset band ``delta``, m, finite and >= 0 (0: zero crossings).
+    reset_min_interval : float
+        Time regularisation ``rho``, s, finite and >= 0 (0: off).
+    reset_filter_hz : float
+        Corner of the first-order trigger filter, Hz: 0 (off) or in
+        ``(0, fs/2)`` (``fs`` given).
+
+    Raises
+    ------
+    ParameterError
+        The first bad option, named in the message.
+    """
+    out = []
+    for name, value, unit in (('reset_band', reset_band, 'm'),
+                              ('reset_min_interval', reset_min_interval, 's'),
+                              ('reset_filter_hz', reset_filter_hz, 'Hz')):
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ParameterError(f'{name} must be a number >= 0 ({unit}), got {value!r}') from None
+        if not (math.isfinite(v) and v >= 0.0):
+            raise ParameterError(f'{name} must be a finite number >= 0 ({unit}), got {value!r}')
+        out.append(v)
+    if fs is not None and out[2] > 0.0 and not out[2] < fs / 2.0:
+        raise ParameterError(f'reset_filter_hz must lie below Nyquist ({fs / 2.0:g} Hz) or be 0, '
+                             f'got {reset_filter_hz!r}')
+    return out[0], out[1], out[2]
+
+
+def reset_hold_samples(reset_min_interval: float, fs: float) -> int:
+    """Fewest samples ``j`` after a reset at which the next may happen: ``j / fs >= rho``.
+
+    ``ceil(rho fs)``, with a relative tolerance of 1e-9 so that an interval of
+    a whole number of samples (1 ms at 10 kHz: 10) is not rounded up by the
+    float product.  0 and 1 both mean no restriction (one reset per sample at most).
+    """
+    x = float(reset_min_interval) * float(fs)
+    return int(math.ceil(x - 1e-9 * max(1.0, x)))
+
+
 def pack_controller(dc: DiscreteController, u_min: float = -math.inf, u_max: float = math.inf,
                     anti_windup: str = 'none', aw_gain: float | None = None,
-                    wc: float | None = None):
+                    wc: float | None = None, reset_band: float = 0.0,
+                    reset_min_interval: float = 0.0, reset_filter_hz: float = 0.0):
     """Pack a discrete controller for the kernels: ``(M, p, s)`` arrays.
 
-    ``s`` is a fresh zero state.  See the module notes for the layout.
+    ``s`` is a fresh zero state.  See the module notes for the layout and
+    :func:`check_reset_variant` for the reset-variant options.
     """
     n = dc.n_states
     M = np.zeros((n + 3, n))
@@ -242,7 +366,14 @@ def pack_controller(dc: DiscreteController, u_min: float = -math.inf, u_max: flo
                 raise ParameterError('back-calculation needs an integrator with a non-zero '
                                  'output gain')
             p[P_AWK] = kb * dc.dt / c_int
-    s = np.zeros(2 * n + 4)
+    band, interval, corner_hz = check_reset_variant(reset_band, reset_min_interval,
+                                                    reset_filter_hz, dc.fs)
+    p[P_BAND] = band
+    p[P_HOLD] = reset_hold_samples(interval, dc.fs)
+    # z_k = z_{k-1} + c (e_k - z_{k-1}): the first-order low-pass, exact for e held
+    # over a sample; c = 0 marks "off" (c is in (0, 1) whenever the filter is on).
+    p[P_FILT] = -math.expm1(-2.0 * math.pi * corner_hz * dc.dt) if corner_hz > 0.0 else 0.0
+    s = np.zeros(2 * n + S_SCRATCH)
     return M, p, s
 
 
@@ -317,6 +448,12 @@ class RuntimeController:
     backend : {'auto', 'numba', 'python'}
     plant : LTI, optional
         Plant for :meth:`set_gamma`'s redesign (default the stage model).
+    reset_band : float
+        Reset band ``delta``, m (module notes, "Reset variants"; 0: zero crossings).
+    reset_min_interval : float
+        Time regularisation ``rho``, s: no reset within ``rho`` of the previous one (0: off).
+    reset_filter_hz : float
+        Corner of the first-order low-pass on the reset trigger, Hz (0: off).
 
     Raises
     ------
@@ -327,7 +464,9 @@ class RuntimeController:
     def __init__(self, design, fs: float = 10e3, method: str = 'tustin', prewarp=False,
                  u_min: float = -math.inf, u_max: float = math.inf,
                  anti_windup: str = 'conditional',
-                 aw_gain: float | None = None, backend: str = 'auto', plant=None):
+                 aw_gain: float | None = None, backend: str = 'auto', plant=None,
+                 reset_band: float = 0.0, reset_min_interval: float = 0.0,
+                 reset_filter_hz: float = 0.0):
         if not hasattr(design, 'controller') or not hasattr(design, 'element'):
             raise ParameterError(f'design must be a cglp_core.design.Design, '
                              f'got {type(design).__name__}')
@@ -342,6 +481,8 @@ class RuntimeController:
         if backend not in BACKENDS:
             raise ParameterError(f'backend must be one of {", ".join(BACKENDS)}; got {backend!r}')
         dc = discretize(design, fs, method, prewarp)
+        reset_band, reset_min_interval, reset_filter_hz = check_reset_variant(
+            reset_band, reset_min_interval, reset_filter_hz, dc.fs)
         if aw_gain is not None:
             try:
                 aw_gain = float(aw_gain)
@@ -352,7 +493,9 @@ class RuntimeController:
             raise ParameterError("backend='numba' needs numba installed; use 'auto' or 'python'")
         use_numba = backend != 'python' and numba_available()
         self._options = dict(fs=dc.fs, method=method, prewarp=prewarp, u_min=u_min,
-                             u_max=u_max, anti_windup=anti_windup, aw_gain=aw_gain)
+                             u_max=u_max, anti_windup=anti_windup, aw_gain=aw_gain,
+                             reset_band=reset_band, reset_min_interval=reset_min_interval,
+                             reset_filter_hz=reset_filter_hz)
         self._backend = 'numba' if use_numba else 'python'
         self._plant = plant
         self._targets = design
@@ -367,10 +510,19 @@ class RuntimeController:
             self._run_fn = controller_run
             self._reset_fn = reset_rule
 
+    def pack(self, design, dc: DiscreteController):
+        """:func:`pack_controller` of ``dc`` (designed as ``design``) with this controller's options.
+
+        Limits, anti-windup and the reset variant: what a packed switch
+        (:func:`cglp_core.runtime.rt_runner.apply_switch`) must carry over.
+        """
+        o = self._options
+        return pack_controller(dc, o['u_min'], o['u_max'], o['anti_windup'], o['aw_gain'],
+                               design.wc, o['reset_band'], o['reset_min_interval'],
+                               o['reset_filter_hz'])
+
     def _install(self, design, dc, state=None):
-        M, p, s = pack_controller(dc, self._options['u_min'], self._options['u_max'],
-                                  self._options['anti_windup'], self._options['aw_gain'],
-                                  design.wc)
+        M, p, s = self.pack(design, dc)
         if state is not None:
             s[:] = state
         self._design, self._dc = design, dc
@@ -559,7 +711,9 @@ class RuntimeController:
         design, dc = self._pending
         n = self._n
         s = self._s
-        self._reset_fn(self._M, s, e, n)       # the old controller's reset decision
+        # the old controller's reset decision; it marks the sample decided, so the
+        # step that follows at this input does not decide (or hold, or filter) again
+        self._reset_fn(self._M, self._p, s, e, n)
         s[:n] = bumpless_state(self._dc, dc, s[:n], e)
         state = s.copy()
         self._pending = None
@@ -604,6 +758,12 @@ class RuntimeController:
     @property
     def anti_windup(self) -> str:
         return self._options['anti_windup']
+
+    @property
+    def reset_variant(self) -> dict:
+        """``{'reset_band': m, 'reset_min_interval': s, 'reset_filter_hz': Hz}`` in effect."""
+        return {k: self._options[k] for k in ('reset_band', 'reset_min_interval',
+                                              'reset_filter_hz')}
 
     @property
     def saturated(self) -> bool:

@@ -108,7 +108,7 @@ import numpy as np
 from cglp_core._jit import jit, kernel, numba_available
 from cglp_core.runtime.hardware import IO_COMMAND, IO_MEASUREMENT, IO_SAMPLE, HardwareLimits, Watchdog
 from cglp_core.runtime.divergence import DivergenceMonitor, divergence_update
-from cglp_core.runtime.controller import (P_D, RuntimeController, controller_step, pack_controller, reset_rule)
+from cglp_core.runtime.controller import (P_D, RuntimeController, controller_step, reset_rule)
 
 __all__ = ['RealtimeRunner', 'MonotonicClock', 'SimulatedClock', 'TelemetryRing',
            'TELEMETRY_FIELDS', 'ENGINES', 'deadline_ns', 'tick_index', 'apply_realtime_policy',
@@ -248,7 +248,7 @@ def apply_switch(M, p, s, Mb, pb, bump, e):
     ``Mb``/``pb`` copied into the live arrays.
     """
     n = M.shape[1]
-    reset_rule(M, s, e, n)
+    reset_rule(M, p, s, e, n)      # marks the sample decided: the step after it does not
     u_old = 0.0
     u_new = 0.0
     for i in range(n):
@@ -910,10 +910,8 @@ class RealtimeRunner:
         """
         prepared = self.controller.prepare_gamma(gamma)
         dc = prepared.discrete
-        # the controller's own packing options (aw_gain has no public property)
-        opts = self.controller._options
-        M, p, _ = pack_controller(dc, opts['u_min'], opts['u_max'], opts['anti_windup'],
-                                  opts['aw_gain'], prepared.design.wc)
+        # the controller's own packing options: limits, anti-windup, reset variant
+        M, p, _ = self.controller.pack(prepared.design, dc)
         if M.shape != self._M.shape or p.shape != self._p.shape:
             raise ValueError('the redesigned controller has another structure; cannot switch')
         bump = np.zeros_like(self._bump)

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cglp_core.runtime.controller import check_reset_variant
 from cglp_core.runtime.divergence import U_LIMIT_DEFAULT, DivergenceMonitor
 from cglp_core.sim.metrics import DEFAULT_SKIP_S
 from cglp_core.sim.simulate import measurement_noise
@@ -82,6 +83,9 @@ class ExperimentConfig:
         Passed to :class:`~cglp_core.runtime.controller.RuntimeController`.
     e_limit, u_limit, hold_samples
         Divergence limits (:class:`~cglp_core.runtime.divergence.DivergenceMonitor`).
+    reset_band, reset_min_interval, reset_filter_hz
+        The controller's reset variant, m, s and Hz (0: off;
+        :mod:`cglp_core.runtime.controller`, "Reset variants").
     """
 
     test: str
@@ -103,6 +107,9 @@ class ExperimentConfig:
     e_limit: float = 1e-3
     u_limit: float = U_LIMIT_DEFAULT
     hold_samples: int = 100
+    reset_band: float = 0.0
+    reset_min_interval: float = 0.0
+    reset_filter_hz: float = 0.0
 
     def __post_init__(self):
         if self.test not in TESTS:
@@ -129,6 +136,8 @@ class ExperimentConfig:
         if self.u_min is not None and self.u_max is not None and not self.u_min < self.u_max:
             raise ParameterError(f'u_min must be below u_max, got u_min = {self.u_min!r}, '
                              f'u_max = {self.u_max!r}')
+        check_reset_variant(self.reset_band, self.reset_min_interval, self.reset_filter_hz,
+                            self.fs)
         skip = _number(self.skip_s, 'skip_s', 0.0, math.inf, unit=' s')
         if round(skip * self.fs) >= self.samples:
             raise ParameterError(f'skip_s must lie in [0, duration = {self.duration:g}) s, '

@@ -42,8 +42,9 @@ import numpy as np
 from cglp_core._jit import jit, kernel
 from cglp_core.runtime.divergence import SIGNALS, DivergenceMonitor, divergence_message
 from cglp_core.sim.metrics import DEFAULT_SKIP_S, metrics
-from cglp_core.runtime.controller import (P_AW, P_AWK, P_CINT, P_D, P_INT, P_UMAX, P_UMIN,
-                                          RuntimeController, controller_sample, reset_rule)
+from cglp_core.runtime.controller import (P_AW, P_AWK, P_BAND, P_CINT, P_D, P_FILT, P_HOLD,
+                                          P_INT, P_UMAX, P_UMIN, S_SCRATCH, RuntimeController,
+                                          controller_sample, reset_rule)
 from cglp_core.design import default_plant
 from cglp_core.errors import ParameterError
 
@@ -209,7 +210,8 @@ def _code_fingerprint(*funcs) -> bytes:
 
 
 #: Fingerprint of the packed-controller layout and the controller sample the loop inlines.
-_LAYOUT_TAG = zlib.crc32(repr((P_D, P_UMIN, P_UMAX, P_AW, P_INT, P_AWK, P_CINT)).encode()
+_LAYOUT_TAG = zlib.crc32(repr((P_D, P_UMIN, P_UMAX, P_AW, P_INT, P_AWK, P_CINT, P_BAND, P_HOLD,
+                               P_FILT, S_SCRATCH)).encode()
                          + _code_fingerprint(controller_sample, reset_rule))
 
 _LOOPS: dict = {}
@@ -261,12 +263,16 @@ def _make_loop(n: int, compiled: bool):
         ii = int(p[P_INT])
         awk = p[P_AWK]
         c_int = p[P_CINT]
+        band = p[P_BAND]
+        reset_hold = p[P_HOLD]
+        reset_filter = p[P_FILT]
         y = y0
         for k in range(r.size):
             y_fb = y + noise[k]
             e_fb = r[k] - y_fb
             e = r[k] - y
-            u = controller_sample(M, s, e_fb, uff[k], n, d, u_min, u_max, aw, ii, awk, c_int)
+            u = controller_sample(M, s, e_fb, uff[k], n, d, u_min, u_max, aw, ii, awk, c_int,
+                                  band, reset_hold, reset_filter)
             u_unsat = s[n + 2]
             e_out[k] = e
             u_out[k] = u

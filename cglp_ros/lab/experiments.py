@@ -63,7 +63,10 @@ def run_experiment(design, config: ExperimentConfig, plant=None) -> SimResult:
     r, u_ff, noise = experiment_signals(config)
     rc = RuntimeController(design, fs=config.fs, method=config.method, prewarp=config.prewarp,
                            u_min=command_limits(config)[0], u_max=command_limits(config)[1],
-                           anti_windup=config.anti_windup, backend=config.backend)
+                           anti_windup=config.anti_windup, backend=config.backend,
+                           reset_band=config.reset_band,
+                           reset_min_interval=config.reset_min_interval,
+                           reset_filter_hz=config.reset_filter_hz)
     result = simulate(rc, r, u_ff, noise, plant=make_plant(config) if plant is None else plant,
                       y0=float(r[0]),
                       divergence=config.divergence(), skip_s=config.skip_s)
