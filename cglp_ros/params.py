@@ -322,6 +322,15 @@ CONTROLLER = _common(CONFIGURE) + (
        choices=ANTI_WINDUP, **_CFG),
     _p('aw_gain', 0.0, 'back-calculation gain; 0 = the runtime default', 0.0, 1e9,
        unit='1/s', unset=0.0, **_CFG),
+    # Reset variants (SPEC section 6, cglp_core.runtime.controller "Reset variants").
+    _p('reset_band', 0.0, 'reset band delta: reset when e crosses -delta going up or +delta '
+       'going down; 0 = zero crossings; whole encoder counts (100 nm on spyder) keep the edge '
+       'exact', 0.0, 1e-3, unit='m', **_CFG),
+    _p('reset_min_interval', 0.0, 'time regularisation: a crossing within this time of the '
+       'previous reset does not reset; 0 = off', 0.0, 1.0, unit='s', **_CFG),
+    _p('reset_filter_hz', 0.0, 'corner of a first-order low-pass on the reset trigger (the '
+       'reset decision uses the filtered e); 0 = off; below sample_rate_hz/2', 0.0, 1e6,
+       unit='Hz', **_CFG),
     _p('e_limit', 1e-3, 'divergence: |e| beyond this for divergence_hold_samples samples '
        'stops the loop (0 V, lifecycle inactive)', 0.0, 1.0, lo_open=True, unit='m', **_RUN),
     _p('u_limit', U_LIMIT_DEFAULT, 'divergence: |u| (before saturation) beyond this for '
@@ -472,6 +481,10 @@ def cross_check(table, values: dict) -> str | None:
         if values['wc_hz'] >= values['sample_rate_hz'] / 2:
             return (f'wc_hz ({values["wc_hz"]:g} Hz) must be below the Nyquist frequency '
                     f'sample_rate_hz/2 = {values["sample_rate_hz"] / 2:g} Hz')
+        if 'reset_filter_hz' in names and \
+                values['reset_filter_hz'] >= values['sample_rate_hz'] / 2:
+            return (f'reset_filter_hz ({values["reset_filter_hz"]:g} Hz) must be 0 (off) or '
+                    f'below sample_rate_hz/2 = {values["sample_rate_hz"] / 2:g} Hz')
     if 'mode_frequency' in names:
         f = values['mode_frequency']
         nyq = values['sample_rate_hz'] / 2

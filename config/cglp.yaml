@@ -65,6 +65,12 @@ controller:
     anti_windup: "conditional"
     # back-calculation gain; 0 = the runtime default ([0, 1e+09], 1/s, set before configure)
     aw_gain: 0.0
+    # reset band delta: reset when e crosses -delta going up or +delta going down; 0 = zero crossings; whole encoder counts (100 nm on spyder) keep the edge exact ([0, 0.001], m, set before configure)
+    reset_band: 0.0
+    # time regularisation: a crossing within this time of the previous reset does not reset; 0 = off ([0, 1], s, set before configure)
+    reset_min_interval: 0.0
+    # corner of a first-order low-pass on the reset trigger (the reset decision uses the filtered e); 0 = off; below sample_rate_hz/2 ([0, 1e+06], Hz, set before configure)
+    reset_filter_hz: 0.0
     # divergence: |e| beyond this for divergence_hold_samples samples stops the loop (0 V, lifecycle inactive) ((0, 1], m, dynamic)
     e_limit: 0.001
     # divergence: |u| (before saturation) beyond this for divergence_hold_samples samples stops the loop ((0, 1e+06], V, dynamic)

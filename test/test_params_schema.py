@@ -67,6 +67,10 @@ MIRRORS += [
     ('frf', '--beta', 'controller', 'beta', SAME),
     ('frf', '--method', 'controller', 'discretization', SAME),
     ('trajectory', '--period', 'trajectory', 'period', None),   # None: from --v
+    # the reset variant of the controller that runs (issue 14)
+    *[(cmd, '--' + name.replace('_', '-'), 'controller', name, SAME)
+      for cmd in ('simulate', 'experiment', 'predict')
+      for name in ('reset_band', 'reset_min_interval', 'reset_filter_hz')],
     # the recorder node's own flags: None = "not given", the ROS parameter decides
     ('recorder', '--storage', 'recorder', 'storage', None),
     ('recorder', '--split-seconds', 'recorder', 'split_seconds', None),

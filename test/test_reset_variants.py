@@ -266,3 +266,50 @@ def test_bad_variant_is_rejected_by_name(gfore, kwargs, name):
         RuntimeController(gfore, fs=FS, **kwargs)
     with pytest.raises(ParameterError, match=name):
         ExperimentConfig(test='precision', **kwargs)
+
+
+@pytest.mark.parametrize('flag', ['--reset-band=-1e-07', '--reset-min-interval=-0.001'])
+def test_a_negative_band_or_interval_flag_is_one_line_naming_it(capsys, flag):
+    from cglp_ros.cli import main
+    with pytest.raises(SystemExit) as exc:
+        main(['simulate', 'cglp-gfore', '--gamma', '0.4', '--test', 'precision', flag])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and flag.split('=')[0] in err and 'out of range' in err
+
+
+def test_a_negative_band_is_a_rejected_parameter_set_with_its_reason():
+    """The controller node's set-parameters callback answers check_update's reason."""
+    from types import SimpleNamespace
+
+    from cglp_ros import params as P
+    current = {p.name: p.default for p in P.CONTROLLER}
+    for name, bad in (('reset_band', -1e-7), ('reset_min_interval', -1e-3),
+                      ('reset_filter_hz', 6000.0)):          # above Nyquist at 10 kHz
+        new, reason = P.check_update(P.CONTROLLER, current,
+                                     [SimpleNamespace(name=name, value=bad)], configurable=True)
+        assert new is current and reason and name in reason
+    new, reason = P.check_update(P.CONTROLLER, current,
+                                 [SimpleNamespace(name='reset_band', value=2e-7)],
+                                 configurable=True)
+    assert reason is None and new['reset_band'] == 2e-7
+
+
+# ------------------------------------------------------------------ ROS lockstep
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize('test,variant', [('precision', 'all'), ('tracking', 'band')])
+def test_lockstep_ros_run_with_a_variant_equals_the_offline_simulator(ros_domain_id, test,
+                                                                       variant):
+    pytest.importorskip('rclpy')
+    from cglp_ros.bringup import run_lockstep
+    opts = VARIANTS[variant]
+    ref = run_experiment(design_from_params('cglp-gsore', 0.4),
+                         ExperimentConfig(test=test, duration=0.3, stage='spyder', **opts))
+    res = run_lockstep('cglp-gsore', 0.4, test, 0.3, stage='spyder',
+                       params={f'controller.{k}': v for k, v in opts.items()})
+    assert res.samples == ref.samples == 3000 and res.controller_state == 'active'
+    np.testing.assert_array_equal(res.e, ref.e)
+    np.testing.assert_array_equal(res.u, ref.u)
+    plain = run_experiment(design_from_params('cglp-gsore', 0.4),
+                           ExperimentConfig(test=test, duration=0.3, stage='spyder'))
+    assert not np.array_equal(plain.u, ref.u)          # the variant reached the node

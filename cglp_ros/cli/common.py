@@ -141,6 +141,26 @@ def add_saturation_argument(parser) -> None:
                     'the controller saturates at the same limit')
 
 
+#: The controller's reset-variant parameters (cglp_core.runtime.controller, "Reset variants").
+RESET_VARIANT = ('reset_band', 'reset_min_interval', 'reset_filter_hz')
+
+
+def add_reset_variant_arguments(parser) -> None:
+    """``--reset-band M``, ``--reset-min-interval S``, ``--reset-filter-hz F``.
+
+    They mirror the controller parameters of the same names (range checked
+    while parsing: a negative value is one line naming the flag, exit 2).
+    """
+    group = parser.add_argument_group('reset variant (default: plain zero crossings)')
+    for name in RESET_VARIANT:
+        P.add_flag(group, _CONTROLLER[name])
+
+
+def reset_variant_from_args(args) -> dict:
+    """``{'reset_band': ..., 'reset_min_interval': ..., 'reset_filter_hz': ...}`` of the flags."""
+    return {name: float(getattr(args, name)) for name in RESET_VARIANT}
+
+
 def add_stage_argument(parser, default: str | None = None, help: str | None = None) -> None:
     """``--stage PRESET``: the emulator preset (stage_sim ``preset``)."""
     kw = {} if default is None else {'default': default}

@@ -16,8 +16,8 @@ def register(sub) -> None:
                       help='every element at gamma 1, .8, .6, .4, .2, 0')
     from cglp_core.design import SWEEP_ELEMENTS
     from cglp_core.sim.experiment import TESTS
-    from cglp_ros.cli.common import (add_saturation_argument, add_scale_rule_argument,
-                                     add_stage_argument)
+    from cglp_ros.cli.common import (add_reset_variant_arguments, add_saturation_argument,
+                                     add_scale_rule_argument, add_stage_argument)
     add_stage_argument(p, help='emulator preset (default spyder)')
     p.add_argument('--duration', type=float, default=2.0, help='seconds per run (default 2)')
     p.add_argument('--seed', type=int, default=0, help='seed of the precision noise')
@@ -28,6 +28,7 @@ def register(sub) -> None:
     p.add_argument('--tests', nargs='+', choices=TESTS, default=list(TESTS))
     add_scale_rule_argument(p)
     add_saturation_argument(p)
+    add_reset_variant_arguments(p)
     from cglp_ros.cli.designfile import add_design_file_argument
     add_design_file_argument(p)
     p.add_argument('--out', type=Path, help='output directory (default runs/<timestamp>)')
@@ -55,7 +56,7 @@ def run(args) -> int:
                 raise CliError(f'--gammas: each gamma must lie in (-1, 1], got {g:g}')
         if args.seed < 0:
             raise CliError(f'--seed must be >= 0, got {args.seed}')
-        from cglp_ros.cli.common import saturation_from_args
+        from cglp_ros.cli.common import reset_variant_from_args, saturation_from_args
         elements = tuple(args.elements or ExperimentPlan.elements)
         if args.design_file and (args.gammas or args.elements or args.full):
             raise CliError('--design-file runs the linear PID and that design: give no '
@@ -64,7 +65,7 @@ def run(args) -> int:
                               tests=tuple(args.tests), stage=args.stage, duration=args.duration,
                               seed=args.seed, scale_rule=args.scale_rule,
                               saturation=saturation_from_args(args),
-                              design_file=args.design_file)
+                              design_file=args.design_file, **reset_variant_from_args(args))
         out = args.out or Path('runs') / _dt.datetime.now().strftime('%Y%m%d-%H%M%S')
         limit = plan.amplifier_limit
         print(f'cglp experiment: {len(plan.controllers)} controllers x {len(plan.tests)} tests '

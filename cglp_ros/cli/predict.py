@@ -31,6 +31,8 @@ def register(sub) -> None:
     p.add_argument('--validate', action='store_true',
                    help='simulate the sampled loop (nominal stage, 10 kHz, no command limit) '
                         'and flag where the prediction is outside its assumptions')
+    from cglp_ros.cli.common import add_reset_variant_arguments
+    add_reset_variant_arguments(p)       # the --validate simulation's controller
     p.set_defaults(func=run)
 
 
@@ -68,8 +70,13 @@ def _check_frequencies(freqs, validate: bool) -> None:
                            f'--validate, got {f:g}')
 
 
-def prediction_rows(design, freqs_hz, validate: bool = False) -> list[dict]:
-    """The ``cglp predict --json`` rows for a design (stage-model plant)."""
+def prediction_rows(design, freqs_hz, validate: bool = False, variant: dict | None = None
+                    ) -> list[dict]:
+    """The ``cglp predict --json`` rows for a design (stage-model plant).
+
+    ``variant``: the reset variant of the ``validate`` simulation's controller
+    (the prediction itself assumes zero-crossing resets).
+    """
     import numpy as np
 
     from cglp_core.model.plant import stage_model
@@ -87,7 +94,8 @@ def prediction_rows(design, freqs_hz, validate: bool = False) -> list[dict]:
                      'harmonics': ps.harmonic_rows(i)})
     if validate:
         from cglp_ros.lab.predict_validate import validate_prediction
-        for row, check in zip(rows, validate_prediction(design, freqs, fs=VALIDATE_FS)):
+        checks = validate_prediction(design, freqs, fs=VALIDATE_FS, **(variant or {}))
+        for row, check in zip(rows, checks):
             row['validation'] = {k: v for k, v in check.items() if k != 'freq_hz'}
     return _clean(rows)
 
@@ -152,8 +160,9 @@ def _table(rows, validate: bool, design) -> str:
 
 def run(args) -> int:
     _check_frequencies(args.freq_hz, args.validate)
+    from cglp_ros.cli.common import reset_variant_from_args
     design = design_from_args(args)
-    rows = prediction_rows(design, args.freq_hz, args.validate)
+    rows = prediction_rows(design, args.freq_hz, args.validate, reset_variant_from_args(args))
     if args.json:
         print(json.dumps(rows, allow_nan=False))
     else:

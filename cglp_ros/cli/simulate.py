@@ -12,7 +12,8 @@ import math
 
 from cglp_ros import params as P
 from cglp_ros.cli.common import (add_design_arguments, add_plot_argument,
-                                 add_saturation_argument, add_stage_argument, design_from_args,
+                                 add_reset_variant_arguments, add_saturation_argument,
+                                 add_stage_argument, design_from_args, reset_variant_from_args,
                                  saturation_from_args)
 
 
@@ -31,6 +32,7 @@ def register(sub) -> None:
     add_saturation_argument(p)
     P.add_flag(p, P.by_name(P.CONTROLLER)['anti_windup'],
                help='integrator anti-windup at saturation (default conditional)')
+    add_reset_variant_arguments(p)
     p.add_argument('--json', action='store_true', help='print one JSON object')
     add_plot_argument(p, 'write error and command plots')
     from cglp_ros.cli.designfile import add_design_file_argument
@@ -48,7 +50,8 @@ def run(args) -> int:
     from cglp_ros.cli.designfile import design_from_file_args
     design = design_from_file_args(args, args.element) or design_from_args(args)
     kw = dict(test=args.test, duration=args.duration, seed=args.seed, stage=args.stage,
-              anti_windup=args.anti_windup, saturation=saturation_from_args(args))
+              anti_windup=args.anti_windup, saturation=saturation_from_args(args),
+              **reset_variant_from_args(args))
     if args.noise_um is not None:
         kw['noise_amplitude'] = args.noise_um * 1e-6
     config = ExperimentConfig(**kw)
@@ -57,7 +60,8 @@ def run(args) -> int:
            'e_rms_nm': _num(res.e_rms_nm), 'e_max_nm': _num(res.e_max_nm),
            'diverged': bool(res.diverged), 'samples': int(res.samples),
            'scale_rule': design.scale_rule, 'amplifier_limit_v': _num(amplifier_limit(config)),
-           'peak_u_v': _num(res.peak_u), 'saturated_pct': _num(res.saturated_pct)}
+           'peak_u_v': _num(res.peak_u), 'saturated_pct': _num(res.saturated_pct),
+           'resets': int(res.reset_count), **reset_variant_from_args(args)}
     if args.plot:
         _plot(res, design, args.test, args.plot)
         out['plot'] = args.plot

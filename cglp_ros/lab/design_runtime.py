@@ -1,7 +1,7 @@
 """The runtime controller of a design file, for the controller node's ``design_file``.
 
 Kept out of the node so that its one branch stays a line: the node's other
-parameters (rate, discretization, limits, anti-windup, backend) apply as they
+parameters (rate, discretization, limits, anti-windup, backend, reset variant) apply as they
 do to a controller designed from the parameters; the design numbers come
 from the file (:mod:`cglp_core.design_file`), whose element must be the
 node's ``element``.
@@ -36,4 +36,7 @@ def runtime_from_design_file(path, values: dict) -> RuntimeController:
     return RuntimeController(design, fs=values['sample_rate_hz'], method=values['discretization'],
                              prewarp=values['prewarp'], u_min=u_min, u_max=u_max,
                              anti_windup=values['anti_windup'],
-                             aw_gain=values['aw_gain'] or None, backend=values['backend'])
+                             aw_gain=values['aw_gain'] or None, backend=values['backend'],
+                             reset_band=values['reset_band'],
+                             reset_min_interval=values['reset_min_interval'],
+                             reset_filter_hz=values['reset_filter_hz'])

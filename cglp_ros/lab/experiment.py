@@ -69,6 +69,9 @@ class ExperimentPlan:
     design_file : str, optional
         Run the linear PID and the design of this design file
         (:mod:`cglp_core.design_file`, e.g. from ``cglp tune``) instead of the sweep.
+    reset_band, reset_min_interval, reset_filter_hz : float
+        The reset variant of every reset controller (controller parameters of
+        the same names; 0: off).
     """
 
     gammas: tuple = QUICK_GAMMAS
@@ -84,6 +87,9 @@ class ExperimentPlan:
     saturation: float | None = None
     controllers: list = field(default_factory=list)
     design_file: str | None = None
+    reset_band: float = 0.0
+    reset_min_interval: float = 0.0
+    reset_filter_hz: float = 0.0
 
     def __post_init__(self):
         if self.design_file is not None and not self.controllers:
@@ -112,7 +118,14 @@ class ExperimentPlan:
                 'amplifier_limit_v': limit if math.isfinite(limit) else None,
                 'saturation_study': self.saturation is not None,
                 'controllers': [list(c) for c in self.controllers], 'tests': list(self.tests),
-                'design_file': self.design_file}
+                'design_file': self.design_file, **self.reset_variant}
+
+    @property
+    def reset_variant(self) -> dict:
+        """The reset-variant controller parameters of the runs."""
+        return {'reset_band': float(self.reset_band),
+                'reset_min_interval': float(self.reset_min_interval),
+                'reset_filter_hz': float(self.reset_filter_hz)}
 
 
 class Progress:
@@ -239,6 +252,7 @@ def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) 
     if plan.saturation is not None:
         # the controller takes the stage's limit as its own (cglp_ros.bringup)
         params['stage_sim.saturation'] = float(plan.saturation)
+    params.update({f'controller.{k}': v for k, v in plan.reset_variant.items() if v})
     progress = Progress(len(plan.controllers) * len(plan.tests), progress_stream)
     runs = []
     for element, gamma in plan.controllers:
@@ -361,7 +375,9 @@ def _unlimited_reference(results: dict, designs) -> None:
             continue
         config = ExperimentConfig(run['test'], duration=cfg['duration_s'], fs=cfg['fs_hz'],
                                   seed=cfg['seed'], stage=cfg['stage'], saturation=math.inf,
-                                  noise_amplitude=cfg['noise_amplitude_um'] * 1e-6)
+                                  noise_amplitude=cfg['noise_amplitude_um'] * 1e-6,
+                                  **{k: cfg.get(k, 0.0) for k in ('reset_band',
+                                     'reset_min_interval', 'reset_filter_hz')})
         res = run_experiment(design, config)
         run['unlimited_e_rms_nm'] = None if res.diverged else float(res.e_rms_nm)
 

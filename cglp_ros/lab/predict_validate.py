@@ -151,6 +151,21 @@ def _reset_samples(e: np.ndarray, last_sign: float) -> np.ndarray:
     return nonzero[(previous != 0.0) & (held != previous)]
 
 
+def _replayed_reset_samples(design, fs: float, e: np.ndarray, **variant) -> np.ndarray:
+    """Samples where a fresh controller with the reset ``variant`` resets on input ``e``.
+
+    The controller is deterministic in ``e`` (no saturation here), so this is
+    the simulated run's reset sequence; one Python step per sample.
+    """
+    from cglp_core.runtime.controller import RuntimeController
+    rc = RuntimeController(design, fs=fs, u_min=-math.inf, u_max=math.inf, **variant)
+    counts = np.empty(e.size)
+    for k, v in enumerate(e.tolist()):
+        rc.step(v)
+        counts[k] = rc.reset_count
+    return np.flatnonzero(np.diff(np.concatenate([[0.0], counts])) > 0.0)
+
+
 def _controller_jumps(design, fs: float, e: np.ndarray, resets: np.ndarray,
                       **runtime) -> np.ndarray:
     """Command jump ``C (A_rho - I) x`` (V) at each reset sample, by replaying ``e``.
@@ -177,7 +192,7 @@ def _controller_jumps(design, fs: float, e: np.ndarray, resets: np.ndarray,
 def simulate_sine(design, freq_hz: float, fs: float = 10e3, amplitude: float = 1e-4,
                   min_duration: float = 0.3, max_periods: int = 400, max_duration: float = 20.0,
                   stage: str = 'nominal',
-                  backend: str = 'auto') -> dict:
+                  backend: str = 'auto', **variant) -> dict:
     """Run the sampled loop with ``r = amplitude sin(2 pi freq_hz t)`` to periodic steady state.
 
     Parameters
@@ -201,6 +216,9 @@ def simulate_sine(design, freq_hz: float, fs: float = 10e3, amplitude: float = 1
         ``stage_sim.physics.make_stage`` preset.
     backend : str
         Runtime backend.
+    **variant
+        The controller's reset variant (``reset_band``, ``reset_min_interval``,
+        ``reset_filter_hz``; :class:`~cglp_core.runtime.controller.RuntimeController`).
 
     Returns
     -------
@@ -224,7 +242,8 @@ def simulate_sine(design, freq_hz: float, fs: float = 10e3, amplitude: float = 1
     repeat_periods, repeat = ratio.denominator, ratio.numerator       # periods, samples
     f_sim = fs * repeat_periods / repeat
     w = 2.0 * np.pi * f_sim
-    rc = RuntimeController(design, fs=fs, u_min=-math.inf, u_max=math.inf, backend=backend)
+    rc = RuntimeController(design, fs=fs, u_min=-math.inf, u_max=math.inf, backend=backend,
+                           **variant)
     plant = make_stage(stage, fs)
     analysis = max(1, math.ceil(ANALYSIS_PERIODS / repeat_periods))   # repeats analysed
     repeats = max(analysis + 1, math.ceil(min_duration * f_sim / repeat_periods))
@@ -253,7 +272,8 @@ def simulate_sine(design, freq_hz: float, fs: float = 10e3, amplitude: float = 1
     return {'t': t, 'r': amplitude * np.sin(w * t), 'e': e, 'freq_hz': f_sim,
             'samples_per_period': repeat / repeat_periods,
             'analysis_start': done - analysis * repeat, 'periodic': periodic,
-            'periods_run': int(round(done * f_sim / fs)), 'last_sign': 0.0}
+            'periods_run': int(round(done * f_sim / fs)), 'last_sign': 0.0,
+            'variant': dict(variant)}
 
 
 def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
@@ -264,9 +284,13 @@ def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
     start = run['analysis_start']
     window = slice(start, e.size)
     sim_s_inf = float(np.max(np.abs(e[window])) / amplitude)
-    resets = _reset_samples(e, run['last_sign'])
+    variant = {k: v for k, v in run.get('variant', {}).items() if v}
+    if variant:     # the variant's rule is not the sign rule: ask the controller itself
+        resets = _replayed_reset_samples(design, fs, e, **variant)
+    else:
+        resets = _reset_samples(e, run['last_sign'])
     resets_w = resets[resets >= start]
-    jumps_w = _controller_jumps(design, fs, e, resets_w)
+    jumps_w = _controller_jumps(design, fs, e, resets_w, **variant)
     periods = (e.size - start) / per
     # Zero crossings of the first harmonic c sin(w t) + ...: w t + angle(c) = m pi.
     c = _first_harmonic(e[window], t[window], w)
@@ -326,7 +350,8 @@ def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
 
 
 def validate_prediction(design, freq_hz, fs: float = 10e3, amplitude: float = 1e-4,
-                        stage: str = 'nominal', backend: str = 'auto') -> list[dict]:
+                        stage: str = 'nominal', backend: str = 'auto',
+                        **variant) -> list[dict]:
     """Prediction and simulation side by side, one row per frequency.
 
     Parameters
@@ -342,6 +367,9 @@ def validate_prediction(design, freq_hz, fs: float = 10e3, amplitude: float = 1e
         Emulator preset (``'nominal'``: the model the prediction uses).
     backend : str
         Runtime backend.
+    **variant
+        The controller's reset variant, as :func:`simulate_sine` (the prediction
+        assumes zero-crossing resets; a variant's row says how far it moves them).
 
     Returns
     -------
@@ -356,7 +384,7 @@ def validate_prediction(design, freq_hz, fs: float = 10e3, amplitude: float = 1e
         raise ParameterError(f'freq_hz must be frequencies in (0, {fs / 2:g}) Hz (below Nyquist)')
     checks = []
     for f in freqs:
-        run = simulate_sine(design, f, fs, amplitude, stage=stage, backend=backend)
+        run = simulate_sine(design, f, fs, amplitude, stage=stage, backend=backend, **variant)
         checks.append(_analyse(design, run, fs, amplitude))
     from cglp_core.model.plant import stage_model
     sim_freqs = np.array([c.sim_freq_hz for c in checks])

@@ -61,19 +61,25 @@ LOG_THROTTLE_S = 1.0
 
 
 def build_runtime(p):
-    """Build the :class:`~cglp_core.runtime.controller.RuntimeController` for snapshot ``p``."""
+    """Build the :class:`~cglp_core.runtime.controller.RuntimeController` for parameters ``p``.
+
+    ``p``: this node's parameter snapshot, or a dict of the same values (the
+    ``rt_controller`` node shares the design parameters and passes its dict).
+    """
     from cglp_core.runtime.controller import RuntimeController
-    if p.design_file:    # a tuned design's numbers, not a design from the parameters
+    v = p if isinstance(p, dict) else p.as_dict()
+    if v['design_file']:    # a tuned design's numbers, not a design from the parameters
         from cglp_ros.lab.design_runtime import runtime_from_design_file
-        return runtime_from_design_file(p.design_file, p.as_dict())
-    u_min, u_max = P.command_limits(p.as_dict())
+        return runtime_from_design_file(v['design_file'], v)
+    u_min, u_max = P.command_limits(v)
     return RuntimeController.from_params(
-        p.element, None if p.element == 'linear' else p.gamma, beta=p.beta,
-        wc_hz=p.wc_hz, pm_deg=p.pm_deg or None, ref_scale=p.ref_scale,
-        wr_ratio=p.wr_ratio, wf_ratio=p.wf_ratio, goal=p.goal, scale_rule=p.scale_rule,
-        fs=p.sample_rate_hz, method=p.discretization, prewarp=p.prewarp,
-        u_min=u_min, u_max=u_max, anti_windup=p.anti_windup,
-        aw_gain=p.aw_gain or None, backend=p.backend)
+        v['element'], None if v['element'] == 'linear' else v['gamma'], beta=v['beta'],
+        wc_hz=v['wc_hz'], pm_deg=v['pm_deg'] or None, ref_scale=v['ref_scale'],
+        wr_ratio=v['wr_ratio'], wf_ratio=v['wf_ratio'], goal=v['goal'],
+        scale_rule=v['scale_rule'], fs=v['sample_rate_hz'], method=v['discretization'],
+        prewarp=v['prewarp'], u_min=u_min, u_max=u_max, anti_windup=v['anti_windup'],
+        aw_gain=v['aw_gain'] or None, backend=v['backend'], reset_band=v['reset_band'],
+        reset_min_interval=v['reset_min_interval'], reset_filter_hz=v['reset_filter_hz'])
 
 
 def loop_config(p) -> LoopConfig:

@@ -98,7 +98,8 @@ TELEMETRY_LAYOUT = 'k,t,r,y,e,u,flags'
 _DESIGN = ('sample_rate_hz', 'diagnostics_period_s', 'autostart', 'element', 'gamma', 'beta',
            'wc_hz', 'pm_deg', 'ref_scale', 'wr_ratio', 'wf_ratio', 'goal', 'discretization',
            'prewarp', 'backend', 'scale_rule', 'amplifier_limit', 'u_min', 'u_max', 'anti_windup',
-           'aw_gain', 'noise_amplitude', 'noise_seed', 'design_file')
+           'aw_gain', 'reset_band', 'reset_min_interval', 'reset_filter_hz', 'noise_amplitude',
+           'noise_seed', 'design_file')
 
 #: Why rt_controller's parameters other than gamma are fixed: it reads them when it starts
 #: (a cleanup-set-configure cycle as the controller node has is not implemented here yet).
