@@ -31,6 +31,7 @@ BASE_ARGS = {
     'trajectory': ['trajectory', '--triangle'],
     'experiment': ['experiment'],
     'tune': ['tune', 'cglp-gfore'],
+    'study-reset': ['study-reset'],
     'predict': ['predict', 'ri', '--gamma=0.5', '--freq-hz', '10'],
     'recorder': [],
 }
@@ -60,6 +61,8 @@ MIRRORS += [
     ('experiment', '--scale-rule', 'controller', 'scale_rule', SAME),
     ('experiment', '--saturation', 'stage_sim', 'saturation', None),
     ('tune', '--saturation', 'stage_sim', 'saturation', None),
+    ('study-reset', '--saturation', 'stage_sim', 'saturation', 10.0),   # the fidelity case
+    ('study-reset', '--stage', 'stage_sim', 'preset', 'spyder'),
     ('tune', '--goal', 'controller', 'goal', SAME),
     ('df', '--gamma', 'controller', 'gamma', 0.0),
     ('df', '--beta', 'controller', 'beta', SAME),
@@ -95,6 +98,7 @@ NOT_MIRRORS = {
     ('experiment', 'design_file'): 'a path, checked by cglp_core.design_file when read',
     ('tune', 'element'): 'the tunable elements (SWEEP_ELEMENTS): linear has nothing to tune',
     ('tune', 'duration'): 'seconds per tuning experiment (cglp_ros.lab.tune checks it)',
+    ('study-reset', 'duration'): 'seconds per run of the study, (0.2, 600]',
     ('tune', 'storage'): 'an optuna storage URL, not the recorder storage plugin',
 }
 

@@ -16,7 +16,7 @@ from cglp_ros.cli.errors import CliError
 __all__ = ['CliError', 'OneLineParser', 'build_parser', 'main']
 
 SUBCOMMANDS = ('df', 'design', 'stability', 'simulate', 'frf', 'trajectory',
-               'experiment', 'analyze', 'bench', 'identify', 'predict', 'tune')
+               'experiment', 'analyze', 'bench', 'identify', 'predict', 'tune', 'study_reset')
 
 
 class OneLineParser(argparse.ArgumentParser):
