@@ -199,14 +199,8 @@ class RtControllerNode(LifecycleNode):
         v = self.params
         try:
             from cglp_core.sim.experiment import ExperimentConfig, experiment_signals
-            from cglp_ros.nodes.controller import build_runtime
             from stage_sim.hardware import EmulatedStage
-            from stage_sim.presets import amplifier_limit
-            if v['hardware'] == 'emulator' and not v['amplifier_limit']:
-                # the command limits belong to the stage: here the emulator's amplifier
-                limit = amplifier_limit(v['preset'])
-                v = dict(v, amplifier_limit=limit if math.isfinite(limit) else 0.0)
-            self.ctrl = build_runtime(v)
+            self.ctrl = self._runtime()
             config = ExperimentConfig(test=v['test'], duration=v['duration'], fs=self.fs,
                                       seed=v['noise_seed'], noise_amplitude=v['noise_amplitude'],
                                       stage=v['preset'], skip_s=0.0)
@@ -241,11 +235,21 @@ class RtControllerNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         return TransitionCallbackReturn.SUCCESS
 
+    def _runtime(self):
+        """The runtime controller for the current parameters (as the controller node builds it)."""
+        from cglp_ros.nodes.controller import build_runtime
+        from stage_sim.presets import amplifier_limit
+        v = self.params
+        if v['hardware'] == 'emulator' and not v['amplifier_limit']:
+            # the command limits belong to the stage: here the emulator's amplifier
+            limit = amplifier_limit(v['preset'])
+            v = dict(v, amplifier_limit=limit if math.isfinite(limit) else 0.0)
+        return build_runtime(P.snapshot(RT_PARAMS, v, 'RtControllerParams'))
+
     def _start(self) -> None:
         from cglp_core.runtime.rt_runner import RealtimeRunner
-        from cglp_ros.nodes.controller import build_runtime
         v = self.params
-        self.ctrl = build_runtime(v)                 # at the current gamma, zero state
+        self.ctrl = self._runtime()                  # at the current gamma, zero state
         if v['hardware'] == 'emulator':
             self.hardware.open()                     # the emulator: at rest at r[0] again
         from cglp_core.runtime.divergence import DivergenceMonitor
