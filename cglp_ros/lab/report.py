@@ -386,6 +386,21 @@ def plot_open_loops(designs, plant, path: Path) -> bool:
     return True
 
 
+def reset_rule_text(meta: dict) -> str:
+    """The reset rule of the runs in words (the controller's reset-variant parameters)."""
+    parts = []
+    if meta.get('reset_band'):
+        parts.append(f'reset band {meta["reset_band"] * 1e9:g} nm')
+    if meta.get('reset_min_interval'):
+        parts.append(f'no reset within {meta["reset_min_interval"] * 1e3:g} ms of the last')
+    if meta.get('reset_filter_hz'):
+        parts.append(f'trigger low-pass at {meta["reset_filter_hz"]:g} Hz')
+    if not parts:
+        return ('zero crossings of e (no reset variant; `cglp study-reset` compares the '
+                'variants)')
+    return '; '.join(parts) + ' (`cglp study-reset` compares the variants)'
+
+
 def write_report(out_dir: Path, results: dict, designs, plant, load_error: Callable,
                  fs: float, load_command: Callable | None = None) -> Path:
     """Write ``report.md`` and its plots into ``out_dir``; returns the report's path.
@@ -439,6 +454,7 @@ def write_report(out_dir: Path, results: dict, designs, plant, load_error: Calla
         'Errors are reference minus encoder reading (without the injected noise).', '',
         f'Amplifier limit: {limit_text(results)} (the controller saturates at the same '
         'limit).', '',
+        f'Reset rule: {reset_rule_text(meta)}.', '',
         '## Designs', '',
         'Same crossover and phase margin as the reference (linear PID, a = '
         f'{meta.get("ref_scale", 2.9)}); lead-lag scale by {rule_text}. Ph_nl is the reset '

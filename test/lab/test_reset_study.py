@@ -55,3 +55,29 @@ def test_study_command_bad_input_is_one_line(capsys):
     assert main(['study-reset', '--duration', '-1']) == 2
     err = capsys.readouterr().err.strip()
     assert err.splitlines() == [err] and '--duration' in err
+
+
+def test_experiment_plan_carries_the_variant_to_the_runs_and_the_report(tmp_path):
+    """run_plan hands the variant to every run as controller parameters; the report says it."""
+    import json
+
+    from cglp_ros.lab.experiment import ExperimentInterrupted, ExperimentPlan, run_plan
+    from cglp_ros.lab.report import reset_rule_text
+    plan = ExperimentPlan(controllers=[('cglp-gfore', 0.4)], tests=('precision',),
+                          duration=0.3, reset_band=2e-7, reset_min_interval=5e-4)
+    seen = []
+
+    def runner(element, gamma, test, duration, stage, params=None, **kwargs):
+        seen.append(params)
+        raise KeyboardInterrupt        # the parameters are all this test needs
+
+    with open(tmp_path / 'log', 'w') as log, pytest.raises(ExperimentInterrupted):
+        run_plan(plan, tmp_path, runner, progress_stream=log)
+    config = json.loads((tmp_path / 'results.json').read_text())['config']
+    assert config['reset_band'] == 2e-7 and config['reset_filter_hz'] == 0.0
+    assert seen and seen[0]['controller.reset_band'] == 2e-7
+    assert seen[0]['controller.reset_min_interval'] == 5e-4
+    assert 'controller.reset_filter_hz' not in seen[0]          # 0: left at the default
+    text = reset_rule_text(plan.config())
+    assert 'reset band 200 nm' in text and '0.5 ms' in text
+    assert reset_rule_text(ExperimentPlan().config()).startswith('zero crossings')
