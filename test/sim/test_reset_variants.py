@@ -313,3 +313,30 @@ def test_lockstep_ros_run_with_a_variant_equals_the_offline_simulator(ros_domain
     plain = run_experiment(design_from_params('cglp-gsore', 0.4),
                            ExperimentConfig(test=test, duration=0.3, stage='spyder'))
     assert not np.array_equal(plain.u, ref.u)          # the variant reached the node
+
+
+# ------------------------------------------------------------------ predict --validate
+def test_validation_takes_a_variants_reset_instants_from_the_controller(gfore):
+    """--validate locates the resets in e: by the sign rule without a variant, by replaying
+    the controller with one; both agree where they must, and the replay gives the hand-
+    computed band instants."""
+    from cglp_ros.lab.predict_validate import _replayed_reset_samples, _reset_samples
+    e = COUNT * np.asarray(BAND_SEQ, dtype=float)
+    assert list(_replayed_reset_samples(gfore, FS, e, reset_band=COUNT)) == [3, 11, 16]
+    rng = np.random.default_rng(5)
+    noisy = COUNT * np.round(rng.normal(0.0, 2.0, 2000))
+    np.testing.assert_array_equal(_replayed_reset_samples(gfore, FS, noisy),
+                                  _reset_samples(noisy, 0.0))
+
+
+def test_validation_with_regularisation_gives_the_two_resets_the_prediction_assumes():
+    """CgLp-GSORE gamma 0.4 at 20 Hz chatters (6 resets per period); a 5 ms hold (a fifth
+    of the 50 ms period) leaves the two main ones, and the simulated max|e|/|r| moves
+    toward the pseudo-sensitivity, which assumes exactly those two."""
+    from cglp_ros.lab.predict_validate import validate_prediction
+    design = design_from_params('cglp-gsore', 0.4)
+    plain, = validate_prediction(design, [20.0])
+    held, = validate_prediction(design, [20.0], reset_min_interval=5e-3)
+    assert plain['resets_per_period'] > 4.0
+    assert held['resets_per_period'] == held['main_resets_per_period'] == 2.0
+    assert abs(held['rel_error']) < abs(plain['rel_error'])
