@@ -194,7 +194,9 @@ def controller_sample(M, s, e, u_ff, n, d, u_min, u_max, aw, ii, awk, c_int, ban
     The only copy of the sample (reset, output, saturation, update,
     anti-windup).  ``M`` and ``s`` are the packed matrices and state of
     :func:`pack_controller`; the scalars are the entries of its ``p`` (``d =
-    p[P_D]``, ..., ``ii = int(p[P_INT])``), passed by value so that a loop
+    p[P_D]``, ..., ``ii = int(p[P_INT])``; ``band``, ``hold`` and ``filt`` are
+    the reset variant: ``p[P_BAND]`` in m, ``p[P_HOLD]`` in samples and the
+    trigger filter's ``c``, 0 = off), passed by value so that a loop
     calling this per sample reads them once (stores to ``s`` may alias ``p``
     for the compiler, so it would reload them every sample otherwise).
     :func:`controller_step` calls it with ``n = M.shape[1]``, the simulator's
