@@ -119,13 +119,7 @@ import threading
 import time
 
 from cglp_core._jit import jit, kernel, numba_available
-from cglp_core.runtime.controller import (
-    controller_step,
-    P_D,
-    pack_controller,
-    reset_rule,
-    RuntimeController,
-)
+from cglp_core.runtime.controller import controller_step, P_D, reset_rule, RuntimeController
 from cglp_core.runtime.divergence import divergence_update, DivergenceMonitor
 from cglp_core.runtime.hardware import (
     HardwareLimits,
@@ -276,7 +270,7 @@ def apply_switch(M, p, s, Mb, pb, bump, e):
     ``Mb``/``pb`` copied into the live arrays.
     """
     n = M.shape[1]
-    reset_rule(M, s, e, n)
+    reset_rule(M, p, s, e, n)      # marks the sample decided: the step after it does not
     u_old = 0.0
     u_new = 0.0
     for i in range(n):
@@ -952,10 +946,8 @@ class RealtimeRunner:
         """
         prepared = self.controller.prepare_gamma(gamma)
         dc = prepared.discrete
-        # the controller's own packing options (aw_gain has no public property)
-        opts = self.controller._options
-        M, p, _ = pack_controller(dc, opts['u_min'], opts['u_max'], opts['anti_windup'],
-                                  opts['aw_gain'], prepared.design.wc)
+        # the controller's own packing options: limits, anti-windup, reset variant
+        M, p, _ = self.controller.pack(prepared.design, dc)
         if M.shape != self._M.shape or p.shape != self._p.shape:
             raise ValueError('the redesigned controller has another structure; cannot switch')
         bump = np.zeros_like(self._bump)

@@ -45,6 +45,7 @@ BASE_ARGS = {
     'trajectory': ['trajectory', '--triangle'],
     'experiment': ['experiment'],
     'tune': ['tune', 'cglp-gfore'],
+    'study-reset': ['study-reset'],
     'predict': ['predict', 'ri', '--gamma=0.5', '--freq-hz', '10'],
     'recorder': [],
 }
@@ -74,6 +75,8 @@ MIRRORS += [
     ('experiment', '--scale-rule', 'controller', 'scale_rule', SAME),
     ('experiment', '--saturation', 'stage_sim', 'saturation', None),
     ('tune', '--saturation', 'stage_sim', 'saturation', None),
+    ('study-reset', '--saturation', 'stage_sim', 'saturation', 10.0),   # the fidelity case
+    ('study-reset', '--stage', 'stage_sim', 'preset', 'spyder'),
     ('tune', '--goal', 'controller', 'goal', SAME),
     ('df', '--gamma', 'controller', 'gamma', 0.0),
     ('df', '--beta', 'controller', 'beta', SAME),
@@ -81,6 +84,10 @@ MIRRORS += [
     ('frf', '--beta', 'controller', 'beta', SAME),
     ('frf', '--method', 'controller', 'discretization', SAME),
     ('trajectory', '--period', 'trajectory', 'period', None),   # None: from --v
+    # the reset variant of the controller that runs (issue 14)
+    *[(cmd, '--' + name.replace('_', '-'), 'controller', name, SAME)
+      for cmd in ('simulate', 'experiment', 'predict')
+      for name in ('reset_band', 'reset_min_interval', 'reset_filter_hz')],
     # the recorder node's own flags: None = "not given", the ROS parameter decides
     ('recorder', '--storage', 'recorder', 'storage', None),
     ('recorder', '--split-seconds', 'recorder', 'split_seconds', None),
@@ -105,6 +112,7 @@ NOT_MIRRORS = {
     ('experiment', 'design_file'): 'a path, checked by cglp_core.design_file when read',
     ('tune', 'element'): 'the tunable elements (SWEEP_ELEMENTS): linear has nothing to tune',
     ('tune', 'duration'): 'seconds per tuning experiment (cglp_ros.lab.tune checks it)',
+    ('study-reset', 'duration'): 'seconds per run of the study, (0.2, 600]',
     ('tune', 'storage'): 'an optuna storage URL, not the recorder storage plugin',
 }
 
