@@ -25,7 +25,7 @@ SOURCES = ['cglp_core', 'stage_sim', 'cglp_ros', 'test', 'launch', 'setup.py']
 @pytest.mark.flake8
 @pytest.mark.linter
 def test_flake8(monkeypatch):
-    main_with_errors = pytest.importorskip('ament_flake8.main').main_with_errors
+    from ament_flake8.main import main_with_errors  # a test dependency: fail, never skip
     monkeypatch.chdir(ROOT)
     rc, errors = main_with_errors(argv=SOURCES)
     assert rc == 0, f'Found {len(errors)} code style errors / warnings:\n' + '\n'.join(errors)

@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.mark.linter
 @pytest.mark.pep257
 def test_pep257(monkeypatch):
-    main = pytest.importorskip('ament_pep257.main').main
+    from ament_pep257.main import main  # a test dependency: fail, never skip
     monkeypatch.chdir(ROOT)
     rc = main(argv=['cglp_core', 'stage_sim', 'cglp_ros', 'test', 'launch', 'setup.py'])
     assert rc == 0, 'Found code style errors / warnings'
