@@ -53,7 +53,7 @@ import numpy as np
 
 __all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array', 'make_executor',
            'StopFlag', 'ros_process', 'spin_until', 'one_line_error', 'node_main',
-           'stop_processes', 'first']
+           'stop_processes', 'first', 'TransitionGuard']
 
 
 def raw_publisher(publisher):
@@ -118,6 +118,124 @@ def _fmt(v) -> str:
     if isinstance(v, float):
         return f'{v:.6g}'
     return str(v)
+
+
+class TransitionGuard:
+    """
+    Refuse lifecycle transitions the current state does not offer, before rclpy sees them.
+
+    rclpy 7.1.x (Jazzy) raises ``RCLError: Transition is not registered`` out
+    of the executor for such a request (ros2/rclpy#1209, fixed upstream in
+    ros2/rclpy#1319), which kills the node's process.  Mix this class in
+    before ``LifecycleNode`` (``class MyNode(TransitionGuard, LifecycleNode)``):
+    a ``~/change_state`` request or a ``trigger_*()`` call that does not apply
+    is answered ``success=False`` (``TransitionCallbackReturn.FAILURE``) with a
+    warning naming the transition and the state, and the node stays where it
+    was.  Valid transitions go to rclpy unchanged.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # rclpy (7.1.x) keeps the service and the state machine in private
+        # attributes; no public hook reaches the request before it raises.
+        service = getattr(self, '_service_change_state', None)
+        if service is not None:
+            # rclpy bound its own handler at construction; wrap it in place, so
+            # the service keeps its QoS, callback group and executor wiring.
+            service.callback = self._guarded_change_state(service.callback)
+        elif kwargs.get('enable_communication_interface', True):
+            self.get_logger().warning(
+                'cannot guard ~/change_state: this rclpy has no _service_change_state; '
+                'an invalid transition requested there may still raise')
+
+    def transition_refusal(self, transition_id: int = 0, label: str = '') -> str:
+        """
+        Say why a transition cannot start from the current state, or '' when it can.
+
+        Parameters
+        ----------
+        transition_id : int
+            A ``lifecycle_msgs/msg/Transition`` id; ignored when ``label`` is given.
+        label : str
+            A transition label (``'configure'``, ``'shutdown'``, ...); like
+            rclpy, a non-empty label takes precedence over the id.
+
+        Returns
+        -------
+        str
+            The reason, naming the transition and the state; '' if it is valid.
+
+        """
+        from lifecycle_msgs.msg import State
+        # a transition may start only from a primary state; the others mean
+        # one is under way (its callback is running)
+        primary = (State.PRIMARY_STATE_UNCONFIGURED, State.PRIMARY_STATE_INACTIVE,
+                   State.PRIMARY_STATE_ACTIVE, State.PRIMARY_STATE_FINALIZED)
+        state_id, state_label = self._state_machine.current_state
+        offered = self._state_machine.available_transitions    # (id, label, start.., goal..)
+        if label:
+            name = label
+            valid = any(t[1] == label for t in offered)
+        else:
+            name = next((t[1] for t in self._state_machine.transition_graph
+                         if t[0] == transition_id), f'id {transition_id}')
+            valid = any(t[0] == transition_id for t in offered)
+        if state_id not in primary:
+            why = 'another transition is under way'
+        elif not valid:
+            names = ', '.join(sorted({t[1] for t in offered})) or 'none'
+            why = f'not available from this state (available: {names})'
+        else:
+            return ''
+        return f"refused lifecycle transition '{name}' in state '{state_label}': {why}"
+
+    def _refuse(self, transition_id: int = 0, label: str = '') -> bool:
+        """Log and return True when the transition must not reach rclpy."""
+        reason = self.transition_refusal(transition_id, label)
+        if reason:
+            self.get_logger().warning(reason)
+        return bool(reason)
+
+    def _guarded_change_state(self, rclpy_handler):
+        """Wrap rclpy's ``~/change_state`` handler with the refusal check."""
+        def on_change_state(request, response):
+            if self._refuse(request.transition.id, request.transition.label):
+                response.success = False
+                return response
+            return rclpy_handler(request, response)
+        return on_change_state
+
+    # The node's own triggers (autostart, deactivate on a divergence) pass the
+    # same check: they run inside executor callbacks, where a raise is as fatal.
+    def trigger_configure(self):
+        """Configure, or refuse (FAILURE, logged) when the state does not allow it."""
+        return self._triggered('TRANSITION_CONFIGURE', super().trigger_configure)
+
+    def trigger_cleanup(self):
+        """Clean up, or refuse (FAILURE, logged) when the state does not allow it."""
+        return self._triggered('TRANSITION_CLEANUP', super().trigger_cleanup)
+
+    def trigger_activate(self):
+        """Activate, or refuse (FAILURE, logged) when the state does not allow it."""
+        return self._triggered('TRANSITION_ACTIVATE', super().trigger_activate)
+
+    def trigger_deactivate(self):
+        """Deactivate, or refuse (FAILURE, logged) when the state does not allow it."""
+        return self._triggered('TRANSITION_DEACTIVATE', super().trigger_deactivate)
+
+    def trigger_shutdown(self):
+        """Shut down, or refuse (FAILURE, logged) when the state does not allow it."""
+        # the shutdown id depends on the state (5, 6 or 7); its label does not
+        return self._triggered('', super().trigger_shutdown, label='shutdown')
+
+    def _triggered(self, transition_name: str, trigger, label: str = ''):
+        """Call ``trigger()`` unless the ``Transition.<transition_name>`` is refused."""
+        from lifecycle_msgs.msg import Transition
+        from rclpy.lifecycle import TransitionCallbackReturn
+        transition_id = getattr(Transition, transition_name) if transition_name else 0
+        if self._refuse(transition_id, label):
+            return TransitionCallbackReturn.FAILURE
+        return trigger()
 
 
 def make_executor(context=None, kind: str = 'events'):

@@ -35,7 +35,9 @@ Lifecycle
     ``autostart`` (default) the node configures and activates itself.  A
     transition that raises is logged with its traceback and reported on
     /diagnostics; the error transition destroys the topics and the loop, so a
-    later configure starts clean.
+    later configure starts clean.  A transition the current state does not
+    offer (deactivate while unconfigured, cleanup while active) is refused
+    with a logged reason (:class:`cglp_ros.nodes.common.TransitionGuard`).
 
 Parameters: :data:`cglp_ros.params.CONTROLLER`, read as a frozen snapshot
 (:func:`cglp_ros.params.snapshot`).  ``gamma`` may be set while running
@@ -71,6 +73,7 @@ from cglp_ros.nodes.common import (
     node_main,
     OK,
     raw_publisher,
+    TransitionGuard,
     WARN,
 )
 from cglp_ros.wire import topics as T
@@ -133,7 +136,7 @@ def _stall_timeout(p) -> float:
     return p.stall_timeout_factor / p.sample_rate_hz
 
 
-class ControllerNode(LifecycleNode):
+class ControllerNode(TransitionGuard, LifecycleNode):
     """The controller (see the module docstring)."""
 
     def __init__(self, node_name: str = 'controller', **kwargs):

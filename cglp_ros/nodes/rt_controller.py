@@ -30,7 +30,9 @@ Lifecycle
     rest at the reference's first position, the reference at its first
     sample); deactivate: the loop stops and writes 0 V, the telemetry is
     flushed; cleanup/shutdown: close the hardware (0 V).  With ``autostart``
-    (default) the node configures and activates itself.
+    (default) the node configures and activates itself.  A transition the
+    current state does not offer is refused with a logged reason
+    (:class:`cglp_ros.nodes.common.TransitionGuard`).
 
 Parameters
 ----------
@@ -96,7 +98,7 @@ import traceback
 
 from cglp_core.runtime.rt_runner import ENGINES
 from cglp_ros import params as P
-from cglp_ros.nodes.common import diagnostic_array, ERROR, node_main, OK, WARN
+from cglp_ros.nodes.common import diagnostic_array, ERROR, node_main, OK, TransitionGuard, WARN
 from cglp_ros.wire.stamps import split_stamp
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
@@ -176,7 +178,7 @@ def _msgs():
     return DiagnosticArray, JointState, Float64MultiArray, MultiArrayDimension
 
 
-class RtControllerNode(LifecycleNode):
+class RtControllerNode(TransitionGuard, LifecycleNode):
     """The supervisor of the real-time runner (see the module docstring)."""
 
     def __init__(self, node_name: str = 'rt_controller', **kwargs):
