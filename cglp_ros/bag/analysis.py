@@ -15,11 +15,14 @@
 """
 Tracking error of a bag: :func:`analyze_bag` and its result, :class:`BagAnalysis`.
 
-The error comes from the error topic, or from ``reference - position``
-aligned by stamp.  e_RMS and max|e| follow the simulator's metric rule
+The error comes from the error topic, from the rt_controller's batched
+telemetry (every sample with its own k, t, e, u and flags), or from
+``reference - position`` aligned by stamp.  e_RMS and max|e| follow the simulator's metric rule
 (:func:`cglp_core.sim.metrics.metrics`) when ``skip_s`` is given, so a bag
 compares with ``cglp simulate``.  Gaps, duplicates and out-of-order stamps
 are counted against the sample rate (given, or inferred from the stamps);
+for telemetry, gaps are holes in the sample index k (skipped deadlines) and
+the flagged samples are counted (``BagAnalysis.telemetry``);
 ``/diagnostics`` statuses are tallied.  ``BagAnalysis.plot`` draws the error
 and its spectrum, as python-control's response objects plot themselves.
 """
@@ -32,14 +35,14 @@ from pathlib import Path
 from cglp_core.errors import ParameterError
 from cglp_ros.bag.errors import BagError, MissingTopicError
 from cglp_ros.bag.reader import BagReader, check_contents, ENGINES, topic_list
-from cglp_ros.bag.sinks import FieldSink, RawSink
+from cglp_ros.bag.sinks import FieldSink, RawSink, TelemetrySink
 from cglp_ros.wire import topics as T
 import numpy as np
 
 __all__ = ['BagAnalysis', 'analyze_bag', 'format_analysis', 'infer_fs', 'summarize_diagnostics',
            'SOURCES', 'LEVELS']
 
-SOURCES = ('auto', 'error', 'reference-position')
+SOURCES = ('auto', 'error', 'telemetry', 'reference-position')
 LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
 
@@ -50,13 +53,15 @@ class BagAnalysis:
 
     Errors are in nanometres, times in seconds.  ``samples`` counts the error
     samples analysed; ``gaps``/``missing_samples`` are counted against
-    ``fs_hz``; ``complete`` is False if anything in the bag is missing, cut or
-    damaged, and ``notes`` say what.  ``t`` and ``e`` hold the signal itself
-    (seconds, metres) and are left out of :meth:`to_dict`.
+    ``fs_hz`` (for telemetry: holes in k); ``complete`` is False if anything
+    in the bag is missing, cut or damaged, and ``notes`` say what.  ``t`` and
+    ``e`` hold the signal itself (seconds, metres) and are left out of
+    :meth:`to_dict`.  ``telemetry`` is None unless the source is the batched
+    telemetry; then it holds the timing accounting (see :func:`analyze_bag`).
     """
 
     path: str
-    source: str                     # 'error' or 'reference-position'
+    source: str                     # 'error', 'telemetry' or 'reference-position'
     topics_used: list[str]
     field: str
     storage: str
@@ -83,9 +88,10 @@ class BagAnalysis:
     parts: int
     complete: bool
     notes: list[str]
-    stamp_source: str               # 'header' or 'bag'
+    stamp_source: str               # 'header', 'bag' or 'telemetry' (its t field)
     t: np.ndarray = field(repr=False, default=None)    # sample times [s]
     e: np.ndarray = field(repr=False, default=None)    # error [m]
+    telemetry: dict | None = None   # timing accounting of a telemetry source
 
     def to_dict(self) -> dict:
         """
@@ -171,6 +177,51 @@ def _gap_stats(stamps_ns: np.ndarray, fs: float | None):
         if big.any() else 0
 
 
+def _index_gap_stats(k: np.ndarray):
+    """
+    Count the holes in a sample index k (sorted by time; a step down is a new activation).
+
+    Returns
+    -------
+    tuple of int
+        ``(gaps, missing, largest, activations, skipped_before_first)``:
+        holes, indices missing in them, the largest hole, activations seen
+        and the indices skipped before the first recorded sample of each
+        activation (k counts from activation).
+
+    """
+    if len(k) == 0:
+        return 0, 0, 0, 0, 0
+    steps = np.diff(k)
+    restart = steps <= 0
+    big = steps > 1
+    holes = steps[big] - 1
+    firsts = np.concatenate((k[:1], k[1:][restart]))
+    return (int(big.sum()), int(holes.sum()), int(holes.max(initial=0)),
+            int(len(firsts)), int(firsts.sum()))
+
+
+def _telemetry_rate(k: np.ndarray, t: np.ndarray) -> float | None:
+    """
+    Estimate the sample rate from k against the node-clock stamps of the first activation.
+
+    The deadlines are absolute (k / fs from the start), so the slope over the
+    run is exact but for the jitter of its two ends; a rate within 0.1 % of
+    an integer number of Hz is rounded to it.
+    """
+    if len(k) < 2:
+        return None
+    restart = np.flatnonzero(np.diff(k) <= 0)
+    end = int(restart[0]) if len(restart) else len(k) - 1
+    if end < 1 or not t[end] > t[0]:
+        return None
+    fs = float(k[end] - k[0]) / float(t[end] - t[0])
+    nearest = round(fs)
+    if nearest and abs(fs - nearest) <= 1e-3 * fs:
+        fs = float(nearest)
+    return fs
+
+
 def summarize_diagnostics(sink: RawSink | None) -> dict:
     """
     Count ``/diagnostics`` statuses by level and by (level, name, message).
@@ -210,9 +261,10 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
                 position_topic: str | None = T.ENCODER, fs: float | None = None, *,
                 diagnostics_topic: str | None = T.DIAGNOSTICS, field: str = 'position[0]',
                 source: str = 'auto', recover: bool = False,
-                engine: str = 'fast', skip_s: float = 0.0) -> BagAnalysis:
+                engine: str = 'fast', skip_s: float = 0.0,
+                telemetry_topic: str | None = T.RT_TELEMETRY) -> BagAnalysis:
     """
-    Tracking error of one bag: from ``error_topic``, or ``reference - position`` by stamp.
+    Tracking error of one bag: from ``error_topic``, telemetry, or ``r - y`` by stamp.
 
     Parameters
     ----------
@@ -226,22 +278,34 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
         ``diagnostic_msgs/DiagnosticArray`` topic to tally; None skips it.
     field : str
         The field holding the value (``position[0]``).
-    source : {'auto', 'error', 'reference-position'}
-        'auto' takes the error topic if it has messages, else r - y.
+    source : {'auto', 'error', 'telemetry', 'reference-position'}
+        'auto' takes the error topic if it has messages, else the telemetry
+        topic if it has, else r - y.
     recover : bool
         Analyse what a truncated or damaged bag still holds instead of
-        raising :class:`~cglp_ros.bag.errors.TruncatedBagError`.
+        raising :class:`~cglp_ros.bag.errors.TruncatedBagError`; skip (and
+        note) a telemetry batch with a malformed layout instead of raising.
     engine : {'fast', 'rosbags'}
         Reader (:class:`~cglp_ros.bag.reader.BagReader`).
     skip_s : float
         Leave the first seconds out of e_RMS and max|e| with
         :func:`cglp_core.sim.metrics.metrics`, the simulator's own rule (its
         default, 0.1 s, makes a bag comparable with ``cglp simulate``).
+    telemetry_topic : str or None
+        The rt_controller's batched ``std_msgs/Float64MultiArray`` telemetry.
+        Its samples are stamped with their node-clock ``t``; gaps are holes
+        in ``k``.
 
     Returns
     -------
     BagAnalysis
-        Duplicated stamps count once (the first in bag order).
+        Duplicated stamps count once (the first in bag order).  For
+        telemetry, ``telemetry`` holds ``batches``, ``skipped_batches``,
+        ``activations``, ``first_k``, ``last_k``, ``skipped_deadlines``
+        (holes in k plus the indices before the first recorded sample of each
+        activation), ``missed_deadline``, ``late_start``, ``faults``,
+        ``gamma_switches`` and ``saturated`` (samples with that flag) and
+        ``u_max_v``.
 
     Raises
     ------
@@ -253,7 +317,8 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
 
     """
     if source not in SOURCES:
-        raise ParameterError(f'source: {source!r} is not auto, error or reference-position')
+        raise ParameterError(f'source: {source!r} is not auto, error, telemetry or '
+                             'reference-position')
     if fs is not None and not (math.isfinite(fs) and fs > 0):
         raise ParameterError(f'fs: {fs!r} must be a positive number of Hz')
     if engine not in ENGINES:
@@ -265,10 +330,20 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
     meta_counts = reader.metadata_counts()
     sinks: dict = {}
     want_error = source in ('auto', 'error') and error_topic
+    error_listed = meta_counts is None or bool(meta_counts.get(error_topic))
+    telemetry_listed = meta_counts is None or bool(meta_counts.get(telemetry_topic))
+    want_telemetry = bool(telemetry_topic) and (source == 'telemetry' or (
+        source == 'auto' and (meta_counts is None or (not error_listed and telemetry_listed))))
     want_ry = source == 'reference-position' or (
-        source == 'auto' and (meta_counts is None or not meta_counts.get(error_topic)))
+        source == 'auto' and (meta_counts is None or not (error_listed or telemetry_listed)))
+    if source == 'telemetry' and not telemetry_topic:
+        raise ParameterError('telemetry_topic is needed for source telemetry')
     if want_error:
         sinks[error_topic] = FieldSink(field)
+    if want_telemetry:
+        if telemetry_topic in sinks:
+            raise ParameterError(f'telemetry_topic: {telemetry_topic} is also the error topic')
+        sinks[telemetry_topic] = TelemetrySink(recover=recover)
     if want_ry:
         for t in (reference_topic, position_topic):
             if not t:
@@ -284,10 +359,16 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
     check_contents(contents, recover)
 
     unmatched: dict[str, int] = {}
+    telemetry = None
     if want_error and sinks[error_topic].count:
         used, src = [error_topic], 'error'
         stamps, e, _ = sinks[error_topic].arrays()
         header = sinks[error_topic].header_stamps
+    elif want_telemetry and sinks[telemetry_topic].count:
+        used, src, header = [telemetry_topic], 'telemetry', True
+        telemetry = sinks[telemetry_topic].arrays()
+        stamps = np.rint(telemetry['t'] * 1e9).astype(np.int64)
+        e = telemetry['e']
     elif want_ry and sinks[reference_topic].count and sinks[position_topic].count:
         used, src = [reference_topic, position_topic], 'reference-position'
         rs, rv, _ = sinks[reference_topic].arrays()
@@ -305,6 +386,8 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
     else:
         if source == 'error':
             what = f'no messages on {error_topic}'
+        elif source == 'telemetry':
+            what = f'no telemetry samples on {telemetry_topic}'
         elif source == 'reference-position':
             what = f'no messages on both {reference_topic} and {position_topic}'
         else:
@@ -317,6 +400,11 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
     order = np.argsort(stamps, kind='stable')
     stamps, e = stamps[order], e[order]
     notes = list(contents.notes)
+    skipped_batches = []
+    if telemetry is not None:
+        telemetry = {name: values[order] for name, values in telemetry.items()}
+        skipped_batches = sinks[telemetry_topic].skipped
+        notes.extend(skipped_batches)
     # A sample recorded twice (a split copied in twice, two publishers) must count
     # once: keep the first in bag order, and say so if the copies disagree.
     first = np.concatenate(([True], stamps[1:] != stamps[:-1])) if len(stamps) else \
@@ -329,11 +417,22 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
             notes.append(f'{differ} of {duplicates} duplicate stamp(s) carry another value '
                          '(recordings of different runs mixed?); the first in bag order is kept')
         stamps, e = stamps[first], e[first]
-    fs_used = float(fs) if fs is not None else infer_fs(stamps)
-    gaps, missing, largest = _gap_stats(stamps, fs_used)
+        if telemetry is not None:
+            telemetry = {name: values[first] for name, values in telemetry.items()}
     t = stamps / 1e9
     span = float(t[-1] - t[0])
-    expected = int(round(span * fs_used)) + 1 if fs_used else None
+    timing = None
+    if telemetry is None:
+        fs_used = float(fs) if fs is not None else infer_fs(stamps)
+        gaps, missing, largest = _gap_stats(stamps, fs_used)
+        expected = int(round(span * fs_used)) + 1 if fs_used else None
+    else:
+        fs_used = float(fs) if fs is not None else _telemetry_rate(telemetry['k'], t)
+        gaps, missing, largest, activations, before_first = _index_gap_stats(telemetry['k'])
+        expected = int(len(e)) + missing
+        timing = _telemetry_accounting(telemetry, len(sinks[telemetry_topic].blocks),
+                                       len(skipped_batches), activations,
+                                       missing + before_first)
     if skip_s:
         from cglp_core.sim.metrics import metrics
         m = metrics(e, fs_used or 1.0, skip_s)
@@ -341,7 +440,8 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
     else:
         rms, e_max = float(np.sqrt(np.mean(np.square(e)))), float(np.max(np.abs(e)))
     return BagAnalysis(
-        path=str(path), source=src, topics_used=used, field=field, storage=contents.storage,
+        path=str(path), source=src, topics_used=used,
+        field='e' if src == 'telemetry' else field, storage=contents.storage,
         samples=int(len(e)), e_rms_nm=rms * 1e9, e_max_nm=e_max * 1e9, skip_s=float(skip_s),
         e_mean_nm=float(np.mean(e)) * 1e9, t_start_s=float(t[0]), t_end_s=float(t[-1]),
         span_s=span, fs_hz=fs_used, fs_inferred=fs is None, expected_samples=expected,
@@ -349,13 +449,31 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
         duplicates=duplicates, out_of_order=out_of_order, unmatched=unmatched,
         diagnostics=summarize_diagnostics(diag), bag_messages=contents.message_count,
         topic_counts=dict(sorted(contents.topic_counts.items())), parts=len(contents.parts),
-        complete=not contents.truncated, notes=notes,
-        stamp_source='header' if header else 'bag', t=t, e=e)
+        complete=not (contents.truncated or skipped_batches), notes=notes,
+        stamp_source='telemetry' if timing else 'header' if header else 'bag', t=t, e=e,
+        telemetry=timing)
+
+
+def _telemetry_accounting(telemetry: dict, batches: int, skipped_batches: int,
+                          activations: int, skipped_deadlines: int) -> dict:
+    """Tally the flags and the sample index of unpacked telemetry (see :func:`analyze_bag`)."""
+    flags, k = telemetry['flags'], telemetry['k']
+
+    def flagged(bit):
+        return int(np.count_nonzero(flags & bit))
+    return {'batches': batches, 'skipped_batches': skipped_batches,
+            'activations': activations, 'first_k': int(k[0]), 'last_k': int(k[-1]),
+            'skipped_deadlines': skipped_deadlines,
+            'missed_deadline': flagged(T.RT_FLAG_MISSED), 'late_start': flagged(T.RT_FLAG_LATE),
+            'faults': flagged(T.RT_FLAG_FAULT), 'gamma_switches': flagged(T.RT_FLAG_SWITCH),
+            'saturated': flagged(T.RT_FLAG_SATURATED),
+            'u_max_v': float(np.max(np.abs(telemetry['u'])))}
 
 
 def format_analysis(a: BagAnalysis) -> str:
     """Human-readable summary of one analysis (several lines)."""
-    src = a.topics_used[0] if a.source == 'error' else f'{a.topics_used[0]} - {a.topics_used[1]}'
+    src = a.topics_used[0] if len(a.topics_used) == 1 else \
+        f'{a.topics_used[0]} - {a.topics_used[1]}'
     fs = f'{a.fs_hz:.6g} Hz ({"inferred" if a.fs_inferred else "given"})' if a.fs_hz else 'n/a'
     lines = [
         f'{a.path}  [{a.storage}, {a.parts} file(s), {a.bag_messages} messages'
@@ -370,6 +488,15 @@ def format_analysis(a: BagAnalysis) -> str:
         f'{a.largest_gap_samples}), {a.duplicates} duplicate(s) (excluded), '
         f'{a.out_of_order} out of order',
     ]
+    if a.telemetry:
+        tm = a.telemetry
+        lines.append(f'  deadlines    {tm["skipped_deadlines"]} skipped (k {tm["first_k"]}..'
+                     f'{tm["last_k"]}, {tm["activations"]} activation(s)), '
+                     f'{tm["missed_deadline"]} missed, {tm["late_start"]} late start(s)')
+        lines.append(f'  flags        {tm["faults"]} fault(s), {tm["gamma_switches"]} gamma '
+                     f'switch(es), {tm["saturated"]} saturated; max|u| {tm["u_max_v"]:.4g} V')
+        lines.append(f'  batches      {tm["batches"]} unpacked, {tm["skipped_batches"]} '
+                     'malformed skipped')
     if a.unmatched and any(a.unmatched.values()):
         lines.append('  unmatched    ' + ', '.join(f'{t}: {n}' for t, n in a.unmatched.items()))
     d = a.diagnostics

@@ -18,7 +18,9 @@ Sinks: what the reader does with the messages of one topic.
 :class:`FieldSink` extracts ``(stamp, value)`` of one numeric field, batch by
 batch (vectorised for JointState through :func:`cglp_ros.wire.codec.parse_joint_field`);
 :class:`RawSink` keeps the raw messages for low-rate topics decoded later
-(``/diagnostics``).
+(``/diagnostics``); :class:`TelemetrySink` unpacks the rt_controller's batched
+telemetry (``std_msgs/Float64MultiArray``, layout in :mod:`cglp_ros.wire.topics`)
+into per-sample arrays, one numpy reshape per batch.
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import CdrError, JOINT_FIELDS, parse_joint_field
 import numpy as np
 
-__all__ = ['FieldSink', 'RawSink', 'check_field']
+__all__ = ['FieldSink', 'RawSink', 'TelemetrySink', 'check_field', 'telemetry_layout_problem']
 
 _FIELD_RE = re.compile(r'^([A-Za-z_][A-Za-z0-9_]*(?:\[\d{1,9}\])?)'
                        r'(?:\.[A-Za-z_][A-Za-z0-9_]*(?:\[\d{1,9}\])?)*$')
@@ -83,6 +85,130 @@ class RawSink:
     def __len__(self) -> int:
         """Count the messages kept."""
         return sum(len(b) for b in self.batches)
+
+
+def telemetry_layout_problem(msg) -> str:
+    """
+    Check one telemetry batch against the documented layout.
+
+    Parameters
+    ----------
+    msg : rosbags std_msgs/msg/Float64MultiArray
+        The decoded batch.
+
+    Returns
+    -------
+    str
+        What is wrong with its layout or sample index, or ``''`` if nothing.
+
+    """
+    fields = len(T.RT_TELEMETRY_FIELDS)
+    dims = list(msg.layout.dim)
+    if len(dims) != 2:
+        return f'layout has {len(dims)} dimension(s), not 2 (fields, samples)'
+    field_dim, sample_dim = dims
+    if field_dim.label != T.RT_TELEMETRY_LAYOUT:
+        return f'dim[0].label is {field_dim.label!r}, not {T.RT_TELEMETRY_LAYOUT!r}'
+    if field_dim.size != fields:
+        return f'dim[0].size is {field_dim.size}, not {fields}'
+    if sample_dim.label != T.RT_TELEMETRY_SAMPLE_LABEL:
+        return f'dim[1].label is {sample_dim.label!r}, not {T.RT_TELEMETRY_SAMPLE_LABEL!r}'
+    samples = int(sample_dim.size)
+    if field_dim.stride != fields * samples:
+        return f'dim[0].stride is {field_dim.stride}, not {fields} x {samples}'
+    if msg.layout.data_offset != 0:
+        return f'data_offset is {msg.layout.data_offset}, not 0'
+    if len(msg.data) != fields * samples:
+        return (f'{len(msg.data)} values for {samples} samples of {fields} fields '
+                f'(expected {fields * samples})')
+    k = np.asarray(msg.data[:samples], np.float64)
+    if not np.all(np.isfinite(k) & (k >= 0) & (k == np.floor(k))):
+        return 'the sample index k is not a non-negative integer in every sample'
+    return ''
+
+
+class TelemetrySink:
+    """
+    Unpacks rt_controller telemetry batches into per-sample arrays.
+
+    Each batch is decoded once and reshaped to ``(fields, samples)`` with
+    numpy; nothing is done per sample in Python.
+
+    Parameters
+    ----------
+    recover : bool
+        Skip a batch whose layout is malformed (and say so in
+        ``skipped``) instead of raising :class:`BagError`.
+
+    Attributes
+    ----------
+    batches : int
+        Batches unpacked.
+    skipped : list of str
+        One line per malformed batch skipped (``recover`` only), naming the
+        message, the topic and the problem.
+
+    """
+
+    def __init__(self, recover: bool = False):
+        self.recover = recover
+        self.blocks: list[np.ndarray] = []
+        self.batches = 0
+        self.skipped: list[str] = []
+
+    @property
+    def count(self) -> int:
+        """Count the samples unpacked so far."""
+        return sum(block.shape[1] for block in self.blocks)
+
+    def add(self, batch: MessageBatch, types: MessageTypes) -> None:
+        """
+        Unpack the telemetry batches of ``batch``.
+
+        Raises
+        ------
+        BagError
+            The topic is not a ``Float64MultiArray``, or (unless ``recover``)
+            a batch's layout is malformed: one line naming the topic and the
+            problem.
+
+        """
+        if batch.msgtype != T.FLOAT64_MULTI_ARRAY:
+            raise BagError(f'{batch.source}: {batch.topic} is a {batch.msgtype}, not a '
+                           f'{T.FLOAT64_MULTI_ARRAY} telemetry topic')
+        fields = len(T.RT_TELEMETRY_FIELDS)
+        for i in range(len(batch)):
+            msg = types.deserialize(batch.raw(i), batch.msgtype, batch.definition,
+                                    batch.locate(i))
+            problem = telemetry_layout_problem(msg)
+            if problem:
+                line = f'{batch.locate(i)}: malformed telemetry batch: {problem}'
+                if not self.recover:
+                    raise BagError(line)
+                self.skipped.append(line + '; skipped')
+                continue
+            data = np.asarray(msg.data, np.float64)
+            self.blocks.append(data.reshape(fields, data.size // fields))
+            self.batches += 1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """
+        Return every field as one array over all samples, in bag order.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``k`` and ``flags`` as int64, the others (``t``, ``r``, ``y``,
+            ``e``, ``u``) as float64.
+
+        """
+        fields = len(T.RT_TELEMETRY_FIELDS)
+        table = (np.concatenate(self.blocks, axis=1) if self.blocks
+                 else np.zeros((fields, 0), np.float64))
+        out = dict(zip(T.RT_TELEMETRY_FIELDS, table))
+        out['k'] = out['k'].astype(np.int64)
+        out['flags'] = out['flags'].astype(np.int64)
+        return out
 
 
 class FieldSink:

@@ -16,9 +16,12 @@
 ``cglp analyze BAG [BAG ...]``: tracking error, stamps, gaps and diagnostics of bags.
 
 BAG is a rosbag2 bag directory, a recorder output directory with split_NNNN
-bags, or a bare .mcap/.db3 file.  Bad input (not a bag, truncated, missing
-topic, empty) is a one-line error with exit status 2; ``--recover`` analyses
-what a truncated bag still holds.
+bags, or a bare .mcap/.db3 file.  The rt_controller's batched telemetry
+(``/cglp/rt/telemetry``) is unpacked into its samples; skipped deadlines,
+missed deadlines, faults and gamma switches are reported.  Bad input (not a
+bag, truncated, missing topic, empty, a malformed telemetry batch) is a
+one-line error with exit status 2; ``--recover`` analyses what a truncated
+bag still holds and skips malformed telemetry batches, noting each.
 """
 from __future__ import annotations
 
@@ -36,14 +39,18 @@ def register(sub) -> None:
     p.add_argument('bags', nargs='+', metavar='BAG',
                    help='bag directory, recorder directory with splits, or .mcap/.db3 file')
     p.add_argument('--error-topic', default=T.ERROR, help=f'default {T.ERROR}')
+    p.add_argument('--telemetry-topic', default=T.RT_TELEMETRY,
+                   help=f'batched rt_controller telemetry, default {T.RT_TELEMETRY}; "" to skip')
     p.add_argument('--reference-topic', default=T.REFERENCE, help=f'default {T.REFERENCE}')
     p.add_argument('--position-topic', default=T.ENCODER, help=f'default {T.ENCODER}')
     p.add_argument('--diagnostics-topic', default=T.DIAGNOSTICS,
                    help=f'default {T.DIAGNOSTICS}; "" to skip')
     p.add_argument('--field', default='position[0]',
                    help='message field holding the value (default position[0])')
-    p.add_argument('--from', dest='source', choices=('auto', 'error', 'reference-position'),
-                   default='auto', help='error topic, r - y, or auto (error topic if present)')
+    p.add_argument('--from', dest='source',
+                   choices=('auto', 'error', 'telemetry', 'reference-position'), default='auto',
+                   help='error topic, telemetry, r - y, or auto (the first of error topic, '
+                        'telemetry present, else r - y)')
     p.add_argument('--fs-hz', type=float, metavar='HZ',
                    help='sample rate for gap counting (default: inferred from the stamps)')
     p.add_argument('--skip-s', type=float, default=0.0, metavar='S',
@@ -70,7 +77,7 @@ def run(args) -> int:
                     position_topic=args.position_topic or None, fs=args.fs_hz,
                     diagnostics_topic=args.diagnostics_topic or None, field=args.field,
                     source=args.source, recover=args.recover, engine=args.engine,
-                    skip_s=args.skip_s)
+                    skip_s=args.skip_s, telemetry_topic=args.telemetry_topic or None)
         for bag in args.bags]
     written = plot_analyses(analyses, args.plot) if args.plot else None
     if args.json:

@@ -214,8 +214,8 @@ def parse_topics(entries) -> list[tuple[str, str]]:
             raise RecorderError(f'topics: invalid topic name {name!r}: {exc}') from None
         if sep:
             msgtype = normalize_msgtype(msgtype)
-        elif name in T.RECORDED:
-            msgtype = T.RECORDED[name]
+        elif name in T.KNOWN_TYPES:
+            msgtype = T.KNOWN_TYPES[name]
         else:
             raise RecorderError(f'topics: no type known for {name!r}; write it as '
                                 f'{name}=pkg/msg/Type')

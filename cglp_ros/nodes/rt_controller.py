@@ -97,6 +97,7 @@ import traceback
 from cglp_core.runtime.rt_runner import ENGINES
 from cglp_ros import params as P
 from cglp_ros.nodes.common import diagnostic_array, ERROR, node_main, OK, WARN
+from cglp_ros.wire import topics as T
 from cglp_ros.wire.stamps import split_stamp
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
@@ -105,10 +106,10 @@ __all__ = ['RtControllerNode', 'RT_PARAMS', 'TELEMETRY_LAYOUT', 'TELEMETRY_TOPIC
            'LIVE_TOPIC', 'DIAG_NAME', 'main']
 
 DIAG_NAME = 'cglp rt_controller'
-TELEMETRY_TOPIC = '/cglp/rt/telemetry'
+TELEMETRY_TOPIC = T.RT_TELEMETRY
 LIVE_TOPIC = '/cglp/rt/live'
 #: ``layout.dim[0].label`` of the telemetry batches: the rows, in order.
-TELEMETRY_LAYOUT = 'k,t,r,y,e,u,flags'
+TELEMETRY_LAYOUT = T.RT_TELEMETRY_LAYOUT
 
 #: The design parameters shared with the ``controller`` node (same meaning, same ranges).
 _DESIGN = ('sample_rate_hz', 'diagnostics_period_s', 'autostart', 'element', 'gamma', 'beta',
@@ -233,7 +234,6 @@ class RtControllerNode(LifecycleNode):
                 self.hardware = _driver(v['hardware'])
             self.hardware.open()                                   # 0 V held
             _, JointState, Float64MultiArray, _ = _msgs()
-            from cglp_ros.wire import topics as T
             self.telemetry_pub = self.create_publisher(Float64MultiArray, TELEMETRY_TOPIC,
                                                        T.data_qos())
             if v['live_decimation'] > 0:

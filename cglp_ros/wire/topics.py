@@ -28,6 +28,9 @@ topic               field                       meaning
                     effort[0]                   feedforward command u_ff,k [V]
 /cglp/command       effort[0]                   actuator command u_k after saturation [V]
 /cglp/error         position[0]                 e_k = r_k - y_k [m], y_k without injected noise
+/cglp/rt/telemetry  std_msgs/Float64MultiArray  rt_controller: every sample, in batches of
+                                                n samples, field-major (no header: each
+                                                sample carries its own stamp t)
 /diagnostics        diagnostic_msgs/DiagnosticArray
 /clock              rosgraph_msgs/Clock (lockstep: sample time of the stage)
 ==================  ==========================  =========================================
@@ -42,10 +45,20 @@ COMMAND = '/cglp/command'
 ERROR = '/cglp/error'
 DIAGNOSTICS = '/diagnostics'
 CLOCK = '/clock'
+RT_TELEMETRY = '/cglp/rt/telemetry'
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
+
+#: ``layout.dim[0].label`` of the telemetry batches: the fields, in order.
+RT_TELEMETRY_LAYOUT = 'k,t,r,y,e,u,flags'
+RT_TELEMETRY_FIELDS = tuple(RT_TELEMETRY_LAYOUT.split(','))
+#: ``layout.dim[1].label`` of the telemetry batches.
+RT_TELEMETRY_SAMPLE_LABEL = 'sample'
+#: Bits of the telemetry ``flags`` field (as cglp_core.runtime.rt_runner sets them).
+RT_FLAG_FAULT, RT_FLAG_LATE, RT_FLAG_MISSED, RT_FLAG_SWITCH, RT_FLAG_SATURATED = 1, 2, 4, 8, 16
 
 # Topics the recorder writes by default, with their types.
 RECORDED = {
@@ -55,6 +68,9 @@ RECORDED = {
     COMMAND: JOINT_STATE,
     DIAGNOSTICS: DIAGNOSTIC_ARRAY,
 }
+
+# Topics the recorder knows the type of: TOPIC alone suffices in its topic list.
+KNOWN_TYPES = {**RECORDED, RT_TELEMETRY: FLOAT64_MULTI_ARRAY}
 
 # Reliable, keep-last: lockstep relies on every sample arriving; the depth
 # covers a preview buffer and bursts in real-time mode.
