@@ -76,6 +76,11 @@ class LockstepResult:
         Last ``/diagnostics`` status of each node: ``{name: (level, message, values)}``.
     messages : list
         Every non-OK diagnostic message seen, in order.
+    final_status : dict
+        The nodes' own counters when the run ended, read in process (not the
+        last ``/diagnostics``, which may be a period old): ``'controller'``
+        (its sample loop's :meth:`~cglp_core.runtime.sample_loop.SampleLoop.status`)
+        and ``'stage'`` (the stepper's status).
 
     """
 
@@ -87,6 +92,7 @@ class LockstepResult:
     controller_state: str = ''
     diagnostics: dict = field(default_factory=dict)
     messages: list = field(default_factory=list)
+    final_status: dict = field(default_factory=dict)
 
     @property
     def samples_per_s(self) -> float:
@@ -440,10 +446,18 @@ def _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
                               bag=Path(bag_path) if bag_path is not None else None,
                               u=mon.u[:samples].copy(),
                               controller_state=bring.controller.state_label,
-                              diagnostics=dict(mon.diagnostics), messages=list(mon.messages))
+                              diagnostics=dict(mon.diagnostics), messages=list(mon.messages),
+                              final_status=_final_status(bring))
     finally:
         if bring is not None:
             bring.destroy()
+
+
+def _final_status(bring) -> dict:
+    """Read the controller's and the stage's counters in process, at the end of a run."""
+    loop = bring.controller.loop
+    return {'controller': loop.status() if loop is not None else {},
+            'stage': bring.stage.stepper.status()}
 
 
 def quiet_node_logs() -> None:

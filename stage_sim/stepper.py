@@ -315,6 +315,8 @@ class StageStepper:
         n = target - self.k
         if n <= 0:
             return None
+        if self.n_samples:
+            n = min(n, self.n_samples - self.k)      # no ticks are missed after the end
         if n > 1:
             self.counts['missed_ticks'] += n - 1
         if t - self._last_cmd_time > self.stall_timeout_s:
@@ -326,8 +328,6 @@ class StageStepper:
                              f'(> {self.stall_timeout_s * self.fs:g} sample periods): '
                              'holding 0 V')
             self.u_held = 0.0
-        if self.n_samples:
-            n = min(n, self.n_samples - self.k)
         for _ in range(n):
             self._advance(self.u_held)
             if self.finished:

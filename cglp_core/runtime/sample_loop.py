@@ -460,6 +460,7 @@ class SampleLoop:
     def reset(self) -> None:
         """Forget every sample and reference (a new configuration); counters are kept."""
         self.k_done = -1
+        self.first_sample = -1                   # the first sample taken since the reset
         self.pending: _Sample | None = None      # a sample waiting for its reference
         self.refs: dict[int, tuple[float, float]] = {}
         self.ref_latest: tuple[int, float, float] | None = None
@@ -629,6 +630,8 @@ class SampleLoop:
         self._synced = True
         self._restart_armed = False
         self._jump = []
+        if self.first_sample < 0:
+            self.first_sample = k
         if self.pending is not None:
             # realtime: a newer sample overtook the one waiting; lockstep never gets here
             self.counts['missed_samples'] += 1
@@ -840,7 +843,8 @@ class SampleLoop:
     def status(self) -> dict:
         """Counters and state: a fresh dict (see :data:`COUNTERS`)."""
         ctrl = self.ctrl
-        out = {'active': self.active, 'sample': self.k_done, 'samples': self.samples,
+        out = {'active': self.active, 'sample': self.k_done, 'first_sample': self.first_sample,
+               'samples': self.samples,
                'waiting': self.pending.k if self.pending is not None else None,
                'fault': self.fault, 'divergence': self.divergence,
                'run_finished': self.run_finished, 'buffered_references': len(self.refs),

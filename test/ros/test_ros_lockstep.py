@@ -76,8 +76,17 @@ def test_divergence_stops_the_stage(ros_domain_id):
 
 
 def test_realtime_mode_reports_timing(ros_domain_id):
-    # The topic-based realtime mode misses samples on a loaded machine (issue 11); an
-    # amplifier limit keeps the half-open loop from running off while timing is checked.
+    """
+    Check the topic-based realtime mode's accounting, closed share and error.
+
+    The shared machine promises nothing about timing (issue 11: 13 % to 76 % of the
+    samples missed, runs that are practically open loop), so nothing here is a
+    wall-clock threshold.  What a user needs is that every sample is accounted for:
+    each index from the first sample the controller took to its last was closed,
+    faulted (0 V) or counted as missed, every closed sample's error reached the
+    monitor, and the closed share and the error can be read off the run.
+    """
+    samples = 5000
     res = run_lockstep('cglp-gfore', 0.5, 'tracking', 0.5, stage='nominal', mode='realtime',
                        params={'diagnostics_period_s': 0.1, 'controller.amplifier_limit': 10.0},
                        domain_id=ros_domain_id,
@@ -90,9 +99,24 @@ def test_realtime_mode_reports_timing(ros_domain_id):
     for key in ('late_commands', 'missed_ticks', 'latency_p50_us', 'latency_p99_us',
                 'end_stop_hits'):
         assert key in stage, key
-    assert stage['finished'] == 'True'
-    assert float(stage['latency_p50_us']) > 0
-    # every sample the stage published was either closed by the controller or missed
-    assert res.samples + int(ctrl['missed_samples']) >= 0.5 * 5000
+    loop, stepper = res.final_status['controller'], res.final_status['stage']
+    assert stepper['finished'] and stepper['sample'] == samples
+    assert 0 <= stepper['missed_ticks'] < samples        # none counted after the end
+    assert loop['restarts'] == 0 and loop['out_of_order_samples'] == 0
+    assert loop['duplicate_samples'] == 0
+    # the counters add up: every index the controller saw is closed, faulted or missed
+    first, last = loop['first_sample'], loop['sample']
+    assert 0 <= first <= last < samples
+    assert loop['samples'] + loop['faulted_samples'] + loop['missed_samples'] \
+        == last - first + 1, loop
+    # nothing closed was silently dropped on the way out: each closed sample's error arrived
+    assert res.samples == loop['samples'] > 0
+    # the closed share and the error are reported (their values are the machine's)
+    closed_share = loop['samples'] / samples
     e = res.e[np.isfinite(res.e)]
-    assert np.max(np.abs(e)) < 1e-3                         # the loop stayed closed
+    e_rms = float(np.sqrt(np.mean(e ** 2)))
+    assert 0 < closed_share <= 1 and np.isfinite(e_rms)
+    assert int(ctrl['samples']) <= loop['samples']       # the last diagnostics: a period old
+    print(f'realtime: {closed_share:.1%} of {samples} samples closed, '
+          f'{loop["missed_samples"]} missed, {loop["faulted_samples"]} faulted, '
+          f'{samples - 1 - last} in flight at the end, e_RMS {e_rms * 1e9:.4g} nm')
