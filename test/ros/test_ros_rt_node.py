@@ -267,3 +267,61 @@ def test_rt_node_goes_inactive_with_an_error_when_the_loop_diverges(ros_context)
     assert node.published_samples == st['ticks']           # flushed on the way out
     assert st['scheduled'] == st['diverged_tick'] + 1      # stopped at the detection tick
     node.destroy_node()
+
+
+def test_a_recorded_rt_run_analyses_to_the_runners_counts(ros_context, tmp_path):
+    """Record the telemetry of an rt_controller run; ``cglp analyze`` matches the runner."""
+    from cglp_ros.bag import analyze_bag
+    from cglp_ros.nodes.common import make_executor
+    from cglp_ros.nodes.recorder import BagRecorder
+    from cglp_ros.nodes.rt_controller import RtControllerNode, TELEMETRY_TOPIC
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosbags.highlevel import AnyReader
+
+    node = RtControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('autostart', value=False), Parameter('duration', value=1.5),
+        Parameter('batch_samples', value=BATCH), Parameter('live_decimation', value=0)])
+    host = Node('rt_recorder', context=ros_context)
+    bag = tmp_path / 'bag'
+    recorder = BagRecorder(host, bag, [TELEMETRY_TOPIC], split_seconds=0.0)
+    executor = make_executor(ros_context)
+    executor.add_node(node)
+    executor.add_node(host)
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert _spin_until(executor, lambda: node.telemetry_pub.get_subscription_count() >= 1,
+                           10.0)
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        _spin_until(executor, lambda: not node.runner.running, 30.0)
+        if node.state_label == 'active':
+            assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+        st = node.runner.status()
+        assert _spin_until(executor, lambda: recorder.message_count >= node.published_batches,
+                           20.0)
+        _spin_for(executor, 0.2)
+    finally:
+        recorder.close()
+        executor.remove_node(node)
+        executor.remove_node(host)
+        executor.shutdown(timeout_sec=1.0)
+    assert st['ticks'] > 1000 and node.published_samples == st['ticks']
+
+    a = analyze_bag(bag)
+    assert a.source == 'telemetry' and a.complete
+    assert a.samples == st['ticks']                         # every sample the loop ran
+    assert a.telemetry['skipped_deadlines'] == st['skipped']
+    assert a.telemetry['batches'] == node.published_batches
+    assert a.missing_samples + a.telemetry['first_k'] == st['skipped']
+    # an independent e_RMS: the raw messages through rosbags, e = r - y from the rows
+    with AnyReader([bag / 'split_0000']) as reader:
+        rows = np.concatenate([
+            np.asarray(reader.deserialize(raw, conn.msgtype).data).reshape(7, -1)
+            for conn, _, raw in reader.messages()], axis=1)
+    order = np.argsort(rows[1], kind='stable')
+    r, y = rows[2, order], rows[3, order]
+    assert rows.shape[1] == st['ticks']
+    assert a.e_rms_nm == pytest.approx(np.sqrt(np.mean((r - y) ** 2)) * 1e9, rel=1e-9)
+    node.destroy_node()
+    host.destroy_node()
