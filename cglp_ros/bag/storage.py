@@ -144,6 +144,34 @@ class StorageReader(Protocol):
         ...
 
 
+class ReadOnceReader:
+    """
+    The read-once bookkeeping the storage readers share.
+
+    A subclass sets ``self._report = None`` and ``self._definitions`` in its
+    constructor and implements :meth:`_read_all`, a read that keeps no message;
+    the first question about the file (:meth:`report`, :meth:`definitions`, or
+    the subclass's own ``topics``/``counts``) runs it once.
+    """
+
+    def definitions(self) -> dict[str, tuple[str, str]]:
+        """Return message type -> ``(encoding, text)`` of the definitions the file carries."""
+        self._ensure_read()
+        return dict(self._definitions)
+
+    def report(self) -> PartReport:
+        """Say whether the file was complete, and if not why."""
+        self._ensure_read()
+        return self._report
+
+    def _ensure_read(self) -> None:
+        if self._report is None:
+            self._read_all()
+
+    def _read_all(self) -> None:
+        raise NotImplementedError
+
+
 def storage_of_file(path: Path) -> str | None:
     """Tell ``'mcap'``, ``'sqlite3'`` or None from the file's magic bytes."""
     try:

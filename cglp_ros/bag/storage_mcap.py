@@ -36,7 +36,13 @@ from typing import TYPE_CHECKING
 import zlib
 
 from cglp_ros.bag.errors import BagError, NotABagError
-from cglp_ros.bag.storage import decompress_messages, MCAP_MAGIC, MessageBatch, PartReport
+from cglp_ros.bag.storage import (
+    decompress_messages,
+    MCAP_MAGIC,
+    MessageBatch,
+    PartReport,
+    ReadOnceReader,
+)
 from cglp_ros.wire.codec import AR8, gather
 import numpy as np
 
@@ -106,7 +112,7 @@ def chunk_records(rec: bytes) -> np.ndarray:
     return np.frombuffer(data, np.uint8)
 
 
-class McapReader:
+class McapReader(ReadOnceReader):
     """
     :class:`~cglp_ros.bag.storage.StorageReader` of one mcap file.
 
@@ -151,13 +157,13 @@ class McapReader:
 
     def topics(self) -> dict[str, str]:
         """Return topic -> message type."""
-        self._ensure_scanned()
+        self._ensure_read()
         return {topic: self._schemas.get(sid, ('', '', ''))[0]
                 for topic, sid in self._channels.values()}
 
     def counts(self) -> dict[str, int]:
         """Return topic -> messages found."""
-        self._ensure_scanned()
+        self._ensure_read()
         out: dict[str, int] = {}
         for cid, (topic, _) in self._channels.items():
             out[topic] = out.get(topic, 0) + self._counts.get(cid, 0)
@@ -165,20 +171,14 @@ class McapReader:
 
     def definitions(self) -> dict[str, tuple[str, str]]:
         """Return message type -> ``(encoding, text)`` from the schema records."""
-        self._ensure_scanned()
+        self._ensure_read()
         return {name: (encoding, text) for name, encoding, text in self._schemas.values()
                 if text}
 
-    def report(self) -> PartReport:
-        """Report what the read found."""
-        self._ensure_scanned()
-        return self._report
-
     # ------------------------------------------------------------ scan
-    def _ensure_scanned(self) -> None:
-        if self._report is None:
-            self._scan(set())
-            self._chunks = []
+    def _read_all(self) -> None:
+        self._scan(set())
+        self._chunks = []
 
     def _scan(self, wanted: set) -> None:
         self._counts, self._chunks, self._damaged = {}, [], []     # a second read starts over

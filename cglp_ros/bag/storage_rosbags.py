@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cglp_ros.bag.errors import one_line, TruncatedBagError
-from cglp_ros.bag.storage import concat_messages, MessageBatch, PartReport
+from cglp_ros.bag.storage import concat_messages, MessageBatch, PartReport, ReadOnceReader
 import numpy as np
 
 if TYPE_CHECKING:
@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 __all__ = ['RosbagsReader']
 
 
-class RosbagsReader:
+class RosbagsReader(ReadOnceReader):
     """
     :class:`~cglp_ros.bag.storage.StorageReader` of one bag directory, through rosbags.
 
@@ -97,17 +97,7 @@ class RosbagsReader:
         self._ensure_read()
         return dict(self._counts)
 
-    def definitions(self) -> dict[str, tuple[str, str]]:
-        """Return message type -> ``(encoding, text)``."""
-        self._ensure_read()
-        return dict(self._definitions)
-
-    def report(self) -> PartReport:
-        """Report the read: always complete, since rosbags raises on what it cannot read."""
-        self._ensure_read()
-        return self._report
-
-    def _ensure_read(self) -> None:
-        if self._report is None:
-            for _ in self.messages(()):
-                pass
+    def _read_all(self) -> None:
+        # the report is always complete: rosbags raises on what it cannot read
+        for _ in self.messages(()):
+            pass

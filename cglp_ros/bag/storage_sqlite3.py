@@ -29,7 +29,13 @@ import tempfile
 from typing import TYPE_CHECKING
 
 from cglp_ros.bag.errors import one_line
-from cglp_ros.bag.storage import concat_messages, decompress_messages, MessageBatch, PartReport
+from cglp_ros.bag.storage import (
+    concat_messages,
+    decompress_messages,
+    MessageBatch,
+    PartReport,
+    ReadOnceReader,
+)
 import numpy as np
 
 if TYPE_CHECKING:
@@ -38,7 +44,7 @@ if TYPE_CHECKING:
 __all__ = ['Sqlite3Reader']
 
 
-class Sqlite3Reader:
+class Sqlite3Reader(ReadOnceReader):
     """
     :class:`~cglp_ros.bag.storage.StorageReader` of one rosbag2 ``.db3`` file.
 
@@ -88,19 +94,8 @@ class Sqlite3Reader:
                 out[self._topics[tid][0]] += n
         return out
 
-    def definitions(self) -> dict[str, tuple[str, str]]:
-        """Return message type -> ``(encoding, text)`` from ``message_definitions``."""
-        self._ensure_read()
-        return dict(self._definitions)
-
-    def report(self) -> PartReport:
-        """Report what the read found."""
-        self._ensure_read()
-        return self._report
-
-    def _ensure_read(self) -> None:
-        if self._report is None:
-            self._read(set())
+    def _read_all(self) -> None:
+        self._read(set())
 
     def _read(self, wanted: set) -> dict[int, list]:
         path = self.path
