@@ -25,6 +25,13 @@ def _pyplot():
     return plt
 
 
+def save_figure(fig, path, dpi: int = 110) -> None:
+    """Lay out ``fig``, write it to ``path`` and close it (every PNG of the lab tools)."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    _pyplot().close(fig)
+
+
 def bode_df(system, freqs_hz, harmonics_n, path: str) -> None:
     """Bode plot of a reset system's DF and harmonics, base linear response dashed."""
     from cglp_core.model.describing_function import harmonics
@@ -53,6 +60,4 @@ def bode_df(system, freqs_hz, harmonics_n, path: str) -> None:
     ax_mag.legend()
     ax_mag.grid(True, which='both', alpha=0.3)
     ax_ph.grid(True, which='both', alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

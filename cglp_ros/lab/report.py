@@ -29,7 +29,7 @@ from typing import Callable
 
 from cglp_core.design import SWEEP_ELEMENTS
 from cglp_core.sim.experiment import TESTS
-from cglp_ros.lab.plots import _pyplot
+from cglp_ros.lab.plots import _pyplot, save_figure
 import numpy as np
 
 ELEMENT_LABELS = {'linear': 'linear PID', 'ri': 'reset integrator', 'cglp-gfore': 'CgLp-GFORE',
@@ -270,9 +270,7 @@ def plot_tracking_error(results, load_error, path: Path) -> bool:
     ax.set_title('Tracking error: linear PID vs the best CgLp-PID')
     ax.grid(alpha=0.3)
     ax.legend(loc='upper right', fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return True
 
 
@@ -302,9 +300,7 @@ def plot_error_spectra(results, load_error, fs: float, path: Path) -> bool:
             ax.legend(fontsize=8)
         else:   # this test was not run
             ax.text(0.5, 0.5, 'not run', transform=ax.transAxes, ha='center')
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return drew
 
 
@@ -339,9 +335,7 @@ def plot_performance_vs_gamma(results, path: Path) -> bool:
             ax.legend(fontsize=8)
             break
     fig.suptitle('Performance against gamma (diverged runs are left out)')
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return True
 
 
@@ -367,9 +361,7 @@ def plot_worst_saturated(results, load_error, load_command, path: Path) -> bool:
     ax_u.set_xlabel('time [s]')
     for ax in (ax_e, ax_u):
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return True
 
 
@@ -397,9 +389,7 @@ def plot_open_loops(designs, plant, path: Path) -> bool:
     ax_m.legend(fontsize=7, ncol=2)
     for ax in (ax_m, ax_p):
         ax.grid(alpha=0.3, which='both')
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return True
 
 

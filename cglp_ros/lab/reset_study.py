@@ -37,6 +37,7 @@ from pathlib import Path
 from cglp_core.design import design_from_params
 from cglp_core.sim.experiment import ExperimentConfig, TESTS
 from cglp_ros.lab.experiments import run_experiment
+from cglp_ros.lab.plots import _pyplot, save_figure
 
 __all__ = ['COUNT', 'VARIANTS', 'run_reset_study', 'study_markdown', 'recommendation',
            'write_study']
@@ -314,9 +315,7 @@ def recommendation(rows: list[dict]) -> str:
 
 
 def _plot(rows: list[dict], path: Path) -> None:
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     import numpy as np
     free = [r for r in rows if r['saturation_v'] is None]
     labels = list(dict.fromkeys(r['variant'] for r in free))
@@ -338,9 +337,7 @@ def _plot(rows: list[dict], path: Path) -> None:
         ax.set_title(f'{test}, spyder stage, no amplifier limit')
         ax.grid(True, axis='y', alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 def write_study(out_dir, rows: list[dict], command: str = 'cglp study-reset') -> dict:

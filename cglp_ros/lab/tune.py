@@ -90,6 +90,7 @@ from cglp_core.design import (
 from cglp_core.errors import CglpError, ParameterError
 from cglp_core.sim.experiment import ExperimentConfig, TESTS
 from cglp_ros.lab.experiments import run_experiment
+from cglp_ros.lab.plots import _pyplot, save_figure
 import numpy as np
 from stage_sim import presets
 
@@ -931,9 +932,7 @@ def pareto_table(front) -> str:
 
 def plot_pareto(evaluations, front, sweep, best, path, title: str) -> None:
     """Tracking against precision ratio: every measured trial, the front, the sweep, the best."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 5.5))
     measured = [e for e in evaluations if math.isfinite(e.tracking_ratio)
                 and math.isfinite(e.precision_ratio)]
@@ -977,16 +976,12 @@ def plot_pareto(evaluations, front, sweep, best, path, title: str) -> None:
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_convergence(evaluations, sweep_best_cost, path, title: str) -> None:
     """Cost per trial, best feasible so far and the sweep's best."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.5))
     n = [e.number for e in evaluations]
     ok = [(e.number, e.cost) for e in evaluations if e.feasible]
@@ -1024,9 +1019,7 @@ def plot_convergence(evaluations, sweep_best_cost, path, title: str) -> None:
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def write_outputs(out: Path, config: TuneConfig, result: TuneResult, sweep, checks: dict,
