@@ -641,8 +641,9 @@ def check_update(table, current: dict, parameters,
         if reason:
             return current, reason
         if p.change == CONFIGURE and not configurable and param.value != current.get(p.name):
-            return current, (f'{p.name} is read-only while the node is active; set it while '
-                             'unconfigured or inactive (it takes effect at the next configure)')
+            return current, (f'{p.name} is read-only while the node is active: it takes '
+                             'effect at configure; deactivate and cleanup first, set it, then '
+                             'configure and activate')
         new[param.name] = param.value
     reason = cross_check(table, new)
     if reason:

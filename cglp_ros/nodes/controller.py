@@ -40,7 +40,13 @@ Lifecycle
     with a logged reason (:class:`cglp_ros.nodes.common.TransitionGuard`).
 
 Parameters: :data:`cglp_ros.params.CONTROLLER`, read as a frozen snapshot
-(:func:`cglp_ros.params.snapshot`).  ``gamma`` may be set while running
+(:func:`cglp_ros.params.snapshot`).  Reconfiguration is the lifecycle's
+cleanup, set, configure: every ``configure`` parameter (``sample_rate_hz``,
+``mode``, ``duration``, ``element``, the design targets ``wc_hz``, ``pm_deg``,
+..., the limits, the noise) is read in ``on_configure`` only; it may be set
+while the node is unconfigured or inactive (it takes effect at the next
+configure) and a set while active is refused with the reason.  ``autostart``
+alone is read-only (it acts once, at start-up).  ``gamma`` may be set while running
 (redesign, bumpless switch at the next sample); a rejected set answers
 ``successful=False`` with the reason and leaves the running controller as it
 was.  Lockstep mode redesigns inside the parameter callback (deterministic:
@@ -52,6 +58,7 @@ to its gamma.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -144,12 +151,14 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self.p = P.snapshot(P.CONTROLLER, P.declare_all(self, P.CONTROLLER))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         p = self.p
-        self.fs = p.sample_rate_hz
-        self.lockstep = p.mode == 'lockstep'
+        #: The parameters of the running configuration (None while unconfigured);
+        #: ``self.p`` holds what the next configure will use.
+        self.configured = None
         self.loop: SampleLoop | None = None
         self.exit_requested = False
         self.diag_pub = self.create_publisher(_msg('DiagnosticArray'), T.DIAGNOSTICS, 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._diag_period = p.diagnostics_period_s
         self._diag_timer = self.create_timer(p.diagnostics_period_s, self.publish_diagnostics,
                                              clock=self._steady)
         self._stall_timer = None
@@ -176,6 +185,16 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                 self.trigger_activate()
 
     # ---------------------------------------------------------------- the loop's state
+    @property
+    def fs(self) -> float:
+        """Sample rate of the running configuration (before the first: the parameter's)."""
+        return (self.configured or self.p).sample_rate_hz
+
+    @property
+    def lockstep(self) -> bool:
+        """Tell if the running configuration is in lockstep mode."""
+        return (self.configured or self.p).mode == 'lockstep'
+
     @property
     def ctrl(self):
         """Get the running :class:`~cglp_core.runtime.controller.RuntimeController` (or None)."""
@@ -229,8 +248,15 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             self.get_logger().error(f'diagnostics failed:\n{traceback.format_exc()}')
 
     def on_configure(self, state) -> TransitionCallbackReturn:
+        p = self.p                  # every configure-time parameter is read here, once
         try:
-            self.loop = SampleLoop(build_runtime(self.p), loop_config(self.p), self._on_event)
+            self.loop = SampleLoop(build_runtime(p), loop_config(p), self._on_event)
+            self.configured = p
+            if p.diagnostics_period_s != self._diag_period:
+                self.destroy_timer(self._diag_timer)
+                self._diag_period = p.diagnostics_period_s
+                self._diag_timer = self.create_timer(self._diag_period, self.publish_diagnostics,
+                                                     clock=self._steady)
             self._redesign = BackgroundRedesign(self.loop)
             carried, self._carried_sample = self._carried_sample, None
             if carried is not None:              # inactive: it becomes the idle sample
@@ -276,9 +302,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self._logged.clear()
         self._transition_fault = ''
         self._drain_gamma()
-        period = _stall_timeout(self.p) / 2
-        self._stall_timer = self.create_timer(max(period, 2e-4), self._check_stall,
-                                              clock=self._steady)
+        self._start_stall_timer()
         # the loop resets the controller (an armed gamma switch happens there)
         cmd = loop.activate(time.monotonic())
         self.state_label = 'active'
@@ -286,6 +310,19 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                                  f'active, resuming at sample {start.k}')
         if cmd is not None:
             self._publish(cmd)
+
+    def _start_stall_timer(self) -> None:
+        if self._stall_timer is not None:
+            self.destroy_timer(self._stall_timer)
+        period = self._stall_limit(self.p) / 2
+        self._stall_timer = self.create_timer(max(period, 2e-4), self._check_stall,
+                                              clock=self._steady)
+
+    def _stall_limit(self, p) -> float:
+        """Return the stall limit of running parameters ``p`` in the configured mode and rate."""
+        cfg = self.configured or p
+        return _stall_timeout(dataclasses.replace(p, mode=cfg.mode,
+                                                  sample_rate_hz=cfg.sample_rate_hz))
 
     def on_deactivate(self, state) -> TransitionCallbackReturn:
         try:
@@ -354,6 +391,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         if self.loop is not None and self.loop.idle_sample is not None:
             self._carried_sample = self.loop.idle_sample
         self.loop = None
+        self.configured = None
         self._redesign = None                    # a late worker result goes nowhere
 
     def _destroy_topics(self) -> None:
@@ -366,16 +404,31 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self._pub_command = self._pub_error = None
 
     # ---------------------------------------------------------------- parameters
+    def _configurable(self) -> bool:
+        """Tell if the configure-time parameters may change: unconfigured or inactive."""
+        from lifecycle_msgs.msg import State
+        return self._state_machine.current_state[0] in (State.PRIMARY_STATE_UNCONFIGURED,
+                                                        State.PRIMARY_STATE_INACTIVE)
+
     def _on_set_parameters(self, parameters):
-        """Validate the whole request; apply it atomically or not at all."""
+        """
+        Validate the whole request; apply it atomically or not at all.
+
+        Running parameters act at once; configure-time ones are accepted while
+        unconfigured or inactive and used by the next configure, and refused
+        while active (:func:`cglp_ros.params.check_update`).
+        """
         from rcl_interfaces.msg import SetParametersResult
         current = self.p.as_dict()
-        new, reason = P.check_update(P.CONTROLLER, current, parameters)
+        new, reason = P.check_update(P.CONTROLLER, current, parameters,
+                                     configurable=self._configurable())
         if reason:
             return SetParametersResult(successful=False, reason=reason)
         changed = {name for name in new if current[name] != new[name]}
         loop = self.loop
-        if 'gamma' in changed and loop is not None:
+        # a configured linear controller has no gamma to switch; the next configure uses it
+        if 'gamma' in changed and loop is not None and \
+                (self.active or self.configured.element != 'linear'):
             reason = self._change_gamma(new['gamma'])
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
@@ -384,14 +437,22 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                                            'stall_timeout_factor', 'lockstep_stall_timeout_s'}:
             loop.update(e_limit=snap.e_limit, u_limit=snap.u_limit,
                         hold_samples=snap.divergence_hold_samples,
-                        stall_timeout_s=_stall_timeout(snap),
+                        stall_timeout_s=self._stall_limit(snap),
                         stall_samples=snap.stall_timeout_factor)
         self.p = snap
+        if self._stall_timer is not None and \
+                changed & {'stall_timeout_factor', 'lockstep_stall_timeout_s'}:
+            self._start_stall_timer()                     # checked at half the new limit
+        pending = sorted(name for name in changed if P.by_name(P.CONTROLLER)[name].change
+                         == P.CONFIGURE)
+        if pending and loop is not None:
+            self.get_logger().info(f'{", ".join(pending)} set: takes effect at the next '
+                                   'configure (cleanup, configure)')
         return SetParametersResult(successful=True)
 
     def _change_gamma(self, gamma: float) -> str | None:
         """Start a gamma change; the reason it is refused, or None."""
-        if self.p.element == 'linear':
+        if self.configured.element == 'linear':
             return "gamma cannot change for element 'linear' (it has no reset element)"
         if self._reverting_gamma:
             return None                                   # back to the running controller's
@@ -535,7 +596,8 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         n0, r0, s0 = self._window
         dn = samples - n0
         sat = st['saturated_samples']
-        vals = {'state': self.state_label, 'mode': self.p.mode, 'element': self.p.element,
+        cfg = self.configured
+        vals = {'state': self.state_label, 'mode': cfg.mode, 'element': cfg.element,
                 'gamma': st['gamma'], 'sample': st['sample'], 'samples': samples, 'resets': resets,
                 'resets_per_s': (resets - r0) * self.fs / dn if dn > 0 else 0.0,
                 'saturation_time_s': sat / self.fs,
