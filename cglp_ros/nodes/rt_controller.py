@@ -38,7 +38,10 @@ Parameters
 ----------
     the design parameters of :data:`cglp_ros.params.CONTROLLER` (``element``,
     ``gamma``, ``wc_hz``, ... ``u_min``, ``u_max``, ``noise_amplitude``) and
-    :data:`RT_PARAMS`.  ``gamma`` may be set while active: the node redesigns
+    :data:`RT_PARAMS`.  All but ``autostart`` and ``gamma`` are read at configure:
+    they may be set while the node is unconfigured or inactive and take effect
+    at the next configure (cleanup, set, configure); a set while active is
+    refused with the reason.  ``gamma`` may be set while active: the node redesigns
     in the parameter callback (milliseconds, off the loop) and the loop
     switches bumplessly at the next sample boundary; a rejected value answers
     ``successful=False`` with the reason and changes nothing.  No ``/clock``:
@@ -120,54 +123,51 @@ _DESIGN = ('sample_rate_hz', 'diagnostics_period_s', 'autostart', 'element', 'ga
            'aw_gain', 'reset_band', 'reset_min_interval', 'reset_filter_hz', 'noise_amplitude',
            'noise_seed', 'design_file')
 
-#: Why rt_controller's parameters other than gamma are fixed: it reads them when it starts
-#: (a cleanup-set-configure cycle as the controller node has is not implemented here yet).
-_FIXED = 'rt_controller reads it once, at start-up; restart the node to change it'
+#: Everything but ``autostart`` and ``gamma`` is read at configure (cleanup, set,
+#: configure, as in the controller node).
+_CFG = {'change': P.CONFIGURE}
 
-#: The controller node's divergence limits, fixed for the life of this node (the loop reads
-#: them at activation).
+#: The controller node's divergence limits; here the loop takes them at configure (they
+#: may change while the controller node runs).
 _LIMITS = ('e_limit', 'u_limit', 'divergence_hold_samples')
 
 RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + tuple(
-    dataclasses.replace(p, change=P.RESTART, why_fixed=_FIXED)
-    for p in P.CONTROLLER if p.name in _LIMITS) + (
+    dataclasses.replace(p, **_CFG) for p in P.CONTROLLER if p.name in _LIMITS) + (
     P.Param('test', 'tracking', 'reference: tracking = fourth-order triangle with model '
             'feedforward; precision = zero reference (with noise_amplitude)',
-            choices=P.TESTS, change=P.RESTART, why_fixed=_FIXED),
+            choices=P.TESTS, **_CFG),
     P.Param('duration', 10.0, 'length of the reference; afterwards its last value is held '
             'and the loop runs on until deactivated', 0.0, 3600.0, lo_open=True,
-            change=P.RESTART, why_fixed=_FIXED, unit='s'),
+            **_CFG, unit='s'),
     P.Param('hardware', 'emulator', "the hardware behind the loop: 'emulator' (stage_sim) or "
             "'package.module:Class', a cglp_core.runtime.hardware.Hardware built without "
-            'arguments (see cglp_core.runtime.hardware.DriverTemplate)', change=P.RESTART,
-            why_fixed=_FIXED,
+            'arguments (see cglp_core.runtime.hardware.DriverTemplate)', **_CFG,
             check=lambda v: None if v == 'emulator' or (isinstance(v, str) and v.count(':') == 1)
             else f"hardware must be 'emulator' or 'package.module:Class', got {v!r}"),
-    P.Param('preset', 'spyder', 'stage emulator preset', choices=P.PRESETS, change=P.RESTART,
-            why_fixed=_FIXED),
+    P.Param('preset', 'spyder', 'stage emulator preset', choices=P.PRESETS, **_CFG),
     P.Param('engine', 'auto', 'runner engine: numba = the whole tick loop in one GIL-free '
             'compiled function (needs the emulator); python = a Python thread; auto = numba '
-            'when possible', choices=ENGINES, change=P.RESTART, why_fixed=_FIXED),
+            'when possible', choices=ENGINES, **_CFG),
     P.Param('cpu', -1, 'pin the loop thread to this CPU; -1 = no affinity', -1, 1023,
-            change=P.RESTART, why_fixed=_FIXED),
+            **_CFG),
     P.Param('fifo_priority', 50, 'SCHED_FIFO priority of the loop thread, tried at activation '
             '(without permission: one log line and SCHED_OTHER, best effort); 0 = do not try',
-            0, 99, change=P.RESTART, why_fixed=_FIXED),
+            0, 99, **_CFG),
     P.Param('sleep_margin_s', 50e-6, 'the loop sleeps until this long before a deadline, '
-            'then spins', 0.0, 0.1, change=P.RESTART, why_fixed=_FIXED, unit='s'),
+            'then spins', 0.0, 0.1, **_CFG, unit='s'),
     P.Param('watchdog_timeout_s', 0.02, 'no command written for this long: the watchdog '
-            'commands 0 V', 0.0, 60.0, lo_open=True, change=P.RESTART, why_fixed=_FIXED, unit='s'),
+            'commands 0 V', 0.0, 60.0, lo_open=True, **_CFG, unit='s'),
     P.Param('supervisor_timeout_s', 1.0, 'this node not heard from for this long: the loop '
-            'stops itself at 0 V', 0.0, 3600.0, lo_open=True, change=P.RESTART, why_fixed=_FIXED,
+            'stops itself at 0 V', 0.0, 3600.0, lo_open=True, **_CFG,
             unit='s'),
     P.Param('batch_samples', 1000, 'samples per /cglp/rt/telemetry message', 1, 1_000_000,
-            change=P.RESTART, why_fixed=_FIXED, unit='samples'),
+            **_CFG, unit='samples'),
     P.Param('live_decimation', 100, '/cglp/rt/live every this many samples; 0 = off', 0,
-            1_000_000, change=P.RESTART, why_fixed=_FIXED, unit='samples'),
+            1_000_000, **_CFG, unit='samples'),
     P.Param('publish_period_s', 0.02, 'how often the node drains the telemetry ring', 0.001,
-            1.0, change=P.RESTART, why_fixed=_FIXED, unit='s'),
+            1.0, **_CFG, unit='s'),
     P.Param('telemetry_capacity', 1 << 17, 'telemetry ring rows (a consumer this far '
-            'behind drops rows, counted)', 16, 1 << 26, change=P.RESTART, why_fixed=_FIXED,
+            'behind drops rows, counted)', 16, 1 << 26, **_CFG,
             unit='samples'),
 )
 
@@ -187,10 +187,13 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
         self.params = P.declare_all(self, RT_PARAMS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         v = self.params
-        self.fs = float(v['sample_rate_hz'])
+        #: The parameters of the configuration (None while unconfigured); ``params``
+        #: holds what the next configure will read.
+        self.configured = None
         DiagnosticArray, _, _, _ = _msgs()
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._diag_period = v['diagnostics_period_s']
         self._diag_timer = self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics,
                                              clock=self._steady)
         self.hardware = None
@@ -212,6 +215,11 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
             if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
                 self.trigger_activate()
 
+    @property
+    def fs(self) -> float:
+        """Sample rate of the configuration (before the first: the parameter's)."""
+        return float((self.configured or self.params)['sample_rate_hz'])
+
     # ---------------------------------------------------------------- lifecycle
     def _failed(self, what: str, exc: BaseException) -> None:
         self.fault = f'{what} failed: {type(exc).__name__}: {exc}'
@@ -220,8 +228,13 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
         self.publish_diagnostics(ERROR, self.fault)
 
     def on_configure(self, state) -> TransitionCallbackReturn:
-        v = self.params
+        v = self.configured = dict(self.params)     # every parameter but gamma is read here
         try:
+            if v['diagnostics_period_s'] != self._diag_period:
+                self.destroy_timer(self._diag_timer)
+                self._diag_period = v['diagnostics_period_s']
+                self._diag_timer = self.create_timer(self._diag_period, self.publish_diagnostics,
+                                                     clock=self._steady)
             from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
             from stage_sim.hardware import EmulatedStage
             self.ctrl = self._runtime()
@@ -266,7 +279,7 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
         """
         from cglp_ros.nodes.controller import build_runtime
         from stage_sim.presets import amplifier_limit
-        v = self.params
+        v = dict(self.configured, gamma=self.params['gamma'])     # gamma: the newest set
         if v['hardware'] == 'emulator' and not v['amplifier_limit']:
             # the command limits belong to the stage: here the emulator's amplifier
             limit = amplifier_limit(v['preset'])
@@ -275,7 +288,7 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
 
     def _start(self) -> None:
         from cglp_core.runtime.rt_runner import RealtimeRunner
-        v = self.params
+        v = self.configured
         self.ctrl = self._runtime()                  # at the current gamma, zero state
         if v['hardware'] == 'emulator':
             self.hardware.open()                     # the emulator: at rest at r[0] again
@@ -358,6 +371,7 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
                     self.get_logger().error(f'hardware close() failed: '
                                             f'{type(exc).__name__}: {exc}')
             self.runner = None
+            self.configured = None
             for attr in ('telemetry_pub', 'live_pub'):
                 pub = getattr(self, attr)
                 if pub is not None:
@@ -374,16 +388,23 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
     # ---------------------------------------------------------------- parameters
     def _on_set_parameters(self, parameters):
         from rcl_interfaces.msg import SetParametersResult
-        new, reason = P.check_update(RT_PARAMS, self.params, parameters)
+        from lifecycle_msgs.msg import State
+        configurable = self._state_machine.current_state[0] in (
+            State.PRIMARY_STATE_UNCONFIGURED, State.PRIMARY_STATE_INACTIVE)
+        new, reason = P.check_update(RT_PARAMS, self.params, parameters,
+                                     configurable=configurable)
         if reason:
             return SetParametersResult(successful=False, reason=reason)
-        if new['gamma'] != self.params['gamma'] and self.ctrl is not None:
-            if self.params['element'] == 'linear':
+        runner = self.runner
+        running = runner is not None and runner.running
+        # while inactive, a linear configuration's next configure may have a reset element
+        if new['gamma'] != self.params['gamma'] and self.configured is not None and \
+                self.ctrl is not None and (running or self.configured['element'] != 'linear'):
+            if self.configured['element'] == 'linear':
                 return SetParametersResult(successful=False, reason='gamma cannot change for '
                                            "element 'linear' (it has no reset element)")
-            runner = self.runner
             try:
-                if runner is not None and runner.running:
+                if running:
                     runner.request_gamma(new['gamma'])       # switch at the next sample
                 else:
                     self.ctrl.check_gamma(new['gamma'])      # used at the next activation
@@ -410,7 +431,7 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
             self._live(rows)
             self._pending_rows.append(rows)
             self._pending_count += rows.shape[0]
-        n = self.params['batch_samples']
+        n = self.configured['batch_samples']
         if self._pending_count >= n or (final and self._pending_count):
             import numpy as np
             block = np.concatenate(self._pending_rows) if len(self._pending_rows) > 1 \
@@ -439,9 +460,9 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
         self.published_batches += 1
 
     def _live(self, rows) -> None:
-        dec = self.params['live_decimation']
-        if self.live_pub is None or dec <= 0:
+        if self.live_pub is None or self.configured['live_decimation'] <= 0:
             return
+        dec = self.configured['live_decimation']
         from cglp_ros.wire.topics import AXIS
         _, JointState, _, _ = _msgs()
         k = rows[:, 0].astype(int)
@@ -475,7 +496,8 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
 
     # ---------------------------------------------------------------- diagnostics
     def status_values(self) -> dict:
-        vals = {'state': self.state_label, 'element': self.params['element'],
+        vals = {'state': self.state_label,
+                'element': (self.configured or self.params)['element'],
                 'gamma': self.params['gamma'], 'published_samples': self.published_samples,
                 'published_batches': self.published_batches}
         runner = self.runner

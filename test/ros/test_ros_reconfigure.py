@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from pathlib import Path
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -192,3 +193,63 @@ def test_autostart_stays_read_only_and_says_why(harness):
     assert not gamma.read_only and 'while running' in gamma.description
     results = h.set_params(autostart=False)
     assert not results[0].successful and 'read-only' in results[0].reason
+
+
+def _responses(ctrl, n: int = 50) -> list[float]:
+    """Return the commands of ``ctrl`` to a fixed error sequence (small: no saturation)."""
+    e = 1e-7 * np.sin(np.arange(n) * 0.3)
+    return [ctrl.step(float(x), 0.0) for x in e]
+
+
+def test_rt_controller_cleanup_set_configure(ros_context):
+    from cglp_core.runtime.controller import RuntimeController
+    from cglp_ros.nodes.common import make_executor
+    from cglp_ros.nodes.rt_controller import RtControllerNode
+    from rclpy.lifecycle import TransitionCallbackReturn as R
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    node = RtControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('autostart', value=False), Parameter('duration', value=2.0),
+        Parameter('live_decimation', value=0), Parameter('diagnostics_period_s', value=3600.0)])
+    probe = Node('rt_reconf_probe', context=ros_context)
+    client = AsyncParameterClient(probe, 'rt_controller')
+    executor = make_executor(ros_context)
+    executor.add_node(node)
+    executor.add_node(probe)
+
+    def set_params(**values):
+        future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+        deadline = time.monotonic() + 10.0
+        while not future.done() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        return list(future.result().results)
+
+    try:
+        assert client.wait_for_services(10.0)
+        results = set_params(**NEW, preset='nominal', engine='python')     # unconfigured
+        assert all(res.successful for res in results), [res.reason for res in results]
+        assert node.trigger_configure() == R.SUCCESS
+        expected = RuntimeController.from_params(NEW['element'], NEW['gamma'],
+                                                 wc_hz=NEW['wc_hz'], pm_deg=NEW['pm_deg'],
+                                                 fs=1e4)
+        assert _responses(node.ctrl) == _responses(expected)
+        assert node.configured['preset'] == 'nominal'
+        assert node.trigger_activate() == R.SUCCESS
+        results = set_params(preset='spyder')
+        assert not results[0].successful
+        assert 'preset' in results[0].reason and 'deactivate and cleanup' in results[0].reason
+        assert node.params['preset'] == 'nominal' and node.runner.engine == 'python'
+        assert node.trigger_deactivate() == R.SUCCESS and node.trigger_cleanup() == R.SUCCESS
+        results = set_params(element='cglp-gfore', gamma=0.5, wc_hz=100.0, pm_deg=0.0)
+        assert all(res.successful for res in results), [res.reason for res in results]
+        assert node.trigger_configure() == R.SUCCESS
+        assert _responses(node.ctrl) == _responses(offline_controller())
+    finally:
+        executor.remove_node(node)
+        executor.remove_node(probe)
+        node.close()
+        node.destroy_node()
+        probe.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
