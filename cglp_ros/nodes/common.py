@@ -371,6 +371,13 @@ def node_main(prog: str, description: str, table, factory, argv=None, extra_args
     if extra_args is not None:
         extra_args(parser)
     args = parser.parse_args(strip_ros_args(argv[1:]))     # --help exits here, before rclpy
+    # before rcl reads them: one line naming the file and the key instead of rcl's error
+    from cglp_ros.nodes.params_file import check_params_files, shared_names
+    try:
+        for warning in check_params_files(argv, prog, table, shared_names()):
+            print(f'{prog}: warning: {warning}', file=sys.stderr)
+    except ParameterError as exc:
+        return one_line_error(prog, exc)
 
     from rclpy.exceptions import ParameterException
 
