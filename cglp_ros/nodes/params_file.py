@@ -32,8 +32,9 @@ PyYAML first, as rcl will, and
   no schema (they are ignored, as rclpy ignores them).
 
 Entries for other nodes are checked for structure only.  A name in an entry
-that matches several nodes (a pattern) is unknown only when no cglp node has
-it: ``/**`` is meant to be shared.
+that matches several nodes (a pattern) is unknown only when neither this
+node nor a node of :data:`cglp_ros.params.TABLES` has it: ``/**`` is meant
+to be shared.
 """
 from __future__ import annotations
 
@@ -65,11 +66,11 @@ def _loader():
 
     Loader.add_implicit_resolver(
         'tag:yaml.org,2002:float',
-        re.compile(r'''^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
                     |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
                     |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
                     |[-+]?\.(?:inf|Inf|INF)
-                    |\.(?:nan|NaN|NAN))$''', re.X),
+                    |\.(?:nan|NaN|NAN))$""", re.X),
         list('-+0123456789.'))
     return Loader
 
@@ -134,7 +135,7 @@ def key_matches(key: str, fqn: str) -> bool:
 
 
 def _type_problem(p, value) -> str | None:
-    """Why rclpy would refuse ``value``'s type where :func:`~cglp_ros.params.value_problem` won't."""
+    """Say why rclpy would refuse the type of ``value`` where ``value_problem`` would not."""
     if p.kind == 'double' and isinstance(value, int) and not isinstance(value, bool) \
             and not p.int_ok:
         return (f'{value} is an integer and {p.name} a double: write {value}.0 (ROS '
@@ -203,7 +204,7 @@ def _entries(path: str, tree, namespace: str = '') -> list[tuple[str, dict]]:
         tokens = key.strip('/').split('/')
         bad = [t for t in tokens if not _TOKEN.fullmatch(t)]
         if bad:
-            raise ParamsFileError(f"params file {path}: node key {key!r}: {bad[0]!r} is not a "
+            raise ParamsFileError(f'params file {path}: node key {key!r}: {bad[0]!r} is not a '
                                   "name (letters, digits, '_'), '*' or '**'")
         full = (namespace.rstrip('/') + '/' + key.strip('/')) if namespace else key
         if value is None:
@@ -218,14 +219,9 @@ def _entries(path: str, tree, namespace: str = '') -> list[tuple[str, dict]]:
 
 
 def shared_names() -> set[str]:
-    """Return the parameter names of every cglp node (a pattern entry may hold any of them)."""
+    """Return the parameter names of the cglp nodes in :data:`cglp_ros.params.TABLES`."""
     from cglp_ros import params as P
-    names = {p.name for table in P.TABLES.values() for p in table}
-    try:                             # rt_controller's own table (it needs rclpy to import)
-        from cglp_ros.nodes.rt_controller import RT_PARAMS
-    except ImportError:
-        return names
-    return names | {p.name for p in RT_PARAMS}
+    return {p.name for table in P.TABLES.values() for p in table}
 
 
 def _builtin(name: str) -> bool:
@@ -259,9 +255,8 @@ def check_params_files(argv, name: str, table, shared_names=()) -> list[str]:
         message names the file and the key.
 
     """
-    import yaml
-
     from cglp_ros import params as P
+    import yaml
 
     fqn = node_fqn(argv, name)
     schema = P.by_name(table)

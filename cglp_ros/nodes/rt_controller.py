@@ -387,8 +387,8 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
 
     # ---------------------------------------------------------------- parameters
     def _on_set_parameters(self, parameters):
-        from rcl_interfaces.msg import SetParametersResult
         from lifecycle_msgs.msg import State
+        from rcl_interfaces.msg import SetParametersResult
         configurable = self._state_machine.current_state[0] in (
             State.PRIMARY_STATE_UNCONFIGURED, State.PRIMARY_STATE_INACTIVE)
         new, reason = P.check_update(RT_PARAMS, self.params, parameters,

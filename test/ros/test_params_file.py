@@ -152,9 +152,8 @@ KEYS = ['controller', '/controller', '/**', '/**/controller', '/*/controller', '
 @pytest.mark.parametrize('namespace', ['/', '/ns', '/a/b', '/a/ns'])
 def test_node_keys_match_as_rclpy_matches_them(tmp_path, ros_domain_id, namespace):
     rclpy = pytest.importorskip('rclpy')
-    import yaml
-
     from cglp_ros.nodes.params_file import key_matches
+    import yaml
     fqn = namespace.rstrip('/') + '/controller'
     path = tmp_path / 'keys.yaml'
     path.write_text(yaml.safe_dump({key: {'ros__parameters': {f'p{i}': i}}
