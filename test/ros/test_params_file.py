@@ -169,3 +169,13 @@ def test_node_keys_match_as_rclpy_matches_them(tmp_path, ros_domain_id, namespac
     finally:
         rclpy.shutdown(context=context)
     assert {key for key in KEYS if key_matches(key, fqn)} == applied
+
+
+def test_bringup_checks_the_params_file_for_each_of_its_nodes(tmp_path, capfd):
+    from cglp_ros.bringup import main
+    path = tmp_path / 'p.yaml'
+    path.write_text('/**/stage_sim:\n  ros__parameters:\n    clock_every: 0\n')
+    assert main(['bringup', '--ros-args', '--params-file', str(path)]) == 2
+    lines = capfd.readouterr().err.strip().splitlines()
+    assert lines == [f'bringup: error: params file {path}: /**/stage_sim: clock_every: 0 is '
+                     'out of range [1, 100000] samples'], lines
