@@ -26,6 +26,7 @@ NODES = {
     'recorder': 'cglp_ros.nodes.recorder:main',
     'bringup': 'cglp_ros.bringup:main',
     'rt_controller': 'cglp_ros.nodes.rt_controller:main',
+    'identifier': 'cglp_ros.nodes.identifier:main',
 }
 
 setup(

@@ -48,7 +48,7 @@ from cglp_ros.wire.stamps import sample_of
 import numpy as np
 
 __all__ = ['LockstepResult', 'Bringup', 'run_lockstep', 'experiment_overrides',
-           'read_bag_signal', 'main']
+           'IdentificationRun', 'run_identification', 'read_bag_signal', 'main']
 
 NODE_TABLES = P.TABLES
 
@@ -118,7 +118,7 @@ def _coerce(name: str, value, tables):
 def _split_params(params: dict | None) -> dict[str, dict]:
     """``{'gamma': 0.3, 'stage_sim.preset': 'nominal'}`` -> per-node override dicts."""
     out: dict[str, dict] = {n: {} for n in ('controller', 'stage_sim', 'trajectory',
-                                            'recorder', 'monitor')}
+                                            'recorder', 'monitor', 'identifier')}
     for key, value in (params or {}).items():
         node, sep, name = key.partition('.')
         if sep and node in out:
@@ -451,6 +451,169 @@ def _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
     finally:
         if bring is not None:
             bring.destroy()
+
+
+@dataclass
+class IdentificationRun:
+    """
+    Outcome of :func:`run_identification`.
+
+    Attributes
+    ----------
+    bag : Path
+        The recorder's bag (``cglp identify --from-bag`` reads it).
+    why : str
+        How the run ended: ``'finished'``, ``'stopped'`` (no progress) or ``'timeout'``.
+    samples : int
+        Samples of the identification record.
+    identifier_status, stage_status : dict
+        The identifier's diagnostics values and the stage stepper's status at the end.
+    wall_s : float
+        Wall time from the stage's start to the end, s.
+
+    """
+
+    bag: Path
+    why: str
+    samples: int
+    identifier_status: dict
+    stage_status: dict
+    wall_s: float
+
+
+def run_identification(stage: str = 'nominal', bag_path=None, *, excitation: str = 'multisine',
+                       amplitude: float = 0.0, f_min_hz: float = 1.0, f_max_hz: float = 4000.0,
+                       duration: float = 10.0, points: int = 200, seed: int = 0,
+                       closed_loop: bool = False, fs: float = 10e3, mode: str = 'lockstep',
+                       params: dict | None = None, domain_id: int | None = None,
+                       timeout_s: float | None = None, idle_s: float = 5.0) -> IdentificationRun:
+    """
+    Identify ``stage_sim``'s ``stage`` preset over ROS, recorded by the recorder node.
+
+    One process, one context: ``stage_sim`` (at rest at 0), the ``identifier``
+    (its parameters from the arguments, ``amplitude = 0`` automatic), in
+    closed loop the ``controller`` with the reference linear PID
+    (``element: linear``, limited to the stage's saturation), and the
+    ``recorder`` writing ``bag_path``.  The stage runs the identifier's record
+    plus two samples.  ``params`` overrides any parameter as for
+    :func:`run_lockstep` (``'identifier.name'`` for the identifier).  A plan
+    beyond the preset's limits raises the identifier's
+    :class:`~cglp_ros.params.ParamError` before anything moves.
+
+    Returns
+    -------
+    IdentificationRun
+
+    """
+    import threading
+
+    from cglp_ros.nodes.common import make_executor, ros_process
+    from rclpy.parameter import Parameter
+    if bag_path is None:
+        raise ParameterError('bag_path: the identification is estimated from its bag; give one')
+    base = {'sample_rate_hz': float(fs), 'mode': mode, 'stage_sim.preset': stage,
+            'stage_sim.initial_position': 0.0, 'identifier.initial_position': 0.0,
+            'identifier.stage_preset': stage, 'identifier.excitation': excitation,
+            'identifier.amplitude': float(amplitude), 'identifier.f_min_hz': float(f_min_hz),
+            'identifier.f_max_hz': float(f_max_hz), 'identifier.duration': float(duration),
+            'identifier.points': int(points), 'identifier.seed': int(seed),
+            'identifier.closed_loop': bool(closed_loop), 'controller.element': 'linear',
+            'recorder.bag_path': str(bag_path)}
+    base.update(params or {})
+    over = _split_params(base)
+    if domain_id is None:
+        domain_id = int(os.environ.get('ROS_DOMAIN_ID', '0'))
+    signals = (signal.SIGINT, signal.SIGTERM) \
+        if threading.current_thread() is threading.main_thread() else ()
+
+    def plist(d):
+        return [Parameter(k, value=v) for k, v in d.items()]
+
+    with ros_process(None, signals, domain_id=domain_id) as (context, stop):
+        from cglp_ros.nodes.controller import ControllerNode
+        from cglp_ros.nodes.identifier import IdentifierNode
+        from cglp_ros.nodes.recorder import RecorderNode
+        from cglp_ros.nodes.stage import StageNode
+        nodes, executor = [], None
+        try:
+            need = 2 if closed_loop else 1          # the controller/stage and the recorder
+            ident = IdentifierNode(context=context, parameter_overrides=plist(
+                dict(over['identifier'], wait_for_subscribers=need, start_settle_s=0.0)))
+            nodes.append(ident)
+            run_s = (ident.n + 2) / float(fs)
+            stage_node = StageNode(context=context, parameter_overrides=plist(
+                dict(over['stage_sim'], autostart=False, duration=run_s)))
+            nodes.append(stage_node)
+            ctrl = None
+            if closed_loop:
+                ctrl_over = {'amplifier_limit':
+                             float(stage_node.get_parameter('saturation').value),
+                             **over['controller'], 'duration': run_s}
+                ctrl = ControllerNode(context=context, parameter_overrides=plist(ctrl_over))
+                nodes.append(ctrl)
+                if ctrl.state_label != 'active':
+                    raise ParameterError(f'controller did not activate: {ctrl.fault}')
+            rec = RecorderNode(context=context, parameter_overrides=plist(over['recorder']))
+            nodes.append(rec)
+            executor = make_executor(context, 'events')
+            for node in nodes:
+                executor.add_node(node)
+            wanted = [(stage_node.encoder_pub, 2 + int(closed_loop), T.ENCODER),
+                      (ident.out_pub, 2, ident.out_pub.topic_name),
+                      (ident.diag_pub, 1, T.DIAGNOSTICS)]
+            if stage_node.clock_pub is not None:
+                wanted.append((stage_node.clock_pub, 1, T.CLOCK))
+            if ctrl is not None:
+                wanted.append((ctrl.command_pub, 2, T.COMMAND))
+            deadline = time.monotonic() + 20.0
+            while True:
+                missing = [f'{label} ({pub.get_subscription_count()}/{n})'
+                           for pub, n, label in wanted if pub.get_subscription_count() < n]
+                if not missing:
+                    break
+                if stop:
+                    raise KeyboardInterrupt
+                if time.monotonic() > deadline:
+                    raise TimeoutError('topics not matched in time: ' + ', '.join(missing))
+                executor.spin_once(timeout_sec=0.01)
+            t0 = time.monotonic()
+            ident.start()
+            stage_node.start()
+            why, last = '', (-1, t0)
+            while not why:
+                executor.spin_once(timeout_sec=0.05)
+                now = time.monotonic()
+                if stop:
+                    raise KeyboardInterrupt
+                if stage_node.finished and ident.finished:
+                    why = 'finished'
+                elif timeout_s is not None and now - t0 > timeout_s:
+                    why = 'timeout'
+                elif stage_node.k != last[0]:
+                    last = (stage_node.k, now)
+                elif now - last[1] > idle_s:
+                    why = 'stopped'
+            wall = time.monotonic() - t0
+            for node in (ident, stage_node) + ((ctrl,) if ctrl is not None else ()):
+                node.publish_diagnostics()
+            drain = time.monotonic() + 0.3
+            while time.monotonic() < drain:
+                executor.spin_once(timeout_sec=0.02)
+            rec.recorder.close()
+            return IdentificationRun(bag=Path(bag_path), why=why, samples=ident.n,
+                                     identifier_status=ident.status_values(),
+                                     stage_status=stage_node.stepper.status(), wall_s=wall)
+        finally:
+            for node in reversed(nodes):
+                try:
+                    node.close()
+                    if executor is not None:
+                        executor.remove_node(node)
+                    node.destroy_node()
+                except Exception:  # noqa: BLE001 - tearing down
+                    pass
+            if executor is not None:
+                executor.shutdown(timeout_sec=1.0)
 
 
 def _final_status(bring) -> dict:

@@ -16,7 +16,8 @@
 The one parameter schema of the cglp nodes: descriptor, default, range and validation.
 
 One table per node (ros2_controllers / generate_parameter_library style):
-:data:`CONTROLLER`, :data:`STAGE`, :data:`TRAJECTORY` and :data:`RECORDER`.
+:data:`CONTROLLER`, :data:`STAGE`, :data:`TRAJECTORY`, :data:`RECORDER` and
+:data:`IDENTIFIER`.
 Each :class:`Param` is declared once, with its type (from the default), range,
 unit, when it may change and a description.  From it come
 
@@ -63,6 +64,7 @@ from typing import Any, Callable, Sequence
 from cglp_core.design import GOALS, SCALE_RULES
 from cglp_core.errors import ParameterError
 from cglp_core.model.controllers import ELEMENTS
+from cglp_core.model.frf_data import EXCITATIONS, MAX_AMPLITUDE_V, MAX_DURATION_S
 from cglp_core.runtime.controller import ANTI_WINDUP, BACKENDS
 from cglp_core.runtime.discretize import METHODS as DISCRETIZATIONS
 from cglp_core.runtime.divergence import U_LIMIT_DEFAULT
@@ -72,7 +74,8 @@ from stage_sim.physics import INTEGRATORS
 from stage_sim.presets import PRESETS
 
 __all__ = ['Param', 'RUNNING', 'CONFIGURE', 'RESTART', 'CONTROLLER', 'STAGE', 'TRAJECTORY',
-           'RECORDER', 'TABLES', 'MODES', 'STORAGES', 'STAMP_SOURCES', 'ParamError',
+           'RECORDER', 'IDENTIFIER', 'TABLES', 'MODES', 'STORAGES', 'STAMP_SOURCES',
+           'ParamError',
            'declare_all', 'check_value', 'value_problem', 'check_update', 'cross_check',
            'command_limits', 'help_text', 'markdown_table', 'yaml_text', 'values', 'by_name',
            'parse_value', 'add_flag', 'given_flags']
@@ -296,6 +299,8 @@ _STAGE_FIXED = ('stage_sim builds its model, topics and timers at start-up and h
                 'configure transition; restart it')
 _TRAJECTORY_FIXED = ('trajectory computes the whole reference at start-up and has no '
                      'configure transition; restart it')
+_IDENTIFIER_FIXED = ('identifier plans and checks the whole excitation at start-up and has no '
+                     'configure transition; restart it')
 _RECORDER_FIXED = 'the recorder opens its bag and subscriptions at start-up; restart it'
 
 _CFG = {'change': CONFIGURE}
@@ -446,6 +451,43 @@ TRAJECTORY = _common(RESTART, _TRAJECTORY_FIXED) + (
        unit='s', **_TF),
 )
 
+_IF = {'why_fixed': _IDENTIFIER_FIXED}
+
+IDENTIFIER = _common(RESTART, _IDENTIFIER_FIXED) + (
+    _p('excitation', EXCITATIONS[0], 'multisine (periodic, low crest factor) | chirp '
+       '(periodic log sweep) | noise (uniform white)', choices=EXCITATIONS, **_IF),
+    _p('amplitude', 0.0, 'peak excitation; 0 = automatic (5 V lowered as far as the limits '
+       'require)', 0.0, MAX_AMPLITUDE_V, unit='V', unset=0.0, **_IF),
+    _p('f_min_hz', 1.0, 'lowest frequency and frequency resolution (one period = 1/f_min)',
+       0.0, 5e5, lo_open=True, unit='Hz', **_IF),
+    _p('f_max_hz', 4000.0, 'highest frequency, below sample_rate_hz/2', 0.0, 5e5,
+       lo_open=True, unit='Hz', **_IF),
+    _p('duration', 10.0, 'record length (whole periods; the first ones settle); the '
+       'stage is then commanded 0 V (open loop) or regulated without excitation', 0.0,
+       MAX_DURATION_S, lo_open=True, unit='s', **_IF),
+    _p('points', 200, 'log-spaced frequencies requested', 2, 10000, **_IF),
+    _p('seed', 0, 'noise excitation seed', 0, INT_MAX, **_IF),
+    _p('closed_loop', False, 'false: publish the excitation as the command (open-loop stable '
+       'stage, no controller); true: publish it as the feedforward u_ff of a zero-motion '
+       'reference, so the controller (the reference linear PID: element linear) adds it at '
+       'the plant input', **_IF),
+    _p('stage_preset', 'spyder', 'stage_sim preset whose amplifier limit and end stops apply '
+       'when amplifier_limit / end_stop are 0', choices=tuple(PRESETS), **_IF),
+    _p('amplifier_limit', 0.0, "the stage amplifier's limit the excitation must respect; 0 "
+       "= the stage_preset's (none for nominal)", 0.0, 1e6, unit='V', unset=0.0, **_IF),
+    _p('end_stop', 0.0, "the stage's end stops at +/-end_stop; 0 = the stage_preset's (none "
+       'for nominal)', 0.0, 1.0, unit='m', unset=0.0, **_IF),
+    _p('initial_position', 0.0, 'where the stage rests at the start (the end-stop check uses '
+       'the distance from here; the first encoder reading is checked again)', -0.1, 0.1,
+       unit='m', **_IF),
+    _p('preview_samples', 200, 'closed loop: publish up to this many samples ahead of the '
+       'stage /clock (well below the QoS depth 1000)', 1, 800, unit='samples', **_IF),
+    _p('wait_for_subscribers', 1, 'start once the command (open loop) or the reference '
+       '(closed loop) has this many matched subscribers', 0, 1000, **_IF),
+    _p('start_settle_s', 0.2, 'extra wait after the subscribers matched', 0.0, 60.0,
+       unit='s', **_IF),
+)
+
 #: The longest split the recorder accepts (one day of wall time).
 MAX_SPLIT_SECONDS = 24 * 3600.0
 #: The shortest non-zero split: a timer much faster would spend the recorder on splitting.
@@ -480,7 +522,7 @@ RECORDER = (
 
 #: Every node's table, by node name.
 TABLES = {'controller': CONTROLLER, 'stage_sim': STAGE, 'trajectory': TRAJECTORY,
-          'recorder': RECORDER}
+          'recorder': RECORDER, 'identifier': IDENTIFIER}
 
 
 def by_name(table) -> dict[str, Param]:
@@ -869,7 +911,9 @@ def yaml_text() -> str:
         out += ['', f'{name}:', '  ros__parameters:']
         first_effect = True
         for p in table:
-            if p.name in common and name != 'recorder':
+            # the identifier's record is its own length, not the run length of the others
+            if p.name in common and name != 'recorder' \
+                    and not (name == 'identifier' and p.name == 'duration'):
                 continue
             if name == 'stage_sim' and p.name in STAGE_EFFECTS:
                 if first_effect:

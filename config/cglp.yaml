@@ -161,3 +161,36 @@ recorder:
     topics: ["/cglp/error", "/cglp/reference", "/cglp/encoder", "/cglp/command", "/diagnostics"]
     # bag timestamps: receive = the receive time (as ros2 bag record); header = the header stamp (the sample time k/fs) (receive | header)
     stamp_source: "receive"
+
+identifier:
+  ros__parameters:
+    # multisine (periodic, low crest factor) | chirp (periodic log sweep) | noise (uniform white) (multisine | chirp | noise)
+    excitation: "multisine"
+    # peak excitation; 0 = automatic (5 V lowered as far as the limits require) ([0, 100], V)
+    amplitude: 0.0
+    # lowest frequency and frequency resolution (one period = 1/f_min) ((0, 500000], Hz)
+    f_min_hz: 1.0
+    # highest frequency, below sample_rate_hz/2 ((0, 500000], Hz)
+    f_max_hz: 4000.0
+    # record length (whole periods; the first ones settle); the stage is then commanded 0 V (open loop) or regulated without excitation ((0, 600], s)
+    duration: 10.0
+    # log-spaced frequencies requested ([2, 10000])
+    points: 200
+    # noise excitation seed ([0, 2.14748e+09])
+    seed: 0
+    # false: publish the excitation as the command (open-loop stable stage, no controller); true: publish it as the feedforward u_ff of a zero-motion reference, so the controller (the reference linear PID: element linear) adds it at the plant input
+    closed_loop: false
+    # stage_sim preset whose amplifier limit and end stops apply when amplifier_limit / end_stop are 0 (nominal | spyder)
+    stage_preset: "spyder"
+    # the stage amplifier's limit the excitation must respect; 0 = the stage_preset's (none for nominal) ([0, 1e+06], V)
+    amplifier_limit: 0.0
+    # the stage's end stops at +/-end_stop; 0 = the stage_preset's (none for nominal) ([0, 1], m)
+    end_stop: 0.0
+    # where the stage rests at the start (the end-stop check uses the distance from here; the first encoder reading is checked again) ([-0.1, 0.1], m)
+    initial_position: 0.0
+    # closed loop: publish up to this many samples ahead of the stage /clock (well below the QoS depth 1000) ([1, 800], samples)
+    preview_samples: 200
+    # start once the command (open loop) or the reference (closed loop) has this many matched subscribers ([0, 1000])
+    wait_for_subscribers: 1
+    # extra wait after the subscribers matched ([0, 60], s)
+    start_settle_s: 0.2

@@ -80,7 +80,8 @@ from cglp_core.errors import InputError
 import numpy as np
 
 __all__ = ['FRFData', 'Asymptote', 'CSV_COLUMNS', 'COHERENCE_THRESHOLD',
-           'MIN_POINTS_BELOW_WC', 'as_frf_data', 'model_response', 'h1_estimate']
+           'MIN_POINTS_BELOW_WC', 'EXCITATIONS', 'MAX_AMPLITUDE_V', 'MAX_DURATION_S',
+           'as_frf_data', 'model_response', 'h1_estimate']
 
 #: Columns of the FRF CSV file, in this order.
 CSV_COLUMNS = ('freq_hz', 're', 'im', 'coherence')
@@ -88,6 +89,12 @@ CSV_COLUMNS = ('freq_hz', 're', 'im', 'coherence')
 COHERENCE_THRESHOLD = 0.8
 #: Fewest measured points below the crossover a design accepts.
 MIN_POINTS_BELOW_WC = 20
+#: Excitations of a stage identification (cglp_ros.lab.identify, the identifier node).
+EXCITATIONS = ('multisine', 'chirp', 'noise')
+#: Largest identification excitation amplitude accepted, V.
+MAX_AMPLITUDE_V = 100.0
+#: Longest identification record accepted, s.
+MAX_DURATION_S = 600.0
 #: At most this many points in one FRF (a 1 Hz grid up to 1 MHz fits).
 MAX_POINTS = 1_000_000
 

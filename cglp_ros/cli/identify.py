@@ -28,6 +28,14 @@ reference linear PID in the loop, and reports:
 ``--out FRF.csv`` writes the FRF (``freq_hz,re,im,coherence``, the input of
 ``cglp design --plant-frf``), ``--plot FILE.png`` the Bode magnitude, phase
 and coherence against the ZOH model.
+
+Over ROS: ``--ros`` runs the same identification against the ``stage_sim``
+node in lockstep (``identifier`` node, and the ``controller`` with
+``--closed-loop``; :func:`cglp_ros.bringup.run_identification`), recorded to
+``--bag DIR`` by the recorder, then estimated from that bag.  ``--from-bag
+BAG`` estimates from a bag recorded elsewhere (a real stage with the
+``identifier`` node and the recorder); the excitation settings come from the
+identifier's status in the bag, so the excitation flags do not apply.
 """
 from __future__ import annotations
 
@@ -40,32 +48,24 @@ CHECK_BAND_HZ = (10.0, 1000.0)
 
 
 def register(sub) -> None:
-    from cglp_ros.lab.identify import (
-        DEFAULT_AMPLITUDE_V,
-        EXCITATIONS,
-        MAX_AMPLITUDE_V,
-        MAX_DURATION_S,
-    )
+    from cglp_ros import params as P
+    from cglp_ros.lab.identify import DEFAULT_AMPLITUDE_V
+    ident = P.by_name(P.IDENTIFIER)
     p = sub.add_parser('identify', help="identify the emulated stage's frequency response "
                                         '(command V to position m)')
     p.add_argument('--stage', choices=('nominal', 'spyder'), default='nominal',
                    help='stage_sim preset (default nominal)')
-    p.add_argument('--excitation', choices=EXCITATIONS, default='multisine',
-                   help='multisine (default; periodic, low crest factor) | chirp (periodic) '
-                        '| noise')
-    p.add_argument('--amplitude', type=float, default=None,
-                   help=f'peak excitation, V, in (0, {MAX_AMPLITUDE_V:g}]; refused if it would '
-                        f'exceed the amplifier limit or the end stops (default '
-                        f'{DEFAULT_AMPLITUDE_V:g} V, lowered as far as those limits require)')
-    p.add_argument('--f-min-hz', type=float, default=1.0,
-                   help='lowest frequency and frequency resolution, Hz (default 1)')
-    p.add_argument('--f-max-hz', type=float, default=4000.0,
-                   help='highest frequency, Hz, below fs/2 (default 4000)')
-    p.add_argument('--duration', type=float, default=10.0,
-                   help=f'record length, s, in (0, {MAX_DURATION_S:g}] (default 10)')
-    p.add_argument('--points', type=int, default=200,
-                   help='log-spaced frequencies requested (default 200)')
-    p.add_argument('--seed', type=int, default=0, help='noise seed (default 0)')
+    P.add_flag(p, ident['excitation'], help='multisine (default; periodic, low crest factor) '
+               '| chirp (periodic) | noise')
+    P.add_flag(p, ident['amplitude'], default=None,
+               help=f'peak excitation; refused if it would exceed the amplifier limit or the '
+                    f'end stops (default {DEFAULT_AMPLITUDE_V:g} V, lowered as far as those '
+                    f'limits require)')
+    P.add_flag(p, ident['f_min_hz'], help='lowest frequency and frequency resolution')
+    P.add_flag(p, ident['f_max_hz'], help='highest frequency, below fs/2')
+    P.add_flag(p, ident['duration'], help='record length')
+    P.add_flag(p, ident['points'], help='log-spaced frequencies requested')
+    P.add_flag(p, ident['seed'], help='noise seed')
     p.add_argument('--closed-loop', action='store_true',
                    help='measure with the reference linear PID stabilising the stage '
                         '(excitation at the plant input, FRF = S_yd / S_ud)')
@@ -73,6 +73,16 @@ def register(sub) -> None:
     p.add_argument('--json', action='store_true', help='print JSON')
     p.add_argument('--plot', metavar='FILE.png',
                    help='write Bode magnitude, phase and coherence vs the ZOH model')
+    src = p.add_mutually_exclusive_group()
+    src.add_argument('--ros', action='store_true',
+                     help='identify over ROS: the identifier node against the stage_sim node '
+                          '(lockstep), recorded to --bag, estimated from the bag')
+    src.add_argument('--from-bag', metavar='BAG',
+                     help="estimate from a recorded identifier run (its settings come from the "
+                          "bag's /diagnostics; the excitation flags do not apply)")
+    p.add_argument('--bag', metavar='DIR',
+                   help='--ros: the bag directory to record (absent or empty; default a new '
+                        'temporary directory, kept)')
     p.set_defaults(func=run)
 
 
@@ -103,14 +113,44 @@ def reference_on(plant, controller=None) -> dict:
             'wc_hz': m.wc / (2 * math.pi)}
 
 
+def _measure(args, fs: float):
+    """Identify offline, or over ROS (``--ros``): the FRF."""
+    if not args.ros:
+        from cglp_ros.lab.identify import identify
+        from stage_sim.physics import make_stage
+        return identify(make_stage(args.stage, fs), args.excitation, amplitude=args.amplitude,
+                        w_min=2 * math.pi * args.f_min_hz, w_max=2 * math.pi * args.f_max_hz,
+                        duration=args.duration, closed_loop=args.closed_loop,
+                        points=args.points, seed=args.seed)
+    import tempfile
+
+    from cglp_ros.bringup import quiet_node_logs, run_identification
+    from cglp_ros.cli.errors import CliError
+    from cglp_ros.lab.identify_ros import identify_from_bag
+    from rclpy.exceptions import ParameterException
+    bag = args.bag or str(Path(tempfile.mkdtemp(prefix='cglp_identify_')) / 'bag')
+    quiet_node_logs()
+    try:
+        run = run_identification(args.stage, bag, excitation=args.excitation,
+                                 amplitude=args.amplitude or 0.0, f_min_hz=args.f_min_hz,
+                                 f_max_hz=args.f_max_hz, duration=args.duration,
+                                 points=args.points, seed=args.seed,
+                                 closed_loop=args.closed_loop, fs=fs)
+    except ParameterException as exc:
+        raise CliError(' '.join(str(exc).split())) from None
+    if run.why != 'finished':
+        raise CliError(f'the ROS identification ended {run.why} after {run.stage_status["sample"]}'
+                       f' of {run.samples} samples (bag {bag})')
+    return identify_from_bag(bag)
+
+
 def run(args) -> int:
     from cglp_core.analysis.loop import plant_response
     from cglp_core.design import reference_design, W_HIGH
     from cglp_core.model.plant import stage_model
     from cglp_ros.cli.errors import CliError
-    from cglp_ros.lab.identify import identify, zoh_model
+    from cglp_ros.lab.identify import zoh_model
     import numpy as np
-    from stage_sim.physics import make_stage
 
     for flag, value in (('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz)):
         if not (math.isfinite(value) and value > 0):
@@ -122,22 +162,26 @@ def run(args) -> int:
     if args.f_max_hz >= fs / 2:
         raise CliError(f'--f-max-hz must lie below the Nyquist frequency {fs / 2:g} Hz, '
                        f'got {args.f_max_hz:g}')
-    stage = make_stage(args.stage, fs)
-    try:
-        frf = identify(stage, args.excitation, amplitude=args.amplitude,
-                       w_min=2 * math.pi * args.f_min_hz, w_max=2 * math.pi * args.f_max_hz,
-                       duration=args.duration, closed_loop=args.closed_loop,
-                       points=args.points, seed=args.seed)
-    except ValueError as exc:
-        # name the flag instead of the library's parameter
-        msg = str(exc)
-        for name, flag in (('amplitude', '--amplitude'), ('duration', '--duration'),
-                           ('w_min', '--f-min-hz'), ('w_max', '--f-max-hz'),
-                           ('points', '--points')):
-            if msg.startswith(name + ' '):
-                msg = flag + msg[len(name):]
-        raise CliError(msg) from None
-    frf.source = f'{args.stage} {frf.source}'
+    if args.bag and not args.ros:
+        raise CliError('--bag is the bag of a --ros run; use --from-bag BAG to read one')
+    if args.from_bag:
+        from cglp_ros.lab.identify_ros import identify_from_bag
+        frf = identify_from_bag(args.from_bag)
+        fs = frf.fs
+    else:
+        try:
+            frf = _measure(args, fs)
+        except ValueError as exc:
+            # name the flag instead of the library's or the node's parameter
+            msg = str(exc).removeprefix('identifier refuses to start: ')
+            for name, flag in (('amplitude', '--amplitude'), ('duration', '--duration'),
+                               ('w_min', '--f-min-hz'), ('w_max', '--f-max-hz'),
+                               ('f_min_hz', '--f-min-hz'), ('f_max_hz', '--f-max-hz'),
+                               ('points', '--points')):
+                if msg.startswith(name + ' '):
+                    msg = flag + msg[len(name):]
+            raise CliError(msg) from None
+        frf.source = f'{args.stage} {frf.source}'
     model = stage_model()
     truth = plant_response(zoh_model(model, fs), frf.omega)
     f = frf.freq_hz
@@ -149,6 +193,9 @@ def run(args) -> int:
              'model_pid_on_identified': reference_on(frf, model_ref.controller)}
     note = frf.extrapolation_note({'G_pre': W_HIGH})
     info = frf.info
+    if args.from_bag:
+        args.stage, args.excitation, args.closed_loop = 'bag', info['excitation'], \
+            info['closed_loop']
     out = {'stage': args.stage, 'excitation': args.excitation, 'closed_loop': args.closed_loop,
            'amplitude_v': info['amplitude_v'], 'amplitude_automatic': info['amplitude_automatic'],
            'fs_hz': fs, 'f_min_hz': info['f_min_hz'],
@@ -162,6 +209,8 @@ def run(args) -> int:
                             'max_rel_error': float(np.max(rel[band])),
                             'min_coherence': float(np.min(frf.coherence[band]))},
            'reference_pid': table, 'g_pre_note': note, 'warnings': info['warnings']}
+    if 'bag' in info:
+        out.update(bag=info['bag'], first_sample=info['first_sample'])
     if args.out:
         out['out'] = frf.to_csv(args.out)
     if args.plot:

@@ -98,21 +98,23 @@ from dataclasses import dataclass, field
 import math
 
 from cglp_core.errors import ParameterError
-from cglp_core.model.frf_data import FRFData, h1_estimate
+from cglp_core.model.frf_data import (
+    EXCITATIONS,
+    FRFData,
+    h1_estimate,
+    MAX_AMPLITUDE_V,
+    MAX_DURATION_S,
+)
 import numpy as np
 
 __all__ = ['EXCITATIONS', 'DEFAULT_AMPLITUDE_V', 'MAX_AMPLITUDE_V', 'MAX_DURATION_S',
            'MAX_SAMPLES', 'MAX_PERIOD_SAMPLES', 'PEAK_MARGIN', 'ExcitationPlan',
            'plan_excitation', 'predict_peaks', 'check_limits', 'auto_amplitude', 'zoh_model',
-           'run_open_loop', 'run_closed_loop', 'identify']
+           'run_open_loop', 'run_closed_loop', 'IdentificationSetup', 'prepare', 'identify',
+           'estimate_record']
 
-EXCITATIONS = ('multisine', 'chirp', 'noise')
 #: Amplitude used when none is given (lowered to fit the stage's limits), V.
 DEFAULT_AMPLITUDE_V = 5.0
-#: Largest excitation amplitude accepted, V.
-MAX_AMPLITUDE_V = 100.0
-#: Longest record accepted, s.
-MAX_DURATION_S = 600.0
 #: Most samples in one record (10 minutes at 10 kHz).
 MAX_SAMPLES = 6_000_000
 #: Longest period (finest resolution: fs / 2**17, 0.076 Hz at 10 kHz).
@@ -533,6 +535,92 @@ def auto_amplitude(plan: ExcitationPlan, saturation: float, end_stop: float, mod
     return amplitude
 
 
+@dataclass
+class IdentificationSetup:
+    """
+    A planned identification, checked against the stage's limits (:func:`prepare`).
+
+    Attributes
+    ----------
+    plan : ExcitationPlan
+        The excitation.
+    design : cglp_core.design.Design or None
+        The stabilising controller of a closed-loop run (None: open loop).
+    predicted : dict
+        Predicted peaks (:func:`predict_peaks`): ``position_m``, ``command_v``.
+    automatic : bool
+        Whether the amplitude was chosen by :func:`auto_amplitude`.
+    settle_time : float
+        The transient (s) the plan lets decay after its fade-in period.
+
+    """
+
+    plan: ExcitationPlan
+    design: object
+    predicted: dict
+    automatic: bool
+    settle_time: float
+
+    @property
+    def closed_loop(self) -> bool:
+        return self.design is not None
+
+
+def prepare(fs: float, excitation: str = 'multisine', amplitude: float | None = None,
+            w_min: float = _TWO_PI * 1.0, w_max: float | None = None,
+            duration: float = 10.0, closed_loop: bool = False, design=None,
+            points: int = 200, seed: int = 0, model=None, *, saturation: float = math.inf,
+            end_stop: float = math.inf, check: bool = True) -> IdentificationSetup:
+    """
+    Plan an identification and refuse it if it would exceed the stage's limits.
+
+    The one planning step of every identification: offline (:func:`identify`),
+    the ROS ``identifier`` node (from its parameters, before anything moves)
+    and the re-planning from a bag (:func:`estimate_from_record`, with
+    ``check=False``: the record exists).
+
+    Parameters
+    ----------
+    fs : float
+        Sample rate, Hz.
+    excitation, amplitude, w_min, w_max, duration, closed_loop, design, points, seed, model
+        As for :func:`identify`.
+    saturation : float
+        Amplifier limit, V (inf: none).
+    end_stop : float
+        Distance from the start position to the end stops, m (inf: none).
+    check : bool
+        Apply :func:`check_limits` (and choose an automatic amplitude).
+
+    Raises
+    ------
+    ValueError
+        A parameter out of range, or a plan that would exceed the limits
+        (the message names the limit).
+
+    """
+    from cglp_core.model.plant import stage_model
+    model = stage_model() if model is None else model
+    if closed_loop and design is None:
+        from cglp_core.design import reference_design
+        design = reference_design()
+    if not closed_loop and design is not None:
+        raise ParameterError('design is the controller of a closed-loop run; '
+                             'pass closed_loop=True')
+    settle_time = 10.0 / _slowest_decay(model, design, fs)
+    automatic = amplitude is None
+    plan = plan_excitation(fs, excitation, 1.0 if automatic else amplitude, w_min, w_max,
+                           duration, points, seed, settle_time)
+    if automatic:
+        amplitude = auto_amplitude(plan, saturation, end_stop, model, design)
+        plan.signal *= amplitude / plan.amplitude
+        plan.amplitude = amplitude
+    predicted = (check_limits(plan, saturation, end_stop, model, design) if check
+                 else predict_peaks(plan, model, design))
+    return IdentificationSetup(plan=plan, design=design, predicted=predicted,
+                               automatic=automatic, settle_time=settle_time)
+
+
 def identify(stage, excitation: str = 'multisine', amplitude: float | None = None,
              w_min: float = _TWO_PI * 1.0, w_max: float | None = None,
              duration: float = 10.0, closed_loop: bool = False, design=None,
@@ -582,49 +670,68 @@ def identify(stage, excitation: str = 'multisine', amplitude: float | None = Non
         amplifier limit or end stops (the message names the limit).
 
     """
-    from cglp_core.model.plant import stage_model
     if not all(hasattr(stage, name) for name in ('config', 'fs', 'run', 'kernel')):
         raise ParameterError('stage must be a stage_sim.physics.Stage, '
                              f'got {type(stage).__name__}')
-    model = stage_model() if model is None else model
-    if closed_loop and design is None:
-        from cglp_core.design import reference_design
-        design = reference_design()
-    if not closed_loop and design is not None:
-        raise ParameterError('design is the controller of a closed-loop run; '
-                             'pass closed_loop=True')
-    settle_time = 10.0 / _slowest_decay(model, design, stage.fs)
     cfg = stage.config
-    automatic = amplitude is None
-    plan = plan_excitation(stage.fs, excitation, 1.0 if automatic else amplitude, w_min, w_max,
-                           duration, points, seed, settle_time)
-    if automatic:
-        amplitude = auto_amplitude(plan, cfg.saturation, cfg.end_stop, model, design)
-        plan.signal *= amplitude / plan.amplitude
-        plan.amplitude = amplitude
-    predicted = check_limits(plan, cfg.saturation, cfg.end_stop, model, design)
+    setup = prepare(stage.fs, excitation, amplitude, w_min, w_max, duration, closed_loop,
+                    design, points, seed, model, saturation=cfg.saturation,
+                    end_stop=cfg.end_stop)
     if closed_loop:
-        command, position = run_closed_loop(stage, plan.signal, design)
-        frf = plan.estimate(command, position, excitation=plan.signal)
+        command, position = run_closed_loop(stage, setup.plan.signal, setup.design)
     else:
-        command, position = run_open_loop(stage, plan.signal)
-        frf = plan.estimate(command, position)
-    warnings = []
+        command, position = run_open_loop(stage, setup.plan.signal)
+    return estimate_record(setup, command, position,
+                           setup.plan.signal if closed_loop else None,
+                           saturation=cfg.saturation, end_stop_hits=stage.end_stop_hits)
+
+
+def estimate_record(setup: IdentificationSetup, command, position, excitation=None, *,
+                    saturation: float = math.inf, end_stop_hits: int = 0,
+                    warnings=()) -> FRFData:
+    """
+    Estimate the FRF of one identification record and note what may bias it.
+
+    The estimate of every identification, offline (:func:`identify`) and
+    from a ROS bag (:mod:`cglp_ros.lab.identify_bag`).
+
+    Parameters
+    ----------
+    setup : IdentificationSetup
+        The plan the record was made with (:func:`prepare`).
+    command, position : array_like
+        ``u_k`` (V) and ``y_k`` (m), ``y_k`` read before ``u_k`` is applied,
+        one per sample of the plan.
+    excitation : array_like, optional
+        The injected ``d_k`` of a closed-loop record.
+    saturation : float
+        Amplifier limit, V: a command reaching it is warned about.
+    end_stop_hits : int
+        End-stop hits the stage reported (warned about).
+    warnings : iterable of str
+        Further warnings to keep (e.g. samples missing from a bag).
+
+    """
+    plan, design = setup.plan, setup.design
+    frf = plan.estimate(command, position, excitation=excitation)
+    warnings = list(warnings)
+    command = np.asarray(command, dtype=float)
+    position = np.asarray(position, dtype=float)
     peak_u = float(np.max(np.abs(command)))
-    if peak_u >= cfg.saturation:
-        warnings.append(f'the command reached the amplifier limit {cfg.saturation:g} V: '
+    if peak_u >= saturation:
+        warnings.append(f'the command reached the amplifier limit {saturation:g} V: '
                         'the estimate is biased')
-    if stage.end_stop_hits:
-        warnings.append(f'the stage hit an end stop {stage.end_stop_hits} time(s): '
+    if end_stop_hits:
+        warnings.append(f'the stage hit an end stop {end_stop_hits} time(s): '
                         'the estimate is biased')
-    loop = 'closed-loop' if closed_loop else 'open-loop'
-    frf.source = f'identified {loop} {excitation}'
-    frf.info.update(closed_loop=bool(closed_loop), f_min_hz=plan.lines_hz[0],
-                    f_max_hz=plan.lines_hz[-1], fs_hz=stage.fs, points=len(frf),
-                    predicted_peak_position_m=predicted['position_m'],
-                    predicted_peak_command_v=predicted['command_v'],
-                    peak_position_m=float(np.max(np.abs(position))), peak_command_v=peak_u,
-                    end_stop_hits=int(stage.end_stop_hits), warnings=warnings,
-                    amplitude_automatic=automatic,
+    loop = 'closed-loop' if setup.closed_loop else 'open-loop'
+    frf.source = f'identified {loop} {plan.kind}'
+    frf.info.update(closed_loop=setup.closed_loop, f_min_hz=plan.lines_hz[0],
+                    f_max_hz=plan.lines_hz[-1], fs_hz=plan.fs, points=len(frf),
+                    predicted_peak_position_m=setup.predicted['position_m'],
+                    predicted_peak_command_v=setup.predicted['command_v'],
+                    peak_position_m=float(np.max(np.abs(position - position[0]))),
+                    peak_command_v=peak_u, end_stop_hits=int(end_stop_hits),
+                    warnings=warnings, amplitude_automatic=setup.automatic,
                     controller=None if design is None else design.element)
     return frf

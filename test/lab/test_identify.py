@@ -184,7 +184,9 @@ def test_cli_identify_refusal_is_one_line_naming_the_flag(capsys):
     err = capsys.readouterr().err.strip()
     # 20 V fits the 60 V amplifier but would drive the stage into its end stops
     assert len(err.splitlines()) == 1 and 'end_stop' in err
-    assert main(['identify', '--duration', '9999']) == 2
+    with pytest.raises(SystemExit) as exc:      # the flag mirrors identifier.duration
+        main(['identify', '--duration', '9999'])
+    assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and '--duration' in err and '600' in err
 

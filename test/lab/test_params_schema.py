@@ -46,6 +46,7 @@ BASE_ARGS = {
     'experiment': ['experiment'],
     'tune': ['tune', 'cglp-gfore'],
     'study-reset': ['study-reset'],
+    'identify': ['identify'],
     'predict': ['predict', 'ri', '--gamma=0.5', '--freq-hz', '10'],
     'recorder': [],
 }
@@ -68,6 +69,13 @@ MIRRORS = [(cmd, *flag) for cmd in ('design', 'stability', 'simulate', 'predict'
            for flag in [('ELEMENT', 'controller', 'element', None), *_DESIGN_FLAGS]]
 MIRRORS += [
     ('simulate', '--test', 'trajectory', 'test', None),          # required
+    ('identify', '--excitation', 'identifier', 'excitation', SAME),
+    ('identify', '--amplitude', 'identifier', 'amplitude', None),    # None: automatic
+    ('identify', '--f-min-hz', 'identifier', 'f_min_hz', SAME),
+    ('identify', '--f-max-hz', 'identifier', 'f_max_hz', SAME),
+    ('identify', '--duration', 'identifier', 'duration', SAME),
+    ('identify', '--points', 'identifier', 'points', SAME),
+    ('identify', '--seed', 'identifier', 'seed', SAME),
     ('simulate', '--anti-windup', 'controller', 'anti_windup', SAME),
     ('simulate', '--stage', 'stage_sim', 'preset', 'nominal'),   # the model the DF describes
     ('simulate', '--saturation', 'stage_sim', 'saturation', None),   # None: the preset's
@@ -102,8 +110,16 @@ NOT_MIRRORS = {
     ('experiment', 'duration'): 'seconds per run of the sweep, (0.2, 600]',
     ('frf', 'duration'): 'chirp/noise excitation length',
     ('frf', 'amplitude'): 'excitation amplitude, not the triangle amplitude',
-    ('identify', 'amplitude'): 'excitation amplitude in V, not the triangle amplitude',
-    ('identify', 'duration'): 'identification record length (bounded by cglp_ros.lab.identify)',
+    ('identify', 'closed_loop'): 'a switch (store_true) for the bool parameter',
+    # named like the identifier's parameters, but the reset-element FRF's and the runs' own
+    ('frf', 'f_min_hz'): 'the reset-element FRF band (cglp_core.sim.frf)',
+    ('frf', 'f_max_hz'): 'the reset-element FRF band (cglp_core.sim.frf)',
+    ('frf', 'points'): 'the reset-element FRF frequencies',
+    ('frf', 'excitation'): 'stepped-sine | chirp | noise of a reset element',
+    ('frf', 'seed'): 'the reset-element noise seed',
+    ('simulate', 'seed'): 'the experiment seed (injected noise), not an excitation seed',
+    ('experiment', 'seed'): 'the experiment seed (injected noise), not an excitation seed',
+    ('tune', 'seed'): 'the sampler and experiment seed',
     ('recorder', 'topics'): 'TOPIC[=TYPE] words, checked by the recorder as the parameter is',
     # --design-file is a path the command reads (cglp_core.design_file checks it), as the
     # controller's design_file parameter is; there is no range to mirror

@@ -15,7 +15,7 @@
 """
 Check what ``colcon build`` of a copy of the package installs.
 
-It installs the seven executables (six nodes and cglp) and the ament index.
+It installs the eight executables (seven nodes and cglp) and the ament index.
 """
 from __future__ import annotations
 
@@ -28,7 +28,8 @@ import sys
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-SCRIPTS = ('controller', 'stage_sim', 'trajectory', 'recorder', 'bringup', 'rt_controller', 'cglp')
+SCRIPTS = ('controller', 'stage_sim', 'trajectory', 'recorder', 'bringup', 'rt_controller',
+           'identifier', 'cglp')
 pytestmark = pytest.mark.timeout(400)
 
 
