@@ -1,0 +1,150 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Identification over ROS: the identifier node against stage_sim in lockstep, via a bag.
+
+Truth: the offline identification of the same stage with the same excitation
+(the ROS run must be it, sample for sample), the bag's samples read back with
+rosbags, and scipy's ZOH discretization of the SPEC model.
+"""
+from __future__ import annotations
+
+import json
+
+from cglp_core.design import design_from_params
+from cglp_core.model.frf_data import FRFData
+from cglp_core.model.plant import MODEL_DEN, MODEL_NUM_UM_PER_V, UM
+from cglp_ros.cli import main
+from cglp_ros.lab.identify import identify
+import numpy as np
+import pytest
+import scipy.signal
+from stage_sim.physics import make_stage
+
+pytest.importorskip('rclpy')
+
+pytestmark = pytest.mark.timeout(300)
+
+FS = 10e3
+
+
+def zoh_model_response(freq_hz):
+    num, den, _ = scipy.signal.cont2discrete(([MODEL_NUM_UM_PER_V * UM], list(MODEL_DEN)),
+                                             1 / FS, method='zoh')
+    return scipy.signal.freqz(num.ravel(), den, worN=freq_hz, fs=FS)[1]
+
+
+def _rosbags_signal(bag, topic, field):
+    """``(k, values)`` of one JointState field, read with rosbags (not the cglp reader)."""
+    from rosbags.highlevel import AnyReader
+    from pathlib import Path
+    k, values = [], []
+    for split in sorted(Path(bag).glob('split_*')) or [Path(bag)]:
+        with AnyReader([split]) as reader:
+            conns = [c for c in reader.connections if c.topic == topic]
+            for conn, _, raw in reader.messages(connections=conns):
+                msg = reader.deserialize(raw, conn.msgtype)
+                k.append(round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) * FS))
+                values.append(getattr(msg, field)[0])
+    order = np.argsort(k, kind='stable')
+    return np.asarray(k)[order], np.asarray(values)[order]
+
+
+def test_open_loop_over_ros_is_the_offline_identification(ros_domain_id, tmp_path, request):
+    from cglp_ros.bringup import run_identification
+    from cglp_ros.lab.identify_ros import identify_from_bag
+    bag = tmp_path / 'bag'
+    run = run_identification('nominal', bag, amplitude=1.0, duration=4.0,
+                             domain_id=ros_domain_id)
+    assert run.why == 'finished' and run.identifier_status['state'] == 'finished'
+    frf = identify_from_bag(bag)
+    offline = identify(make_stage('nominal', FS), 'multisine', amplitude=1.0, duration=4.0)
+    np.testing.assert_array_equal(frf.omega, offline.omega)
+    np.testing.assert_allclose(frf.response, offline.response, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(frf.coherence, offline.coherence, rtol=0, atol=1e-12)
+    # the bag holds every command of the record, and they are the plan's excitation
+    k, u = _rosbags_signal(bag, '/cglp/command', 'effort')
+    n = run.samples
+    np.testing.assert_array_equal(k[:n], np.arange(n))
+    assert np.max(np.abs(u[:n])) == pytest.approx(1.0)
+    # against the ZOH-sampled model: within 5 % (median, 10 Hz - 1 kHz), coherence > 0.95
+    f = frf.freq_hz
+    band = (f >= 10.0) & (f <= 1000.0)
+    rel = np.abs(frf.response[band] / zoh_model_response(f[band]) - 1.0)
+    assert band.sum() > 50 and np.median(rel) < 0.05 and np.min(frf.coherence[band]) > 0.95
+    # cglp identify --from-bag writes the CSV, and cglp design --plant-frf designs on it
+    csv = tmp_path / 'frf.csv'
+    capsys = request.getfixturevalue('capsys')     # only now: the executor needs the real stderr
+    assert main(['identify', '--from-bag', str(bag), '--out', str(csv), '--json']) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out['bag'] == str(bag) and out['first_sample'] == 0
+    assert out['vs_zoh_model']['median_rel_error'] < 0.05
+    assert main(['design', 'cglp-gfore', '--gamma', '0.5', '--plant-frf', str(csv),
+                 '--json']) == 0
+    designed = json.loads(capsys.readouterr().out.splitlines()[0])
+    data = FRFData.from_csv(csv)
+    direct = design_from_params('cglp-gfore', 0.5, plant=data)
+    assert designed['kp'] == pytest.approx(direct.kp, rel=1e-9)
+    assert designed['pm_deg'] == pytest.approx(direct.pm_deg, abs=1e-6)
+
+
+def test_closed_loop_noise_over_ros_is_the_offline_identification(ros_domain_id, tmp_path):
+    from cglp_ros.bringup import run_identification
+    from cglp_ros.lab.identify_ros import identify_from_bag
+    bag = tmp_path / 'bag'
+    run = run_identification('nominal', bag, excitation='noise', amplitude=1.0, duration=4.0,
+                             seed=3, closed_loop=True, domain_id=ros_domain_id)
+    assert run.why == 'finished'
+    frf = identify_from_bag(bag)
+    offline = identify(make_stage('nominal', FS), 'noise', amplitude=1.0, duration=4.0, seed=3,
+                       closed_loop=True)
+    assert frf.info['closed_loop'] and frf.info['estimator'] == 'S_yd/S_ud'
+    np.testing.assert_allclose(frf.response, offline.response, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(frf.coherence, offline.coherence, rtol=0, atol=1e-9)
+    # the injected excitation is the reference's feedforward, the reference stays at 0
+    k, d = _rosbags_signal(bag, '/cglp/reference', 'effort')
+    _, r = _rosbags_signal(bag, '/cglp/reference', 'position')
+    assert np.all(r == 0.0) and np.max(np.abs(d[:run.samples])) == pytest.approx(1.0)
+
+
+def test_identifier_refuses_a_plan_beyond_the_stage_limits(ros_context):
+    from cglp_ros.nodes.identifier import IdentifierNode
+    from cglp_ros.params import ParamError
+    from rclpy.parameter import Parameter
+    # 20 V fits the spyder amplifier (60 V) but the predicted motion reaches the 1 mm stops
+    with pytest.raises(ParamError, match='end stops at .*end_stop'):
+        IdentifierNode(context=ros_context, parameter_overrides=[
+            Parameter('amplitude', value=20.0), Parameter('duration', value=4.0)])
+    with pytest.raises(ParamError, match=r'amplifier limit \(saturation\) 10 V'):
+        IdentifierNode(context=ros_context, parameter_overrides=[
+            Parameter('amplitude', value=12.0), Parameter('duration', value=4.0),
+            Parameter('amplifier_limit', value=10.0)])
+    # the start position counts: 0.9 mm from centre leaves 0.1 mm to the stops, and 2 V
+    # moves the stage by 0.12 mm (times the margin 1.5); from the centre it is accepted
+    IdentifierNode(context=ros_context, parameter_overrides=[
+        Parameter('amplitude', value=2.0), Parameter('duration', value=4.0)]).destroy_node()
+    with pytest.raises(ParamError, match='end stops'):
+        IdentifierNode(context=ros_context, parameter_overrides=[
+            Parameter('amplitude', value=2.0), Parameter('duration', value=4.0),
+            Parameter('initial_position', value=0.9e-3)])
+
+
+def test_identifier_main_refusal_is_one_line(ros_domain_id, capsys):
+    from cglp_ros.nodes.identifier import main as identifier_main
+    code = identifier_main(['identifier', '--ros-args', '-p', 'amplitude:=20.0', '-p',
+                            'duration:=4.0'])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len([line for line in err if 'end_stop' in line]) == 1, err
