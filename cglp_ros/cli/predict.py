@@ -21,6 +21,13 @@ Designs exactly as ``cglp design`` with the same flags, then computes at each
 ``--validate`` runs the sampled loop against the nominal stage emulator at
 10 kHz (no command limit) and adds the simulated figures and a validity flag
 (:mod:`cglp_ros.lab.predict_validate`).
+
+``--plant-frf FRF.csv`` designs and predicts on measured FRF data instead of
+the model (every plant evaluation goes through
+:func:`cglp_core.analysis.loop.plant_response`, which interpolates the data;
+the base loop's stability is the Nyquist criterion on the data).  The
+harmonics above the last measured frequency come from the extrapolated
+asymptote, and the output says from which frequency on.
 """
 from __future__ import annotations
 
@@ -46,8 +53,9 @@ def register(sub) -> None:
     p.add_argument('--validate', action='store_true',
                    help='simulate the sampled loop (nominal stage, 10 kHz, no command limit) '
                         'and flag where the prediction is outside its assumptions')
-    from cglp_ros.cli.common import add_reset_variant_arguments
+    from cglp_ros.cli.common import add_plant_frf_arguments, add_reset_variant_arguments
     add_reset_variant_arguments(p)       # the --validate simulation's controller
+    add_plant_frf_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -85,11 +93,13 @@ def _check_frequencies(freqs, validate: bool) -> None:
                            f'--validate, got {f:g}')
 
 
-def prediction_rows(design, freqs_hz, validate: bool = False, variant: dict | None = None
-                    ) -> list[dict]:
+def prediction_rows(design, freqs_hz, validate: bool = False, variant: dict | None = None,
+                    plant=None) -> list[dict]:
     """
-    Return the ``cglp predict --json`` rows for a design (stage-model plant).
+    Return the ``cglp predict --json`` rows for a design.
 
+    ``plant``: the plant of the prediction (default the stage model; FRF
+    data, :class:`cglp_core.model.frf_data.FRFData`, works as well).
     ``variant``: the reset variant of the ``validate`` simulation's controller
     (the prediction itself assumes zero-crossing resets).
     """
@@ -97,7 +107,8 @@ def prediction_rows(design, freqs_hz, validate: bool = False, variant: dict | No
     from cglp_core.model.plant import stage_model
     import numpy as np
     freqs = np.asarray(freqs_hz, dtype=float)
-    ps = pseudo_sensitivity(design, stage_model(), 2 * np.pi * freqs)
+    ps = pseudo_sensitivity(design, stage_model() if plant is None else plant,
+                            2 * np.pi * freqs)
     rows = []
     for i, f in enumerate(freqs):
         s1 = ps.s1[i]
@@ -174,15 +185,33 @@ def _table(rows, validate: bool, design) -> str:
     return '\n'.join(lines)
 
 
+def _frf_note(plant, rows) -> str | None:
+    """Where the harmonics left the measured data (None when they did not)."""
+    highest = max(r['freq_hz'] * max(h['n'] for h in r['harmonics']) for r in rows)
+    return plant.extrapolation_note({'the highest harmonic used': 2 * math.pi * highest})
+
+
 def run(args) -> int:
     _check_frequencies(args.freq_hz, args.validate)
-    from cglp_ros.cli.common import reset_variant_from_args
-    design = design_from_args(args)
-    rows = prediction_rows(design, args.freq_hz, args.validate, reset_variant_from_args(args))
+    from cglp_ros.cli.common import plant_frf_report, plant_from_args, reset_variant_from_args
+    from cglp_ros.cli.errors import CliError
+    plant = plant_from_args(args)
+    if plant is not None and args.validate:
+        raise CliError('--validate simulates the nominal stage emulator, not the --plant-frf '
+                       'data; give one of them')
+    design = design_from_args(args, plant=plant)
+    rows = prediction_rows(design, args.freq_hz, args.validate, reset_variant_from_args(args),
+                           plant=plant)
+    notes = []
+    if plant is not None:
+        report = plant_frf_report(args, plant, [design])
+        notes = [n for n in (report['note'], _frf_note(plant, rows)) if n]
     if args.json:
         print(json.dumps(rows, allow_nan=False))
     else:
         print(_table(rows, args.validate, design))
+        for note in notes:
+            print(f'note: {note}')
     if args.plot:
         title = f'{design.controller.name}, gamma = {design.gamma:g}'
         out = _plot(rows, args.plot, title, args.validate)
