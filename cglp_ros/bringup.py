@@ -626,7 +626,7 @@ def _final_status(bring) -> dict:
 def quiet_node_logs() -> None:
     """Only warnings and errors from the nodes (a sweep of many runs would drown in info)."""
     import rclpy.logging
-    for name in ('recorder', 'controller', 'stage_sim', 'trajectory'):
+    for name in ('recorder', 'controller', 'stage_sim', 'trajectory', 'identifier'):
         rclpy.logging.get_logger(name).set_level(rclpy.logging.LoggingSeverity.WARN)
 
 

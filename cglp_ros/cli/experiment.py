@@ -49,6 +49,11 @@ def register(sub) -> None:
     add_reset_variant_arguments(p)
     from cglp_ros.cli.designfile import add_design_file_argument
     add_design_file_argument(p)
+    from cglp_ros.lab.experiment import DESIGN_ON
+    p.add_argument('--design-on', choices=DESIGN_ON, default='model',
+                   help='design the sweep on the stage model (default) or on the FRF '
+                        'identified first from the emulated stage over ROS (identifier node '
+                        'in lockstep, estimated from its bag)')
     p.add_argument('--out', type=Path, help='output directory (default runs/<timestamp>)')
     p.add_argument('--from', dest='from_dir', type=Path, metavar='DIR',
                    help='re-analyse the bags of an earlier run instead of running')
@@ -89,18 +94,22 @@ def run(args) -> int:
                               tests=tuple(args.tests), stage=args.stage, duration=args.duration,
                               seed=args.seed, scale_rule=args.scale_rule,
                               saturation=saturation_from_args(args),
-                              design_file=args.design_file, **reset_variant_from_args(args))
+                              design_file=args.design_file, design_on=args.design_on,
+                              **reset_variant_from_args(args))
         out = args.out or Path('runs') / _dt.datetime.now().strftime('%Y%m%d-%H%M%S')
         limit = plan.amplifier_limit
         print(f'cglp experiment: {len(plan.controllers)} controllers x {len(plan.tests)} tests '
               f'on the {plan.stage} stage, {plan.duration:g} s each, scale rule '
               f'{plan.scale_rule}, amplifier limit '
               f'{"none" if math.isinf(limit) else f"{limit:g} V"} -> {out}', flush=True)
-        from cglp_ros.bringup import quiet_node_logs, run_lockstep
+        from cglp_ros.bringup import quiet_node_logs, run_identification, run_lockstep
         quiet_node_logs()
+        if args.design_on == 'identified':
+            print(f'cglp experiment: identifying the {plan.stage} stage over ROS first',
+                  flush=True)
         try:
             # run_lockstep turns a SIGINT into KeyboardInterrupt after closing the bag
-            results = run_plan(plan, out, run_lockstep)
+            results = run_plan(plan, out, run_lockstep, identify_runner=run_identification)
         except ExperimentInterrupted as exc:
             print(f'cglp experiment: {exc}', file=sys.stderr)
             return 130                   # as a shell reports a command stopped by SIGINT

@@ -41,8 +41,8 @@ from cglp_core.sim.experiment import TESTS
 from cglp_ros.wire import topics
 import numpy as np
 
-__all__ = ['ExperimentPlan', 'ExperimentInterrupted', 'QUICK_GAMMAS', 'run_plan',
-           'analyze_run_dir', 'load_results']
+__all__ = ['ExperimentPlan', 'ExperimentInterrupted', 'QUICK_GAMMAS', 'DESIGN_ON', 'run_plan',
+           'identify_stage', 'compare_designs', 'analyze_run_dir', 'load_results']
 
 #: gamma values of ``--quick``: the ends and the middle of the sweep (``--full``:
 #: :data:`cglp_core.design.GAMMAS`).
@@ -50,6 +50,10 @@ QUICK_GAMMAS = (0.8, 0.4, 0.0)
 #: A run whose command sits at the amplifier limit for more than this share of its
 #: samples after the settling window is limit-cycling, not passing through a limit.
 LIMIT_CYCLE_PCT = 1.0
+#: What the sweep is designed on: the stage model, or the FRF identified over ROS first.
+DESIGN_ON = ('model', 'identified')
+#: The identified FRF in the run directory (design_on='identified').
+IDENTIFIED_CSV = 'identified_frf.csv'
 
 
 @dataclass
@@ -88,6 +92,9 @@ class ExperimentPlan:
     reset_band, reset_min_interval, reset_filter_hz : float
         The reset variant of every reset controller (controller parameters of
         the same names; 0: off).
+    design_on : {'model', 'identified'}
+        Design on the stage model, or on the FRF identified from the emulated
+        stage first (:func:`identify_stage`).
 
     """
 
@@ -107,8 +114,12 @@ class ExperimentPlan:
     reset_band: float = 0.0
     reset_min_interval: float = 0.0
     reset_filter_hz: float = 0.0
+    design_on: str = 'model'
 
     def __post_init__(self):
+        if self.design_on not in DESIGN_ON:
+            raise ParameterError(f'design_on must be one of {", ".join(DESIGN_ON)}; got '
+                                 f'{self.design_on!r}')
         if self.design_file is not None and not self.controllers:
             from cglp_core.design_file import load_design_file
             tuned = load_design_file(self.design_file)
@@ -135,7 +146,8 @@ class ExperimentPlan:
                 'amplifier_limit_v': limit if math.isfinite(limit) else None,
                 'saturation_study': self.saturation is not None,
                 'controllers': [list(c) for c in self.controllers], 'tests': list(self.tests),
-                'design_file': self.design_file, **self.reset_variant}
+                'design_file': self.design_file, 'design_on': self.design_on,
+                **self.reset_variant}
 
     @property
     def reset_variant(self) -> dict:
@@ -198,21 +210,28 @@ def _run_name(element: str, gamma: float, test: str) -> str:
     return f'{element}_g{gamma:.1f}_{test}'
 
 
-def design_all(plan: ExperimentPlan):
-    """Designs (same bandwidth and margin as the reference) and their H_beta verdicts."""
+def design_all(plan: ExperimentPlan, plant=None):
+    """
+    Designs (same bandwidth and margin as the reference) and their H_beta verdicts.
+
+    ``plant``: the plant designed on (default the stage model; identified FRF
+    data for ``design_on='identified'``).  H_beta needs a state-space plant, so
+    with FRF data the verdict is the model's.
+    """
     from cglp_core.analysis.loop import loop_predictions
     from cglp_core.analysis.stability import h_beta_test
     from cglp_core.design import reference_design
     from cglp_core.model.plant import stage_model
     from cglp_core.sim.trajectory import triangle
-    plant = stage_model()
+    model = stage_model()
+    plant = model if plant is None else plant
     reference = reference_design(plant=plant, scale_a=plan.ref_scale)
     f_low = 1.0 / triangle(fs=plan.fs).period
     designs, dicts = [], []
     for element, gamma in plan.controllers:
         d = reference if element == 'linear' else _design_file_or_sweep(
             plan.design_file, element, gamma, reference, plant, plan.scale_rule)
-        verdict = h_beta_test(d.controller, plant).verdict
+        verdict = h_beta_test(d.controller, model).verdict
         row = d.to_dict()
         row['verdict'] = verdict
         row['predictions'] = loop_predictions(d.controller, plant, d.wc, 2 * np.pi * f_low,
@@ -257,7 +276,55 @@ def _harmonic_predictions(design, reference, plant, plan: ExperimentPlan) -> dic
             'precision_harmonic_share': prec['harmonic_share']}
 
 
-def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) -> dict:
+def identify_stage(plan: ExperimentPlan, out_dir: Path, identify_runner):
+    """
+    Identify the emulated stage over ROS before the sweep; write ``identified_frf.csv``.
+
+    ``identify_runner(stage, bag_path, fs=)`` runs the ``identifier`` node
+    against the stage in lockstep with the recorder
+    (:func:`cglp_ros.bringup.run_identification`: open loop, automatic
+    multisine amplitude, 10 s, 1 Hz - 4 kHz); the FRF is estimated from its bag
+    (:func:`cglp_ros.lab.identify_ros.identify_from_bag`).
+    """
+    from cglp_ros.lab.identify_ros import identify_from_bag
+    bag = out_dir / 'bags' / 'identify'
+    run = identify_runner(plan.stage, bag, fs=plan.fs)
+    if run.why != 'finished':
+        raise ParameterError(f'the identification over ROS ended {run.why} (bag {bag})')
+    frf = identify_from_bag(bag)
+    frf.source = f'{plan.stage} {frf.source}'
+    frf.to_csv(out_dir / IDENTIFIED_CSV)
+    return frf
+
+
+def compare_designs(frf, model, ref_scale: float = 2.9) -> dict:
+    """
+    The reference PID and the bandwidth-goal sweep on the model and on ``frf``.
+
+    The seed's Table II procedure (``cglp design --sweep --goal bandwidth``):
+    every sweep element at every gamma designed for more bandwidth at the
+    reference's precision, once on each plant.
+    """
+    from cglp_core.design import design_from_params, GAMMAS, reference_design, SWEEP_ELEMENTS
+    out = {'reference': {}, 'bandwidth_sweep': []}
+    for name, plant in (('model', model), ('identified', frf)):
+        ref = reference_design(plant=plant, scale_a=ref_scale)
+        out['reference'][name] = {'pm_deg': ref.pm_deg, 'g_pre_db': ref.g_pre_db, 'kp': ref.kp}
+    for element in SWEEP_ELEMENTS:
+        for gamma in GAMMAS:
+            row = {'element': element, 'gamma': gamma}
+            for name, plant in (('model', model), ('identified', frf)):
+                d = design_from_params(element, gamma, ref_scale=ref_scale, goal='bandwidth',
+                                       plant=plant)
+                row[name] = {'wc_hz': d.wc / (2 * math.pi), 'pm_deg': d.pm_deg, 'g_pre_db': d.g_pre_db,
+                             'kp': d.kp, 'scale_a': d.scale_a}
+            out['bandwidth_sweep'].append(row)
+    out['g_pre_note'] = frf.extrapolation_note({'G_pre': 2 * math.pi * 10e3})
+    return out
+
+
+def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None,
+             identify_runner=None) -> dict:
     """
     Run every controller and test, then analyse and report; returns the results.
 
@@ -265,10 +332,23 @@ def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) 
     noise_amplitude=, params=)`` runs one experiment, records its bag and returns
     an object with ``samples``, ``wall_s`` and ``controller_state``
     (:func:`cglp_ros.bringup.run_lockstep` and its ``LockstepResult``).
+    ``identify_runner``: for ``plan.design_on == 'identified'``, see
+    :func:`identify_stage`.
     """
     out_dir = Path(out_dir)
     (out_dir / 'bags').mkdir(parents=True, exist_ok=True)
-    designs, design_dicts, plant, f_low = design_all(plan)
+    frf, identification = None, None
+    if plan.design_on == 'identified':
+        from cglp_core.model.plant import stage_model
+        if identify_runner is None:
+            raise ParameterError("design_on='identified' needs an identify_runner")
+        frf = identify_stage(plan, out_dir, identify_runner)
+        identification = {'csv': IDENTIFIED_CSV, 'bag': 'bags/identify', 'over_ros': True,
+                          'source': frf.source, 'points': len(frf),
+                          'f_min_hz': float(frf.freq_hz[0]), 'f_max_hz': float(frf.freq_hz[-1]),
+                          'amplitude_v': frf.info['amplitude_v'],
+                          **compare_designs(frf, stage_model(), plan.ref_scale)}
+    designs, design_dicts, plant, f_low = design_all(plan, frf)
     params = {'controller.ref_scale': plan.ref_scale, 'controller.scale_rule': plan.scale_rule}
     if plan.saturation is not None:
         # the controller takes the stage's limit as its own (cglp_ros.bringup)
@@ -306,6 +386,8 @@ def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) 
             progress.step(f'{name} ({result.samples / max(result.wall_s, 1e-9):.0f} samples/s)')
     results = {'config': plan.config() | {'f_low_hz': f_low}, 'designs': design_dicts,
                'runs': runs}
+    if identification is not None:
+        results['identification'] = identification
     return analyze_run_dir(out_dir, results, designs, plant)
 
 
@@ -358,11 +440,10 @@ def analyze_run_dir(out_dir: Path, results: dict, designs=None, plant=None) -> d
             if settled.size else None
         run['limit_cycle'] = bool(not run['diverged'] and settled.size and
                                   run['saturated_after_settling_pct'] > LIMIT_CYCLE_PCT)
-    if designs is None:
-        designs = _redesign(results)
     if plant is None:
-        from cglp_core.model.plant import stage_model
-        plant = stage_model()
+        plant = _design_plant(out_dir, results)
+    if designs is None:
+        designs = _redesign(results, plant)
     if cfg.get('saturation_study'):
         _unlimited_reference(results, designs)
     (out_dir / 'results.json').write_text(json.dumps(results, indent=1))
@@ -405,15 +486,25 @@ def _unlimited_reference(results: dict, designs) -> None:
         run['unlimited_e_rms_nm'] = None if res.diverged else float(res.e_rms_nm)
 
 
-def _redesign(results: dict):
+def _design_plant(out_dir: Path, results: dict):
+    """The plant the designs were made on: the identified FRF's CSV, else the model."""
+    ident = results.get('identification')
+    if ident:
+        from cglp_core.model.frf_data import FRFData
+        return FRFData.from_csv(Path(out_dir) / ident['csv'])
+    from cglp_core.model.plant import stage_model
+    return stage_model()
+
+
+def _redesign(results: dict, plant=None):
     """Rebuild the Design objects behind ``results['designs']`` (for plots on ``--from``)."""
     from cglp_core.design import reference_design
     cfg = results['config']
-    ref = reference_design(scale_a=cfg.get('ref_scale', 2.9))
+    ref = reference_design(scale_a=cfg.get('ref_scale', 2.9), plant=plant)
     rule = cfg.get('scale_rule', 'paper')
     return [ref if d['element'] == 'linear'
             else _design_file_or_sweep(cfg.get('design_file'), d['element'], d['gamma'], ref,
-                                       None, rule)
+                                       plant, rule)
             for d in results['designs']]
 
 

@@ -408,6 +408,69 @@ def reset_rule_text(meta: dict) -> str:
     return '; '.join(parts) + ' (`cglp study-reset` compares the variants)'
 
 
+def identification_tables(ident: dict) -> tuple[str, str]:
+    """
+    Markdown tables of an experiment designed on the identified FRF.
+
+    The reference PID's phase margin and G_pre on the model and on the FRF, and
+    the bandwidth-goal sweep (the seed's Table II) on each, side by side.
+    """
+    ref = ident['reference']
+    lines = ['| plant | PM [deg] | G_pre [dB] | Kp [V/m] |', '|---|---:|---:|---:|']
+    for name, label in (('model', 'model'), ('identified', 'identified FRF')):
+        r = ref[name]
+        lines.append(f'| {label} | {r["pm_deg"]:.2f} | {r["g_pre_db"]:.2f} | {r["kp"]:.4g} |')
+    sweep = ['| controller | gamma | wc model [Hz] | wc identified [Hz] | PM model [deg] '
+             '| PM identified [deg] | G_pre model [dB] | G_pre identified [dB] |',
+             '|---|---:|---:|---:|---:|---:|---:|---:|']
+    for row in ident['bandwidth_sweep']:
+        m, i = row['model'], row['identified']
+        sweep.append(f'| {ELEMENT_LABELS.get(row["element"], row["element"])} | '
+                     f'{row["gamma"]:.1f} | {m["wc_hz"]:.2f} | {i["wc_hz"]:.2f} | '
+                     f'{m["pm_deg"]:.2f} | {i["pm_deg"]:.2f} | {m["g_pre_db"]:.2f} | '
+                     f'{i["g_pre_db"]:.2f} |')
+    return '\n'.join(lines), '\n'.join(sweep)
+
+
+def plot_identified_frf(out_dir: Path, ident: dict, fs: float, path: Path) -> bool:
+    """Bode magnitude, phase and coherence of the identified FRF against the ZOH model."""
+    from cglp_core.model.frf_data import FRFData
+    from cglp_core.model.plant import stage_model
+    from cglp_ros.lab.identify import zoh_model
+    frf = FRFData.from_csv(Path(out_dir) / ident['csv'], fs=fs)
+    frf.source = ident.get('source', frf.source)
+    frf.plot(path, reference=zoh_model(stage_model(), fs), reference_label='ZOH model',
+             title=f'{frf.source} vs the ZOH model', format='png')
+    return True
+
+
+def identification_lines(out_dir: Path, results: dict, fs: float) -> list[str]:
+    """The report section of ``design_on='identified'`` (none otherwise)."""
+    ident = results.get('identification')
+    if not ident:
+        return []
+    name = 'identified_frf.png'
+    plot_identified_frf(out_dir, ident, fs, Path(out_dir) / name)
+    ref_table, sweep_table = identification_tables(ident)
+    note = ident.get('g_pre_note')
+    return [
+        '## Designed on the identified FRF', '',
+        f'The sweep above is designed on the FRF identified from the emulated stage over ROS '
+        f'before the runs (the `identifier` node against `stage_sim` in lockstep, recorded '
+        f'to `{ident["bag"]}` and estimated from that bag: {ident["points"]} points, '
+        f'{ident["f_min_hz"]:.3g}-{ident["f_max_hz"]:.4g} Hz, multisine of '
+        f'{ident["amplitude_v"]:g} V; `{ident["csv"]}`). The FRF is the zero-order-hold '
+        'plant the controller sees, so near wc it lags the continuous model by half a '
+        'sample (1.8 deg at 100 Hz). H_beta verdicts are for the model (H_beta needs a '
+        'state-space plant).', '',
+        f'![identified FRF against the model]({name})', '',
+        '### The reference PID on each plant', '', ref_table, '',
+        '### Bandwidth-goal sweep (Table II procedure) on the model and on the identified FRF',
+        '', '`cglp design --sweep --goal bandwidth` and the same with `--plant-frf '
+        f'{ident["csv"]}`.', '', sweep_table, '',
+        *([f'Note: {note}', ''] if note else [])]
+
+
 def write_report(out_dir: Path, results: dict, designs, plant, load_error: Callable,
                  fs: float, load_command: Callable | None = None) -> Path:
     """
@@ -475,6 +538,7 @@ def write_report(out_dir: Path, results: dict, designs, plant, load_error: Calla
         'longer the loop the DF describes.', '',
         performance_table(results), '',
         *saturation_lines,
+        *identification_lines(out_dir, results, fs),
         '## DF predictions beside the measurements', '',
         f'f_low = {meta.get("f_low_hz", 0):.2f} Hz (the triangle\'s fundamental); G_pre at '
         "10 kHz decides precision. |H3|/|H1| is the controller's third harmonic relative to "
