@@ -148,3 +148,41 @@ def test_identifier_main_refusal_is_one_line(ros_domain_id, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2
     assert len([line for line in err if 'end_stop' in line]) == 1, err
+
+
+def test_experiment_designed_on_the_identified_frf(ros_domain_id, tmp_path):
+    from cglp_core.design import design_same_bandwidth, reference_design
+    from cglp_core.model.plant import stage_model
+    out = tmp_path / 'run'
+    assert main(['experiment', '--design-on', 'identified', '--elements', 'ri', '--gammas',
+                 '0.4', '--tests', 'tracking', '--duration', '0.5', '--out', str(out)]) == 0
+    results = json.loads((out / 'results.json').read_text())
+    assert results['config']['design_on'] == 'identified'
+    ident = results['identification']
+    frf = FRFData.from_csv(out / ident['csv'])
+    # the sweep ran on the FRF: the designs are cglp_core's designs on that data
+    reference = reference_design(plant=frf)
+    ri = design_same_bandwidth('ri', 0.4, reference, frf)
+    by_element = {d['element']: d for d in results['designs']}
+    assert by_element['linear']['pm_deg'] == pytest.approx(reference.pm_deg, abs=1e-9)
+    assert by_element['ri']['kp'] == pytest.approx(ri.kp, rel=1e-9)
+    # the reference PID on each plant, and the bandwidth-goal sweep on each
+    model = stage_model()
+    assert ident['reference']['model']['pm_deg'] == pytest.approx(
+        reference_design(plant=model).pm_deg, abs=1e-9)
+    assert ident['reference']['identified']['g_pre_db'] == pytest.approx(reference.g_pre_db,
+                                                                          abs=1e-9)
+    row = next(r for r in ident['bandwidth_sweep'] if r['element'] == 'ri'
+               and r['gamma'] == 0.4)
+    for name, plant in (('model', model), ('identified', frf)):
+        direct = design_from_params('ri', 0.4, goal='bandwidth', plant=plant)
+        assert row[name]['wc_hz'] == pytest.approx(direct.wc / (2 * np.pi), rel=1e-9)
+    # identified on spyder: the ZOH lag costs the reference about 1.8 deg at 100 Hz
+    assert 1.0 < ident['reference']['model']['pm_deg'] - \
+        ident['reference']['identified']['pm_deg'] < 2.5
+    report = (out / 'report.md').read_text()
+    assert '## Designed on the identified FRF' in report
+    assert '![identified FRF against the model](identified_frf.png)' in report
+    assert f'| reset integrator | 0.4 | {row["model"]["wc_hz"]:.2f} | ' \
+           f'{row["identified"]["wc_hz"]:.2f} |' in report
+    assert (out / 'identified_frf.png').stat().st_size > 10000
