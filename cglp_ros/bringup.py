@@ -508,6 +508,7 @@ def run_identification(stage: str = 'nominal', bag_path=None, *, excitation: str
     import threading
 
     from cglp_ros.nodes.common import make_executor, ros_process
+    from rclpy.exceptions import ParameterException
     from rclpy.parameter import Parameter
     if bag_path is None:
         raise ParameterError('bag_path: the identification is estimated from its bag; give one')
@@ -537,8 +538,11 @@ def run_identification(stage: str = 'nominal', bag_path=None, *, excitation: str
         nodes, executor = [], None
         try:
             need = 2 if closed_loop else 1          # the controller/stage and the recorder
-            ident = IdentifierNode(context=context, parameter_overrides=plist(
-                dict(over['identifier'], wait_for_subscribers=need, start_settle_s=0.0)))
+            try:
+                ident = IdentifierNode(context=context, parameter_overrides=plist(
+                    dict(over['identifier'], wait_for_subscribers=need, start_settle_s=0.0)))
+            except ParameterException as exc:   # rclpy's range check: one line, our error
+                raise ParameterError(' '.join(str(exc).split())) from None
             nodes.append(ident)
             run_s = (ident.n + 2) / float(fs)
             stage_node = StageNode(context=context, parameter_overrides=plist(

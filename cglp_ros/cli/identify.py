@@ -78,7 +78,7 @@ def register(sub) -> None:
                      help='identify over ROS: the identifier node against the stage_sim node '
                           '(lockstep), recorded to --bag, estimated from the bag')
     src.add_argument('--from-bag', metavar='BAG',
-                     help="estimate from a recorded identifier run (its settings come from the "
+                     help='estimate from a recorded identifier run (its settings come from the '
                           "bag's /diagnostics; the excitation flags do not apply)")
     p.add_argument('--bag', metavar='DIR',
                    help='--ros: the bag directory to record (absent or empty; default a new '
@@ -127,17 +127,13 @@ def _measure(args, fs: float):
     from cglp_ros.bringup import quiet_node_logs, run_identification
     from cglp_ros.cli.errors import CliError
     from cglp_ros.lab.identify_ros import identify_from_bag
-    from rclpy.exceptions import ParameterException
     bag = args.bag or str(Path(tempfile.mkdtemp(prefix='cglp_identify_')) / 'bag')
     quiet_node_logs()
-    try:
-        run = run_identification(args.stage, bag, excitation=args.excitation,
-                                 amplitude=args.amplitude or 0.0, f_min_hz=args.f_min_hz,
-                                 f_max_hz=args.f_max_hz, duration=args.duration,
-                                 points=args.points, seed=args.seed,
-                                 closed_loop=args.closed_loop, fs=fs)
-    except ParameterException as exc:
-        raise CliError(' '.join(str(exc).split())) from None
+    run = run_identification(args.stage, bag, excitation=args.excitation,
+                             amplitude=args.amplitude or 0.0, f_min_hz=args.f_min_hz,
+                             f_max_hz=args.f_max_hz, duration=args.duration,
+                             points=args.points, seed=args.seed,
+                             closed_loop=args.closed_loop, fs=fs)
     if run.why != 'finished':
         raise CliError(f'the ROS identification ended {run.why} after {run.stage_status["sample"]}'
                        f' of {run.samples} samples (bag {bag})')

@@ -299,13 +299,13 @@ def identify_stage(plan: ExperimentPlan, out_dir: Path, identify_runner):
 
 def compare_designs(frf, model, ref_scale: float = 2.9) -> dict:
     """
-    The reference PID and the bandwidth-goal sweep on the model and on ``frf``.
+    Design the reference PID and the bandwidth-goal sweep on the model and on ``frf``.
 
     The seed's Table II procedure (``cglp design --sweep --goal bandwidth``):
     every sweep element at every gamma designed for more bandwidth at the
     reference's precision, once on each plant.
     """
-    from cglp_core.design import design_from_params, GAMMAS, reference_design, SWEEP_ELEMENTS
+    from cglp_core.design import design_from_params, GAMMAS, reference_design
     out = {'reference': {}, 'bandwidth_sweep': []}
     for name, plant in (('model', model), ('identified', frf)):
         ref = reference_design(plant=plant, scale_a=ref_scale)
@@ -316,8 +316,8 @@ def compare_designs(frf, model, ref_scale: float = 2.9) -> dict:
             for name, plant in (('model', model), ('identified', frf)):
                 d = design_from_params(element, gamma, ref_scale=ref_scale, goal='bandwidth',
                                        plant=plant)
-                row[name] = {'wc_hz': d.wc / (2 * math.pi), 'pm_deg': d.pm_deg, 'g_pre_db': d.g_pre_db,
-                             'kp': d.kp, 'scale_a': d.scale_a}
+                row[name] = {'wc_hz': d.wc / (2 * math.pi), 'pm_deg': d.pm_deg,
+                             'g_pre_db': d.g_pre_db, 'kp': d.kp, 'scale_a': d.scale_a}
             out['bandwidth_sweep'].append(row)
     out['g_pre_note'] = frf.extrapolation_note({'G_pre': 2 * math.pi * 10e3})
     return out
@@ -487,7 +487,7 @@ def _unlimited_reference(results: dict, designs) -> None:
 
 
 def _design_plant(out_dir: Path, results: dict):
-    """The plant the designs were made on: the identified FRF's CSV, else the model."""
+    """Return the plant the designs were made on: the identified FRF's CSV, else the model."""
     ident = results.get('identification')
     if ident:
         from cglp_core.model.frf_data import FRFData

@@ -148,7 +148,7 @@ def _parse(values: dict, where: str) -> dict:
 
 
 def _statuses(path) -> dict:
-    """The last ``/diagnostics`` values of each status name in the bag."""
+    """Return the last ``/diagnostics`` values of each status name in the bag."""
     from cglp_ros.bag.reader import check_contents, open_bag
     from cglp_ros.bag.sinks import RawSink
     sink = RawSink()
@@ -270,8 +270,8 @@ def identify_from_bag(path, encoder_topic: str = T.ENCODER, command_topic: str =
     # the node publishes the plan's samples, the planner is deterministic: equal to rounding
     tolerance = 1e-9 * setup.plan.amplitude
     if deviation > tolerance and not any(rec['missing'].values()):
-        raise InputError(f'{path}: the recorded excitation differs from the identifier\'s plan '
-                         f'by up to {deviation:.3g} V: not this plan\'s record')
+        raise InputError(f"{path}: the recorded excitation differs from the identifier's plan "
+                         f"by up to {deviation:.3g} V: not this plan's record")
     warnings = [f'{count} {what} sample(s) missing from the bag, filled (the estimate is '
                 f'biased)' for what, count in rec['missing'].items() if count]
     frf = estimate_record(setup, rec['command'], rec['position'], rec['excitation'],

@@ -445,7 +445,7 @@ def plot_identified_frf(out_dir: Path, ident: dict, fs: float, path: Path) -> bo
 
 
 def identification_lines(out_dir: Path, results: dict, fs: float) -> list[str]:
-    """The report section of ``design_on='identified'`` (none otherwise)."""
+    """Return the report section of ``design_on='identified'`` (none otherwise)."""
     ident = results.get('identification')
     if not ident:
         return []

@@ -50,12 +50,7 @@ import sys
 import time
 
 from cglp_ros import params as P
-from cglp_ros.lab.identify_ros import (
-    DIAG_NAME,
-    plan_values,
-    setup_from_params,
-    stage_limits,
-)
+from cglp_ros.lab.identify_ros import DIAG_NAME, plan_values, setup_from_params, stage_limits
 from cglp_ros.nodes.common import diagnostic_array, ERROR, node_main, OK, raw_publisher
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import decode_clock, joint_decoder, joint_encoder
@@ -221,7 +216,7 @@ class IdentifierNode(Node):
             self.publish_until(k + self.preview)
 
     def publish_until(self, k_end: int) -> None:
-        """Closed loop: publish the references of samples ``next_k .. k_end - 1``."""
+        """Publish the references of samples ``next_k .. k_end - 1`` (closed loop)."""
         enc, pub, fs, r0 = self._enc, self._pub, self.fs, self.r0
         k = self.next_k
         while k < k_end:

@@ -206,3 +206,13 @@ def test_design_without_closed_loop_is_refused():
     from cglp_core.design import reference_design
     with pytest.raises(ValueError, match='closed_loop=True'):
         identify(make_stage('nominal', FS), duration=4.0, design=reference_design())
+
+
+def test_cli_from_bag_refuses_what_is_not_a_bag(tmp_path, capsys):
+    path = tmp_path / 'nothing'
+    path.mkdir()
+    assert main(['identify', '--from-bag', str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(path) in err
+    assert main(['identify', '--bag', str(path)]) == 2      # --bag belongs to --ros
+    assert '--from-bag' in capsys.readouterr().err

@@ -28,7 +28,7 @@ FREQS = ['3.7', '20', '100', '300']
 
 @pytest.fixture(scope='module')
 def model_csv(tmp_path_factory):
-    """The stage model sampled densely (0.01 Hz - 1 MHz): every harmonic lies in the data."""
+    """Sample the stage model densely (0.01 Hz - 1 MHz): every harmonic lies in the data."""
     path = tmp_path_factory.mktemp('frf') / 'model.csv'
     w = 2 * np.pi * np.geomspace(0.01, 1e6, 8001)
     FRFData.from_model(stage_model(), w, source='stage model').to_csv(path)

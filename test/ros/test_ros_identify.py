@@ -16,8 +16,8 @@
 Identification over ROS: the identifier node against stage_sim in lockstep, via a bag.
 
 Truth: the offline identification of the same stage with the same excitation
-(the ROS run must be it, sample for sample), the bag's samples read back with
-rosbags, and scipy's ZOH discretization of the SPEC model.
+(the ROS run must be it, sample for sample), the bag's samples, and scipy's
+ZOH discretization of the SPEC model.
 """
 from __future__ import annotations
 
@@ -28,6 +28,7 @@ from cglp_core.model.frf_data import FRFData
 from cglp_core.model.plant import MODEL_DEN, MODEL_NUM_UM_PER_V, UM
 from cglp_ros.cli import main
 from cglp_ros.lab.identify import identify
+from cglp_ros.wire import topics as T
 import numpy as np
 import pytest
 import scipy.signal
@@ -46,20 +47,11 @@ def zoh_model_response(freq_hz):
     return scipy.signal.freqz(num.ravel(), den, worN=freq_hz, fs=FS)[1]
 
 
-def _rosbags_signal(bag, topic, field):
-    """``(k, values)`` of one JointState field, read with rosbags (not the cglp reader)."""
-    from rosbags.highlevel import AnyReader
-    from pathlib import Path
-    k, values = [], []
-    for split in sorted(Path(bag).glob('split_*')) or [Path(bag)]:
-        with AnyReader([split]) as reader:
-            conns = [c for c in reader.connections if c.topic == topic]
-            for conn, _, raw in reader.messages(connections=conns):
-                msg = reader.deserialize(raw, conn.msgtype)
-                k.append(round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) * FS))
-                values.append(getattr(msg, field)[0])
-    order = np.argsort(k, kind='stable')
-    return np.asarray(k)[order], np.asarray(values)[order]
+def _bag_signal(bag, topic, field):
+    """``(k, values)`` of one JointState field of the bag (the recorder's layout is its own)."""
+    from cglp_ros.bag.reader import open_bag
+    signal = open_bag(bag).signal(topic, f'{field}[0]')
+    return signal.samples(FS), signal.values
 
 
 def test_open_loop_over_ros_is_the_offline_identification(ros_domain_id, tmp_path, request):
@@ -75,7 +67,7 @@ def test_open_loop_over_ros_is_the_offline_identification(ros_domain_id, tmp_pat
     np.testing.assert_allclose(frf.response, offline.response, rtol=1e-12, atol=0)
     np.testing.assert_allclose(frf.coherence, offline.coherence, rtol=0, atol=1e-12)
     # the bag holds every command of the record, and they are the plan's excitation
-    k, u = _rosbags_signal(bag, '/cglp/command', 'effort')
+    k, u = _bag_signal(bag, T.COMMAND, 'effort')
     n = run.samples
     np.testing.assert_array_equal(k[:n], np.arange(n))
     assert np.max(np.abs(u[:n])) == pytest.approx(1.0)
@@ -114,8 +106,8 @@ def test_closed_loop_noise_over_ros_is_the_offline_identification(ros_domain_id,
     np.testing.assert_allclose(frf.response, offline.response, rtol=1e-9, atol=0)
     np.testing.assert_allclose(frf.coherence, offline.coherence, rtol=0, atol=1e-9)
     # the injected excitation is the reference's feedforward, the reference stays at 0
-    k, d = _rosbags_signal(bag, '/cglp/reference', 'effort')
-    _, r = _rosbags_signal(bag, '/cglp/reference', 'position')
+    k, d = _bag_signal(bag, T.REFERENCE, 'effort')
+    _, r = _bag_signal(bag, T.REFERENCE, 'position')
     assert np.all(r == 0.0) and np.max(np.abs(d[:run.samples])) == pytest.approx(1.0)
 
 
@@ -150,7 +142,7 @@ def test_identifier_main_refusal_is_one_line(ros_domain_id, capsys):
     assert len([line for line in err if 'end_stop' in line]) == 1, err
 
 
-def test_experiment_designed_on_the_identified_frf(ros_domain_id, tmp_path):
+def test_experiment_designed_on_the_identified_frf(ros_domain_id, tmp_path, request):
     from cglp_core.design import design_same_bandwidth, reference_design
     from cglp_core.model.plant import stage_model
     out = tmp_path / 'run'
@@ -170,8 +162,8 @@ def test_experiment_designed_on_the_identified_frf(ros_domain_id, tmp_path):
     model = stage_model()
     assert ident['reference']['model']['pm_deg'] == pytest.approx(
         reference_design(plant=model).pm_deg, abs=1e-9)
-    assert ident['reference']['identified']['g_pre_db'] == pytest.approx(reference.g_pre_db,
-                                                                          abs=1e-9)
+    assert ident['reference']['identified']['g_pre_db'] == pytest.approx(
+        reference.g_pre_db, abs=1e-9)
     row = next(r for r in ident['bandwidth_sweep'] if r['element'] == 'ri'
                and r['gamma'] == 0.4)
     for name, plant in (('model', model), ('identified', frf)):
@@ -186,3 +178,12 @@ def test_experiment_designed_on_the_identified_frf(ros_domain_id, tmp_path):
     assert f'| reset integrator | 0.4 | {row["model"]["wc_hz"]:.2f} | ' \
            f'{row["identified"]["wc_hz"]:.2f} |' in report
     assert (out / 'identified_frf.png').stat().st_size > 10000
+    # the identification's bag re-estimates to the CSV; a sweep run's bag is no identification
+    capsys = request.getfixturevalue('capsys')
+    again = tmp_path / 'again.csv'
+    assert main(['identify', '--from-bag', str(out / ident['bag']), '--out', str(again)]) == 0
+    np.testing.assert_array_equal(FRFData.from_csv(again).response, frf.response)
+    capsys.readouterr()
+    assert main(['identify', '--from-bag', str(out / 'bags' / 'linear_g1.0_tracking')]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no 'cglp identifier' status" in err
