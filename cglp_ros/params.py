@@ -482,8 +482,9 @@ IDENTIFIER = _common(RESTART, _IDENTIFIER_FIXED) + (
        unit='m', **_IF),
     _p('preview_samples', 200, 'closed loop: publish up to this many samples ahead of the '
        'stage /clock (well below the QoS depth 1000)', 1, 800, unit='samples', **_IF),
-    _p('wait_for_subscribers', 1, 'start once the command (open loop) or the reference '
-       '(closed loop) has this many matched subscribers', 0, 1000, **_IF),
+    _p('wait_for_subscribers', 1, 'closed loop: start once the reference has this many '
+       'matched subscribers (open loop answers every encoder sample from the first)', 0, 1000,
+       **_IF),
     _p('start_settle_s', 0.2, 'extra wait after the subscribers matched', 0.0, 60.0,
        unit='s', **_IF),
 )

@@ -190,7 +190,7 @@ identifier:
     initial_position: 0.0
     # closed loop: publish up to this many samples ahead of the stage /clock (well below the QoS depth 1000) ([1, 800], samples)
     preview_samples: 200
-    # start once the command (open loop) or the reference (closed loop) has this many matched subscribers ([0, 1000])
+    # closed loop: start once the reference has this many matched subscribers (open loop answers every encoder sample from the first) ([0, 1000])
     wait_for_subscribers: 1
     # extra wait after the subscribers matched ([0, 60], s)
     start_settle_s: 0.2

@@ -54,7 +54,7 @@ STAGE_DIAG_NAME = 'cglp stage_sim'
 #: The diagnostics keys that define the plan (with :func:`_parse` types).
 PLAN_KEYS = {'sample_rate_hz': float, 'excitation': str, 'amplitude_v': float,
              'f_min_hz': float, 'f_max_hz': float, 'duration_s': float, 'points': int,
-             'seed': int, 'closed_loop': lambda s: s == 'True'}
+             'seed': int, 'closed_loop': lambda s: s == 'True', 'samples': int}
 
 
 def stage_limits(values: dict) -> tuple[float, float]:
@@ -215,7 +215,7 @@ def record_from_bag(path, encoder_topic: str = T.ENCODER, command_topic: str = T
                          f'status: {status.get("state", "unknown")})')
     k0 = int(status['first_sample'])
     fs = settings['sample_rate_hz']
-    n = int(status['samples'])
+    n = settings['samples']
     bag = open_bag(path)
     command, miss_u = _by_sample(bag.signal(command_topic, 'effort[0]', recover=True), fs, k0,
                                  n, f'command ({command_topic})', hold=True)
