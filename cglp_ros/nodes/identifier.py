@@ -39,6 +39,10 @@ stage may not rest at ``initial_position``); if the plan does not fit there
 the node excites nothing more (0 V, or a zero feedforward; in closed loop the
 preview already sent lies in the fade-in, a few microvolts) and reports ERROR.
 
+The stage and the controller must run past the record (``duration`` longer
+than the identifier's by a sample, or 0): a controller that ends its run
+commands 0 V, and that sample would be part of the record.
+
 The recorder records the command, encoder and reference topics and
 ``/diagnostics``, where this node's status (:data:`DIAG_NAME`) carries the
 settings that define the plan; ``cglp identify --from-bag BAG`` estimates the
