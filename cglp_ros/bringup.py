@@ -23,12 +23,16 @@ every test: lifecycle services, parameter services, steady timers, raw
 subscriptions).  It waits until every topic is matched, starts the stage and
 spins until the stage has run ``duration`` (lockstep) or SIGINT/SIGTERM.
 Parameters: ``--ros-args --params-file config/cglp.yaml -p NAME:=VALUE`` as
-for the single nodes (per-node keys ``controller:``, ``stage_sim:``,
-``trajectory:``, ``recorder:`` or ``/**:``).
+for the single nodes (per-node keys ``/**/controller:``, ``/**/stage_sim:``,
+``/**/trajectory:``, ``/**/recorder:`` or ``/**:``).  ``--ros-args -r
+__ns:=/axis1`` puts all four nodes, and so their topics, in the namespace of
+one axis.
 
 :func:`run_lockstep` is the Python API of the experiment runner: one lockstep
 run in a fresh context (own participant and nodes, destroyed afterwards), so
-it can be called many times in one process.
+it can be called many times in one process; ``namespace='/axis1'`` runs it as
+one axis among others (two runs under different namespaces, at the same time,
+do not see each other's samples).
 """
 from __future__ import annotations
 
@@ -48,7 +52,7 @@ from cglp_ros.wire.stamps import sample_of
 import numpy as np
 
 __all__ = ['LockstepResult', 'Bringup', 'run_lockstep', 'experiment_overrides',
-           'read_bag_signal', 'main']
+           'read_bag_signal', 'check_namespace', 'main']
 
 NODE_TABLES = P.TABLES
 
@@ -73,9 +77,11 @@ class LockstepResult:
     controller_state : str
         Lifecycle state at the end (``inactive`` after a divergence).
     diagnostics : dict
-        Last ``/diagnostics`` status of each node: ``{name: (level, message, values)}``.
+        Last ``/diagnostics`` status of each node of this run's namespace:
+        ``{name: (level, message, values)}``, ``name`` as
+        :func:`cglp_ros.nodes.common.status_name` (``'/axis1/controller: control loop'``).
     messages : list
-        Every non-OK diagnostic message seen, in order.
+        Every non-OK diagnostic message of this run's nodes seen, in order.
     final_status : dict
         The nodes' own counters when the run ended, read in process (not the
         last ``/diagnostics``, which may be a period old): ``'controller'``
@@ -156,8 +162,31 @@ def experiment_overrides(test: str, duration: float, stage: str, fs: float = 10e
     }
 
 
+def check_namespace(namespace: str) -> str:
+    """
+    Return ``namespace`` as a node namespace ('' or '/axis1'), or raise ParameterError.
+
+    ``'axis1'`` becomes ``'/axis1'``; ``''`` and ``'/'`` are the root namespace.
+    """
+    if not isinstance(namespace, str):
+        raise ParameterError(f'namespace must be a string such as /axis1, got {namespace!r}')
+    text = namespace.strip()
+    if text in ('', '/'):
+        return ''
+    if not text.startswith('/'):
+        text = '/' + text
+    from rclpy.validate_namespace import validate_namespace
+    try:
+        validate_namespace(text)
+    except Exception as exc:  # noqa: BLE001 - rclpy's InvalidNamespaceException
+        raise ParameterError(f'namespace {namespace!r} is not a ROS namespace (letters, digits '
+                             'and _ in /-separated tokens not starting with a digit, e.g. '
+                             f'/axis1): {" ".join(str(exc).split())}') from None
+    return text
+
+
 class _Monitor:
-    """Collects /cglp/error, /cglp/command and /diagnostics in-process (raw, cheap)."""
+    """Collects cglp/error, cglp/command and /diagnostics in-process (raw, cheap)."""
 
     def __init__(self, node, fs: float, n: int, collect_u: bool = True):
         from cglp_ros.wire.codec import joint_decoder
@@ -189,8 +218,13 @@ class _Monitor:
             if 0 <= k < u.size:
                 u[k] = eff[0]
 
+        # /diagnostics is shared by every axis: keep this namespace's nodes only
+        prefix = node.get_namespace().rstrip('/') + '/'
+
         def on_diag(msg):
             for s in msg.status:
+                if not s.name.startswith(prefix) or '/' in s.name[len(prefix):].split(':')[0]:
+                    continue
                 level = int.from_bytes(s.level, 'little') if isinstance(s.level, bytes) \
                     else int(s.level)
                 self.diagnostics[s.name] = (level, s.message,
@@ -210,12 +244,14 @@ class Bringup:
     """
     The four nodes (and an optional in-process monitor) in one context and executor.
 
-    ``overrides`` maps node name to a parameter dict (see :func:`_split_params`).
+    ``overrides`` maps node name to a parameter dict (see :func:`_split_params`);
+    ``namespace`` (e.g. ``'/axis1'``; '' = as the context's ``__ns`` says) is
+    every node's.
     """
 
     def __init__(self, context, overrides: dict[str, dict], *, record: bool = True,
                  monitor_samples: int | None = None, executor: str = 'events',
-                 collect_u: bool = True):
+                 collect_u: bool = True, namespace: str = ''):
         from cglp_ros.nodes.common import make_executor
         from cglp_ros.nodes.controller import ControllerNode
         from cglp_ros.nodes.stage import StageNode
@@ -228,33 +264,35 @@ class Bringup:
 
         self.context = context
         self.collect_u = collect_u
+        ns = {'namespace': check_namespace(namespace)} if namespace else {}
         self.nodes = []
         self.recorder = None
         self.monitor = None
         try:
             stage_over = dict(overrides.get('stage_sim', {}), autostart=False)
-            self.stage = StageNode(context=context, parameter_overrides=plist(stage_over))
+            self.stage = StageNode(context=context, parameter_overrides=plist(stage_over), **ns)
             self.nodes.append(self.stage)
             # The command limits belong to the stage: the controller saturates where the
             # amplifier does, unless its own u_min/u_max (or amplifier_limit) are given.
             ctrl_over = {'amplifier_limit': float(self.stage.get_parameter('saturation').value),
                          **overrides.get('controller', {})}
             self.controller = ControllerNode(context=context,
-                                             parameter_overrides=plist(ctrl_over))
+                                             parameter_overrides=plist(ctrl_over), **ns)
             self.nodes.append(self.controller)
             n_ref_subs = 1 + int(record)
             traj_over = dict(overrides.get('trajectory', {}), wait_for_subscribers=n_ref_subs,
                              start_settle_s=0.0)
             self.trajectory = TrajectoryNode(context=context,
-                                             parameter_overrides=plist(traj_over))
+                                             parameter_overrides=plist(traj_over), **ns)
             self.nodes.append(self.trajectory)
             if record:
                 from cglp_ros.nodes.recorder import RecorderNode
                 self.recorder = RecorderNode(
-                    context=context, parameter_overrides=plist(overrides.get('recorder', {})))
+                    context=context, parameter_overrides=plist(overrides.get('recorder', {})),
+                    **ns)
                 self.nodes.append(self.recorder)
             if monitor_samples is not None:
-                mnode = Node('lockstep_monitor', context=context)
+                mnode = Node('lockstep_monitor', context=context, **ns)
                 self.nodes.append(mnode)
                 self.monitor = _Monitor(mnode, self.stage.fs, monitor_samples, collect_u)
             self.executor = make_executor(context, executor)
@@ -378,7 +416,8 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
                  params: dict | None = None, *, seed: int = 0, fs: float = 10e3,
                  noise_amplitude: float | None = None, domain_id: int | None = None,
                  executor: str = 'events', timeout_s: float | None = None,
-                 collect_u: bool = True, mode: str = 'lockstep') -> LockstepResult:
+                 collect_u: bool = True, mode: str = 'lockstep',
+                 namespace: str = '') -> LockstepResult:
     """
     One deterministic lockstep run of the four nodes in this process.
 
@@ -393,7 +432,15 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
     (``controller``, ``stage_sim``, ``trajectory``, ``recorder``).
     ``bag_path`` records with the recorder node (else no bag).  A fresh rclpy
     context on ``domain_id`` (default ``$ROS_DOMAIN_ID``) is created and shut
-    down, so the function can be called repeatedly.
+    down, so the function can be called repeatedly.  ``namespace`` (e.g.
+    ``'/axis1'``) is every node's: the topics become ``/axis1/cglp/...``;
+    runs under different namespaces may share one ROS domain at the same time
+    (``run_lockstep`` off the main thread installs no signal handlers).
+
+    Raises
+    ------
+    ParameterError
+        ``namespace`` is not a ROS namespace (checked before ROS starts).
 
     Returns
     -------
@@ -403,6 +450,7 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
     import threading
 
     from cglp_ros.nodes.common import ros_process
+    namespace = check_namespace(namespace)
     base = experiment_overrides(test, duration, stage, fs, seed, noise_amplitude)
     base.update({'controller.element': element, 'controller.gamma': float(gamma),
                  'mode': mode})
@@ -419,16 +467,16 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
         if threading.current_thread() is threading.main_thread() else ()
     with ros_process(None, signals, domain_id=domain_id) as (context, stop):
         return _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
-                             timeout_s)
+                             timeout_s, namespace)
 
 
 def _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
-                  timeout_s) -> LockstepResult:
+                  timeout_s, namespace='') -> LockstepResult:
     """Run :func:`run_lockstep` in an initialised context; a signal: KeyboardInterrupt."""
     bring = None
     try:
         bring = Bringup(context, overrides, record=bag_path is not None, monitor_samples=n,
-                        executor=executor, collect_u=collect_u)
+                        executor=executor, collect_u=collect_u, namespace=namespace)
         if bring.controller.state_label != 'active':
             raise ParameterError(f'controller did not activate: {bring.controller.fault}')
         if not bring.wait_matched(stop=lambda: bool(stop)):

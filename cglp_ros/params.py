@@ -287,7 +287,10 @@ def _common(change: str, why_fixed: str = '') -> tuple[Param, ...]:
            'realtime: the stage steps on a wall-clock timer holding the last command',
            choices=MODES, **kw),
         _p('diagnostics_period_s', 1.0, 'wall-clock period of /diagnostics (faults are also '
-           'reported when they happen)', 0.01, 3600.0, unit='s', **kw),
+           "reported when they happen; diagnostic_updater's diagnostic_updater.period)", 0.01,
+           3600.0, unit='s', **kw),
+        _p('hardware_id', '', 'hardware_id of the /diagnostics statuses; "" = the namespace '
+           '(axis1 for /axis1), or the node name in the root namespace', **kw),
     )
 
 
@@ -377,6 +380,8 @@ CONTROLLER = _common(CONFIGURE) + (
        'takes its design numbers instead of designing from gamma, beta, wc_hz, ...; its '
        "element must be this node's element; '' = design from the parameters",
        change=CONFIGURE),
+    _p('exit_when_finished', False, 'end the process once the run is finished (duration > 0; '
+       'the launch file sets it, so the launch ends with the run)', **_RUN),
 )
 
 _SF = {'why_fixed': _STAGE_FIXED}
@@ -396,9 +401,12 @@ STAGE = _common(RESTART, _STAGE_FIXED) + (
        'other endpoints)', 0.0, 60.0, unit='s', **_SF),
     _p('autostart', True, 'start by itself once the subscribers matched; false: an in-process '
        'owner calls start()', **_SF),
-    _p('publish_clock', True, 'publish /clock (rosgraph_msgs/Clock) with the sample time',
+    _p('publish_clock', True, 'publish cglp/clock (rosgraph_msgs/Clock, relative: one per '
+       'axis) with the sample time; the trajectory paces its preview on it', **_SF),
+    _p('publish_sim_clock', False, 'lockstep only: also publish the absolute /clock that '
+       'use_sim_time nodes follow (one stage per ROS graph; realtime runs on wall time)',
        **_SF),
-    _p('clock_every', 1, '/clock once every this many samples (1 = every sample; the '
+    _p('clock_every', 1, 'cglp/clock once every this many samples (1 = every sample; the '
        'trajectory paces its preview on it, so keep it below preview_samples/2)', 1, 100000,
        unit='samples', **_SF),
     _p('stall_timeout_factor', 10.0, 'realtime: no command for this many sample periods = '
@@ -513,6 +521,9 @@ def cross_check(table, values: dict) -> str | None:
         nyq = values['sample_rate_hz'] / 2
         if f != 0.0 and not 100.0 <= f <= nyq:
             return (f'mode_frequency = {f:g} Hz must be 0 (none) or in [100, fs/2 = {nyq:g}] Hz')
+        if values.get('publish_sim_clock') and values['mode'] != 'lockstep':
+            return ('publish_sim_clock: true needs mode lockstep (realtime mode runs on wall '
+                    'time and publishes no /clock)')
         lim = values['end_stop']
         if lim > 0 and abs(values['initial_position']) > lim:
             return (f'initial_position = {values["initial_position"]:g} m lies beyond the end '
@@ -812,9 +823,12 @@ _YAML_HEAD = """\
 #   ros2 run cglp_ros controller --ros-args --params-file config/cglp.yaml
 #   bringup --ros-args --params-file config/cglp.yaml -p controller:gamma:=0.2
 #
-# Keys are node names (controller, stage_sim, trajectory, recorder); "/**"
-# applies to all of them.  A node's key here wins over a plain -p NAME:=VALUE,
-# so on top of this file override with -p NODE:NAME:=VALUE.  Every value here
+# Keys are node names in any namespace (/**/controller, /**/stage_sim, ...: so
+# the file reaches the nodes of every axis, /axis1/controller too); "/**"
+# applies to all of them.  A node's key here wins over a plain -p NAME:=VALUE;
+# on top of this file override with -p NODE:NAME:=VALUE (root namespace) or a
+# second file keyed by the full node name (/axis1/controller:), as the launch
+# file does.  Every value here
 # is the built-in default, so the file documents; edit a copy.  Units are SI
 # (m, s, V, Hz).  Doubles need a decimal point (ROS parameters are strictly
 # typed).  "dynamic" parameters may be changed while running (ros2 param set);
@@ -837,6 +851,9 @@ def _yaml_value(v) -> str:
         return '[' + ', '.join(_yaml_value(x) for x in v) + ']'
     return str(v)
 
+
+#: The per-node keys of config/cglp.yaml: a node of that name in any namespace.
+NODE_KEY_PREFIX = '/**/'
 
 _YAML_TAG = {RUNNING: 'dynamic', CONFIGURE: 'set before configure', RESTART: ''}
 
@@ -866,7 +883,7 @@ def yaml_text() -> str:
             'unlimited)', '    duration: 2.0']
     spyder = preset_defaults('spyder')
     for name, table in TABLES.items():
-        out += ['', f'{name}:', '  ros__parameters:']
+        out += ['', f'{NODE_KEY_PREFIX}{name}:', '  ros__parameters:']
         first_effect = True
         for p in table:
             if p.name in common and name != 'recorder':

@@ -3,9 +3,12 @@
 #   ros2 run cglp_ros controller --ros-args --params-file config/cglp.yaml
 #   bringup --ros-args --params-file config/cglp.yaml -p controller:gamma:=0.2
 #
-# Keys are node names (controller, stage_sim, trajectory, recorder); "/**"
-# applies to all of them.  A node's key here wins over a plain -p NAME:=VALUE,
-# so on top of this file override with -p NODE:NAME:=VALUE.  Every value here
+# Keys are node names in any namespace (/**/controller, /**/stage_sim, ...: so
+# the file reaches the nodes of every axis, /axis1/controller too); "/**"
+# applies to all of them.  A node's key here wins over a plain -p NAME:=VALUE;
+# on top of this file override with -p NODE:NAME:=VALUE (root namespace) or a
+# second file keyed by the full node name (/axis1/controller:), as the launch
+# file does.  Every value here
 # is the built-in default, so the file documents; edit a copy.  Units are SI
 # (m, s, V, Hz).  Doubles need a decimal point (ROS parameters are strictly
 # typed).  "dynamic" parameters may be changed while running (ros2 param set);
@@ -20,12 +23,14 @@
     sample_rate_hz: 10000.0
     # lockstep: the stage advances when u_k arrives (deterministic); realtime: the stage steps on a wall-clock timer holding the last command (lockstep | realtime)
     mode: "lockstep"
-    # wall-clock period of /diagnostics (faults are also reported when they happen) ([0.01, 3600], s)
+    # wall-clock period of /diagnostics (faults are also reported when they happen; diagnostic_updater's diagnostic_updater.period) ([0.01, 3600], s)
     diagnostics_period_s: 1.0
+    # hardware_id of the /diagnostics statuses; "" = the namespace (axis1 for /axis1), or the node name in the root namespace
+    hardware_id: ""
     # run length: the stage stops (lockstep) and the controller ends the run after round(duration fs) samples; the trajectory is this long (s; stage/controller: 0 = unlimited)
     duration: 2.0
 
-controller:
+/**/controller:
   ros__parameters:
     # configure and activate at start-up (so a plain ros2 run closes the loop); false: wait for lifecycle transitions
     autostart: true
@@ -87,8 +92,10 @@ controller:
     lockstep_stall_timeout_s: 1.0
     # design file (cglp tune --out DIR/best_design.json): the controller takes its design numbers instead of designing from gamma, beta, wc_hz, ...; its element must be this node's element; '' = design from the parameters (set before configure)
     design_file: ""
+    # end the process once the run is finished (duration > 0; the launch file sets it, so the launch ends with the run) (dynamic)
+    exit_when_finished: false
 
-stage_sim:
+/**/stage_sim:
   ros__parameters:
     # stage_sim preset: nominal = the identified linear model only; spyder = with the documented real effects. Each effect parameter below defaults to the preset's value (nominal | spyder)
     preset: "spyder"
@@ -100,9 +107,11 @@ stage_sim:
     start_settle_s: 0.2
     # start by itself once the subscribers matched; false: an in-process owner calls start()
     autostart: true
-    # publish /clock (rosgraph_msgs/Clock) with the sample time
+    # publish cglp/clock (rosgraph_msgs/Clock, relative: one per axis) with the sample time; the trajectory paces its preview on it
     publish_clock: true
-    # /clock once every this many samples (1 = every sample; the trajectory paces its preview on it, so keep it below preview_samples/2) ([1, 100000], samples)
+    # lockstep only: also publish the absolute /clock that use_sim_time nodes follow (one stage per ROS graph; realtime runs on wall time)
+    publish_sim_clock: false
+    # cglp/clock once every this many samples (1 = every sample; the trajectory paces its preview on it, so keep it below preview_samples/2) ([1, 100000], samples)
     clock_every: 1
     # realtime: no command for this many sample periods = stalled controller: hold 0 V and report ([1, 1e+06], dynamic)
     stall_timeout_factor: 10.0
@@ -134,7 +143,7 @@ stage_sim:
     # auto: exact ZOH when linear, else RK4 (auto | zoh | rk4)
     # integrator: "auto"
 
-trajectory:
+/**/trajectory:
   ros__parameters:
     # tracking = fourth-order triangle reference with model feedforward; precision = zero reference (tracking | precision)
     test: "tracking"
@@ -149,7 +158,7 @@ trajectory:
     # extra wait after the subscribers matched ([0, 60], s)
     start_settle_s: 0.2
 
-recorder:
+/**/recorder:
   ros__parameters:
     # output directory (must be absent or empty); "" = cglp_bag_<date> in the working directory
     bag_path: ""
@@ -158,6 +167,6 @@ recorder:
     # close the open split and start a new one every this many seconds of wall time (bounds what a SIGKILL can lose); 0 = one split ([0, 86400], s)
     split_seconds: 1.0
     # topics to record: TOPIC (a cglp topic) or TOPIC=pkg/msg/Type
-    topics: ["/cglp/error", "/cglp/reference", "/cglp/encoder", "/cglp/command", "/diagnostics"]
+    topics: ["cglp/error", "cglp/reference", "cglp/encoder", "cglp/command", "/diagnostics"]
     # bag timestamps: receive = the receive time (as ros2 bag record); header = the header stamp (the sample time k/fs) (receive | header)
     stamp_source: "receive"

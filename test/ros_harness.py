@@ -64,7 +64,7 @@ class Harness:
 
         def on_diag(msg):
             for st in msg.status:
-                if st.name == 'cglp controller':
+                if st.name == '/controller: control loop':
                     self.diags.append((st.level[0] if isinstance(st.level, bytes)
                                        else int(st.level), st.message,
                                        {kv.key: kv.value for kv in st.values}))

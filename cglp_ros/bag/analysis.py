@@ -34,6 +34,7 @@ from pathlib import Path
 
 from cglp_core.errors import ParameterError
 from cglp_ros.bag.errors import BagError, MissingTopicError
+from cglp_ros.bag.names import in_namespace, namespace_of, resolve_topic
 from cglp_ros.bag.reader import BagReader, check_contents, ENGINES, topic_list
 from cglp_ros.bag.sinks import FieldSink, RawSink, TelemetrySink
 from cglp_ros.wire import topics as T
@@ -222,9 +223,14 @@ def _telemetry_rate(k: np.ndarray, t: np.ndarray) -> float | None:
     return fs
 
 
-def summarize_diagnostics(sink: RawSink | None) -> dict:
+def summarize_diagnostics(sink: RawSink | None, namespace: str | None = None) -> dict:
     """
     Count ``/diagnostics`` statuses by level and by (level, name, message).
+
+    ``namespace`` (``'/axis1'``; '' = the root) keeps the statuses of that
+    namespace's nodes only (:func:`cglp_ros.bag.names.in_namespace`):
+    ``/diagnostics`` is shared by every axis, so one axis's bag holds the
+    others' too.  None keeps all.
 
     Returns
     -------
@@ -245,6 +251,8 @@ def summarize_diagnostics(sink: RawSink | None) -> dict:
     for msg in sink.messages():
         out['messages'] += 1
         for st in msg.status:
+            if not in_namespace(st.name, namespace):
+                continue
             lvl = st.level if isinstance(st.level, int) else int.from_bytes(st.level, 'little')
             name = LEVELS.get(lvl, str(lvl))
             levels[name] = levels.get(name, 0) + 1
@@ -328,6 +336,18 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
     path = Path(path)
     reader = BagReader(path, engine=engine)
     meta_counts = reader.metadata_counts()
+    # relative defaults (cglp/error) find /axis1/cglp/error in a namespaced bag
+    namespace = None
+    chosen = {'--error-topic': error_topic, '--reference-topic': reference_topic,
+              '--position-topic': position_topic, '--telemetry-topic': telemetry_topic}
+    if any(t and not t.startswith('/') for t in chosen.values()):
+        available = meta_counts if meta_counts is not None else reader.topics()
+        resolved = {flag: resolve_topic(available, t, flag) for flag, t in chosen.items()}
+        error_topic, reference_topic, position_topic, telemetry_topic = resolved.values()
+        spaces = {namespace_of(resolved[flag], t) for flag, t in chosen.items()
+                  if t and not t.startswith('/') and resolved[flag] in available}
+        if len(spaces) == 1:
+            namespace = spaces.pop()
     sinks: dict = {}
     want_error = source in ('auto', 'error') and error_topic
     error_listed = meta_counts is None or bool(meta_counts.get(error_topic))
@@ -447,7 +467,7 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
         span_s=span, fs_hz=fs_used, fs_inferred=fs is None, expected_samples=expected,
         gaps=gaps, missing_samples=missing, largest_gap_samples=largest,
         duplicates=duplicates, out_of_order=out_of_order, unmatched=unmatched,
-        diagnostics=summarize_diagnostics(diag), bag_messages=contents.message_count,
+        diagnostics=summarize_diagnostics(diag, namespace), bag_messages=contents.message_count,
         topic_counts=dict(sorted(contents.topic_counts.items())), parts=len(contents.parts),
         complete=not (contents.truncated or skipped_batches), notes=notes,
         stamp_source='telemetry' if timing else 'header' if header else 'bag', t=t, e=e,

@@ -304,8 +304,16 @@ class BagReader:
         MissingTopicError, EmptyBagError, TruncatedBagError
             No messages on ``topic``; none at all; part of the bag is missing
             (unless ``recover``).
+        BagError
+            ``topic`` is relative (``cglp/error``) and in more than one
+            namespace of the bag (:func:`cglp_ros.bag.names.resolve_topic`).
 
         """
+        if topic and not topic.startswith('/'):
+            from cglp_ros.bag.names import resolve_topic
+            counts = self.metadata_counts()
+            topic = resolve_topic(counts if counts is not None else self.topics(), topic,
+                                  'the topic argument')
         sink = FieldSink(field)
         contents = self.read({topic: sink})
         check_contents(contents, recover)

@@ -118,8 +118,8 @@ def realtime(duration: float = 1.0) -> dict:
     from cglp_ros.bringup import run_lockstep
     res = run_lockstep('cglp-gfore', 0.5, 'tracking', duration, stage='spyder', mode='realtime',
                        domain_id=_domain(), collect_u=False, timeout_s=60.0)
-    stage = res.diagnostics['cglp stage_sim'][2]
-    ctrl = res.diagnostics['cglp controller'][2]
+    stage = res.diagnostics['/stage_sim: stage'][2]
+    ctrl = res.diagnostics['/controller: control loop'][2]
     ticks = int(stage['sample'])
     return {'latency_p50_us': float(stage['latency_p50_us']),
             'latency_p99_us': float(stage['latency_p99_us']),

@@ -51,7 +51,8 @@ import sys
 from cglp_core.errors import ParameterError
 import numpy as np
 
-__all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array', 'make_executor',
+__all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array',
+           'status_name', 'hardware_id', 'make_executor',
            'StopFlag', 'ros_process', 'spin_until', 'one_line_error', 'node_main',
            'stop_processes', 'first', 'TransitionGuard']
 
@@ -101,14 +102,67 @@ class LatencyStats:
 OK, WARN, ERROR = b'\x00', b'\x01', b'\x02'
 
 
-def diagnostic_array(node, name: str, level: bytes, message: str, values: dict,
+def status_name(node, task: str) -> str:
+    """
+    Name a diagnostic status ``"<fully qualified node name>: <task>"``, as diagnostic_updater does.
+
+    >>> class N:
+    ...     def get_fully_qualified_name(self):
+    ...         return '/axis1/controller'
+    >>> status_name(N(), 'control loop')
+    '/axis1/controller: control loop'
+    """
+    return f'{node.get_fully_qualified_name()}: {task}'
+
+
+def hardware_id(node) -> str:
+    """
+    Return the ``hardware_id`` of the node's statuses: its parameter, else the namespace.
+
+    ``""`` (the default) means the namespace without its leading slash
+    (``axis1`` for ``/axis1``), or the node name in the root namespace.
+    """
+    given = ''
+    if node.has_parameter('hardware_id'):
+        given = str(node.get_parameter('hardware_id').value or '')
+    if given:
+        return given
+    namespace = node.get_namespace().strip('/')
+    return namespace or node.get_name()
+
+
+def diagnostic_array(node, task: str, level: bytes, message: str, values: dict,
                      stamp: tuple[int, int] | None = None):
-    """Build a ``diagnostic_msgs/DiagnosticArray`` with one status (values rendered with str)."""
+    """
+    Build a ``diagnostic_msgs/DiagnosticArray`` with one status of ``node`` for ``task``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The reporting node: it gives the status name (:func:`status_name`) and
+        the ``hardware_id`` (:func:`hardware_id`).
+    task : str
+        What the status is about (diagnostic_updater's task name).
+    level : bytes
+        ``OK``, ``WARN`` or ``ERROR``.
+    message : str
+        The one-line summary.
+    values : dict
+        Key/value pairs (values rendered with str, floats with 6 digits).
+    stamp : (sec, nanosec) or None
+        The header stamp: lockstep nodes pass the sample time k/fs; None takes
+        the node clock's now (realtime mode: wall time, or /clock with
+        ``use_sim_time``).
+
+    """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     arr = DiagnosticArray()
-    if stamp is not None:
+    if stamp is None:
+        arr.header.stamp = node.get_clock().now().to_msg()
+    else:
         arr.header.stamp.sec, arr.header.stamp.nanosec = stamp
-    status = DiagnosticStatus(level=level, name=name, message=message, hardware_id='cglp')
+    status = DiagnosticStatus(level=level, name=status_name(node, task), message=message,
+                              hardware_id=hardware_id(node))
     status.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
     arr.status = [status]
     return arr

@@ -19,12 +19,28 @@ The sample protocol -- the reference buffer, stamps to samples, the
 duplicate / out-of-order / out-of-window / missed counters, stage restarts,
 stall, fault and recovery, divergence, the injected noise and the 0 V rules
 -- is :class:`cglp_core.runtime.sample_loop.SampleLoop` (its module notes
-are the specification).  This node decodes ``/cglp/encoder`` y_k and
-``/cglp/reference`` r_k, u_ff,k, hands them to the loop with their arrival
+are the specification).  This node decodes ``cglp/encoder`` y_k and
+``cglp/reference`` r_k, u_ff,k, hands them to the loop with their arrival
 time, and publishes the :class:`~cglp_core.runtime.sample_loop.Command` it
-returns on ``/cglp/command`` (u_k) and ``/cglp/error`` (e_k, not for a
-faulted sample), both stamped k.  The loop's events go to the log (throttled
-per fault kind) and to ``/diagnostics``.
+returns on ``cglp/command`` (u_k) and ``cglp/error`` (e_k, not for a
+faulted sample), both stamped k.  The names are relative: the node's
+namespace is the axis.  The loop's events go to the log (throttled per
+fault kind) and to ``/diagnostics`` (status ``<node>: control loop``;
+stamped with the sample time in lockstep mode, the node clock in realtime).
+
+One controller per axis
+    Activation is refused (FAILURE: the node stays inactive) when another
+    node already publishes this node's fully qualified command topic, seen in
+    the ROS graph; while configured the check repeats every
+    ``diagnostics_period_s``.  A collision is an ERROR status
+    ``<node>: command topic`` and a log line naming the other publishers.  The
+    running controller keeps running (stopping the axis would not help).  Two
+    controllers that activate within the discovery time of each other both
+    start; the periodic check then reports them.
+
+With ``exit_when_finished`` the process ends once the run is finished
+(``duration`` > 0; :meth:`cglp_core.runtime.sample_loop.SampleLoop.check_stall`
+reports it a stall timeout after the last sample), so a launch can end with it.
 
 Lifecycle
     configure: design the controller from the parameters
@@ -84,7 +100,13 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 __all__ = ['ControllerNode', 'build_runtime', 'loop_config', 'main']
 
-DIAG_NAME = 'cglp controller'
+#: The task of the node's /diagnostics status (``<node name>: control loop``).
+DIAG_TASK = 'control loop'
+#: The task of the status about other publishers of the command topic.
+COLLISION_TASK = 'command topic'
+#: Time between the end of the run and the exit (exit_when_finished): the last
+#: /diagnostics and messages in flight reach the recorder first.
+EXIT_LINGER_S = 0.5
 _LEVELS = {0: OK, 1: WARN, 2: ERROR}
 #: Minimum time between two log lines of the same fault kind, s (diagnostics are not throttled).
 LOG_THROTTLE_S = 1.0
@@ -171,6 +193,8 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self.latency = LatencyStats()
         self._window = (0, 0, 0)          # samples, resets, saturated at the last report
         self.state_label = 'unconfigured'
+        self.command_collision = ''        # other publishers of the command topic, or ''
+        self._exit_timer = None
         if p.autostart:
             if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
                 self.trigger_activate()
@@ -259,6 +283,12 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state) -> TransitionCallbackReturn:
+        refusal = self.on_activate_refusal()
+        if refusal:                       # FAILURE: stay inactive, nothing published
+            self.get_logger().error(refusal)
+            self._transition_fault = refusal
+            self.publish_diagnostics(ERROR, refusal)
+            return TransitionCallbackReturn.FAILURE
         try:
             self._activate()
         except Exception as exc:  # noqa: BLE001 - reported; on_error cleans up
@@ -267,6 +297,15 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             self._transition_failed('activate', exc)
             return TransitionCallbackReturn.ERROR
         return TransitionCallbackReturn.SUCCESS
+
+    def on_activate_refusal(self) -> str:
+        """Say why activation must be refused (another controller on the axis), or ''."""
+        others = self.check_command_collision()
+        if not others:
+            return ''
+        return (f'refused to activate: {others} already publish(es) '
+                f'{self.command_pub.topic_name}; one controller per axis (give each axis '
+                'its own namespace)')
 
     def _activate(self) -> None:
         loop = self.loop
@@ -514,6 +553,8 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             else:
                 self.get_logger().info(event.message)
         self.publish_diagnostics(_LEVELS[event.level], event.message)
+        if event.kind == 'finished':
+            self._finished()
 
     def _check_stall(self) -> None:
         if self._gamma_waiting:
@@ -522,6 +563,68 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             cmd = self.loop.check_stall(time.monotonic())
             if cmd is not None:
                 self._publish(cmd)
+
+    # ---------------------------------------------------------------- one controller per axis
+    def check_command_collision(self) -> str:
+        """
+        Look in the ROS graph for other publishers of this node's command topic.
+
+        Returns
+        -------
+        str
+            The other publishers' fully qualified node names (comma separated),
+            '' when there are none or the node is unconfigured.  A change is
+            logged and reported as the ``command topic`` status (ERROR while
+            there are others, OK once they are gone).
+
+        """
+        pub = self.command_pub
+        if pub is None:
+            return ''
+        topic = pub.topic_name
+        infos = self.get_publishers_info_by_topic(topic)
+        own = (self.get_name(), self.get_namespace())
+        names, skipped_own = [], False
+        for info in infos:
+            # one entry is this node's publisher; a node of the same name elsewhere is another
+            if not skipped_own and (info.node_name, info.node_namespace) == own:
+                skipped_own = True
+                continue
+            ns = info.node_namespace.rstrip('/')
+            names.append(f'{ns}/{info.node_name}')
+        # the graph may not list our own publisher yet: the count is the other check
+        extra = self.count_publishers(topic) - 1
+        if not names and extra > 0:
+            names = [f'{extra} unnamed publisher(s)']
+        others = ', '.join(sorted(names))
+        if others != self.command_collision:
+            self.command_collision = others
+            if others:
+                message = (f'another publisher of {topic}: {others} (two controllers on one '
+                           'axis? give each axis its own namespace)')
+                self.get_logger().error(message)
+                self._publish_status(COLLISION_TASK, ERROR, message, {'topic': topic,
+                                                                      'publishers': others})
+            else:
+                self.get_logger().info(f'{topic}: no other publisher any more')
+                self._publish_status(COLLISION_TASK, OK, 'no other publisher',
+                                     {'topic': topic, 'publishers': ''})
+        elif others:                       # still there: the status again, not the log
+            self._publish_status(COLLISION_TASK, ERROR, f'another publisher of {topic}: '
+                                 f'{others}', {'topic': topic, 'publishers': others})
+        return others
+
+    def _finished(self) -> None:
+        """End the process shortly after the run finished (with exit_when_finished)."""
+        if not self.p.exit_when_finished or self._exit_timer is not None:
+            return
+        self.get_logger().info(f'run finished: exiting in {EXIT_LINGER_S:g} s '
+                               '(exit_when_finished)')
+
+        def leave():
+            self.destroy_timer(self._exit_timer)
+            self.exit_requested = True
+        self._exit_timer = self.create_timer(EXIT_LINGER_S, leave, clock=self._steady)
 
     # ---------------------------------------------------------------- diagnostics
     def status_values(self) -> dict:
@@ -558,10 +661,13 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                 level = WARN
             finished = self.loop is not None and self.loop.run_finished
             message = fault or ('finished' if finished else self.state_label)
-        k = max(self.k_done, 0)
-        self.diag_pub.publish(diagnostic_array(self, DIAG_NAME, level, message,
-                                               self.status_values(),
-                                               split_stamp(stamp_ns(k, self.fs))))
+            self.check_command_collision()          # periodic: a controller that came later
+        self._publish_status(DIAG_TASK, level, message, self.status_values())
+
+    def _publish_status(self, task: str, level: bytes, message: str, values: dict) -> None:
+        # lockstep: the sample time (as the data); realtime: the node clock
+        stamp = split_stamp(stamp_ns(max(self.k_done, 0), self.fs)) if self.lockstep else None
+        self.diag_pub.publish(diagnostic_array(self, task, level, message, values, stamp))
 
     def close(self) -> None:
         if self.active:
@@ -577,8 +683,8 @@ def _msg(name: str):
 
 
 def main(argv=None) -> int:
-    return node_main('controller', 'CgLp / reset-control lifecycle node: /cglp/encoder + '
-                     '/cglp/reference -> /cglp/command, /cglp/error, /diagnostics.',
+    return node_main('controller', 'CgLp / reset-control lifecycle node: cglp/encoder + '
+                     'cglp/reference -> cglp/command, cglp/error, /diagnostics.',
                      P.CONTROLLER, lambda args, context: ControllerNode(context=context), argv)
 
 

@@ -203,19 +203,19 @@ def parse_topics(entries) -> list[tuple[str, str]]:
         name = name.strip()
         if not name:
             raise RecorderError(f'topics: empty topic name in {entry!r}')
-        if not name.startswith('/'):
-            name = '/' + name
         try:
+            # relative names (cglp/error) resolve in the recorder's namespace
             from rclpy.validate_full_topic_name import validate_full_topic_name
-            validate_full_topic_name(name)
+            validate_full_topic_name(name if name.startswith('/') else '/' + name)
         except ImportError:
             pass
         except Exception as exc:  # noqa: BLE001 - rclpy's InvalidTopicNameException
             raise RecorderError(f'topics: invalid topic name {name!r}: {exc}') from None
         if sep:
             msgtype = normalize_msgtype(msgtype)
-        elif name in T.KNOWN_TYPES:
-            msgtype = T.KNOWN_TYPES[name]
+        elif name in T.KNOWN_TYPES or name.lstrip('/') in T.KNOWN_TYPES:
+            # cglp/error and /cglp/error (the root namespace's) are both JointState
+            msgtype = T.KNOWN_TYPES.get(name) or T.KNOWN_TYPES[name.lstrip('/')]
         else:
             raise RecorderError(f'topics: no type known for {name!r}; write it as '
                                 f'{name}=pkg/msg/Type')
@@ -308,7 +308,8 @@ class BagRecorder:
         self.storage = check_choice('storage', storage, STORAGES)
         self.split_seconds = check_split_seconds(split_seconds)
         self.stamp_source = check_choice('stamp_source', stamp_source, STAMP_SOURCES)
-        pairs = parse_topics(topics)
+        # the bag holds the fully qualified names: /axis1/cglp/error under /axis1
+        pairs = [(node.resolve_topic_name(n), t) for n, t in parse_topics(topics)]
         self.root = check_bag_path(bag_path)
         classes = [_message_class(t) for _, t in pairs]
         self.specs = [topic_spec(n, t) for n, t in pairs]

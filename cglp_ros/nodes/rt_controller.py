@@ -45,7 +45,7 @@ Parameters
     stamps are the node's clock.
 
 Topics
-    ``/cglp/rt/telemetry`` (``std_msgs/Float64MultiArray``): every sample the
+    ``cglp/rt/telemetry`` (``std_msgs/Float64MultiArray``): every sample the
     loop ran, exactly once, in batches of ``batch_samples`` (the last batch
     of an activation may be shorter).  Layout (:data:`TELEMETRY_LAYOUT`):
     ``layout.dim[0]`` = the fields, label
@@ -65,9 +65,9 @@ Topics
            3 gamma switched at this sample, 4 saturated
     =====  ===========================================================
 
-    ``/cglp/rt/live`` (``sensor_msgs/JointState``, optional): every
+    ``cglp/rt/live`` (``sensor_msgs/JointState``, optional): every
     ``live_decimation``-th sample, position y, effort u, stamped t.
-    ``/diagnostics``: name ``cglp rt_controller``, every
+    ``/diagnostics``: status ``<node>: rt loop``, every
     ``diagnostics_period_s``: the runner's accounting
     (:meth:`~cglp_core.runtime.rt_runner.RealtimeRunner.status`: ticks, scheduled,
     missed, skipped, late, jitter p50/p99/p99.9/max in us, faults, CPU share,
@@ -105,11 +105,12 @@ from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 __all__ = ['RtControllerNode', 'RT_PARAMS', 'TELEMETRY_LAYOUT', 'TELEMETRY_TOPIC',
-           'LIVE_TOPIC', 'DIAG_NAME', 'main']
+           'LIVE_TOPIC', 'DIAG_TASK', 'main']
 
-DIAG_NAME = 'cglp rt_controller'
+#: The task of the node's /diagnostics status (``<node name>: rt loop``).
+DIAG_TASK = 'rt loop'
 TELEMETRY_TOPIC = T.RT_TELEMETRY
-LIVE_TOPIC = '/cglp/rt/live'
+LIVE_TOPIC = T.RT_LIVE
 #: ``layout.dim[0].label`` of the telemetry batches: the rows, in order.
 TELEMETRY_LAYOUT = T.RT_TELEMETRY_LAYOUT
 
@@ -118,7 +119,7 @@ _DESIGN = ('sample_rate_hz', 'diagnostics_period_s', 'autostart', 'element', 'ga
            'wc_hz', 'pm_deg', 'ref_scale', 'wr_ratio', 'wf_ratio', 'goal', 'discretization',
            'prewarp', 'backend', 'scale_rule', 'amplifier_limit', 'u_min', 'u_max', 'anti_windup',
            'aw_gain', 'reset_band', 'reset_min_interval', 'reset_filter_hz', 'noise_amplitude',
-           'noise_seed', 'design_file')
+           'noise_seed', 'design_file', 'hardware_id')
 
 #: Why rt_controller's parameters other than gamma are fixed: it reads them when it starts
 #: (a cleanup-set-configure cycle as the controller node has is not implemented here yet).
@@ -160,9 +161,9 @@ RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + tuple(
     P.Param('supervisor_timeout_s', 1.0, 'this node not heard from for this long: the loop '
             'stops itself at 0 V', 0.0, 3600.0, lo_open=True, change=P.RESTART, why_fixed=_FIXED,
             unit='s'),
-    P.Param('batch_samples', 1000, 'samples per /cglp/rt/telemetry message', 1, 1_000_000,
+    P.Param('batch_samples', 1000, 'samples per cglp/rt/telemetry message', 1, 1_000_000,
             change=P.RESTART, why_fixed=_FIXED, unit='samples'),
-    P.Param('live_decimation', 100, '/cglp/rt/live every this many samples; 0 = off', 0,
+    P.Param('live_decimation', 100, 'cglp/rt/live every this many samples; 0 = off', 0,
             1_000_000, change=P.RESTART, why_fixed=_FIXED, unit='samples'),
     P.Param('publish_period_s', 0.02, 'how often the node drains the telemetry ring', 0.001,
             1.0, change=P.RESTART, why_fixed=_FIXED, unit='s'),
@@ -189,7 +190,7 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
         v = self.params
         self.fs = float(v['sample_rate_hz'])
         DiagnosticArray, _, _, _ = _msgs()
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_timer = self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics,
                                              clock=self._steady)
@@ -507,9 +508,8 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
                 message = (f'{vals["missed"] - prev.get("missed", 0)} missed deadlines since '
                            f'the last report')
             self._reported = {k: vals.get(k, 0) for k in ('faulted', 'missed')}
-        now = self.get_clock().now().nanoseconds
-        self.diag_pub.publish(diagnostic_array(self, DIAG_NAME, level, message, vals,
-                                               split_stamp(now)))
+        # realtime: the node clock's stamp (diagnostic_array's default)
+        self.diag_pub.publish(diagnostic_array(self, DIAG_TASK, level, message, vals))
 
 
 def _driver(spec: str):
@@ -547,8 +547,8 @@ class _RclpyLog:
 
 def main(argv=None) -> int:
     return node_main('rt_controller', 'CgLp / reset control in a real-time loop runner next to '
-                     'the hardware (the stage emulator), supervised by ROS: /cglp/rt/telemetry '
-                     '(every sample, batched), /cglp/rt/live, /diagnostics.', RT_PARAMS,
+                     'the hardware (the stage emulator), supervised by ROS: cglp/rt/telemetry '
+                     '(every sample, batched), cglp/rt/live, /diagnostics.', RT_PARAMS,
                      lambda args, context: RtControllerNode(context=context), argv)
 
 

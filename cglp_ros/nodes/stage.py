@@ -19,10 +19,13 @@ The stepping rules (lockstep and realtime, late / duplicate / early commands,
 stall, end stops, the end of the run) are :class:`stage_sim.stepper.StageStepper`;
 this node decodes commands, runs its timers and publishes what the stepper returns.
 
-Publishes ``/cglp/encoder`` (y_k, stamped k/fs) and ``/clock``; subscribes to
-``/cglp/command`` (u_k).  Parameters: :data:`cglp_ros.params.STAGE` (``preset``
-and every :class:`~stage_sim.physics.StageConfig` effect; each effect defaults
-to the preset's value).
+Publishes ``cglp/encoder`` (y_k, stamped k/fs) and its sample clock
+``cglp/clock`` (relative names: the node's namespace is the axis; with
+``publish_sim_clock``, lockstep only, also the absolute ``/clock`` that
+``use_sim_time`` nodes follow); subscribes to ``cglp/command`` (u_k).
+Parameters: :data:`cglp_ros.params.STAGE` (``preset`` and every
+:class:`~stage_sim.physics.StageConfig` effect; each effect defaults to the
+preset's value).
 
 Modes
     ``lockstep``: publish y_k, wait for u_k (stamped k), step, publish y_{k+1}.
@@ -41,7 +44,8 @@ The stage starts at rest at ``initial_position`` once the encoder has
 ``wait_for_subscribers`` matched subscriptions and the command a publisher
 (plus ``start_settle_s``), or when an in-process owner calls :meth:`start`.
 End-stop hits, amplifier saturation, non-finite commands, late commands and
-latency percentiles go to ``/diagnostics`` (name ``cglp stage_sim``).
+latency percentiles go to ``/diagnostics`` (status ``<node>: stage``; stamped
+with the sample time in lockstep mode, the node clock in realtime mode).
 """
 from __future__ import annotations
 
@@ -68,7 +72,8 @@ from stage_sim.stepper import Sample, StageEvent, StageStepper, StepperConfig
 
 __all__ = ['StageNode', 'main']
 
-DIAG_NAME = 'cglp stage_sim'
+#: The task of the node's /diagnostics status (``<node name>: stage``).
+DIAG_TASK = 'stage'
 _LEVELS = {0: OK, 2: ERROR}
 #: Minimum time between two log lines of the same fault kind, s (diagnostics are not throttled).
 LOG_THROTTLE_S = 1.0
@@ -104,9 +109,14 @@ class StageNode(Node):
         self.encoder_pub = self.create_publisher(_msg('JointState'), T.ENCODER, qos)
         self.clock_pub = (self.create_publisher(_msg('Clock'), T.CLOCK, qos)
                           if p.publish_clock else None)
+        # /clock is absolute (rclpy's TimeSource): only when asked, never in realtime mode
+        self.sim_clock_pub = (self.create_publisher(_msg('Clock'), T.SIM_CLOCK, qos)
+                              if p.publish_sim_clock and not self.realtime else None)
         self.diag_pub = self.create_publisher(_msg('DiagnosticArray'), T.DIAGNOSTICS, 10)
         self._pub_encoder = raw_publisher(self.encoder_pub)
         self._pub_clock = raw_publisher(self.clock_pub) if self.clock_pub is not None else None
+        self._pub_sim_clock = (raw_publisher(self.sim_clock_pub)
+                               if self.sim_clock_pub is not None else None)
         self._dec = joint_decoder((0, 0, 1))
         self._clock_every = int(p.clock_every)
         self.command_sub = self.create_subscription(_msg('JointState'), T.COMMAND,
@@ -164,7 +174,7 @@ class StageNode(Node):
         Check the start condition.
 
         Enough encoder subscribers, a command publisher and (with ``publish_clock``)
-        a /clock subscriber -- the trajectory paces its preview on it.
+        a cglp/clock subscriber -- the trajectory paces its preview on it.
         """
         need = self.p.wait_for_subscribers
         if need == 0:
@@ -202,8 +212,11 @@ class StageNode(Node):
         sec, nsec = split_stamp(stamp_ns(sample.k, self.fs))
         self.stepper.published(time.monotonic())
         self._pub_encoder(self._enc(sec, nsec, sample.y))     # first: it is on the loop's path
-        if self._pub_clock is not None and sample.k % self._clock_every == 0:
-            self._pub_clock(encode_clock(sec, nsec))
+        if sample.k % self._clock_every == 0:
+            if self._pub_clock is not None:
+                self._pub_clock(encode_clock(sec, nsec))
+            if self._pub_sim_clock is not None:
+                self._pub_sim_clock(encode_clock(sec, nsec))
 
     def _on_command(self, raw: bytes) -> None:
         stepper = self.stepper
@@ -250,8 +263,8 @@ class StageNode(Node):
             level = ERROR if fault else OK
             message = fault or ('finished' if self.finished else
                                 'running' if self.started else 'waiting for subscribers')
-        stamp = split_stamp(stamp_ns(self.k, self.fs))
-        self.diag_pub.publish(diagnostic_array(self, DIAG_NAME, level, message,
+        stamp = None if self.realtime else split_stamp(stamp_ns(self.k, self.fs))
+        self.diag_pub.publish(diagnostic_array(self, DIAG_TASK, level, message,
                                                self.status_values(), stamp))
 
     def close(self) -> None:
@@ -273,8 +286,8 @@ def _msg(name: str):
 
 
 def main(argv=None) -> int:
-    return node_main('stage_sim', 'Stage emulator: publishes /cglp/encoder and /clock, applies '
-                     '/cglp/command (lockstep or real-time).', P.STAGE,
+    return node_main('stage_sim', 'Stage emulator: publishes cglp/encoder and cglp/clock, '
+                     'applies cglp/command (lockstep or real-time).', P.STAGE,
                      lambda args, context: StageNode(context=context), argv)
 
 

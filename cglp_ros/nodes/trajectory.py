@@ -18,11 +18,11 @@ The ``trajectory`` node: publishes the experiment reference and its feedforward.
 The samples come from :func:`cglp_core.sim.experiment.experiment_signals`, so they
 are the offline run's, bit for bit: ``test=tracking`` is the fourth-order
 (snap-limited) triangle with the model-inverse feedforward, ``test=precision``
-a zero reference.  Each sample k is one ``/cglp/reference`` JointState stamped
+a zero reference.  Each sample k is one ``cglp/reference`` JointState stamped
 k/fs: position[0] = r_k [m], velocity[0] = dr/dt [m/s], effort[0] = u_ff,k [V].
 After ``duration`` the last position and feedforward are held (velocity 0).
 
-Pacing: the node follows the stage's ``/clock`` and keeps the reference up to
+Pacing: the node follows the stage's ``cglp/clock`` and keeps the reference up to
 ``preview_samples`` (P) samples ahead of it, publishing in bursts of at least
 P/2 (the controller buffers references by sample index).  It starts once the
 reference has ``wait_for_subscribers`` matched subscribers.
@@ -43,7 +43,8 @@ from rclpy.node import Node
 
 __all__ = ['TrajectoryNode', 'signals_from_params', 'main']
 
-DIAG_NAME = 'cglp trajectory'
+#: The task of the node's /diagnostics status (``<node name>: reference``).
+DIAG_TASK = 'reference'
 
 
 def experiment_config(values: dict):
@@ -131,7 +132,7 @@ class TrajectoryNode(Node):
             self.start()
 
     def start(self) -> None:
-        """Publish the first ``preview_samples`` samples and follow /clock from then on."""
+        """Publish the first ``preview_samples`` samples and follow cglp/clock from then on."""
         if not self.started:
             self.started = True
             self.publish_until(self.clock_k + self.preview)
@@ -165,17 +166,18 @@ class TrajectoryNode(Node):
         values = {'test': self.params['test'], 'samples': self.n, 'published': self.next_k,
                   'clock_sample': self.clock_k, 'started': self.started,
                   'holding': self.next_k > self.n}
+        lockstep = self.params['mode'] == 'lockstep'
         self.diag_pub.publish(diagnostic_array(
-            self, DIAG_NAME, OK, 'publishing' if self.started else 'waiting for subscribers',
-            values, split_stamp(stamp_ns(self.clock_k, self.fs))))
+            self, DIAG_TASK, OK, 'publishing' if self.started else 'waiting for subscribers',
+            values, split_stamp(stamp_ns(self.clock_k, self.fs)) if lockstep else None))
 
     def close(self) -> None:
         pass
 
 
 def main(argv=None) -> int:
-    return node_main('trajectory', 'Publishes /cglp/reference (fourth-order triangle or zero) '
-                     'with its feedforward, ahead of the stage /clock.', P.TRAJECTORY,
+    return node_main('trajectory', 'Publishes cglp/reference (fourth-order triangle or zero) '
+                     'with its feedforward, ahead of the stage cglp/clock.', P.TRAJECTORY,
                      lambda args, context: TrajectoryNode(context=context), argv)
 
 

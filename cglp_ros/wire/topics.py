@@ -15,37 +15,69 @@
 """
 Topic names, message types and QoS shared by every node, the recorder and the analysis.
 
+Names are relative, so a node's namespace (``--ros-args -r __ns:=/axis1``, the
+launch file's ``namespace`` argument, :func:`cglp_ros.bringup.run_lockstep`'s
+``namespace``) separates axes: under ``/axis1`` the controller publishes
+``/axis1/cglp/command``.  ``/diagnostics`` stays absolute, the ROS convention
+(one aggregator for all axes; each status names its node, see
+:func:`cglp_ros.nodes.common.diagnostic_array`).
+
+Clock: the stage's sample clock that paces the trajectory is the relative
+``cglp/clock`` (one per axis; every stage publishes it, ``publish_clock``).
+rclpy's TimeSource (``use_sim_time``) subscribes to the absolute ``/clock``,
+which a namespace cannot separate: a stage publishes it only when asked
+(``publish_sim_clock``, lockstep mode only, one stage per ROS graph).  In
+realtime mode nobody publishes ``/clock``: the nodes run on wall time.
+
 All messages are common_interfaces types in SI units, stamped with the sample
 time ``k / fs`` (so the sample index is ``round(stamp * fs)``).  Each scalar
 signal is a one-joint ``sensor_msgs/JointState`` with joint name ``AXIS``:
 
-==================  ==========================  =========================================
-topic               field                       meaning
-==================  ==========================  =========================================
-/cglp/encoder       position[0]                 encoder reading y_k [m]
-/cglp/reference     position[0]                 reference r_k [m]
-                    velocity[0]                 reference velocity [m/s]
-                    effort[0]                   feedforward command u_ff,k [V]
-/cglp/command       effort[0]                   actuator command u_k after saturation [V]
-/cglp/error         position[0]                 e_k = r_k - y_k [m], y_k without injected noise
-/cglp/rt/telemetry  std_msgs/Float64MultiArray  rt_controller: every sample, in batches of
-                                                n samples, field-major (no header: each
-                                                sample carries its own stamp t)
-/diagnostics        diagnostic_msgs/DiagnosticArray
-/clock              rosgraph_msgs/Clock (lockstep: sample time of the stage)
-==================  ==========================  =========================================
+=================  ===============================  ===========  ==========================  ====
+topic              type                             field        meaning                     unit
+=================  ===============================  ===========  ==========================  ====
+cglp/encoder       sensor_msgs/JointState           position[0]  encoder reading y_k         m
+cglp/reference     sensor_msgs/JointState           position[0]  reference r_k               m
+                                                    velocity[0]  reference velocity dr/dt    m/s
+                                                    effort[0]    feedforward u_ff,k          V
+cglp/command       sensor_msgs/JointState           effort[0]    command u_k (saturated)     V
+cglp/error         sensor_msgs/JointState           position[0]  e_k = r_k - y_k (y_k        m
+                                                                 without injected noise)
+cglp/clock         rosgraph_msgs/Clock              clock        stage sample time k/fs      s
+cglp/rt/telemetry  std_msgs/Float64MultiArray       data         rt_controller: every        SI
+                                                                 sample, batched, field-
+                                                                 major (no header: each
+                                                                 sample has its stamp t)
+/diagnostics       diagnostic_msgs/DiagnosticArray  status       one per node and task
+/clock             rosgraph_msgs/Clock              clock        only ``publish_sim_clock``  s
+=================  ===============================  ===========  ==========================  ====
+
+Every JointState's ``header.stamp`` is the sample time k/fs.  Two fields depart
+from JointState's units on purpose: the command in volts sits in
+``effort[0]`` (JointState means N or N m) and the error e_k in metres in
+``position[0]`` (it is not a position).  JointState is kept because its header
+stamp carries the sample index k that lockstep and stamp validation need
+(``std_msgs/Float64MultiArray`` has no header); one message type for every
+scalar signal keeps the recorder and the analysis uniform; and custom messages
+would need an interface package, which does not build from the PyPI wheels
+this package runs on without hand fixes.
 """
 from __future__ import annotations
 
 AXIS = 'x'
 
-ENCODER = '/cglp/encoder'
-REFERENCE = '/cglp/reference'
-COMMAND = '/cglp/command'
-ERROR = '/cglp/error'
+ENCODER = 'cglp/encoder'
+REFERENCE = 'cglp/reference'
+COMMAND = 'cglp/command'
+ERROR = 'cglp/error'
+#: The stage's sample clock the trajectory paces on (per axis).
+CLOCK = 'cglp/clock'
+RT_TELEMETRY = 'cglp/rt/telemetry'
+RT_LIVE = 'cglp/rt/live'
+#: Absolute on purpose (the ROS convention: one aggregator for every namespace).
 DIAGNOSTICS = '/diagnostics'
-CLOCK = '/clock'
-RT_TELEMETRY = '/cglp/rt/telemetry'
+#: The simulated-time clock of rclpy's TimeSource (``use_sim_time``); absolute in ROS.
+SIM_CLOCK = '/clock'
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
@@ -70,7 +102,8 @@ RECORDED = {
 }
 
 # Topics the recorder knows the type of: TOPIC alone suffices in its topic list.
-KNOWN_TYPES = {**RECORDED, RT_TELEMETRY: FLOAT64_MULTI_ARRAY}
+KNOWN_TYPES = {**RECORDED, RT_TELEMETRY: FLOAT64_MULTI_ARRAY, CLOCK: CLOCK_TYPE,
+               SIM_CLOCK: CLOCK_TYPE}
 
 # Reliable, keep-last: lockstep relies on every sample arriving; the depth
 # covers a preview buffer and bursts in real-time mode.

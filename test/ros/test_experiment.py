@@ -107,8 +107,9 @@ def test_a_run_that_stopped_early_is_reported_diverged(tmp_path):
         stamps = (np.arange(n) * 1e9 / fs).astype(np.int64)
         e = np.random.default_rng(3).normal(0, 1e-7, n)
         diverged = n < n_full
-        diagnostics = [(stamps[-1], [(2, 'cglp controller', 'diverged at t = 0.06 s')])] \
-            if diverged else [(stamps[-1], [(0, 'cglp controller', 'running')])]
+        name_c = '/controller: control loop'
+        diagnostics = [(stamps[-1], [(2, name_c, 'diverged at t = 0.06 s')])] \
+            if diverged else [(stamps[-1], [(0, name_c, 'running')])]
         write_signal_bag(tmp_path / 'bags' / name,
                          {'/cglp/error': (stamps, e), '/cglp/command': (stamps, 0 * e)},
                          command_topic='/cglp/command', diagnostics=diagnostics)

@@ -206,7 +206,7 @@ def test_configure_error_is_reported_and_a_later_configure_is_clean(ros_context,
     probe = Node('probe', context=ros_context)
     diags = []
     probe.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: diags.extend(
-        (s.level, s.message) for s in m.status if s.name == C.DIAG_NAME), 100)
+        (s.level, s.message) for s in m.status if s.name == f'/controller: {C.DIAG_TASK}'), 100)
     ex = make_executor(ros_context)
     ex.add_node(ctrl)
     ex.add_node(probe)

@@ -68,9 +68,9 @@ def test_divergence_stops_the_stage(ros_domain_id):
     assert res.controller_state == 'inactive'
     assert res.samples < 10000
     assert res.u[res.samples - 1] == 0.0                   # the detection sample got 0 V
-    status = res.diagnostics['cglp controller']
+    status = res.diagnostics['/controller: control loop']
     assert status[0] == 2 and 'diverged' in status[1], status
-    stage = res.diagnostics['cglp stage_sim'][2]
+    stage = res.diagnostics['/stage_sim: stage'][2]
     assert int(stage['sample']) == res.samples            # the stage stopped there
     assert any('diverged' in m for _, m in res.messages)
 
@@ -91,8 +91,8 @@ def test_realtime_mode_reports_timing(ros_domain_id):
                        params={'diagnostics_period_s': 0.1, 'controller.amplifier_limit': 10.0},
                        domain_id=ros_domain_id,
                        timeout_s=30.0)
-    ctrl = res.diagnostics['cglp controller'][2]
-    stage = res.diagnostics['cglp stage_sim'][2]
+    ctrl = res.diagnostics['/controller: control loop'][2]
+    stage = res.diagnostics['/stage_sim: stage'][2]
     for key in ('missed_samples', 'late_references', 'latency_p50_us', 'latency_p99_us',
                 'resets_per_s', 'saturation_time_s', 'duplicate_samples'):
         assert key in ctrl, key

@@ -48,7 +48,7 @@ def _spin_for(executor, seconds):
 def test_rt_node_publishes_every_sample_once_switches_gamma_and_stops_at_zero(ros_context):
     from cglp_ros.nodes.common import make_executor
     from cglp_ros.nodes.rt_controller import (
-        DIAG_NAME,
+        DIAG_TASK,
         LIVE_TOPIC,
         RtControllerNode,
         TELEMETRY_LAYOUT,
@@ -74,7 +74,7 @@ def test_rt_node_publishes_every_sample_once_switches_gamma_and_stops_at_zero(ro
 
     def on_diag(msg):
         for st in msg.status:
-            if st.name == DIAG_NAME:
+            if st.name == f'/rt_controller: {DIAG_TASK}':
                 diags.append({kv.key: kv.value for kv in st.values})
 
     probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 100)
@@ -161,7 +161,7 @@ def test_rt_node_publishes_every_sample_once_switches_gamma_and_stops_at_zero(ro
 def test_rt_node_reports_a_failing_read_as_error_and_recovers(ros_context):
     """A driver whose read() raises for 1000 calls: ERROR diagnostics, 0 V, then recovery."""
     from cglp_ros.nodes.common import make_executor
-    from cglp_ros.nodes.rt_controller import DIAG_NAME, RtControllerNode
+    from cglp_ros.nodes.rt_controller import DIAG_TASK, RtControllerNode
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.lifecycle import TransitionCallbackReturn
     from rclpy.node import Node
@@ -175,7 +175,7 @@ def test_rt_node_reports_a_failing_read_as_error_and_recovers(ros_context):
 
     def on_diag(msg):
         for st in msg.status:
-            if st.name == DIAG_NAME:
+            if st.name == f'/rt_controller: {DIAG_TASK}':
                 level = st.level[0] if isinstance(st.level, bytes) else int(st.level)
                 diags.append((level, st.message, {kv.key: kv.value for kv in st.values}))
 
