@@ -34,7 +34,7 @@ from pathlib import Path
 
 from cglp_core.errors import ParameterError
 from cglp_ros.bag.errors import BagError, MissingTopicError
-from cglp_ros.bag.names import in_namespace, namespace_of, resolve_topic
+from cglp_ros.bag.names import in_namespace, resolve_topics
 from cglp_ros.bag.reader import BagReader, check_contents, ENGINES, topic_list
 from cglp_ros.bag.sinks import FieldSink, RawSink, TelemetrySink
 from cglp_ros.wire import topics as T
@@ -339,15 +339,14 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
     # relative defaults (cglp/error) find /axis1/cglp/error in a namespaced bag
     namespace = None
     chosen = {'--error-topic': error_topic, '--reference-topic': reference_topic,
-              '--position-topic': position_topic, '--telemetry-topic': telemetry_topic}
+              '--position-topic': position_topic, '--telemetry-topic': telemetry_topic,
+              '--diagnostics-topic': diagnostics_topic}
     if any(t and not t.startswith('/') for t in chosen.values()):
         available = meta_counts if meta_counts is not None else reader.topics()
-        resolved = {flag: resolve_topic(available, t, flag) for flag, t in chosen.items()}
-        error_topic, reference_topic, position_topic, telemetry_topic = resolved.values()
-        spaces = {namespace_of(resolved[flag], t) for flag, t in chosen.items()
-                  if t and not t.startswith('/') and resolved[flag] in available}
-        if len(spaces) == 1:
-            namespace = spaces.pop()
+        resolved, namespace = resolve_topics(available, chosen, dict(zip(chosen, (
+            T.ERROR, T.REFERENCE, T.ENCODER, T.RT_TELEMETRY, T.DIAGNOSTICS))))
+        (error_topic, reference_topic, position_topic, telemetry_topic,
+         diagnostics_topic) = resolved.values()
     sinks: dict = {}
     want_error = source in ('auto', 'error') and error_topic
     error_listed = meta_counts is None or bool(meta_counts.get(error_topic))

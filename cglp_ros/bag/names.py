@@ -36,7 +36,7 @@ from __future__ import annotations
 
 from cglp_ros.bag.errors import BagError
 
-__all__ = ['resolve_topic', 'namespace_of', 'in_namespace']
+__all__ = ['resolve_topic', 'resolve_topics', 'namespace_of', 'in_namespace']
 
 
 def resolve_topic(available, topic: str | None, flag: str = '--error-topic') -> str | None:
@@ -57,7 +57,7 @@ def resolve_topic(available, topic: str | None, flag: str = '--error-topic') -> 
     -------
     str or None
         ``topic`` itself if the bag has it; else the one topic ``/.../topic``;
-        else ``'/' + topic`` (the root namespace's: the caller reports it missing).
+        else ``topic`` (the caller reports it missing).
 
     Raises
     ------
@@ -74,7 +74,59 @@ def resolve_topic(available, topic: str | None, flag: str = '--error-topic') -> 
     if len(matches) > 1:
         raise BagError(f'{topic} is in {len(matches)} namespaces of the bag: '
                        f'{", ".join(matches)}; choose one with {flag}')
-    return matches[0] if matches else '/' + topic
+    return matches[0] if matches else topic
+
+
+def resolve_topics(available, chosen: dict, defaults: dict) -> tuple[dict, str | None]:
+    """
+    Resolve several topics of one analysis together, in one namespace.
+
+    Parameters
+    ----------
+    available : iterable of str
+        The bag's topics.
+    chosen : dict
+        Flag -> the topic given (relative, absolute, or None/'' for none).
+    defaults : dict
+        Flag -> its relative default (``cglp/error``): an absolute chosen
+        topic ending in it (``/axis2/cglp/error``) names the namespace the
+        relative ones are looked for in first.
+
+    Returns
+    -------
+    (dict, str or None)
+        Flag -> the bag's name (:func:`resolve_topic`), and the namespace of
+        the relative topics found ('' for the root; None: none or several).
+
+    Raises
+    ------
+    BagError
+        A relative topic in more than one namespace, none of them chosen.
+
+    Examples
+    --------
+    >>> bag = ['/a/cglp/error', '/b/cglp/error', '/a/cglp/ref', '/b/cglp/ref']
+    >>> resolve_topics(bag, {'--e': '/b/cglp/error', '--r': 'cglp/ref'},
+    ...                {'--e': 'cglp/error', '--r': 'cglp/ref'})
+    ({'--e': '/b/cglp/error', '--r': '/b/cglp/ref'}, '/b')
+
+    """
+    names = set(available)
+    # only a relative default can name a namespace (/diagnostics is everyone's)
+    given = {namespace_of(t, defaults[f]) for f, t in chosen.items()
+             if t and t.startswith('/') and not defaults.get(f, '/').startswith('/')
+             and t.endswith('/' + defaults[f])}
+    preferred = given.pop() if len(given) == 1 else None
+    out, spaces = {}, set()
+    for flag, topic in chosen.items():
+        if topic and not topic.startswith('/'):
+            near = f'{preferred}/{topic}' if preferred is not None else None
+            out[flag] = near if near in names else resolve_topic(names, topic, flag)
+            if out[flag] in names:
+                spaces.add(namespace_of(out[flag], topic))
+        else:
+            out[flag] = topic
+    return out, (spaces.pop() if len(spaces) == 1 else preferred)
 
 
 def namespace_of(resolved: str, topic: str) -> str:

@@ -582,20 +582,18 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         if pub is None:
             return ''
         topic = pub.topic_name
-        infos = self.get_publishers_info_by_topic(topic)
         own = (self.get_name(), self.get_namespace())
-        names, skipped_own = [], False
-        for info in infos:
-            # one entry is this node's publisher; a node of the same name elsewhere is another
-            if not skipped_own and (info.node_name, info.node_namespace) == own:
-                skipped_own = True
-                continue
-            ns = info.node_namespace.rstrip('/')
-            names.append(f'{ns}/{info.node_name}')
-        # the graph may not list our own publisher yet: the count is the other check
-        extra = self.count_publishers(topic) - 1
-        if not names and extra > 0:
-            names = [f'{extra} unnamed publisher(s)']
+        fqn = self.get_fully_qualified_name()
+        names, own_endpoints = set(), 0
+        for info in self.get_publishers_info_by_topic(topic):
+            if (info.node_name, info.node_namespace) == own:
+                own_endpoints += 1
+            else:
+                names.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
+        # This node's endpoints are its own -- the graph may still list the publisher
+        # a cleanup destroyed -- unless another node has this node's very name.
+        if own_endpoints > 1 and self.get_node_names_and_namespaces().count(own) > 1:
+            names.add(f'{fqn} (another node of this name)')
         others = ', '.join(sorted(names))
         if others != self.command_collision:
             self.command_collision = others

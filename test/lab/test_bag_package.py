@@ -151,7 +151,7 @@ def test_errors_name_the_file_and_message(tmp_path):
     k = np.arange(10)
     write_signal_bag(tmp_path / 'bag', {T.ERROR: (_stamps(k), np.zeros(10))})
     with pytest.raises(BagError, match=r'bag\.mcap \(chunk at byte \d+\): message 0 on '
-                                       r'/cglp/error: JointState has no position\[3\]'):
+                                       r'cglp/error: JointState has no position\[3\]'):
         read_signal(tmp_path / 'bag', T.ERROR, 'position[3]')
     with pytest.raises(BagError, match='not of the form'):
         read_signal(tmp_path / 'bag', T.ERROR, 'position[99999999999999999999]')

@@ -368,7 +368,7 @@ def test_readme_parameter_tables_are_generated_from_the_schema():
 def test_config_yaml_documents_the_recorder_too():
     import yaml
     data = yaml.safe_load((ROOT / 'config' / 'cglp.yaml').read_text())
-    recorder = data['recorder']['ros__parameters']
+    recorder = data[P.NODE_KEY_PREFIX + 'recorder']['ros__parameters']
     assert set(recorder) == {p.name for p in P.RECORDER}
     for p in P.RECORDER:
         assert recorder[p.name] == p.default, p.name

@@ -13,11 +13,17 @@
 # limitations under the License.
 
 """
-The lab-PC launch file's per-node overrides win over config/cglp.yaml.
+The lab-PC launch file: its per-node overrides win over config/cglp.yaml, in any namespace.
 
 launch_ros cannot run here; this checks the rcl rule the launch file relies
-on, with the files launch_ros would pass: the installed parameter file, then
-a file keyed by the node's full name (what ``namespace='/'`` produces).
+on, with the files launch_ros would pass: the installed parameter file (keyed
+``/**/stage_sim``), then a file keyed by the node's full name (what launch_ros
+writes for a node whose name and namespace are both given; launch_ros jazzy,
+``Node._create_params_file_from_dict``).  The launch file's own logic runs
+with launch/launch_ros stood in by recorders of the actions it builds, under
+the names and keywords of the Jazzy sources (``LifecycleNode(*, name,
+namespace, **kwargs)``, ``OnProcessExit(*, target_action, on_exit)``,
+``EmitEvent(*, event)``, ``Shutdown(*, reason)``).
 """
 from __future__ import annotations
 
@@ -30,7 +36,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _read_back(tmp_path, ros_domain_id, override_key):
+def _read_back(tmp_path, ros_domain_id, override_key, namespace='/'):
     rclpy = pytest.importorskip('rclpy')
     extra = tmp_path / 'extra.yaml'
     extra.write_text(yaml.safe_dump({override_key: {'ros__parameters': {
@@ -40,55 +46,75 @@ def _read_back(tmp_path, ros_domain_id, override_key):
                args=['--ros-args', '--params-file', str(ROOT / 'config' / 'cglp.yaml'),
                      '--params-file', str(extra)])
     try:
-        node = rclpy.create_node('stage_sim', context=context,
+        node = rclpy.create_node('stage_sim', namespace=namespace, context=context,
                                  automatically_declare_parameters_from_overrides=True)
         values = (node.get_parameter('wait_for_subscribers').value,
-                  node.get_parameter('duration').value)
+                  node.get_parameter('duration').value,
+                  node.get_parameter('clock_every').value)
         node.destroy_node()
         return values
     finally:
         rclpy.shutdown(context=context)
 
 
-def test_full_name_key_overrides_the_params_file(tmp_path, ros_domain_id):
-    assert _read_back(tmp_path, ros_domain_id, '/stage_sim') == (2, 5.0)
+@pytest.mark.parametrize('namespace', ['/', '/axis1', '/lab/axis2'])
+def test_full_name_key_overrides_the_params_file(tmp_path, ros_domain_id, namespace):
+    key = namespace.rstrip('/') + '/stage_sim'
+    # the file's /**/stage_sim section reaches the node in every namespace (clock_every
+    # is only there), and the full-name key wins over it
+    assert _read_back(tmp_path, ros_domain_id, key, namespace) == (2, 5.0, 1)
 
 
 def test_wildcard_key_would_lose_to_the_params_file(tmp_path, ros_domain_id):
-    # Why the launch file sets namespace='/': without it launch_ros writes "/**".
-    waits, _ = _read_back(tmp_path, ros_domain_id, '/**')
+    # Why the launch file names the node and its namespace: without, launch_ros writes "/**".
+    waits, _, _ = _read_back(tmp_path, ros_domain_id, '/**', '/axis1')
     assert waits == 1
 
 
-def test_launch_file_keys_overrides_by_full_name_and_types_duration():
-    tree = ast.parse((ROOT / 'launch' / 'cglp_stage.launch.py').read_text())
-    node_calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)
-                  and getattr(n.func, 'id', None) == 'Node']
-    assert node_calls
-    for call in node_calls:
-        kw = {k.arg: k.value for k in call.keywords}
-        assert isinstance(kw.get('namespace'), ast.Constant) and kw['namespace'].value == '/'
-    assert "ParameterValue(LaunchConfiguration('duration'), value_type=float)" in \
-        (ROOT / 'launch' / 'cglp_stage.launch.py').read_text()
+def test_params_file_keys_reach_namespaced_nodes():
+    data = yaml.safe_load((ROOT / 'config' / 'cglp.yaml').read_text())
+    assert set(data) == {'/**', '/**/controller', '/**/stage_sim', '/**/trajectory',
+                         '/**/recorder'}
+
+
+def test_launch_file_types_duration():
+    text = (ROOT / 'launch' / 'cglp_stage.launch.py').read_text()
+    assert "ParameterValue(LaunchConfiguration('duration'), value_type=float)" in text
+    tree = ast.parse(text)
+    declared = {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
+                and getattr(n.func, 'id', None) == 'DeclareLaunchArgument'}
+    assert {'namespace', 'use_sim_time', 'use_emulator', 'duration', 'mode'} <= declared
+
+
+class _Action:
+    """What a stood-in launch class was called with."""
+
+    def __init__(self, kind, *args, **kwargs):
+        self.kind, self.args, self.kwargs = kind, args, kwargs
+
+
+_STOOD_IN = ('LaunchDescription', 'DeclareLaunchArgument', 'OpaqueFunction', 'EmitEvent',
+             'RegisterEventHandler', 'OnProcessExit', 'Shutdown', 'LaunchConfiguration',
+             'Node', 'LifecycleNode', 'ParameterValue')
 
 
 def _launch_module(monkeypatch):
     """
     Load the launch file's module with launch/launch_ros stood in (not installed here).
 
-    Only the file's own logic runs: which amplifier limit the controller gets.
+    Only the file's own logic runs: which actions, with which arguments.
     """
     import importlib.util
     import sys
     import types
-    for name in ('launch', 'launch.actions', 'launch.substitutions', 'launch_ros',
-                 'launch_ros.actions', 'launch_ros.parameter_descriptions',
-                 'ament_index_python', 'ament_index_python.packages'):
+    for name in ('launch', 'launch.actions', 'launch.substitutions', 'launch.event_handlers',
+                 'launch.events', 'launch_ros', 'launch_ros.actions',
+                 'launch_ros.parameter_descriptions', 'ament_index_python',
+                 'ament_index_python.packages'):
         module = types.ModuleType(name)
-        for attr in ('LaunchDescription', 'DeclareLaunchArgument', 'OpaqueFunction',
-                     'LaunchConfiguration', 'Node', 'ParameterValue',
-                     'get_package_share_directory'):
-            setattr(module, attr, lambda *a, **k: (a, k))
+        for attr in _STOOD_IN:
+            setattr(module, attr, lambda *a, _kind=attr, **k: _Action(_kind, *a, **k))
+        module.get_package_share_directory = lambda package: '/share/' + package
         monkeypatch.setitem(sys.modules, name, module)
     spec = importlib.util.spec_from_file_location('cglp_launch',
                                                   ROOT / 'launch' / 'cglp_stage.launch.py')
@@ -97,16 +123,89 @@ def _launch_module(monkeypatch):
     return module
 
 
+def _context(**args):
+    import types
+    base = {'preset': 'spyder', 'mode': 'lockstep', 'duration': '2.0'}
+    return types.SimpleNamespace(launch_configurations={**base, **args})
+
+
 @pytest.mark.parametrize('args, limit', [
     ({'preset': 'spyder'}, 60.0), ({'preset': 'nominal'}, 0.0),
     ({'preset': 'spyder', 'amplifier_limit': '12.5'}, 12.5),
     ({'preset': 'nominal', 'amplifier_limit': ''}, 0.0)])
 def test_launch_gives_the_controller_the_stage_amplifier_limit(monkeypatch, args, limit):
-    import types
     module = _launch_module(monkeypatch)
-    context = types.SimpleNamespace(launch_configurations=args)
+    context = _context(**args)
     assert module._amplifier_limit(context) == limit
-    nodes = module._nodes(context)
-    by_name = {k['name']: k for _a, k in nodes}
-    assert by_name['controller']['parameters'][2] == {'amplifier_limit': limit}
+    nodes = [a for a in module._nodes(context) if a.kind in ('Node', 'LifecycleNode')]
+    by_name = {a.kwargs['name']: a.kwargs for a in nodes}
+    assert by_name['controller']['parameters'][2]['amplifier_limit'] == limit
     assert by_name['stage_sim']['parameters'][2]['preset'] == args['preset']
+
+
+@pytest.mark.parametrize('namespace, expected', [('', '/'), ('/', '/'), ('/axis1', '/axis1'),
+                                                 ('axis2', 'axis2'), ('/lab/axis3', '/lab/axis3')])
+def test_launch_namespaces_every_node_and_starts_the_controller_as_lifecycle_node(
+        monkeypatch, namespace, expected):
+    module = _launch_module(monkeypatch)
+    actions = module._nodes(_context(namespace=namespace))
+    nodes = {a.kwargs['name']: a for a in actions if a.kind in ('Node', 'LifecycleNode')}
+    assert list(nodes) == ['controller', 'stage_sim', 'trajectory', 'recorder']
+    # the lifecycle nodes of the package get launch_ros' LifecycleNode
+    from cglp_ros.nodes.controller import ControllerNode
+    from rclpy.lifecycle import LifecycleNode
+    assert issubclass(ControllerNode, LifecycleNode)
+    assert {n: a.kind for n, a in nodes.items()} == {
+        'controller': 'LifecycleNode', 'stage_sim': 'Node', 'trajectory': 'Node',
+        'recorder': 'Node'}
+    # name and namespace both given: launch_ros keys the override dicts by the full name
+    assert all(a.kwargs['namespace'] == expected for a in nodes.values())
+
+
+def test_launch_ends_with_the_run_only_when_it_has_a_length(monkeypatch):
+    module = _launch_module(monkeypatch)
+    actions = module._nodes(_context(duration='1.5'))
+    handlers = [a for a in actions if a.kind == 'RegisterEventHandler']
+    assert len(handlers) == 1
+    on_exit = handlers[0].args[0]
+    assert on_exit.kind == 'OnProcessExit'
+    controller = next(a for a in actions if a.kind == 'LifecycleNode')
+    assert on_exit.kwargs['target_action'] is controller
+    (emit,) = on_exit.kwargs['on_exit']
+    assert emit.kind == 'EmitEvent' and emit.kwargs['event'].kind == 'Shutdown'
+    # the controller is told to exit when the run is finished, so that exit comes
+    assert controller.kwargs['parameters'][2]['exit_when_finished'] is True
+    unlimited = module._nodes(_context(duration='0'))
+    assert not [a for a in unlimited if a.kind == 'RegisterEventHandler']
+    controller = next(a for a in unlimited if a.kind == 'LifecycleNode')
+    assert controller.kwargs['parameters'][2]['exit_when_finished'] is False
+
+
+def test_launch_without_the_emulator_and_with_sim_time(monkeypatch):
+    module = _launch_module(monkeypatch)
+    hardware = module._nodes(_context(use_emulator='false', namespace='/axis1'))
+    names = [a.kwargs['name'] for a in hardware if a.kind in ('Node', 'LifecycleNode')]
+    assert names == ['controller', 'trajectory', 'recorder']        # no stage_sim
+    sim = module._nodes(_context(use_sim_time='true'))
+    nodes = {a.kwargs['name']: a.kwargs for a in sim if a.kind in ('Node', 'LifecycleNode')}
+    assert all(kw['parameters'][1]['use_sim_time'] is True for kw in nodes.values())
+    assert nodes['stage_sim']['parameters'][2]['publish_sim_clock'] is True
+    plain = module._nodes(_context())
+    stage = next(a for a in plain if a.kwargs.get('name') == 'stage_sim')
+    assert stage.kwargs['parameters'][2]['publish_sim_clock'] is False
+    assert stage.kwargs['parameters'][1]['use_sim_time'] is False
+
+
+@pytest.mark.parametrize('args, match', [
+    ({'use_sim_time': 'true', 'mode': 'realtime'}, 'use_sim_time:=true needs mode:=lockstep'),
+    ({'use_sim_time': 'maybe'}, "use_sim_time:='maybe' must be true or false"),
+    ({'use_emulator': '2'}, "use_emulator:='2' must be true or false"),
+    ({'namespace': '/axis 1'}, "namespace:='/axis 1' is not a ROS namespace"),
+    ({'namespace': '/1axis'}, 'is not a ROS namespace'),
+    ({'namespace': '/a//b'}, 'is not a ROS namespace'),
+    ({'duration': '-1'}, "duration:='-1' must be a number of seconds >= 0"),
+    ({'duration': 'long'}, 'must be a number of seconds')])
+def test_launch_refuses_bad_arguments_naming_them(monkeypatch, args, match):
+    module = _launch_module(monkeypatch)
+    with pytest.raises(ValueError, match=match):
+        module._nodes(_context(**args))

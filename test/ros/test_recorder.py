@@ -69,7 +69,9 @@ class Recorder:
         return ''.join(self.lines)
 
     def wait_matched(self, topics, timeout=20.0):
-        _wait(lambda: all(f'matched 1 publisher(s) on {t}' in self.log for t in topics)
+        # the recorder logs the fully qualified names (relative ones in its namespace, /)
+        full = [t if t.startswith('/') else '/' + t for t in topics]
+        _wait(lambda: all(f'matched 1 publisher(s) on {t}' in self.log for t in full)
               or self.proc.poll() is not None, timeout, f'recorder to match {topics}')
         assert self.proc.poll() is None, self.log
 
@@ -147,7 +149,7 @@ def _check_complete_bag(bag: Path, n: int, n_diag: int, storage: str, node):
     assert (splits[0] / f'split_0000.{"mcap" if storage == "mcap" else "db3"}').is_file()
     with Reader(splits[0]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-        assert counts == {**dict.fromkeys(JS_TOPICS, n), T.DIAGNOSTICS: n_diag}
+        assert counts == {**dict.fromkeys(['/' + t for t in JS_TOPICS], n), T.DIAGNOSTICS: n_diag}
         assert reader.message_count == 4 * n + n_diag
         for c in reader.connections:      # definitions and hashes, as ros2 bag needs them
             assert c.msgdef.data.startswith('std_msgs/Header header')
@@ -302,12 +304,12 @@ def test_bag_recorder_in_process(tmp_path, ros_context):
     pub = node.create_publisher(JointState, T.ERROR, T.data_qos())
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    _wait(lambda: executor.spin_once(timeout_sec=0.01) or rec.matched[T.ERROR] == 1, 10,
+    _wait(lambda: executor.spin_once(timeout_sec=0.01) or rec.matched['/' + T.ERROR] == 1, 10,
           'in-process match')
     e, _ = _values(50)
     for k in range(50):
         pub.publish(_joint_state(k + 10_000, float(e[k])))
-    _wait(lambda: executor.spin_once(timeout_sec=0.01) or rec.counts[T.ERROR] == 50, 10,
+    _wait(lambda: executor.spin_once(timeout_sec=0.01) or rec.counts['/' + T.ERROR] == 50, 10,
           'all messages')
     rec.destroy()
     rec.close()                                     # idempotent
@@ -316,7 +318,8 @@ def test_bag_recorder_in_process(tmp_path, ros_context):
     from rosbags.rosbag2 import Reader
     with Reader(tmp_path / 'bag' / 'split_0000') as reader:
         stamps = [t for _, t, _ in reader.messages()]
-        assert {c.topic: c.msgcount for c in reader.connections} == {T.ERROR: 50, '/extra': 0}
+        assert {c.topic: c.msgcount for c in reader.connections} == {'/' + T.ERROR: 50,
+                                                                  '/extra': 0}
     # stamp_source=header: bag time is the sample time k/fs
     assert stamps == [(k + 10_000) * 1_000_000_000 // FS for k in range(50)]
 

@@ -152,13 +152,14 @@ def test_config_yaml_is_generated_from_the_table():
     assert text == P.yaml_text(), 'regenerate: python -m cglp_ros.params --yaml > config/cglp.yaml'
     import yaml
     data = yaml.safe_load(text)
-    assert set(data) == {'/**', 'controller', 'stage_sim', 'trajectory', 'recorder'}
+    assert set(data) == {'/**', '/**/controller', '/**/stage_sim', '/**/trajectory',
+                         '/**/recorder'}
     for name, table in (('controller', P.CONTROLLER), ('stage_sim', P.STAGE),
                         ('trajectory', P.TRAJECTORY)):
-        keys = set(data[name]['ros__parameters']) | set(data['/**']['ros__parameters'])
+        keys = set(data['/**/' + name]['ros__parameters']) | set(data['/**']['ros__parameters'])
         missing = {p.name for p in table} - keys - set(P.STAGE_EFFECTS)
         assert not missing, (name, missing)
-        for key, value in data[name]['ros__parameters'].items():
+        for key, value in data['/**/' + name]['ros__parameters'].items():
             p = P.by_name(table)[key]
             assert P.check_value(p, value) is None, (key, value)
 

@@ -1,0 +1,119 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+Namespaces separate axes: two lockstep bringups at once, each on its own topics.
+
+``/axis1`` and ``/axis2`` run in one ROS domain at the same time with
+different gammas.  Each run must be the offline simulation of its own gamma,
+bit for bit, with exactly its own samples: had the topics been shared, each
+controller would see the other stage's encoder and each monitor/recorder twice
+the samples (and the two e_RMS would not be the two offline ones).
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+from cglp_core.design import design_from_params
+from cglp_core.sim.experiment import ExperimentConfig
+from cglp_ros.bringup import read_bag_signal, run_lockstep
+from cglp_ros.lab.experiments import run_experiment
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+pytestmark = pytest.mark.timeout(300)
+
+ELEMENT, TEST, STAGE, DURATION = 'cglp-gfore', 'tracking', 'spyder', 0.3
+AXES = {'/axis1': 0.3, '/axis2': 0.7}
+
+
+def _rms(e) -> float:
+    return float(np.sqrt(np.mean(np.square(e))))
+
+
+def _run_axes_at_once(domain_id, tmp_path) -> dict:
+    """Run one lockstep bringup per axis, each in its own thread, all at once."""
+    results, errors = {}, {}
+    start = threading.Barrier(len(AXES))
+
+    def run(namespace, gamma):
+        try:
+            start.wait()
+            t0 = time.monotonic()
+            res = run_lockstep(ELEMENT, gamma, TEST, DURATION, stage=STAGE,
+                               bag_path=tmp_path / namespace.strip('/'), domain_id=domain_id,
+                               namespace=namespace, timeout_s=240.0)
+            results[namespace] = (res, t0, time.monotonic())
+        except BaseException as exc:  # noqa: BLE001 - reported by the test thread
+            errors[namespace] = exc
+
+    threads = [threading.Thread(target=run, args=item) for item in AXES.items()]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    return results
+
+
+def test_two_axes_at_once_each_get_exactly_their_own_run(ros_domain_id, tmp_path):
+    from cglp_ros.bag import analyze_bag, open_bag
+    n = int(round(DURATION * 10e3))
+    results = _run_axes_at_once(ros_domain_id, tmp_path)
+    # at the same time: each run started before the other ended
+    assert max(t0 for _, t0, _ in results.values()) < min(t1 for _, _, t1 in results.values())
+    offline = {ns: run_experiment(design_from_params(ELEMENT, gamma),
+                                  ExperimentConfig(test=TEST, duration=DURATION, stage=STAGE))
+               for ns, gamma in AXES.items()}
+    # the two gammas give different errors, so a mix-up could not pass unnoticed
+    assert abs(_rms(offline['/axis1'].e) - _rms(offline['/axis2'].e)) > \
+        0.01 * _rms(offline['/axis1'].e)
+    for ns, (res, t0, t1) in results.items():
+        ref = offline[ns]
+        other = next(o for o in AXES if o != ns)
+        assert ref.samples == n and res.samples == n, (ns, res.samples)   # no duplicates
+        assert res.controller_state == 'active'
+        np.testing.assert_allclose(res.e, ref.e, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(res.u, ref.u)
+        assert all(name.startswith(ns + '/') for name in res.diagnostics), res.diagnostics
+        assert res.diagnostics[f'{ns}/controller: control loop'][2]['gamma'] == \
+            f'{AXES[ns]:g}'
+        # the recorder of the axis: its own fully qualified topics, each sample once
+        bag = tmp_path / ns.strip('/')
+        topics = open_bag(bag).topics()
+        assert f'{ns}/cglp/error' in topics and not any(t.startswith(other) for t in topics)
+        k, e_bag = read_bag_signal(bag)                     # relative default, found by suffix
+        np.testing.assert_array_equal(k, np.arange(n))
+        np.testing.assert_allclose(e_bag, ref.e, rtol=0, atol=1e-9)
+        a = analyze_bag(bag)
+        assert a.topics_used == [f'{ns}/cglp/error'] and a.samples == n
+        assert a.duplicates == 0 and a.missing_samples == 0
+        assert a.e_rms_nm == pytest.approx(_rms(ref.e) * 1e9, rel=1e-9)
+        # /diagnostics is shared; the analysis counts this axis's nodes only
+        names = {entry['name'] for entry in a.diagnostics['entries']}
+        assert names and all(name.startswith(ns + '/') for name in names), names
+        print(f'{ns}: gamma {AXES[ns]:g}, e_RMS {a.e_rms_nm:.4f} nm (offline '
+              f'{_rms(ref.e) * 1e9:.4f} nm), {res.samples} samples, loop {res.wall_s:.2f} s, '
+              f'run_lockstep {t1 - t0:.2f} s wall')
+
+
+def test_a_bad_namespace_is_one_clear_error_before_ros_starts():
+    from cglp_core.errors import ParameterError
+    for bad in ('/axis 1', '/1axis', 'a//b', 7):
+        with pytest.raises(ParameterError, match='namespace'):
+            run_lockstep(ELEMENT, 0.5, TEST, 0.01, namespace=bad)
