@@ -67,13 +67,13 @@ class LockstepResult:
     samples : int
         Samples closed by the controller (errors received).
     e : ndarray
-        Error e_k = r_k - y_k (m) for k = 0 .. samples-1, from ``/cglp/error``.
+        Error e_k = r_k - y_k (m) for k = 0 .. samples-1, from ``cglp/error``.
     wall_s : float
         Wall time of the loop (stage start to last error), s.
     bag : Path or None
         The recorder's bag directory.
     u : ndarray
-        Command u_k (V) from ``/cglp/command`` (the command actually sent).
+        Command u_k (V) from ``cglp/command`` (the command actually sent).
     controller_state : str
         Lifecycle state at the end (``inactive`` after a divergence).
     diagnostics : dict

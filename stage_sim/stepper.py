@@ -17,9 +17,9 @@ The stage's side of the sample protocol without ROS: commands in, samples out.
 
 :class:`StageStepper` drives a :class:`stage_sim.physics.Stage` by the rules
 of the ``stage_sim`` node, as plain method calls (times are arguments, so
-tests decide when a stall happens); the node only decodes ``/cglp/command``,
+tests decide when a stall happens); the node only decodes ``cglp/command``,
 calls the stepper and publishes the :class:`Sample` it returns on
-``/cglp/encoder`` (stamped k).
+``cglp/encoder`` (stamped k).
 
 Modes
     *lockstep*: :meth:`~StageStepper.start` gives y_0; a command stamped with

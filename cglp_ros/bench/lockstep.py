@@ -27,7 +27,7 @@ Figures (wall-clock, noisy on a shared 2-core machine; each rate is the best of
     stage_sim, controller and trajectory as three processes (``python -m``),
     errors collected here.
 ``lockstep_multiprocess_clock20_per_s``
-    the same with /clock every 20 samples (``clock_every``): the trajectory
+    the same with cglp/clock every 20 samples (``clock_every``): the trajectory
     process wakes 20x less often, leaving the two cores to the stage/controller.
 ``latency_p50_us``, ``latency_p99_us``
     real-time mode (in process, stage on a 10 kHz steady timer): wall time from

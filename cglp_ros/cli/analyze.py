@@ -17,8 +17,12 @@
 
 BAG is a rosbag2 bag directory, a recorder output directory with split_NNNN
 bags, or a bare .mcap/.db3 file.  The rt_controller's batched telemetry
-(``/cglp/rt/telemetry``) is unpacked into its samples; skipped deadlines,
-missed deadlines, faults and gamma switches are reported.  Bad input (not a
+(``cglp/rt/telemetry``) is unpacked into its samples; skipped deadlines,
+missed deadlines, faults and gamma switches are reported.  The default topics
+are relative: a bag recorded under a namespace (``/axis1/cglp/error``) is
+found by suffix, and its ``/diagnostics`` are tallied for that namespace's
+nodes only; a bag of several namespaces is a one-line error naming them and
+``--error-topic``.  Bad input (not a
 bag, truncated, missing topic, empty, a malformed telemetry batch) is a
 one-line error with exit status 2; ``--recover`` analyses what a truncated
 bag still holds and skips malformed telemetry batches, noting each.
@@ -38,7 +42,10 @@ def register(sub) -> None:
                     'reference - position aligned by stamp.')
     p.add_argument('bags', nargs='+', metavar='BAG',
                    help='bag directory, recorder directory with splits, or .mcap/.db3 file')
-    p.add_argument('--error-topic', default=T.ERROR, help=f'default {T.ERROR}')
+    p.add_argument('--error-topic', default=T.ERROR,
+                   help=f'default {T.ERROR}: a relative name is found in the one namespace of '
+                        'the bag that has it (/axis1/cglp/error); give the full name when the '
+                        'bag holds several axes')
     p.add_argument('--telemetry-topic', default=T.RT_TELEMETRY,
                    help=f'batched rt_controller telemetry, default {T.RT_TELEMETRY}; "" to skip')
     p.add_argument('--reference-topic', default=T.REFERENCE, help=f'default {T.REFERENCE}')

@@ -24,6 +24,7 @@ the samples (and the two e_RMS would not be the two offline ones).
 """
 from __future__ import annotations
 
+from pathlib import Path
 import threading
 import time
 
@@ -37,6 +38,7 @@ import pytest
 pytest.importorskip('rclpy')
 
 pytestmark = pytest.mark.timeout(300)
+ROOT = Path(__file__).resolve().parents[2]
 
 ELEMENT, TEST, STAGE, DURATION = 'cglp-gfore', 'tracking', 'spyder', 0.3
 AXES = {'/axis1': 0.3, '/axis2': 0.7}
@@ -117,3 +119,87 @@ def test_a_bad_namespace_is_one_clear_error_before_ros_starts():
     for bad in ('/axis 1', '/1axis', 'a//b', 7):
         with pytest.raises(ParameterError, match='namespace'):
             run_lockstep(ELEMENT, 0.5, TEST, 0.01, namespace=bad)
+
+
+def _launch_overrides(monkeypatch, namespace, duration):
+    """Return the launch file's per-node parameters, as the files launch_ros would write."""
+    import importlib.util
+    # the launch test's stand-ins for launch/launch_ros (loaded from its file)
+    spec = importlib.util.spec_from_file_location('launch_test',
+                                                  ROOT / 'test' / 'ros' / 'test_launch_params.py')
+    launch_test = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(launch_test)
+    module = launch_test._launch_module(monkeypatch)
+    actions = module._nodes(launch_test._context(namespace=namespace, duration=str(duration)))
+    out = {}
+    for action in actions:
+        if action.kind in ('Node', 'LifecycleNode'):
+            _file, _launch_values, extra = action.kwargs['parameters']
+            name = action.kwargs['name']
+            key = f'{action.kwargs["namespace"].rstrip("/")}/{name}'    # the full node name
+            out[name] = {key: {'ros__parameters': {
+                'mode': 'lockstep', 'duration': float(duration), 'use_sim_time': False,
+                **extra}}}
+    return out
+
+
+def test_launched_processes_of_an_axis_end_with_the_run(monkeypatch, ros_context, tmp_path):
+    """
+    The processes a launch under /axis1 starts, with its parameters: the controller exits.
+
+    Each node runs as ``python -m`` with the installed-style parameter file and a
+    second file keyed by its full name holding what the launch file sets
+    (launch_ros writes exactly that for a node with a name and a namespace).
+    Its exit is what the launch file's OnProcessExit turns into a Shutdown.
+    """
+    import os
+    import subprocess
+    import sys
+
+    from cglp_ros.bringup import _Monitor
+    from cglp_ros.nodes.common import make_executor, stop_processes
+    from cglp_ros.wire import topics as T
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    import yaml
+
+    namespace, duration, n = '/axis1', 0.2, 2000
+    overrides = _launch_overrides(monkeypatch, namespace, duration)
+    # the monitor must be matched by the controller before the first sample (loaded VM)
+    overrides['stage_sim'][f'{namespace}/stage_sim']['ros__parameters']['start_settle_s'] = 2.0
+    modules = {'controller': 'cglp_ros.nodes.controller', 'stage_sim': 'cglp_ros.nodes.stage',
+               'trajectory': 'cglp_ros.nodes.trajectory'}
+    node = Node('launch_test_monitor', namespace=namespace, context=ros_context)
+    mon = _Monitor(node, 1e4, n, collect_u=True)
+    # stands in for the recorder the launch also starts (stage and trajectory wait for 2)
+    node.create_subscription(JointState, T.ENCODER, lambda m: None, T.data_qos())
+    node.create_subscription(JointState, T.REFERENCE, lambda m: None, T.data_qos())
+    executor = make_executor(ros_context)
+    executor.add_node(node)
+    log = open(tmp_path / 'nodes.log', 'w')
+    procs = {}
+    try:
+        for name, module in modules.items():
+            extra = tmp_path / f'{name}.yaml'
+            extra.write_text(yaml.safe_dump(overrides[name]))
+            procs[name] = subprocess.Popen(
+                [sys.executable, '-m', module, '--ros-args', '-r', f'__ns:={namespace}',
+                 '--params-file', str(ROOT / 'config' / 'cglp.yaml'), '--params-file',
+                 str(extra)], cwd=ROOT, env=dict(os.environ), stdout=log,
+                stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 180
+        while procs['controller'].poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        text = (tmp_path / 'nodes.log').read_text()
+        assert procs['controller'].poll() == 0, text[-3000:]            # by itself, cleanly
+        assert 'exit_when_finished' in text
+        assert procs['stage_sim'].poll() is None and procs['trajectory'].poll() is None
+        assert mon.count == n, text[-3000:]
+    finally:
+        stop_processes(list(procs.values()))
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        log.close()
+    ref = run_experiment(design_from_params('cglp-gfore', 0.5),
+                         ExperimentConfig(test='tracking', duration=duration, stage='spyder'))
+    np.testing.assert_allclose(mon.e, ref.e, rtol=0, atol=1e-9)

@@ -318,8 +318,8 @@ def test_bag_recorder_in_process(tmp_path, ros_context):
     from rosbags.rosbag2 import Reader
     with Reader(tmp_path / 'bag' / 'split_0000') as reader:
         stamps = [t for _, t, _ in reader.messages()]
-        assert {c.topic: c.msgcount for c in reader.connections} == {'/' + T.ERROR: 50,
-                                                                  '/extra': 0}
+        assert {c.topic: c.msgcount for c in reader.connections} == {
+            '/' + T.ERROR: 50, '/extra': 0}
     # stamp_source=header: bag time is the sample time k/fs
     assert stamps == [(k + 10_000) * 1_000_000_000 // FS for k in range(50)]
 
