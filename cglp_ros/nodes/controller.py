@@ -107,6 +107,8 @@ COLLISION_TASK = 'command topic'
 #: Time between the end of the run and the exit (exit_when_finished): the last
 #: /diagnostics and messages in flight reach the recorder first.
 EXIT_LINGER_S = 0.5
+#: The node name rmw gives an endpoint whose node it has not discovered yet.
+UNKNOWN_NODE_NAME = '_NODE_NAME_UNKNOWN_'
 _LEVELS = {0: OK, 1: WARN, 2: ERROR}
 #: Minimum time between two log lines of the same fault kind, s (diagnostics are not throttled).
 LOG_THROTTLE_S = 1.0
@@ -283,7 +285,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state) -> TransitionCallbackReturn:
-        refusal = self.on_activate_refusal()
+        refusal = self._activation_refusal()
         if refusal:                       # FAILURE: stay inactive, nothing published
             self.get_logger().error(refusal)
             self._transition_fault = refusal
@@ -298,7 +300,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             return TransitionCallbackReturn.ERROR
         return TransitionCallbackReturn.SUCCESS
 
-    def on_activate_refusal(self) -> str:
+    def _activation_refusal(self) -> str:
         """Say why activation must be refused (another controller on the axis), or ''."""
         others = self.check_command_collision()
         if not others:
@@ -579,7 +581,8 @@ class ControllerNode(TransitionGuard, LifecycleNode):
 
         """
         pub = self.command_pub
-        if pub is None:
+        if pub is None:                       # unconfigured: no command topic of its own
+            self.command_collision = ''
             return ''
         topic = pub.topic_name
         own = (self.get_name(), self.get_namespace())
@@ -588,6 +591,9 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         for info in self.get_publishers_info_by_topic(topic):
             if (info.node_name, info.node_namespace) == own:
                 own_endpoints += 1
+            elif info.node_name == UNKNOWN_NODE_NAME:
+                # DDS may announce an endpoint before its participant's node names
+                names.add('a node not discovered yet')
             else:
                 names.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
         # This node's endpoints are its own -- the graph may still list the publisher
