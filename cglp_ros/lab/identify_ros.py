@@ -18,7 +18,7 @@ Identification over ROS, the ROS-free half: node parameters to a plan, a bag to 
 The ``identifier`` node (:mod:`cglp_ros.nodes.identifier`) plans its
 excitation with :func:`setup_from_params` -- :func:`cglp_ros.lab.identify.prepare`,
 the offline planner and limit check -- and publishes the settings that
-define the plan on ``/diagnostics`` (status :data:`DIAG_NAME`,
+define the plan on ``/diagnostics`` (task :data:`DIAG_TASK`,
 :func:`plan_values`).  The recorder keeps them with the command, encoder and
 reference topics, so :func:`identify_from_bag` re-plans the same excitation
 from the bag alone, checks that the recorded excitation is that plan and
@@ -44,13 +44,15 @@ from cglp_ros.lab.identify import estimate_record, IdentificationSetup, prepare
 from cglp_ros.wire import topics as T
 import numpy as np
 
-__all__ = ['DIAG_NAME', 'stage_limits', 'setup_from_params', 'plan_values',
+__all__ = ['DIAG_TASK', 'stage_limits', 'setup_from_params', 'plan_values',
            'identify_from_bag', 'record_from_bag']
 
-#: ``/diagnostics`` status name of the identifier node.
-DIAG_NAME = 'cglp identifier'
-#: The stage_sim node's status name (its end-stop count is read from the bag).
-STAGE_DIAG_NAME = 'cglp stage_sim'
+#: ``/diagnostics`` task of the identifier node: its status is named
+#: ``"<fully qualified node name>: identification"`` (diagnostic_updater's convention).
+DIAG_TASK = 'identification'
+#: The stage_sim node's task (``cglp_ros.nodes.stage.DIAG_TASK``, a layer above this
+#: one); its end-stop count is read from the bag.
+STAGE_DIAG_TASK = 'stage'
 #: The diagnostics keys that define the plan (with :func:`_parse` types).
 PLAN_KEYS = {'sample_rate_hz': float, 'excitation': str, 'amplitude_v': float,
              'f_min_hz': float, 'f_max_hz': float, 'duration_s': float, 'points': int,
@@ -142,9 +144,22 @@ def _parse(values: dict, where: str) -> dict:
     out = {}
     for key, conv in PLAN_KEYS.items():
         if key not in values:
-            raise InputError(f'{where}: the {DIAG_NAME} status has no {key!r}')
+            raise InputError(f'{where}: the {DIAG_TASK!r} status has no {key!r}')
         out[key] = conv(values[key])
     return out
+
+
+def _task_status(statuses: dict, task: str, path) -> tuple[str, dict] | None:
+    """
+    Find the one status of ``task`` (named ``"<node>: <task>"``) among ``statuses``.
+
+    Several nodes with that task (several axes in one bag) is an error naming them.
+    """
+    names = sorted(name for name in statuses if name.endswith(f': {task}'))
+    if len(names) > 1:
+        raise InputError(f'{path}: {len(names)} nodes report {task!r} ({", ".join(names)}): '
+                         f'record one axis per bag')
+    return (names[0], statuses[names[0]]) if names else None
 
 
 def _statuses(path) -> dict:
@@ -205,10 +220,11 @@ def record_from_bag(path, encoder_topic: str = T.ENCODER, command_topic: str = T
     """
     from cglp_ros.bag.reader import open_bag
     statuses = _statuses(path)
-    if DIAG_NAME not in statuses:
-        raise InputError(f'{path}: no {DIAG_NAME!r} status on {T.DIAGNOSTICS}: not a record '
+    found = _task_status(statuses, DIAG_TASK, path)
+    if found is None:
+        raise InputError(f'{path}: no {DIAG_TASK!r} status on {T.DIAGNOSTICS}: not a record '
                          f'of the identifier node (the recorder must record {T.DIAGNOSTICS})')
-    status = statuses[DIAG_NAME]
+    _, status = found
     settings = _parse(status, str(path))
     if 'first_sample' not in status:
         raise InputError(f'{path}: the identifier never started exciting the stage (its '
@@ -226,7 +242,8 @@ def record_from_bag(path, encoder_topic: str = T.ENCODER, command_topic: str = T
         excitation, miss_d = _by_sample(bag.signal(reference_topic, 'effort[0]', recover=True),
                                         fs, k0, n, f'feedforward ({reference_topic})',
                                         hold=True)
-    hits = statuses.get(STAGE_DIAG_NAME, {}).get('end_stop_hits', '0')
+    stage = _task_status(statuses, STAGE_DIAG_TASK, path)
+    hits = stage[1].get('end_stop_hits', '0') if stage else '0'
     return {'settings': settings, 'first_sample': k0, 'command': command,
             'position': position, 'excitation': excitation,
             'missing': {'command': miss_u, 'encoder': miss_y, 'excitation': miss_d},

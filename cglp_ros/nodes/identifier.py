@@ -44,7 +44,7 @@ than the identifier's by a sample, or 0): a controller that ends its run
 commands 0 V, and that sample would be part of the record.
 
 The recorder records the command, encoder and reference topics and
-``/diagnostics``, where this node's status (:data:`DIAG_NAME`) carries the
+``/diagnostics``, where this node's status (:data:`DIAG_TASK`) carries the
 settings that define the plan; ``cglp identify --from-bag BAG`` estimates the
 FRF from that bag (:func:`cglp_ros.lab.identify_ros.identify_from_bag`).
 """
@@ -54,7 +54,7 @@ import sys
 import time
 
 from cglp_ros import params as P
-from cglp_ros.lab.identify_ros import DIAG_NAME, plan_values, setup_from_params, stage_limits
+from cglp_ros.lab.identify_ros import DIAG_TASK, plan_values, setup_from_params, stage_limits
 from cglp_ros.nodes.common import diagnostic_array, ERROR, node_main, OK, raw_publisher
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import decode_clock, joint_decoder, joint_encoder
@@ -246,7 +246,7 @@ class IdentifierNode(Node):
             level = ERROR if self.refused else OK
             message = self.refused or values['state']
         k = max(self.last_k, 0)
-        self.diag_pub.publish(diagnostic_array(self, DIAG_NAME, level, message, values,
+        self.diag_pub.publish(diagnostic_array(self, DIAG_TASK, level, message, values,
                                                split_stamp(stamp_ns(k, self.fs))))
 
     def close(self) -> None:

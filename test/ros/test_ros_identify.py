@@ -186,4 +186,4 @@ def test_experiment_designed_on_the_identified_frf(ros_domain_id, tmp_path, requ
     capsys.readouterr()
     assert main(['identify', '--from-bag', str(out / 'bags' / 'linear_g1.0_tracking')]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "no 'cglp identifier' status" in err
+    assert len(err.splitlines()) == 1 and "no 'identification' status" in err
