@@ -30,6 +30,7 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+from cglp_ros import params as P
 import pytest
 import yaml
 
@@ -73,8 +74,7 @@ def test_wildcard_key_would_lose_to_the_params_file(tmp_path, ros_domain_id):
 
 def test_params_file_keys_reach_namespaced_nodes():
     data = yaml.safe_load((ROOT / 'config' / 'cglp.yaml').read_text())
-    assert set(data) == {'/**', '/**/controller', '/**/stage_sim', '/**/trajectory',
-                         '/**/recorder'}
+    assert set(data) == {'/**'} | {f'/**/{node}' for node in P.TABLES}
 
 
 def test_launch_file_types_duration():
