@@ -121,7 +121,7 @@ class Param:
         there, leaving the flag out is how one says "no value".
     int_ok : bool
         A double that also takes an integer (``dynamic_typing``), for values a
-        user writes by hand, e.g. ``split_seconds:=2``.
+        user writes by hand, e.g. ``max_bag_duration:=2``.
     check : callable, optional
         ``check(value) -> problem or None`` for rules a range cannot express.
 
@@ -446,18 +446,29 @@ TRAJECTORY = _common(RESTART, _TRAJECTORY_FIXED) + (
        unit='s', **_TF),
 )
 
-#: The longest split the recorder accepts (one day of wall time).
-MAX_SPLIT_SECONDS = 24 * 3600.0
-#: The shortest non-zero split: a timer much faster would spend the recorder on splitting.
-MIN_SPLIT_SECONDS = 0.01
+#: The longest storage file the recorder accepts (one day of wall time).
+MAX_BAG_DURATION = 24 * 3600.0
+#: The shortest non-zero file duration: a timer much faster would spend the recorder on splitting.
+MIN_BAG_DURATION = 0.01
+#: The smallest non-zero size limit: one mcap chunk is up to 1 MiB, sqlite3 pages 4 KiB.
+MIN_BAG_SIZE = 4096
+#: The largest size limit (1 TB).
+MAX_BAG_SIZE = 10 ** 12
 
 
-def _split_seconds_problem(value) -> str | None:
-    # 0 switches splitting off; in between 0 and the minimum there is nothing sensible.
+def _max_bag_duration_problem(value) -> str | None:
+    # 0 switches duration splitting off; in between 0 and the minimum there is nothing sensible.
     if isinstance(value, (int, float)) and not isinstance(value, bool) \
-            and 0.0 < value < MIN_SPLIT_SECONDS:
-        return (f'{value:g} is out of range: 0 (no splitting) or '
-                f'{MIN_SPLIT_SECONDS:g}..{MAX_SPLIT_SECONDS:g} s')
+            and 0.0 < value < MIN_BAG_DURATION:
+        return (f'{value:g} is out of range: 0 (no splitting by duration) or '
+                f'{MIN_BAG_DURATION:g}..{MAX_BAG_DURATION:g} s')
+    return None
+
+
+def _max_bag_size_problem(value) -> str | None:
+    if isinstance(value, int) and not isinstance(value, bool) and 0 < value < MIN_BAG_SIZE:
+        return (f'{value} is out of range: 0 (no splitting by size) or '
+                f'{MIN_BAG_SIZE}..{MAX_BAG_SIZE} bytes')
     return None
 
 
@@ -467,10 +478,13 @@ RECORDER = (
     _p('bag_path', '', 'output directory (must be absent or empty); "" = '
        'cglp_bag_<date> in the working directory', **_RF),
     _p('storage', STORAGES[0], 'rosbag2 storage plugin', choices=STORAGES, **_RF),
-    _p('split_seconds', 1.0, 'close the open split and start a new one every this many '
-       'seconds of wall time (bounds what a SIGKILL can lose); 0 = one split', 0.0,
-       MAX_SPLIT_SECONDS, unit='s', int_ok=True, check=_split_seconds_problem,
-       **_RF),
+    _p('max_bag_duration', 1.0, 'close the open storage file of the bag and start the next '
+       'one every this many seconds of wall time (bounds what a SIGKILL can lose); '
+       '0 = no splitting by duration', 0.0, MAX_BAG_DURATION, unit='s', int_ok=True,
+       check=_max_bag_duration_problem, **_RF),
+    _p('max_bag_size', 0, 'also close the open storage file once it holds this many bytes '
+       '(as ros2 bag record --max-bag-size); 0 = no splitting by size', 0, MAX_BAG_SIZE,
+       unit='B', check=_max_bag_size_problem, **_RF),
     _p('topics', list(T.RECORDED), 'topics to record: TOPIC (a cglp topic) or '
        'TOPIC=pkg/msg/Type', **_RF),
     _p('stamp_source', STAMP_SOURCES[0], 'bag timestamps: receive = the receive time (as '

@@ -155,8 +155,10 @@ recorder:
     bag_path: ""
     # rosbag2 storage plugin (mcap | sqlite3)
     storage: "mcap"
-    # close the open split and start a new one every this many seconds of wall time (bounds what a SIGKILL can lose); 0 = one split ([0, 86400], s)
-    split_seconds: 1.0
+    # close the open storage file of the bag and start the next one every this many seconds of wall time (bounds what a SIGKILL can lose); 0 = no splitting by duration ([0, 86400], s)
+    max_bag_duration: 1.0
+    # also close the open storage file once it holds this many bytes (as ros2 bag record --max-bag-size); 0 = no splitting by size ([0, 1e+12], B)
+    max_bag_size: 0
     # topics to record: TOPIC (a cglp topic) or TOPIC=pkg/msg/Type
     topics: ["/cglp/error", "/cglp/reference", "/cglp/encoder", "/cglp/command", "/diagnostics"]
     # bag timestamps: receive = the receive time (as ros2 bag record); header = the header stamp (the sample time k/fs) (receive | header)

@@ -18,11 +18,18 @@ The one way cglp reads bags: :func:`open_bag`, :func:`read_signal`, :func:`read_
 Accepted inputs (``path``):
 
 * a rosbag2 bag directory (``metadata.yaml`` + ``.mcap`` or ``.db3`` files),
-  written by the ``recorder`` node, by ``ros2 bag record`` or by rosbags;
-* a recorder output directory whose subdirectories are bags (``split_0000/``,
-  ``split_0001/``, ...), read in name order as one recording;
+  written by the ``recorder`` node (``<name>_0.mcap``, ``<name>_1.mcap``,
+  ...), by ``ros2 bag record`` or by rosbags;
+* an older recorder output directory whose subdirectories are bags
+  (``split_0000/``, ``split_0001/``, ...), read in name order as one recording;
 * a bare ``.mcap`` or ``.db3`` file, or a bag directory whose
   ``metadata.yaml`` is missing (recorder killed): these are *truncated* inputs.
+
+A bag directory is checked against its metadata.yaml: every listed file
+present, listed once and holding the messages its ``files:`` entry and the
+per-topic counts say; a storage file in the directory that metadata.yaml
+does not list (the file open when the recorder was killed, or one copied in)
+is read too and noted.
 
 Reading never raises for missing or damaged data: :class:`BagContents` lists
 what is missing in ``notes`` (naming the file, chunk or row), and
@@ -194,13 +201,14 @@ def split_gaps(path: Path) -> list[str]:
                      f'{" ..." if len(missing) > 5 else ""}; the recorder numbers them '
                      f'0..{max(splits)} without holes)')
     for i, d in sorted(splits.items()):
-        if not (d / 'metadata.yaml').is_file() and not _storage_files(d):
+        if not (d / 'metadata.yaml').is_file() and not storage_files(d):
             notes.append(f'{d}: empty split directory (the writer stopped before anything '
                          'reached the disk)')
     return notes
 
 
-def _storage_files(d: Path) -> list[Path]:
+def storage_files(d: Path) -> list[Path]:
+    """List the ``.mcap`` / ``.db3`` files of a directory in natural order (``x_2`` < ``x_10``)."""
     return sorted([p for p in d.iterdir() if p.is_file() and p.suffix in ('.mcap', '.db3')],
                   key=_natural_key)
 
@@ -221,11 +229,11 @@ def bag_units(path: Path) -> list[BagUnit]:
     meta = path / 'metadata.yaml'
     if meta.is_file():
         return [BagUnit(path, meta)]
-    files = _storage_files(path)
+    files = storage_files(path)
     if files:
         return [BagUnit(path, None, tuple(files))]
     subdirs = sorted([p for p in path.iterdir() if p.is_dir() and
-                      ((p / 'metadata.yaml').is_file() or _storage_files(p))], key=_natural_key)
+                      ((p / 'metadata.yaml').is_file() or storage_files(p))], key=_natural_key)
     if subdirs:
         return [unit for sub in subdirs for unit in bag_units(sub)]
     raise NotABagError(f'{path}: not a rosbag2 bag (no metadata.yaml, no .mcap/.db3 file, '
@@ -349,14 +357,22 @@ class BagReader:
         if self.engine == 'rosbags':
             self._read_part(RosbagsReader(bagdir), sinks, contents)
             return storage
-        rel = [bagdir / Path(str(x)).name for x in info.get('relative_file_paths') or []]
+        listed = [bagdir / Path(str(x)).name for x in info.get('relative_file_paths') or []]
+        rel = list(dict.fromkeys(listed))          # a file listed twice is read once
+        for p in rel:
+            if listed.count(p) > 1:
+                contents.notes.append(f'{p.name} is listed {listed.count(p)} times in {meta} '
+                                      '(read once)')
         mode = str(info.get('compression_mode') or '').lower()
         fmt = str(info.get('compression_format') or '').lower()
-        missing = [p for p in rel if not p.exists()]
-        for p in missing:
-            contents.notes.append(f'{p.name} listed in {meta} is missing')
         per_file = {f.get('path'): f.get('message_count')
                     for f in info.get('files') or [] if isinstance(f, dict)}
+        missing = [p for p in rel if not p.exists()]
+        for p in missing:
+            n = per_file.get(p.name)
+            lost = f' ({n} messages lost, as its files: entry says)' if isinstance(n, int) \
+                else ''
+            contents.notes.append(f'{p.name} listed in {meta} is missing{lost}')
         found: dict[str, int] = {}
         first_part = len(contents.parts)
         for p in rel:
@@ -365,15 +381,39 @@ class BagReader:
                                          expected=per_file.get(p.name))
                 for t, n in counts.items():
                     found[t] = found.get(t, 0) + n
+        # Storage files metadata.yaml does not list: the file open when the writer was
+        # killed (metadata is written after each closed file), or one copied in.  Read
+        # them (the bag is incomplete or not what its metadata says either way).
+        listed_names = {p.name for p in rel}
+        unlisted = [p for p in storage_files(bagdir) if p.name not in listed_names]
+        unlisted_found: dict[str, int] = {}
+        for p in unlisted:
+            before = len(contents.notes)
+            contents.notes.append(f'{p.name} is in {bagdir} but not listed in {meta} (the file '
+                                  'open when the recorder stopped, or a foreign file); read too')
+            if storage_of_file(p) != storage:
+                contents.notes[before] = (f'{p.name} is in {bagdir} but not listed in {meta}, '
+                                          f'and is not an {storage} file: skipped')
+                continue
+            counts = self._read_file(p, storage, sinks, contents, '', '', expected=None,
+                                     context='not in metadata.yaml')
+            for t, n in counts.items():
+                unlisted_found[t] = unlisted_found.get(t, 0) + n
         # Per topic, so that a message index pointing one topic's messages at another
         # (same total) is still caught.
         short = {name: (found.get(name, 0), n) for name, (_, n) in expected.items()
-                 if found.get(name, 0) < n}
+                 if found.get(name, 0) != n}
         for name, (got, n) in short.items():
+            what = f'{n - got} lost' if got < n else f'{got - n} more than listed'
             contents.notes.append(f'{meta}: {name}: {got} of {n} messages listed found '
-                                  f'({n - got} lost)')
+                                  f'({what})')
+        for name in found:
+            if name not in expected and found[name]:
+                contents.notes.append(f'{meta}: {name}: {found[name]} messages in the listed '
+                                      'files on a topic metadata.yaml does not list')
         total_expected = info.get('message_count', 0)
-        read = sum(pr.messages for pr in contents.parts[first_part:])
+        read = sum(pr.messages for pr in contents.parts[first_part:]) - \
+            sum(unlisted_found.values())
         if isinstance(total_expected, int) and read < total_expected and not (short or missing):
             contents.notes.append(f'{bagdir.name}: {read} of {total_expected} messages '
                                   'listed in metadata.yaml found')
@@ -427,9 +467,13 @@ class BagReader:
                 tmp.cleanup()
         report = contents.parts[-1]
         report.expected = expected
-        if isinstance(expected, int) and report.messages < expected and report.complete:
+        if isinstance(expected, int) and not isinstance(expected, bool) \
+                and report.messages != expected and report.complete:
             report.complete = False
-            report.note = f'{report.messages} of {expected} messages found'
+            report.note = (f'{report.messages} of {expected} messages found '
+                           f'({expected - report.messages} lost)' if report.messages < expected
+                           else f'{report.messages} messages, its files: entry in '
+                           f'metadata.yaml says {expected} (not the file that was recorded?)')
         if not report.complete:
             where = f'{p.parent.name}/{p.name}' + (f' ({context})' if context else '')
             contents.notes.append(f'{where}: {report.note}')

@@ -68,7 +68,7 @@ def _recorder_write_rate(tmp: Path, n: int = 50_000) -> float:
     try:
         node = rclpy.create_node('bench_recorder', context=context)
         rec = BagRecorder(node, tmp / 'rec', [T.ERROR, T.REFERENCE, T.ENCODER, T.COMMAND],
-                          split_seconds=0)
+                          max_bag_duration=0)
         callbacks = [rec._make_callback(i) for i in range(4)]
         raw = joint_state_cdr(0, (1e-9,))
         t0 = time.perf_counter()

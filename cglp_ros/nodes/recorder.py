@@ -13,23 +13,31 @@
 # limitations under the License.
 
 """
-The ``recorder`` node: write cglp topics to rosbag2 bags with ``rosbags``.
+The ``recorder`` node: write cglp topics to one rosbag2 bag with ``rosbags``.
 
-Raw CDR from raw subscriptions goes straight into a ``rosbags.rosbag2.Writer``
-(:class:`cglp_ros.bag.writer.BagWriter`: mcap chunks carry their CRC; bag
-format version 9, which ``ros2 bag`` on Jazzy reads); each connection
-carries the message definition and RIHS01 type hash from the rosbags Jazzy
-typestore, so ``ros2 bag info/play`` work on every split.
+Raw CDR from raw subscriptions goes straight into rosbags' storage writers
+(:class:`cglp_ros.bag.writer.SplitBagWriter`: mcap chunks carry their CRC;
+bag format version 9, which ``ros2 bag`` on Jazzy reads); each topic carries
+the message definition and RIHS01 type hash from the rosbags Jazzy
+typestore, and the QoS its publishers offer (``offered_qos_profiles``, from
+``get_publishers_info_by_topic``), so ``ros2 bag info/play``,
+``rosbags.rosbag2.Reader`` and ``rosbags.highlevel.AnyReader`` open the
+recording as one bag.
 
-Split layout
-    ``bag_path/split_0000/``, ``bag_path/split_0001/``, ... -- each split is its
-    own complete rosbag2 bag (``metadata.yaml`` + ``split_NNNN.mcap`` or
-    ``.db3``), closed cleanly when a steady-clock (wall-time) timer of period
-    ``split_seconds`` ticks.  A new split is opened by the first message after
-    a tick, so an idle recorder writes no empty splits.  Wall time, not message
-    time, bounds what a SIGKILL can lose: at most the open split, i.e. about
-    ``split_seconds`` of recording, however fast a lockstep simulation runs.
-    ``cglp analyze bag_path`` reads the parent directory (all splits in order).
+Layout
+    ``bag_path/metadata.yaml`` and ``bag_path/<name>_0.mcap``,
+    ``<name>_1.mcap``, ... (``.db3`` with sqlite3; ``<name>`` is the
+    directory's name), the layout of ``ros2 bag record --max-bag-duration``:
+    the open file is closed (summary / commit) when a steady-clock
+    (wall-time) timer of period ``max_bag_duration`` ticks or when it holds
+    ``max_bag_size`` bytes, and ``metadata.yaml`` is rewritten atomically
+    after every closed file.  The next file is opened by the first message
+    after that, so an idle recorder writes no empty files.  Wall time, not
+    message time, bounds what a SIGKILL can lose: at most the open file,
+    i.e. about ``max_bag_duration`` of recording, however fast a lockstep
+    simulation runs; the bag of the closed files stays readable, and
+    ``cglp bag reindex`` / ``cglp analyze --recover`` account for the
+    open one.
 
 Signal handling
     ``rclpy.init(signal_handler_options=NO)``: rclpy installs no handlers, so
@@ -67,7 +75,7 @@ import time
 
 from cglp_core.errors import ParameterError
 from cglp_ros import params as P
-from cglp_ros.bag.writer import BagWriter
+from cglp_ros.bag.writer import SplitBagWriter
 from cglp_ros.nodes.common import (
     make_executor,
     one_line_error,
@@ -80,18 +88,17 @@ from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import decode_stamp
 from rclpy.node import Node
 
-DEFAULT_SPLIT_SECONDS = P.by_name(P.RECORDER)['split_seconds'].default
+DEFAULT_MAX_BAG_DURATION = P.by_name(P.RECORDER)['max_bag_duration'].default
 BAG_VERSION = 9                     # rosbag2 metadata version written by Jazzy
-SPLIT_FORMAT = 'split_{:04d}'
-SPLIT_RE = re.compile(r'^split_(\d{4,})$')
 DEFAULT_TOPICS = tuple(T.RECORDED)
 
 _TYPE_RE = re.compile(r'^([A-Za-z][A-Za-z0-9_]*)/(?:msg/)?([A-Z][A-Za-z0-9_]*)$')
 _INFINITE = (9223372036, 854775807)          # RMW_DURATION_INFINITE as sec, nsec
 
 PARAMETER_HELP = P.help_text(P.RECORDER, 'ROS parameters') + """
-Layout: bag_path/split_0000/, split_0001/, ... each a complete rosbag2 bag.
-SIGINT/SIGTERM close the open split cleanly; SIGKILL loses only the open split.
+Layout: one rosbag2 bag, bag_path/metadata.yaml + <name>_0.mcap, <name>_1.mcap, ...
+SIGINT/SIGTERM close the open file cleanly; SIGKILL loses at most the open file
+(metadata.yaml is rewritten after every closed file; `cglp bag reindex` rebuilds it).
 """
 
 
@@ -236,6 +243,11 @@ def _message_class(msgtype: str):
             from None
 
 
+#: Durations at or beyond this are "infinite": rmw_time_t values of 2**31 s and more are
+#: what the DDS implementations (and Foxy-era rmw) report for "no limit".
+_INFINITE_NS = 2**31 * 10**9
+
+
 def _bag_qos(qos):
     """Rosbags Qos describing an rclpy QoSProfile (stored as offered_qos_profiles)."""
     from rosbags.interfaces import (
@@ -249,14 +261,15 @@ def _bag_qos(qos):
 
     def t(d):
         ns = d.nanoseconds
-        return QosTime(*_INFINITE) if ns <= 0 or ns >= 2**63 - 1 else QosTime(*divmod(ns, 10**9))
+        return QosTime(*_INFINITE) if ns <= 0 or ns >= _INFINITE_NS else \
+            QosTime(*divmod(ns, 10**9))
     return Qos(history=QosHistory[qos.history.name], depth=qos.depth,
                reliability=QosReliability[qos.reliability.name],
                durability=QosDurability[qos.durability.name],
                deadline=t(qos.deadline), lifespan=t(qos.lifespan),
                liveliness=QosLiveliness[qos.liveliness.name],
                liveliness_lease_duration=t(qos.liveliness_lease_duration),
-               avoid_ros_namespace_conventions=False)
+               avoid_ros_namespace_conventions=bool(qos.avoid_ros_namespace_conventions))
 
 
 def check_bag_path(bag_path) -> Path:
@@ -272,12 +285,12 @@ def check_bag_path(bag_path) -> Path:
     return path
 
 
-def check_split_seconds(value) -> float:
-    """``split_seconds`` as a float, checked against the schema (RecorderError if not)."""
-    reason = P.check_value(P.by_name(P.RECORDER)['split_seconds'], value)
+def check_param(name: str, value):
+    """A recorder parameter checked against the schema (RecorderError if not)."""
+    reason = P.check_value(P.by_name(P.RECORDER)[name], value)
     if reason:
         raise RecorderError(reason)
-    return float(value)
+    return value
 
 
 def check_choice(name: str, value, choices) -> str:
@@ -290,23 +303,25 @@ def check_choice(name: str, value, choices) -> str:
 
 class BagRecorder:
     """
-    Record topics of ``node`` into split rosbag2 bags under ``bag_path``.
+    Record topics of ``node`` into one rosbag2 bag at ``bag_path``, file by file.
 
     Usable in any node/process (one executor): it adds raw subscriptions and a
-    steady-clock split timer to ``node``.  Call :meth:`close` (idempotent,
-    thread-safe; also run at interpreter exit) to close the open split.
+    steady-clock timer (period ``max_bag_duration``) that closes the open
+    storage file to ``node``.  Call :meth:`close` (idempotent, thread-safe;
+    also run at interpreter exit) to close the open file and write the final
+    metadata.yaml.
     """
 
     def __init__(self, node, bag_path, topics=DEFAULT_TOPICS, *, storage: str = 'mcap',
-                 split_seconds: float = DEFAULT_SPLIT_SECONDS, stamp_source: str = 'receive',
-                 qos=None, callback_group=None):
+                 max_bag_duration: float = DEFAULT_MAX_BAG_DURATION, max_bag_size: int = 0,
+                 stamp_source: str = 'receive', qos=None, callback_group=None):
         from rclpy.clock import Clock, ClockType
         from rclpy.event_handler import SubscriptionEventCallbacks
-        from rosbags.rosbag2 import StoragePlugin
 
         self.node = node
         self.storage = check_choice('storage', storage, STORAGES)
-        self.split_seconds = check_split_seconds(split_seconds)
+        self.max_bag_duration = float(check_param('max_bag_duration', max_bag_duration))
+        self.max_bag_size = int(check_param('max_bag_size', max_bag_size))
         self.stamp_source = check_choice('stamp_source', stamp_source, STAMP_SOURCES)
         pairs = parse_topics(topics)
         self.root = check_bag_path(bag_path)
@@ -317,20 +332,22 @@ class BagRecorder:
             if bad:
                 raise RecorderError(f'stamp_source: header, but {", ".join(bad)} has no header')
         self.qos = T.data_qos() if qos is None else qos
-        self._bag_qos = [_bag_qos(self.qos)]
-        self._plugin = StoragePlugin.MCAP if self.storage == 'mcap' else StoragePlugin.SQLITE3
-        self.root.mkdir(parents=True, exist_ok=True)
 
         self._lock = threading.Lock()
-        self._writer = None
-        self._conns: list = []
+        self.writer = SplitBagWriter(
+            self.root, storage=self.storage, version=BAG_VERSION, max_bytes=self.max_bag_size,
+            custom_data={'cglp.recorder.max_bag_duration': f'{self.max_bag_duration:g}',
+                         'cglp.recorder.max_bag_size': str(self.max_bag_size),
+                         'cglp.recorder.stamp_source': self.stamp_source})
+        for spec in self.specs:
+            self.writer.add_topic(spec.topic, spec.msgtype, msgdef=spec.msgdef,
+                                  rihs01=spec.rihs01)
         self._closed = False
-        self.split_index = -1             # index of the open (or last) split
-        self.closed_splits: list[Path] = []
-        self.message_count = 0            # messages written, all splits
-        self.split_message_count = 0
+        self.message_count = 0            # messages written, all files
         self.counts = {s.topic: 0 for s in self.specs}
         self.matched = {s.topic: 0 for s in self.specs}
+        # the offered QoS of every publisher seen, per topic: gid -> rosbags Qos
+        self.offered: dict[str, dict[tuple, object]] = {s.topic: {} for s in self.specs}
 
         use_sim = node.has_parameter('use_sim_time') and node.get_parameter('use_sim_time').value
         if use_sim:
@@ -347,8 +364,8 @@ class BagRecorder:
                 cls, spec.topic, self._make_callback(i), self.qos, raw=True,
                 event_callbacks=events, callback_group=callback_group))
         self._timer = None
-        if self.split_seconds > 0:
-            self._timer = node.create_timer(self.split_seconds, self.split,
+        if self.max_bag_duration > 0:
+            self._timer = node.create_timer(self.max_bag_duration, self.split,
                                             callback_group=callback_group,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         # Close on interpreter exit too; unregistered in close() so that the many
@@ -360,6 +377,7 @@ class BagRecorder:
         lock = self._lock
         counts = self.counts
         topic = self.specs[index].topic
+        writer = self.writer
         if self.stamp_source == 'header':
             def stamp(raw):
                 sec, nsec = decode_stamp(raw)
@@ -372,52 +390,42 @@ class BagRecorder:
 
         def callback(raw: bytes) -> None:
             with lock:
-                writer = self._writer
-                if writer is None:
-                    if self._closed:
-                        return
-                    writer = self._open_split()
-                writer.write(self._conns[index], stamp(raw), raw)
+                if self._closed:
+                    return
+                if writer.open_file is None:
+                    # a new file's channel records carry the publishers' QoS: look now,
+                    # once per file, in case a match event came before the graph had it
+                    self._refresh_offered()
+                writer.write(index, stamp(raw), raw)
                 self.message_count += 1
-                self.split_message_count += 1
                 counts[topic] += 1
         return callback
 
-    def _open_split(self):
-        self.split_index += 1
-        path = self.root / SPLIT_FORMAT.format(self.split_index)
-        writer = BagWriter(path, version=BAG_VERSION, storage_plugin=self._plugin)
-        writer.set_custom_data('cglp.recorder.split_index', str(self.split_index))
-        writer.set_custom_data('cglp.recorder.split_seconds', f'{self.split_seconds:g}')
-        writer.set_custom_data('cglp.recorder.stamp_source', self.stamp_source)
-        writer.open()
-        self._conns = [writer.add_connection(s.topic, s.msgtype, msgdef=s.msgdef,
-                                             rihs01=s.rihs01,
-                                             offered_qos_profiles=self._bag_qos)
-                       for s in self.specs]
-        bio = getattr(writer.storage, 'bio', None)   # mcap: put the header on disk now, so a
-        if bio is not None:                           # killed split is a readable mcap prefix
-            bio.flush()
-        self._writer = writer
-        self.split_message_count = 0
-        return writer
+    @property
+    def closed_files(self) -> list[Path]:
+        """Return the storage files closed so far (listed in metadata.yaml)."""
+        return [f.path for f in self.writer.files]
 
-    def _close_split(self) -> None:
-        writer, self._writer = self._writer, None
-        if writer is not None:
-            writer.close()
-            self.closed_splits.append(writer.path)
+    @property
+    def file_index(self) -> int:
+        """Return the index of the open (or last) storage file; -1 before the first."""
+        return len(self.writer.files) - (self.writer.open_file is None)
 
     def split(self) -> None:
-        """Close the open split now (the next message opens a new one)."""
+        """Close the open storage file now (the next message opens the next one)."""
         with self._lock:
-            self._close_split()
+            if self.writer.open_file is not None:
+                self._refresh_offered()
+            self.writer.split()
 
     def close(self) -> None:
-        """Close the open split and stop recording (idempotent)."""
+        """Close the open file, write the final metadata.yaml and stop recording (idempotent)."""
         with self._lock:
-            self._closed = True
-            self._close_split()
+            if not self._closed:
+                self._closed = True
+                if self.writer.open_file is not None:
+                    self._refresh_offered()
+                self.writer.close()
         atexit.unregister(self.close)
 
     def destroy(self) -> None:
@@ -434,8 +442,29 @@ class BagRecorder:
     def closed(self) -> bool:
         return self._closed
 
+    # ---------------------------------------------------------------- QoS
+    def _refresh_offered(self) -> None:
+        """Add the offered QoS of the publishers now on the graph (caller holds the lock)."""
+        for i, spec in enumerate(self.specs):
+            seen = self.offered[spec.topic]
+            try:
+                infos = self.node.get_publishers_info_by_topic(spec.topic)
+            except Exception:  # noqa: BLE001 - node being destroyed: keep what we have
+                return
+            new = False
+            for info in infos:
+                gid = tuple(info.endpoint_gid)
+                if gid not in seen:
+                    seen[gid] = _bag_qos(info.qos_profile)
+                    new = True
+            if new:
+                self.writer.set_offered_qos(i, list(seen.values()))
+
     def _on_matched(self, topic: str, info) -> None:
         self.matched[topic] = info.current_count
+        if info.current_count_change > 0:
+            with self._lock:
+                self._refresh_offered()
         self.node.get_logger().info(
             f'matched {info.current_count} publisher(s) on {topic}')
 
@@ -454,10 +483,13 @@ class RecorderNode(Node):
         v = P.declare_all(self, P.RECORDER)
         self.recorder = BagRecorder(
             self, v['bag_path'] or default_bag_path(), v['topics'], storage=v['storage'],
-            split_seconds=v['split_seconds'], stamp_source=v['stamp_source'])
+            max_bag_duration=v['max_bag_duration'], max_bag_size=v['max_bag_size'],
+            stamp_source=v['stamp_source'])
+        r = self.recorder
+        size = f', or at {r.max_bag_size} bytes' if r.max_bag_size else ''
         self.get_logger().info(
-            f'recording {len(self.recorder.specs)} topic(s) to {self.recorder.root} '
-            f'({self.recorder.storage}, split every {self.recorder.split_seconds:g} s)')
+            f'recording {len(r.specs)} topic(s) to {r.root} '
+            f'({r.storage}, next file every {r.max_bag_duration:g} s{size})')
 
     def destroy_node(self):
         self.recorder.close()
@@ -469,14 +501,16 @@ class RecorderNode(Node):
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='recorder', formatter_class=argparse.RawDescriptionHelpFormatter,
-        description='Record cglp topics to split rosbag2 bags (rosbags writer, raw CDR).',
+        description='Record cglp topics to one rosbag2 bag (rosbags writers, raw CDR).',
         epilog=PARAMETER_HELP)
     table = P.by_name(P.RECORDER)
     parser.add_argument('-o', '--output', metavar='DIR', help='same as -p bag_path:=DIR')
     # default None: "not given", the ROS parameter (its default or -p) decides
     P.add_flag(parser, table['storage'], default=None, help='same as -p storage:=...')
-    P.add_flag(parser, table['split_seconds'], default=None, metavar='S',
-               help='same as -p split_seconds:=S')
+    P.add_flag(parser, table['max_bag_duration'], default=None, metavar='S',
+               help='same as -p max_bag_duration:=S')
+    P.add_flag(parser, table['max_bag_size'], default=None, metavar='BYTES',
+               help='same as -p max_bag_size:=BYTES')
     parser.add_argument('--topics', nargs='+', metavar='TOPIC[=TYPE]',
                         help='same as -p topics:=[...]')
     P.add_flag(parser, table['stamp_source'], default=None,
@@ -499,8 +533,10 @@ def main(argv=None) -> int:
         overrides.append(Parameter('bag_path', value=args.output))
     if args.storage is not None:
         overrides.append(Parameter('storage', value=args.storage))
-    if args.split_seconds is not None:
-        overrides.append(Parameter('split_seconds', value=float(args.split_seconds)))
+    if args.max_bag_duration is not None:
+        overrides.append(Parameter('max_bag_duration', value=float(args.max_bag_duration)))
+    if args.max_bag_size is not None:
+        overrides.append(Parameter('max_bag_size', value=int(args.max_bag_size)))
     if args.topics is not None:
         overrides.append(Parameter('topics', value=list(args.topics)))
     if args.stamp_source is not None:
@@ -520,12 +556,12 @@ def main(argv=None) -> int:
                 spin_until(executor, stop)
                 name = signal.Signals(stop.signum).name
                 node.get_logger().info(
-                    f'{name}: draining and closing split {node.recorder.split_index}')
+                    f'{name}: draining and closing file {node.recorder.file_index}')
                 _drain(executor, node.recorder, stop)
                 node.recorder.close()
                 node.get_logger().info(
                     f'closed: {node.recorder.message_count} messages in '
-                    f'{len(node.recorder.closed_splits)} split(s) under {node.recorder.root}')
+                    f'{len(node.recorder.closed_files)} file(s) of {node.recorder.root}')
             finally:
                 if node is not None:
                     node.recorder.close()

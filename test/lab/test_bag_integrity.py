@@ -285,7 +285,7 @@ def test_recorder_writes_chunk_crcs(tmp_path):
     rclpy.init(context=context, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
     try:
         node = rclpy.create_node('crc_recorder', context=context)
-        rec = BagRecorder(node, tmp_path / 'rec', [T.ERROR], split_seconds=0)
+        rec = BagRecorder(node, tmp_path / 'rec', [T.ERROR], max_bag_duration=0)
         callback = rec._make_callback(0)
         for k in range(N):
             callback(joint_state_cdr(int(_stamps(k)), (float(k),)))
@@ -293,7 +293,7 @@ def test_recorder_writes_chunk_crcs(tmp_path):
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
-    data = (tmp_path / 'rec' / 'split_0000' / 'split_0000.mcap').read_bytes()
+    data = (tmp_path / 'rec' / 'rec_0.mcap').read_bytes()
     crcs = [struct.unpack_from('<I', data, pos + 9 + 24)[0] for pos, _ in _chunks(data)]
     assert crcs and all(crcs)
     a = analyze_bag(tmp_path / 'rec', fs=FS)

@@ -90,7 +90,8 @@ MIRRORS += [
       for name in ('reset_band', 'reset_min_interval', 'reset_filter_hz')],
     # the recorder node's own flags: None = "not given", the ROS parameter decides
     ('recorder', '--storage', 'recorder', 'storage', None),
-    ('recorder', '--split-seconds', 'recorder', 'split_seconds', None),
+    ('recorder', '--max-bag-duration', 'recorder', 'max_bag_duration', None),
+    ('recorder', '--max-bag-size', 'recorder', 'max_bag_size', None),
     ('recorder', '--stamp-source', 'recorder', 'stamp_source', None),
 ]
 
@@ -167,7 +168,9 @@ def _in_range(p: P.Param, value: float, unset_allowed: bool) -> bool:
         return False
     if not unset_allowed and p.unset is not None and value == p.unset:
         return False
-    if p.name == 'split_seconds' and 0 < value < 0.01:     # documented: 0 or 0.01..1 day
+    if p.name == 'max_bag_duration' and 0 < value < 0.01:  # documented: 0 or 0.01..1 day
+        return False
+    if p.name == 'max_bag_size' and 0 < value < 4096:      # documented: 0 or 4096..1 TB
         return False
     return True
 
@@ -329,11 +332,16 @@ def test_descriptors_say_when_and_why():
     assert [p.name for p in P.CONTROLLER if p.read_only] == ['autostart']
 
 
-def test_recorder_split_seconds_takes_an_integer_and_refuses_tiny_splits():
-    p = P.by_name(P.RECORDER)['split_seconds']
+def test_recorder_max_bag_duration_takes_an_integer_and_refuses_tiny_files():
+    p = P.by_name(P.RECORDER)['max_bag_duration']
     assert P.check_value(p, 2) is None and P.check_value(p, 0.0) is None
-    assert 'split_seconds: 0.005 is out of range' in P.check_value(p, 0.005)
+    assert 'max_bag_duration: 0.005 is out of range' in P.check_value(p, 0.005)
     assert 'out of range [0, 86400]' in P.check_value(p, 1e5)
+    size = P.by_name(P.RECORDER)['max_bag_size']
+    assert P.check_value(size, 0) is None and P.check_value(size, 4096) is None
+    assert 'max_bag_size: 100 is out of range: 0 (no splitting by size) or 4096' in \
+        P.check_value(size, 100)
+    assert 'is not an integer' in P.check_value(size, 1.5e6)
 
 
 def test_recorder_node_declares_the_schema(ros_context, tmp_path):
@@ -341,12 +349,12 @@ def test_recorder_node_declares_the_schema(ros_context, tmp_path):
     from rclpy.parameter import Parameter
     node = RecorderNode(context=ros_context, parameter_overrides=[
         Parameter('bag_path', value=str(tmp_path / 'bag')),
-        Parameter('split_seconds', value=2)])           # an integer is accepted
+        Parameter('max_bag_duration', value=2)])        # an integer is accepted
     try:
         for p in P.RECORDER:
             descriptor = node.describe_parameter(p.name)
             assert descriptor.read_only and descriptor.description.startswith(p.description)
-        assert node.recorder.split_seconds == 2.0
+        assert node.recorder.max_bag_duration == 2.0
         descriptor = node.describe_parameter('storage')
         assert descriptor.read_only and 'one of: mcap, sqlite3' in \
             descriptor.additional_constraints

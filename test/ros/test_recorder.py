@@ -139,13 +139,34 @@ def _publish_all(pubs, n: int, n_diag: int):
         assert p.wait_for_all_acked(Duration(seconds=20))
 
 
+def _suffix(storage: str) -> str:
+    return 'mcap' if storage == 'mcap' else 'db3'
+
+
+def _offered_qos_of(node, topic: str) -> list[dict]:
+    """What rosbag2 Jazzy writes for the publishers of ``topic`` (metadata version 9)."""
+    names = {'KEEP_LAST': 'keep_last', 'RELIABLE': 'reliable', 'VOLATILE': 'volatile',
+             'AUTOMATIC': 'automatic'}
+    out = []
+    for info in node.get_publishers_info_by_topic(topic):
+        q = info.qos_profile
+        assert q.deadline.nanoseconds in (0, 2**63 - 1) or q.deadline.nanoseconds >= 2**31 * 10**9
+        inf = {'sec': 9223372036, 'nsec': 854775807}
+        out.append({'history': names[q.history.name], 'depth': q.depth,
+                    'reliability': names[q.reliability.name],
+                    'durability': names[q.durability.name], 'deadline': inf, 'lifespan': inf,
+                    'liveliness': names[q.liveliness.name], 'liveliness_lease_duration': inf,
+                    'avoid_ros_namespace_conventions': False})
+    return out
+
+
 def _check_complete_bag(bag: Path, n: int, n_diag: int, storage: str, node):
+    from rosbags.highlevel import AnyReader
     from rosbags.rosbag2 import Reader
-    splits = sorted(bag.iterdir())
-    assert splits == [bag / 'split_0000']
-    assert (splits[0] / 'metadata.yaml').is_file()
-    assert (splits[0] / f'split_0000.{"mcap" if storage == "mcap" else "db3"}').is_file()
-    with Reader(splits[0]) as reader:
+    import yaml
+    name = f'bag_0.{_suffix(storage)}'
+    assert sorted(p.name for p in bag.iterdir()) == [name, 'metadata.yaml']
+    with Reader(bag) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
         assert counts == {**dict.fromkeys(JS_TOPICS, n), T.DIAGNOSTICS: n_diag}
         assert reader.message_count == 4 * n + n_diag
@@ -154,6 +175,19 @@ def _check_complete_bag(bag: Path, n: int, n_diag: int, storage: str, node):
             info = node.get_publishers_info_by_topic(c.topic)[0]
             assert c.digest == str(info.topic_type_hash)
         assert reader.ros_distro == 'rosbags'
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['version'] == 9 and info['relative_file_paths'] == [name]
+    assert info['files'][0]['path'] == name and info['files'][0]['message_count'] == 4 * n + n_diag
+    for t in info['topics_with_message_count']:   # the publisher's offer, not our request
+        tm = t['topic_metadata']
+        assert tm['offered_qos_profiles'] == _offered_qos_of(node, tm['name'])
+    # the values, read back by rosbags: what was published
+    e, r = _values(n)
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == T.ERROR]
+        got = [reader.deserialize(raw, c.msgtype).position[0]
+               for c, _, raw in reader.messages(connections=conns)]
+    assert got == e.tolist()
     a = cli_json(bag)
     e, r = _values(n)
     assert a['samples'] == n and a['gaps'] == 0 and a['complete']
@@ -177,7 +211,8 @@ def test_help_answers_without_ros():
     res = subprocess.run([sys.executable, '-m', 'cglp_ros.nodes.recorder', '--help'],
                          capture_output=True, text=True, env=env, timeout=30)
     assert res.returncode == 0
-    for word in ('bag_path', 'storage', 'split_seconds', 'topics', '--ros-args'):
+    for word in ('bag_path', 'storage', 'max_bag_duration', 'max_bag_size', 'topics',
+                 '--ros-args', 'reindex'):
         assert word in res.stdout
     assert 'rcl' not in res.stderr
 
@@ -185,9 +220,11 @@ def test_help_answers_without_ros():
 @pytest.mark.parametrize('param, reason', [
     ('storage:=tape', "storage: 'tape' is not one of mcap, sqlite3"),
     # below the descriptor's range: rclpy refuses it while declaring, naming it
-    ('split_seconds:=-2.0', 'Parameter split_seconds out of range'),
+    ('max_bag_duration:=-2.0', 'Parameter max_bag_duration out of range'),
     # inside the descriptor's range, but not a usable split (the schema's own check)
-    ('split_seconds:=0.005', 'split_seconds: 0.005 is out of range: 0 (no splitting) or'),
+    ('max_bag_duration:=0.005',
+     'max_bag_duration: 0.005 is out of range: 0 (no splitting by duration) or'),
+    ('max_bag_size:=100', 'max_bag_size: 100 is out of range: 0 (no splitting by size) or'),
     ('topics:=[/unknown]', "no type known for '/unknown'"),
 ])
 def test_bad_parameter_rejected_with_reason(tmp_path, ros_domain_id, param, reason):
@@ -201,12 +238,12 @@ def test_bad_parameter_rejected_with_reason(tmp_path, ros_domain_id, param, reas
 def test_params_file_and_existing_bag_path(tmp_path, ros_domain_id):
     params = tmp_path / 'p.yaml'
     params.write_text('recorder:\n  ros__parameters:\n    storage: sqlite3\n'
-                      '    split_seconds: 2\n')
+                      '    max_bag_duration: 2\n')
     rec = Recorder(tmp_path / 'bag', ros_domain_id, ros_args=('--params-file', str(params)))
     try:
         _wait(lambda: 'recording 5 topic(s)' in rec.log or rec.proc.poll() is not None, 20,
               'the recorder to start')
-        assert '(sqlite3, split every 2 s)' in rec.log, rec.log
+        assert '(sqlite3, next file every 2 s)' in rec.log, rec.log
         assert rec.stop(signal.SIGINT) == 0
     finally:
         rec.kill()
@@ -224,7 +261,8 @@ def test_params_file_and_existing_bag_path(tmp_path, ros_domain_id):
 def test_signal_closes_a_complete_bag(tmp_path, ros_domain_id, publisher, sig, storage):
     node, pubs = publisher
     n, n_diag = 400, 7
-    rec = Recorder(tmp_path / 'bag', ros_domain_id, f'storage:={storage}', 'split_seconds:=0.0')
+    rec = Recorder(tmp_path / 'bag', ros_domain_id, f'storage:={storage}',
+                   'max_bag_duration:=0.0')
     try:
         rec.wait_matched([*JS_TOPICS, T.DIAGNOSTICS])
         _wait(lambda: all(p.get_subscription_count() for p in pubs.values()), 10,
@@ -234,24 +272,34 @@ def test_signal_closes_a_complete_bag(tmp_path, ros_domain_id, publisher, sig, s
     finally:
         rec.kill()
     assert f'{signal.Signals(sig).name}: draining' in rec.log
-    assert f'closed: {4 * n + n_diag} messages in 1 split(s)' in rec.log
+    assert f'closed: {4 * n + n_diag} messages in 1 file(s)' in rec.log
     _check_complete_bag(tmp_path / 'bag', n, n_diag, storage, node)
 
 
-def test_sigkill_loses_only_the_open_split(tmp_path, ros_domain_id, publisher):
-    from rosbags.rosbag2 import Reader
+def _listed(bag: Path) -> list[str]:
+    """The files metadata.yaml lists now (empty while there is none)."""
+    import yaml
+    try:
+        info = yaml.safe_load((bag / 'metadata.yaml').read_text())
+    except FileNotFoundError:
+        return []
+    return list(info['rosbag2_bagfile_information']['relative_file_paths'])
+
+
+def test_sigkill_loses_only_the_open_file(tmp_path, ros_domain_id, publisher):
+    from rosbags.highlevel import AnyReader
     node, pubs = publisher
     bag = tmp_path / 'bag'
-    rec = Recorder(bag, ros_domain_id, 'split_seconds:=0.25', f'topics:=[{T.ERROR}]')
+    rec = Recorder(bag, ros_domain_id, 'max_bag_duration:=0.25', f'topics:=[{T.ERROR}]')
     e, _ = _values(100_000)
-    closed = lambda: sorted(p.parent for p in bag.glob('split_*/metadata.yaml'))  # noqa: E731
+    files = lambda: sorted(p.name for p in bag.glob('bag_*.mcap'))  # noqa: E731
     try:
         rec.wait_matched([T.ERROR])
         _wait(lambda: pubs[T.ERROR].get_subscription_count() > 0, 10, 'discovery')
         k = 0
         deadline = time.monotonic() + 30
-        # publish at ~2 kHz until three splits are closed and a fourth is open, then SIGKILL
-        while len(closed()) < 3 or len(list(bag.glob('split_*'))) <= len(closed()):
+        # publish at ~2 kHz until three files are closed and a fourth is open, then SIGKILL
+        while len(_listed(bag)) < 3 or len(files()) <= len(_listed(bag)):
             assert time.monotonic() < deadline, rec.log
             for _ in range(4):
                 pubs[T.ERROR].publish(_joint_state(k, float(e[k])))
@@ -261,20 +309,22 @@ def test_sigkill_loses_only_the_open_split(tmp_path, ros_domain_id, publisher):
         assert rec.proc.wait(10) == -signal.SIGKILL
     finally:
         rec.kill()
-    done = closed()
-    assert len(done) >= 3
-    in_closed = 0
-    for split in done:                 # every closed split is a complete, readable bag
-        with Reader(split) as reader:
-            in_closed += reader.message_count
-    open_split = [p for p in bag.glob('split_*') if p not in done]
-    if not open_split:   # the split timer won the race against SIGKILL: nothing was open
+    done = _listed(bag)
+    assert len(done) >= 3 and done == [f'bag_{i}.mcap' for i in range(len(done))]
+    # the closed files are one bag for rosbags, its values the start of what was published
+    with AnyReader([bag]) as reader:
+        got = [reader.deserialize(raw, c.msgtype).position[0] for c, _, raw in reader.messages()]
+    in_closed = len(got)
+    assert in_closed > 0 and got == e[:in_closed].tolist()
+    open_file = [p for p in files() if p not in done]
+    if not open_file:   # the split timer won the race against SIGKILL: nothing was open
         a = cli_json(bag)
         assert a['complete'] and a['samples'] == in_closed and a['gaps'] == 0
         return
-    assert len(open_split) == 1 and not (open_split[0] / 'metadata.yaml').exists()
+    assert open_file == [f'bag_{len(done)}.mcap']
     msg = cli_json(bag, expect=2)
-    assert 'truncated bag' in msg and 'metadata.yaml missing' in msg
+    assert 'truncated bag' in msg and f'bag_{len(done)}.mcap' in msg
+    assert 'not listed in' in msg, msg
     readable = int(msg.split(' messages readable')[0].split()[-1])
     assert readable >= in_closed
     a = cli_json(bag, '--recover')
@@ -284,6 +334,14 @@ def test_sigkill_loses_only_the_open_split(tmp_path, ros_domain_id, publisher):
     assert a['gaps'] == 0 and a['t_start_s'] == 0.0
     assert a['e_rms_nm'] == pytest.approx(
         float(np.sqrt(np.mean(e[:readable] ** 2))) * 1e9, rel=1e-12)
+    # reindex: the killed file is left out (no summary) and reported; the bag is unchanged
+    import contextlib
+    import io
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert cli.main(['bag', 'reindex', str(bag)]) == 0
+    assert f'bag_{len(done)}.mcap' in out.getvalue() and 'skipped' in out.getvalue()
+    assert _listed(bag) == done
 
 
 def test_bag_recorder_in_process(tmp_path, ros_context):
@@ -297,7 +355,7 @@ def test_bag_recorder_in_process(tmp_path, ros_context):
         BagRecorder(node, tmp_path / 'bag', [T.ERROR, '/extra=std_msgs/msg/Float64'],
                     stamp_source='header')
     rec = BagRecorder(node, tmp_path / 'bag', [T.ERROR, '/extra=sensor_msgs/msg/Imu'],
-                      stamp_source='header', split_seconds=0)
+                      stamp_source='header', max_bag_duration=0)
     from sensor_msgs.msg import JointState  # noqa: F401
     pub = node.create_publisher(JointState, T.ERROR, T.data_qos())
     executor = SingleThreadedExecutor(context=ros_context)
@@ -314,7 +372,7 @@ def test_bag_recorder_in_process(tmp_path, ros_context):
     executor.shutdown()
     node.destroy_node()
     from rosbags.rosbag2 import Reader
-    with Reader(tmp_path / 'bag' / 'split_0000') as reader:
+    with Reader(tmp_path / 'bag') as reader:
         stamps = [t for _, t, _ in reader.messages()]
         assert {c.topic: c.msgcount for c in reader.connections} == {T.ERROR: 50, '/extra': 0}
     # stamp_source=header: bag time is the sample time k/fs

@@ -285,7 +285,7 @@ def test_a_recorded_rt_run_analyses_to_the_runners_counts(ros_context, tmp_path)
         Parameter('batch_samples', value=BATCH), Parameter('live_decimation', value=0)])
     host = Node('rt_recorder', context=ros_context)
     bag = tmp_path / 'bag'
-    recorder = BagRecorder(host, bag, [TELEMETRY_TOPIC], split_seconds=0.0)
+    recorder = BagRecorder(host, bag, [TELEMETRY_TOPIC], max_bag_duration=0.0)
     executor = make_executor(ros_context)
     executor.add_node(node)
     executor.add_node(host)
@@ -315,7 +315,7 @@ def test_a_recorded_rt_run_analyses_to_the_runners_counts(ros_context, tmp_path)
     assert a.telemetry['batches'] == node.published_batches
     assert a.missing_samples + a.telemetry['first_k'] == st['skipped']
     # an independent e_RMS: the raw messages through rosbags, e = r - y from the rows
-    with AnyReader([bag / 'split_0000']) as reader:
+    with AnyReader([bag]) as reader:
         rows = np.concatenate([
             np.asarray(reader.deserialize(raw, conn.msgtype).data).reshape(7, -1)
             for conn, _, raw in reader.messages()], axis=1)
