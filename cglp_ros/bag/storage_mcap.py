@@ -133,6 +133,7 @@ class McapReader(ReadOnceReader):
         self.message_zstd = message_zstd
         self._schemas: dict[int, tuple[str, str, str]] = {}    # id -> (name, encoding, text)
         self._channels: dict[int, tuple[str, int]] = {}        # id -> (topic, schema id)
+        self._channel_meta: dict[int, dict[str, str]] = {}     # id -> channel metadata map
         self._counts: dict[int, int] = {}                       # channel id -> messages
         self._report: PartReport | None = None
         self._chunks: list[tuple[str, dict]] = []               # (where, cid -> arrays)
@@ -168,6 +169,12 @@ class McapReader(ReadOnceReader):
         for cid, (topic, _) in self._channels.items():
             out[topic] = out.get(topic, 0) + self._counts.get(cid, 0)
         return out
+
+    def channel_metadata(self) -> dict[str, dict[str, str]]:
+        """Return topic -> the channel's metadata map (rosbag2: ``offered_qos_profiles``)."""
+        self._ensure_read()
+        return {topic: dict(self._channel_meta.get(cid, {}))
+                for cid, (topic, _) in self._channels.items()}
 
     def definitions(self) -> dict[str, tuple[str, str]]:
         """Return message type -> ``(encoding, text)`` from the schema records."""
@@ -272,8 +279,18 @@ class McapReader(ReadOnceReader):
             self._schemas[sid] = (name, encoding, text)
         elif op == OP_CHANNEL:
             cid, sid = struct.unpack_from('<HH', v, 0)
-            topic, _ = _string(v, 4)
+            topic, p = _string(v, 4)
             self._channels[cid] = (topic, sid)
+            try:                            # encoding, then the metadata map (offered QoS)
+                _, p = _string(v, p)
+                (n,) = _U32(v, p)
+                p, end, meta = p + 4, p + 4 + n, {}
+                while p < end:
+                    key, p = _string(v, p)
+                    meta[key], p = _string(v, p)
+                self._channel_meta[cid] = meta
+            except (struct.error, UnicodeDecodeError):
+                self._channel_meta[cid] = {}
         elif op == OP_MESSAGE:
             cid, _, log_time, _ = _MESSAGE(v, 0)
             if out is not None:                     # inside a chunk walk

@@ -31,7 +31,8 @@ from cglp_ros.cli.errors import CliError
 __all__ = ['CliError', 'OneLineParser', 'build_parser', 'main']
 
 SUBCOMMANDS = ('df', 'design', 'stability', 'simulate', 'frf', 'trajectory',
-               'experiment', 'analyze', 'bench', 'identify', 'predict', 'tune', 'study_reset')
+               'experiment', 'analyze', 'bag', 'bench', 'identify', 'predict', 'tune',
+               'study_reset')
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -144,20 +144,26 @@ def _suffix(storage: str) -> str:
 
 
 def _offered_qos_of(node, topic: str) -> list[dict]:
-    """What rosbag2 Jazzy writes for the publishers of ``topic`` (metadata version 9)."""
-    names = {'KEEP_LAST': 'keep_last', 'RELIABLE': 'reliable', 'VOLATILE': 'volatile',
-             'AUTOMATIC': 'automatic'}
-    out = []
-    for info in node.get_publishers_info_by_topic(topic):
-        q = info.qos_profile
-        assert q.deadline.nanoseconds in (0, 2**63 - 1) or q.deadline.nanoseconds >= 2**31 * 10**9
-        inf = {'sec': 9223372036, 'nsec': 854775807}
-        out.append({'history': names[q.history.name], 'depth': q.depth,
-                    'reliability': names[q.reliability.name],
-                    'durability': names[q.durability.name], 'deadline': inf, 'lifespan': inf,
-                    'liveliness': names[q.liveliness.name], 'liveliness_lease_duration': inf,
-                    'avoid_ros_namespace_conventions': False})
-    return out
+    """
+    What rosbag2 Jazzy writes for the publishers of ``topic`` (metadata version 9).
+
+    Policies by their rmw names (``rmw_qos_*_policy_to_str``; discovery reports
+    the history as unknown), durations as ``{sec, nsec}``, "no limit" as
+    RMW_DURATION_INFINITE.
+    """
+    inf = {'sec': 9223372036, 'nsec': 854775807}
+
+    def duration(d):
+        ns = d.nanoseconds
+        return inf if ns <= 0 or ns >= 2**31 * 10**9 else dict(zip(('sec', 'nsec'),
+                                                                    divmod(ns, 10**9)))
+    return [{'history': q.history.name.lower(), 'depth': q.depth,
+             'reliability': q.reliability.name.lower(),
+             'durability': q.durability.name.lower(), 'deadline': duration(q.deadline),
+             'lifespan': duration(q.lifespan), 'liveliness': q.liveliness.name.lower(),
+             'liveliness_lease_duration': duration(q.liveliness_lease_duration),
+             'avoid_ros_namespace_conventions': False}
+            for q in (info.qos_profile for info in node.get_publishers_info_by_topic(topic))]
 
 
 def _check_complete_bag(bag: Path, n: int, n_diag: int, storage: str, node):
@@ -180,7 +186,10 @@ def _check_complete_bag(bag: Path, n: int, n_diag: int, storage: str, node):
     assert info['files'][0]['path'] == name and info['files'][0]['message_count'] == 4 * n + n_diag
     for t in info['topics_with_message_count']:   # the publisher's offer, not our request
         tm = t['topic_metadata']
-        assert tm['offered_qos_profiles'] == _offered_qos_of(node, tm['name'])
+        offered = tm['offered_qos_profiles']
+        assert offered == _offered_qos_of(node, tm['name']) and len(offered) == 1
+        # reliable + volatile as T.data_qos() publishes; not the recorder's own depth 1000
+        assert offered[0]['reliability'] == 'reliable' and offered[0]['depth'] != 1000
     # the values, read back by rosbags: what was published
     e, r = _values(n)
     with AnyReader([bag]) as reader:
