@@ -25,11 +25,18 @@ is walked record by record.
 
 A damaged chunk (CRC mismatch, bad compression, bad size) is skipped and
 reported with its byte offset and the number of messages its message index
-lists; the records after it are read, since the chunk record's length is
-intact.  A record cut by the end of the file ends the scan.
+lists; the records after it are read when the chunk record's length is
+intact (a record header follows it).  A damaged record header (an opcode
+mcap does not define, a length beyond the file, a chunk whose length leads
+nowhere) is not the end of the data: the scan searches on for the next
+chunk record whose length, size and CRC check out, resumes there and
+reports the bytes it skipped.  Where the file still has its summary, the
+statistics record's message count says how many messages the damage cost.
+A record cut by the end of the file ends the scan.
 """
 from __future__ import annotations
 
+import mmap
 from pathlib import Path
 import struct
 from typing import TYPE_CHECKING
@@ -52,7 +59,8 @@ if TYPE_CHECKING:
 __all__ = ['McapReader']
 
 OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE = 0x02, 0x03, 0x04, 0x05
-OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x06, 0x07, 0x0F
+OP_CHUNK, OP_MESSAGE_INDEX, OP_STATISTICS, OP_DATA_END = 0x06, 0x07, 0x0B, 0x0F
+KNOWN_OPS = frozenset(range(0x01, 0x10))     # mcap's record opcodes (0x80+: private, not ours)
 MESSAGE_HEADER = 22                 # channel id u16, sequence u32, log and publish time u64
 RECORD_HEADER = 9                   # opcode u8, length u64
 _U64 = struct.Struct('<Q').unpack_from
@@ -94,6 +102,8 @@ def chunk_records(rec: bytes) -> np.ndarray:
         raise BagError('chunk record too short')
     _, _, size, crc = struct.unpack_from('<QQQI', rec, 0)
     (clen,) = _U32(rec, 28)
+    if 40 + clen > len(rec):
+        raise BagError('chunk compression name exceeds its record')
     compression = rec[32:32 + clen].decode(errors='replace')
     (dlen,) = _U64(rec, 32 + clen)
     start = 40 + clen
@@ -190,46 +200,96 @@ class McapReader(ReadOnceReader):
     def _scan(self, wanted: set) -> None:
         self._counts, self._chunks, self._damaged = {}, [], []     # a second read starts over
         size = self.path.stat().st_size
-        note = ''
-        complete = False
-        damaged = self._damaged
-        pos = 0
         with self.path.open('rb') as f:
             if f.read(8) != MCAP_MAGIC:
                 raise NotABagError(f'{self.path}: not an mcap file (bad magic)')
-            pos = 8
-            pending = None            # (where, chunk records, {cid: index rows})
-            skipped = None            # [where, reason, messages its index lists]
-            while True:
-                head = f.read(RECORD_HEADER)
-                if not head:
-                    note = (f'mcap summary and footer missing (writer did not close the file); '
-                            f'all {size} bytes scanned')
+            if size <= 8:
+                self._report = PartReport(str(self.path), 'mcap', False, 0, None, 8, size,
+                                          'mcap holds only its magic (writer did not close '
+                                          'the file)')
+                return
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
+                pos, complete, note = self._scan_records(data, size, wanted)
+        damaged = self._damaged
+        found = sum(self._counts.values())
+        if damaged:
+            lost = _statistics_count(self.path, size)
+            if lost is not None and lost > found:
+                damaged.append(f'{lost - found} of {lost} message(s) lost (count from the '
+                               'mcap statistics record)')
+            note = '; '.join(damaged + ([note] if note and not complete else []))
+            complete = False
+        self._report = PartReport(str(self.path), 'mcap', complete, found, None, pos, size,
+                                  '' if complete else note)
+
+    def _scan_records(self, data, size: int, wanted: set) -> tuple[int, bool, str]:
+        """Scan the data section record by record; return (end position, complete, note)."""
+        note = ''
+        complete = False
+        damaged = self._damaged
+        pos = 8
+        pending = None            # (where, chunk records, {cid: index rows})
+        skipped = None            # [where, reason, messages its index lists]
+        while True:
+            if pos >= size:
+                note = (f'mcap summary and footer missing (writer did not close the file); '
+                        f'all {size} bytes scanned')
+                break
+            if pos + RECORD_HEADER > size:
+                note = f'mcap cut inside a record header at byte {pos} of {size}'
+                break
+            op = data[pos]
+            (ln,) = _U64(data, pos + 1)
+            end = pos + RECORD_HEADER + ln
+            if op not in KNOWN_OPS or end > size:
+                # a damaged header, or the end of a killed file: look for the next chunk
+                nxt = _next_chunk(data, pos + 1, size)
+                if nxt is None:
+                    if op in KNOWN_OPS:
+                        note = (f'mcap cut inside a record (op 0x{op:02x}) at byte {pos} of '
+                                f'{size}' + (', the last chunk is lost' if op == OP_CHUNK
+                                             else ''))
+                    else:
+                        damaged.append(f'damaged record header at byte {pos} (op 0x{op:02x}); '
+                                       'no intact chunk after it, the rest of the file '
+                                       f'({size - pos} bytes) skipped')
                     break
-                if len(head) < RECORD_HEADER:
-                    note = f'mcap cut inside a record header at byte {pos} of {size}'
-                    break
-                op = head[0]
-                (ln,) = _U64(head, 1)
-                if pos + RECORD_HEADER + ln > size:
-                    note = (f'mcap cut inside a record (op 0x{op:02x}) at byte {pos} of {size}'
-                            + (', the last chunk is lost' if op == OP_CHUNK else ''))
-                    break
-                if op != OP_MESSAGE_INDEX:
-                    self._finish(pending, wanted)
-                    pending = None
-                    if skipped is not None:
-                        damaged.append(_skipped_text(skipped))
-                        skipped = None
-                if op == OP_CHUNK:
-                    rec = f.read(ln)
-                    where = f'chunk at byte {pos}'
-                    try:
-                        pending = (where, chunk_records(rec), {})
-                    except BagError as exc:
-                        skipped = [where, str(exc), 0]
-                elif op == OP_MESSAGE_INDEX:
-                    rec = f.read(ln)
+                damaged.append(f'damaged record header at byte {pos} (op 0x{op:02x}, length '
+                               f'{ln}): {nxt - pos} bytes skipped to the intact chunk at '
+                               f'byte {nxt}')
+                self._finish(pending, wanted)
+                pending = None
+                if skipped is not None:
+                    damaged.append(_skipped_text(skipped))
+                    skipped = None
+                pos = nxt
+                continue
+            if op != OP_MESSAGE_INDEX:
+                self._finish(pending, wanted)
+                pending = None
+                if skipped is not None:
+                    damaged.append(_skipped_text(skipped))
+                    skipped = None
+            if op == OP_CHUNK:
+                where = f'chunk at byte {pos}'
+                try:
+                    pending = (where, chunk_records(data[pos + RECORD_HEADER:end]), {})
+                except BagError as exc:
+                    if not _header_at(data, end, size):
+                        # the length leads nowhere: the header itself is damaged
+                        nxt = _next_chunk(data, pos + 1, size)
+                        damaged.append(f'{where} damaged ({exc}) and its length leads to no '
+                                       'record: ' + (f'{nxt - pos} bytes skipped to the intact '
+                                                     f'chunk at byte {nxt}' if nxt is not None
+                                                     else 'the rest of the file skipped'))
+                        if nxt is None:
+                            break
+                        pos = nxt
+                        continue
+                    skipped = [where, str(exc), 0]
+            elif op == OP_MESSAGE_INDEX:
+                rec = data[pos + RECORD_HEADER:end]
+                if len(rec) >= 6:
                     (cid,) = _U16(rec, 0)
                     (nbytes,) = _U32(rec, 2)
                     nbytes = min(nbytes, max(ln - 6, 0))     # a damaged index cannot overrun
@@ -238,28 +298,25 @@ class McapReader(ReadOnceReader):
                         pending[2][cid] = rows.reshape(-1, 2)
                     elif skipped is not None:
                         skipped[2] += nbytes // 16
-                elif op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):
-                    rec = f.read(ln)
-                    self._record(op, memoryview(rec), wanted, f'record at byte {pos}')
-                elif op in (OP_DATA_END, OP_FOOTER):
-                    pos += RECORD_HEADER + ln
-                    f.seek(max(size - 8, 0))
-                    complete = f.read(8) == MCAP_MAGIC and size - pos >= 8
-                    if not complete:
-                        note = ('mcap summary or footer cut (all data records before them are '
-                                'intact and read)')
-                    break
-                else:
-                    f.seek(ln, 1)
-                pos += RECORD_HEADER + ln
-            self._finish(pending, wanted)
-            if skipped is not None:
-                damaged.append(_skipped_text(skipped))
-        if damaged:
-            note = '; '.join(damaged + ([note] if note and not complete else []))
-            complete = False
-        self._report = PartReport(str(self.path), 'mcap', complete, sum(self._counts.values()),
-                                  None, pos, size, '' if complete else note)
+            elif op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):
+                try:
+                    self._record(op, memoryview(data[pos + RECORD_HEADER:end]), wanted,
+                                 f'record at byte {pos}')
+                except (struct.error, UnicodeDecodeError, ValueError) as exc:
+                    damaged.append(f'record at byte {pos} (op 0x{op:02x}) damaged ({exc}), '
+                                   'skipped')
+            elif op in (OP_DATA_END, OP_FOOTER):
+                pos = end
+                complete = data[size - 8:size] == MCAP_MAGIC and size - pos >= 8
+                if not complete:
+                    note = ('mcap summary or footer cut (all data records before them are '
+                            'intact and read)')
+                break
+            pos = end
+        self._finish(pending, wanted)
+        if skipped is not None:
+            damaged.append(_skipped_text(skipped))
+        return pos, complete, note
 
     def _record(self, op: int, v: memoryview, wanted, where: str, out: dict | None = None,
                 offset: int = 0) -> None:
@@ -411,3 +468,69 @@ def _skipped_text(skipped) -> str:
     where, reason, lost = skipped
     return (f'{where} damaged ({reason}), skipped: {lost} message(s) lost '
             '(count from its message index)')
+
+
+def _header_at(data, pos: int, size: int) -> bool:
+    """Tell whether a plausible record header (known opcode, length inside the file) is at pos."""
+    if pos == size:
+        return True                      # the file ends with the record (killed writer)
+    if pos + RECORD_HEADER > size:
+        return False
+    (ln,) = _U64(data, pos + 1)
+    return data[pos] in KNOWN_OPS and pos + RECORD_HEADER + ln <= size
+
+
+def _next_chunk(data, start: int, size: int) -> int | None:
+    """
+    Find the next intact chunk record at or after ``start``: its position, or None.
+
+    Intact: the chunk opcode, a length inside the file, a body that decompresses
+    to its stated size with a matching CRC (a CRC of 0, "not computed", is
+    accepted only if a plausible record header follows the chunk).
+    """
+    pos = start
+    while True:
+        pos = data.find(b'\x06', pos, size)
+        if pos < 0:
+            return None
+        if pos + RECORD_HEADER + 40 <= size:
+            (ln,) = _U64(data, pos + 1)
+            end = pos + RECORD_HEADER + ln
+            if 40 <= ln and end <= size:
+                body = data[pos + RECORD_HEADER:end]
+                try:
+                    chunk_records(body)
+                    (crc,) = _U32(body, 24)
+                    if crc or _header_at(data, end, size):
+                        return pos
+                except BagError:
+                    pass
+        pos += 1
+
+
+def _statistics_count(path: Path, size: int) -> int | None:
+    """Return the message count of the file's statistics record, if its summary is intact."""
+    footer = RECORD_HEADER + 20
+    if size < 8 + footer + 8:
+        return None
+    try:
+        with path.open('rb') as f:
+            f.seek(size - 8 - footer)
+            tail = f.read(footer + 8)
+            if tail[-8:] != MCAP_MAGIC or tail[0] != OP_FOOTER:
+                return None
+            (summary_start,) = _U64(tail, RECORD_HEADER)
+            if not 8 <= summary_start < size - footer:
+                return None
+            f.seek(summary_start)
+            summary = f.read(size - 8 - footer - summary_start)
+    except OSError:
+        return None
+    pos = 0
+    while pos + RECORD_HEADER <= len(summary):
+        op = summary[pos]
+        (ln,) = _U64(summary, pos + 1)
+        if op == OP_STATISTICS and ln >= 8 and pos + RECORD_HEADER + ln <= len(summary):
+            return _U64(summary, pos + RECORD_HEADER)[0]
+        pos += RECORD_HEADER + ln
+    return None

@@ -243,6 +243,7 @@ class SplitBagWriter:
     files); :meth:`split` closes it (summary / commit) and rewrites
     metadata.yaml listing every closed file.  Not thread-safe: the caller
     serialises the calls (the recorder holds its lock).
+
     """
 
     def __init__(self, path, *, storage: str = 'mcap', version: int = 9, max_bytes: int = 0,

@@ -286,7 +286,7 @@ def check_bag_path(bag_path) -> Path:
 
 
 def check_param(name: str, value):
-    """A recorder parameter checked against the schema (RecorderError if not)."""
+    """Check a recorder parameter against the schema (RecorderError if not); return it."""
     reason = P.check_value(P.by_name(P.RECORDER)[name], value)
     if reason:
         raise RecorderError(reason)

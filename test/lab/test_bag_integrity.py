@@ -135,6 +135,76 @@ def test_recover_skips_a_bad_chunk_and_reads_the_rest(tmp_path):
     assert a.e_rms_nm == pytest.approx(_rms_nm(e[kept]), rel=1e-12)
 
 
+def _rosbags_error_samples(bag):
+    """(log time, position[0]) of every /cglp/error message, read by rosbags."""
+    from rosbags.highlevel import AnyReader
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == T.ERROR]
+        return [(t, reader.deserialize(raw, c.msgtype).position[0])
+                for c, t, raw in reader.messages(connections=conns)]
+
+
+@pytest.mark.parametrize('damage', ['opcode', 'length', 'both'])
+def test_recover_scans_past_a_damaged_record_header(tmp_path, capsys, damage):
+    _write(tmp_path / 'bag')
+    truth = _rosbags_error_samples(tmp_path / 'bag')     # the undamaged bag, read by rosbags
+    mcap = tmp_path / 'bag' / 'bag.mcap'
+    data = bytearray(mcap.read_bytes())
+    chunks = _chunks(data)
+    assert len(chunks) >= 4
+    pos, ln = chunks[2]                                  # a chunk in the middle of the data
+    # what the chunk holds, from its message index records (channel 1 is /cglp/error)
+    lost_times = {1: set(), 'all': 0}
+    for op, p, n in _records(data):
+        if op == 0x07 and chunks[2][0] < p < chunks[3][0]:
+            (cid,) = struct.unpack_from('<H', data, p + 9)
+            rows = np.frombuffer(data, '<u8', (n - 6) // 8, p + 9 + 6).reshape(-1, 2)
+            lost_times['all'] += len(rows)
+            if cid == 1:
+                lost_times[1] |= set(rows[:, 0].tolist())
+    total_in_chunk = lost_times['all']
+    in_chunk = sum(1 for t, _ in truth if t in lost_times[1])
+    assert 0 < in_chunk < total_in_chunk
+    if damage in ('opcode', 'both'):
+        data[pos] = 0xA7                                 # not an mcap opcode
+    if damage in ('length', 'both'):
+        struct.pack_into('<Q', data, pos + 1, 0x4141414141414141)   # beyond the file
+    mcap.write_bytes(bytes(data))
+
+    code, out, err = _cli(capsys, tmp_path / 'bag')      # without --recover: an error
+    assert code == 2 and err.count('\n') == 1 and 'truncated bag' in err
+    assert f'damaged record header at byte {pos}' in err and 'bag.mcap' in err
+    assert '"complete": true' not in out
+    a = analyze_bag(tmp_path / 'bag', recover=True)
+    assert not a.complete
+    kept = [(t, v) for t, v in truth if t not in lost_times[1]]
+    assert a.samples == len(truth) - in_chunk == len(kept)
+    assert a.bag_messages == 4 * N - total_in_chunk      # every other chunk is read
+    assert a.t_end_s == pytest.approx((N - 1) / FS)
+    assert a.e_rms_nm == pytest.approx(_rms_nm([v for _, v in kept]), rel=1e-12)
+    note = ' '.join(a.notes)
+    assert 'bag.mcap' in note and f'damaged record header at byte {pos}' in note
+    # the samples lost: the metadata's count and the file's own statistics both say so
+    assert f'{T.ERROR}: {N - in_chunk} of {N} messages listed found ({in_chunk} lost)' in note
+    assert f'{total_in_chunk} of {4 * N} message(s) lost' in note
+
+
+def test_recover_scans_past_a_damaged_message_index_header(tmp_path):
+    e = _write(tmp_path / 'bag')
+    mcap = tmp_path / 'bag' / 'bag.mcap'
+    data = bytearray(mcap.read_bytes())
+    chunks = _chunks(data)
+    index = [p for op, p, _ in _records(data) if op == 0x07 and chunks[1][0] < p < chunks[2][0]]
+    data[index[1]] = 0x00                                # the 2nd index record of chunk 1
+    mcap.write_bytes(bytes(data))
+    with pytest.raises(TruncatedBagError, match=f'damaged record header at byte {index[1]}'):
+        analyze_bag(tmp_path / 'bag')
+    a = analyze_bag(tmp_path / 'bag', recover=True)
+    # the chunk's own records are intact (CRC): nothing is lost, but the file is damaged
+    assert not a.complete and a.samples == N and a.bag_messages == 4 * N
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=1e-12)
+
+
 # ------------------------------------------------------------------ counts
 
 def test_message_index_pointing_at_another_channel_is_not_trusted(tmp_path):

@@ -145,7 +145,7 @@ def _suffix(storage: str) -> str:
 
 def _offered_qos_of(node, topic: str) -> list[dict]:
     """
-    What rosbag2 Jazzy writes for the publishers of ``topic`` (metadata version 9).
+    Describe the publishers of ``topic`` as rosbag2 Jazzy does (metadata version 9).
 
     Policies by their rmw names (``rmw_qos_*_policy_to_str``; discovery reports
     the history as unknown), durations as ``{sec, nsec}``, "no limit" as
@@ -155,8 +155,9 @@ def _offered_qos_of(node, topic: str) -> list[dict]:
 
     def duration(d):
         ns = d.nanoseconds
-        return inf if ns <= 0 or ns >= 2**31 * 10**9 else dict(zip(('sec', 'nsec'),
-                                                                    divmod(ns, 10**9)))
+        if ns <= 0 or ns >= 2**31 * 10**9:
+            return inf
+        return dict(zip(('sec', 'nsec'), divmod(ns, 10**9)))
     return [{'history': q.history.name.lower(), 'depth': q.depth,
              'reliability': q.reliability.name.lower(),
              'durability': q.durability.name.lower(), 'deadline': duration(q.deadline),
@@ -286,7 +287,7 @@ def test_signal_closes_a_complete_bag(tmp_path, ros_domain_id, publisher, sig, s
 
 
 def _listed(bag: Path) -> list[str]:
-    """The files metadata.yaml lists now (empty while there is none)."""
+    """List the files metadata.yaml lists now (none while there is no metadata.yaml)."""
     import yaml
     try:
         info = yaml.safe_load((bag / 'metadata.yaml').read_text())
