@@ -207,6 +207,48 @@ def split_gaps(path: Path) -> list[str]:
     return notes
 
 
+_NUMBERED_RE = re.compile(r'^(.*)_(\d+)\.(mcap|db3)$')
+
+
+def numbered(directory: Path, files) -> dict[int, Path]:
+    """
+    Return index -> file for the files named ``<stem>_<i>.<ext>`` (rosbag2's split naming).
+
+    ``<stem>`` is the bag directory's name when it was recorded; the directory
+    may have been renamed since, so the stem most of the files share is taken
+    (the directory's name breaks a tie).
+    """
+    groups: dict[str, dict[int, Path]] = {}
+    for p in files:
+        m = _NUMBERED_RE.match(p.name)
+        if m and Path(p.name).stem != directory.name:    # <bag>/<bag>.mcap: one file, rosbags
+            groups.setdefault(m.group(1), {})[int(m.group(2))] = p
+    if not groups:
+        return {}
+    stem = max(groups, key=lambda g: (len(groups[g]), g == directory.name))
+    return groups[stem]
+
+
+def numbering_gaps(directory: Path, files) -> list[str]:
+    """
+    Name the files missing from the numbering ``<name>_0``, ``<name>_1``, ... as notes.
+
+    rosbag2 and the recorder number the storage files of a bag without holes
+    from 0, so a hole is a lost file (files lost at the end leave no hole).
+    """
+    have = numbered(directory, files)
+    if not have:
+        return []
+    missing = [i for i in range(max(have) + 1) if i not in have]
+    if not missing:
+        return []
+    ext = next(iter(have.values())).suffix
+    stem = _NUMBERED_RE.match(next(iter(have.values())).name).group(1)
+    names = ', '.join(f'{stem}_{i}{ext}' for i in missing[:5])
+    return [f'{directory}: {len(missing)} storage file(s) missing ({names}'
+            f'{" ..." if len(missing) > 5 else ""}; they are numbered from 0 without holes)']
+
+
 def storage_files(d: Path) -> list[Path]:
     """List the ``.mcap`` / ``.db3`` files of a directory in natural order (``x_2`` < ``x_10``)."""
     return sorted([p for p in d.iterdir() if p.is_file() and p.suffix in ('.mcap', '.db3')],
@@ -386,6 +428,7 @@ class BagReader:
         # them (the bag is incomplete or not what its metadata says either way).
         listed_names = {p.name for p in rel}
         unlisted = [p for p in storage_files(bagdir) if p.name not in listed_names]
+        contents.notes.extend(numbering_gaps(bagdir, [*rel, *unlisted]))
         unlisted_found: dict[str, int] = {}
         for p in unlisted:
             before = len(contents.notes)
@@ -423,6 +466,15 @@ class BagReader:
         storages = set()
         where = ('no metadata.yaml (bare storage file)' if self.path.is_file()
                  else 'metadata.yaml missing')
+        if not self.path.is_file():
+            contents.notes.extend(numbering_gaps(unit.directory, unit.files))
+            if len(unit.files) > 1 or numbered(unit.directory, unit.files):
+                # the bag's own account of its files is gone: whether files were lost
+                # (the last ones leave no hole in the numbering) cannot be told
+                contents.notes.append(
+                    f'{unit.directory}: metadata.yaml missing; the {len(unit.files)} storage '
+                    'file(s) present are read, but whether any are lost cannot be told '
+                    '(cglp bag reindex rebuilds it from them)')
         for p in unit.files:
             storage = storage_of_file(p)
             if storage is None:

@@ -313,6 +313,183 @@ def test_duplicates_from_another_run_are_noted(tmp_path):
     assert any('100 of 100 duplicate stamp(s) carry another value' in n for n in a.notes)
 
 
+# ------------------------------------------------------------------ one bag, several files
+
+FILES = 4                 # storage files of the one-bag recordings below
+
+
+def _recording(bag, storage='mcap', files=FILES):
+    """
+    Write ``files`` storage files of one bag as the recorder does (SplitBagWriter).
+
+    Returns the error signal; file i holds samples ``i*N/files .. (i+1)*N/files - 1`` of
+    /cglp/error and /cglp/reference.
+    """
+    from cglp_ros.bag import joint_state_cdr
+    from cglp_ros.bag.writer import SplitBagWriter
+    from cglp_ros.nodes.recorder import topic_spec
+    w = SplitBagWriter(bag, storage=storage)
+    for t in (T.ERROR, T.REFERENCE):
+        s = topic_spec(t, T.JOINT_STATE)
+        w.add_topic(t, s.msgtype, msgdef=s.msgdef, rihs01=s.rihs01)
+    k = np.arange(N)
+    e = _signal(k)
+    for part in np.array_split(k, files):
+        for i in part.tolist():
+            st = int(_stamps(i))
+            w.write(0, st, joint_state_cdr(st, (float(e[i]),)))
+            w.write(1, st, joint_state_cdr(st, (1e-3,)))
+        w.split()
+    w.close()
+    return e
+
+
+def _meta(bag):
+    import yaml
+    return yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_one_bag_of_several_files_reads_everywhere(tmp_path, storage):
+    from rosbags.rosbag2 import Reader
+    bag = tmp_path / 'rec'
+    e = _recording(bag, storage)
+    suffix = 'mcap' if storage == 'mcap' else 'db3'
+    names = [f'rec_{i}.{suffix}' for i in range(FILES)]
+    assert sorted(p.name for p in bag.iterdir()) == sorted([*names, 'metadata.yaml'])
+    info = _meta(bag)
+    assert info['version'] == 9 and info['relative_file_paths'] == names
+    assert [f['path'] for f in info['files']] == names
+    assert [f['message_count'] for f in info['files']] == \
+        [2 * len(p) for p in np.array_split(np.arange(N), FILES)]
+    assert [f['starting_time']['nanoseconds_since_epoch'] for f in info['files']] == \
+        [int(_stamps(p[0])) for p in np.array_split(np.arange(N), FILES)]
+    with Reader(bag) as reader:             # rosbags: one bag, all files, all messages
+        assert reader.message_count == 2 * N
+        assert {c.topic: c.msgcount for c in reader.connections} == {T.ERROR: N, T.REFERENCE: N}
+    assert [v for _, v in _rosbags_error_samples(bag)] == e.tolist()
+    a = analyze_bag(bag, fs=FS)
+    assert a.complete and a.samples == N and a.parts == FILES and a.gaps == 0
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=1e-12)
+
+
+def test_size_limit_splits_the_recording(tmp_path, ros_context):
+    """``max_bag_size``: each closed mcap file reaches the limit; nothing is lost."""
+    from cglp_ros.bag import joint_state_cdr
+    from cglp_ros.nodes.recorder import BagRecorder
+    import rclpy
+    node = rclpy.create_node('size_recorder', context=ros_context)
+    limit = 64 * 1024
+    rec = BagRecorder(node, tmp_path / 'rec', [T.ERROR], max_bag_duration=0,
+                      max_bag_size=limit)
+    callback = rec._make_callback(0)
+    e = _signal(np.arange(N))
+    for k in range(N):
+        callback(joint_state_cdr(int(_stamps(k)), (float(e[k]),)))
+    rec.destroy()
+    node.destroy_node()
+    files = [tmp_path / 'rec' / f for f in _meta(tmp_path / 'rec')['relative_file_paths']]
+    assert len(files) > 3
+    assert all(f.stat().st_size >= limit for f in files[:-1])
+    assert all(f.stat().st_size < 2 * limit for f in files)    # one 1 MiB chunk would be more
+    assert [v for _, v in _rosbags_error_samples(tmp_path / 'rec')] == e.tolist()
+
+
+def test_missing_duplicated_and_foreign_files_are_named(tmp_path, capsys):
+    from ruamel.yaml import YAML
+    bag = tmp_path / 'rec'
+    _recording(bag)
+    per_file = [f['message_count'] for f in _meta(bag)['files']]
+    # missing: the samples it held are named
+    shutil.copytree(bag, tmp_path / 'missing')
+    (tmp_path / 'missing' / 'rec_1.mcap').unlink()
+    code, out, err = _cli(capsys, tmp_path / 'missing')
+    assert code == 2 and err.count('\n') == 1
+    assert 'rec_1.mcap listed in' in err and f'is missing ({per_file[1]} messages lost' in err
+    a = analyze_bag(tmp_path / 'missing', recover=True)
+    assert not a.complete and a.samples == N - per_file[1] // 2 and a.gaps == 1
+    # an extra copy of a file: not listed, read too (duplicates counted once)
+    shutil.copytree(bag, tmp_path / 'copied')
+    shutil.copy(bag / 'rec_2.mcap', tmp_path / 'copied' / 'rec_4.mcap')
+    code, out, err = _cli(capsys, tmp_path / 'copied')
+    assert code == 2 and 'rec_4.mcap is in' in err and 'not listed in' in err
+    a = analyze_bag(tmp_path / 'copied', recover=True)
+    assert not a.complete and a.samples == N and a.duplicates == per_file[2] // 2
+    # listed twice in metadata.yaml
+    shutil.copytree(bag, tmp_path / 'twice')
+    yaml = YAML()
+    meta = tmp_path / 'twice' / 'metadata.yaml'
+    info = yaml.load(meta.read_text())
+    info['rosbag2_bagfile_information']['relative_file_paths'].append('rec_0.mcap')
+    with meta.open('w') as f:
+        yaml.dump(info, f)
+    code, out, err = _cli(capsys, tmp_path / 'twice')
+    assert code == 2 and 'rec_0.mcap is listed 2 times' in err
+    # a file gone from the listing and the directory: the hole in the numbering shows it
+    shutil.copytree(bag, tmp_path / 'hole')
+    (tmp_path / 'hole' / 'rec_2.mcap').unlink()
+    meta = tmp_path / 'hole' / 'metadata.yaml'
+    info = yaml.load(meta.read_text())
+    info['rosbag2_bagfile_information']['relative_file_paths'].remove('rec_2.mcap')
+    with meta.open('w') as f:
+        yaml.dump(info, f)
+    code, out, err = _cli(capsys, tmp_path / 'hole')
+    assert code == 2 and '1 storage file(s) missing (rec_2.mcap' in err
+    # a foreign file under a listed name: its count disagrees with its files: entry
+    shutil.copytree(bag, tmp_path / 'foreign')
+    _write(tmp_path / 'other', np.arange(100), topics=(T.ERROR,))
+    shutil.copy(tmp_path / 'other' / 'other.mcap', tmp_path / 'foreign' / 'rec_3.mcap')
+    code, out, err = _cli(capsys, tmp_path / 'foreign')
+    assert code == 2 and 'rec_3.mcap: 100 of' in err and f'({per_file[3] - 100} lost)' in err
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_reindex_rebuilds_the_metadata(tmp_path, capsys, storage):
+    bag = tmp_path / 'rec'
+    e = _recording(bag, storage)
+    original = (bag / 'metadata.yaml').read_text()
+    (bag / 'metadata.yaml').unlink()
+    a = analyze_bag(bag, recover=True)                   # no metadata: read the files
+    assert a.samples == N and not a.complete and 'metadata.yaml missing' in ' '.join(a.notes)
+    assert cli.main(['bag', 'reindex', str(bag)]) == 0
+    assert (bag / 'metadata.yaml').read_text() == original   # what the writer wrote
+    a = analyze_bag(bag)
+    assert a.complete and a.samples == N
+    # a cut file is left out of the metadata and reported; --recover still reads its start
+    suffix = 'mcap' if storage == 'mcap' else 'db3'
+    last = bag / f'rec_{FILES - 1}.{suffix}'
+    last.write_bytes(last.read_bytes()[:last.stat().st_size // 2])
+    capsys.readouterr()
+    assert cli.main(['bag', 'reindex', str(bag), '--json']) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [f['path'] for f in out['skipped']] == [last.name]
+    assert out['messages'] == 2 * sum(len(p) for p in np.array_split(np.arange(N), FILES)[:-1])
+    assert _meta(bag)['relative_file_paths'] == [f'rec_{i}.{suffix}' for i in range(FILES - 1)]
+    from rosbags.rosbag2 import Reader
+    with Reader(bag) as reader:
+        assert reader.message_count == out['messages']
+    with pytest.raises(TruncatedBagError, match=f'{last.name} is in .* but not listed in'):
+        analyze_bag(bag)
+    a = analyze_bag(bag, recover=True)
+    assert not a.complete and a.samples >= out['messages'] // 2
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e[:a.samples]), rel=1e-12)
+
+
+def test_reindex_errors_are_one_line(tmp_path, capsys):
+    (tmp_path / 'empty').mkdir()
+    for path, what in [(tmp_path / 'nope', 'not a bag directory'),
+                       (tmp_path / 'empty', 'no .mcap or .db3 file')]:
+        assert cli.main(['bag', 'reindex', str(path)]) == 2
+        err = capsys.readouterr().err
+        assert err.count('\n') == 1 and what in err
+    (tmp_path / 'junk').mkdir()
+    (tmp_path / 'junk' / 'junk_0.mcap').write_bytes(b'\x89MCAP0\r\n' + b'\x00' * 5)
+    assert cli.main(['bag', 'reindex', str(tmp_path / 'junk')]) == 2
+    out, err = capsys.readouterr()
+    assert 'junk_0.mcap: skipped' in out and 'no complete storage file' in err
+    assert not (tmp_path / 'junk' / 'metadata.yaml').exists()
+
+
 # ------------------------------------------------------------------ non-finite, sqlite
 
 def test_non_finite_values_are_null_in_json(tmp_path, capsys):
