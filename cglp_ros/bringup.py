@@ -472,8 +472,9 @@ def read_bag_signal(bag_path, topic: str = T.ERROR, field: str = 'position',
     """
     ``(k, values)``: sample index and ``field[0]`` of a JointState topic in a recorder bag.
 
-    Reads every split (``bag_path/split_NNNN``) in order, or a single bag,
-    through :func:`cglp_ros.bag.open_bag`; sorted by stamp.
+    Reads the recorder's bag (every storage file it lists, or the splits
+    ``bag_path/split_NNNN`` of an older recording) through
+    :func:`cglp_ros.bag.open_bag`; sorted by stamp.
     """
     from cglp_ros.bag import open_bag
     signal = open_bag(bag_path).signal(topic, f'{field}[0]')

@@ -269,7 +269,8 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
     Parameters
     ----------
     path : str or Path
-        Bag directory, recorder directory with splits, or storage file.
+        Bag directory (one or several storage files), older recorder
+        directory with ``split_NNNN`` bags, or storage file.
     error_topic, reference_topic, position_topic : str or None
         Where the error, or the reference and the position, are.
     fs : float, optional

@@ -378,6 +378,19 @@ class BagReader:
         storages = set()
         for unit in self.units:
             if unit.metadata is not None:
+                try:
+                    self.metadata(unit)
+                except NotABagError as exc:
+                    files = storage_files(unit.directory)
+                    if not files:
+                        raise
+                    # as good as missing: the files are read without it (and the bag is
+                    # truncated: what it should hold cannot be checked)
+                    contents.notes.append(f'{exc}; its {len(files)} storage file(s) are read '
+                                          'without it (cglp bag reindex rebuilds it)')
+                    storages |= self._read_bare(BagUnit(unit.directory, None, tuple(files)),
+                                                sinks, contents, where='metadata.yaml unreadable')
+                    continue
                 contents.metadata_found = True
                 storages.add(self._read_unit(unit, sinks, contents))
             else:
@@ -407,8 +420,15 @@ class BagReader:
                                       '(read once)')
         mode = str(info.get('compression_mode') or '').lower()
         fmt = str(info.get('compression_format') or '').lower()
-        per_file = {f.get('path'): f.get('message_count')
-                    for f in info.get('files') or [] if isinstance(f, dict)}
+        per_file = {}
+        for i, f in enumerate(info.get('files') or []):
+            n = f.get('message_count') if isinstance(f, dict) else None
+            if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+                # the bag's account of that file is broken: it cannot be checked
+                contents.notes.append(f'{meta}: files: entry {i} has no usable message_count '
+                                      f'({one_line(repr(n))[:60]}); that file cannot be checked')
+                continue
+            per_file[f.get('path')] = n
         missing = [p for p in rel if not p.exists()]
         for p in missing:
             n = per_file.get(p.name)
@@ -462,11 +482,13 @@ class BagReader:
                                   'listed in metadata.yaml found')
         return storage
 
-    def _read_bare(self, unit: BagUnit, sinks: dict, contents: BagContents) -> set:
+    def _read_bare(self, unit: BagUnit, sinks: dict, contents: BagContents,
+                   where: str = '') -> set:
         storages = set()
-        where = ('no metadata.yaml (bare storage file)' if self.path.is_file()
-                 else 'metadata.yaml missing')
-        if not self.path.is_file():
+        unreadable = bool(where)
+        where = where or ('no metadata.yaml (bare storage file)' if self.path.is_file()
+                          else 'metadata.yaml missing')
+        if not self.path.is_file() and not unreadable:
             contents.notes.extend(numbering_gaps(unit.directory, unit.files))
             if len(unit.files) > 1 or numbered(unit.directory, unit.files):
                 # the bag's own account of its files is gone: whether files were lost
@@ -551,7 +573,7 @@ class BagReader:
 
 
 def open_bag(path, *, engine: str = 'fast') -> BagReader:
-    """Open ``path`` (bag directory, recorder directory or storage file) for reading."""
+    """Open ``path`` (bag directory, older split recorder directory or storage file)."""
     return BagReader(path, engine=engine)
 
 

@@ -15,8 +15,9 @@
 """
 ``cglp analyze BAG [BAG ...]``: tracking error, stamps, gaps and diagnostics of bags.
 
-BAG is a rosbag2 bag directory, a recorder output directory with split_NNNN
-bags, or a bare .mcap/.db3 file.  The rt_controller's batched telemetry
+BAG is a rosbag2 bag directory (the recorder's: metadata.yaml + <name>_N.mcap),
+an older recorder output directory with split_NNNN bags, or a bare .mcap/.db3
+file.  The rt_controller's batched telemetry
 (``/cglp/rt/telemetry``) is unpacked into its samples; skipped deadlines,
 missed deadlines, faults and gamma switches are reported.  Bad input (not a
 bag, truncated, missing topic, empty, a malformed telemetry batch) is a
@@ -37,7 +38,7 @@ def register(sub) -> None:
         description='Analyse the tracking error in rosbag2 bags: from the error topic, or '
                     'reference - position aligned by stamp.')
     p.add_argument('bags', nargs='+', metavar='BAG',
-                   help='bag directory, recorder directory with splits, or .mcap/.db3 file')
+                   help='bag directory, older recorder directory with splits, or .mcap/.db3 file')
     p.add_argument('--error-topic', default=T.ERROR, help=f'default {T.ERROR}')
     p.add_argument('--telemetry-topic', default=T.RT_TELEMETRY,
                    help=f'batched rt_controller telemetry, default {T.RT_TELEMETRY}; "" to skip')
