@@ -214,6 +214,14 @@ def _variants(rng):
         body = pos + 9 + 40 + clen                # the chunk's records start here
         return p, body
 
+    def killed(bag, reindexed=False):
+        """Leave the bag as a SIGKILL does: the open file unlisted and cut."""
+        _edit_metadata(bag, lambda i: (i['relative_file_paths'].pop(), i['files'].pop()))
+        _truncate(last(bag), 0.5)
+        if reindexed:
+            from cglp_ros.bag.reindex import reindex
+            reindex(bag)
+
     def empty_split(root):
         """Leave the middle split an empty directory (writer killed after its mkdir)."""
         middle = splits(root)[1]
@@ -265,6 +273,8 @@ def _variants(rng):
          lambda b: _flip(mid(b), _first(mid(b).read_bytes(), 0x0F)[0])),
         ('20 random byte flips in a file', 'mcap', lambda b: random_flips(b, 20)),
         ('200 random byte flips in a file', 'mcap', lambda b: random_flips(b, 200)),
+        ('killed recorder: open file unlisted and cut', 'mcap', killed),
+        ('killed recorder, then cglp bag reindex', 'mcap', lambda b: killed(b, True)),
         ('metadata missing', 'mcap', lambda b: (b / 'metadata.yaml').unlink()),
         ('metadata without topic_metadata', 'mcap',
          lambda b: (b / 'metadata.yaml').write_text(

@@ -190,7 +190,6 @@ class _Topic:
     rihs01: str
     serialization_format: str = 'cdr'
     qos: list = field(default_factory=list)          # rosbags Qos, one per publisher seen
-    count: int = 0                                   # messages, all files
 
 
 @dataclass
@@ -295,25 +294,28 @@ class SplitBagWriter:
     @property
     def message_count(self) -> int:
         """Count the messages written, all files."""
-        return sum(t.count for t in self.topics)
+        return sum(f.message_count for f in self.files) + \
+            (self._open.message_count if self._open is not None else 0)
 
     def write(self, index: int, timestamp: int, data) -> None:
         """Write one serialized message of topic ``index`` (opens a file if none is open)."""
-        if self._closed:
-            raise ValueError(f'{self.path}: bag closed')
-        if self._storage is None:
+        storage = self._storage
+        if storage is None:
+            if self._closed:
+                raise ValueError(f'{self.path}: bag closed')
             self._open_file()
-        self._storage.write(self._conns[index], timestamp, data)
+            storage = self._storage
+        storage.write(self._conns[index], timestamp, data)
         info = self._open
         info.counts[index] += 1
-        self.topics[index].count += 1
         if timestamp < info.start_ns:
             info.start_ns = timestamp
         if timestamp > info.end_ns:
             info.end_ns = timestamp
-        info.payload_bytes += len(data)
-        if self.max_bytes and self._open_bytes() >= self.max_bytes:
-            self.split()
+        if self.max_bytes:
+            info.payload_bytes += len(data)
+            if self._open_bytes() >= self.max_bytes:
+                self.split()
 
     def _open_bytes(self) -> int:
         bio = getattr(self._storage, 'bio', None)
