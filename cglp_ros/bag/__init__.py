@@ -26,7 +26,9 @@ Layout, after rosbags' own:
 ``msgtypes``                per-reader message definitions (rosbags typestores)
 ``sinks``                   field extraction (JointState via the wire codec)
 ``reader``                  :func:`open_bag`, :func:`read_signal`, :func:`read_bag`
-``writer``                  :func:`write_signal_bag`, :class:`BagWriter` (chunk CRCs)
+``writer``                  :func:`write_signal_bag`, :class:`BagWriter` (chunk CRCs),
+                            :class:`SplitBagWriter` (one bag, ``<name>_N`` files)
+``reindex``                 :func:`reindex`: metadata.yaml from the files present
 ``analysis``                :func:`analyze_bag`, :class:`BagAnalysis` (``.plot()``)
 ``plot``                    error and spectrum plots
 ==========================  ================================================
@@ -44,12 +46,14 @@ from cglp_ros.bag.errors import (
 )
 from cglp_ros.bag.plot import plot_analyses
 from cglp_ros.bag.reader import BagContents, BagReader, open_bag, read_bag, read_signal, Signal
+from cglp_ros.bag.reindex import reindex, ReindexResult
 from cglp_ros.bag.sinks import FieldSink, RawSink
 from cglp_ros.bag.storage import MessageBatch, PartReport, StorageReader
-from cglp_ros.bag.writer import BagWriter, joint_state_cdr, write_signal_bag
+from cglp_ros.bag.writer import BagWriter, joint_state_cdr, SplitBagWriter, write_signal_bag
 
 __all__ = ['BagAnalysis', 'analyze_bag', 'format_analysis', 'plot_analyses',
            'BagError', 'EmptyBagError', 'MissingTopicError', 'NotABagError', 'TruncatedBagError',
            'BagContents', 'BagReader', 'Signal', 'open_bag', 'read_bag', 'read_signal',
            'FieldSink', 'RawSink', 'MessageBatch', 'PartReport', 'StorageReader',
-           'BagWriter', 'joint_state_cdr', 'write_signal_bag']
+           'BagWriter', 'SplitBagWriter', 'joint_state_cdr', 'write_signal_bag',
+           'reindex', 'ReindexResult']
