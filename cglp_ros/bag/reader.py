@@ -29,7 +29,10 @@ A bag directory is checked against its metadata.yaml: every listed file
 present, listed once and holding the messages its ``files:`` entry and the
 per-topic counts say; a storage file in the directory that metadata.yaml
 does not list (the file open when the recorder was killed, or one copied in)
-is read too and noted.
+is read too and noted.  A split bag whose metadata.yaml is missing or
+unreadable is read against the metadata :func:`cglp_ros.bag.reindex.reindex`
+rebuilds from its files (in memory; the bag is then truncated: lost files
+cannot be told).
 
 Reading never raises for missing or damaged data: :class:`BagContents` lists
 what is missing in ``notes`` (naming the file, chunk or row), and
@@ -162,6 +165,11 @@ def load_metadata(path: Path) -> dict:
         _ = info['storage_identifier']
     except Exception as exc:  # noqa: BLE001 - yaml errors, KeyError, TypeError, OSError
         raise NotABagError(f'{path}: unreadable rosbag2 metadata ({one_line(exc)})') from None
+    return checked_metadata(info, path)
+
+
+def checked_metadata(info: dict, path) -> dict:
+    """Add ``_topics`` (name -> (type, count)) to a metadata dict, checking its topic entries."""
     topics = {}
     for i, t in enumerate(info.get('topics_with_message_count') or []):
         try:
@@ -377,6 +385,11 @@ class BagReader:
         contents.notes.extend(split_gaps(self.path))
         storages = set()
         for unit in self.units:
+            if unit.metadata is None and self._rebuildable(unit):
+                rebuilt = self._rebuilt_metadata(unit, contents)
+                if rebuilt is not None:
+                    storages.add(self._read_unit(unit, sinks, contents, rebuilt))
+                    continue
             if unit.metadata is not None:
                 try:
                     self.metadata(unit)
@@ -386,10 +399,15 @@ class BagReader:
                         raise
                     # as good as missing: the files are read without it (and the bag is
                     # truncated: what it should hold cannot be checked)
+                    bare = BagUnit(unit.directory, None, tuple(files))
+                    rebuilt = self._rebuilt_metadata(bare, contents, str(exc))
+                    if rebuilt is not None:
+                        storages.add(self._read_unit(bare, sinks, contents, rebuilt))
+                        continue
                     contents.notes.append(f'{exc}; its {len(files)} storage file(s) are read '
                                           'without it (cglp bag reindex rebuilds it)')
-                    storages |= self._read_bare(BagUnit(unit.directory, None, tuple(files)),
-                                                sinks, contents, where='metadata.yaml unreadable')
+                    storages |= self._read_bare(bare, sinks, contents,
+                                                where='metadata.yaml unreadable')
                     continue
                 contents.metadata_found = True
                 storages.add(self._read_unit(unit, sinks, contents))
@@ -399,9 +417,42 @@ class BagReader:
         return contents
 
     # ------------------------------------------------------------ units
-    def _read_unit(self, unit: BagUnit, sinks: dict, contents: BagContents) -> str:
-        meta, bagdir = unit.metadata, unit.directory
-        info = self.metadata(unit)
+    def _rebuildable(self, unit: BagUnit) -> bool:
+        """Tell whether a bag directory without metadata.yaml is a split bag to reindex."""
+        return not self.path.is_file() and (len(unit.files) > 1 or
+                                             bool(numbered(unit.directory, unit.files)))
+
+    def _rebuilt_metadata(self, unit: BagUnit, contents: BagContents,
+                          unreadable: str = '') -> dict | None:
+        """
+        Rebuild the missing metadata.yaml in memory, as ``cglp bag reindex`` would write it.
+
+        The bag is then read against it like a bag whose metadata is stale: the
+        files reindex leaves out (cut, damaged) are named and still read.
+        """
+        from cglp_ros.bag.reindex import reindex
+        try:
+            result = reindex(unit.directory, write=False)
+        except BagError:
+            return None
+        if not result.files:
+            return None
+        contents.notes.extend(numbering_gaps(unit.directory, unit.files))
+        what = unreadable if unreadable else f'{unit.directory}: metadata.yaml missing'
+        contents.notes.append(
+            f'{what}; rebuilt from the {len(result.files)} complete storage file(s) as cglp '
+            'bag reindex would, but whether any files are lost cannot be told (cglp bag '
+            'reindex writes it)')
+        return checked_metadata(result.metadata, unit.directory / 'metadata.yaml (rebuilt)')
+
+    def _read_unit(self, unit: BagUnit, sinks: dict, contents: BagContents,
+                   info: dict | None = None) -> str:
+        bagdir = unit.directory
+        if info is None:
+            meta, info = unit.metadata, self.metadata(unit)
+        else:
+            meta = bagdir / 'metadata.yaml (rebuilt)'
+
         storage = str(info.get('storage_identifier', ''))
         if storage not in STORAGE_READERS:
             raise NotABagError(f'{meta}: storage {storage!r} not supported (mcap, sqlite3)')
@@ -409,7 +460,7 @@ class BagReader:
         for name, (msgtype, _) in expected.items():
             contents.topic_types.setdefault(name, msgtype)
             contents.topic_counts.setdefault(name, 0)
-        if self.engine == 'rosbags':
+        if self.engine == 'rosbags' and unit.metadata is not None:   # (rosbags needs the file)
             self._read_part(RosbagsReader(bagdir), sinks, contents)
             return storage
         listed = [bagdir / Path(str(x)).name for x in info.get('relative_file_paths') or []]
@@ -490,7 +541,7 @@ class BagReader:
                           else 'metadata.yaml missing')
         if not self.path.is_file() and not unreadable:
             contents.notes.extend(numbering_gaps(unit.directory, unit.files))
-            if len(unit.files) > 1 or numbered(unit.directory, unit.files):
+            if self._rebuildable(unit):
                 # the bag's own account of its files is gone: whether files were lost
                 # (the last ones leave no hole in the numbering) cannot be told
                 contents.notes.append(

@@ -473,6 +473,13 @@ def test_reindex_rebuilds_the_metadata(tmp_path, capsys, storage):
     a = analyze_bag(bag, recover=True)
     assert not a.complete and a.samples >= out['messages'] // 2
     assert a.e_rms_nm == pytest.approx(_rms_nm(e[:a.samples]), rel=1e-12)
+    # metadata gone as well: rebuilt in memory the same way, the cut file still named and read
+    (bag / 'metadata.yaml').unlink()
+    b = analyze_bag(bag, recover=True)
+    assert b.samples == a.samples and b.e_rms_nm == a.e_rms_nm and not b.complete
+    notes = ' '.join(b.notes)
+    assert 'metadata.yaml missing; rebuilt from the 3 complete storage file(s)' in notes
+    assert f'{last.name} is in' in notes and 'not listed in' in notes
 
 
 def test_reindex_errors_are_one_line(tmp_path, capsys):
