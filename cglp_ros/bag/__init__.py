@@ -25,6 +25,7 @@ Layout, after rosbags' own:
 ``storage_rosbags``         the rosbags fallback (``engine='rosbags'``)
 ``msgtypes``                per-reader message definitions (rosbags typestores)
 ``sinks``                   field extraction (JointState via the wire codec)
+``layout``                  a bag directory: metadata.yaml, storage files, numbering
 ``reader``                  :func:`open_bag`, :func:`read_signal`, :func:`read_bag`
 ``writer``                  :func:`write_signal_bag`, :class:`BagWriter` (chunk CRCs),
                             :class:`SplitBagWriter` (one bag, ``<name>_N`` files)

@@ -32,8 +32,8 @@ from pathlib import Path
 import sqlite3
 
 from cglp_ros.bag.errors import BagError, NotABagError, one_line
+from cglp_ros.bag.layout import load_metadata, storage_files
 from cglp_ros.bag.msgtypes import MessageTypes
-from cglp_ros.bag.reader import load_metadata, storage_files
 from cglp_ros.bag.storage import storage_of_file
 from cglp_ros.bag.storage_mcap import McapReader
 from cglp_ros.bag.storage_sqlite3 import Sqlite3Reader
