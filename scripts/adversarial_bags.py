@@ -62,7 +62,10 @@ def _record(bag: Path, n: int, storage: str, max_bytes: int, offset: float = 0.0
     import rclpy
     from rclpy.context import Context
     context = Context()
-    rclpy.init(context=context, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
+    # The recorder's subscriptions are live: keep them off the domains other runs use
+    # (the message count below says whether anything else got in).
+    domain = int(os.environ.get('ROS_DOMAIN_ID') or 150 + os.getpid() % 80)
+    rclpy.init(context=context, domain_id=domain)
     try:
         node = rclpy.create_node('adversarial_recorder', context=context)
         topics = [T.ERROR, T.REFERENCE, T.ENCODER, T.COMMAND]
@@ -80,6 +83,10 @@ def _record(bag: Path, n: int, storage: str, max_bytes: int, offset: float = 0.0
             callbacks[3](joint_state_cdr(st, (), (), (0.1 * float(r[i]),)))
         rec.destroy()
         node.destroy_node()
+        if rec.message_count != len(topics) * n:
+            raise SystemExit(f'{bag}: {rec.message_count} messages recorded, not '
+                             f'{len(topics) * n}: another process publishes on ROS domain '
+                             f'{domain}; set ROS_DOMAIN_ID to a free one')
     finally:
         rclpy.shutdown(context=context)
 
