@@ -23,12 +23,16 @@ every test: lifecycle services, parameter services, steady timers, raw
 subscriptions).  It waits until every topic is matched, starts the stage and
 spins until the stage has run ``duration`` (lockstep) or SIGINT/SIGTERM.
 Parameters: ``--ros-args --params-file config/cglp.yaml -p NAME:=VALUE`` as
-for the single nodes (per-node keys ``controller:``, ``stage_sim:``,
-``trajectory:``, ``recorder:`` or ``/**:``).
+for the single nodes (per-node keys ``/**/controller:``, ``/**/stage_sim:``,
+``/**/trajectory:``, ``/**/recorder:`` or ``/**:``).  ``--ros-args -r
+__ns:=/axis1`` puts all four nodes, and so their topics, in the namespace of
+one axis.
 
 :func:`run_lockstep` is the Python API of the experiment runner: one lockstep
 run in a fresh context (own participant and nodes, destroyed afterwards), so
-it can be called many times in one process.
+it can be called many times in one process; ``namespace='/axis1'`` runs it as
+one axis among others (two runs under different namespaces, at the same time,
+do not see each other's samples).
 """
 from __future__ import annotations
 
@@ -48,7 +52,8 @@ from cglp_ros.wire.stamps import sample_of
 import numpy as np
 
 __all__ = ['LockstepResult', 'Bringup', 'run_lockstep', 'experiment_overrides',
-           'read_bag_signal', 'main']
+           'IdentificationRun', 'run_identification', 'read_bag_signal', 'check_namespace',
+           'main']
 
 NODE_TABLES = P.TABLES
 
@@ -63,19 +68,21 @@ class LockstepResult:
     samples : int
         Samples closed by the controller (errors received).
     e : ndarray
-        Error e_k = r_k - y_k (m) for k = 0 .. samples-1, from ``/cglp/error``.
+        Error e_k = r_k - y_k (m) for k = 0 .. samples-1, from ``cglp/error``.
     wall_s : float
         Wall time of the loop (stage start to last error), s.
     bag : Path or None
         The recorder's bag directory.
     u : ndarray
-        Command u_k (V) from ``/cglp/command`` (the command actually sent).
+        Command u_k (V) from ``cglp/command`` (the command actually sent).
     controller_state : str
         Lifecycle state at the end (``inactive`` after a divergence).
     diagnostics : dict
-        Last ``/diagnostics`` status of each node: ``{name: (level, message, values)}``.
+        Last ``/diagnostics`` status of each node of this run's namespace:
+        ``{name: (level, message, values)}``, ``name`` as
+        :func:`cglp_ros.nodes.common.status_name` (``'/axis1/controller: control loop'``).
     messages : list
-        Every non-OK diagnostic message seen, in order.
+        Every non-OK diagnostic message of this run's nodes seen, in order.
     final_status : dict
         The nodes' own counters when the run ended, read in process (not the
         last ``/diagnostics``, which may be a period old): ``'controller'``
@@ -118,7 +125,7 @@ def _coerce(name: str, value, tables):
 def _split_params(params: dict | None) -> dict[str, dict]:
     """``{'gamma': 0.3, 'stage_sim.preset': 'nominal'}`` -> per-node override dicts."""
     out: dict[str, dict] = {n: {} for n in ('controller', 'stage_sim', 'trajectory',
-                                            'recorder', 'monitor')}
+                                            'recorder', 'monitor', 'identifier')}
     for key, value in (params or {}).items():
         node, sep, name = key.partition('.')
         if sep and node in out:
@@ -156,8 +163,31 @@ def experiment_overrides(test: str, duration: float, stage: str, fs: float = 10e
     }
 
 
+def check_namespace(namespace: str) -> str:
+    """
+    Return ``namespace`` as a node namespace ('' or '/axis1'), or raise ParameterError.
+
+    ``'axis1'`` becomes ``'/axis1'``; ``''`` and ``'/'`` are the root namespace.
+    """
+    if not isinstance(namespace, str):
+        raise ParameterError(f'namespace must be a string such as /axis1, got {namespace!r}')
+    text = namespace.strip()
+    if text in ('', '/'):
+        return ''
+    if not text.startswith('/'):
+        text = '/' + text
+    from rclpy.validate_namespace import validate_namespace
+    try:
+        validate_namespace(text)
+    except Exception as exc:  # noqa: BLE001 - rclpy's InvalidNamespaceException
+        raise ParameterError(f'namespace {namespace!r} is not a ROS namespace (letters, digits '
+                             'and _ in /-separated tokens not starting with a digit, e.g. '
+                             f'/axis1): {" ".join(str(exc).split())}') from None
+    return text
+
+
 class _Monitor:
-    """Collects /cglp/error, /cglp/command and /diagnostics in-process (raw, cheap)."""
+    """Collects cglp/error, cglp/command and /diagnostics in-process (raw, cheap)."""
 
     def __init__(self, node, fs: float, n: int, collect_u: bool = True):
         from cglp_ros.wire.codec import joint_decoder
@@ -189,8 +219,13 @@ class _Monitor:
             if 0 <= k < u.size:
                 u[k] = eff[0]
 
+        # /diagnostics is shared by every axis: keep this namespace's nodes only
+        prefix = node.get_namespace().rstrip('/') + '/'
+
         def on_diag(msg):
             for s in msg.status:
+                if not s.name.startswith(prefix) or '/' in s.name[len(prefix):].split(':')[0]:
+                    continue
                 level = int.from_bytes(s.level, 'little') if isinstance(s.level, bytes) \
                     else int(s.level)
                 self.diagnostics[s.name] = (level, s.message,
@@ -210,12 +245,14 @@ class Bringup:
     """
     The four nodes (and an optional in-process monitor) in one context and executor.
 
-    ``overrides`` maps node name to a parameter dict (see :func:`_split_params`).
+    ``overrides`` maps node name to a parameter dict (see :func:`_split_params`);
+    ``namespace`` (e.g. ``'/axis1'``; '' = as the context's ``__ns`` says) is
+    every node's.
     """
 
     def __init__(self, context, overrides: dict[str, dict], *, record: bool = True,
                  monitor_samples: int | None = None, executor: str = 'events',
-                 collect_u: bool = True):
+                 collect_u: bool = True, namespace: str = ''):
         from cglp_ros.nodes.common import make_executor
         from cglp_ros.nodes.controller import ControllerNode
         from cglp_ros.nodes.stage import StageNode
@@ -228,33 +265,35 @@ class Bringup:
 
         self.context = context
         self.collect_u = collect_u
+        ns = {'namespace': check_namespace(namespace)} if namespace else {}
         self.nodes = []
         self.recorder = None
         self.monitor = None
         try:
             stage_over = dict(overrides.get('stage_sim', {}), autostart=False)
-            self.stage = StageNode(context=context, parameter_overrides=plist(stage_over))
+            self.stage = StageNode(context=context, parameter_overrides=plist(stage_over), **ns)
             self.nodes.append(self.stage)
             # The command limits belong to the stage: the controller saturates where the
             # amplifier does, unless its own u_min/u_max (or amplifier_limit) are given.
             ctrl_over = {'amplifier_limit': float(self.stage.get_parameter('saturation').value),
                          **overrides.get('controller', {})}
             self.controller = ControllerNode(context=context,
-                                             parameter_overrides=plist(ctrl_over))
+                                             parameter_overrides=plist(ctrl_over), **ns)
             self.nodes.append(self.controller)
             n_ref_subs = 1 + int(record)
             traj_over = dict(overrides.get('trajectory', {}), wait_for_subscribers=n_ref_subs,
                              start_settle_s=0.0)
             self.trajectory = TrajectoryNode(context=context,
-                                             parameter_overrides=plist(traj_over))
+                                             parameter_overrides=plist(traj_over), **ns)
             self.nodes.append(self.trajectory)
             if record:
                 from cglp_ros.nodes.recorder import RecorderNode
                 self.recorder = RecorderNode(
-                    context=context, parameter_overrides=plist(overrides.get('recorder', {})))
+                    context=context, parameter_overrides=plist(overrides.get('recorder', {})),
+                    **ns)
                 self.nodes.append(self.recorder)
             if monitor_samples is not None:
-                mnode = Node('lockstep_monitor', context=context)
+                mnode = Node('lockstep_monitor', context=context, **ns)
                 self.nodes.append(mnode)
                 self.monitor = _Monitor(mnode, self.stage.fs, monitor_samples, collect_u)
             self.executor = make_executor(context, executor)
@@ -378,7 +417,8 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
                  params: dict | None = None, *, seed: int = 0, fs: float = 10e3,
                  noise_amplitude: float | None = None, domain_id: int | None = None,
                  executor: str = 'events', timeout_s: float | None = None,
-                 collect_u: bool = True, mode: str = 'lockstep') -> LockstepResult:
+                 collect_u: bool = True, mode: str = 'lockstep',
+                 namespace: str = '') -> LockstepResult:
     """
     One deterministic lockstep run of the four nodes in this process.
 
@@ -393,7 +433,15 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
     (``controller``, ``stage_sim``, ``trajectory``, ``recorder``).
     ``bag_path`` records with the recorder node (else no bag).  A fresh rclpy
     context on ``domain_id`` (default ``$ROS_DOMAIN_ID``) is created and shut
-    down, so the function can be called repeatedly.
+    down, so the function can be called repeatedly.  ``namespace`` (e.g.
+    ``'/axis1'``) is every node's: the topics become ``/axis1/cglp/...``;
+    runs under different namespaces may share one ROS domain at the same time
+    (``run_lockstep`` off the main thread installs no signal handlers).
+
+    Raises
+    ------
+    ParameterError
+        ``namespace`` is not a ROS namespace (checked before ROS starts).
 
     Returns
     -------
@@ -403,6 +451,7 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
     import threading
 
     from cglp_ros.nodes.common import ros_process
+    namespace = check_namespace(namespace)
     base = experiment_overrides(test, duration, stage, fs, seed, noise_amplitude)
     base.update({'controller.element': element, 'controller.gamma': float(gamma),
                  'mode': mode})
@@ -419,16 +468,16 @@ def run_lockstep(element: str = 'cglp-gfore', gamma: float = 0.5, test: str = 't
         if threading.current_thread() is threading.main_thread() else ()
     with ros_process(None, signals, domain_id=domain_id) as (context, stop):
         return _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
-                             timeout_s)
+                             timeout_s, namespace)
 
 
 def _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
-                  timeout_s) -> LockstepResult:
+                  timeout_s, namespace='') -> LockstepResult:
     """Run :func:`run_lockstep` in an initialised context; a signal: KeyboardInterrupt."""
     bring = None
     try:
         bring = Bringup(context, overrides, record=bag_path is not None, monitor_samples=n,
-                        executor=executor, collect_u=collect_u)
+                        executor=executor, collect_u=collect_u, namespace=namespace)
         if bring.controller.state_label != 'active':
             raise ParameterError(f'controller did not activate: {bring.controller.fault}')
         if not bring.wait_matched(stop=lambda: bool(stop)):
@@ -453,6 +502,173 @@ def _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
             bring.destroy()
 
 
+@dataclass
+class IdentificationRun:
+    """
+    Outcome of :func:`run_identification`.
+
+    Attributes
+    ----------
+    bag : Path
+        The recorder's bag (``cglp identify --from-bag`` reads it).
+    why : str
+        How the run ended: ``'finished'``, ``'stopped'`` (no progress) or ``'timeout'``.
+    samples : int
+        Samples of the identification record.
+    identifier_status, stage_status : dict
+        The identifier's diagnostics values and the stage stepper's status at the end.
+    wall_s : float
+        Wall time from the stage's start to the end, s.
+
+    """
+
+    bag: Path
+    why: str
+    samples: int
+    identifier_status: dict
+    stage_status: dict
+    wall_s: float
+
+
+def run_identification(stage: str = 'nominal', bag_path=None, *, excitation: str = 'multisine',
+                       amplitude: float = 0.0, f_min_hz: float = 1.0, f_max_hz: float = 4000.0,
+                       duration: float = 10.0, points: int = 200, seed: int = 0,
+                       closed_loop: bool = False, fs: float = 10e3, mode: str = 'lockstep',
+                       params: dict | None = None, domain_id: int | None = None,
+                       timeout_s: float | None = None, idle_s: float = 5.0) -> IdentificationRun:
+    """
+    Identify ``stage_sim``'s ``stage`` preset over ROS, recorded by the recorder node.
+
+    One process, one context: ``stage_sim`` (at rest at 0), the ``identifier``
+    (its parameters from the arguments, ``amplitude = 0`` automatic), in
+    closed loop the ``controller`` with the reference linear PID
+    (``element: linear``, limited to the stage's saturation), and the
+    ``recorder`` writing ``bag_path``.  The stage runs the identifier's record
+    plus two samples.  ``params`` overrides any parameter as for
+    :func:`run_lockstep` (``'identifier.name'`` for the identifier).  A plan
+    beyond the preset's limits raises the identifier's
+    :class:`~cglp_ros.params.ParamError` before anything moves.
+
+    Returns
+    -------
+    IdentificationRun
+
+    """
+    import threading
+
+    from cglp_ros.nodes.common import make_executor, ros_process
+    from rclpy.exceptions import ParameterException
+    from rclpy.parameter import Parameter
+    if bag_path is None:
+        raise ParameterError('bag_path: the identification is estimated from its bag; give one')
+    base = {'sample_rate_hz': float(fs), 'mode': mode, 'stage_sim.preset': stage,
+            'stage_sim.initial_position': 0.0, 'identifier.initial_position': 0.0,
+            'identifier.stage_preset': stage, 'identifier.excitation': excitation,
+            'identifier.amplitude': float(amplitude), 'identifier.f_min_hz': float(f_min_hz),
+            'identifier.f_max_hz': float(f_max_hz), 'identifier.duration': float(duration),
+            'identifier.points': int(points), 'identifier.seed': int(seed),
+            'identifier.closed_loop': bool(closed_loop), 'controller.element': 'linear',
+            'recorder.bag_path': str(bag_path)}
+    base.update(params or {})
+    over = _split_params(base)
+    if domain_id is None:
+        domain_id = int(os.environ.get('ROS_DOMAIN_ID', '0'))
+    signals = (signal.SIGINT, signal.SIGTERM) \
+        if threading.current_thread() is threading.main_thread() else ()
+
+    def plist(d):
+        return [Parameter(k, value=v) for k, v in d.items()]
+
+    with ros_process(None, signals, domain_id=domain_id) as (context, stop):
+        from cglp_ros.nodes.controller import ControllerNode
+        from cglp_ros.nodes.identifier import IdentifierNode
+        from cglp_ros.nodes.recorder import RecorderNode
+        from cglp_ros.nodes.stage import StageNode
+        nodes, executor = [], None
+        try:
+            need = 2 if closed_loop else 1          # the controller/stage and the recorder
+            try:
+                ident = IdentifierNode(context=context, parameter_overrides=plist(
+                    dict(over['identifier'], wait_for_subscribers=need, start_settle_s=0.0)))
+            except ParameterException as exc:   # rclpy's range check: one line, our error
+                raise ParameterError(' '.join(str(exc).split())) from None
+            nodes.append(ident)
+            run_s = (ident.n + 2) / float(fs)
+            stage_node = StageNode(context=context, parameter_overrides=plist(
+                dict(over['stage_sim'], autostart=False, duration=run_s)))
+            nodes.append(stage_node)
+            ctrl = None
+            if closed_loop:
+                ctrl_over = {'amplifier_limit':
+                             float(stage_node.get_parameter('saturation').value),
+                             **over['controller'], 'duration': run_s}
+                ctrl = ControllerNode(context=context, parameter_overrides=plist(ctrl_over))
+                nodes.append(ctrl)
+                if ctrl.state_label != 'active':
+                    raise ParameterError(f'controller did not activate: {ctrl.fault}')
+            rec = RecorderNode(context=context, parameter_overrides=plist(over['recorder']))
+            nodes.append(rec)
+            executor = make_executor(context, 'events')
+            for node in nodes:
+                executor.add_node(node)
+            wanted = [(stage_node.encoder_pub, 2 + int(closed_loop), T.ENCODER),
+                      (ident.out_pub, 2, ident.out_pub.topic_name),
+                      (ident.diag_pub, 1, T.DIAGNOSTICS)]
+            if stage_node.clock_pub is not None:
+                wanted.append((stage_node.clock_pub, 1, T.CLOCK))
+            if ctrl is not None:
+                wanted.append((ctrl.command_pub, 2, T.COMMAND))
+            deadline = time.monotonic() + 20.0
+            while True:
+                missing = [f'{label} ({pub.get_subscription_count()}/{n})'
+                           for pub, n, label in wanted if pub.get_subscription_count() < n]
+                if not missing:
+                    break
+                if stop:
+                    raise KeyboardInterrupt
+                if time.monotonic() > deadline:
+                    raise TimeoutError('topics not matched in time: ' + ', '.join(missing))
+                executor.spin_once(timeout_sec=0.01)
+            t0 = time.monotonic()
+            ident.start()
+            stage_node.start()
+            why, last = '', (-1, t0)
+            while not why:
+                executor.spin_once(timeout_sec=0.05)
+                now = time.monotonic()
+                if stop:
+                    raise KeyboardInterrupt
+                if stage_node.finished and ident.finished:
+                    why = 'finished'
+                elif timeout_s is not None and now - t0 > timeout_s:
+                    why = 'timeout'
+                elif stage_node.k != last[0]:
+                    last = (stage_node.k, now)
+                elif now - last[1] > idle_s:
+                    why = 'stopped'
+            wall = time.monotonic() - t0
+            for node in (ident, stage_node) + ((ctrl,) if ctrl is not None else ()):
+                node.publish_diagnostics()
+            drain = time.monotonic() + 0.3
+            while time.monotonic() < drain:
+                executor.spin_once(timeout_sec=0.02)
+            rec.recorder.close()
+            return IdentificationRun(bag=Path(bag_path), why=why, samples=ident.n,
+                                     identifier_status=ident.status_values(),
+                                     stage_status=stage_node.stepper.status(), wall_s=wall)
+        finally:
+            for node in reversed(nodes):
+                try:
+                    node.close()
+                    if executor is not None:
+                        executor.remove_node(node)
+                    node.destroy_node()
+                except Exception:  # noqa: BLE001 - tearing down
+                    pass
+            if executor is not None:
+                executor.shutdown(timeout_sec=1.0)
+
+
 def _final_status(bring) -> dict:
     """Read the controller's and the stage's counters in process, at the end of a run."""
     loop = bring.controller.loop
@@ -463,7 +679,7 @@ def _final_status(bring) -> dict:
 def quiet_node_logs() -> None:
     """Only warnings and errors from the nodes (a sweep of many runs would drown in info)."""
     import rclpy.logging
-    for name in ('recorder', 'controller', 'stage_sim', 'trajectory'):
+    for name in ('recorder', 'controller', 'stage_sim', 'trajectory', 'identifier'):
         rclpy.logging.get_logger(name).set_level(rclpy.logging.LoggingSeverity.WARN)
 
 
@@ -499,6 +715,15 @@ def main(argv=None) -> int:
                         help='stop after S wall seconds')
     from cglp_ros.nodes.common import one_line_error, ros_process, strip_ros_args
     args = parser.parse_args(strip_ros_args(argv[1:]))
+    # the params files, for each node, before rcl reads them (one line naming file and key)
+    from cglp_ros.nodes.params_file import check_params_files, shared_names
+    try:
+        for name, table in P.TABLES.items():
+            if name != 'recorder' or not args.no_record:
+                for warning in check_params_files(argv, name, table, shared_names()):
+                    print(f'bringup: warning: {warning}', file=sys.stderr)
+    except ParameterError as exc:
+        return one_line_error('bringup', exc)
 
     from rclpy.exceptions import ParameterException
     bring = None

@@ -16,7 +16,8 @@
 The one parameter schema of the cglp nodes: descriptor, default, range and validation.
 
 One table per node (ros2_controllers / generate_parameter_library style):
-:data:`CONTROLLER`, :data:`STAGE`, :data:`TRAJECTORY` and :data:`RECORDER`.
+:data:`CONTROLLER`, :data:`STAGE`, :data:`TRAJECTORY`, :data:`RECORDER` and
+:data:`IDENTIFIER`.
 Each :class:`Param` is declared once, with its type (from the default), range,
 unit, when it may change and a description.  From it come
 
@@ -63,6 +64,7 @@ from typing import Any, Callable, Sequence
 from cglp_core.design import GOALS, SCALE_RULES
 from cglp_core.errors import ParameterError
 from cglp_core.model.controllers import ELEMENTS
+from cglp_core.model.frf_data import EXCITATIONS, MAX_AMPLITUDE_V, MAX_DURATION_S
 from cglp_core.runtime.controller import ANTI_WINDUP, BACKENDS
 from cglp_core.runtime.discretize import METHODS as DISCRETIZATIONS
 from cglp_core.runtime.divergence import U_LIMIT_DEFAULT
@@ -72,7 +74,8 @@ from stage_sim.physics import INTEGRATORS
 from stage_sim.presets import PRESETS
 
 __all__ = ['Param', 'RUNNING', 'CONFIGURE', 'RESTART', 'CONTROLLER', 'STAGE', 'TRAJECTORY',
-           'RECORDER', 'TABLES', 'MODES', 'STORAGES', 'STAMP_SOURCES', 'ParamError',
+           'RECORDER', 'IDENTIFIER', 'TABLES', 'MODES', 'STORAGES', 'STAMP_SOURCES',
+           'ParamError',
            'declare_all', 'check_value', 'value_problem', 'check_update', 'cross_check',
            'command_limits', 'help_text', 'markdown_table', 'yaml_text', 'values', 'by_name',
            'parse_value', 'add_flag', 'given_flags']
@@ -287,7 +290,10 @@ def _common(change: str, why_fixed: str = '') -> tuple[Param, ...]:
            'realtime: the stage steps on a wall-clock timer holding the last command',
            choices=MODES, **kw),
         _p('diagnostics_period_s', 1.0, 'wall-clock period of /diagnostics (faults are also '
-           'reported when they happen)', 0.01, 3600.0, unit='s', **kw),
+           "reported when they happen; diagnostic_updater's diagnostic_updater.period)", 0.01,
+           3600.0, unit='s', **kw),
+        _p('hardware_id', '', 'hardware_id of the /diagnostics statuses; "" = the namespace '
+           '(axis1 for /axis1), or the node name in the root namespace', **kw),
     )
 
 
@@ -295,6 +301,8 @@ def _common(change: str, why_fixed: str = '') -> tuple[Param, ...]:
 _STAGE_FIXED = ('stage_sim builds its model, topics and timers at start-up and has no '
                 'configure transition; restart it')
 _TRAJECTORY_FIXED = ('trajectory computes the whole reference at start-up and has no '
+                     'configure transition; restart it')
+_IDENTIFIER_FIXED = ('identifier plans and checks the whole excitation at start-up and has no '
                      'configure transition; restart it')
 _RECORDER_FIXED = 'the recorder opens its bag and subscriptions at start-up; restart it'
 
@@ -377,6 +385,8 @@ CONTROLLER = _common(CONFIGURE) + (
        'takes its design numbers instead of designing from gamma, beta, wc_hz, ...; its '
        "element must be this node's element; '' = design from the parameters",
        change=CONFIGURE),
+    _p('exit_when_finished', False, 'end the process once the run is finished (duration > 0; '
+       'the launch file sets it, so the launch ends with the run)', **_RUN),
 )
 
 _SF = {'why_fixed': _STAGE_FIXED}
@@ -396,9 +406,12 @@ STAGE = _common(RESTART, _STAGE_FIXED) + (
        'other endpoints)', 0.0, 60.0, unit='s', **_SF),
     _p('autostart', True, 'start by itself once the subscribers matched; false: an in-process '
        'owner calls start()', **_SF),
-    _p('publish_clock', True, 'publish /clock (rosgraph_msgs/Clock) with the sample time',
+    _p('publish_clock', True, 'publish cglp/clock (rosgraph_msgs/Clock, relative: one per '
+       'axis) with the sample time; the trajectory paces its preview on it', **_SF),
+    _p('publish_sim_clock', False, 'lockstep only: also publish the absolute /clock that '
+       'use_sim_time nodes follow (one stage per ROS graph; realtime runs on wall time)',
        **_SF),
-    _p('clock_every', 1, '/clock once every this many samples (1 = every sample; the '
+    _p('clock_every', 1, 'cglp/clock once every this many samples (1 = every sample; the '
        'trajectory paces its preview on it, so keep it below preview_samples/2)', 1, 100000,
        unit='samples', **_SF),
     _p('stall_timeout_factor', 10.0, 'realtime: no command for this many sample periods = '
@@ -444,6 +457,44 @@ TRAJECTORY = _common(RESTART, _TRAJECTORY_FIXED) + (
        'subscribers', 0, 1000, **_TF),
     _p('start_settle_s', 0.2, 'extra wait after the subscribers matched', 0.0, 60.0,
        unit='s', **_TF),
+)
+
+_IF = {'why_fixed': _IDENTIFIER_FIXED}
+
+IDENTIFIER = _common(RESTART, _IDENTIFIER_FIXED) + (
+    _p('excitation', EXCITATIONS[0], 'multisine (periodic, low crest factor) | chirp '
+       '(periodic log sweep) | noise (uniform white)', choices=EXCITATIONS, **_IF),
+    _p('amplitude', 0.0, 'peak excitation; 0 = automatic (5 V lowered as far as the limits '
+       'require)', 0.0, MAX_AMPLITUDE_V, unit='V', unset=0.0, **_IF),
+    _p('f_min_hz', 1.0, 'lowest frequency and frequency resolution (one period = 1/f_min)',
+       0.0, 5e5, lo_open=True, unit='Hz', **_IF),
+    _p('f_max_hz', 4000.0, 'highest frequency, below sample_rate_hz/2', 0.0, 5e5,
+       lo_open=True, unit='Hz', **_IF),
+    _p('duration', 10.0, 'record length (whole periods; the first ones settle); the '
+       'stage is then commanded 0 V (open loop) or regulated without excitation', 0.0,
+       MAX_DURATION_S, lo_open=True, unit='s', **_IF),
+    _p('points', 200, 'log-spaced frequencies requested', 2, 10000, **_IF),
+    _p('seed', 0, 'noise excitation seed', 0, INT_MAX, **_IF),
+    _p('closed_loop', False, 'false: publish the excitation as the command (open-loop stable '
+       'stage, no controller); true: publish it as the feedforward u_ff of a zero-motion '
+       'reference, so the controller (the reference linear PID: element linear) adds it at '
+       'the plant input', **_IF),
+    _p('stage_preset', 'spyder', 'stage_sim preset whose amplifier limit and end stops apply '
+       'when amplifier_limit / end_stop are 0', choices=tuple(PRESETS), **_IF),
+    _p('amplifier_limit', 0.0, "the stage amplifier's limit the excitation must respect; 0 "
+       "= the stage_preset's (none for nominal)", 0.0, 1e6, unit='V', unset=0.0, **_IF),
+    _p('end_stop', 0.0, "the stage's end stops at +/-end_stop; 0 = the stage_preset's (none "
+       'for nominal)', 0.0, 1.0, unit='m', unset=0.0, **_IF),
+    _p('initial_position', 0.0, 'where the stage rests at the start (the end-stop check uses '
+       'the distance from here; the first encoder reading is checked again)', -0.1, 0.1,
+       unit='m', **_IF),
+    _p('preview_samples', 200, 'closed loop: publish up to this many samples ahead of the '
+       'stage /clock (well below the QoS depth 1000)', 1, 800, unit='samples', **_IF),
+    _p('wait_for_subscribers', 1, 'closed loop: start once the reference has this many '
+       'matched subscribers (open loop answers every encoder sample from the first)', 0, 1000,
+       **_IF),
+    _p('start_settle_s', 0.2, 'extra wait after the subscribers matched', 0.0, 60.0,
+       unit='s', **_IF),
 )
 
 #: The longest storage file the recorder accepts (one day of wall time).
@@ -494,7 +545,7 @@ RECORDER = (
 
 #: Every node's table, by node name.
 TABLES = {'controller': CONTROLLER, 'stage_sim': STAGE, 'trajectory': TRAJECTORY,
-          'recorder': RECORDER}
+          'recorder': RECORDER, 'identifier': IDENTIFIER}
 
 
 def by_name(table) -> dict[str, Param]:
@@ -527,6 +578,9 @@ def cross_check(table, values: dict) -> str | None:
         nyq = values['sample_rate_hz'] / 2
         if f != 0.0 and not 100.0 <= f <= nyq:
             return (f'mode_frequency = {f:g} Hz must be 0 (none) or in [100, fs/2 = {nyq:g}] Hz')
+        if values.get('publish_sim_clock') and values['mode'] != 'lockstep':
+            return ('publish_sim_clock: true needs mode lockstep (realtime mode runs on wall '
+                    'time and publishes no /clock)')
         lim = values['end_stop']
         if lim > 0 and abs(values['initial_position']) > lim:
             return (f'initial_position = {values["initial_position"]:g} m lies beyond the end '
@@ -655,8 +709,9 @@ def check_update(table, current: dict, parameters,
         if reason:
             return current, reason
         if p.change == CONFIGURE and not configurable and param.value != current.get(p.name):
-            return current, (f'{p.name} is read-only while the node is active; set it while '
-                             'unconfigured or inactive (it takes effect at the next configure)')
+            return current, (f'{p.name} is read-only while the node is active: it takes '
+                             'effect at configure; deactivate and cleanup first, set it, then '
+                             'configure and activate')
         new[param.name] = param.value
     reason = cross_check(table, new)
     if reason:
@@ -826,9 +881,12 @@ _YAML_HEAD = """\
 #   ros2 run cglp_ros controller --ros-args --params-file config/cglp.yaml
 #   bringup --ros-args --params-file config/cglp.yaml -p controller:gamma:=0.2
 #
-# Keys are node names (controller, stage_sim, trajectory, recorder); "/**"
-# applies to all of them.  A node's key here wins over a plain -p NAME:=VALUE,
-# so on top of this file override with -p NODE:NAME:=VALUE.  Every value here
+# Keys are node names in any namespace (/**/controller, /**/stage_sim, ...: so
+# the file reaches the nodes of every axis, /axis1/controller too); "/**"
+# applies to all of them.  A node's key here wins over a plain -p NAME:=VALUE;
+# on top of this file override with -p NODE:NAME:=VALUE (root namespace) or a
+# second file keyed by the full node name (/axis1/controller:), as the launch
+# file does.  Every value here
 # is the built-in default, so the file documents; edit a copy.  Units are SI
 # (m, s, V, Hz).  Doubles need a decimal point (ROS parameters are strictly
 # typed).  "dynamic" parameters may be changed while running (ros2 param set);
@@ -851,6 +909,9 @@ def _yaml_value(v) -> str:
         return '[' + ', '.join(_yaml_value(x) for x in v) + ']'
     return str(v)
 
+
+#: The per-node keys of config/cglp.yaml: a node of that name in any namespace.
+NODE_KEY_PREFIX = '/**/'
 
 _YAML_TAG = {RUNNING: 'dynamic', CONFIGURE: 'set before configure', RESTART: ''}
 
@@ -880,10 +941,12 @@ def yaml_text() -> str:
             'unlimited)', '    duration: 2.0']
     spyder = preset_defaults('spyder')
     for name, table in TABLES.items():
-        out += ['', f'{name}:', '  ros__parameters:']
+        out += ['', f'{NODE_KEY_PREFIX}{name}:', '  ros__parameters:']
         first_effect = True
         for p in table:
-            if p.name in common and name != 'recorder':
+            # the identifier's record is its own length, not the run length of the others
+            if p.name in common and name != 'recorder' \
+                    and not (name == 'identifier' and p.name == 'duration'):
                 continue
             if name == 'stage_sim' and p.name in STAGE_EFFECTS:
                 if first_effect:

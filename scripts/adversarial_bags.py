@@ -109,7 +109,7 @@ def _truth(bag: Path) -> tuple[int, float]:
     units = sorted(p for p in bag.iterdir() if p.is_dir()) if not (
         bag / 'metadata.yaml').exists() else [bag]
     with AnyReader(units) as reader:
-        conns = [c for c in reader.connections if c.topic == T.ERROR]
+        conns = [c for c in reader.connections if c.topic.lstrip('/') == T.ERROR.lstrip('/')]
         values = np.array([reader.deserialize(raw, c.msgtype).position[0]
                            for c, _, raw in reader.messages(connections=conns)])
     return len(values), float(np.sqrt(np.mean(values ** 2))) * 1e9

@@ -19,12 +19,28 @@ The sample protocol -- the reference buffer, stamps to samples, the
 duplicate / out-of-order / out-of-window / missed counters, stage restarts,
 stall, fault and recovery, divergence, the injected noise and the 0 V rules
 -- is :class:`cglp_core.runtime.sample_loop.SampleLoop` (its module notes
-are the specification).  This node decodes ``/cglp/encoder`` y_k and
-``/cglp/reference`` r_k, u_ff,k, hands them to the loop with their arrival
+are the specification).  This node decodes ``cglp/encoder`` y_k and
+``cglp/reference`` r_k, u_ff,k, hands them to the loop with their arrival
 time, and publishes the :class:`~cglp_core.runtime.sample_loop.Command` it
-returns on ``/cglp/command`` (u_k) and ``/cglp/error`` (e_k, not for a
-faulted sample), both stamped k.  The loop's events go to the log (throttled
-per fault kind) and to ``/diagnostics``.
+returns on ``cglp/command`` (u_k) and ``cglp/error`` (e_k, not for a
+faulted sample), both stamped k.  The names are relative: the node's
+namespace is the axis.  The loop's events go to the log (throttled per
+fault kind) and to ``/diagnostics`` (status ``<node>: control loop``;
+stamped with the sample time in lockstep mode, the node clock in realtime).
+
+One controller per axis
+    Activation is refused (FAILURE: the node stays inactive) when another
+    node already publishes this node's fully qualified command topic, seen in
+    the ROS graph; while configured the check repeats every
+    ``diagnostics_period_s``.  A collision is an ERROR status
+    ``<node>: command topic`` and a log line naming the other publishers.  The
+    running controller keeps running (stopping the axis would not help).  Two
+    controllers that activate within the discovery time of each other both
+    start; the periodic check then reports them.
+
+With ``exit_when_finished`` the process ends once the run is finished
+(``duration`` > 0; :meth:`cglp_core.runtime.sample_loop.SampleLoop.check_stall`
+reports it a stall timeout after the last sample), so a launch can end with it.
 
 Lifecycle
     configure: design the controller from the parameters
@@ -40,7 +56,13 @@ Lifecycle
     with a logged reason (:class:`cglp_ros.nodes.common.TransitionGuard`).
 
 Parameters: :data:`cglp_ros.params.CONTROLLER`, read as a frozen snapshot
-(:func:`cglp_ros.params.snapshot`).  ``gamma`` may be set while running
+(:func:`cglp_ros.params.snapshot`).  Reconfiguration is the lifecycle's
+cleanup, set, configure: every ``configure`` parameter (``sample_rate_hz``,
+``mode``, ``duration``, ``element``, the design targets ``wc_hz``, ``pm_deg``,
+..., the limits, the noise) is read in ``on_configure`` only; it may be set
+while the node is unconfigured or inactive (it takes effect at the next
+configure) and a set while active is refused with the reason.  ``autostart``
+alone is read-only (it acts once, at start-up).  ``gamma`` may be set while running
 (redesign, bumpless switch at the next sample); a rejected set answers
 ``successful=False`` with the reason and leaves the running controller as it
 was.  Lockstep mode redesigns inside the parameter callback (deterministic:
@@ -52,6 +74,7 @@ to its gamma.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -84,7 +107,15 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 __all__ = ['ControllerNode', 'build_runtime', 'loop_config', 'main']
 
-DIAG_NAME = 'cglp controller'
+#: The task of the node's /diagnostics status (``<node name>: control loop``).
+DIAG_TASK = 'control loop'
+#: The task of the status about other publishers of the command topic.
+COLLISION_TASK = 'command topic'
+#: Time between the end of the run and the exit (exit_when_finished): the last
+#: /diagnostics and messages in flight reach the recorder first.
+EXIT_LINGER_S = 0.5
+#: The node name rmw gives an endpoint whose node it has not discovered yet.
+UNKNOWN_NODE_NAME = '_NODE_NAME_UNKNOWN_'
 _LEVELS = {0: OK, 1: WARN, 2: ERROR}
 #: Minimum time between two log lines of the same fault kind, s (diagnostics are not throttled).
 LOG_THROTTLE_S = 1.0
@@ -144,12 +175,14 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self.p = P.snapshot(P.CONTROLLER, P.declare_all(self, P.CONTROLLER))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         p = self.p
-        self.fs = p.sample_rate_hz
-        self.lockstep = p.mode == 'lockstep'
+        #: The parameters of the running configuration (None while unconfigured);
+        #: ``self.p`` holds what the next configure will use.
+        self.configured = None
         self.loop: SampleLoop | None = None
         self.exit_requested = False
         self.diag_pub = self.create_publisher(_msg('DiagnosticArray'), T.DIAGNOSTICS, 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._diag_period = p.diagnostics_period_s
         self._diag_timer = self.create_timer(p.diagnostics_period_s, self.publish_diagnostics,
                                              clock=self._steady)
         self._stall_timer = None
@@ -171,11 +204,23 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self.latency = LatencyStats()
         self._window = (0, 0, 0)          # samples, resets, saturated at the last report
         self.state_label = 'unconfigured'
+        self.command_collision = ''        # other publishers of the command topic, or ''
+        self._exit_timer = None
         if p.autostart:
             if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
                 self.trigger_activate()
 
     # ---------------------------------------------------------------- the loop's state
+    @property
+    def fs(self) -> float:
+        """Sample rate of the running configuration (before the first: the parameter's)."""
+        return (self.configured or self.p).sample_rate_hz
+
+    @property
+    def lockstep(self) -> bool:
+        """Tell if the running configuration is in lockstep mode."""
+        return (self.configured or self.p).mode == 'lockstep'
+
     @property
     def ctrl(self):
         """Get the running :class:`~cglp_core.runtime.controller.RuntimeController` (or None)."""
@@ -229,8 +274,15 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             self.get_logger().error(f'diagnostics failed:\n{traceback.format_exc()}')
 
     def on_configure(self, state) -> TransitionCallbackReturn:
+        p = self.p                  # every configure-time parameter is read here, once
         try:
-            self.loop = SampleLoop(build_runtime(self.p), loop_config(self.p), self._on_event)
+            self.loop = SampleLoop(build_runtime(p), loop_config(p), self._on_event)
+            self.configured = p
+            if p.diagnostics_period_s != self._diag_period:
+                self.destroy_timer(self._diag_timer)
+                self._diag_period = p.diagnostics_period_s
+                self._diag_timer = self.create_timer(self._diag_period, self.publish_diagnostics,
+                                                     clock=self._steady)
             self._redesign = BackgroundRedesign(self.loop)
             carried, self._carried_sample = self._carried_sample, None
             if carried is not None:              # inactive: it becomes the idle sample
@@ -259,6 +311,12 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state) -> TransitionCallbackReturn:
+        refusal = self._activation_refusal()
+        if refusal:                       # FAILURE: stay inactive, nothing published
+            self.get_logger().error(refusal)
+            self._transition_fault = refusal
+            self.publish_diagnostics(ERROR, refusal)
+            return TransitionCallbackReturn.FAILURE
         try:
             self._activate()
         except Exception as exc:  # noqa: BLE001 - reported; on_error cleans up
@@ -268,6 +326,15 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             return TransitionCallbackReturn.ERROR
         return TransitionCallbackReturn.SUCCESS
 
+    def _activation_refusal(self) -> str:
+        """Say why activation must be refused (another controller on the axis), or ''."""
+        others = self.check_command_collision()
+        if not others:
+            return ''
+        return (f'refused to activate: {others} already publish(es) '
+                f'{self.command_pub.topic_name}; one controller per axis (give each axis '
+                'its own namespace)')
+
     def _activate(self) -> None:
         loop = self.loop
         start = loop.idle_sample
@@ -276,9 +343,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self._logged.clear()
         self._transition_fault = ''
         self._drain_gamma()
-        period = _stall_timeout(self.p) / 2
-        self._stall_timer = self.create_timer(max(period, 2e-4), self._check_stall,
-                                              clock=self._steady)
+        self._start_stall_timer()
         # the loop resets the controller (an armed gamma switch happens there)
         cmd = loop.activate(time.monotonic())
         self.state_label = 'active'
@@ -286,6 +351,19 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                                  f'active, resuming at sample {start.k}')
         if cmd is not None:
             self._publish(cmd)
+
+    def _start_stall_timer(self) -> None:
+        if self._stall_timer is not None:
+            self.destroy_timer(self._stall_timer)
+        period = self._stall_limit(self.p) / 2
+        self._stall_timer = self.create_timer(max(period, 2e-4), self._check_stall,
+                                              clock=self._steady)
+
+    def _stall_limit(self, p) -> float:
+        """Return the stall limit of running parameters ``p`` in the configured mode and rate."""
+        cfg = self.configured or p
+        return _stall_timeout(dataclasses.replace(p, mode=cfg.mode,
+                                                  sample_rate_hz=cfg.sample_rate_hz))
 
     def on_deactivate(self, state) -> TransitionCallbackReturn:
         try:
@@ -354,6 +432,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         if self.loop is not None and self.loop.idle_sample is not None:
             self._carried_sample = self.loop.idle_sample
         self.loop = None
+        self.configured = None
         self._redesign = None                    # a late worker result goes nowhere
 
     def _destroy_topics(self) -> None:
@@ -366,16 +445,31 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self._pub_command = self._pub_error = None
 
     # ---------------------------------------------------------------- parameters
+    def _configurable(self) -> bool:
+        """Tell if the configure-time parameters may change: unconfigured or inactive."""
+        from lifecycle_msgs.msg import State
+        return self._state_machine.current_state[0] in (State.PRIMARY_STATE_UNCONFIGURED,
+                                                        State.PRIMARY_STATE_INACTIVE)
+
     def _on_set_parameters(self, parameters):
-        """Validate the whole request; apply it atomically or not at all."""
+        """
+        Validate the whole request; apply it atomically or not at all.
+
+        Running parameters act at once; configure-time ones are accepted while
+        unconfigured or inactive and used by the next configure, and refused
+        while active (:func:`cglp_ros.params.check_update`).
+        """
         from rcl_interfaces.msg import SetParametersResult
         current = self.p.as_dict()
-        new, reason = P.check_update(P.CONTROLLER, current, parameters)
+        new, reason = P.check_update(P.CONTROLLER, current, parameters,
+                                     configurable=self._configurable())
         if reason:
             return SetParametersResult(successful=False, reason=reason)
         changed = {name for name in new if current[name] != new[name]}
         loop = self.loop
-        if 'gamma' in changed and loop is not None:
+        # a configured linear controller has no gamma to switch; the next configure uses it
+        if 'gamma' in changed and loop is not None and \
+                (self.active or self.configured.element != 'linear'):
             reason = self._change_gamma(new['gamma'])
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
@@ -384,14 +478,22 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                                            'stall_timeout_factor', 'lockstep_stall_timeout_s'}:
             loop.update(e_limit=snap.e_limit, u_limit=snap.u_limit,
                         hold_samples=snap.divergence_hold_samples,
-                        stall_timeout_s=_stall_timeout(snap),
+                        stall_timeout_s=self._stall_limit(snap),
                         stall_samples=snap.stall_timeout_factor)
         self.p = snap
+        if self._stall_timer is not None and \
+                changed & {'stall_timeout_factor', 'lockstep_stall_timeout_s'}:
+            self._start_stall_timer()                     # checked at half the new limit
+        pending = sorted(name for name in changed if P.by_name(P.CONTROLLER)[name].change
+                         == P.CONFIGURE)
+        if pending and loop is not None:
+            self.get_logger().info(f'{", ".join(pending)} set: takes effect at the next '
+                                   'configure (cleanup, configure)')
         return SetParametersResult(successful=True)
 
     def _change_gamma(self, gamma: float) -> str | None:
         """Start a gamma change; the reason it is refused, or None."""
-        if self.p.element == 'linear':
+        if self.configured.element == 'linear':
             return "gamma cannot change for element 'linear' (it has no reset element)"
         if self._reverting_gamma:
             return None                                   # back to the running controller's
@@ -514,6 +616,8 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             else:
                 self.get_logger().info(event.message)
         self.publish_diagnostics(_LEVELS[event.level], event.message)
+        if event.kind == 'finished':
+            self._finished()
 
     def _check_stall(self) -> None:
         if self._gamma_waiting:
@@ -522,6 +626,70 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             cmd = self.loop.check_stall(time.monotonic())
             if cmd is not None:
                 self._publish(cmd)
+
+    # ---------------------------------------------------------------- one controller per axis
+    def check_command_collision(self) -> str:
+        """
+        Look in the ROS graph for other publishers of this node's command topic.
+
+        Returns
+        -------
+        str
+            The other publishers' fully qualified node names (comma separated),
+            '' when there are none or the node is unconfigured.  A change is
+            logged and reported as the ``command topic`` status (ERROR while
+            there are others, OK once they are gone).
+
+        """
+        pub = self.command_pub
+        if pub is None:                       # unconfigured: no command topic of its own
+            self.command_collision = ''
+            return ''
+        topic = pub.topic_name
+        own = (self.get_name(), self.get_namespace())
+        fqn = self.get_fully_qualified_name()
+        names, own_endpoints = set(), 0
+        for info in self.get_publishers_info_by_topic(topic):
+            if (info.node_name, info.node_namespace) == own:
+                own_endpoints += 1
+            elif info.node_name == UNKNOWN_NODE_NAME:
+                # DDS may announce an endpoint before its participant's node names
+                names.add('a node not discovered yet')
+            else:
+                names.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
+        # This node's endpoints are its own -- the graph may still list the publisher
+        # a cleanup destroyed -- unless another node has this node's very name.
+        if own_endpoints > 1 and self.get_node_names_and_namespaces().count(own) > 1:
+            names.add(f'{fqn} (another node of this name)')
+        others = ', '.join(sorted(names))
+        if others != self.command_collision:
+            self.command_collision = others
+            if others:
+                message = (f'another publisher of {topic}: {others} (two controllers on one '
+                           'axis? give each axis its own namespace)')
+                self.get_logger().error(message)
+                self._publish_status(COLLISION_TASK, ERROR, message, {'topic': topic,
+                                                                      'publishers': others})
+            else:
+                self.get_logger().info(f'{topic}: no other publisher any more')
+                self._publish_status(COLLISION_TASK, OK, 'no other publisher',
+                                     {'topic': topic, 'publishers': ''})
+        elif others:                       # still there: the status again, not the log
+            self._publish_status(COLLISION_TASK, ERROR, f'another publisher of {topic}: '
+                                 f'{others}', {'topic': topic, 'publishers': others})
+        return others
+
+    def _finished(self) -> None:
+        """End the process shortly after the run finished (with exit_when_finished)."""
+        if not self.p.exit_when_finished or self._exit_timer is not None:
+            return
+        self.get_logger().info(f'run finished: exiting in {EXIT_LINGER_S:g} s '
+                               '(exit_when_finished)')
+
+        def leave():
+            self.destroy_timer(self._exit_timer)
+            self.exit_requested = True
+        self._exit_timer = self.create_timer(EXIT_LINGER_S, leave, clock=self._steady)
 
     # ---------------------------------------------------------------- diagnostics
     def status_values(self) -> dict:
@@ -535,7 +703,8 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         n0, r0, s0 = self._window
         dn = samples - n0
         sat = st['saturated_samples']
-        vals = {'state': self.state_label, 'mode': self.p.mode, 'element': self.p.element,
+        cfg = self.configured
+        vals = {'state': self.state_label, 'mode': cfg.mode, 'element': cfg.element,
                 'gamma': st['gamma'], 'sample': st['sample'], 'samples': samples, 'resets': resets,
                 'resets_per_s': (resets - r0) * self.fs / dn if dn > 0 else 0.0,
                 'saturation_time_s': sat / self.fs,
@@ -558,10 +727,13 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                 level = WARN
             finished = self.loop is not None and self.loop.run_finished
             message = fault or ('finished' if finished else self.state_label)
-        k = max(self.k_done, 0)
-        self.diag_pub.publish(diagnostic_array(self, DIAG_NAME, level, message,
-                                               self.status_values(),
-                                               split_stamp(stamp_ns(k, self.fs))))
+            self.check_command_collision()          # periodic: a controller that came later
+        self._publish_status(DIAG_TASK, level, message, self.status_values())
+
+    def _publish_status(self, task: str, level: bytes, message: str, values: dict) -> None:
+        # lockstep: the sample time (as the data); realtime: the node clock
+        stamp = split_stamp(stamp_ns(max(self.k_done, 0), self.fs)) if self.lockstep else None
+        self.diag_pub.publish(diagnostic_array(self, task, level, message, values, stamp))
 
     def close(self) -> None:
         if self.active:
@@ -577,8 +749,8 @@ def _msg(name: str):
 
 
 def main(argv=None) -> int:
-    return node_main('controller', 'CgLp / reset-control lifecycle node: /cglp/encoder + '
-                     '/cglp/reference -> /cglp/command, /cglp/error, /diagnostics.',
+    return node_main('controller', 'CgLp / reset-control lifecycle node: cglp/encoder + '
+                     'cglp/reference -> cglp/command, cglp/error, /diagnostics.',
                      P.CONTROLLER, lambda args, context: ControllerNode(context=context), argv)
 
 

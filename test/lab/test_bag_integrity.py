@@ -139,7 +139,7 @@ def _rosbags_error_samples(bag):
     """(log time, position[0]) of every /cglp/error message, read by rosbags."""
     from rosbags.highlevel import AnyReader
     with AnyReader([bag]) as reader:
-        conns = [c for c in reader.connections if c.topic == T.ERROR]
+        conns = [c for c in reader.connections if c.topic.lstrip('/') == T.ERROR.lstrip('/')]
         return [(t, reader.deserialize(raw, c.msgtype).position[0])
                 for c, t, raw in reader.messages(connections=conns)]
 

@@ -184,7 +184,9 @@ def test_cli_identify_refusal_is_one_line_naming_the_flag(capsys):
     err = capsys.readouterr().err.strip()
     # 20 V fits the 60 V amplifier but would drive the stage into its end stops
     assert len(err.splitlines()) == 1 and 'end_stop' in err
-    assert main(['identify', '--duration', '9999']) == 2
+    with pytest.raises(SystemExit) as exc:      # the flag mirrors identifier.duration
+        main(['identify', '--duration', '9999'])
+    assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and '--duration' in err and '600' in err
 
@@ -204,3 +206,13 @@ def test_design_without_closed_loop_is_refused():
     from cglp_core.design import reference_design
     with pytest.raises(ValueError, match='closed_loop=True'):
         identify(make_stage('nominal', FS), duration=4.0, design=reference_design())
+
+
+def test_cli_from_bag_refuses_what_is_not_a_bag(tmp_path, capsys):
+    path = tmp_path / 'nothing'
+    path.mkdir()
+    assert main(['identify', '--from-bag', str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(path) in err
+    assert main(['identify', '--bag', str(path)]) == 2      # --bag belongs to --ros
+    assert '--from-bag' in capsys.readouterr().err

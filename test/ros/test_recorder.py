@@ -69,7 +69,9 @@ class Recorder:
         return ''.join(self.lines)
 
     def wait_matched(self, topics, timeout=20.0):
-        _wait(lambda: all(f'matched 1 publisher(s) on {t}' in self.log for t in topics)
+        # the recorder logs the fully qualified names (relative ones in its namespace, /)
+        full = [t if t.startswith('/') else '/' + t for t in topics]
+        _wait(lambda: all(f'matched 1 publisher(s) on {t}' in self.log for t in full)
               or self.proc.poll() is not None, timeout, f'recorder to match {topics}')
         assert self.proc.poll() is None, self.log
 
@@ -175,7 +177,7 @@ def _check_complete_bag(bag: Path, n: int, n_diag: int, storage: str, node):
     assert sorted(p.name for p in bag.iterdir()) == [name, 'metadata.yaml']
     with Reader(bag) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-        assert counts == {**dict.fromkeys(JS_TOPICS, n), T.DIAGNOSTICS: n_diag}
+        assert counts == {**dict.fromkeys(['/' + t for t in JS_TOPICS], n), T.DIAGNOSTICS: n_diag}
         assert reader.message_count == 4 * n + n_diag
         for c in reader.connections:      # definitions and hashes, as ros2 bag needs them
             assert c.msgdef.data.startswith('std_msgs/Header header')
@@ -194,7 +196,7 @@ def _check_complete_bag(bag: Path, n: int, n_diag: int, storage: str, node):
     # the values, read back by rosbags: what was published
     e, r = _values(n)
     with AnyReader([bag]) as reader:
-        conns = [c for c in reader.connections if c.topic == T.ERROR]
+        conns = [c for c in reader.connections if c.topic.lstrip('/') == T.ERROR.lstrip('/')]
         got = [reader.deserialize(raw, c.msgtype).position[0]
                for c, _, raw in reader.messages(connections=conns)]
     assert got == e.tolist()
@@ -370,12 +372,12 @@ def test_bag_recorder_in_process(tmp_path, ros_context):
     pub = node.create_publisher(JointState, T.ERROR, T.data_qos())
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    _wait(lambda: executor.spin_once(timeout_sec=0.01) or rec.matched[T.ERROR] == 1, 10,
+    _wait(lambda: executor.spin_once(timeout_sec=0.01) or rec.matched['/' + T.ERROR] == 1, 10,
           'in-process match')
     e, _ = _values(50)
     for k in range(50):
         pub.publish(_joint_state(k + 10_000, float(e[k])))
-    _wait(lambda: executor.spin_once(timeout_sec=0.01) or rec.counts[T.ERROR] == 50, 10,
+    _wait(lambda: executor.spin_once(timeout_sec=0.01) or rec.counts['/' + T.ERROR] == 50, 10,
           'all messages')
     rec.destroy()
     rec.close()                                     # idempotent
@@ -384,7 +386,8 @@ def test_bag_recorder_in_process(tmp_path, ros_context):
     from rosbags.rosbag2 import Reader
     with Reader(tmp_path / 'bag') as reader:
         stamps = [t for _, t, _ in reader.messages()]
-        assert {c.topic: c.msgcount for c in reader.connections} == {T.ERROR: 50, '/extra': 0}
+        assert {c.topic: c.msgcount for c in reader.connections} == {
+            '/' + T.ERROR: 50, '/extra': 0}
     # stamp_source=header: bag time is the sample time k/fs
     assert stamps == [(k + 10_000) * 1_000_000_000 // FS for k in range(50)]
 
