@@ -18,11 +18,21 @@ The one way cglp reads bags: :func:`open_bag`, :func:`read_signal`, :func:`read_
 Accepted inputs (``path``):
 
 * a rosbag2 bag directory (``metadata.yaml`` + ``.mcap`` or ``.db3`` files),
-  written by the ``recorder`` node, by ``ros2 bag record`` or by rosbags;
-* a recorder output directory whose subdirectories are bags (``split_0000/``,
-  ``split_0001/``, ...), read in name order as one recording;
+  written by the ``recorder`` node (``<name>_0.mcap``, ``<name>_1.mcap``,
+  ...), by ``ros2 bag record`` or by rosbags;
+* an older recorder output directory whose subdirectories are bags
+  (``split_0000/``, ``split_0001/``, ...), read in name order as one recording;
 * a bare ``.mcap`` or ``.db3`` file, or a bag directory whose
   ``metadata.yaml`` is missing (recorder killed): these are *truncated* inputs.
+
+A bag directory is checked against its metadata.yaml: every listed file
+present, listed once and holding the messages its ``files:`` entry and the
+per-topic counts say; a storage file in the directory that metadata.yaml
+does not list (the file open when the recorder was killed, or one copied in)
+is read too and noted.  A split bag whose metadata.yaml is missing or
+unreadable is read against the metadata :func:`cglp_ros.bag.reindex.reindex`
+rebuilds from its files (in memory; the bag is then truncated: lost files
+cannot be told).
 
 Reading never raises for missing or damaged data: :class:`BagContents` lists
 what is missing in ``notes`` (naming the file, chunk or row), and
@@ -48,6 +58,14 @@ from cglp_ros.bag.errors import (
     NotABagError,
     one_line,
     TruncatedBagError,
+)
+from cglp_ros.bag.layout import (
+    checked_metadata,
+    load_metadata,
+    natural_key,
+    numbered,
+    numbering_gaps,
+    storage_files,
 )
 from cglp_ros.bag.msgtypes import MessageTypes
 from cglp_ros.bag.sinks import FieldSink
@@ -142,34 +160,6 @@ class Signal:
         return np.rint(self.stamps_ns * fs * 1e-9).astype(np.int64)
 
 
-def _natural_key(p: Path):
-    return [int(t) if t.isdigit() else t for t in re.split(r'(\d+)', p.name)]
-
-
-def load_metadata(path: Path) -> dict:
-    """Load the ``rosbag2_bagfile_information`` of a metadata.yaml, checked enough to read."""
-    from ruamel.yaml import YAML
-    try:
-        data = YAML(typ='safe').load(path.read_text())
-        info = data['rosbag2_bagfile_information']
-        _ = info['storage_identifier']
-    except Exception as exc:  # noqa: BLE001 - yaml errors, KeyError, TypeError, OSError
-        raise NotABagError(f'{path}: unreadable rosbag2 metadata ({one_line(exc)})') from None
-    topics = {}
-    for i, t in enumerate(info.get('topics_with_message_count') or []):
-        try:
-            tm = t['topic_metadata']
-            name, msgtype, count = str(tm['name']), str(tm['type']), t.get('message_count', 0)
-            if isinstance(count, bool) or not isinstance(count, int) or count < 0:
-                raise ValueError(f'message_count {count!r} is not a count')
-        except (KeyError, TypeError, ValueError) as exc:
-            raise NotABagError(f'{path}: unreadable rosbag2 metadata (topics_with_message_count '
-                               f'entry {i}: {one_line(exc)})') from None
-        topics[name] = (msgtype, topics.get(name, ('', 0))[1] + count)
-    info['_topics'] = topics
-    return info
-
-
 def split_gaps(path: Path) -> list[str]:
     """
     List the recorder splits under ``path`` that are missing or empty, as notes.
@@ -194,15 +184,10 @@ def split_gaps(path: Path) -> list[str]:
                      f'{" ..." if len(missing) > 5 else ""}; the recorder numbers them '
                      f'0..{max(splits)} without holes)')
     for i, d in sorted(splits.items()):
-        if not (d / 'metadata.yaml').is_file() and not _storage_files(d):
+        if not (d / 'metadata.yaml').is_file() and not storage_files(d):
             notes.append(f'{d}: empty split directory (the writer stopped before anything '
                          'reached the disk)')
     return notes
-
-
-def _storage_files(d: Path) -> list[Path]:
-    return sorted([p for p in d.iterdir() if p.is_file() and p.suffix in ('.mcap', '.db3')],
-                  key=_natural_key)
 
 
 def bag_units(path: Path) -> list[BagUnit]:
@@ -221,11 +206,11 @@ def bag_units(path: Path) -> list[BagUnit]:
     meta = path / 'metadata.yaml'
     if meta.is_file():
         return [BagUnit(path, meta)]
-    files = _storage_files(path)
+    files = storage_files(path)
     if files:
         return [BagUnit(path, None, tuple(files))]
     subdirs = sorted([p for p in path.iterdir() if p.is_dir() and
-                      ((p / 'metadata.yaml').is_file() or _storage_files(p))], key=_natural_key)
+                      ((p / 'metadata.yaml').is_file() or storage_files(p))], key=natural_key)
     if subdirs:
         return [unit for sub in subdirs for unit in bag_units(sub)]
     raise NotABagError(f'{path}: not a rosbag2 bag (no metadata.yaml, no .mcap/.db3 file, '
@@ -335,7 +320,30 @@ class BagReader:
         contents.notes.extend(split_gaps(self.path))
         storages = set()
         for unit in self.units:
+            if unit.metadata is None and self._rebuildable(unit):
+                rebuilt = self._rebuilt_metadata(unit, contents)
+                if rebuilt is not None:
+                    storages.add(self._read_unit(unit, sinks, contents, rebuilt))
+                    continue
             if unit.metadata is not None:
+                try:
+                    self.metadata(unit)
+                except NotABagError as exc:
+                    files = storage_files(unit.directory)
+                    if not files:
+                        raise
+                    # as good as missing: the files are read without it (and the bag is
+                    # truncated: what it should hold cannot be checked)
+                    bare = BagUnit(unit.directory, None, tuple(files))
+                    rebuilt = self._rebuilt_metadata(bare, contents, str(exc))
+                    if rebuilt is not None:
+                        storages.add(self._read_unit(bare, sinks, contents, rebuilt))
+                        continue
+                    contents.notes.append(f'{exc}; its {len(files)} storage file(s) are read '
+                                          'without it (cglp bag reindex rebuilds it)')
+                    storages |= self._read_bare(bare, sinks, contents,
+                                                where='metadata.yaml unreadable')
+                    continue
                 contents.metadata_found = True
                 storages.add(self._read_unit(unit, sinks, contents))
             else:
@@ -344,9 +352,43 @@ class BagReader:
         return contents
 
     # ------------------------------------------------------------ units
-    def _read_unit(self, unit: BagUnit, sinks: dict, contents: BagContents) -> str:
-        meta, bagdir = unit.metadata, unit.directory
-        info = self.metadata(unit)
+    def _rebuildable(self, unit: BagUnit) -> bool:
+        """Tell whether a bag directory without metadata.yaml is a split bag to reindex."""
+        if self.path.is_file():
+            return False
+        return len(unit.files) > 1 or bool(numbered(unit.directory, unit.files))
+
+    def _rebuilt_metadata(self, unit: BagUnit, contents: BagContents,
+                          unreadable: str = '') -> dict | None:
+        """
+        Rebuild the missing metadata.yaml in memory, as ``cglp bag reindex`` would write it.
+
+        The bag is then read against it like a bag whose metadata is stale: the
+        files reindex leaves out (cut, damaged) are named and still read.
+        """
+        from cglp_ros.bag.reindex import reindex
+        try:
+            result = reindex(unit.directory, write=False)
+        except BagError:
+            return None
+        if not result.files:
+            return None
+        contents.notes.extend(numbering_gaps(unit.directory, unit.files))
+        what = unreadable if unreadable else f'{unit.directory}: metadata.yaml missing'
+        contents.notes.append(
+            f'{what}; rebuilt from the {len(result.files)} complete storage file(s) as cglp '
+            'bag reindex would, but whether any files are lost cannot be told (cglp bag '
+            'reindex writes it)')
+        return checked_metadata(result.metadata, unit.directory / 'metadata.yaml (rebuilt)')
+
+    def _read_unit(self, unit: BagUnit, sinks: dict, contents: BagContents,
+                   info: dict | None = None) -> str:
+        bagdir = unit.directory
+        if info is None:
+            meta, info = unit.metadata, self.metadata(unit)
+        else:
+            meta = bagdir / 'metadata.yaml (rebuilt)'
+
         storage = str(info.get('storage_identifier', ''))
         if storage not in STORAGE_READERS:
             raise NotABagError(f'{meta}: storage {storage!r} not supported (mcap, sqlite3)')
@@ -354,17 +396,32 @@ class BagReader:
         for name, (msgtype, _) in expected.items():
             contents.topic_types.setdefault(name, msgtype)
             contents.topic_counts.setdefault(name, 0)
-        if self.engine == 'rosbags':
+        if self.engine == 'rosbags' and unit.metadata is not None:   # (rosbags needs the file)
             self._read_part(RosbagsReader(bagdir), sinks, contents)
             return storage
-        rel = [bagdir / Path(str(x)).name for x in info.get('relative_file_paths') or []]
+        listed = [bagdir / Path(str(x)).name for x in info.get('relative_file_paths') or []]
+        rel = list(dict.fromkeys(listed))          # a file listed twice is read once
+        for p in rel:
+            if listed.count(p) > 1:
+                contents.notes.append(f'{p.name} is listed {listed.count(p)} times in {meta} '
+                                      '(read once)')
         mode = str(info.get('compression_mode') or '').lower()
         fmt = str(info.get('compression_format') or '').lower()
+        per_file = {}
+        for i, f in enumerate(info.get('files') or []):
+            n = f.get('message_count') if isinstance(f, dict) else None
+            if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+                # the bag's account of that file is broken: it cannot be checked
+                contents.notes.append(f'{meta}: files: entry {i} has no usable message_count '
+                                      f'({one_line(repr(n))[:60]}); that file cannot be checked')
+                continue
+            per_file[f.get('path')] = n
         missing = [p for p in rel if not p.exists()]
         for p in missing:
-            contents.notes.append(f'{p.name} listed in {meta} is missing')
-        per_file = {f.get('path'): f.get('message_count')
-                    for f in info.get('files') or [] if isinstance(f, dict)}
+            n = per_file.get(p.name)
+            lost = f' ({n} messages lost, as its files: entry says)' if isinstance(n, int) \
+                else ''
+            contents.notes.append(f'{p.name} listed in {meta} is missing{lost}')
         found: dict[str, int] = {}
         first_part = len(contents.parts)
         for p in rel:
@@ -373,24 +430,60 @@ class BagReader:
                                          expected=per_file.get(p.name))
                 for t, n in counts.items():
                     found[t] = found.get(t, 0) + n
+        # Storage files metadata.yaml does not list: the file open when the writer was
+        # killed (metadata is written after each closed file), or one copied in.  Read
+        # them (the bag is incomplete or not what its metadata says either way).
+        listed_names = {p.name for p in rel}
+        unlisted = [p for p in storage_files(bagdir) if p.name not in listed_names]
+        contents.notes.extend(numbering_gaps(bagdir, [*rel, *unlisted]))
+        unlisted_found: dict[str, int] = {}
+        for p in unlisted:
+            before = len(contents.notes)
+            contents.notes.append(f'{p.name} is in {bagdir} but not listed in {meta} (the file '
+                                  'open when the recorder stopped, or a foreign file); read too')
+            if storage_of_file(p) != storage:
+                contents.notes[before] = (f'{p.name} is in {bagdir} but not listed in {meta}, '
+                                          f'and is not an {storage} file: skipped')
+                continue
+            counts = self._read_file(p, storage, sinks, contents, '', '', expected=None,
+                                     context='not in metadata.yaml')
+            for t, n in counts.items():
+                unlisted_found[t] = unlisted_found.get(t, 0) + n
         # Per topic, so that a message index pointing one topic's messages at another
         # (same total) is still caught.
         short = {name: (found.get(name, 0), n) for name, (_, n) in expected.items()
-                 if found.get(name, 0) < n}
+                 if found.get(name, 0) != n}
         for name, (got, n) in short.items():
+            what = f'{n - got} lost' if got < n else f'{got - n} more than listed'
             contents.notes.append(f'{meta}: {name}: {got} of {n} messages listed found '
-                                  f'({n - got} lost)')
+                                  f'({what})')
+        for name in found:
+            if name not in expected and found[name]:
+                contents.notes.append(f'{meta}: {name}: {found[name]} messages in the listed '
+                                      'files on a topic metadata.yaml does not list')
         total_expected = info.get('message_count', 0)
-        read = sum(pr.messages for pr in contents.parts[first_part:])
+        read = sum(pr.messages for pr in contents.parts[first_part:]) - \
+            sum(unlisted_found.values())
         if isinstance(total_expected, int) and read < total_expected and not (short or missing):
             contents.notes.append(f'{bagdir.name}: {read} of {total_expected} messages '
                                   'listed in metadata.yaml found')
         return storage
 
-    def _read_bare(self, unit: BagUnit, sinks: dict, contents: BagContents) -> set:
+    def _read_bare(self, unit: BagUnit, sinks: dict, contents: BagContents,
+                   where: str = '') -> set:
         storages = set()
-        where = ('no metadata.yaml (bare storage file)' if self.path.is_file()
-                 else 'metadata.yaml missing')
+        unreadable = bool(where)
+        where = where or ('no metadata.yaml (bare storage file)' if self.path.is_file()
+                          else 'metadata.yaml missing')
+        if not self.path.is_file() and not unreadable:
+            contents.notes.extend(numbering_gaps(unit.directory, unit.files))
+            if self._rebuildable(unit):
+                # the bag's own account of its files is gone: whether files were lost
+                # (the last ones leave no hole in the numbering) cannot be told
+                contents.notes.append(
+                    f'{unit.directory}: metadata.yaml missing; the {len(unit.files)} storage '
+                    'file(s) present are read, but whether any are lost cannot be told '
+                    '(cglp bag reindex rebuilds it from them)')
         for p in unit.files:
             storage = storage_of_file(p)
             if storage is None:
@@ -435,9 +528,13 @@ class BagReader:
                 tmp.cleanup()
         report = contents.parts[-1]
         report.expected = expected
-        if isinstance(expected, int) and report.messages < expected and report.complete:
+        if isinstance(expected, int) and not isinstance(expected, bool) \
+                and report.messages != expected and report.complete:
             report.complete = False
-            report.note = f'{report.messages} of {expected} messages found'
+            report.note = (f'{report.messages} of {expected} messages found '
+                           f'({expected - report.messages} lost)' if report.messages < expected
+                           else f'{report.messages} messages, its files: entry in '
+                           f'metadata.yaml says {expected} (not the file that was recorded?)')
         if not report.complete:
             where = f'{p.parent.name}/{p.name}' + (f' ({context})' if context else '')
             contents.notes.append(f'{where}: {report.note}')
@@ -463,7 +560,7 @@ class BagReader:
 
 
 def open_bag(path, *, engine: str = 'fast') -> BagReader:
-    """Open ``path`` (bag directory, recorder directory or storage file) for reading."""
+    """Open ``path`` (bag directory, older split recorder directory or storage file)."""
     return BagReader(path, engine=engine)
 
 

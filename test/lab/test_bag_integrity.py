@@ -135,6 +135,76 @@ def test_recover_skips_a_bad_chunk_and_reads_the_rest(tmp_path):
     assert a.e_rms_nm == pytest.approx(_rms_nm(e[kept]), rel=1e-12)
 
 
+def _rosbags_error_samples(bag):
+    """(log time, position[0]) of every /cglp/error message, read by rosbags."""
+    from rosbags.highlevel import AnyReader
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic.lstrip('/') == T.ERROR.lstrip('/')]
+        return [(t, reader.deserialize(raw, c.msgtype).position[0])
+                for c, t, raw in reader.messages(connections=conns)]
+
+
+@pytest.mark.parametrize('damage', ['opcode', 'length', 'both'])
+def test_recover_scans_past_a_damaged_record_header(tmp_path, capsys, damage):
+    _write(tmp_path / 'bag')
+    truth = _rosbags_error_samples(tmp_path / 'bag')     # the undamaged bag, read by rosbags
+    mcap = tmp_path / 'bag' / 'bag.mcap'
+    data = bytearray(mcap.read_bytes())
+    chunks = _chunks(data)
+    assert len(chunks) >= 4
+    pos, ln = chunks[2]                                  # a chunk in the middle of the data
+    # what the chunk holds, from its message index records (channel 1 is /cglp/error)
+    lost_times = {1: set(), 'all': 0}
+    for op, p, n in _records(data):
+        if op == 0x07 and chunks[2][0] < p < chunks[3][0]:
+            (cid,) = struct.unpack_from('<H', data, p + 9)
+            rows = np.frombuffer(data, '<u8', (n - 6) // 8, p + 9 + 6).reshape(-1, 2)
+            lost_times['all'] += len(rows)
+            if cid == 1:
+                lost_times[1] |= set(rows[:, 0].tolist())
+    total_in_chunk = lost_times['all']
+    in_chunk = sum(1 for t, _ in truth if t in lost_times[1])
+    assert 0 < in_chunk < total_in_chunk
+    if damage in ('opcode', 'both'):
+        data[pos] = 0xA7                                 # not an mcap opcode
+    if damage in ('length', 'both'):
+        struct.pack_into('<Q', data, pos + 1, 0x4141414141414141)   # beyond the file
+    mcap.write_bytes(bytes(data))
+
+    code, out, err = _cli(capsys, tmp_path / 'bag')      # without --recover: an error
+    assert code == 2 and err.count('\n') == 1 and 'truncated bag' in err
+    assert f'damaged record header at byte {pos}' in err and 'bag.mcap' in err
+    assert '"complete": true' not in out
+    a = analyze_bag(tmp_path / 'bag', recover=True)
+    assert not a.complete
+    kept = [(t, v) for t, v in truth if t not in lost_times[1]]
+    assert a.samples == len(truth) - in_chunk == len(kept)
+    assert a.bag_messages == 4 * N - total_in_chunk      # every other chunk is read
+    assert a.t_end_s == pytest.approx((N - 1) / FS)
+    assert a.e_rms_nm == pytest.approx(_rms_nm([v for _, v in kept]), rel=1e-12)
+    note = ' '.join(a.notes)
+    assert 'bag.mcap' in note and f'damaged record header at byte {pos}' in note
+    # the samples lost: the metadata's count and the file's own statistics both say so
+    assert f'{T.ERROR}: {N - in_chunk} of {N} messages listed found ({in_chunk} lost)' in note
+    assert f'{total_in_chunk} of {4 * N} message(s) lost' in note
+
+
+def test_recover_scans_past_a_damaged_message_index_header(tmp_path):
+    e = _write(tmp_path / 'bag')
+    mcap = tmp_path / 'bag' / 'bag.mcap'
+    data = bytearray(mcap.read_bytes())
+    chunks = _chunks(data)
+    index = [p for op, p, _ in _records(data) if op == 0x07 and chunks[1][0] < p < chunks[2][0]]
+    data[index[1]] = 0x00                                # the 2nd index record of chunk 1
+    mcap.write_bytes(bytes(data))
+    with pytest.raises(TruncatedBagError, match=f'damaged record header at byte {index[1]}'):
+        analyze_bag(tmp_path / 'bag')
+    a = analyze_bag(tmp_path / 'bag', recover=True)
+    # the chunk's own records are intact (CRC): nothing is lost, but the file is damaged
+    assert not a.complete and a.samples == N and a.bag_messages == 4 * N
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=1e-12)
+
+
 # ------------------------------------------------------------------ counts
 
 def test_message_index_pointing_at_another_channel_is_not_trusted(tmp_path):
@@ -243,6 +313,190 @@ def test_duplicates_from_another_run_are_noted(tmp_path):
     assert any('100 of 100 duplicate stamp(s) carry another value' in n for n in a.notes)
 
 
+# ------------------------------------------------------------------ one bag, several files
+
+FILES = 4                 # storage files of the one-bag recordings below
+
+
+def _recording(bag, storage='mcap', files=FILES):
+    """
+    Write ``files`` storage files of one bag as the recorder does (SplitBagWriter).
+
+    Returns the error signal; file i holds samples ``i*N/files .. (i+1)*N/files - 1`` of
+    /cglp/error and /cglp/reference.
+    """
+    from cglp_ros.bag import joint_state_cdr
+    from cglp_ros.bag.writer import SplitBagWriter
+    from cglp_ros.nodes.recorder import topic_spec
+    w = SplitBagWriter(bag, storage=storage)
+    for t in (T.ERROR, T.REFERENCE):
+        s = topic_spec(t, T.JOINT_STATE)
+        w.add_topic(t, s.msgtype, msgdef=s.msgdef, rihs01=s.rihs01)
+    k = np.arange(N)
+    e = _signal(k)
+    for part in np.array_split(k, files):
+        for i in part.tolist():
+            st = int(_stamps(i))
+            w.write(0, st, joint_state_cdr(st, (float(e[i]),)))
+            w.write(1, st, joint_state_cdr(st, (1e-3,)))
+        w.split()
+    w.close()
+    return e
+
+
+def _meta(bag):
+    import yaml
+    return yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_one_bag_of_several_files_reads_everywhere(tmp_path, storage):
+    from rosbags.rosbag2 import Reader
+    bag = tmp_path / 'rec'
+    e = _recording(bag, storage)
+    suffix = 'mcap' if storage == 'mcap' else 'db3'
+    names = [f'rec_{i}.{suffix}' for i in range(FILES)]
+    assert sorted(p.name for p in bag.iterdir()) == sorted([*names, 'metadata.yaml'])
+    info = _meta(bag)
+    assert info['version'] == 9 and info['relative_file_paths'] == names
+    assert [f['path'] for f in info['files']] == names
+    assert [f['message_count'] for f in info['files']] == \
+        [2 * len(p) for p in np.array_split(np.arange(N), FILES)]
+    assert [f['starting_time']['nanoseconds_since_epoch'] for f in info['files']] == \
+        [int(_stamps(p[0])) for p in np.array_split(np.arange(N), FILES)]
+    with Reader(bag) as reader:             # rosbags: one bag, all files, all messages
+        assert reader.message_count == 2 * N
+        assert {c.topic: c.msgcount for c in reader.connections} == {T.ERROR: N, T.REFERENCE: N}
+    assert [v for _, v in _rosbags_error_samples(bag)] == e.tolist()
+    a = analyze_bag(bag, fs=FS)
+    assert a.complete and a.samples == N and a.parts == FILES and a.gaps == 0
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=1e-12)
+
+
+def test_size_limit_splits_the_recording(tmp_path, ros_context):
+    """``max_bag_size``: each closed mcap file reaches the limit; nothing is lost."""
+    from cglp_ros.bag import joint_state_cdr
+    from cglp_ros.nodes.recorder import BagRecorder
+    import rclpy
+    node = rclpy.create_node('size_recorder', context=ros_context)
+    limit = 64 * 1024
+    rec = BagRecorder(node, tmp_path / 'rec', [T.ERROR], max_bag_duration=0,
+                      max_bag_size=limit)
+    callback = rec._make_callback(0)
+    e = _signal(np.arange(N))
+    for k in range(N):
+        callback(joint_state_cdr(int(_stamps(k)), (float(e[k]),)))
+    rec.destroy()
+    node.destroy_node()
+    files = [tmp_path / 'rec' / f for f in _meta(tmp_path / 'rec')['relative_file_paths']]
+    assert len(files) > 3
+    assert all(f.stat().st_size >= limit for f in files[:-1])
+    assert all(f.stat().st_size < 2 * limit for f in files)    # one 1 MiB chunk would be more
+    assert [v for _, v in _rosbags_error_samples(tmp_path / 'rec')] == e.tolist()
+
+
+def test_missing_duplicated_and_foreign_files_are_named(tmp_path, capsys):
+    from ruamel.yaml import YAML
+    bag = tmp_path / 'rec'
+    _recording(bag)
+    per_file = [f['message_count'] for f in _meta(bag)['files']]
+    # missing: the samples it held are named
+    shutil.copytree(bag, tmp_path / 'missing')
+    (tmp_path / 'missing' / 'rec_1.mcap').unlink()
+    code, out, err = _cli(capsys, tmp_path / 'missing')
+    assert code == 2 and err.count('\n') == 1
+    assert 'rec_1.mcap listed in' in err and f'is missing ({per_file[1]} messages lost' in err
+    a = analyze_bag(tmp_path / 'missing', recover=True)
+    assert not a.complete and a.samples == N - per_file[1] // 2 and a.gaps == 1
+    # an extra copy of a file: not listed, read too (duplicates counted once)
+    shutil.copytree(bag, tmp_path / 'copied')
+    shutil.copy(bag / 'rec_2.mcap', tmp_path / 'copied' / 'rec_4.mcap')
+    code, out, err = _cli(capsys, tmp_path / 'copied')
+    assert code == 2 and 'rec_4.mcap is in' in err and 'not listed in' in err
+    a = analyze_bag(tmp_path / 'copied', recover=True)
+    assert not a.complete and a.samples == N and a.duplicates == per_file[2] // 2
+    # listed twice in metadata.yaml
+    shutil.copytree(bag, tmp_path / 'twice')
+    yaml = YAML()
+    meta = tmp_path / 'twice' / 'metadata.yaml'
+    info = yaml.load(meta.read_text())
+    info['rosbag2_bagfile_information']['relative_file_paths'].append('rec_0.mcap')
+    with meta.open('w') as f:
+        yaml.dump(info, f)
+    code, out, err = _cli(capsys, tmp_path / 'twice')
+    assert code == 2 and 'rec_0.mcap is listed 2 times' in err
+    # a file gone from the listing and the directory: the hole in the numbering shows it
+    shutil.copytree(bag, tmp_path / 'hole')
+    (tmp_path / 'hole' / 'rec_2.mcap').unlink()
+    meta = tmp_path / 'hole' / 'metadata.yaml'
+    info = yaml.load(meta.read_text())
+    info['rosbag2_bagfile_information']['relative_file_paths'].remove('rec_2.mcap')
+    with meta.open('w') as f:
+        yaml.dump(info, f)
+    code, out, err = _cli(capsys, tmp_path / 'hole')
+    assert code == 2 and '1 storage file(s) missing (rec_2.mcap' in err
+    # a foreign file under a listed name: its count disagrees with its files: entry
+    shutil.copytree(bag, tmp_path / 'foreign')
+    _write(tmp_path / 'other', np.arange(100), topics=(T.ERROR,))
+    shutil.copy(tmp_path / 'other' / 'other.mcap', tmp_path / 'foreign' / 'rec_3.mcap')
+    code, out, err = _cli(capsys, tmp_path / 'foreign')
+    assert code == 2 and 'rec_3.mcap: 100 of' in err and f'({per_file[3] - 100} lost)' in err
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_reindex_rebuilds_the_metadata(tmp_path, capsys, storage):
+    bag = tmp_path / 'rec'
+    e = _recording(bag, storage)
+    original = (bag / 'metadata.yaml').read_text()
+    (bag / 'metadata.yaml').unlink()
+    a = analyze_bag(bag, recover=True)                   # no metadata: read the files
+    assert a.samples == N and not a.complete and 'metadata.yaml missing' in ' '.join(a.notes)
+    assert cli.main(['bag', 'reindex', str(bag)]) == 0
+    assert (bag / 'metadata.yaml').read_text() == original   # what the writer wrote
+    a = analyze_bag(bag)
+    assert a.complete and a.samples == N
+    # a cut file is left out of the metadata and reported; --recover still reads its start
+    suffix = 'mcap' if storage == 'mcap' else 'db3'
+    last = bag / f'rec_{FILES - 1}.{suffix}'
+    last.write_bytes(last.read_bytes()[:last.stat().st_size // 2])
+    capsys.readouterr()
+    assert cli.main(['bag', 'reindex', str(bag), '--json']) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [f['path'] for f in out['skipped']] == [last.name]
+    assert out['messages'] == 2 * sum(len(p) for p in np.array_split(np.arange(N), FILES)[:-1])
+    assert _meta(bag)['relative_file_paths'] == [f'rec_{i}.{suffix}' for i in range(FILES - 1)]
+    from rosbags.rosbag2 import Reader
+    with Reader(bag) as reader:
+        assert reader.message_count == out['messages']
+    with pytest.raises(TruncatedBagError, match=f'{last.name} is in .* but not listed in'):
+        analyze_bag(bag)
+    a = analyze_bag(bag, recover=True)
+    assert not a.complete and a.samples >= out['messages'] // 2
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e[:a.samples]), rel=1e-12)
+    # metadata gone as well: rebuilt in memory the same way, the cut file still named and read
+    (bag / 'metadata.yaml').unlink()
+    b = analyze_bag(bag, recover=True)
+    assert b.samples == a.samples and b.e_rms_nm == a.e_rms_nm and not b.complete
+    notes = ' '.join(b.notes)
+    assert 'metadata.yaml missing; rebuilt from the 3 complete storage file(s)' in notes
+    assert f'{last.name} is in' in notes and 'not listed in' in notes
+
+
+def test_reindex_errors_are_one_line(tmp_path, capsys):
+    (tmp_path / 'empty').mkdir()
+    for path, what in [(tmp_path / 'nope', 'not a bag directory'),
+                       (tmp_path / 'empty', 'no .mcap or .db3 file')]:
+        assert cli.main(['bag', 'reindex', str(path)]) == 2
+        err = capsys.readouterr().err
+        assert err.count('\n') == 1 and what in err
+    (tmp_path / 'junk').mkdir()
+    (tmp_path / 'junk' / 'junk_0.mcap').write_bytes(b'\x89MCAP0\r\n' + b'\x00' * 5)
+    assert cli.main(['bag', 'reindex', str(tmp_path / 'junk')]) == 2
+    out, err = capsys.readouterr()
+    assert 'junk_0.mcap: skipped' in out and 'no complete storage file' in err
+    assert not (tmp_path / 'junk' / 'metadata.yaml').exists()
+
+
 # ------------------------------------------------------------------ non-finite, sqlite
 
 def test_non_finite_values_are_null_in_json(tmp_path, capsys):
@@ -285,7 +539,7 @@ def test_recorder_writes_chunk_crcs(tmp_path):
     rclpy.init(context=context, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
     try:
         node = rclpy.create_node('crc_recorder', context=context)
-        rec = BagRecorder(node, tmp_path / 'rec', [T.ERROR], split_seconds=0)
+        rec = BagRecorder(node, tmp_path / 'rec', [T.ERROR], max_bag_duration=0)
         callback = rec._make_callback(0)
         for k in range(N):
             callback(joint_state_cdr(int(_stamps(k)), (float(k),)))
@@ -293,7 +547,7 @@ def test_recorder_writes_chunk_crcs(tmp_path):
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
-    data = (tmp_path / 'rec' / 'split_0000' / 'split_0000.mcap').read_bytes()
+    data = (tmp_path / 'rec' / 'rec_0.mcap').read_bytes()
     crcs = [struct.unpack_from('<I', data, pos + 9 + 24)[0] for pos, _ in _chunks(data)]
     assert crcs and all(crcs)
     a = analyze_bag(tmp_path / 'rec', fs=FS)
