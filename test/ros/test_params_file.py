@@ -91,6 +91,18 @@ def test_a_malformed_params_file_is_one_line_naming_file_and_key(tmp_path, ros_d
     assert expected in lines[0], lines[0]
 
 
+def test_the_recorder_checks_its_params_file_too(tmp_path, ros_domain_id, capfd):
+    from cglp_ros.nodes.recorder import main
+    path = tmp_path / 'bad.yaml'
+    path.write_text('/**/recorder:\n  ros__parameters:\n    max_bag_duration: -1.0\n')
+    returncode = main(['recorder', '--ros-args', '--params-file', str(path)])
+    lines = capfd.readouterr().err.strip().splitlines()
+    assert returncode == 2 and len(lines) == 1, lines
+    assert lines[0].startswith(f'recorder: error: params file {path}: /**/recorder: '
+                               'max_bag_duration: -1'), lines[0]
+    assert not (tmp_path / 'bag').exists()
+
+
 def test_unknown_parameters_are_one_warning_and_the_rest_applies(tmp_path, ros_domain_id):
     path = tmp_path / 'unknown.yaml'
     path.write_text('controller:\n  ros__parameters:\n    gama: 0.1\n    gamma: 0.3\n'
