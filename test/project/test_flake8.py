@@ -42,4 +42,3 @@ def test_flake8():
     run = subprocess.run([sys.executable, '-c', script, *SOURCES], cwd=ROOT,
                          capture_output=True, text=True)
     assert run.returncode == 0, f'ament_flake8 found code style errors:\n{run.stdout}{run.stderr}'
-
