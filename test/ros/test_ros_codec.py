@@ -152,10 +152,9 @@ def test_config_yaml_is_generated_from_the_table():
     assert text == P.yaml_text(), 'regenerate: python -m cglp_ros.params --yaml > config/cglp.yaml'
     import yaml
     data = yaml.safe_load(text)
-    assert set(data) == {'/**', '/**/controller', '/**/stage_sim', '/**/trajectory',
-                         '/**/recorder'}
+    assert set(data) == {'/**'} | {f'/**/{node}' for node in P.TABLES}
     for name, table in (('controller', P.CONTROLLER), ('stage_sim', P.STAGE),
-                        ('trajectory', P.TRAJECTORY)):
+                        ('trajectory', P.TRAJECTORY), ('identifier', P.IDENTIFIER)):
         keys = set(data['/**/' + name]['ros__parameters']) | set(data['/**']['ros__parameters'])
         missing = {p.name for p in table} - keys - set(P.STAGE_EFFECTS)
         assert not missing, (name, missing)
