@@ -161,8 +161,13 @@ def design_from_json(data, element: str | None = None, origin: str = 'design fil
         raise InputError(f'{origin}: design.scale_rule must be one of '
                          f'{", ".join(SCALE_RULES)}, got {rule!r}')
     skeleton = Design(element=kind, controller=None, goal=goal, scale_rule=rule, **values)
-    return Design(element=kind, controller=skeleton.rebuild(), goal=goal, scale_rule=rule,
-                  **values)
+    try:
+        controller = skeleton.rebuild()
+    except (OverflowError, ZeroDivisionError) as exc:
+        # finite numbers whose controller is not (a crossover at 1e300 rad/s)
+        raise InputError(f'{origin}: the design numbers give no finite controller ({exc}); '
+                         f'design.wc = {values["wc"]!r} rad/s') from None
+    return Design(element=kind, controller=controller, goal=goal, scale_rule=rule, **values)
 
 
 def save_design_file(design: Design, path, source: dict | None = None) -> Path:
@@ -183,10 +188,14 @@ def load_design_file(path, element: str | None = None) -> Design:
         gives; the message starts with the path.
 
     """
+    if Path(path).exists() and not Path(path).is_file():    # a FIFO would block the read
+        raise InputError(f'{path}: not a regular file (a design file is JSON text)')
     try:
         text = Path(path).read_text()
     except OSError as exc:
         raise InputError(f'{path}: cannot read the design file ({exc.strerror or exc})') from None
+    except UnicodeDecodeError:
+        raise InputError(f'{path}: not a text file (a design file is JSON text)') from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -59,9 +59,14 @@ def open_loop_df(controller, plant, w, n: int = 1) -> np.ndarray:
 def crossovers(controller, plant, w_min: float, w_max: float, points: int = 400) -> np.ndarray:
     """All frequencies in ``[w_min, w_max]`` where ``|L(jw)| = 1``, refined to 1e-10."""
     grid = np.geomspace(w_min, w_max, points)
-    log_gain = np.log(np.abs(open_loop_df(controller, plant, grid)))
+    with np.errstate(all='ignore'):
+        log_gain = np.log(np.abs(open_loop_df(controller, plant, grid)))
+    # a bracket needs a finite gain at both ends: at frequencies far off the plant's range
+    # (a crossover asked at 1e-308 Hz) the response under- or overflows to 0, inf or NaN
+    finite = np.isfinite(log_gain)
     found = []
-    for i in np.flatnonzero(np.sign(log_gain[:-1]) != np.sign(log_gain[1:])):
+    for i in np.flatnonzero((np.sign(log_gain[:-1]) != np.sign(log_gain[1:]))
+                            & finite[:-1] & finite[1:]):
         def f(lw):
             return float(np.log(np.abs(open_loop_df(controller, plant, [np.exp(lw)])[0])))
         found.append(np.exp(brentq(f, np.log(grid[i]), np.log(grid[i + 1]), xtol=1e-12)))

@@ -74,6 +74,7 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass
 import math
+import os
 import sys
 
 from cglp_core.errors import InputError
@@ -449,6 +450,8 @@ class FRFData:
             non-monotonic or duplicate frequencies.
 
         """
+        if os.path.exists(path) and not os.path.isfile(path):   # a FIFO would block the read
+            raise InputError(f'{path}: not a regular file (an FRF file is CSV text)')
         try:
             with open(path, newline='') as fh:
                 rows = list(csv.reader(fh))

@@ -72,7 +72,8 @@ def metrics(e, fs: float, skip_s: float = DEFAULT_SKIP_S) -> dict:
         raise ParameterError(f'fs must be a finite frequency > 0 Hz, got {fs!r}')
     if not math.isfinite(skip) or skip < 0.0:
         raise ParameterError(f'skip_s must be a finite time >= 0 s, got {skip_s!r}')
-    n_skip = int(round(skip * fs))
+    # compared as floats first: skip * fs may be beyond any integer (1e308 s), or inf
+    n_skip = int(round(skip * fs)) if skip * fs < e.size else e.size
     if n_skip >= e.size:
         raise ParameterError(f'skip_s = {skip:g} s drops all {e.size} samples; '
                              f'it must lie in [0, {e.size / fs:g}) s')

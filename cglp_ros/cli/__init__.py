@@ -56,11 +56,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def sub_names(parser) -> list[str]:
+    """Return the subcommands ``parser`` has."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return list(sub.choices)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, 'func', None):
         parser.print_help()
+        print(f'cglp: error: a COMMAND is required ({", ".join(sorted(sub_names(parser)))})',
+              file=sys.stderr)
         return 2
     try:
         return int(args.func(args) or 0)

@@ -26,8 +26,10 @@ bag still holds and skips malformed telemetry batches, noting each.
 from __future__ import annotations
 
 import json
+import math
+import re
 
-from cglp_core.errors import ParameterError
+from cglp_core.errors import CglpError, ParameterError
 from cglp_ros.wire import topics as T
 
 
@@ -66,19 +68,49 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+#: Stamps are whole nanoseconds: no sample rate above 1 GHz can be told apart.
+MAX_FS_HZ = 1e9
+
+#: analyze_bag's keywords -> the flags that set them (its errors name the keyword first).
+_FLAG_OF = {'diagnostics_topic': '--diagnostics-topic', 'telemetry_topic': '--telemetry-topic',
+            'error_topic': '--error-topic', 'reference_topic': '--reference-topic',
+            'position_topic': '--position-topic', 'field': '--field', 'skip_s': '--skip-s',
+            'fs': '--fs-hz', 'source': '--from', 'engine': '--engine'}
+
+
+def _flag_error(exc: CglpError) -> CglpError:
+    """Return the same error with the keyword that starts its message replaced by the flag."""
+    msg = str(exc)
+    name = re.match(r'[a-z_]+', msg)
+    if name and name.group() in _FLAG_OF and msg[name.end():name.end() + 1] in (' ', ':'):
+        return type(exc)(_FLAG_OF[name.group()] + msg[name.end():])
+    return exc
+
+
 def run(args) -> int:
     from cglp_ros.bag import analyze_bag, format_analysis, plot_analyses
 
-    if args.fs_hz is not None and not args.fs_hz > 0:
-        raise ParameterError(f'--fs-hz {args.fs_hz:g}: must be a positive number of Hz')
-    analyses = [
-        analyze_bag(bag, error_topic=args.error_topic or None,
-                    reference_topic=args.reference_topic or None,
-                    position_topic=args.position_topic or None, fs=args.fs_hz,
-                    diagnostics_topic=args.diagnostics_topic or None, field=args.field,
-                    source=args.source, recover=args.recover, engine=args.engine,
-                    skip_s=args.skip_s, telemetry_topic=args.telemetry_topic or None)
-        for bag in args.bags]
+    if args.fs_hz is not None and not (math.isfinite(args.fs_hz)
+                                       and 0 < args.fs_hz <= MAX_FS_HZ):
+        raise ParameterError(f'--fs-hz {args.fs_hz:g}: must be a sample rate in '
+                             f'(0, {MAX_FS_HZ:g}] Hz (stamps are whole nanoseconds)')
+    try:
+        analyses = [
+            analyze_bag(bag, error_topic=args.error_topic or None,
+                        reference_topic=args.reference_topic or None,
+                        position_topic=args.position_topic or None, fs=args.fs_hz,
+                        diagnostics_topic=args.diagnostics_topic or None, field=args.field,
+                        source=args.source, recover=args.recover, engine=args.engine,
+                        skip_s=args.skip_s, telemetry_topic=args.telemetry_topic or None)
+            for bag in args.bags]
+    except CglpError as exc:
+        raise _flag_error(exc) from None
+    from cglp_ros.lab.experiment import interrupted_note
+    for bag, analysis in zip(args.bags, analyses):
+        note = interrupted_note(bag)        # a run cut by Ctrl-C: a well-formed, short bag
+        if note:
+            analysis.complete = False
+            analysis.notes.append(note)
     written = plot_analyses(analyses, args.plot) if args.plot else None
     if args.json:
         out = {'bags': [a.to_dict() for a in analyses]}

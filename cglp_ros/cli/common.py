@@ -44,7 +44,7 @@ import math
 import os
 from pathlib import Path
 
-from cglp_core.errors import ParameterError
+from cglp_core.errors import CglpError, ParameterError
 from cglp_ros import params as P
 
 #: The most samples one command computes: a few float64 arrays of this length stay
@@ -129,6 +129,7 @@ def plot_path(text: str) -> str:
     if not os.access(parent, os.W_OK | os.X_OK) or (path.exists()
                                                     and not os.access(path, os.W_OK)):
         raise argparse.ArgumentTypeError(f'{path}: not writable')
+    writable_file(path, argparse.ArgumentTypeError)
     if path.suffix.lower() != '.png':
         from matplotlib.backend_bases import FigureCanvasBase
         formats = FigureCanvasBase.get_supported_filetypes()
@@ -137,6 +138,87 @@ def plot_path(text: str) -> str:
                 f'{path}: matplotlib cannot write {path.suffix!r} files; use one of '
                 f'{", ".join("." + f for f in sorted(formats))}')
     return str(path)
+
+
+def writable_file(path: Path, error=None) -> None:
+    """
+    Check that ``path`` can be written by opening it; a file created here is removed again.
+
+    ``os.access`` says yes to root everywhere, also where the file system
+    refuses (sysfs, an immutable directory), so the check has to try.
+
+    Raises
+    ------
+    error (default CliError)
+        ``'<path>: not writable (<reason>)'``.
+
+    """
+    if error is None:
+        from cglp_ros.cli.errors import CliError as error
+    existed = path.exists()
+    if existed and not path.is_file():      # opening a FIFO would block until a reader came
+        raise error(f'{path}: not a regular file')
+    try:
+        with open(path, 'ab'):
+            pass
+    except OSError as exc:
+        raise error(f'{path}: not writable ({exc.strerror})') from None
+    if not existed:
+        try:
+            path.unlink()
+        except OSError:
+            pass
+
+
+def output_file(text: str) -> str:
+    """
+    Argparse ``type=`` of a file to write (``--out FRF.csv``), checked before any work is done.
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        The path is a directory, its directory is missing, or it cannot be written.
+
+    """
+    path = Path(text)
+    if path.is_dir() or not path.name:
+        raise argparse.ArgumentTypeError(f'{text} is a directory; give a file name')
+    if not path.parent.is_dir():
+        raise argparse.ArgumentTypeError(f'{text}: directory {path.parent} does not exist')
+    writable_file(path, argparse.ArgumentTypeError)
+    return text
+
+
+def output_dir(text: str) -> Path:
+    """
+    Argparse ``type=`` of an output directory (``--out DIR``), checked before any work is done.
+
+    The directory may be missing (it is created with its parents); then its
+    nearest existing ancestor must be a directory that can be written.
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        Naming the path and what is wrong (argparse: one line, exit status 2).
+
+    """
+    import tempfile
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f'{text}: exists and is not a directory')
+    probe = path
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise argparse.ArgumentTypeError(f'{text}: {probe} is not a directory')
+    try:                        # os.access says yes to root even where writing fails
+        fd, name = tempfile.mkstemp(dir=probe, prefix='.cglp-probe-')
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f'{text}: {probe} is not writable ({exc.strerror})'
+                                         ) from None
+    os.close(fd)
+    os.unlink(name)
+    return path
 
 
 def add_plot_argument(parser, help: str) -> None:  # noqa: A002 - argparse's keyword
@@ -238,7 +320,35 @@ _APPLIES_TO = {
     '--gamma': (tuple(e for e in ELEMENT_CHOICES if e != 'linear'), 'the reset value'),
     '--beta': (('cglp-gsore',), 'the damping of the second-order CgLp'),
     '--wr-ratio': (tuple(e for e in ELEMENT_CHOICES if e.startswith('cglp')), 'the CgLp corner'),
+    '--wf-ratio': (tuple(e for e in ELEMENT_CHOICES if e.startswith('cglp')),
+                   'the CgLp lead pole'),
 }
+
+#: The flags that design a controller: a design file fixes every one of them.
+DESIGN_FLAG_NAMES = ('--gamma', '--beta', '--goal', '--wc-hz', '--ref-scale', '--pm-deg',
+                     '--wr-ratio', '--wf-ratio', '--scale-rule')
+
+#: Reset elements (cglp df, cglp frf) with a damping beta, and with a lead pole wf.
+DAMPED_ELEMENTS = ('sore', 'gsore', 'cglp-gsore')
+LEAD_ELEMENTS = ('cglp-gfore', 'cglp-gsore')
+
+
+def check_element_flags(args) -> None:
+    """
+    Refuse ``--beta`` or ``--wf-hz`` for a reset element that has no such parameter.
+
+    Raises
+    ------
+    ParameterError
+        Naming the flag, the element and the elements that take it.
+
+    """
+    if '--beta' in P.given_flags(args) and args.element not in DAMPED_ELEMENTS:
+        raise ParameterError(f'--beta does not apply to {args.element} (the damping of a '
+                             f'second-order element, only for {", ".join(DAMPED_ELEMENTS)})')
+    if args.wf_hz is not None and args.element not in LEAD_ELEMENTS:
+        raise ParameterError(f'--wf-hz does not apply to {args.element} (the CgLp lead pole, '
+                             f'only for {", ".join(LEAD_ELEMENTS)})')
 
 
 def check_flags_apply(args: argparse.Namespace) -> None:
@@ -274,7 +384,10 @@ def design_from_args(args: argparse.Namespace, plant=None, check_applies: bool =
         ``--wr-ratio``; the flag is named.
 
     """
+    import warnings
+
     from cglp_core.design import design_from_params
+    import numpy as np
     if check_applies:
         check_flags_apply(args)
     element = args.element
@@ -285,11 +398,51 @@ def design_from_args(args: argparse.Namespace, plant=None, check_applies: bool =
     if not args.wf_ratio > args.wr_ratio:
         raise ParameterError(f'--wf-ratio ({args.wf_ratio:g}) must exceed --wr-ratio '
                              f'({args.wr_ratio:g})')
-    return design_from_params(element, gamma, beta=args.beta, wc_hz=args.wc_hz,
-                              pm_deg=args.pm_deg, ref_scale=args.ref_scale,
-                              wr_ratio=args.wr_ratio, wf_ratio=args.wf_ratio,
-                              goal=args.goal, plant=plant,
-                              scale_rule=getattr(args, 'scale_rule', 'paper'))
+    try:
+        # a crossover far off the plant's range underflows on the way to the refusal below
+        with warnings.catch_warnings(), np.errstate(all='ignore'):
+            warnings.simplefilter('ignore', RuntimeWarning)
+            return design_from_params(element, gamma, beta=args.beta, wc_hz=args.wc_hz,
+                                      pm_deg=args.pm_deg, ref_scale=args.ref_scale,
+                                      wr_ratio=args.wr_ratio, wf_ratio=args.wf_ratio,
+                                      goal=args.goal, plant=plant,
+                                      scale_rule=getattr(args, 'scale_rule', 'paper'))
+    except CglpError as exc:
+        raise with_flag_names(exc, DESIGN_FLAGS) from None
+
+
+#: The design parameters' names as the design library writes them -> their flags.
+DESIGN_FLAGS = {name: '--' + name.replace('_', '-') for name in
+                ('wc_hz', 'ref_scale', 'pm_deg', 'wr_ratio', 'wf_ratio', 'scale_rule',
+                 'gamma', 'beta')}
+
+
+def with_flag_names(exc: CglpError, flags: dict) -> CglpError:
+    """
+    Return the error with the library's parameter names replaced by the flags that set them.
+
+    Names with an underscore are replaced wherever they occur as a word; plain
+    words (``gamma``) only where they start the message (``gamma must lie ...``),
+    so prose such as "a CgLp with gamma = 0.5" stays as it is.
+    """
+    import re
+    msg = str(exc)
+    for name, flag in flags.items():
+        if '_' in name:
+            msg = re.sub(rf'(?<![\w-]){name}(?!\w)', flag, msg)
+        elif re.match(rf'{name}\b(?! =)', msg):
+            msg = flag + msg[len(name):]
+    if msg == str(exc):
+        return exc
+    try:
+        return type(exc)(msg)
+    except TypeError:               # an error class with another signature
+        from cglp_ros.cli.errors import CliError
+        return CliError(msg)
+
+
+#: ``--min-coherence`` without a value.
+DEFAULT_MIN_COHERENCE = 0.8
 
 
 def add_plant_frf_arguments(parser: argparse.ArgumentParser) -> None:
@@ -298,9 +451,9 @@ def add_plant_frf_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument('--plant-frf', metavar='FRF.csv', default=None,
                        help='design on this measured FRF (freq_hz,re,im,coherence; '
                             '`cglp identify --out`) instead of the stage model')
-    group.add_argument('--min-coherence', type=float, default=0.8,
-                       help='warn when the FRF coherence at wc or at w_high is below this '
-                            '(default 0.8)')
+    group.add_argument('--min-coherence', type=number_in(0.0, 1.0), default=None,
+                       help='with --plant-frf: warn when the FRF coherence at wc or at w_high '
+                            f'is below this, in [0, 1] (default {DEFAULT_MIN_COHERENCE:g})')
 
 
 def plant_from_args(args: argparse.Namespace):
@@ -314,13 +467,16 @@ def plant_from_args(args: argparse.Namespace):
         the crossover ``--wc-hz``: one line naming the file and the problem.
 
     """
+    from cglp_ros.cli.errors import CliError
     path = getattr(args, 'plant_frf', None)
     if path is None:
+        if getattr(args, 'min_coherence', None) is not None:
+            raise CliError('--min-coherence does not apply without --plant-frf (it is the '
+                           'coherence the measured FRF is checked against)')
         return None
     from cglp_core.model.frf_data import FRFData
-    from cglp_core.validation import in_range
-    from cglp_ros.cli.errors import CliError
-    in_range(args.min_coherence, '--min-coherence', 0.0, 1.0)
+    if args.min_coherence is None:
+        args.min_coherence = DEFAULT_MIN_COHERENCE
     try:
         frf = FRFData.from_csv(path)
         frf.check_points_below(2.0 * math.pi * args.wc_hz)

@@ -49,4 +49,10 @@ def design_from_file_args(args, element: str | None = None):
     if getattr(args, 'gamma', None) is not None:
         raise CliError('--gamma: the design file fixes gamma; give either --gamma or '
                        '--design-file')
+    from cglp_ros import params as P
+    from cglp_ros.cli.common import DESIGN_FLAG_NAMES
+    given = sorted(P.given_flags(args) & set(DESIGN_FLAG_NAMES))
+    if given:
+        raise CliError(f'{given[0]} does not apply with --design-file (the file fixes the '
+                       f'design); give either design flags or --design-file')
     return load_design_file(path, element=element)

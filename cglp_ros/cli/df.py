@@ -18,7 +18,12 @@ from __future__ import annotations
 import json
 
 from cglp_core.sim.frf import FRF_ELEMENTS
-from cglp_ros.cli.common import add_element_arguments, add_plot_argument, FREQUENCY_HZ
+from cglp_ros.cli.common import (
+    add_element_arguments,
+    add_plot_argument,
+    check_element_flags,
+    FREQUENCY_HZ,
+)
 
 #: The elements of cglp_core.sim.frf, where ``ci`` takes ``--gamma`` (so no separate gci).
 ELEMENTS = tuple(e for e in FRF_ELEMENTS if e != 'gci')
@@ -61,6 +66,7 @@ def run(args) -> int:
     import numpy as np
 
     two_pi = 2.0 * np.pi
+    check_element_flags(args)
     for flag, value in (('--wr-hz', args.wr_hz), ('--wf-hz', args.wf_hz)):
         if value is not None and (not np.isfinite(value) or value <= 0):
             raise CliError(f'{flag} must be a frequency > 0 Hz, got {value:g}')

@@ -35,6 +35,7 @@ def register(sub) -> None:
         add_saturation_argument,
         add_scale_rule_argument,
         add_stage_argument,
+        output_dir,
     )
     add_stage_argument(p, help='emulator preset (default spyder)')
     p.add_argument('--duration', type=float, default=2.0, help='seconds per run (default 2)')
@@ -49,7 +50,7 @@ def register(sub) -> None:
     add_reset_variant_arguments(p)
     from cglp_ros.cli.designfile import add_design_file_argument
     add_design_file_argument(p)
-    p.add_argument('--out', type=Path, help='output directory (default runs/<timestamp>)')
+    p.add_argument('--out', type=output_dir, help='output directory (default runs/<timestamp>)')
     p.add_argument('--from', dest='from_dir', type=Path, metavar='DIR',
                    help='re-analyse the bags of an earlier run instead of running')
     p.set_defaults(func=run)
@@ -75,11 +76,18 @@ def run(args) -> int:
         if not math.isfinite(args.duration) or not 0.2 < args.duration <= 600:
             raise CliError(f'--duration must lie in (0.2, 600] s, got {args.duration:g}')
         gammas = tuple(args.gammas) if args.gammas else (GAMMAS if args.full else QUICK_GAMMAS)
+        runs = {}
         for g in gammas:
             if not -1.0 < g <= 1.0:
                 raise CliError(f'--gammas: each gamma must lie in (-1, 1], got {g:g}')
-        if args.seed < 0:
-            raise CliError(f'--seed must be >= 0, got {args.seed}')
+            # each run's bag is named by gamma to one decimal: two such gammas share a bag
+            if f'{g:.1f}' in runs:
+                raise CliError(f'--gammas: {runs[f"{g:.1f}"]:g} and {g:g} both name the runs '
+                               f'g{g:.1f}; give each gamma once, apart in the first decimal')
+            runs[f'{g:.1f}'] = g
+        from cglp_ros.params import INT_MAX
+        if not 0 <= args.seed <= INT_MAX:        # the stage's noise_seed parameter
+            raise CliError(f'--seed must be an integer in [0, {INT_MAX}], got {args.seed}')
         from cglp_ros.cli.common import reset_variant_from_args, saturation_from_args
         elements = tuple(args.elements or ExperimentPlan.elements)
         if args.design_file and (args.gammas or args.elements or args.full):

@@ -27,10 +27,16 @@ import math
 
 from cglp_core.errors import ParameterError
 from cglp_ros import params as P
-from cglp_ros.cli.common import add_element_arguments, add_plot_argument, check_samples
+from cglp_ros.cli.common import (
+    add_element_arguments,
+    add_plot_argument,
+    check_element_flags,
+    check_samples,
+)
 
 #: More frequencies than a plot can show apart; each one is a stepped-sine run.
 MAX_POINTS = 1000
+DEFAULT_DURATION_S = 20.0
 
 
 def register(sub) -> None:
@@ -48,8 +54,9 @@ def register(sub) -> None:
     p.add_argument('--amplitude', type=float, default=1.0,
                    help='excitation amplitude (a reset element is homogeneous: no effect)')
     P.add_flag(p, P.by_name(P.CONTROLLER)['discretization'], '--method')
-    p.add_argument('--duration', type=float, default=20.0, help='chirp/noise length, s')
-    p.add_argument('--seed', type=int, default=0, help='noise seed')
+    p.add_argument('--duration', type=float, default=None,
+                   help=f'chirp/noise length, s (default {DEFAULT_DURATION_S:g})')
+    p.add_argument('--seed', type=int, default=None, help='noise seed (default 0)')
     add_plot_argument(p, 'write the comparison plot')
     p.set_defaults(func=run)
 
@@ -59,29 +66,46 @@ def run(args) -> int:
     from cglp_core.sim.frf import DF_TOLERANCE, estimate_frf, make_element
     import numpy as np
     gamma = check_gamma(args.gamma, '--gamma')
+    check_element_flags(args)
     for flag, value in (('--wr-hz', args.wr_hz), ('--fs-hz', args.fs_hz),
                         ('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz)):
         if not (math.isfinite(value) and value > 0):
             raise ParameterError(f'{flag} must be a finite number > 0, got {value!r}')
     if not args.f_min_hz < args.f_max_hz < args.fs_hz / 2:
-        raise ParameterError(f'need --f-min-hz < --f-max-hz < fs/2 = {args.fs_hz / 2:g} Hz, got '
-                             f'{args.f_min_hz:g}, {args.f_max_hz:g}')
+        raise ParameterError(f'need --f-min-hz < --f-max-hz < --fs-hz/2 = {args.fs_hz / 2:g} Hz, '
+                             f'got {args.f_min_hz:g}, {args.f_max_hz:g}')
+    if not (math.isfinite(args.amplitude) and args.amplitude > 0):
+        raise ParameterError(f'--amplitude must be a finite number > 0, got {args.amplitude!r}')
+    # the stepped sines have their own length (periods per frequency) and no noise
+    for flag, value in (('--duration', args.duration), ('--seed', args.seed)):
+        if value is not None and args.excitation == 'stepped-sine':
+            raise ParameterError(f'{flag} does not apply to --excitation stepped-sine (only to '
+                                 'chirp and noise)')
+        if flag == '--seed' and value is not None and not 0 <= value < 2 ** 32:
+            raise ParameterError(f'--seed must be an integer in [0, 2**32), got {value}')
+    duration = DEFAULT_DURATION_S if args.duration is None else args.duration
+    if not (math.isfinite(duration) and duration > 0):
+        raise ParameterError(f'--duration must be a finite number of seconds > 0, got '
+                             f'{duration!r}')
     if not 1 <= args.points <= MAX_POINTS:
         raise ParameterError(f'--points must be an integer in [1, {MAX_POINTS}], got '
                              f'{args.points}')
     freqs = np.geomspace(args.f_min_hz, args.f_max_hz, args.points)
     if args.excitation == 'stepped-sine':
         # each frequency runs (periods + settle periods) of its sine: 24 periods by default
-        check_samples(float(np.sum(np.ceil(24 * args.fs_hz / freqs))),
+        with np.errstate(over='ignore'):        # --f-min-hz 1e-308: inf samples, refused
+            stepped = float(np.sum(np.ceil(24 * args.fs_hz / freqs)))
+        check_samples(stepped,
                       f'--points {args.points} stepped sines from {args.f_min_hz:g} Hz at '
                       f'--fs-hz {args.fs_hz:g}')
     else:
-        check_samples(args.duration * args.fs_hz,
-                      f'--duration {args.duration:g} s at --fs-hz {args.fs_hz:g}')
+        check_samples(duration * args.fs_hz,
+                      f'--duration {duration:g} s at --fs-hz {args.fs_hz:g}')
     wf = None if args.wf_hz is None else 2 * math.pi * args.wf_hz
     system = make_element(args.element, gamma, 2 * math.pi * args.wr_hz, wf, args.beta)
     res = estimate_frf(system, freqs, fs=args.fs_hz, excitation=args.excitation,
-                       amplitude=args.amplitude, duration=args.duration, seed=args.seed,
+                       amplitude=args.amplitude, duration=duration,
+                       seed=0 if args.seed is None else args.seed,
                        method=args.method, element=args.element, gamma=gamma)
     out = {'element': args.element, 'gamma': gamma, 'beta': args.beta, 'wr_hz': args.wr_hz,
            'fs_hz': args.fs_hz, 'excitation': args.excitation, 'method': args.method,

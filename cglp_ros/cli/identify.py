@@ -37,6 +37,7 @@ from pathlib import Path
 
 #: The band the identification is compared with the model over, Hz.
 CHECK_BAND_HZ = (10.0, 1000.0)
+MIN_AMPLITUDE_V = 1e-6
 
 
 def register(sub) -> None:
@@ -69,10 +70,12 @@ def register(sub) -> None:
     p.add_argument('--closed-loop', action='store_true',
                    help='measure with the reference linear PID stabilising the stage '
                         '(excitation at the plant input, FRF = S_yd / S_ud)')
-    p.add_argument('--out', metavar='FRF.csv', help='write the FRF (freq_hz,re,im,coherence)')
+    from cglp_ros.cli.common import output_file
+    p.add_argument('--out', metavar='FRF.csv', type=output_file,
+                   help='write the FRF (freq_hz,re,im,coherence)')
     p.add_argument('--json', action='store_true', help='print JSON')
-    p.add_argument('--plot', metavar='FILE.png',
-                   help='write Bode magnitude, phase and coherence vs the ZOH model')
+    from cglp_ros.cli.common import add_plot_argument
+    add_plot_argument(p, 'write Bode magnitude, phase and coherence vs the ZOH model')
     p.set_defaults(func=run)
 
 
@@ -115,6 +118,12 @@ def run(args) -> int:
     for flag, value in (('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz)):
         if not (math.isfinite(value) and value > 0):
             raise CliError(f'{flag} must be a finite frequency > 0 Hz, got {value!r}')
+    if args.seed < 0:
+        raise CliError(f'--seed must be an integer >= 0, got {args.seed}')
+    if args.amplitude is not None and not args.amplitude >= MIN_AMPLITUDE_V:
+        raise CliError(f'--amplitude must be at least {MIN_AMPLITUDE_V:g} V (a smaller '
+                       f'excitation is lost in the rounding of the response), got '
+                       f'{args.amplitude:g}')
     if not args.f_min_hz < args.f_max_hz:
         raise CliError(f'--f-min-hz ({args.f_min_hz:g}) must be below --f-max-hz '
                        f'({args.f_max_hz:g})')

@@ -38,11 +38,12 @@ VALIDATE_FS = 10e3
 def register(sub) -> None:
     p = sub.add_parser('predict', help='closed-loop harmonics and pseudo-sensitivity of a design')
     add_design_arguments(p)
-    p.add_argument('--freq-hz', type=float, nargs='+', required=True, metavar='F',
+    from cglp_ros.cli.common import FREQUENCY_HZ
+    p.add_argument('--freq-hz', type=FREQUENCY_HZ, nargs='+', required=True, metavar='F',
                    help='reference frequencies, Hz (> 0; below Nyquist with --validate)')
     p.add_argument('--json', action='store_true', help='print JSON rows, one per frequency')
-    p.add_argument('--plot', metavar='FILE.png',
-                   help='plot |S_1| and S_inf (and the simulated points with --validate)')
+    from cglp_ros.cli.common import add_plot_argument
+    add_plot_argument(p, 'plot |S_1| and S_inf (and the simulated points with --validate)')
     p.add_argument('--validate', action='store_true',
                    help='simulate the sampled loop (nominal stage, 10 kHz, no command limit) '
                         'and flag where the prediction is outside its assumptions')
@@ -175,10 +176,30 @@ def _table(rows, validate: bool, design) -> str:
 
 
 def run(args) -> int:
+    import warnings
+
+    from cglp_core.errors import CglpError
+    from cglp_ros import params as P
+    from cglp_ros.cli.common import RESET_VARIANT, reset_variant_from_args
+    from cglp_ros.cli.errors import CliError
+    import numpy as np
     _check_frequencies(args.freq_hz, args.validate)
-    from cglp_ros.cli.common import reset_variant_from_args
+    variant = sorted(P.given_flags(args) & {'--' + n.replace('_', '-') for n in RESET_VARIANT})
+    if variant and not args.validate:
+        raise CliError(f'{variant[0]} does not apply without --validate (the prediction '
+                       'assumes zero-crossing resets; only the validating simulation has a '
+                       'reset variant)')
     design = design_from_args(args)
-    rows = prediction_rows(design, args.freq_hz, args.validate, reset_variant_from_args(args))
+    try:
+        # far-off frequencies under- or overflow on the way to the refusal
+        with warnings.catch_warnings(), np.errstate(all='ignore'):
+            warnings.simplefilter('ignore', RuntimeWarning)
+            rows = prediction_rows(design, args.freq_hz, args.validate,
+                                   reset_variant_from_args(args))
+    except CglpError as exc:
+        freqs = ' '.join(f'{f:g}' for f in args.freq_hz)
+        raise CliError(f'{design.element} --gamma {design.gamma:g} at --freq-hz {freqs}: '
+                       f'{exc}') from None
     if args.json:
         print(json.dumps(rows, allow_nan=False))
     else:

@@ -61,21 +61,45 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+#: The offline experiment's limits (cglp_core.sim.experiment.ExperimentConfig).
+MAX_DURATION_S = 3600.0
+MAX_NOISE_UM = 1000.0
+_FLAGS = {'duration': '--duration', 'seed': '--seed', 'saturation': '--saturation',
+          'reset_band': '--reset-band', 'reset_min_interval': '--reset-min-interval',
+          'reset_filter_hz': '--reset-filter-hz', 'anti_windup': '--anti-windup'}
+
+
 def _num(v):
     return None if v is None or not math.isfinite(v) else float(v)
 
 
 def run(args) -> int:
+    from cglp_core.errors import CglpError
     from cglp_core.sim.experiment import ExperimentConfig
+    from cglp_ros.cli.common import check_samples, with_flag_names
     from cglp_ros.cli.designfile import design_from_file_args
+    from cglp_ros.cli.errors import CliError
     from cglp_ros.lab.experiments import amplifier_limit, run_experiment
     design = design_from_file_args(args, args.element) or design_from_args(args)
     kw = dict(test=args.test, duration=args.duration, seed=args.seed, stage=args.stage,
               anti_windup=args.anti_windup, saturation=saturation_from_args(args),
               **reset_variant_from_args(args))
     if args.noise_um is not None:
+        if not (math.isfinite(args.noise_um) and 0.0 <= args.noise_um <= MAX_NOISE_UM):
+            raise CliError(f'--noise-um must lie in [0, {MAX_NOISE_UM:g}] um, got '
+                           f'{args.noise_um:g}')
         kw['noise_amplitude'] = args.noise_um * 1e-6
-    config = ExperimentConfig(**kw)
+    from cglp_core.sim.metrics import DEFAULT_SKIP_S
+    if not (math.isfinite(args.duration) and DEFAULT_SKIP_S < args.duration <= MAX_DURATION_S):
+        raise CliError(f'--duration must lie in ({DEFAULT_SKIP_S:g}, {MAX_DURATION_S:g}] s (the '
+                       f'first {DEFAULT_SKIP_S:g} s are the settling window the metrics leave '
+                       f'out), got {args.duration:g}')
+    check_samples(args.duration * ExperimentConfig.fs,
+                  f'--duration {args.duration:g} s at {ExperimentConfig.fs:g} Hz')
+    try:
+        config = ExperimentConfig(**kw)
+    except CglpError as exc:
+        raise with_flag_names(exc, _FLAGS) from None
     res = run_experiment(design, config)
     out = {'element': design.element, 'gamma': float(design.gamma), 'test': args.test,
            'e_rms_nm': _num(res.e_rms_nm), 'e_max_nm': _num(res.e_max_nm),

@@ -32,7 +32,7 @@ LINK = '\nSee also the [reset-variant study](reset_study.md) (`cglp study-reset`
 
 def register(sub) -> None:
     from cglp_ros import params as P
-    from cglp_ros.cli.common import add_stage_argument
+    from cglp_ros.cli.common import add_stage_argument, output_dir
     p = sub.add_parser('study-reset',
                        help='effect of the reset band and time regularisation (offline)')
     add_stage_argument(p, default='spyder', help='stage emulator preset (default spyder)')
@@ -41,7 +41,7 @@ def register(sub) -> None:
                    help='precision noise seeds 0..N-1, combined (default 4)')
     P.add_flag(p, P.by_name(P.STAGE)['saturation'], default=10.0, metavar='V',
                help='amplifier limit of the saturated case (> 0; the other case has none)')
-    p.add_argument('--out', type=Path, help='write reset_study.{md,json,png} here')
+    p.add_argument('--out', type=output_dir, help='write reset_study.{md,json,png} here')
     p.add_argument('--json', action='store_true', help='print the rows as JSON')
     p.set_defaults(func=run)
 

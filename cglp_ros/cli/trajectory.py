@@ -83,12 +83,17 @@ def _option_error(exc: ValueError) -> CliError:
 #: Sample times the trajectory tool takes: 0 (continuous) or 1 us .. 1 s (1 MHz .. 1 Hz,
 #: the nodes' sample_rate_hz range).
 TS_RANGE = (1e-6, 1.0)
+#: Far beyond any stage's travel; keeps the profile arithmetic finite (1e308 m overflows).
+MAX_DISTANCE_M = 1e6
 #: Triangle periods and dwell: the same bound as the trajectory node's ``period``.
 MAX_PERIODS = 1000
 
 
 def _check_sizes(args, tr) -> None:
     """Refuse sample times, periods and dwells whose trajectory would not fit in memory."""
+    if not (math.isfinite(args.distance) and abs(args.distance) <= MAX_DISTANCE_M):
+        raise CliError(f'--distance must be a number of metres in [-{MAX_DISTANCE_M:g}, '
+                       f'{MAX_DISTANCE_M:g}], got {args.distance!r}')
     if args.ts != 0.0 and not (math.isfinite(args.ts) and TS_RANGE[0] <= args.ts <= TS_RANGE[1]):
         raise CliError(f'--ts must be 0 (continuous) or in [{TS_RANGE[0]:g}, {TS_RANGE[1]:g}] s, '
                        f'got {args.ts!r}')
@@ -102,18 +107,22 @@ def _check_sizes(args, tr) -> None:
     if not (math.isfinite(dwell) and 0.0 <= dwell <= max_period / 2):
         raise CliError(f'--dwell must be in [0, {max_period / 2:g}] s, got {dwell!r}')
     if args.period is not None:
-        period = args.period
+        period, source = args.period, ''
     else:
-        move = tr.make4(args.distance, tr.DEFAULT_V if args.v is None else args.v, args.a, args.j,
-                        args.d, args.ts)
+        v = tr.DEFAULT_V if args.v is None else args.v
+        move = tr.make4(args.distance, v, args.a, args.j, args.d, args.ts)
         period = 2.0 * (move.duration + dwell)
+        source = f' (--distance {args.distance:g} m at --v {v:g} m/s)'
     check_samples(periods * period / args.ts,
-                  f'--periods {periods} of a {period:g} s triangle at --ts {args.ts:g}')
+                  f'--periods {periods} of a {period:g} s triangle{source} at --ts {args.ts:g}')
 
 
 def run(args) -> int:
     from cglp_core.sim import trajectory as tr
 
+    if args.period is not None and args.v is not None:
+        raise CliError('--period and --v: give either (the velocity bound follows from the '
+                       'period)')
     if not args.triangle:
         for opt in ('period', 'dwell', 'periods'):
             if getattr(args, opt) is not None:
@@ -136,8 +145,8 @@ def run(args) -> int:
                               args.a, args.j, args.d, args.ts)
             fs = 1.0 / args.ts if args.ts > 0.0 else max(1e4, 2000.0 / timing.duration)
             if args.plot:
-                check_samples(timing.duration * fs, f'a {timing.duration:g} s move plotted at '
-                              f'{fs:g} Hz')
+                check_samples(timing.duration * fs, f'--distance {args.distance:g} m (a '
+                              f'{timing.duration:g} s move) plotted at {fs:g} Hz')
             traj = tr.profile(timing, fs) if args.plot else None
             report = {'t': list(timing.t), 'snap': timing.snap, 'duration': timing.duration}
     except ValueError as exc:

@@ -36,7 +36,7 @@ from cglp_ros.cli.errors import CliError
 
 def register(sub) -> None:
     from cglp_core.design import GOALS, SCALE_RULES, SWEEP_ELEMENTS
-    from cglp_ros.cli.common import add_plant_frf_arguments, add_saturation_argument
+    from cglp_ros.cli.common import add_plant_frf_arguments, add_saturation_argument, output_dir
     p = sub.add_parser('tune', help='tune a reset PID automatically (optuna TPE on the '
                                     'offline experiments)')
     p.add_argument('element', choices=SWEEP_ELEMENTS, metavar='ELEMENT',
@@ -87,7 +87,7 @@ def register(sub) -> None:
                         'lets several machines share the study)')
     p.add_argument('--study', default=None, metavar='NAME',
                    help='study name (default tune-ELEMENT-GOAL-STAGE)')
-    p.add_argument('--out', type=Path, default=None,
+    p.add_argument('--out', type=output_dir, default=None,
                    help='output directory (default runs/tune-ELEMENT-<timestamp>); run the '
                         'same command with the same --out to resume')
     p.add_argument('--no-ros', action='store_true',
@@ -108,10 +108,20 @@ def _range(values, flag: str, lo: float, hi: float, lo_open: bool = False) -> tu
     return a, b
 
 
-def _integer(value: int, flag: str, lo: int) -> int:
-    if value < lo:
-        raise CliError(f'{flag} must be an integer >= {lo}, got {value}')
+def _integer(value: int, flag: str, lo: int, hi: int) -> int:
+    if not lo <= value <= hi:
+        raise CliError(f'{flag} must be an integer in [{lo}, {hi}], got {value}')
     return value
+
+
+#: Upper limits of the integer flags: beyond them a study would run for weeks (trials at
+#: about a second each), hold a thread per worker for nothing, or be a seed numpy refuses.
+MAX_TRIALS = 100_000
+MAX_WORKERS = 256
+MAX_BATCH = 1000
+MAX_SEED = 2 ** 32 - 1
+MAX_NOISE_SEEDS = 100
+MAX_HELDOUT_SEEDS = 1000
 
 
 def config_from_args(args):
@@ -126,12 +136,12 @@ def config_from_args(args):
     if not all(math.isfinite(w) and w > 0 for w in (w_t, w_p)):
         raise CliError(f'--weights: each weight must be a finite number > 0, got '
                        f'{w_t:g} {w_p:g}')
-    _integer(args.trials, '--trials', 1)
-    _integer(args.workers, '--workers', 1)
-    _integer(args.batch, '--batch', 1)
-    _integer(args.seed, '--seed', 0)
-    _integer(args.noise_seeds, '--noise-seeds', 1)
-    _integer(args.heldout_seeds, '--heldout-seeds', 1)
+    _integer(args.trials, '--trials', 1, MAX_TRIALS)
+    _integer(args.workers, '--workers', 1, MAX_WORKERS)
+    _integer(args.batch, '--batch', 1, MAX_BATCH)
+    _integer(args.seed, '--seed', 0, MAX_SEED)
+    _integer(args.noise_seeds, '--noise-seeds', 1, MAX_NOISE_SEEDS)
+    _integer(args.heldout_seeds, '--heldout-seeds', 1, MAX_HELDOUT_SEEDS)
     if not math.isfinite(args.duration) or not 0.2 < args.duration <= 600:
         raise CliError(f'--duration must lie in (0.2, 600] s, got {args.duration:g}')
     if not math.isfinite(args.prescreen) or (args.prescreen != 0 and args.prescreen < 1):

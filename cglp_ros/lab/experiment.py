@@ -42,7 +42,8 @@ from cglp_ros.wire import topics
 import numpy as np
 
 __all__ = ['ExperimentPlan', 'ExperimentInterrupted', 'QUICK_GAMMAS', 'run_plan',
-           'analyze_run_dir', 'load_results']
+           'analyze_run_dir', 'load_results', 'mark_interrupted', 'interrupted_note',
+           'INTERRUPTED_MARKER']
 
 #: gamma values of ``--quick``: the ends and the middle of the sweep (``--full``:
 #: :data:`cglp_core.design.GAMMAS`).
@@ -194,6 +195,40 @@ class ExperimentInterrupted(Exception):
         self.results_path, self.finished, self.planned = results_path, finished, planned
 
 
+#: A file in the bag directory of a run that was cut short; ``cglp analyze`` reports it.
+INTERRUPTED_MARKER = 'cglp_interrupted.txt'
+
+
+def mark_interrupted(bag: Path, why: str) -> None:
+    """
+    Mark the bag directory of a run that was cut short (the recorder closed it cleanly).
+
+    A cut bag is well formed: nothing in it tells that the run stopped early,
+    so :func:`interrupted_note` finds this file instead.
+    """
+    bag = Path(bag)
+    if bag.is_dir():
+        (bag / INTERRUPTED_MARKER).write_text(why + '\n')
+
+
+def interrupted_note(path) -> str | None:
+    """
+    Say why the bag at ``path`` is partial if :func:`mark_interrupted` marked it, else None.
+
+    ``path`` is the run's bag directory, one of its splits, or a file in a split.
+    """
+    path = Path(path)
+    for d in (path, path.parent, path.parent.parent)[:3 if path.is_file() else 2]:
+        marker = d / INTERRUPTED_MARKER
+        if marker.is_file():
+            try:
+                why = ' '.join(marker.read_text(errors='replace').split())[:300]
+            except OSError:
+                why = ''
+            return f'{d}: the run was interrupted ({why or "no reason given"}); the bag is partial'
+    return None
+
+
 def _run_name(element: str, gamma: float, test: str) -> str:
     return f'{element}_g{gamma:.1f}_{test}'
 
@@ -289,6 +324,8 @@ def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None) 
                                 noise_amplitude=plan.noise_amplitude, params=run_params)
             except KeyboardInterrupt:
                 # The runner's teardown closed the bag; keep what finished, name what did not.
+                mark_interrupted(bag, f'{name} was stopped by SIGINT after {len(runs)} of '
+                                      f'{len(plan.controllers) * len(plan.tests)} runs')
                 path = out_dir / 'results.json'
                 planned = len(plan.controllers) * len(plan.tests)
                 path.write_text(json.dumps({

@@ -120,6 +120,8 @@ def test_stability_verdicts_through_the_cli(capsys):
     ['frf', 'ci'],
     ['trajectory'],
     ['analyze', 'bag'],
+    ['predict', 'ri', '--gamma', '0.5', '--freq-hz', '10'],    # made missing/ and wrote there
+    ['identify'],                                             # ran, then raised on savefig
 ])
 @pytest.mark.parametrize('where, why', [
     ('missing/x.png', 'does not exist'),
@@ -167,3 +169,61 @@ def test_a_flag_given_its_default_value_is_still_refused_where_it_does_not_apply
     # --beta 1 equals the default, but the user wrote it: it is not silently ignored
     assert main(['design', 'cglp-gfore', '--gamma', '0.5', '--beta', '1']) == 2
     assert main(['design', 'cglp-gsore', '--gamma', '0.5', '--beta', '1', '--json']) == 0
+
+
+def test_a_plot_where_the_file_system_refuses_is_refused_before_any_work(capsys):
+    # os.access says yes to root on /proc; only trying to create the file tells
+    with pytest.raises(SystemExit) as exc:
+        main(['df', 'ci', '--freq-hz', '10', '--plot', '/proc/cglp-no-such-plot.png'])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and '--plot' in err and 'not writable' in err, err
+
+
+def test_a_fifo_as_plot_path_is_refused_instead_of_blocking(tmp_path, capsys):
+    import os
+    os.mkfifo(tmp_path / 'fifo.png')
+    with pytest.raises(SystemExit) as exc:
+        main(['df', 'ci', '--freq-hz', '10', '--plot', str(tmp_path / 'fifo.png')])
+    assert exc.value.code == 2
+    assert 'not a regular file' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('command', [['experiment'], ['tune', 'ri'], ['study-reset']])
+@pytest.mark.parametrize('where, why', [
+    ('afile', 'is not a directory'),
+    ('afile/sub', 'is not a directory'),
+    ('/proc/cglp-no-such-dir', 'not writable'),
+])
+def test_a_bad_output_directory_is_refused_before_any_work(tmp_path, monkeypatch, capsys,
+                                                          command, where, why):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / 'afile').write_text('x')
+    with pytest.raises(SystemExit) as exc:
+        main([*command, '--out', where])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and '--out' in err and why in err, err
+
+
+def test_identify_out_into_a_missing_directory_is_refused_before_the_run(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(['identify', '--out', str(tmp_path / 'missing' / 'frf.csv')])
+    assert exc.value.code == 2
+    assert 'does not exist' in capsys.readouterr().err
+
+
+def test_a_bag_cut_by_ctrl_c_analyses_as_partial(tmp_path, capsys):
+    from cglp_ros.bag import write_signal_bag
+    from cglp_ros.lab.experiment import mark_interrupted
+    from cglp_ros.wire import topics as T
+    k = np.arange(100)
+    bag = tmp_path / 'run'
+    write_signal_bag(bag / 'split_0000', {T.ERROR: (k * 100_000, 1e-9 * np.sin(k))})
+    whole = run_json(capsys, 'analyze', str(bag), '--json')['bags'][0]
+    assert whole['complete'], whole['notes']
+    mark_interrupted(bag, 'ri_g0.5_tracking was stopped by SIGINT')   # as run_plan does
+    for path in (bag, bag / 'split_0000'):
+        cut = run_json(capsys, 'analyze', str(path), '--json')['bags'][0]
+        assert not cut['complete'] and cut['samples'] == 100
+        assert any('interrupted' in note and 'SIGINT' in note for note in cut['notes'])

@@ -99,3 +99,72 @@ def test_random_numbers_exit_0_or_2_never_a_traceback(command, data, capsys):
     assert status in (0, 2), (argv, status, captured.err)
     if status == 2:
         assert len(captured.err.strip().splitlines()) == 1, (argv, captured.err)
+
+
+@pytest.fixture(scope='module')
+def small_bag(tmp_path_factory):
+    from cglp_ros.bag import write_signal_bag
+    from cglp_ros.wire import topics as T
+    import numpy as np
+    k = np.arange(200)
+    stamps, e = k * 100_000, 1e-9 * np.sin(k / 7.0)
+    path = tmp_path_factory.mktemp('bag') / 'bag'
+    write_signal_bag(path, {T.ERROR: (stamps, e), T.REFERENCE: (stamps, e),
+                            T.ENCODER: (stamps, 0 * e)})
+    return path
+
+
+@pytest.mark.parametrize('argv, flag', [
+    (['--skip-s', '1e308'], '--skip-s'),            # was OverflowError in metrics
+    (['--skip-s=-1'], '--skip-s'),                  # was "skip_s: ..."
+    (['--fs-hz', '1e308'], '--fs-hz'),              # was exit 0
+    (['--fs-hz', 'inf'], '--fs-hz'),
+    (['--diagnostics-topic', '/cglp/error'], '--diagnostics-topic'),
+    (['--field', 'position[-1]'], '--field'),
+    (['--field', 'position[99999999999999999999]'], '--field'),
+])
+def test_analyze_errors_name_the_flag_not_the_keyword(small_bag, argv, flag, capsys):
+    assert _exit_status(['analyze', str(small_bag), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and flag in err, err
+
+
+@pytest.mark.parametrize('argv, flag', [
+    (['simulate', 'ri', '--gamma', '0.5', '--test', 'tracking', '--duration', '1e9'],
+     '--duration'),                                 # was "duration must lie ..."
+    (['simulate', 'ri', '--gamma', '0.5', '--test', 'tracking', '--duration', '3000'],
+     '--duration'),                                 # 3e7 samples: over the limit
+    (['simulate', 'ri', '--gamma', '0.5', '--test', 'tracking', '--duration', '1e-3'],
+     '--duration'),                                 # was "skip_s must lie ..."
+    (['simulate', 'ri', '--gamma', '0.5', '--test', 'precision', '--noise-um', '1e308'],
+     '--noise-um'),                                 # was "noise_amplitude must lie ..."
+    (['simulate', 'ri', '--gamma', '0.5', '--test', 'tracking', '--seed=-1'], '--seed'),
+    (['experiment', '--gammas', '0.5', '0.5'], '--gammas'),     # one bag for two runs
+    (['experiment', '--gammas', '0.51', '0.54'], '--gammas'),
+    (['tune', 'ri', '--trials', '99999999999999999999'], '--trials'),   # ran for ever
+    (['tune', 'ri', '--noise-seeds', '1000000000'], '--noise-seeds'),
+    (['tune', 'ri', '--seed', str(2 ** 32)], '--seed'),
+    (['tune', 'ri', '--workers', '100000'], '--workers'),
+])
+def test_runs_too_large_or_ambiguous_are_refused_naming_the_flag(argv, flag, capsys):
+    assert _exit_status(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and flag in err, err
+
+
+def test_a_crossover_far_off_the_plant_is_refused_without_numpy_warnings(capsys):
+    import warnings
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        status = _exit_status(['design', 'cglp-gfore', '--gamma', '0.5', '--wc-hz', '1e-300'])
+    assert status == 2
+    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)], caught
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and '--wc-hz' in err and 'wc_hz' not in err, err
+
+
+def test_a_move_too_long_to_plot_names_distance(tmp_path, capsys):
+    argv = ['trajectory', '--distance', '1e12', '--plot', str(tmp_path / 't.png')]
+    assert _exit_status(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and '--distance' in err and '--a ' not in err, err

@@ -92,7 +92,7 @@ def test_plot_writes_png(tmp_path, capsys, argv):
     (['--period', '0.3'], '--period'), (['--triangle', '--period', '0.01'], '--period'),
     (['--triangle', '--ts', '0'], '--ts'), (['--triangle', '--dwell', '-1'], '--dwell'),
     (['--triangle', '--periods', '0'], '--periods'),
-    (['--triangle', '--period', '0.4', '--v', '0.01'], 'period or v'),
+    (['--triangle', '--period', '0.4', '--v', '0.01'], '--period and --v'),  # named no flag before
 ])
 def test_bad_input_exits_2_naming_the_option(capsys, argv, option):
     try:
