@@ -298,7 +298,7 @@ FLAGS = {
     'identify': [('--amplitude', 'float', (0, 100, True, False)),
                  ('--f-min-hz', 'float', None), ('--f-max-hz', 'float', None),
                  ('--duration', 'float', None), ('--points', 'int', None),
-                 ('--seed', 'int', (0, 2 ** 32 - 1, 0, 0))],
+                 ('--seed', 'int', (0, math.inf, 0, 0))],
     'predict': _DESIGN[:1] + _DESIGN[2:3] + _RESET + [('--freq-hz', 'float', None)],
     'tune': [('--weights', 'pair:1', None), ('--trials', 'int', None),
              ('--workers', 'int', None), ('--batch', 'int', None), ('--seed', 'int', None),
@@ -593,7 +593,6 @@ def applies_cases() -> list[Case]:
          [*BASE['tune'], '--min-coherence', '0.5'], ('--min-coherence',)),
         ('design --rank-by without --sweep', ['design', 'ri', '--gamma', '0.5', '--rank-by',
                                               'prediction'], ('--rank-by',)),
-        ('design --sweep --beta', ['design', '--sweep', '--beta', '2'], ('--beta',)),
         ('simulate linear --gamma', ['simulate', 'linear', '--gamma', '0.5', '--test',
                                      'tracking'], ('--gamma',)),
         ('simulate linear --reset-band', ['simulate', 'linear', '--test', 'tracking',
@@ -666,7 +665,11 @@ def applies_cases() -> list[Case]:
                                                 '--wr-ratio', '5', '--wf-ratio', '2'],
          ('--wf-ratio',)),
     ]
-    return [Case(name, argv, 'error', names, 'applies') for name, argv, names in a]
+    cases = [Case(name, argv, 'error', names, 'applies') for name, argv, names in a]
+    # the sweep designs a CgLp-GSORE too: --beta is its damping
+    cases.append(Case('design --sweep --beta', ['design', '--sweep', '--beta', '2', '--json'],
+                      'ok', (), 'applies'))
+    return cases
 
 
 def file_cases() -> list[Case]:
@@ -986,6 +989,8 @@ def main(argv=None) -> int:
         _undo_read_only(work / 'ro')
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)
+        # '--plot DIR' on a command that adds '.png' to a directory's name writes beside it
+        Path(f'{work}.png').unlink(missing_ok=True)
     table = summarise(cases)
     print()
     print(table)

@@ -96,7 +96,7 @@ def run(args) -> int:
         with np.errstate(over='ignore'):        # --f-min-hz 1e-308: inf samples, refused
             stepped = float(np.sum(np.ceil(24 * args.fs_hz / freqs)))
         check_samples(stepped,
-                      f'--points {args.points} stepped sines from {args.f_min_hz:g} Hz at '
+                      f'--points {args.points} stepped sines from --f-min-hz {args.f_min_hz:g} at '
                       f'--fs-hz {args.fs_hz:g}')
     else:
         check_samples(duration * args.fs_hz,

@@ -66,7 +66,8 @@ def register(sub) -> None:
                    help=f'record length, s, in (0, {MAX_DURATION_S:g}] (default 10)')
     p.add_argument('--points', type=int, default=200,
                    help='log-spaced frequencies requested (default 200)')
-    p.add_argument('--seed', type=int, default=0, help='noise seed (default 0)')
+    p.add_argument('--seed', type=int, default=None,
+                   help='seed of the noise excitation (default 0)')
     p.add_argument('--closed-loop', action='store_true',
                    help='measure with the reference linear PID stabilising the stage '
                         '(excitation at the plant input, FRF = S_yd / S_ud)')
@@ -118,8 +119,12 @@ def run(args) -> int:
     for flag, value in (('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz)):
         if not (math.isfinite(value) and value > 0):
             raise CliError(f'{flag} must be a finite frequency > 0 Hz, got {value!r}')
-    if args.seed < 0:
-        raise CliError(f'--seed must be an integer >= 0, got {args.seed}')
+    if args.seed is not None and args.excitation != 'noise':
+        raise CliError(f'--seed does not apply to --excitation {args.excitation} (only the '
+                       'noise excitation is random)')
+    seed = 0 if args.seed is None else args.seed
+    if seed < 0:
+        raise CliError(f'--seed must be an integer >= 0, got {seed}')
     if args.amplitude is not None and not args.amplitude >= MIN_AMPLITUDE_V:
         raise CliError(f'--amplitude must be at least {MIN_AMPLITUDE_V:g} V (a smaller '
                        f'excitation is lost in the rounding of the response), got '
@@ -136,7 +141,7 @@ def run(args) -> int:
         frf = identify(stage, args.excitation, amplitude=args.amplitude,
                        w_min=2 * math.pi * args.f_min_hz, w_max=2 * math.pi * args.f_max_hz,
                        duration=args.duration, closed_loop=args.closed_loop,
-                       points=args.points, seed=args.seed)
+                       points=args.points, seed=seed)
     except ValueError as exc:
         # name the flag instead of the library's parameter
         msg = str(exc)

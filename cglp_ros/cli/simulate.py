@@ -44,7 +44,8 @@ def register(sub) -> None:
     P.add_flag(p, P.by_name(P.TRAJECTORY)['test'], default=None, required=True,
                help='precision: zero reference, 5 um noise; tracking: 1 mm triangle')
     p.add_argument('--duration', type=float, default=2.0, help='run length, s (default 2)')
-    p.add_argument('--seed', type=int, default=0, help='noise seed (default 0)')
+    p.add_argument('--seed', type=int, default=None,
+                   help='precision test noise seed (default 0)')
     # nominal by default here (the linear model the DF describes); the node's is spyder
     add_stage_argument(p, default='nominal',
                        help='stage emulator preset (default nominal, the model the DF describes)')
@@ -69,6 +70,22 @@ _FLAGS = {'duration': '--duration', 'seed': '--seed', 'saturation': '--saturatio
           'reset_filter_hz': '--reset-filter-hz', 'anti_windup': '--anti-windup'}
 
 
+def _check_flags_apply(args, design) -> None:
+    """Refuse the noise flags on the tracking test and a reset variant on a linear PID."""
+    from cglp_ros.cli.common import RESET_VARIANT
+    from cglp_ros.cli.errors import CliError
+    if args.test == 'tracking':
+        for flag, value in (('--seed', args.seed), ('--noise-um', args.noise_um)):
+            if value is not None:
+                raise CliError(f'{flag} does not apply to --test tracking (only the precision '
+                               'test injects noise)')
+    if design.element == 'linear':
+        given = sorted(P.given_flags(args) & {'--' + n.replace('_', '-') for n in RESET_VARIANT})
+        if given:
+            raise CliError(f'{given[0]} does not apply to linear (a reset variant needs a reset '
+                           'element)')
+
+
 def _num(v):
     return None if v is None or not math.isfinite(v) else float(v)
 
@@ -81,7 +98,9 @@ def run(args) -> int:
     from cglp_ros.cli.errors import CliError
     from cglp_ros.lab.experiments import amplifier_limit, run_experiment
     design = design_from_file_args(args, args.element) or design_from_args(args)
-    kw = dict(test=args.test, duration=args.duration, seed=args.seed, stage=args.stage,
+    _check_flags_apply(args, design)
+    kw = dict(test=args.test, duration=args.duration,
+              seed=0 if args.seed is None else args.seed, stage=args.stage,
               anti_windup=args.anti_windup, saturation=saturation_from_args(args),
               **reset_variant_from_args(args))
     if args.noise_um is not None:

@@ -68,13 +68,13 @@ def register(sub) -> None:
     p.add_argument('--heldout-seeds', type=int, default=5,
                    help='held-out seeds of the re-evaluation (1000..1000+N-1, default 5)')
     space = p.add_argument_group('search space')
-    space.add_argument('--gamma-range', nargs=2, type=float, default=(0.0, 1.0),
+    space.add_argument('--gamma-range', nargs=2, type=float, default=None,
                        metavar=('LO', 'HI'), help='gamma, within [0, 1] (default 0 1)')
-    space.add_argument('--wr-range', nargs=2, type=float, default=(0.1, 3.0),
+    space.add_argument('--wr-range', nargs=2, type=float, default=None,
                        metavar=('LO', 'HI'), help='wr / wc, within (0, 100] (default 0.1 3)')
-    space.add_argument('--wf-range', nargs=2, type=float, default=(3.0, 30.0),
+    space.add_argument('--wf-range', nargs=2, type=float, default=None,
                        metavar=('LO', 'HI'), help='wf / wr, within (1, 1000] (default 3 30)')
-    space.add_argument('--beta-range', nargs=2, type=float, default=(0.3, 2.0),
+    space.add_argument('--beta-range', nargs=2, type=float, default=None,
                        metavar=('LO', 'HI'), help='GSORE beta, within (0, 10] (default 0.3 2)')
     space.add_argument('--scale-rules', nargs='+', choices=SCALE_RULES,
                        default=list(SCALE_RULES), help='scale rules to search (default both)')
@@ -130,8 +130,9 @@ def config_from_args(args):
 
     A bad flag raises CliError naming it.
     """
+    from cglp_core.errors import CglpError
     from cglp_ros.cli.common import plant_from_args, saturation_from_args
-    from cglp_ros.lab.tune import SearchSpace, TuneConfig
+    from cglp_ros.lab.tune import TuneConfig
     w_t, w_p = args.weights
     if not all(math.isfinite(w) and w > 0 for w in (w_t, w_p)):
         raise CliError(f'--weights: each weight must be a finite number > 0, got '
@@ -146,12 +147,21 @@ def config_from_args(args):
         raise CliError(f'--duration must lie in (0.2, 600] s, got {args.duration:g}')
     if not math.isfinite(args.prescreen) or (args.prescreen != 0 and args.prescreen < 1):
         raise CliError(f'--prescreen must be 0 (off) or a factor >= 1, got {args.prescreen:g}')
-    space = SearchSpace(gamma=_range(args.gamma_range, '--gamma-range', 0.0, 1.0),
-                        wr_ratio=_range(args.wr_range, '--wr-range', 0.0, 100.0, lo_open=True),
-                        wf_over_wr=_range(args.wf_range, '--wf-range', 1.0, 1000.0,
-                                          lo_open=True),
-                        beta=_range(args.beta_range, '--beta-range', 0.0, 10.0, lo_open=True),
-                        scale_rules=tuple(args.scale_rules))
+    for flag, elements in _RANGE_APPLIES.items():
+        if getattr(args, flag[2:].replace('-', '_')) is not None and args.element not in elements:
+            raise CliError(f'{flag} does not apply to {args.element} (only to '
+                           f'{", ".join(elements)})')
+    ranges = {flag: getattr(args, flag[2:].replace('-', '_')) or default
+              for flag, default in DEFAULT_RANGES.items()}
+    try:
+        space = _space(args, ranges)
+    except CglpError as exc:
+        msg = str(exc)
+        for name, flag in (('gamma range', '--gamma-range'), ('wr_ratio range', '--wr-range'),
+                           ('wf_over_wr range', '--wf-range'), ('beta range', '--beta-range')):
+            if msg.startswith(name):
+                raise CliError(flag + msg[len(name):]) from None
+        raise
     plant = plant_from_args(args)
     return TuneConfig(element=args.element, goal=args.goal, weights=(w_t, w_p),
                       stage=args.stage, duration=args.duration,
@@ -160,6 +170,23 @@ def config_from_args(args):
                       space=space, prescreen=args.prescreen,
                       saturation=saturation_from_args(args), plant=plant,
                       plant_label=args.plant_frf or 'stage model')
+
+
+#: The search-space flags' defaults, and the elements each applies to.
+DEFAULT_RANGES = {'--gamma-range': (0.0, 1.0), '--wr-range': (0.1, 3.0),
+                  '--wf-range': (3.0, 30.0), '--beta-range': (0.3, 2.0)}
+_RANGE_APPLIES = {'--wr-range': ('cglp-gfore', 'cglp-gsore'),
+                  '--wf-range': ('cglp-gfore', 'cglp-gsore'), '--beta-range': ('cglp-gsore',)}
+
+
+def _space(args, ranges):
+    from cglp_ros.lab.tune import SearchSpace
+    return SearchSpace(
+        gamma=_range(ranges['--gamma-range'], '--gamma-range', 0.0, 1.0),
+        wr_ratio=_range(ranges['--wr-range'], '--wr-range', 0.0, 100.0, lo_open=True),
+        wf_over_wr=_range(ranges['--wf-range'], '--wf-range', 1.0, 1000.0, lo_open=True),
+        beta=_range(ranges['--beta-range'], '--beta-range', 0.0, 10.0, lo_open=True),
+        scale_rules=tuple(args.scale_rules))
 
 
 def _storage_url(args, out: Path) -> str:

@@ -158,6 +158,23 @@ def test_df_json_has_no_infinity_for_a_zero_harmonic(capsys):
     (['design', 'ri', '--gamma', '0.5', '--wr-ratio', '2'], '--wr-ratio'),
     (['simulate', 'linear', '--gamma', '0.5', '--test', 'tracking'], '--gamma'),
     (['design', '--sweep', '--gamma', '0.2'], '--gamma'),
+    # found by scripts/adversarial_cli.py: these were silently ignored (exit 0)
+    (['design', 'ri', '--gamma', '0.5', '--wf-ratio', '20'], '--wf-ratio'),
+    (['design', 'ri', '--gamma', '0.5', '--min-coherence', '0.5'], '--min-coherence'),
+    (['df', 'ci', '--freq-hz', '10', '--beta', '2'], '--beta'),
+    (['df', 'gfore', '--freq-hz', '10', '--wf-hz', '500'], '--wf-hz'),
+    (['frf', 'ci', '--beta', '2'], '--beta'),
+    (['frf', 'ci', '--duration', '5'], '--duration'),
+    (['frf', 'ci', '--seed', '5'], '--seed'),
+    (['simulate', 'ri', '--gamma', '0.5', '--test', 'tracking', '--seed', '3'], '--seed'),
+    (['simulate', 'ri', '--gamma', '0.5', '--test', 'tracking', '--noise-um', '3'],
+     '--noise-um'),
+    (['simulate', 'linear', '--test', 'tracking', '--reset-band', '1e-6'], '--reset-band'),
+    (['predict', 'ri', '--gamma', '0.5', '--freq-hz', '10', '--reset-band', '1e-6'],
+     '--reset-band'),
+    (['identify', '--seed', '3'], '--seed'),
+    (['tune', 'ri', '--beta-range', '0.5', '1'], '--beta-range'),
+    (['tune', 'ri', '--wr-range', '0.5', '1'], '--wr-range'),
 ])
 def test_a_flag_that_does_not_apply_is_refused(argv, flag, capsys):
     assert main(argv) == 2
@@ -227,3 +244,51 @@ def test_a_bag_cut_by_ctrl_c_analyses_as_partial(tmp_path, capsys):
         cut = run_json(capsys, 'analyze', str(path), '--json')['bags'][0]
         assert not cut['complete'] and cut['samples'] == 100
         assert any('interrupted' in note and 'SIGINT' in note for note in cut['notes'])
+
+
+@pytest.fixture
+def design_file(tmp_path):
+    from cglp_core.design import design_same_bandwidth
+    from cglp_core.design_file import save_design_file
+    return save_design_file(design_same_bandwidth('cglp-gsore', 0.4), tmp_path / 'd.json')
+
+
+def test_design_flags_beside_a_design_file_are_refused(design_file, capsys):
+    assert main(['design', '--design-file', str(design_file), '--json']) == 0
+    capsys.readouterr()
+    assert main(['design', '--design-file', str(design_file), '--wc-hz', '200']) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and '--wc-hz does not apply with --design-file' in err
+
+
+@pytest.mark.parametrize('flag', ['--design-file', '--plant-frf'])
+@pytest.mark.parametrize('kind', ['fifo', 'binary'])
+def test_a_fifo_or_binary_design_or_frf_file_is_one_line(tmp_path, capsys, flag, kind):
+    import os
+    path = tmp_path / 'input'
+    if kind == 'fifo':
+        os.mkfifo(path)             # was: the read blocked for ever
+    else:
+        path.write_bytes(bytes(range(256)) * 4)     # was: UnicodeDecodeError
+    argv = ['design', '--json', flag, str(path)]
+    if flag == '--plant-frf':
+        argv[1:1] = ['ri', '--gamma', '0.5']
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and str(path) in err, err
+
+
+def test_a_design_file_whose_numbers_overflow_is_one_line(design_file, capsys):
+    import json
+    data = json.loads(design_file.read_text())
+    data['design']['wc'] = 1e300                    # was: OverflowError in gsore
+    design_file.write_text(json.dumps(data))
+    assert main(['design', '--design-file', str(design_file)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and str(design_file) in err and 'wc' in err, err
+
+
+def test_no_command_says_so_on_stderr(capsys):
+    assert main([]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and 'COMMAND' in err

@@ -145,6 +145,18 @@ def test_analyze_errors_name_the_flag_not_the_keyword(small_bag, argv, flag, cap
     (['tune', 'ri', '--noise-seeds', '1000000000'], '--noise-seeds'),
     (['tune', 'ri', '--seed', str(2 ** 32)], '--seed'),
     (['tune', 'ri', '--workers', '100000'], '--workers'),
+    (['tune', 'cglp-gsore', '--wr-range', '1e-308', '3'], '--wr-range'),   # was wr_ratio
+    (['design', 'ri', '--gamma', '0.5', '--wc-hz', '1e-308'], '--wc-hz'),  # NaN in brentq
+    (['frf', 'ci', '--f-min-hz', '1e-308'], '--f-min-hz'),
+    (['frf', 'ci', '--amplitude', 'nan'], '--amplitude'),       # was "amplitude must ..."
+    (['frf', 'ci', '--excitation', 'noise', '--duration', 'nan'], '--duration'),  # exit 0
+    (['predict', 'cglp-gsore', '--gamma', '0', '--freq-hz', '10'], '--gamma'),
+    (['predict', 'ri', '--gamma', '0.5', '--freq-hz', '1e308'], '--freq-hz'),
+    (['predict', 'ri', '--gamma', '0.5', '--freq-hz', '1e-6', '--validate'], '--freq-hz'),
+    (['trajectory', '--distance', '1e308'], '--distance'),     # was "cannot convert NaN"
+    (['trajectory', '--triangle', '--distance', '1e5'], '--distance'),
+    (['experiment', '--seed', '99999999999999999999'], '--seed'),    # rclpy refused it
+    (['identify', '--amplitude', '1e-308'], '--amplitude'),
 ])
 def test_runs_too_large_or_ambiguous_are_refused_naming_the_flag(argv, flag, capsys):
     assert _exit_status(argv) == 2
