@@ -261,9 +261,14 @@ def run(args) -> int:
     print(f'cglp tune: {config.element}, goal {config.goal}, {config.stage} stage, '
           f'{args.trials} trials (batch {args.batch}, {args.workers} workers, seed {args.seed}) '
           f'-> {out}; study {study_name!r} in {storage}', file=log, flush=True)
-    result = T.run_study(config, args.trials, seed=args.seed, storage=storage,
-                         study_name=study_name, workers=args.workers, batch=args.batch,
-                         progress=_progress_line(log))
+    from cglp_core.errors import CglpError
+    from cglp_ros.cli.common import with_flag_names
+    try:
+        result = T.run_study(config, args.trials, seed=args.seed, storage=storage,
+                             study_name=study_name, workers=args.workers, batch=args.batch,
+                             progress=_progress_line(log))
+    except CglpError as exc:
+        raise with_flag_names(exc, {'saturation': '--saturation'}) from None
     if result.interrupted:
         print(f'cglp tune: interrupted; {len(result.evaluations)} trials are stored in '
               f'{storage}: run the same command to resume', file=log, flush=True)

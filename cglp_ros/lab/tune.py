@@ -451,6 +451,12 @@ class Evaluator:
         if ref_track[0] is None or ref_prec[0] is None:
             raise ParameterError(f'the linear reference diverges on the {self.stage} stage: '
                                  'no cost can be normalised by it')
+        if not (ref_track[0] > 0 and ref_prec[0] > 0):
+            # e.g. saturation 1e-308 V: the stage never moves and the noise never shows
+            raise ParameterError(
+                f'saturation: the linear reference has e_RMS {ref_track[0]:g} nm (tracking), '
+                f'{ref_prec[0]:g} nm (precision) on the {self.stage} stage with an amplifier '
+                f'limit of {config.saturation!r} V: no cost can be normalised by 0')
         self.linear_tracking_nm, self.linear_precision_nm = ref_track[0], ref_prec[0]
 
     def _lti_plant(self):
