@@ -213,7 +213,7 @@ def test_a_fifo_as_plot_path_is_refused_instead_of_blocking(tmp_path, capsys):
     ('/proc/cglp-no-such-dir', 'not writable'),
 ])
 def test_a_bad_output_directory_is_refused_before_any_work(tmp_path, monkeypatch, capsys,
-                                                          command, where, why):
+                                                           command, where, why):
     monkeypatch.chdir(tmp_path)
     (tmp_path / 'afile').write_text('x')
     with pytest.raises(SystemExit) as exc:
