@@ -56,6 +56,22 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _check_nothing_beside_from(args) -> None:
+    """Refuse the flags of a new run beside ``--from`` (they would be ignored silently)."""
+    from cglp_core.sim.experiment import TESTS
+    from cglp_ros import params as P
+    from cglp_ros.cli.errors import CliError
+    plain = (('--duration', args.duration, 2.0), ('--seed', args.seed, 0),
+             ('--elements', args.elements, None), ('--gammas', args.gammas, None),
+             ('--tests', args.tests, list(TESTS)), ('--quick', args.quick, False),
+             ('--full', args.full, False), ('--design-file', args.design_file, None),
+             ('--out', args.out, None))
+    given = sorted(P.given_flags(args)) + [f for f, value, default in plain if value != default]
+    if given:
+        raise CliError(f'{given[0]} does not apply with --from (it re-analyses the bags of '
+                       'that run as they were recorded)')
+
+
 def run(args) -> int:
     import math
 
@@ -70,6 +86,7 @@ def run(args) -> int:
         run_plan,
     )
     if args.from_dir is not None:
+        _check_nothing_beside_from(args)
         results = analyze_run_dir(args.from_dir, load_results(args.from_dir))
         out = args.from_dir
     else:

@@ -175,6 +175,8 @@ def test_df_json_has_no_infinity_for_a_zero_harmonic(capsys):
     (['identify', '--seed', '3'], '--seed'),
     (['tune', 'ri', '--beta-range', '0.5', '1'], '--beta-range'),
     (['tune', 'ri', '--wr-range', '0.5', '1'], '--wr-range'),
+    (['experiment', '--from', '.', '--duration', '5'], '--duration'),
+    (['experiment', '--from', '.', '--stage', 'nominal'], '--stage'),
 ])
 def test_a_flag_that_does_not_apply_is_refused(argv, flag, capsys):
     assert main(argv) == 2
