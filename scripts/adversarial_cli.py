@@ -377,6 +377,8 @@ def _path_cases() -> list[Case]:
         for label, path in where.items():
             if command == 'identify':
                 target = path.replace('.png', '.csv')
+            elif label == 'missing':    # created by the command: not under missing/ itself
+                target = f'{{w}}/created/{command}/outdir'
             else:
                 target = path.replace('/x.png', '/outdir') if label != 'isdir' else '{w}/afile'
             argv = list(BASE[command])
