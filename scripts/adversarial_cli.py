@@ -943,6 +943,25 @@ def summarise(cases) -> str:
     return '\n'.join(lines)
 
 
+def compare(before: Path, after: Path) -> str:
+    """Before/after figures of two ``--out`` files: totals, then each input that changed."""
+    old, new = (json.loads(Path(p).read_text()) for p in (before, after))
+    old_cls = {c['id']: c['result']['class'] for c in old['cases']}
+    new_cls = {c['id']: c['result']['class'] for c in new['cases']}
+    lines = [f'{"":10} {"inputs":>6} ' + ' '.join(f'{k:>9}' for k in CLASSES)]
+    for label, d in (('before', old), ('after', new)):
+        lines.append(f'{label:10} {d["inputs"]:>6} '
+                     + ' '.join(f'{d["totals"].get(k, 0):>9}' for k in CLASSES))
+    changed = [(i, old_cls[i], new_cls[i]) for i in new_cls
+               if i in old_cls and old_cls[i] != new_cls[i]]
+    lines.append(f'\n{len(changed)} inputs changed class:')
+    lines += [f'  {a:9} -> {b:9} {i}' for i, a, b in sorted(changed, key=lambda x: x[1:])]
+    still = sorted(i for i, c in new_cls.items() if c != 'CLEAN')
+    lines.append(f'\n{len(still)} inputs not CLEAN after:')
+    lines += [f'  {new_cls[i]:9} {i}' for i in still]
+    return '\n'.join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--out', type=Path, default=Path('adversarial_cli.json'),
@@ -954,10 +973,28 @@ def main(argv=None) -> int:
                         help='run only the inputs whose id matches REGEX')
     parser.add_argument('--list', action='store_true', help='list the inputs and exit')
     parser.add_argument('--keep', action='store_true', help='keep the work directory')
+    parser.add_argument('--compare', nargs=2, type=Path, metavar=('BEFORE.json', 'AFTER.json'),
+                        help='compare two result files (per class, and the inputs whose '
+                             'class changed) and exit')
+    parser.add_argument('--rerun', type=Path, metavar='RESULTS.json', default=None,
+                        help='run again only the inputs not CLEAN in RESULTS.json and write '
+                             'it, with those results replaced, to --out')
     args = parser.parse_args(argv)
+    if args.compare:
+        print(compare(*args.compare))
+        return 0
     cases = all_cases()
+    kept = []
+    if args.rerun:
+        previous = [Case(**c) for c in json.loads(args.rerun.read_text())['cases']]
+        again = {c.id for c in previous if c.result['class'] != 'CLEAN'}
+        kept = [c for c in previous if c.id not in again]
+        cases = [c for c in cases if c.id in again]
     if args.only:
         cases = [c for c in cases if re.search(args.only, c.id)]
+    if args.rerun:                      # what is not run again keeps its previous result
+        now = {c.id for c in cases}
+        kept += [c for c in previous if c.id in again and c.id not in now]
     if args.list:
         for c in cases:
             print(f'{c.group:12} {c.expect:7} {c.id}')
@@ -993,11 +1030,13 @@ def main(argv=None) -> int:
             shutil.rmtree(work, ignore_errors=True)
         # '--plot DIR' on a command that adds '.png' to a directory's name writes beside it
         Path(f'{work}.png').unlink(missing_ok=True)
+    ran = len(cases)
+    cases = kept + cases
     table = summarise(cases)
     print()
     print(table)
     total = Counter(c.result['class'] for c in cases)
-    print(f'\n{len(cases)} inputs in {elapsed:.0f} s: '
+    print(f'\n{len(cases)} inputs ({ran} run now) in {elapsed:.0f} s: '
           + ', '.join(f'{k} {total.get(k, 0)}' for k in CLASSES))
     args.out.write_text(json.dumps({
         'command': ' '.join([Path(sys.executable).name, *sys.argv]),
