@@ -136,7 +136,12 @@ def _runner_interrupted_at(stop_at: int, calls: list):
 
 
 def test_ctrl_c_keeps_the_finished_runs_and_names_the_partial_one(tmp_path):
-    from cglp_ros.lab.experiment import ExperimentInterrupted, ExperimentPlan, run_plan
+    from cglp_ros.lab.experiment import (
+        ExperimentInterrupted,
+        ExperimentPlan,
+        interrupted_note,
+        run_plan,
+    )
     calls = []
     plan = ExperimentPlan(gammas=(0.8,), elements=('ri',), stage='nominal', duration=0.5)
     with pytest.raises(ExperimentInterrupted) as exc:
@@ -148,6 +153,10 @@ def test_ctrl_c_keeps_the_finished_runs_and_names_the_partial_one(tmp_path):
     assert results['interrupted'] == {'run': 'ri_g0.8_tracking', 'partial': True,
                                       'bag': 'bags/ri_g0.8_tracking', 'finished_runs': 2,
                                       'planned_runs': 4}
+    # the cut bag is well formed; the marker is what makes `cglp analyze` call it partial
+    note = interrupted_note(tmp_path / 'bags' / 'ri_g0.8_tracking')
+    assert note and 'SIGINT after 2 of 4 runs' in note
+    assert interrupted_note(tmp_path / 'bags' / 'linear_g1.0_tracking') is None
 
 
 def test_ctrl_c_during_cglp_experiment_exits_130_with_one_line(tmp_path, monkeypatch, capsys):
