@@ -252,6 +252,13 @@ def run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     storage = _storage_url(args, out)
     study_name = args.study or f'tune-{config.element}-{config.goal}-{config.stage}'
+    from cglp_core.errors import CglpError
+    from cglp_ros.cli.common import with_flag_names
+    try:
+        # the linear reference normalises every cost: refused (one line) before the study
+        evaluator = T.Evaluator(config)
+    except CglpError as exc:
+        raise with_flag_names(exc, {'saturation': '--saturation'}) from None
     try:
         T.open_study(storage, study_name, config, args.seed)
     except ParameterError as exc:
@@ -261,8 +268,6 @@ def run(args) -> int:
     print(f'cglp tune: {config.element}, goal {config.goal}, {config.stage} stage, '
           f'{args.trials} trials (batch {args.batch}, {args.workers} workers, seed {args.seed}) '
           f'-> {out}; study {study_name!r} in {storage}', file=log, flush=True)
-    from cglp_core.errors import CglpError
-    from cglp_ros.cli.common import with_flag_names
     try:
         result = T.run_study(config, args.trials, seed=args.seed, storage=storage,
                              study_name=study_name, workers=args.workers, batch=args.batch,
@@ -274,7 +279,7 @@ def run(args) -> int:
               f'{storage}: run the same command to resume', file=log, flush=True)
     print('cglp tune: the gamma sweep, held-out seeds and the other stage ...', file=log,
           flush=True)
-    sweep = T.sweep_evaluations(T.Evaluator(config))
+    sweep = T.sweep_evaluations(evaluator)
     best_sweep = T.sweep_best(sweep)
     checks = {}
     if result.best is not None:

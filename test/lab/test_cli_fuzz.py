@@ -180,3 +180,15 @@ def test_a_move_too_long_to_plot_names_distance(tmp_path, capsys):
     assert _exit_status(argv) == 2
     err = capsys.readouterr().err.strip()
     assert err.splitlines() == [err] and '--distance' in err and '--a ' not in err, err
+
+
+def test_tune_on_a_stage_that_never_moves_is_one_line_before_the_study(tmp_path, capsys):
+    # an amplifier limit of 1e-308 V: the linear reference's precision e_RMS is 0, and every
+    # cost divided by it (was ZeroDivisionError in a worker thread, after the study began)
+    argv = ['tune', 'cglp-gsore', '--trials', '1', '--no-ros', '--duration', '0.3',
+            '--noise-seeds', '1', '--heldout-seeds', '1', '--saturation', '1e-308',
+            '--out', str(tmp_path / 'out')]
+    assert _exit_status(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and '--saturation' in err, err
+    assert not (tmp_path / 'out' / 'study.db').exists()
