@@ -90,7 +90,8 @@ def _write_frf_csv(path: Path, freqs_hz, rows=None, header='freq_hz,re,im,cohere
     h = plant_response(stage_model(), 2 * np.pi * np.asarray(freqs_hz, float))
     lines = [header]
     if rows is None:
-        rows = [(f'{f!r}', f'{z.real!r}', f'{z.imag!r}', '0.99') for f, z in zip(freqs_hz, h)]
+        rows = [(repr(float(f)), repr(float(z.real)), repr(float(z.imag)), '0.99')
+                for f, z in zip(freqs_hz, h)]
     lines += [','.join(r) for r in rows]
     path.write_text('\n'.join(lines) + '\n')
 
@@ -979,6 +980,8 @@ def main(argv=None) -> int:
     parser.add_argument('--rerun', type=Path, metavar='RESULTS.json', default=None,
                         help='run again only the inputs not CLEAN in RESULTS.json and write '
                              'it, with those results replaced, to --out')
+    parser.add_argument('--also', default=None, metavar='REGEX',
+                        help='with --rerun: run again the inputs whose id matches REGEX too')
     args = parser.parse_args(argv)
     if args.compare:
         print(compare(*args.compare))
@@ -987,7 +990,8 @@ def main(argv=None) -> int:
     kept = []
     if args.rerun:
         previous = [Case(**c) for c in json.loads(args.rerun.read_text())['cases']]
-        again = {c.id for c in previous if c.result['class'] != 'CLEAN'}
+        again = {c.id for c in previous if c.result['class'] != 'CLEAN'
+                 or (args.also and re.search(args.also, c.id))}
         kept = [c for c in previous if c.id not in again]
         cases = [c for c in cases if c.id in again]
     if args.only:
