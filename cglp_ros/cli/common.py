@@ -479,7 +479,9 @@ def plant_from_args(args: argparse.Namespace):
         args.min_coherence = DEFAULT_MIN_COHERENCE
     try:
         frf = FRFData.from_csv(path)
-        frf.check_points_below(2.0 * math.pi * args.wc_hz)
+        # tune has no --wc-hz: it designs at the reference crossover, the parameter's default
+        wc_hz = getattr(args, 'wc_hz', None) or _CONTROLLER['wc_hz'].default
+        frf.check_points_below(2.0 * math.pi * wc_hz)
     except ValueError as exc:
         msg = str(exc)
         raise CliError(msg if msg.startswith(f'{path}:') else f'{path}: {msg}') from None

@@ -192,3 +192,16 @@ def test_tune_on_a_stage_that_never_moves_is_one_line_before_the_study(tmp_path,
     err = capsys.readouterr().err.strip()
     assert err.splitlines() == [err] and '--saturation' in err, err
     assert not (tmp_path / 'out' / 'study.db').exists()
+
+
+def test_tune_on_an_frf_with_few_points_below_the_crossover_is_one_line(tmp_path, capsys):
+    # tune has no --wc-hz: the check used args.wc_hz and raised AttributeError
+    import numpy as np
+    rows = ['freq_hz,re,im,coherence'] + [f'{f!r},1e-6,0,0.99'
+                                          for f in np.geomspace(50.0, 4000.0, 60).tolist()]
+    (tmp_path / 'frf.csv').write_text('\n'.join(rows) + '\n')
+    argv = ['tune', 'cglp-gsore', '--trials', '1', '--no-ros', '--plant-frf',
+            str(tmp_path / 'frf.csv'), '--out', str(tmp_path / 'out')]
+    assert _exit_status(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and 'frf.csv' in err and 'below the crossover' in err, err
