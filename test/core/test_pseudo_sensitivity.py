@@ -310,7 +310,11 @@ def test_predict_plot_keeps_the_given_suffix(tmp_path, capsys):
     ['predict', 'cglp-gfore', '--gamma', '0.4', '--freq-hz', '6000', '--validate'],
 ])
 def test_predict_bad_frequencies_exit_2_naming_the_flag(argv, capsys):
-    assert main(argv) == 2
+    try:
+        status = main(argv)
+    except SystemExit as exc:           # refused while parsing (the flag's range)
+        status = exc.code
+    assert status == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and '--freq-hz' in err
 
