@@ -75,8 +75,8 @@ def register(sub) -> None:
     p.add_argument('--out', metavar='FRF.csv', type=output_file,
                    help='write the FRF (freq_hz,re,im,coherence)')
     p.add_argument('--json', action='store_true', help='print JSON')
-    from cglp_ros.cli.common import add_plot_argument
-    add_plot_argument(p, 'write Bode magnitude, phase and coherence vs the ZOH model')
+    p.add_argument('--plot', metavar='FILE.png', type=output_file,
+                   help='write Bode magnitude, phase and coherence vs the ZOH model')
     p.set_defaults(func=run)
 
 

@@ -121,7 +121,6 @@ def test_stability_verdicts_through_the_cli(capsys):
     ['trajectory'],
     ['analyze', 'bag'],
     ['predict', 'ri', '--gamma', '0.5', '--freq-hz', '10'],    # made missing/ and wrote there
-    ['identify'],                                             # ran, then raised on savefig
 ])
 @pytest.mark.parametrize('where, why', [
     ('missing/x.png', 'does not exist'),
@@ -225,11 +224,14 @@ def test_a_bad_output_directory_is_refused_before_any_work(tmp_path, monkeypatch
     assert err.splitlines() == [err] and '--out' in err and why in err, err
 
 
-def test_identify_out_into_a_missing_directory_is_refused_before_the_run(tmp_path, capsys):
+@pytest.mark.parametrize('flag', ['--out', '--plot'])
+def test_identify_into_a_missing_directory_is_refused_before_the_run(tmp_path, capsys, flag):
+    # --plot ran the identification, then raised on savefig; --out made the directory
     with pytest.raises(SystemExit) as exc:
-        main(['identify', '--out', str(tmp_path / 'missing' / 'frf.csv')])
+        main(['identify', flag, str(tmp_path / 'missing' / 'frf.csv')])
     assert exc.value.code == 2
-    assert 'does not exist' in capsys.readouterr().err
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and flag in err and 'does not exist' in err, err
 
 
 def test_a_bag_cut_by_ctrl_c_analyses_as_partial(tmp_path, capsys):
