@@ -45,6 +45,7 @@ from pathlib import Path
 
 #: The band the identification is compared with the model over, Hz.
 CHECK_BAND_HZ = (10.0, 1000.0)
+MIN_AMPLITUDE_V = 1e-6
 
 
 def register(sub) -> None:
@@ -65,13 +66,15 @@ def register(sub) -> None:
     P.add_flag(p, ident['f_max_hz'], help='highest frequency, below fs/2')
     P.add_flag(p, ident['duration'], help='record length')
     P.add_flag(p, ident['points'], help='log-spaced frequencies requested')
-    P.add_flag(p, ident['seed'], help='noise seed')
+    P.add_flag(p, ident['seed'], default=None, help='seed of the noise excitation (default 0)')
     p.add_argument('--closed-loop', action='store_true',
                    help='measure with the reference linear PID stabilising the stage '
                         '(excitation at the plant input, FRF = S_yd / S_ud)')
-    p.add_argument('--out', metavar='FRF.csv', help='write the FRF (freq_hz,re,im,coherence)')
+    from cglp_ros.cli.common import output_file
+    p.add_argument('--out', metavar='FRF.csv', type=output_file,
+                   help='write the FRF (freq_hz,re,im,coherence)')
     p.add_argument('--json', action='store_true', help='print JSON')
-    p.add_argument('--plot', metavar='FILE.png',
+    p.add_argument('--plot', metavar='FILE.png', type=output_file,
                    help='write Bode magnitude, phase and coherence vs the ZOH model')
     src = p.add_mutually_exclusive_group()
     src.add_argument('--ros', action='store_true',
@@ -151,6 +154,16 @@ def run(args) -> int:
     for flag, value in (('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz)):
         if not (math.isfinite(value) and value > 0):
             raise CliError(f'{flag} must be a finite frequency > 0 Hz, got {value!r}')
+    if args.seed is not None and args.excitation != 'noise':
+        raise CliError(f'--seed does not apply to --excitation {args.excitation} (only the '
+                       'noise excitation is random)')
+    args.seed = 0 if args.seed is None else args.seed
+    if args.seed < 0:
+        raise CliError(f'--seed must be an integer >= 0, got {args.seed}')
+    if args.amplitude is not None and not args.amplitude >= MIN_AMPLITUDE_V:
+        raise CliError(f'--amplitude must be at least {MIN_AMPLITUDE_V:g} V (a smaller '
+                       f'excitation is lost in the rounding of the response), got '
+                       f'{args.amplitude:g}')
     if not args.f_min_hz < args.f_max_hz:
         raise CliError(f'--f-min-hz ({args.f_min_hz:g}) must be below --f-max-hz '
                        f'({args.f_max_hz:g})')

@@ -44,7 +44,8 @@ def register(sub) -> None:
     P.add_flag(p, P.by_name(P.TRAJECTORY)['test'], default=None, required=True,
                help='precision: zero reference, 5 um noise; tracking: 1 mm triangle')
     p.add_argument('--duration', type=float, default=2.0, help='run length, s (default 2)')
-    p.add_argument('--seed', type=int, default=0, help='noise seed (default 0)')
+    p.add_argument('--seed', type=int, default=None,
+                   help='precision test noise seed (default 0)')
     # nominal by default here (the linear model the DF describes); the node's is spyder
     add_stage_argument(p, default='nominal',
                        help='stage emulator preset (default nominal, the model the DF describes)')
@@ -61,21 +62,63 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+#: The offline experiment's limits (cglp_core.sim.experiment.ExperimentConfig).
+MAX_DURATION_S = 3600.0
+MAX_NOISE_UM = 1000.0
+_FLAGS = {'duration': '--duration', 'seed': '--seed', 'saturation': '--saturation',
+          'reset_band': '--reset-band', 'reset_min_interval': '--reset-min-interval',
+          'reset_filter_hz': '--reset-filter-hz', 'anti_windup': '--anti-windup'}
+
+
+def _check_flags_apply(args, design) -> None:
+    """Refuse the noise flags on the tracking test and a reset variant on a linear PID."""
+    from cglp_ros.cli.common import RESET_VARIANT
+    from cglp_ros.cli.errors import CliError
+    if args.test == 'tracking':
+        for flag, value in (('--seed', args.seed), ('--noise-um', args.noise_um)):
+            if value is not None:
+                raise CliError(f'{flag} does not apply to --test tracking (only the precision '
+                               'test injects noise)')
+    if design.element == 'linear':
+        given = sorted(P.given_flags(args) & {'--' + n.replace('_', '-') for n in RESET_VARIANT})
+        if given:
+            raise CliError(f'{given[0]} does not apply to linear (a reset variant needs a reset '
+                           'element)')
+
+
 def _num(v):
     return None if v is None or not math.isfinite(v) else float(v)
 
 
 def run(args) -> int:
+    from cglp_core.errors import CglpError
     from cglp_core.sim.experiment import ExperimentConfig
+    from cglp_ros.cli.common import check_samples, with_flag_names
     from cglp_ros.cli.designfile import design_from_file_args
+    from cglp_ros.cli.errors import CliError
     from cglp_ros.lab.experiments import amplifier_limit, run_experiment
     design = design_from_file_args(args, args.element) or design_from_args(args)
-    kw = dict(test=args.test, duration=args.duration, seed=args.seed, stage=args.stage,
+    _check_flags_apply(args, design)
+    kw = dict(test=args.test, duration=args.duration,
+              seed=0 if args.seed is None else args.seed, stage=args.stage,
               anti_windup=args.anti_windup, saturation=saturation_from_args(args),
               **reset_variant_from_args(args))
     if args.noise_um is not None:
+        if not (math.isfinite(args.noise_um) and 0.0 <= args.noise_um <= MAX_NOISE_UM):
+            raise CliError(f'--noise-um must lie in [0, {MAX_NOISE_UM:g}] um, got '
+                           f'{args.noise_um:g}')
         kw['noise_amplitude'] = args.noise_um * 1e-6
-    config = ExperimentConfig(**kw)
+    from cglp_core.sim.metrics import DEFAULT_SKIP_S
+    if not (math.isfinite(args.duration) and DEFAULT_SKIP_S < args.duration <= MAX_DURATION_S):
+        raise CliError(f'--duration must lie in ({DEFAULT_SKIP_S:g}, {MAX_DURATION_S:g}] s (the '
+                       f'first {DEFAULT_SKIP_S:g} s are the settling window the metrics leave '
+                       f'out), got {args.duration:g}')
+    check_samples(args.duration * ExperimentConfig.fs,
+                  f'--duration {args.duration:g} s at {ExperimentConfig.fs:g} Hz')
+    try:
+        config = ExperimentConfig(**kw)
+    except CglpError as exc:
+        raise with_flag_names(exc, _FLAGS) from None
     res = run_experiment(design, config)
     out = {'element': design.element, 'gamma': float(design.gamma), 'test': args.test,
            'e_rms_nm': _num(res.e_rms_nm), 'e_max_nm': _num(res.e_max_nm),

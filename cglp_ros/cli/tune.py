@@ -36,7 +36,7 @@ from cglp_ros.cli.errors import CliError
 
 def register(sub) -> None:
     from cglp_core.design import GOALS, SCALE_RULES, SWEEP_ELEMENTS
-    from cglp_ros.cli.common import add_plant_frf_arguments, add_saturation_argument
+    from cglp_ros.cli.common import add_plant_frf_arguments, add_saturation_argument, output_dir
     p = sub.add_parser('tune', help='tune a reset PID automatically (optuna TPE on the '
                                     'offline experiments)')
     p.add_argument('element', choices=SWEEP_ELEMENTS, metavar='ELEMENT',
@@ -68,13 +68,13 @@ def register(sub) -> None:
     p.add_argument('--heldout-seeds', type=int, default=5,
                    help='held-out seeds of the re-evaluation (1000..1000+N-1, default 5)')
     space = p.add_argument_group('search space')
-    space.add_argument('--gamma-range', nargs=2, type=float, default=(0.0, 1.0),
+    space.add_argument('--gamma-range', nargs=2, type=float, default=None,
                        metavar=('LO', 'HI'), help='gamma, within [0, 1] (default 0 1)')
-    space.add_argument('--wr-range', nargs=2, type=float, default=(0.1, 3.0),
+    space.add_argument('--wr-range', nargs=2, type=float, default=None,
                        metavar=('LO', 'HI'), help='wr / wc, within (0, 100] (default 0.1 3)')
-    space.add_argument('--wf-range', nargs=2, type=float, default=(3.0, 30.0),
+    space.add_argument('--wf-range', nargs=2, type=float, default=None,
                        metavar=('LO', 'HI'), help='wf / wr, within (1, 1000] (default 3 30)')
-    space.add_argument('--beta-range', nargs=2, type=float, default=(0.3, 2.0),
+    space.add_argument('--beta-range', nargs=2, type=float, default=None,
                        metavar=('LO', 'HI'), help='GSORE beta, within (0, 10] (default 0.3 2)')
     space.add_argument('--scale-rules', nargs='+', choices=SCALE_RULES,
                        default=list(SCALE_RULES), help='scale rules to search (default both)')
@@ -87,7 +87,7 @@ def register(sub) -> None:
                         'lets several machines share the study)')
     p.add_argument('--study', default=None, metavar='NAME',
                    help='study name (default tune-ELEMENT-GOAL-STAGE)')
-    p.add_argument('--out', type=Path, default=None,
+    p.add_argument('--out', type=output_dir, default=None,
                    help='output directory (default runs/tune-ELEMENT-<timestamp>); run the '
                         'same command with the same --out to resume')
     p.add_argument('--no-ros', action='store_true',
@@ -108,10 +108,20 @@ def _range(values, flag: str, lo: float, hi: float, lo_open: bool = False) -> tu
     return a, b
 
 
-def _integer(value: int, flag: str, lo: int) -> int:
-    if value < lo:
-        raise CliError(f'{flag} must be an integer >= {lo}, got {value}')
+def _integer(value: int, flag: str, lo: int, hi: int) -> int:
+    if not lo <= value <= hi:
+        raise CliError(f'{flag} must be an integer in [{lo}, {hi}], got {value}')
     return value
+
+
+#: Upper limits of the integer flags: beyond them a study would run for weeks (trials at
+#: about a second each), hold a thread per worker for nothing, or be a seed numpy refuses.
+MAX_TRIALS = 100_000
+MAX_WORKERS = 256
+MAX_BATCH = 1000
+MAX_SEED = 2 ** 32 - 1
+MAX_NOISE_SEEDS = 100
+MAX_HELDOUT_SEEDS = 1000
 
 
 def config_from_args(args):
@@ -120,28 +130,38 @@ def config_from_args(args):
 
     A bad flag raises CliError naming it.
     """
+    from cglp_core.errors import CglpError
     from cglp_ros.cli.common import plant_from_args, saturation_from_args
-    from cglp_ros.lab.tune import SearchSpace, TuneConfig
+    from cglp_ros.lab.tune import TuneConfig
     w_t, w_p = args.weights
     if not all(math.isfinite(w) and w > 0 for w in (w_t, w_p)):
         raise CliError(f'--weights: each weight must be a finite number > 0, got '
                        f'{w_t:g} {w_p:g}')
-    _integer(args.trials, '--trials', 1)
-    _integer(args.workers, '--workers', 1)
-    _integer(args.batch, '--batch', 1)
-    _integer(args.seed, '--seed', 0)
-    _integer(args.noise_seeds, '--noise-seeds', 1)
-    _integer(args.heldout_seeds, '--heldout-seeds', 1)
+    _integer(args.trials, '--trials', 1, MAX_TRIALS)
+    _integer(args.workers, '--workers', 1, MAX_WORKERS)
+    _integer(args.batch, '--batch', 1, MAX_BATCH)
+    _integer(args.seed, '--seed', 0, MAX_SEED)
+    _integer(args.noise_seeds, '--noise-seeds', 1, MAX_NOISE_SEEDS)
+    _integer(args.heldout_seeds, '--heldout-seeds', 1, MAX_HELDOUT_SEEDS)
     if not math.isfinite(args.duration) or not 0.2 < args.duration <= 600:
         raise CliError(f'--duration must lie in (0.2, 600] s, got {args.duration:g}')
     if not math.isfinite(args.prescreen) or (args.prescreen != 0 and args.prescreen < 1):
         raise CliError(f'--prescreen must be 0 (off) or a factor >= 1, got {args.prescreen:g}')
-    space = SearchSpace(gamma=_range(args.gamma_range, '--gamma-range', 0.0, 1.0),
-                        wr_ratio=_range(args.wr_range, '--wr-range', 0.0, 100.0, lo_open=True),
-                        wf_over_wr=_range(args.wf_range, '--wf-range', 1.0, 1000.0,
-                                          lo_open=True),
-                        beta=_range(args.beta_range, '--beta-range', 0.0, 10.0, lo_open=True),
-                        scale_rules=tuple(args.scale_rules))
+    for flag, elements in _RANGE_APPLIES.items():
+        if getattr(args, flag[2:].replace('-', '_')) is not None and args.element not in elements:
+            raise CliError(f'{flag} does not apply to {args.element} (only to '
+                           f'{", ".join(elements)})')
+    ranges = {flag: getattr(args, flag[2:].replace('-', '_')) or default
+              for flag, default in DEFAULT_RANGES.items()}
+    try:
+        space = _space(args, ranges)
+    except CglpError as exc:
+        msg = str(exc)
+        for name, flag in (('gamma range', '--gamma-range'), ('wr_ratio range', '--wr-range'),
+                           ('wf_over_wr range', '--wf-range'), ('beta range', '--beta-range')):
+            if msg.startswith(name):
+                raise CliError(flag + msg[len(name):]) from None
+        raise
     plant = plant_from_args(args)
     return TuneConfig(element=args.element, goal=args.goal, weights=(w_t, w_p),
                       stage=args.stage, duration=args.duration,
@@ -150,6 +170,23 @@ def config_from_args(args):
                       space=space, prescreen=args.prescreen,
                       saturation=saturation_from_args(args), plant=plant,
                       plant_label=args.plant_frf or 'stage model')
+
+
+#: The search-space flags' defaults, and the elements each applies to.
+DEFAULT_RANGES = {'--gamma-range': (0.0, 1.0), '--wr-range': (0.1, 3.0),
+                  '--wf-range': (3.0, 30.0), '--beta-range': (0.3, 2.0)}
+_RANGE_APPLIES = {'--wr-range': ('cglp-gfore', 'cglp-gsore'),
+                  '--wf-range': ('cglp-gfore', 'cglp-gsore'), '--beta-range': ('cglp-gsore',)}
+
+
+def _space(args, ranges):
+    from cglp_ros.lab.tune import SearchSpace
+    return SearchSpace(
+        gamma=_range(ranges['--gamma-range'], '--gamma-range', 0.0, 1.0),
+        wr_ratio=_range(ranges['--wr-range'], '--wr-range', 0.0, 100.0, lo_open=True),
+        wf_over_wr=_range(ranges['--wf-range'], '--wf-range', 1.0, 1000.0, lo_open=True),
+        beta=_range(ranges['--beta-range'], '--beta-range', 0.0, 10.0, lo_open=True),
+        scale_rules=tuple(args.scale_rules))
 
 
 def _storage_url(args, out: Path) -> str:
@@ -215,6 +252,13 @@ def run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     storage = _storage_url(args, out)
     study_name = args.study or f'tune-{config.element}-{config.goal}-{config.stage}'
+    from cglp_core.errors import CglpError
+    from cglp_ros.cli.common import with_flag_names
+    try:
+        # the linear reference normalises every cost: refused (one line) before the study
+        evaluator = T.Evaluator(config)
+    except CglpError as exc:
+        raise with_flag_names(exc, {'saturation': '--saturation'}) from None
     try:
         T.open_study(storage, study_name, config, args.seed)
     except ParameterError as exc:
@@ -224,15 +268,18 @@ def run(args) -> int:
     print(f'cglp tune: {config.element}, goal {config.goal}, {config.stage} stage, '
           f'{args.trials} trials (batch {args.batch}, {args.workers} workers, seed {args.seed}) '
           f'-> {out}; study {study_name!r} in {storage}', file=log, flush=True)
-    result = T.run_study(config, args.trials, seed=args.seed, storage=storage,
-                         study_name=study_name, workers=args.workers, batch=args.batch,
-                         progress=_progress_line(log))
+    try:
+        result = T.run_study(config, args.trials, seed=args.seed, storage=storage,
+                             study_name=study_name, workers=args.workers, batch=args.batch,
+                             progress=_progress_line(log))
+    except CglpError as exc:
+        raise with_flag_names(exc, {'saturation': '--saturation'}) from None
     if result.interrupted:
         print(f'cglp tune: interrupted; {len(result.evaluations)} trials are stored in '
               f'{storage}: run the same command to resume', file=log, flush=True)
     print('cglp tune: the gamma sweep, held-out seeds and the other stage ...', file=log,
           flush=True)
-    sweep = T.sweep_evaluations(T.Evaluator(config))
+    sweep = T.sweep_evaluations(evaluator)
     best_sweep = T.sweep_best(sweep)
     checks = {}
     if result.best is not None:

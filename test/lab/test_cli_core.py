@@ -120,6 +120,7 @@ def test_stability_verdicts_through_the_cli(capsys):
     ['frf', 'ci'],
     ['trajectory'],
     ['analyze', 'bag'],
+    ['predict', 'ri', '--gamma', '0.5', '--freq-hz', '10'],    # made missing/ and wrote there
 ])
 @pytest.mark.parametrize('where, why', [
     ('missing/x.png', 'does not exist'),
@@ -156,6 +157,25 @@ def test_df_json_has_no_infinity_for_a_zero_harmonic(capsys):
     (['design', 'ri', '--gamma', '0.5', '--wr-ratio', '2'], '--wr-ratio'),
     (['simulate', 'linear', '--gamma', '0.5', '--test', 'tracking'], '--gamma'),
     (['design', '--sweep', '--gamma', '0.2'], '--gamma'),
+    # found by scripts/adversarial_cli.py: these were silently ignored (exit 0)
+    (['design', 'ri', '--gamma', '0.5', '--wf-ratio', '20'], '--wf-ratio'),
+    (['design', 'ri', '--gamma', '0.5', '--min-coherence', '0.5'], '--min-coherence'),
+    (['df', 'ci', '--freq-hz', '10', '--beta', '2'], '--beta'),
+    (['df', 'gfore', '--freq-hz', '10', '--wf-hz', '500'], '--wf-hz'),
+    (['frf', 'ci', '--beta', '2'], '--beta'),
+    (['frf', 'ci', '--duration', '5'], '--duration'),
+    (['frf', 'ci', '--seed', '5'], '--seed'),
+    (['simulate', 'ri', '--gamma', '0.5', '--test', 'tracking', '--seed', '3'], '--seed'),
+    (['simulate', 'ri', '--gamma', '0.5', '--test', 'tracking', '--noise-um', '3'],
+     '--noise-um'),
+    (['simulate', 'linear', '--test', 'tracking', '--reset-band', '1e-6'], '--reset-band'),
+    (['predict', 'ri', '--gamma', '0.5', '--freq-hz', '10', '--reset-band', '1e-6'],
+     '--reset-band'),
+    (['identify', '--seed', '3'], '--seed'),
+    (['tune', 'ri', '--beta-range', '0.5', '1'], '--beta-range'),
+    (['tune', 'ri', '--wr-range', '0.5', '1'], '--wr-range'),
+    (['experiment', '--from', '.', '--duration', '5'], '--duration'),
+    (['experiment', '--from', '.', '--stage', 'nominal'], '--stage'),
 ])
 def test_a_flag_that_does_not_apply_is_refused(argv, flag, capsys):
     assert main(argv) == 2
@@ -167,3 +187,112 @@ def test_a_flag_given_its_default_value_is_still_refused_where_it_does_not_apply
     # --beta 1 equals the default, but the user wrote it: it is not silently ignored
     assert main(['design', 'cglp-gfore', '--gamma', '0.5', '--beta', '1']) == 2
     assert main(['design', 'cglp-gsore', '--gamma', '0.5', '--beta', '1', '--json']) == 0
+
+
+def test_a_plot_where_the_file_system_refuses_is_refused_before_any_work(capsys):
+    # os.access says yes to root on /proc; only trying to create the file tells
+    with pytest.raises(SystemExit) as exc:
+        main(['df', 'ci', '--freq-hz', '10', '--plot', '/proc/cglp-no-such-plot.png'])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and '--plot' in err and 'not writable' in err, err
+
+
+def test_a_fifo_as_plot_path_is_refused_instead_of_blocking(tmp_path, capsys):
+    import os
+    os.mkfifo(tmp_path / 'fifo.png')
+    with pytest.raises(SystemExit) as exc:
+        main(['df', 'ci', '--freq-hz', '10', '--plot', str(tmp_path / 'fifo.png')])
+    assert exc.value.code == 2
+    assert 'not a regular file' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('command', [['experiment'], ['tune', 'ri'], ['study-reset']])
+@pytest.mark.parametrize('where, why', [
+    ('afile', 'is not a directory'),
+    ('afile/sub', 'is not a directory'),
+    ('/proc/cglp-no-such-dir', 'not writable'),
+])
+def test_a_bad_output_directory_is_refused_before_any_work(tmp_path, monkeypatch, capsys,
+                                                           command, where, why):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / 'afile').write_text('x')
+    with pytest.raises(SystemExit) as exc:
+        main([*command, '--out', where])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and '--out' in err and why in err, err
+
+
+@pytest.mark.parametrize('flag', ['--out', '--plot'])
+def test_identify_into_a_missing_directory_is_refused_before_the_run(tmp_path, capsys, flag):
+    # --plot ran the identification, then raised on savefig; --out made the directory
+    with pytest.raises(SystemExit) as exc:
+        main(['identify', flag, str(tmp_path / 'missing' / 'frf.csv')])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and flag in err and 'does not exist' in err, err
+
+
+def test_a_bag_cut_by_ctrl_c_analyses_as_partial(tmp_path, capsys):
+    from cglp_ros.bag import write_signal_bag
+    from cglp_ros.lab.experiment import mark_interrupted
+    from cglp_ros.wire import topics as T
+    k = np.arange(100)
+    bag = tmp_path / 'run'
+    write_signal_bag(bag / 'split_0000', {T.ERROR: (k * 100_000, 1e-9 * np.sin(k))})
+    whole = run_json(capsys, 'analyze', str(bag), '--json')['bags'][0]
+    assert whole['complete'], whole['notes']
+    mark_interrupted(bag, 'ri_g0.5_tracking was stopped by SIGINT')   # as run_plan does
+    for path in (bag, bag / 'split_0000'):
+        cut = run_json(capsys, 'analyze', str(path), '--json')['bags'][0]
+        assert not cut['complete'] and cut['samples'] == 100
+        assert any('interrupted' in note and 'SIGINT' in note for note in cut['notes'])
+
+
+@pytest.fixture
+def design_file(tmp_path):
+    from cglp_core.design import design_same_bandwidth
+    from cglp_core.design_file import save_design_file
+    return save_design_file(design_same_bandwidth('cglp-gsore', 0.4), tmp_path / 'd.json')
+
+
+def test_design_flags_beside_a_design_file_are_refused(design_file, capsys):
+    assert main(['design', '--design-file', str(design_file), '--json']) == 0
+    capsys.readouterr()
+    assert main(['design', '--design-file', str(design_file), '--wc-hz', '200']) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and '--wc-hz does not apply with --design-file' in err
+
+
+@pytest.mark.parametrize('flag', ['--design-file', '--plant-frf'])
+@pytest.mark.parametrize('kind', ['fifo', 'binary'])
+def test_a_fifo_or_binary_design_or_frf_file_is_one_line(tmp_path, capsys, flag, kind):
+    import os
+    path = tmp_path / 'input'
+    if kind == 'fifo':
+        os.mkfifo(path)             # was: the read blocked for ever
+    else:
+        path.write_bytes(bytes(range(256)) * 4)     # was: UnicodeDecodeError
+    argv = ['design', '--json', flag, str(path)]
+    if flag == '--plant-frf':
+        argv[1:1] = ['ri', '--gamma', '0.5']
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and str(path) in err, err
+
+
+def test_a_design_file_whose_numbers_overflow_is_one_line(design_file, capsys):
+    import json
+    data = json.loads(design_file.read_text())
+    data['design']['wc'] = 1e300                    # was: OverflowError in gsore
+    design_file.write_text(json.dumps(data))
+    assert main(['design', '--design-file', str(design_file)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and str(design_file) in err and 'wc' in err, err
+
+
+def test_no_command_says_so_on_stderr(capsys):
+    assert main([]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and 'COMMAND' in err
