@@ -495,6 +495,8 @@ IDENTIFIER = _common(RESTART, _IDENTIFIER_FIXED) + (
        **_IF),
     _p('start_settle_s', 0.2, 'extra wait after the subscribers matched', 0.0, 60.0,
        unit='s', **_IF),
+    _p('exit_when_finished', False, 'end the process once the record is finished (the launch '
+       'file sets it with identify:=true, so the launch ends with the identification)', **_IF),
 )
 
 #: The longest storage file the recorder accepts (one day of wall time).

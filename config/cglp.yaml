@@ -205,3 +205,5 @@
     wait_for_subscribers: 1
     # extra wait after the subscribers matched ([0, 60], s)
     start_settle_s: 0.2
+    # end the process once the record is finished (the launch file sets it with identify:=true, so the launch ends with the identification)
+    exit_when_finished: false

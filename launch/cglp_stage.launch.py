@@ -19,6 +19,9 @@ Lab PC: controller, stage_sim, trajectory and recorder as separate processes.
     ros2 launch cglp_ros cglp_stage.launch.py mode:=realtime params_file:=/path/my.yaml
     ros2 launch cglp_ros cglp_stage.launch.py namespace:=/axis1 &  # two axes, one graph
     ros2 launch cglp_ros cglp_stage.launch.py namespace:=/axis2 params_file:=axis2.yaml
+    ros2 launch cglp_ros cglp_stage.launch.py namespace:=/axis1 bag_path:=runs/axis1
+    ros2 launch cglp_ros cglp_stage.launch.py identify:=true bag_path:=runs/frf  # then
+    cglp identify --from-bag runs/frf
 
 Arguments: ``params_file``, ``mode``, ``duration``, ``preset``,
 ``amplifier_limit`` (below), ``namespace`` (default the root: every node and
@@ -28,7 +31,9 @@ publishes the absolute ``/clock`` and every node follows it -- one axis per
 ROS graph may do so) and ``use_emulator`` (default true; false: no
 ``stage_sim`` node, a hardware driver publishes ``cglp/encoder`` and
 ``cglp/clock`` and subscribes to ``cglp/command`` in the same namespace, see
-cglp_ros.wire.topics).
+cglp_ros.wire.topics), ``bag_path`` (default '': the recorder's own
+``cglp_bag_<date>``; give one per axis when several are launched at once) and
+``identify`` (below).
 
 Every node reads the same parameter file (default: the installed
 config/cglp.yaml, keyed ``/**/controller`` etc. so it reaches namespaced
@@ -42,6 +47,19 @@ closes its bag on the SIGINT).  The command limits belong to the stage:
 ``amplifier_limit`` is that preset's amplifier limit (60 V for spyder, none
 for nominal) unless ``amplifier_limit:=V`` says otherwise (give it when the
 params file or a real stage has another amplifier; 0 = none).
+
+``identify:=true`` identifies the stage's FRF instead (the nodes of
+cglp_ros.bringup.run_identification): the ``identifier`` node starts in place
+of the trajectory (its ``stage_preset`` and ``amplifier_limit`` as above), the
+recorder records as usual (command, encoder, reference, /diagnostics: what
+``cglp identify --from-bag`` reads), and the launch ends when the identifier
+exits after its record (``exit_when_finished``).  The record length is the
+identifier's own ``duration`` from the params file, not the ``duration``
+argument; the stage and the controller run until that exit.  Open loop (the
+default) starts no controller: the identifier publishes the command itself.
+``identify_closed_loop:=true`` sets the identifier's ``closed_loop``: the
+controller runs with ``element: linear`` and the identifier publishes the
+reference, the excitation in its feedforward.
 """
 import os
 
@@ -56,7 +74,12 @@ from launch_ros.parameter_descriptions import ParameterValue
 
 #: The nodes, in start order; the lifecycle ones get launch_ros' LifecycleNode action.
 NODES = ('controller', 'stage_sim', 'trajectory', 'recorder')
+#: The nodes of identify:=true (the controller only in closed loop).
+IDENTIFY_NODES = ('controller', 'stage_sim', 'identifier', 'recorder')
 LIFECYCLE_NODES = ('controller',)
+#: The Shutdown reason when the node that ends the launch exits.
+_FINISHED = {'controller': 'the cglp run finished',
+             'identifier': 'the cglp identification finished'}
 _TRUE, _FALSE = ('true', '1', 'yes', 'on'), ('false', '0', 'no', 'off')
 
 
@@ -116,6 +139,8 @@ def _nodes(context):
     namespace = _namespace(context)
     use_sim_time = _flag(context, 'use_sim_time', 'false')
     use_emulator = _flag(context, 'use_emulator', 'true')
+    identify = _flag(context, 'identify', 'false')
+    closed_loop = _flag(context, 'identify_closed_loop', 'false')
     duration = _duration(context)
     if use_sim_time and mode != 'lockstep':
         raise ValueError('launch argument use_sim_time:=true needs mode:=lockstep (realtime '
@@ -131,24 +156,45 @@ def _nodes(context):
                            'publish_sim_clock': use_sim_time},
              'trajectory': {'wait_for_subscribers': 2},
              'controller': {'amplifier_limit': _amplifier_limit(context),
-                            'exit_when_finished': duration > 0}}
+                            'exit_when_finished': duration > 0},
+             'recorder': {'bag_path': context.launch_configurations.get('bag_path', '')}}
+    if identify:
+        # as cglp_ros.bringup.run_identification: the encoder goes to the identifier,
+        # the recorder and (closed loop) the controller; the reference to the controller
+        # and the recorder.  The record has its own length; the others run until the
+        # identifier's exit ends the launch.
+        overrides['duration'] = 0.0
+        extra['stage_sim']['wait_for_subscribers'] = 3 if closed_loop else 2
+        extra['controller'].update(element='linear', exit_when_finished=False)
+        extra['identifier'] = {'closed_loop': closed_loop,
+                               'wait_for_subscribers': 2 if closed_loop else 1,
+                               'stage_preset': context.launch_configurations['preset'],
+                               'amplifier_limit': _amplifier_limit(context),
+                               'exit_when_finished': True}
     # name and namespace given: launch_ros then keys these dicts by the node's full
     # name (/axis1/controller), which wins over the params file's /**/controller
     # sections (a "/**" key would lose to them).
     actions = {}
-    for name in NODES:
+    for name in IDENTIFY_NODES if identify else NODES:
         if name == 'stage_sim' and not use_emulator:
             continue                  # a hardware driver provides the stage topics
+        if name == 'controller' and identify and not closed_loop:
+            continue                  # the identifier publishes the command itself
+        node_overrides = overrides
+        if name == 'identifier':      # its duration is the record length, from the file
+            node_overrides = {k: v for k, v in overrides.items() if k != 'duration'}
         action = LifecycleNode if name in LIFECYCLE_NODES else Node
         actions[name] = action(package='cglp_ros', executable=name, name=name,
                                namespace=namespace, output='screen',
-                               parameters=[params_file, overrides, extra.get(name, {})])
+                               parameters=[params_file, node_overrides, extra.get(name, {})])
     out = list(actions.values())
-    if duration > 0:
-        # the controller exits when the run is finished: the launch ends with it
+    # the controller exits when the run is finished, the identifier when its record
+    # is: the launch ends with it
+    last = 'identifier' if identify else 'controller' if duration > 0 else None
+    if last is not None:
         out.append(RegisterEventHandler(OnProcessExit(
-            target_action=actions['controller'],
-            on_exit=[EmitEvent(event=Shutdown(reason='the cglp run finished'))])))
+            target_action=actions[last],
+            on_exit=[EmitEvent(event=Shutdown(reason=_FINISHED[last]))])))
     return out
 
 
@@ -177,5 +223,14 @@ def generate_launch_description():
         DeclareLaunchArgument('use_emulator', default_value='true',
                               description='start stage_sim; false: a hardware driver '
                                           'provides cglp/encoder, cglp/clock, cglp/command'),
+        DeclareLaunchArgument('bag_path', default_value='',
+                              description="recorder bag directory (default '': "
+                                          'cglp_bag_<date>; one per axis)'),
+        DeclareLaunchArgument('identify', default_value='false',
+                              description='identify the FRF: the identifier instead of the '
+                                          'trajectory; the launch ends with its record'),
+        DeclareLaunchArgument('identify_closed_loop', default_value='false',
+                              description="identify:=true: the identifier's closed_loop (the "
+                                          'controller with element linear)'),
         OpaqueFunction(function=_nodes),
     ])

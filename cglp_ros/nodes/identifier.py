@@ -47,6 +47,10 @@ The recorder records the command, encoder and reference topics and
 ``/diagnostics``, where this node's status (:data:`DIAG_TASK`) carries the
 settings that define the plan; ``cglp identify --from-bag BAG`` estimates the
 FRF from that bag (:func:`cglp_ros.lab.identify_ros.identify_from_bag`).
+
+With ``exit_when_finished`` the process ends :data:`EXIT_LINGER_S` after the
+record is finished (its last status published first), as the controller's
+does after its run: the launch file's ``identify:=true`` ends with that exit.
 """
 from __future__ import annotations
 
@@ -63,6 +67,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 __all__ = ['IdentifierNode', 'main']
+
+#: Time between the end of the record and the exit (exit_when_finished): the last
+#: /diagnostics and messages in flight reach the recorder first.
+EXIT_LINGER_S = 0.5
 
 
 class IdentifierNode(Node):
@@ -89,6 +97,8 @@ class IdentifierNode(Node):
         self.started = False
         self.refused = ''
         self._settle_until = None
+        self._exit_timer = None
+        self.exit_requested = False     # node_main ends the process when it turns true
         self._plan_values = plan_values(self.setup, v)
         qos = T.data_qos()
         from diagnostic_msgs.msg import DiagnosticArray
@@ -114,6 +124,7 @@ class IdentifierNode(Node):
         self.preview = int(v['preview_samples'])
         self.burst = max(1, self.preview // 2)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._steady = steady
         # Open loop answers every encoder sample from the start (a lockstep stage waits for
         # u_0); closed loop waits for its subscribers, as the trajectory does.
         self._gate_timer = None
@@ -183,6 +194,20 @@ class IdentifierNode(Node):
             self.get_logger().error(self.refused)
             self.publish_diagnostics(ERROR, self.refused)
 
+    def _finished(self) -> None:
+        """End the process shortly after the record finished (with exit_when_finished)."""
+        if not self.params['exit_when_finished'] or self._exit_timer is not None:
+            return
+        self.get_logger().info(f'record finished: exiting in {EXIT_LINGER_S:g} s '
+                               '(exit_when_finished)')
+        if self.closed_loop:            # open loop publishes it with the last command
+            self.publish_diagnostics()
+
+        def leave():
+            self.destroy_timer(self._exit_timer)
+            self.exit_requested = True
+        self._exit_timer = self.create_timer(EXIT_LINGER_S, leave, clock=self._steady)
+
     # ---------------------------------------------------------------- samples
     def _sample(self, k: int) -> float:
         i = k - self.k0
@@ -199,6 +224,8 @@ class IdentifierNode(Node):
             self.last_k = k
         if first:
             self._refuse_at(pos[0])
+        if self.finished:
+            self._finished()
         if self.closed_loop or not self.started:
             return
         if self.k0 is None:

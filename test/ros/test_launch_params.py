@@ -209,3 +209,85 @@ def test_launch_refuses_bad_arguments_naming_them(monkeypatch, args, match):
     module = _launch_module(monkeypatch)
     with pytest.raises(ValueError, match=match):
         module._nodes(_context(**args))
+
+
+def _by_name(actions) -> dict:
+    return {a.kwargs['name']: a for a in actions if a.kind in ('Node', 'LifecycleNode')}
+
+
+def test_launch_gives_the_recorder_its_bag_path(monkeypatch):
+    module = _launch_module(monkeypatch)
+    for args, expected in (({'bag_path': 'runs/axis1', 'namespace': '/axis1'}, 'runs/axis1'),
+                           ({}, '')):                   # '' = the recorder's own default
+        recorder = _by_name(module._nodes(_context(**args)))['recorder']
+        assert recorder.kwargs['parameters'][2] == {'bag_path': expected}
+        # '' is the parameter's default, so an unset bag_path changes nothing
+        assert expected or P.by_name(P.RECORDER)['bag_path'].default == ''
+
+
+def test_launch_identify_open_loop_runs_the_identifier_without_a_controller(monkeypatch):
+    module = _launch_module(monkeypatch)
+    actions = module._nodes(_context(identify='true', namespace='/axis1', preset='nominal',
+                                     bag_path='runs/frf'))
+    nodes = _by_name(actions)
+    # no second publisher of cglp/command: the identifier publishes it
+    assert list(nodes) == ['stage_sim', 'identifier', 'recorder']
+    assert all(a.kind == 'Node' and a.kwargs['namespace'] == '/axis1' for a in nodes.values())
+    ident = nodes['identifier'].kwargs['parameters']
+    assert ident[0].kind == 'LaunchConfiguration' and ident[0].args == ('params_file',)
+    assert 'duration' not in ident[1]      # the record length is its own, from the file
+    assert ident[2] == {'closed_loop': False, 'wait_for_subscribers': 1,
+                        'stage_preset': 'nominal', 'amplifier_limit': 0.0,
+                        'exit_when_finished': True}
+    assert set(ident[2]) <= set(P.by_name(P.IDENTIFIER))
+    # as run_identification: the encoder reaches the identifier and the recorder
+    stage = nodes['stage_sim'].kwargs['parameters']
+    assert stage[1]['duration'] == 0.0 and stage[2]['wait_for_subscribers'] == 2
+    assert nodes['recorder'].kwargs['parameters'][2] == {'bag_path': 'runs/frf'}
+    # the recorder's default topics hold what cglp identify --from-bag reads
+    from cglp_ros.wire import topics as T
+    assert {T.COMMAND, T.ENCODER, T.REFERENCE, T.DIAGNOSTICS} <= set(
+        P.by_name(P.RECORDER)['topics'].default)
+    # the identifier's exit ends the launch
+    (handler,) = [a for a in actions if a.kind == 'RegisterEventHandler']
+    on_exit = handler.args[0]
+    assert on_exit.kind == 'OnProcessExit' and on_exit.kwargs['target_action'] is \
+        nodes['identifier']
+    (emit,) = on_exit.kwargs['on_exit']
+    assert emit.kind == 'EmitEvent' and emit.kwargs['event'].kind == 'Shutdown'
+
+
+def test_launch_identify_closed_loop_runs_the_linear_controller(monkeypatch):
+    module = _launch_module(monkeypatch)
+    actions = module._nodes(_context(identify='true', identify_closed_loop='true'))
+    nodes = _by_name(actions)
+    assert list(nodes) == ['controller', 'stage_sim', 'identifier', 'recorder']
+    controller = nodes['controller'].kwargs['parameters']
+    assert nodes['controller'].kind == 'LifecycleNode'
+    assert controller[2] == {'amplifier_limit': 60.0, 'exit_when_finished': False,
+                             'element': 'linear'}
+    assert controller[1]['duration'] == 0.0    # regulates until the identifier's exit
+    ident = nodes['identifier'].kwargs['parameters'][2]
+    assert ident['closed_loop'] is True and ident['wait_for_subscribers'] == 2
+    assert ident['stage_preset'] == 'spyder' and ident['amplifier_limit'] == 60.0
+    # the encoder reaches the identifier, the controller and the recorder
+    assert nodes['stage_sim'].kwargs['parameters'][2]['wait_for_subscribers'] == 3
+    (handler,) = [a for a in actions if a.kind == 'RegisterEventHandler']
+    assert handler.args[0].kwargs['target_action'] is nodes['identifier']
+
+
+@pytest.mark.parametrize('args, match', [
+    ({'identify': 'maybe'}, "identify:='maybe' must be true or false"),
+    ({'identify': 'true', 'identify_closed_loop': 'sometimes'},
+     "identify_closed_loop:='sometimes' must be true or false")])
+def test_launch_refuses_bad_identify_arguments_naming_them(monkeypatch, args, match):
+    module = _launch_module(monkeypatch)
+    with pytest.raises(ValueError, match=match):
+        module._nodes(_context(**args))
+
+
+def test_launch_file_declares_the_identify_arguments():
+    tree = ast.parse((ROOT / 'launch' / 'cglp_stage.launch.py').read_text())
+    declared = {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
+                and getattr(n.func, 'id', None) == 'DeclareLaunchArgument'}
+    assert {'bag_path', 'identify', 'identify_closed_loop'} <= declared
