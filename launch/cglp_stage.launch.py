@@ -53,7 +53,8 @@ cglp_ros.bringup.run_identification): the ``identifier`` node starts in place
 of the trajectory (its ``stage_preset`` and ``amplifier_limit`` as above), the
 recorder records as usual (command, encoder, reference, /diagnostics: what
 ``cglp identify --from-bag`` reads), and the launch ends when the identifier
-exits after its record (``exit_when_finished``).  The record length is the
+exits after its record (``exit_when_finished``); the emulated stage then
+starts at rest at 0 (``initial_position``).  The record length is the
 identifier's own ``duration`` from the params file, not the ``duration``
 argument; the stage and the controller run until that exit.  Open loop (the
 default) starts no controller: the identifier publishes the command itself.
@@ -171,6 +172,9 @@ def _nodes(context):
                                'stage_preset': context.launch_configurations['preset'],
                                'amplifier_limit': _amplifier_limit(context),
                                'exit_when_finished': True}
+        if use_emulator:              # the emulated stage rests at 0, where the plan is checked
+            extra['stage_sim']['initial_position'] = 0.0
+            extra['identifier']['initial_position'] = 0.0
     # name and namespace given: launch_ros then keys these dicts by the node's full
     # name (/axis1/controller), which wins over the params file's /**/controller
     # sections (a "/**" key would lose to them).

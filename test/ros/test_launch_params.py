@@ -238,11 +238,12 @@ def test_launch_identify_open_loop_runs_the_identifier_without_a_controller(monk
     assert 'duration' not in ident[1]      # the record length is its own, from the file
     assert ident[2] == {'closed_loop': False, 'wait_for_subscribers': 1,
                         'stage_preset': 'nominal', 'amplifier_limit': 0.0,
-                        'exit_when_finished': True}
+                        'exit_when_finished': True, 'initial_position': 0.0}
     assert set(ident[2]) <= set(P.by_name(P.IDENTIFIER))
     # as run_identification: the encoder reaches the identifier and the recorder
     stage = nodes['stage_sim'].kwargs['parameters']
     assert stage[1]['duration'] == 0.0 and stage[2]['wait_for_subscribers'] == 2
+    assert stage[2]['initial_position'] == 0.0
     assert nodes['recorder'].kwargs['parameters'][2] == {'bag_path': 'runs/frf'}
     # the recorder's default topics hold what cglp identify --from-bag reads
     from cglp_ros.wire import topics as T
@@ -291,3 +292,79 @@ def test_launch_file_declares_the_identify_arguments():
     declared = {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
                 and getattr(n.func, 'id', None) == 'DeclareLaunchArgument'}
     assert {'bag_path', 'identify', 'identify_closed_loop'} <= declared
+
+
+def test_launched_identification_ends_with_its_record_and_is_the_offline_one(
+        monkeypatch, ros_domain_id, tmp_path, capsys):
+    """
+    The processes ``identify:=true namespace:=/axis1 preset:=nominal`` starts, as the launch would.
+
+    Each node runs as ``python -m`` with the launch's parameter file (the
+    installed one with a short record) and a second file keyed by its full name
+    holding what the launch file sets.  The identifier exits by itself (what the
+    OnProcessExit turns into a Shutdown, whose SIGINT closes the bag), and
+    ``cglp identify --from-bag`` on the bag is the offline identification.
+    """
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from cglp_ros.cli import main
+    from cglp_ros.lab.identify import identify
+    from cglp_ros.lab.identify_ros import identify_from_bag
+    from cglp_ros.nodes.common import stop_processes
+    import numpy as np
+    from stage_sim.physics import make_stage
+
+    pytest.importorskip('rclpy')
+    namespace, bag = '/axis1', tmp_path / 'bag'
+    params = yaml.safe_load((ROOT / 'config' / 'cglp.yaml').read_text())
+    record = {'amplitude': 1.0, 'f_min_hz': 20.0, 'duration': 0.7}     # 7000 samples
+    params[P.NODE_KEY_PREFIX + 'identifier']['ros__parameters'].update(record)
+    params_file = tmp_path / 'params.yaml'
+    params_file.write_text(yaml.safe_dump(params))
+    module = _launch_module(monkeypatch)
+    actions = module._nodes(_context(identify='true', namespace=namespace, preset='nominal',
+                                     bag_path=str(bag)))
+    nodes = _by_name(actions)
+    assert list(nodes) == ['stage_sim', 'identifier', 'recorder']
+    log = open(tmp_path / 'nodes.log', 'w')
+    procs = {}
+    try:
+        for name in ('recorder', 'identifier', 'stage_sim'):
+            _file, launch_values, extra = nodes[name].kwargs['parameters']
+            values = {k: v for k, v in launch_values.items() if k != 'duration'}
+            values['mode'] = 'lockstep'                        # LaunchConfiguration('mode')
+            if 'duration' in launch_values:
+                values['duration'] = float(launch_values['duration'])
+            own = tmp_path / f'{name}.yaml'
+            own.write_text(yaml.safe_dump({f'{namespace}/{name}': {
+                'ros__parameters': {**values, **extra}}}))
+            module_name = 'stage' if name == 'stage_sim' else name
+            procs[name] = subprocess.Popen(
+                [sys.executable, '-m', f'cglp_ros.nodes.{module_name}', '--ros-args', '-r',
+                 f'__ns:={namespace}', '--params-file', str(params_file), '--params-file',
+                 str(own)], cwd=ROOT, env=dict(os.environ), stdout=log,
+                stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 180
+        while procs['identifier'].poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        text = (tmp_path / 'nodes.log').read_text()
+        assert procs['identifier'].poll() == 0, text[-3000:]            # by itself, cleanly
+        assert 'exit_when_finished' in text
+        assert procs['stage_sim'].poll() is None and procs['recorder'].poll() is None
+        procs['recorder'].send_signal(signal.SIGINT)       # the launch's Shutdown
+        assert procs['recorder'].wait(timeout=60) == 0, text[-3000:]
+    finally:
+        stop_processes(list(procs.values()))
+        log.close()
+    capsys.readouterr()
+    assert main(['identify', '--from-bag', str(bag), '--json']) == 0, capsys.readouterr().err
+    frf = identify_from_bag(bag)
+    offline = identify(make_stage('nominal', 10e3), 'multisine', amplitude=1.0,
+                       w_min=2 * np.pi * 20.0, duration=0.7)
+    np.testing.assert_array_equal(frf.omega, offline.omega)
+    np.testing.assert_allclose(frf.response, offline.response, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(frf.coherence, offline.coherence, rtol=0, atol=1e-12)
