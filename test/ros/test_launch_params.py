@@ -209,3 +209,162 @@ def test_launch_refuses_bad_arguments_naming_them(monkeypatch, args, match):
     module = _launch_module(monkeypatch)
     with pytest.raises(ValueError, match=match):
         module._nodes(_context(**args))
+
+
+def _by_name(actions) -> dict:
+    return {a.kwargs['name']: a for a in actions if a.kind in ('Node', 'LifecycleNode')}
+
+
+def test_launch_gives_the_recorder_its_bag_path(monkeypatch):
+    module = _launch_module(monkeypatch)
+    for args, expected in (({'bag_path': 'runs/axis1', 'namespace': '/axis1'}, 'runs/axis1'),
+                           ({}, '')):                   # '' = the recorder's own default
+        recorder = _by_name(module._nodes(_context(**args)))['recorder']
+        assert recorder.kwargs['parameters'][2] == {'bag_path': expected}
+        # '' is the parameter's default, so an unset bag_path changes nothing
+        assert expected or P.by_name(P.RECORDER)['bag_path'].default == ''
+
+
+def test_launch_identify_open_loop_runs_the_identifier_without_a_controller(monkeypatch):
+    module = _launch_module(monkeypatch)
+    actions = module._nodes(_context(identify='true', namespace='/axis1', preset='nominal',
+                                     bag_path='runs/frf'))
+    nodes = _by_name(actions)
+    # no second publisher of cglp/command: the identifier publishes it
+    assert list(nodes) == ['stage_sim', 'identifier', 'recorder']
+    assert all(a.kind == 'Node' and a.kwargs['namespace'] == '/axis1' for a in nodes.values())
+    ident = nodes['identifier'].kwargs['parameters']
+    assert ident[0].kind == 'LaunchConfiguration' and ident[0].args == ('params_file',)
+    assert 'duration' not in ident[1]      # the record length is its own, from the file
+    assert ident[2] == {'closed_loop': False, 'wait_for_subscribers': 1,
+                        'stage_preset': 'nominal', 'amplifier_limit': 0.0,
+                        'exit_when_finished': True, 'initial_position': 0.0}
+    assert set(ident[2]) <= set(P.by_name(P.IDENTIFIER))
+    # as run_identification: the encoder reaches the identifier and the recorder
+    stage = nodes['stage_sim'].kwargs['parameters']
+    assert stage[1]['duration'] == 0.0 and stage[2]['wait_for_subscribers'] == 2
+    assert stage[2]['initial_position'] == 0.0
+    assert nodes['recorder'].kwargs['parameters'][2] == {'bag_path': 'runs/frf'}
+    # the recorder's default topics hold what cglp identify --from-bag reads
+    from cglp_ros.wire import topics as T
+    assert {T.COMMAND, T.ENCODER, T.REFERENCE, T.DIAGNOSTICS} <= set(
+        P.by_name(P.RECORDER)['topics'].default)
+    # the identifier's exit ends the launch
+    (handler,) = [a for a in actions if a.kind == 'RegisterEventHandler']
+    on_exit = handler.args[0]
+    assert on_exit.kind == 'OnProcessExit' and on_exit.kwargs['target_action'] is \
+        nodes['identifier']
+    (emit,) = on_exit.kwargs['on_exit']
+    assert emit.kind == 'EmitEvent' and emit.kwargs['event'].kind == 'Shutdown'
+
+
+def test_launch_identify_closed_loop_runs_the_linear_controller(monkeypatch):
+    module = _launch_module(monkeypatch)
+    actions = module._nodes(_context(identify='true', identify_closed_loop='true'))
+    nodes = _by_name(actions)
+    assert list(nodes) == ['controller', 'stage_sim', 'identifier', 'recorder']
+    controller = nodes['controller'].kwargs['parameters']
+    assert nodes['controller'].kind == 'LifecycleNode'
+    assert controller[2] == {'amplifier_limit': 60.0, 'exit_when_finished': False,
+                             'element': 'linear'}
+    assert controller[1]['duration'] == 0.0    # regulates until the identifier's exit
+    ident = nodes['identifier'].kwargs['parameters'][2]
+    assert ident['closed_loop'] is True and ident['wait_for_subscribers'] == 2
+    assert ident['stage_preset'] == 'spyder' and ident['amplifier_limit'] == 60.0
+    # the encoder reaches the identifier, the controller and the recorder
+    assert nodes['stage_sim'].kwargs['parameters'][2]['wait_for_subscribers'] == 3
+    (handler,) = [a for a in actions if a.kind == 'RegisterEventHandler']
+    assert handler.args[0].kwargs['target_action'] is nodes['identifier']
+
+
+@pytest.mark.parametrize('args, match', [
+    ({'identify': 'maybe'}, "identify:='maybe' must be true or false"),
+    ({'identify': 'true', 'identify_closed_loop': 'sometimes'},
+     "identify_closed_loop:='sometimes' must be true or false")])
+def test_launch_refuses_bad_identify_arguments_naming_them(monkeypatch, args, match):
+    module = _launch_module(monkeypatch)
+    with pytest.raises(ValueError, match=match):
+        module._nodes(_context(**args))
+
+
+def test_launch_file_declares_the_identify_arguments():
+    tree = ast.parse((ROOT / 'launch' / 'cglp_stage.launch.py').read_text())
+    declared = {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
+                and getattr(n.func, 'id', None) == 'DeclareLaunchArgument'}
+    assert {'bag_path', 'identify', 'identify_closed_loop'} <= declared
+
+
+def test_launched_identification_ends_with_its_record_and_is_the_offline_one(
+        monkeypatch, ros_domain_id, tmp_path, capsys):
+    """
+    The processes ``identify:=true namespace:=/axis1 preset:=nominal`` starts, as the launch would.
+
+    Each node runs as ``python -m`` with the launch's parameter file (the
+    installed one with a short record) and a second file keyed by its full name
+    holding what the launch file sets.  The identifier exits by itself (what the
+    OnProcessExit turns into a Shutdown, whose SIGINT closes the bag), and
+    ``cglp identify --from-bag`` on the bag is the offline identification.
+    """
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from cglp_ros.cli import main
+    from cglp_ros.lab.identify import identify
+    from cglp_ros.lab.identify_ros import identify_from_bag
+    from cglp_ros.nodes.common import stop_processes
+    import numpy as np
+    from stage_sim.physics import make_stage
+
+    pytest.importorskip('rclpy')
+    namespace, bag = '/axis1', tmp_path / 'bag'
+    params = yaml.safe_load((ROOT / 'config' / 'cglp.yaml').read_text())
+    record = {'amplitude': 1.0, 'f_min_hz': 20.0, 'duration': 0.7}     # 7000 samples
+    params[P.NODE_KEY_PREFIX + 'identifier']['ros__parameters'].update(record)
+    params_file = tmp_path / 'params.yaml'
+    params_file.write_text(yaml.safe_dump(params))
+    module = _launch_module(monkeypatch)
+    actions = module._nodes(_context(identify='true', namespace=namespace, preset='nominal',
+                                     bag_path=str(bag)))
+    nodes = _by_name(actions)
+    assert list(nodes) == ['stage_sim', 'identifier', 'recorder']
+    log = open(tmp_path / 'nodes.log', 'w')
+    procs = {}
+    try:
+        for name in ('recorder', 'identifier', 'stage_sim'):
+            _file, launch_values, extra = nodes[name].kwargs['parameters']
+            values = {k: v for k, v in launch_values.items() if k != 'duration'}
+            values['mode'] = 'lockstep'                        # LaunchConfiguration('mode')
+            if 'duration' in launch_values:
+                values['duration'] = float(launch_values['duration'])
+            own = tmp_path / f'{name}.yaml'
+            own.write_text(yaml.safe_dump({f'{namespace}/{name}': {
+                'ros__parameters': {**values, **extra}}}))
+            module_name = 'stage' if name == 'stage_sim' else name
+            procs[name] = subprocess.Popen(
+                [sys.executable, '-m', f'cglp_ros.nodes.{module_name}', '--ros-args', '-r',
+                 f'__ns:={namespace}', '--params-file', str(params_file), '--params-file',
+                 str(own)], cwd=ROOT, env=dict(os.environ), stdout=log,
+                stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 180
+        while procs['identifier'].poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        text = (tmp_path / 'nodes.log').read_text()
+        assert procs['identifier'].poll() == 0, text[-3000:]            # by itself, cleanly
+        assert 'exit_when_finished' in text
+        assert procs['stage_sim'].poll() is None and procs['recorder'].poll() is None
+        procs['recorder'].send_signal(signal.SIGINT)       # the launch's Shutdown
+        assert procs['recorder'].wait(timeout=60) == 0, text[-3000:]
+    finally:
+        stop_processes(list(procs.values()))
+        log.close()
+    capsys.readouterr()
+    assert main(['identify', '--from-bag', str(bag), '--json']) == 0, capsys.readouterr().err
+    frf = identify_from_bag(bag)
+    offline = identify(make_stage('nominal', 10e3), 'multisine', amplitude=1.0,
+                       w_min=2 * np.pi * 20.0, duration=0.7)
+    np.testing.assert_array_equal(frf.omega, offline.omega)
+    np.testing.assert_allclose(frf.response, offline.response, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(frf.coherence, offline.coherence, rtol=0, atol=1e-12)
