@@ -34,6 +34,7 @@ from pathlib import Path
 
 from cglp_core.errors import ParameterError
 from cglp_ros.bag.errors import BagError, MissingTopicError
+from cglp_ros.bag.layout import interrupted_note
 from cglp_ros.bag.names import in_namespace, resolve_topics
 from cglp_ros.bag.reader import BagReader, check_contents, ENGINES, topic_list
 from cglp_ros.bag.sinks import FieldSink, RawSink, TelemetrySink
@@ -459,6 +460,11 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
         rms, e_max = m['e_rms'], m['e_max']
     else:
         rms, e_max = float(np.sqrt(np.mean(np.square(e)))), float(np.max(np.abs(e)))
+    complete = not (contents.truncated or skipped_batches)
+    cut = interrupted_note(path)          # a run cut by Ctrl-C: a well-formed, short bag
+    if cut:
+        complete = False
+        notes.append(cut)
     return BagAnalysis(
         path=str(path), source=src, topics_used=used,
         field='e' if src == 'telemetry' else field, storage=contents.storage,
@@ -469,7 +475,7 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
         duplicates=duplicates, out_of_order=out_of_order, unmatched=unmatched,
         diagnostics=summarize_diagnostics(diag, namespace), bag_messages=contents.message_count,
         topic_counts=dict(sorted(contents.topic_counts.items())), parts=len(contents.parts),
-        complete=not (contents.truncated or skipped_batches), notes=notes,
+        complete=complete, notes=notes,
         stamp_source='telemetry' if timing else 'header' if header else 'bag', t=t, e=e,
         telemetry=timing)
 

@@ -19,7 +19,9 @@ Shared by the reader (:mod:`cglp_ros.bag.reader`) and the reindexer
 (:mod:`cglp_ros.bag.reindex`): :func:`load_metadata` reads and checks a
 metadata.yaml, :func:`storage_files` lists the ``.mcap`` / ``.db3`` files in
 natural order, :func:`numbered` / :func:`numbering_gaps` follow rosbag2's
-``<name>_0``, ``<name>_1``, ... naming of a split bag's files.
+``<name>_0``, ``<name>_1``, ... naming of a split bag's files, and
+:data:`INTERRUPTED_MARKER` marks the directory of a run cut short (a
+well-formed bag that nothing else tells apart from a whole one).
 """
 from __future__ import annotations
 
@@ -28,8 +30,8 @@ import re
 
 from cglp_ros.bag.errors import NotABagError, one_line
 
-__all__ = ['checked_metadata', 'load_metadata', 'natural_key', 'numbered', 'numbering_gaps',
-           'storage_files']
+__all__ = ['INTERRUPTED_MARKER', 'mark_interrupted', 'interrupted_note', 'checked_metadata',
+           'load_metadata', 'natural_key', 'numbered', 'numbering_gaps', 'storage_files']
 
 
 def natural_key(p: Path):
@@ -112,3 +114,37 @@ def storage_files(d: Path) -> list[Path]:
     """List the ``.mcap`` / ``.db3`` files of a directory in natural order (``x_2`` < ``x_10``)."""
     return sorted([p for p in d.iterdir() if p.is_file() and p.suffix in ('.mcap', '.db3')],
                   key=natural_key)
+
+
+#: A file in the bag directory of a run that was cut short; ``cglp analyze`` reports it.
+INTERRUPTED_MARKER = 'cglp_interrupted.txt'
+
+
+def mark_interrupted(bag: Path, why: str) -> None:
+    """
+    Mark the bag directory of a run that was cut short (the recorder closed it cleanly).
+
+    A cut bag is well formed: nothing in it tells that the run stopped early,
+    so :func:`interrupted_note` finds this file instead.
+    """
+    bag = Path(bag)
+    if bag.is_dir():
+        (bag / INTERRUPTED_MARKER).write_text(why + '\n')
+
+
+def interrupted_note(path) -> str | None:
+    """
+    Say why the bag at ``path`` is partial if :func:`mark_interrupted` marked it, else None.
+
+    ``path`` is the run's bag directory, one of its splits, or a file in a split.
+    """
+    path = Path(path)
+    for d in (path, path.parent, path.parent.parent)[:3 if path.is_file() else 2]:
+        marker = d / INTERRUPTED_MARKER
+        if marker.is_file():
+            try:
+                why = ' '.join(marker.read_text(errors='replace').split())[:300]
+            except OSError:
+                why = ''
+            return f'{d}: the run was interrupted ({why or "no reason given"}); the bag is partial'
+    return None

@@ -161,6 +161,13 @@ class Sqlite3Reader(ReadOnceReader):
                 note = (f'sqlite3 database damaged ({one_line(exc)}); {rows_total} messages of '
                         'the requested topics read before the damage')
                 counts = {}
+            try:
+                # damaged rows of the topics not read too: "a damaged bag is never complete"
+                not_blob = sorted(set(not_blob) | {row for (row,) in con.execute(
+                    "SELECT id FROM messages WHERE typeof(data) != 'blob' "
+                    "OR typeof(timestamp) != 'integer'")})
+            except sqlite3.DatabaseError:
+                pass                            # the damage is reported above
             con.close()
             if not_blob:
                 complete = False

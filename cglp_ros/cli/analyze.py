@@ -113,12 +113,6 @@ def run(args) -> int:
             for bag in args.bags]
     except CglpError as exc:
         raise _flag_error(exc) from None
-    from cglp_ros.lab.experiment import interrupted_note
-    for bag, analysis in zip(args.bags, analyses):
-        note = interrupted_note(bag)        # a run cut by Ctrl-C: a well-formed, short bag
-        if note:
-            analysis.complete = False
-            analysis.notes.append(note)
     written = plot_analyses(analyses, args.plot) if args.plot else None
     if args.json:
         out = {'bags': [a.to_dict() for a in analyses]}

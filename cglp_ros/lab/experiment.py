@@ -38,6 +38,7 @@ import time
 from cglp_core.design import SWEEP_ELEMENTS
 from cglp_core.errors import ParameterError
 from cglp_core.sim.experiment import TESTS
+from cglp_ros.bag.layout import INTERRUPTED_MARKER, interrupted_note, mark_interrupted
 from cglp_ros.wire import topics
 import numpy as np
 
@@ -205,40 +206,6 @@ class ExperimentInterrupted(Exception):
         super().__init__(f'interrupted during {run}: {finished} of {planned} runs finished '
                          f'({results_path}; the interrupted bag is partial)')
         self.results_path, self.finished, self.planned = results_path, finished, planned
-
-
-#: A file in the bag directory of a run that was cut short; ``cglp analyze`` reports it.
-INTERRUPTED_MARKER = 'cglp_interrupted.txt'
-
-
-def mark_interrupted(bag: Path, why: str) -> None:
-    """
-    Mark the bag directory of a run that was cut short (the recorder closed it cleanly).
-
-    A cut bag is well formed: nothing in it tells that the run stopped early,
-    so :func:`interrupted_note` finds this file instead.
-    """
-    bag = Path(bag)
-    if bag.is_dir():
-        (bag / INTERRUPTED_MARKER).write_text(why + '\n')
-
-
-def interrupted_note(path) -> str | None:
-    """
-    Say why the bag at ``path`` is partial if :func:`mark_interrupted` marked it, else None.
-
-    ``path`` is the run's bag directory, one of its splits, or a file in a split.
-    """
-    path = Path(path)
-    for d in (path, path.parent, path.parent.parent)[:3 if path.is_file() else 2]:
-        marker = d / INTERRUPTED_MARKER
-        if marker.is_file():
-            try:
-                why = ' '.join(marker.read_text(errors='replace').split())[:300]
-            except OSError:
-                why = ''
-            return f'{d}: the run was interrupted ({why or "no reason given"}); the bag is partial'
-    return None
 
 
 def _run_name(element: str, gamma: float, test: str) -> str:

@@ -524,6 +524,23 @@ def test_sqlite_text_cell_is_a_damaged_row(tmp_path, capsys):
     assert a.samples == N - 1 and not a.complete
 
 
+def test_damaged_row_of_a_topic_not_analysed_still_marks_the_bag(tmp_path, capsys):
+    # the adversarial pass: a TEXT timestamp in an encoder row analysed as complete
+    _write(tmp_path / 'bag', storage='sqlite3')
+    db = tmp_path / 'bag' / 'bag.db3'
+    con = sqlite3.connect(db)
+    (row,) = con.execute('SELECT m.id FROM messages m JOIN topics t ON t.id = m.topic_id '
+                         'WHERE t.name = ? LIMIT 1', (T.ENCODER,)).fetchone()
+    con.execute("UPDATE messages SET timestamp = 'abc' WHERE id = ?", (row,))
+    con.commit()
+    con.close()
+    code, out, err = _cli(capsys, tmp_path / 'bag')
+    assert code == 2 and err.count('\n') == 1, err
+    assert 'timestamp not an integer' in err and f'id {row}' in err
+    a = analyze_bag(tmp_path / 'bag', recover=True)
+    assert a.samples == N and not a.complete    # every error sample is there; the bag is not
+
+
 # ------------------------------------------------------------------ recorder
 
 def test_recorder_writes_chunk_crcs(tmp_path):

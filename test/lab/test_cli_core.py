@@ -248,6 +248,9 @@ def test_a_bag_cut_by_ctrl_c_analyses_as_partial(tmp_path, capsys):
         cut = run_json(capsys, 'analyze', str(path), '--json')['bags'][0]
         assert not cut['complete'] and cut['samples'] == 100
         assert any('interrupted' in note and 'SIGINT' in note for note in cut['notes'])
+    # the library sees it too (the experiment's --from and user code call analyze_bag)
+    from cglp_ros.bag import analyze_bag
+    assert not analyze_bag(bag).complete
 
 
 @pytest.fixture
