@@ -119,7 +119,8 @@ def small_bag(tmp_path_factory):
     (['--skip-s=-1'], '--skip-s'),                  # was "skip_s: ..."
     (['--fs-hz', '1e308'], '--fs-hz'),              # was exit 0
     (['--fs-hz', 'inf'], '--fs-hz'),
-    (['--diagnostics-topic', '/cglp/error'], '--diagnostics-topic'),
+    # the error topic (a JointState), named as it is in the bag
+    (['--diagnostics-topic', 'cglp/error'], '--diagnostics-topic'),
     (['--field', 'position[-1]'], '--field'),
     (['--field', 'position[99999999999999999999]'], '--field'),
 ])

@@ -75,7 +75,7 @@ MIRRORS += [
     ('identify', '--f-max-hz', 'identifier', 'f_max_hz', SAME),
     ('identify', '--duration', 'identifier', 'duration', SAME),
     ('identify', '--points', 'identifier', 'points', SAME),
-    ('identify', '--seed', 'identifier', 'seed', SAME),
+    ('identify', '--seed', 'identifier', 'seed', None),   # None: not given (refused unless noise)
     ('simulate', '--anti-windup', 'controller', 'anti_windup', SAME),
     ('simulate', '--stage', 'stage_sim', 'preset', 'nominal'),   # the model the DF describes
     ('simulate', '--saturation', 'stage_sim', 'saturation', None),   # None: the preset's
