@@ -187,6 +187,8 @@ def _nodes(context):
         node_overrides = overrides
         if name == 'identifier':      # its duration is the record length, from the file
             node_overrides = {k: v for k, v in overrides.items() if k != 'duration'}
+        elif name == 'recorder':      # it has no mode or duration (it would warn of them)
+            node_overrides = {'use_sim_time': use_sim_time}
         action = LifecycleNode if name in LIFECYCLE_NODES else Node
         actions[name] = action(package='cglp_ros', executable=name, name=name,
                                namespace=namespace, output='screen',

@@ -225,6 +225,17 @@ def test_launch_gives_the_recorder_its_bag_path(monkeypatch):
         assert expected or P.by_name(P.RECORDER)['bag_path'].default == ''
 
 
+@pytest.mark.parametrize('args', [{}, {'identify': 'true'},
+                                  {'identify': 'true', 'identify_closed_loop': 'true'}])
+def test_launch_gives_each_node_only_its_own_parameters(monkeypatch, args):
+    # a name a node does not have is an unknown-parameter warning at its start
+    module = _launch_module(monkeypatch)
+    for name, action in _by_name(module._nodes(_context(**args))).items():
+        known = set(P.by_name(P.TABLES[name])) | {'use_sim_time'}
+        for given in action.kwargs['parameters'][1:]:
+            assert set(given) <= known, (name, sorted(set(given) - known))
+
+
 def test_launch_identify_open_loop_runs_the_identifier_without_a_controller(monkeypatch):
     module = _launch_module(monkeypatch)
     actions = module._nodes(_context(identify='true', namespace='/axis1', preset='nominal',
