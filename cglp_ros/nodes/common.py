@@ -47,6 +47,7 @@ import contextlib
 import math
 import signal
 import sys
+import time
 
 from cglp_core.errors import ParameterError
 import numpy as np
@@ -54,7 +55,7 @@ import numpy as np
 __all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array',
            'status_name', 'hardware_id', 'make_executor',
            'StopFlag', 'ros_process', 'spin_until', 'one_line_error', 'node_main',
-           'stop_processes', 'first', 'TransitionGuard']
+           'stop_processes', 'first', 'TransitionGuard', 'StartGate']
 
 
 def raw_publisher(publisher):
@@ -172,6 +173,42 @@ def _fmt(v) -> str:
     if isinstance(v, float):
         return f'{v:.6g}'
     return str(v)
+
+
+class StartGate:
+    """
+    Call ``start`` once ``ready()`` holds and ``settle_s()`` more seconds have passed.
+
+    The plain nodes (stage_sim, trajectory, identifier) start when their peers
+    listen (``wait_for_subscribers``), then wait a settle time, because a
+    subscription count seen on one side does not mean that discovery has
+    finished on the other.  Polled on the steady clock, so that a lockstep sim
+    clock which does not run yet cannot hold it up.  ``settle_s`` is a callable
+    so that a parameter set meanwhile applies.
+    """
+
+    POLL_S = 0.01
+
+    def __init__(self, node, ready, settle_s, start, clock):
+        self._node, self._ready, self._settle_s, self._start = node, ready, settle_s, start
+        self._settle_until = None
+        self._timer = node.create_timer(self.POLL_S, self._poll, clock=clock)
+
+    def _poll(self) -> None:
+        now = time.monotonic()
+        if self._settle_until is None:
+            if self._ready():
+                self._settle_until = now + self._settle_s()
+            return
+        if now >= self._settle_until:
+            self.cancel()
+            self._start()
+
+    def cancel(self) -> None:
+        """Stop polling (``start`` is then never called by the gate)."""
+        if self._timer is not None:
+            self._node.destroy_timer(self._timer)
+            self._timer = None
 
 
 class TransitionGuard:

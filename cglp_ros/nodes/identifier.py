@@ -55,11 +55,10 @@ does after its run: the launch file's ``identify:=true`` ends with that exit.
 from __future__ import annotations
 
 import sys
-import time
 
 from cglp_ros import params as P
 from cglp_ros.lab.identify_ros import DIAG_TASK, plan_values, setup_from_params, stage_limits
-from cglp_ros.nodes.common import diagnostic_array, ERROR, node_main, OK, raw_publisher
+from cglp_ros.nodes.common import diagnostic_array, ERROR, node_main, OK, raw_publisher, StartGate
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import decode_clock, joint_decoder, joint_encoder
 from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
@@ -96,7 +95,6 @@ class IdentifierNode(Node):
         self.last_k = -1                # newest encoder sample seen
         self.started = False
         self.refused = ''
-        self._settle_until = None
         self._exit_timer = None
         self.exit_requested = False     # node_main ends the process when it turns true
         self._plan_values = plan_values(self.setup, v)
@@ -127,9 +125,9 @@ class IdentifierNode(Node):
         self._steady = steady
         # Open loop answers every encoder sample from the start (a lockstep stage waits for
         # u_0); closed loop waits for its subscribers, as the trajectory does.
-        self._gate_timer = None
         if self.closed_loop:
-            self._gate_timer = self.create_timer(0.01, self._gate, clock=steady)
+            StartGate(self, self._peers_listen, lambda: self.params['start_settle_s'],
+                      self.start, steady)
         else:
             self.started = True
         self._diag_timer = self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics,
@@ -157,17 +155,9 @@ class IdentifierNode(Node):
         return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------- start
-    def _gate(self) -> None:
-        now = time.monotonic()
-        if self._settle_until is None:
-            need = self.params['wait_for_subscribers']
-            if need == 0 or self.out_pub.get_subscription_count() >= need:
-                self._settle_until = now + self.params['start_settle_s']
-            return
-        if now >= self._settle_until:
-            self.destroy_timer(self._gate_timer)
-            self._gate_timer = None
-            self.start()
+    def _peers_listen(self) -> bool:
+        need = self.params['wait_for_subscribers']
+        return need == 0 or self.out_pub.get_subscription_count() >= need
 
     def start(self) -> None:
         """Start exciting: closed loop, publish the first preview from the stage's clock."""

@@ -61,6 +61,7 @@ from cglp_ros.nodes.common import (
     node_main,
     OK,
     raw_publisher,
+    StartGate,
 )
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import encode_clock, joint_decoder, joint_encoder
@@ -124,13 +125,13 @@ class StageNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_timer = self.create_timer(p.diagnostics_period_s, self.publish_diagnostics,
                                              clock=steady)
-        self._gate_timer = None
         self._tick_timer = None
         self.latency = LatencyStats()
         self._logged: dict[str, float] = {}    # fault kind -> time of its last log line
-        self._settle_until = None
         if p.autostart:
-            self._gate_timer = self.create_timer(0.01, self._gate, clock=steady)
+            # started meanwhile (the lockstep loop's first command): nothing left to wait for
+            StartGate(self, lambda: self.started or self.ready(), lambda: self.p.start_settle_s,
+                      self.start, steady)
         self.get_logger().info(
             f'stage_sim: preset {preset}, {self.mode}, fs {self.fs:g} Hz, start at '
             f'{p.initial_position:g} m, {self.n_samples or "unlimited"} samples')
@@ -182,19 +183,6 @@ class StageNode(Node):
         return (self.encoder_pub.get_subscription_count() >= need
                 and self.command_sub.get_publisher_count() >= 1
                 and (self.clock_pub is None or self.clock_pub.get_subscription_count() >= 1))
-
-    def _gate(self) -> None:
-        if self.started:
-            return
-        now = time.monotonic()
-        if self._settle_until is None:
-            if self.ready():
-                self._settle_until = now + self.p.start_settle_s
-            return
-        if now >= self._settle_until:
-            self.destroy_timer(self._gate_timer)
-            self._gate_timer = None
-            self.start()
 
     def start(self) -> None:
         """Publish y_0 (and, in realtime mode, start the sample timer)."""

@@ -30,10 +30,9 @@ reference has ``wait_for_subscribers`` matched subscribers.
 from __future__ import annotations
 
 import sys
-import time
 
 from cglp_ros import params as P
-from cglp_ros.nodes.common import diagnostic_array, node_main, OK, raw_publisher
+from cglp_ros.nodes.common import diagnostic_array, node_main, OK, raw_publisher, StartGate
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import decode_clock, joint_encoder
 from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
@@ -94,7 +93,6 @@ class TrajectoryNode(Node):
         self.next_k = 0                 # first sample not yet published
         self.clock_k = 0
         self.started = False
-        self._settle_until = None
         self._enc = joint_encoder((1, 1, 1))
         qos = T.data_qos()
         from diagnostic_msgs.msg import DiagnosticArray
@@ -105,7 +103,8 @@ class TrajectoryNode(Node):
         self.clock_sub = self.create_subscription(ClockMsg, T.CLOCK, self._on_clock, qos,
                                                   raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._gate_timer = self.create_timer(0.01, self._gate, clock=steady)
+        StartGate(self, self._peers_listen, lambda: self.params['start_settle_s'], self.start,
+                  steady)
         self._diag_timer = self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics,
                                              clock=steady)
         self.get_logger().info(f'trajectory: {v["test"]}, {self.n} samples, preview '
@@ -119,17 +118,9 @@ class TrajectoryNode(Node):
         self.params = new
         return SetParametersResult(successful=True)
 
-    def _gate(self) -> None:
-        now = time.monotonic()
-        if self._settle_until is None:
-            need = self.params['wait_for_subscribers']
-            if need == 0 or self.reference_pub.get_subscription_count() >= need:
-                self._settle_until = now + self.params['start_settle_s']
-            return
-        if now >= self._settle_until:
-            self.destroy_timer(self._gate_timer)
-            self._gate_timer = None
-            self.start()
+    def _peers_listen(self) -> bool:
+        need = self.params['wait_for_subscribers']
+        return need == 0 or self.reference_pub.get_subscription_count() >= need
 
     def start(self) -> None:
         """Publish the first ``preview_samples`` samples and follow cglp/clock from then on."""
