@@ -470,6 +470,11 @@ def joint_state_cdr(stamp_ns: int, position=(), velocity=(), effort=(),
     return encode_joint(*split_stamp(stamp_ns), position, velocity, effort, name=name)
 
 
+def _resolved(topic: str) -> str:
+    """Return ``topic`` as a node in the root namespace resolves it."""
+    return topic if topic.startswith('/') else '/' + topic
+
+
 def write_signal_bag(path, signals: dict, *, storage: str = 'mcap', diagnostics=(),
                      diagnostics_topic: str = T.DIAGNOSTICS, command_topic: str | None = None):
     """
@@ -482,7 +487,9 @@ def write_signal_bag(path, signals: dict, *, storage: str = 'mcap', diagnostics=
     signals : dict
         Topic -> ``(stamps_ns, values)``, written as ``position[0]`` (or
         ``effort[0]`` for ``command_topic``); bag time = stamp; topics
-        interleaved by sample.
+        interleaved by sample.  A relative name (``cglp/error``) is written
+        as the root namespace resolves it (``/cglp/error``), as in every bag
+        the recorder or ``ros2 bag record`` writes.
     storage : {'mcap', 'sqlite3'}
         The storage plugin of the bag.
     diagnostics : iterable
@@ -507,7 +514,8 @@ def write_signal_bag(path, signals: dict, *, storage: str = 'mcap', diagnostics=
     count = 0
     try:
         topics = list(signals)
-        conn_list = [writer.add_connection(t, T.JOINT_STATE, typestore=store) for t in topics]
+        conn_list = [writer.add_connection(_resolved(t), T.JOINT_STATE, typestore=store)
+                     for t in topics]
         # the nodes' own fast encoders: what the recorder receives from them, byte for byte
         encoders = [joint_encoder((0, 0, 1) if t == command_topic else (1, 0, 0))
                     for t in topics]
@@ -524,7 +532,8 @@ def write_signal_bag(path, signals: dict, *, storage: str = 'mcap', diagnostics=
             count += 1
         diagnostics = list(diagnostics)
         if diagnostics:
-            conn = writer.add_connection(diagnostics_topic, T.DIAGNOSTIC_ARRAY, typestore=store)
+            conn = writer.add_connection(_resolved(diagnostics_topic), T.DIAGNOSTIC_ARRAY,
+                                         typestore=store)
             types = store.types
             for st, statuses in diagnostics:
                 sec, nsec = split_stamp(st)

@@ -108,7 +108,7 @@ def test_reference_minus_position_aligned_by_stamp(tmp_path, known):
     expect = np.delete(r - (r - e), 1234)
     assert a.source == 'reference-position'
     assert a.samples == N - 1
-    assert a.unmatched == {T.REFERENCE: 11, T.ENCODER: 0}
+    assert a.unmatched == {'/' + T.REFERENCE: 11, '/' + T.ENCODER: 0}   # as the bag names them
     assert a.e_rms_nm == pytest.approx(_exact(expect)[0], rel=1e-12)
     assert a.e_max_nm == pytest.approx(_exact(expect)[1], rel=1e-12)
     assert a.gaps == 1 and a.missing_samples == 1
@@ -279,8 +279,9 @@ def test_missing_topic(tmp_path, known, capsys):
     _write(tmp_path / 'bag', known, topics=(T.REFERENCE, T.COMMAND))
     code, out, err = _cli(capsys, tmp_path / 'bag')
     assert code == 2 and err.count('\n') == 1
-    assert f'no messages on {T.ERROR}, nor on both {T.REFERENCE} and {T.ENCODER}' in err
-    assert f'{T.COMMAND} ({N})' in err
+    # the names found are the bag's (/cglp/reference), the others as asked for
+    assert f'no messages on {T.ERROR}, nor on both /{T.REFERENCE} and {T.ENCODER}' in err
+    assert f'/{T.COMMAND} ({N})' in err
     with pytest.raises(MissingTopicError):
         analyze_bag(tmp_path / 'bag', source='error')
     with pytest.raises(MissingTopicError):

@@ -230,12 +230,12 @@ def test_per_topic_counts_checked_against_metadata(tmp_path, capsys):
     info = yaml.load(text)
     for t in info['rosbag2_bagfile_information']['topics_with_message_count']:
         name = t['topic_metadata']['name']
-        t['message_count'] += {T.ERROR: 2901, T.REFERENCE: -2901}.get(name, 0)  # same total
+        t['message_count'] += {'/' + T.ERROR: 2901, '/' + T.REFERENCE: -2901}.get(name, 0)
     with meta.open('w') as f:
         yaml.dump(info, f)
     code, out, err = _cli(capsys, tmp_path / 'bag')
     assert code == 2 and err.count('\n') == 1
-    assert f'{T.ERROR}: {N} of {N + 2901} messages listed found (2901 lost)' in err
+    assert f'/{T.ERROR}: {N} of {N + 2901} messages listed found (2901 lost)' in err
     assert 'metadata.yaml' in err
 
 
@@ -530,7 +530,7 @@ def test_damaged_row_of_a_topic_not_analysed_still_marks_the_bag(tmp_path, capsy
     db = tmp_path / 'bag' / 'bag.db3'
     con = sqlite3.connect(db)
     (row,) = con.execute('SELECT m.id FROM messages m JOIN topics t ON t.id = m.topic_id '
-                         'WHERE t.name = ? LIMIT 1', (T.ENCODER,)).fetchone()
+                         'WHERE t.name = ? LIMIT 1', ('/' + T.ENCODER,)).fetchone()
     con.execute("UPDATE messages SET timestamp = 'abc' WHERE id = ?", (row,))
     con.commit()
     con.close()

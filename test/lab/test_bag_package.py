@@ -80,11 +80,12 @@ def test_storage_readers_share_one_protocol(tmp_path):
         write_signal_bag(bag, {T.ERROR: (_stamps(k), e), T.COMMAND: (_stamps(k), -e)},
                          storage=storage, command_topic=T.COMMAND)
         reader = reader_cls(bag / f'{storage}.{suffix}')
-        assert reader.topics() == {T.ERROR: T.JOINT_STATE, T.COMMAND: T.JOINT_STATE}
-        assert reader.counts() == {T.ERROR: N, T.COMMAND: N}
+        error, command = '/' + T.ERROR, '/' + T.COMMAND          # as the bag names them
+        assert reader.topics() == {error: T.JOINT_STATE, command: T.JOINT_STATE}
+        assert reader.counts() == {error: N, command: N}
         assert reader.definitions()[T.JOINT_STATE][0] == 'ros2msg'
-        batches = list(reader.messages([T.ERROR]))
-        assert {b.topic for b in batches} == {T.ERROR} and sum(map(len, batches)) == N
+        batches = list(reader.messages([error]))
+        assert {b.topic for b in batches} == {error} and sum(map(len, batches)) == N
         assert reader.report().complete
         _, values = parse_joint_field(batches[0].buf, batches[0].starts, batches[0].lens)
         assert np.array_equal(values, e[:len(values)])
@@ -95,8 +96,9 @@ def test_open_bag_signal_and_sample_indices(tmp_path):
     write_signal_bag(tmp_path / 'bag', {T.COMMAND: (_stamps(k), 0.25 * k)},
                      command_topic=T.COMMAND)
     reader = open_bag(tmp_path / 'bag')
-    assert reader.metadata_counts() == reader.counts() == {T.COMMAND: N}
-    assert reader.topics() == {T.COMMAND: T.JOINT_STATE}
+    command = '/' + T.COMMAND                                    # as the bag names it
+    assert reader.metadata_counts() == reader.counts() == {command: N}
+    assert reader.topics() == {command: T.JOINT_STATE}
     sig = reader.signal(T.COMMAND, 'effort[0]')
     assert np.array_equal(sig.samples(FS), k) and np.array_equal(sig.values, 0.25 * k)
     assert sig.header_stamps and sig.t[1] == 1 / FS
@@ -151,7 +153,7 @@ def test_errors_name_the_file_and_message(tmp_path):
     k = np.arange(10)
     write_signal_bag(tmp_path / 'bag', {T.ERROR: (_stamps(k), np.zeros(10))})
     with pytest.raises(BagError, match=r'bag\.mcap \(chunk at byte \d+\): message 0 on '
-                                       r'cglp/error: JointState has no position\[3\]'):
+                                       r'/cglp/error: JointState has no position\[3\]'):
         read_signal(tmp_path / 'bag', T.ERROR, 'position[3]')
     with pytest.raises(BagError, match='not of the form'):
         read_signal(tmp_path / 'bag', T.ERROR, 'position[99999999999999999999]')
