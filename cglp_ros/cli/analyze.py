@@ -53,8 +53,9 @@ def register(sub) -> None:
                    help=f'batched rt_controller telemetry, default {T.RT_TELEMETRY}; "" to skip')
     p.add_argument('--reference-topic', default=T.REFERENCE, help=f'default {T.REFERENCE}')
     p.add_argument('--position-topic', default=T.ENCODER, help=f'default {T.ENCODER}')
-    p.add_argument('--diagnostics-topic', default=T.DIAGNOSTICS,
-                   help=f'default {T.DIAGNOSTICS}; "" to skip')
+    p.add_argument('--diagnostics-topic', default=None,
+                   help=f'default {T.DIAGNOSTICS}; "" to skip; one given and not in the bag '
+                        'is noted')
     p.add_argument('--field', default='position[0]',
                    help='message field holding the value (default position[0])')
     p.add_argument('--from', dest='source',
@@ -102,17 +103,24 @@ def run(args) -> int:
                                        and 0 < args.fs_hz <= MAX_FS_HZ):
         raise ParameterError(f'--fs-hz {args.fs_hz:g}: must be a sample rate in '
                              f'(0, {MAX_FS_HZ:g}] Hz (stamps are whole nanoseconds)')
+    given_diagnostics = args.diagnostics_topic is not None
+    diagnostics_topic = args.diagnostics_topic if given_diagnostics else T.DIAGNOSTICS
     try:
         analyses = [
             analyze_bag(bag, error_topic=args.error_topic or None,
                         reference_topic=args.reference_topic or None,
                         position_topic=args.position_topic or None, fs=args.fs_hz,
-                        diagnostics_topic=args.diagnostics_topic or None, field=args.field,
+                        diagnostics_topic=diagnostics_topic or None, field=args.field,
                         source=args.source, recover=args.recover, engine=args.engine,
                         skip_s=args.skip_s, telemetry_topic=args.telemetry_topic or None)
             for bag in args.bags]
     except CglpError as exc:
         raise _flag_error(exc) from None
+    if given_diagnostics and diagnostics_topic:
+        for analysis in analyses:     # asked for by name: say so when it is not there
+            if not analysis.diagnostics['messages']:
+                analysis.notes.append(f'--diagnostics-topic {diagnostics_topic}: no messages '
+                                      'in this bag')
     written = plot_analyses(analyses, args.plot) if args.plot else None
     if args.json:
         out = {'bags': [a.to_dict() for a in analyses]}

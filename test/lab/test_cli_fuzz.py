@@ -114,6 +114,17 @@ def small_bag(tmp_path_factory):
     return path
 
 
+def test_a_diagnostics_topic_given_and_absent_is_noted(small_bag, capsys):
+    import json
+    assert main(['analyze', str(small_bag), '--diagnostics-topic', '/axis9/diagnostics',
+                 '--json']) == 0
+    (bag,) = json.loads(capsys.readouterr().out)['bags']
+    assert '--diagnostics-topic /axis9/diagnostics: no messages in this bag' in bag['notes']
+    assert main(['analyze', str(small_bag), '--json']) == 0      # the default: no note
+    (bag,) = json.loads(capsys.readouterr().out)['bags']
+    assert not any('diagnostics' in note for note in bag['notes'])
+
+
 @pytest.mark.parametrize('argv, flag', [
     (['--skip-s', '1e308'], '--skip-s'),            # was OverflowError in metrics
     (['--skip-s=-1'], '--skip-s'),                  # was "skip_s: ..."
