@@ -400,7 +400,7 @@ STAGE = _common(RESTART, _STAGE_FIXED) + (
     _p('duration', 0.0, 'lockstep: stop after round(duration fs) samples (0 = run until '
        'stopped)', 0.0, 1e6, unit='s', unset=0.0, **_SF),
     _p('wait_for_subscribers', 1, 'start once the encoder has this many matched subscribers '
-       '(controller, recorder, ...), the command a publisher and /clock a subscriber (the '
+       '(controller, recorder, ...), the command a publisher and cglp/clock a subscriber (the '
        'trajectory); 0 = start at once', 0, 1000, **_SF),
     _p('start_settle_s', 0.2, 'extra wait after the subscribers matched (discovery of the '
        'other endpoints)', 0.0, 60.0, unit='s', **_SF),
@@ -451,7 +451,7 @@ TRAJECTORY = _common(RESTART, _TRAJECTORY_FIXED) + (
        lo_open=True, unit='m', **_TF),
     _p('period', 0.0, 'triangle period; 0 = the experiment default', 0.0, 1e4, unit='s',
        unset=0.0, **_TF),
-    _p('preview_samples', 200, 'publish up to this many samples ahead of the stage /clock '
+    _p('preview_samples', 200, 'publish up to this many samples ahead of the stage cglp/clock '
        '(well below the QoS depth 1000)', 1, 800, unit='samples', **_TF),
     _p('wait_for_subscribers', 1, 'start once the reference has this many matched '
        'subscribers', 0, 1000, **_TF),
@@ -489,7 +489,7 @@ IDENTIFIER = _common(RESTART, _IDENTIFIER_FIXED) + (
        'the distance from here; the first encoder reading is checked again)', -0.1, 0.1,
        unit='m', **_IF),
     _p('preview_samples', 200, 'closed loop: publish up to this many samples ahead of the '
-       'stage /clock (well below the QoS depth 1000)', 1, 800, unit='samples', **_IF),
+       'stage cglp/clock (well below the QoS depth 1000)', 1, 800, unit='samples', **_IF),
     _p('wait_for_subscribers', 1, 'closed loop: start once the reference has this many '
        'matched subscribers (open loop answers every encoder sample from the first)', 0, 1000,
        **_IF),

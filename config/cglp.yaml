@@ -101,7 +101,7 @@
     preset: "spyder"
     # start at rest here (the tracking trajectory starts at -amplitude) ([-0.1, 0.1], m)
     initial_position: -0.0005
-    # start once the encoder has this many matched subscribers (controller, recorder, ...), the command a publisher and /clock a subscriber (the trajectory); 0 = start at once ([0, 1000])
+    # start once the encoder has this many matched subscribers (controller, recorder, ...), the command a publisher and cglp/clock a subscriber (the trajectory); 0 = start at once ([0, 1000])
     wait_for_subscribers: 1
     # extra wait after the subscribers matched (discovery of the other endpoints) ([0, 60], s)
     start_settle_s: 0.2
@@ -151,7 +151,7 @@
     amplitude: 0.0005
     # triangle period; 0 = the experiment default ([0, 10000], s)
     period: 0.0
-    # publish up to this many samples ahead of the stage /clock (well below the QoS depth 1000) ([1, 800], samples)
+    # publish up to this many samples ahead of the stage cglp/clock (well below the QoS depth 1000) ([1, 800], samples)
     preview_samples: 200
     # start once the reference has this many matched subscribers ([0, 1000])
     wait_for_subscribers: 1
@@ -199,7 +199,7 @@
     end_stop: 0.0
     # where the stage rests at the start (the end-stop check uses the distance from here; the first encoder reading is checked again) ([-0.1, 0.1], m)
     initial_position: 0.0
-    # closed loop: publish up to this many samples ahead of the stage /clock (well below the QoS depth 1000) ([1, 800], samples)
+    # closed loop: publish up to this many samples ahead of the stage cglp/clock (well below the QoS depth 1000) ([1, 800], samples)
     preview_samples: 200
     # closed loop: start once the reference has this many matched subscribers (open loop answers every encoder sample from the first) ([0, 1000])
     wait_for_subscribers: 1

@@ -89,8 +89,19 @@ def _amplifier_limit(context) -> float:
     from stage_sim.presets import amplifier_limit
     given = context.launch_configurations.get('amplifier_limit', '')
     if given != '':
-        return float(given)
-    limit = amplifier_limit(context.launch_configurations['preset'])
+        try:
+            value = float(given)
+        except ValueError:
+            value = float('nan')
+        if not value >= 0.0:
+            raise ValueError(f'launch argument amplifier_limit:={given!r} must be a number of '
+                             'volts >= 0 (0 = none)')
+        return value
+    preset = context.launch_configurations['preset']
+    try:
+        limit = amplifier_limit(preset)
+    except ValueError as exc:
+        raise ValueError(f'launch argument preset:={preset!r}: {exc}') from None
     return 0.0 if limit == float('inf') else limit   # the parameter's 0 means none
 
 

@@ -147,10 +147,17 @@ def run(args) -> int:
     from cglp_core.analysis.loop import plant_response
     from cglp_core.design import reference_design, W_HIGH
     from cglp_core.model.plant import stage_model
+    from cglp_ros import params as P
     from cglp_ros.cli.errors import CliError
     from cglp_ros.lab.identify import zoh_model
     import numpy as np
 
+    if args.from_bag:
+        # the plan comes from the bag's /diagnostics: a flag of a new plan would be ignored
+        given = sorted(P.given_flags(args)) + (['--closed-loop'] if args.closed_loop else [])
+        if given:
+            raise CliError(f'{given[0]} does not apply with --from-bag (the bag holds the '
+                           "identifier's plan)")
     for flag, value in (('--f-min-hz', args.f_min_hz), ('--f-max-hz', args.f_max_hz)):
         if not (math.isfinite(value) and value > 0):
             raise CliError(f'{flag} must be a finite frequency > 0 Hz, got {value!r}')

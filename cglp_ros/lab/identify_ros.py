@@ -149,13 +149,18 @@ def _parse(values: dict, where: str) -> dict:
     return out
 
 
-def _task_status(statuses: dict, task: str, path) -> tuple[str, dict] | None:
+def _task_status(statuses: dict, task: str, path,
+                 namespace: str | None = None) -> tuple[str, dict] | None:
     """
     Find the one status of ``task`` (named ``"<node>: <task>"``) among ``statuses``.
 
-    Several nodes with that task (several axes in one bag) is an error naming them.
+    ``namespace`` (``'/axis1'``, ``''`` for the root) keeps only the nodes
+    directly in it: ``/diagnostics`` is shared by every axis.  Several nodes
+    with that task there is an error naming them.
     """
-    names = sorted(name for name in statuses if name.endswith(f': {task}'))
+    from cglp_ros.bag.names import in_namespace
+    names = sorted(name for name in statuses
+                   if name.endswith(f': {task}') and in_namespace(name, namespace))
     if len(names) > 1:
         raise InputError(f'{path}: {len(names)} nodes report {task!r} ({", ".join(names)}): '
                          f'record one axis per bag')
@@ -224,7 +229,13 @@ def record_from_bag(path, encoder_topic: str = T.ENCODER, command_topic: str = T
     if found is None:
         raise InputError(f'{path}: no {DIAG_TASK!r} status on {T.DIAGNOSTICS}: not a record '
                          f'of the identifier node (the recorder must record {T.DIAGNOSTICS})')
-    _, status = found
+    name, status = found
+    if status.get('state') == 'refused':
+        raise InputError(f'{path}: the identifier refused to excite the stage: '
+                         f'{status.get("refused") or "see its log"}')
+    # the stage of this identifier's axis (/diagnostics carries every axis)
+    fqn = name[:-len(f': {DIAG_TASK}')]
+    namespace = fqn.rsplit('/', 1)[0] if fqn.startswith('/') else None
     settings = _parse(status, str(path))
     if 'first_sample' not in status:
         raise InputError(f'{path}: the identifier never started exciting the stage (its '
@@ -242,7 +253,7 @@ def record_from_bag(path, encoder_topic: str = T.ENCODER, command_topic: str = T
         excitation, miss_d = _by_sample(bag.signal(reference_topic, 'effort[0]', recover=True),
                                         fs, k0, n, f'feedforward ({reference_topic})',
                                         hold=True)
-    stage = _task_status(statuses, STAGE_DIAG_TASK, path)
+    stage = _task_status(statuses, STAGE_DIAG_TASK, path, namespace)
     hits = stage[1].get('end_stop_hits', '0') if stage else '0'
     return {'settings': settings, 'first_sample': k0, 'command': command,
             'position': position, 'excitation': excitation,

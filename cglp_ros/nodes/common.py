@@ -22,16 +22,16 @@ so the sample index of a message is ``sample_of(sec, nanosec, fs)``.
 
 1. ``stage_sim`` waits until its encoder publisher has ``wait_for_subscribers``
    matched subscriptions and its command subscription a matched publisher (then
-   ``start_settle_s`` more), publishes ``/clock`` = 0 and ``/cglp/encoder`` y_0.
+   ``start_settle_s`` more), publishes ``cglp/clock`` = 0 and ``cglp/encoder`` y_0.
 2. ``trajectory`` publishes the reference (and feedforward) for samples up to
-   ``P`` (``preview_samples``) ahead of the last ``/clock`` it saw; bursts of at
+   ``P`` (``preview_samples``) ahead of the last ``cglp/clock`` it saw; bursts of at
    least ``P/2`` keep its per-sample cost low.
 3. ``controller`` buffers references by sample index.  It computes u_k only
-   when it holds y_k *and* r_k, then publishes ``/cglp/command`` u_k and
-   ``/cglp/error`` e_k (both stamped k).
+   when it holds y_k *and* r_k, then publishes ``cglp/command`` u_k and
+   ``cglp/error`` e_k (both stamped k).
 4. ``stage_sim`` applies u_k only if it is stamped with its current sample k
    (anything else is counted as late/duplicate and ignored), advances one
-   sample, publishes ``/clock`` = k+1 and y_{k+1}.  After ``duration`` seconds
+   sample, publishes ``cglp/clock`` = k+1 and y_{k+1}.  After ``duration`` seconds
    (``N = round(duration fs)`` samples) it stops and reports ``finished``.
 
 All topics are reliable keep-last ``QOS_DEPTH``: the preview ``P`` must stay
@@ -55,7 +55,8 @@ import numpy as np
 __all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array',
            'status_name', 'hardware_id', 'make_executor',
            'StopFlag', 'ros_process', 'spin_until', 'one_line_error', 'node_main',
-           'stop_processes', 'first', 'TransitionGuard', 'StartGate']
+           'stop_processes', 'first', 'TransitionGuard', 'StartGate',
+           'checked_parameters_callback']
 
 
 def raw_publisher(publisher):
@@ -173,6 +174,25 @@ def _fmt(v) -> str:
     if isinstance(v, float):
         return f'{v:.6g}'
     return str(v)
+
+
+def checked_parameters_callback(node, table):
+    """
+    Return the set-parameters callback of a plain node whose values are ``node.params``.
+
+    A set is checked against the schema ``table`` (:func:`cglp_ros.params.check_update`);
+    refused, it changes nothing and says why.
+    """
+    from cglp_ros import params as P
+
+    def on_set_parameters(parameters):
+        from rcl_interfaces.msg import SetParametersResult
+        new, reason = P.check_update(table, node.params, parameters)
+        if reason:
+            return SetParametersResult(successful=False, reason=reason)
+        node.params = new
+        return SetParametersResult(successful=True)
+    return on_set_parameters
 
 
 class StartGate:

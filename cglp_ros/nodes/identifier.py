@@ -28,7 +28,7 @@ open loop (``closed_loop: false``, an open-loop stable stage, no controller)
     :func:`cglp_ros.lab.identify.run_open_loop`, sample for sample.
 closed loop (``closed_loop: true``, with the ``controller`` node)
     it publishes the reference ``r_k = initial_position``, velocity 0 and the
-    feedforward ``u_ff,k = d_{k-k0}`` ahead of the stage ``/clock`` as the
+    feedforward ``u_ff,k = d_{k-k0}`` ahead of the stage ``cglp/clock`` as the
     ``trajectory`` node does; the controller adds ``u_ff`` to its output, so
     the excitation enters at the plant input (the stabilising controller is
     expected to be the reference linear PID, ``element: linear``: the limit
@@ -58,7 +58,15 @@ import sys
 
 from cglp_ros import params as P
 from cglp_ros.lab.identify_ros import DIAG_TASK, plan_values, setup_from_params, stage_limits
-from cglp_ros.nodes.common import diagnostic_array, ERROR, node_main, OK, raw_publisher, StartGate
+from cglp_ros.nodes.common import (
+    checked_parameters_callback,
+    diagnostic_array,
+    ERROR,
+    node_main,
+    OK,
+    raw_publisher,
+    StartGate,
+)
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import decode_clock, joint_decoder, joint_encoder
 from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
@@ -79,7 +87,7 @@ class IdentifierNode(Node):
         super().__init__(node_name, **kwargs)
         self.params = P.declare_all(self, P.IDENTIFIER)
         v = self.params
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_on_set_parameters_callback(checked_parameters_callback(self, P.IDENTIFIER))
         try:
             self.setup = setup_from_params(v)
         except ValueError as exc:
@@ -146,28 +154,30 @@ class IdentifierNode(Node):
         """Whether every sample of the record has been excited and its reading seen."""
         return self.k0 is not None and self.last_k >= self.k0 + self.n
 
-    def _on_set_parameters(self, parameters):
-        from rcl_interfaces.msg import SetParametersResult
-        new, reason = P.check_update(P.IDENTIFIER, self.params, parameters)
-        if reason:
-            return SetParametersResult(successful=False, reason=reason)
-        self.params = new
-        return SetParametersResult(successful=True)
-
     # ---------------------------------------------------------------- start
     def _peers_listen(self) -> bool:
         need = self.params['wait_for_subscribers']
         return need == 0 or self.out_pub.get_subscription_count() >= need
 
     def start(self) -> None:
-        """Start exciting: closed loop, publish the first preview from the stage's clock."""
+        """
+        Start exciting; in closed loop publish the first preview.
+
+        Not before the first encoder sample: its position is where the plan is
+        checked against the end stops (:meth:`_refuse_at`), and a preview sent
+        before that check would already carry the excitation.
+        """
         if self.started:
             return
         self.started = True
-        if self.closed_loop:
-            self.k0 = self.clock_k if self.last_k < 0 else self.last_k + 1
-            self.next_k = self.k0
-            self.publish_until(self.k0 + self.preview)
+        if self.closed_loop and self.last_k >= 0:
+            self._begin(self.last_k + 1)
+        # else the first encoder sample begins the record (_on_encoder)
+
+    def _begin(self, k0: int) -> None:
+        """Begin the closed-loop record at sample ``k0``: publish its preview."""
+        self.k0 = self.next_k = k0
+        self.publish_until(k0 + self.preview)
 
     def _refuse_at(self, y: float) -> None:
         """Check the plan against the end stops at the measured start ``y``."""
@@ -214,6 +224,8 @@ class IdentifierNode(Node):
             self.last_k = k
         if first:
             self._refuse_at(pos[0])
+            if self.closed_loop and self.started and self.k0 is None:
+                self._begin(k)          # checked: the controller waits for r_k to close y_k
         if self.finished:
             self._finished()
         if self.closed_loop or not self.started:
@@ -233,7 +245,8 @@ class IdentifierNode(Node):
         k = sample_of(sec, nsec, self.fs)
         if k > self.clock_k:
             self.clock_k = k
-        if self.closed_loop and self.started and k + self.preview - self.next_k >= self.burst:
+        if (self.closed_loop and self.k0 is not None
+                and k + self.preview - self.next_k >= self.burst):
             self.publish_until(k + self.preview)
 
     def publish_until(self, k_end: int) -> None:
@@ -253,6 +266,8 @@ class IdentifierNode(Node):
                  else 'exciting' if self.k0 is not None else
                  'started' if self.started else 'waiting for subscribers')
         values.update(state=state, last_sample=self.last_k)
+        if self.refused:                # --from-bag says why from the bag alone
+            values['refused'] = self.refused
         if self.k0 is not None:
             values['first_sample'] = self.k0
         return values
@@ -271,8 +286,8 @@ class IdentifierNode(Node):
 
 
 def main(argv=None) -> int:
-    return node_main('identifier', 'Identification excitation: publishes /cglp/command (open '
-                     'loop) or the /cglp/reference feedforward (closed loop, with the controller) '
+    return node_main('identifier', 'Identification excitation: publishes cglp/command (open '
+                     'loop) or the cglp/reference feedforward (closed loop, with the controller) '
                      'against the stage topics; refuses a plan beyond the stage limits.',
                      P.IDENTIFIER, lambda args, context: IdentifierNode(context=context), argv)
 

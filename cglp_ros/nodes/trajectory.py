@@ -32,7 +32,14 @@ from __future__ import annotations
 import sys
 
 from cglp_ros import params as P
-from cglp_ros.nodes.common import diagnostic_array, node_main, OK, raw_publisher, StartGate
+from cglp_ros.nodes.common import (
+    checked_parameters_callback,
+    diagnostic_array,
+    node_main,
+    OK,
+    raw_publisher,
+    StartGate,
+)
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import decode_clock, joint_encoder
 from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
@@ -82,7 +89,7 @@ class TrajectoryNode(Node):
     def __init__(self, node_name: str = 'trajectory', **kwargs):
         super().__init__(node_name, **kwargs)
         self.params = P.declare_all(self, P.TRAJECTORY)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_on_set_parameters_callback(checked_parameters_callback(self, P.TRAJECTORY))
         v = self.params
         self.fs = float(v['sample_rate_hz'])
         r, vel, ff = signals_from_params(v)
@@ -109,14 +116,6 @@ class TrajectoryNode(Node):
                                              clock=steady)
         self.get_logger().info(f'trajectory: {v["test"]}, {self.n} samples, preview '
                                f'{self.preview}')
-
-    def _on_set_parameters(self, parameters):
-        from rcl_interfaces.msg import SetParametersResult
-        new, reason = P.check_update(P.TRAJECTORY, self.params, parameters)
-        if reason:
-            return SetParametersResult(successful=False, reason=reason)
-        self.params = new
-        return SetParametersResult(successful=True)
 
     def _peers_listen(self) -> bool:
         need = self.params['wait_for_subscribers']

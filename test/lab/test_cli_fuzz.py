@@ -63,10 +63,13 @@ def test_size_limits_are_stated(capsys):
 
 
 def _numeric_flags(command: str) -> list[str]:
+    from cglp_ros.cli.common import output_dir, output_file
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    # output paths take any text (a file called nan.png is fine): not numeric flags
     return sorted(a.option_strings[-1] for a in sub.choices[command]._actions
-                  if a.option_strings and a.type is not None and a.choices is None)
+                  if a.option_strings and a.type is not None and a.choices is None
+                  and a.type not in (output_file, output_dir))
 
 
 BASE = {

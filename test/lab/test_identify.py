@@ -216,3 +216,10 @@ def test_cli_from_bag_refuses_what_is_not_a_bag(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and str(path) in err
     assert main(['identify', '--bag', str(path)]) == 2      # --bag belongs to --ros
     assert '--from-bag' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('flag', [['--amplitude', '1'], ['--closed-loop'], ['--points', '50']])
+def test_plan_flags_beside_from_bag_are_refused(tmp_path, capsys, flag):
+    assert main(['identify', '--from-bag', str(tmp_path / 'bag'), *flag]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and f'{flag[0]} does not apply with --from-bag' in err

@@ -204,7 +204,10 @@ def test_launch_without_the_emulator_and_with_sim_time(monkeypatch):
     ({'namespace': '/1axis'}, 'is not a ROS namespace'),
     ({'namespace': '/a//b'}, 'is not a ROS namespace'),
     ({'duration': '-1'}, "duration:='-1' must be a number of seconds >= 0"),
-    ({'duration': 'long'}, 'must be a number of seconds')])
+    ({'duration': 'long'}, 'must be a number of seconds'),
+    ({'amplifier_limit': 'abc'}, "amplifier_limit:='abc' must be a number of volts"),
+    ({'amplifier_limit': '-5'}, "amplifier_limit:='-5' must be a number of volts"),
+    ({'preset': 'bogus'}, "launch argument preset:='bogus': preset must be one of")])
 def test_launch_refuses_bad_arguments_naming_them(monkeypatch, args, match):
     module = _launch_module(monkeypatch)
     with pytest.raises(ValueError, match=match):

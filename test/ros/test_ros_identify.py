@@ -111,6 +111,23 @@ def test_closed_loop_noise_over_ros_is_the_offline_identification(ros_domain_id,
     assert np.all(r == 0.0) and np.max(np.abs(d[:run.samples])) == pytest.approx(1.0)
 
 
+def test_a_start_at_the_end_stop_excites_nothing_and_the_bag_says_why(ros_domain_id, tmp_path):
+    from cglp_core.errors import InputError
+    from cglp_ros.bringup import run_identification
+    from cglp_ros.lab.identify_ros import identify_from_bag
+    bag = tmp_path / 'bag'
+    # the plan is checked from 0 m; the stage is found at its 1 mm stop at the first sample
+    run = run_identification('spyder', bag, amplitude=2.0, duration=0.5, f_min_hz=20.0,
+                             closed_loop=True, params={'stage_sim.initial_position': 1.0e-3},
+                             domain_id=ros_domain_id)
+    assert run.why == 'finished'
+    _, d = _bag_signal(bag, T.REFERENCE, 'effort')
+    assert d.size > 0 and np.all(d == 0.0)      # not even the preview carried the excitation
+    with pytest.raises(InputError, match='refused to excite the stage: .*at or beyond the end '
+                                         r'stops \+/-0.001 m'):
+        identify_from_bag(bag)
+
+
 def test_identifier_refuses_a_plan_beyond_the_stage_limits(ros_context):
     from cglp_ros.nodes.identifier import IdentifierNode
     from cglp_ros.params import ParamError
