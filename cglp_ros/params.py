@@ -280,6 +280,14 @@ def _p(*args, **kwargs) -> Param:
     return Param(*args, **kwargs)
 
 
+#: The plain nodes' settle time after their subscribers matched.  A writer that sees a
+#: reader matched does not mean the reader has matched the writer yet (discovery is
+#: one-sided for a while), and what is sent meanwhile is lost: a lost first lockstep
+#: message (y_0, the first reference preview) stalls the loop for good.  0.2 s was not
+#: enough for separate processes on a loaded 2-core machine.
+START_SETTLE_S = 1.0
+
+
 def _common(change: str, why_fixed: str = '') -> tuple[Param, ...]:
     """Return the parameters every node has; how they may change depends on the node."""
     kw = {'change': change, 'why_fixed': why_fixed}
@@ -402,8 +410,8 @@ STAGE = _common(RESTART, _STAGE_FIXED) + (
     _p('wait_for_subscribers', 1, 'start once the encoder has this many matched subscribers '
        '(controller, recorder, ...), the command a publisher and cglp/clock a subscriber (the '
        'trajectory); 0 = start at once', 0, 1000, **_SF),
-    _p('start_settle_s', 0.2, 'extra wait after the subscribers matched (discovery of the '
-       'other endpoints)', 0.0, 60.0, unit='s', **_SF),
+    _p('start_settle_s', START_SETTLE_S, 'extra wait after the subscribers matched (discovery '
+       'of the other endpoints)', 0.0, 60.0, unit='s', **_SF),
     _p('autostart', True, 'start by itself once the subscribers matched; false: an in-process '
        'owner calls start()', **_SF),
     _p('publish_clock', True, 'publish cglp/clock (rosgraph_msgs/Clock, relative: one per '
@@ -455,8 +463,8 @@ TRAJECTORY = _common(RESTART, _TRAJECTORY_FIXED) + (
        '(well below the QoS depth 1000)', 1, 800, unit='samples', **_TF),
     _p('wait_for_subscribers', 1, 'start once the reference has this many matched '
        'subscribers', 0, 1000, **_TF),
-    _p('start_settle_s', 0.2, 'extra wait after the subscribers matched', 0.0, 60.0,
-       unit='s', **_TF),
+    _p('start_settle_s', START_SETTLE_S, 'extra wait after the subscribers matched', 0.0,
+       60.0, unit='s', **_TF),
 )
 
 _IF = {'why_fixed': _IDENTIFIER_FIXED}
@@ -493,8 +501,8 @@ IDENTIFIER = _common(RESTART, _IDENTIFIER_FIXED) + (
     _p('wait_for_subscribers', 1, 'closed loop: start once the reference has this many '
        'matched subscribers (open loop answers every encoder sample from the first)', 0, 1000,
        **_IF),
-    _p('start_settle_s', 0.2, 'extra wait after the subscribers matched', 0.0, 60.0,
-       unit='s', **_IF),
+    _p('start_settle_s', START_SETTLE_S, 'extra wait after the subscribers matched', 0.0,
+       60.0, unit='s', **_IF),
     _p('exit_when_finished', False, 'end the process once the record is finished (the launch '
        'file sets it with identify:=true, so the launch ends with the identification)', **_IF),
 )

@@ -104,7 +104,7 @@
     # start once the encoder has this many matched subscribers (controller, recorder, ...), the command a publisher and cglp/clock a subscriber (the trajectory); 0 = start at once ([0, 1000])
     wait_for_subscribers: 1
     # extra wait after the subscribers matched (discovery of the other endpoints) ([0, 60], s)
-    start_settle_s: 0.2
+    start_settle_s: 1.0
     # start by itself once the subscribers matched; false: an in-process owner calls start()
     autostart: true
     # publish cglp/clock (rosgraph_msgs/Clock, relative: one per axis) with the sample time; the trajectory paces its preview on it
@@ -156,7 +156,7 @@
     # start once the reference has this many matched subscribers ([0, 1000])
     wait_for_subscribers: 1
     # extra wait after the subscribers matched ([0, 60], s)
-    start_settle_s: 0.2
+    start_settle_s: 1.0
 
 /**/recorder:
   ros__parameters:
@@ -204,6 +204,6 @@
     # closed loop: start once the reference has this many matched subscribers (open loop answers every encoder sample from the first) ([0, 1000])
     wait_for_subscribers: 1
     # extra wait after the subscribers matched ([0, 60], s)
-    start_settle_s: 0.2
+    start_settle_s: 1.0
     # end the process once the record is finished (the launch file sets it with identify:=true, so the launch ends with the identification)
     exit_when_finished: false

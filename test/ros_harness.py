@@ -69,8 +69,8 @@ class Harness:
                                        else int(st.level), st.message,
                                        {kv.key: kv.value for kv in st.values}))
 
-        self.node.create_subscription(JointState, T.COMMAND, on_u, qos, raw=True)
-        self.node.create_subscription(JointState, T.ERROR, on_e, qos, raw=True)
+        self.u_sub = self.node.create_subscription(JointState, T.COMMAND, on_u, qos, raw=True)
+        self.e_sub = self.node.create_subscription(JointState, T.ERROR, on_e, qos, raw=True)
         self.node.create_subscription(DiagnosticArray, T.DIAGNOSTICS, on_diag, 100)
         self.params = AsyncParameterClient(self.node, 'controller')
         self.executor = make_executor(context)

@@ -304,9 +304,15 @@ def test_cleanup_and_configure_keep_the_waiting_lockstep_sample(ros_context):
         assert h.ctrl.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
         assert h.ctrl.loop is None
         assert h.ctrl.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        # configure made new endpoints: wait until both sides of every one have matched
+        # (discovery is one-sided for a while, and a message sent meanwhile is lost)
         assert h.wait(lambda: h.ctrl.encoder_sub.get_publisher_count() >= 1
+                      and h.ctrl.reference_sub.get_publisher_count() >= 1
                       and h.ctrl.command_pub.get_subscription_count() >= 1
-                      and h.ctrl.error_pub.get_subscription_count() >= 1, 10.0)
+                      and h.ctrl.error_pub.get_subscription_count() >= 1
+                      and h.ref_pub.get_subscription_count() >= 1
+                      and h.e_sub.get_publisher_count() >= 1
+                      and h.u_sub.get_publisher_count() >= 1, 10.0)
         h.ctrl.trigger_activate()
         h.send_reference(10, 2e-6)
         assert h.wait(lambda: 10 in h.e), 'the waiting sample was forgotten'
