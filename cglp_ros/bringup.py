@@ -716,12 +716,11 @@ def main(argv=None) -> int:
     from cglp_ros.nodes.common import one_line_error, ros_process, strip_ros_args
     args = parser.parse_args(strip_ros_args(argv[1:]))
     # the params files, for each node, before rcl reads them (one line naming file and key)
-    from cglp_ros.nodes.params_file import check_params_files, shared_names
+    from cglp_ros.nodes.params_file import check_nodes_params_files
     try:
-        for name, table in P.TABLES.items():
-            if name != 'recorder' or not args.no_record:
-                for warning in check_params_files(argv, name, table, shared_names()):
-                    print(f'bringup: warning: {warning}', file=sys.stderr)
+        check_nodes_params_files(argv, 'bringup', [
+            (name, table) for name, table in P.TABLES.items()
+            if name != 'recorder' or not args.no_record])
     except ParameterError as exc:
         return one_line_error('bringup', exc)
 

@@ -483,10 +483,9 @@ def node_main(prog: str, description: str, table, factory, argv=None, extra_args
         extra_args(parser)
     args = parser.parse_args(strip_ros_args(argv[1:]))     # --help exits here, before rclpy
     # before rcl reads them: one line naming the file and the key instead of rcl's error
-    from cglp_ros.nodes.params_file import check_params_files, shared_names
+    from cglp_ros.nodes.params_file import check_nodes_params_files
     try:
-        for warning in check_params_files(argv, prog, table, shared_names()):
-            print(f'{prog}: warning: {warning}', file=sys.stderr)
+        check_nodes_params_files(argv, prog, [(prog, table)])
     except ParameterError as exc:
         return one_line_error(prog, exc)
 

@@ -39,10 +39,12 @@ to be shared.
 from __future__ import annotations
 
 import re
+import sys
 
 from cglp_core.errors import ParameterError
 
 __all__ = ['ParamsFileError', 'params_files', 'node_fqn', 'key_matches', 'check_params_files',
+           'check_nodes_params_files',
            'shared_names']
 
 #: Parameters every rclpy node accepts besides its own.
@@ -300,3 +302,17 @@ def check_params_files(argv, name: str, table, shared_names=()) -> list[str]:
             warnings.append(f'params file {path}: ignoring parameter(s) {", ".join(unknown)}: '
                             f'not parameters of {fqn}')
     return warnings
+
+
+def check_nodes_params_files(argv, prog: str, nodes) -> None:
+    """
+    Check the params files of ``argv`` for every ``(node name, table)`` of ``nodes``.
+
+    What a process runs before rcl reads the files: unknown names are one
+    ``prog: warning: ...`` line each on stderr, and a file rcl cannot read
+    raises :class:`ParamsFileError` (the caller prints it as one line).
+    """
+    shared = shared_names()
+    for name, table in nodes:
+        for warning in check_params_files(argv, name, table, shared):
+            print(f'{prog}: warning: {warning}', file=sys.stderr)

@@ -526,10 +526,9 @@ def main(argv=None) -> int:
     argv = list(sys.argv if argv is None else argv)
     args = build_parser().parse_args(strip_ros_args(argv[1:]))   # --help exits here
     # before rcl reads them: one line naming the file and the key instead of rcl's error
-    from cglp_ros.nodes.params_file import check_params_files, shared_names
+    from cglp_ros.nodes.params_file import check_nodes_params_files
     try:
-        for warning in check_params_files(argv, 'recorder', P.RECORDER, shared_names()):
-            print(f'recorder: warning: {warning}', file=sys.stderr)
+        check_nodes_params_files(argv, 'recorder', [('recorder', P.RECORDER)])
     except ParameterError as exc:
         return one_line_error('recorder', exc)
 
