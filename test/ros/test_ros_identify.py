@@ -186,7 +186,10 @@ def test_experiment_designed_on_the_identified_frf(ros_domain_id, tmp_path, requ
     for name, plant in (('model', model), ('identified', frf)):
         direct = design_from_params('ri', 0.4, goal='bandwidth', plant=plant)
         assert row[name]['wc_hz'] == pytest.approx(direct.wc / (2 * np.pi), rel=1e-9)
-    # identified on spyder: the ZOH lag costs the reference about 1.8 deg at 100 Hz
+    # identified on spyder: the ZOH lag costs the reference about 1.8 deg at 100 Hz.  This
+    # checks the FRF's phase against the model: a one-sample shift of the position against
+    # the command in the bag gives -1.9 (or +5.3), an FRF without the ZOH lag -0.06.  It is
+    # blind to gain, which the reference's Kp absorbs; the nominal tests check magnitude.
     assert 1.0 < ident['reference']['model']['pm_deg'] - \
         ident['reference']['identified']['pm_deg'] < 2.5
     report = (out / 'report.md').read_text()
