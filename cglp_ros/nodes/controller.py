@@ -648,18 +648,20 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         topic = pub.topic_name
         own = (self.get_name(), self.get_namespace())
         fqn = self.get_fully_qualified_name()
-        names, own_endpoints = set(), 0
+        names, own_participants = set(), set()
         for info in self.get_publishers_info_by_topic(topic):
             if (info.node_name, info.node_namespace) == own:
-                own_endpoints += 1
+                # the first 12 bytes of a gid are its DDS participant's GUID prefix
+                own_participants.add(bytes(info.endpoint_gid[:12]))
             elif info.node_name == UNKNOWN_NODE_NAME:
                 # DDS may announce an endpoint before its participant's node names
                 names.add('a node not discovered yet')
             else:
                 names.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
-        # This node's endpoints are its own -- the graph may still list the publisher
-        # a cleanup destroyed -- unless another node has this node's very name.
-        if own_endpoints > 1 and self.get_node_names_and_namespaces().count(own) > 1:
+        # Endpoints of this node's name in this participant are its own: the graph may
+        # still list the publisher a cleanup destroyed, and a node of this name destroyed
+        # earlier in the process.  Another participant with this very name is another node.
+        if len(own_participants) > 1:
             names.add(f'{fqn} (another node of this name)')
         others = ', '.join(sorted(names))
         if others != self.command_collision:
