@@ -19,8 +19,9 @@
 # locks/constraints.txt holds the few choices the newest releases would get
 # wrong (each line says why); setup.py's ranges stay wider.
 #
-#   bash scripts/lock.sh            # both locks
+#   bash scripts/lock.sh            # both locks, keeping today's pins where they fit
 #   bash scripts/lock.sh 3.12       # one
+#   CGLP_LOCK_UPGRADE=1 bash scripts/lock.sh   # move every pin to the newest allowed
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 uv="${UV:-uv}"
@@ -28,6 +29,8 @@ if ! command -v "$uv" > /dev/null; then
   echo "cglp: scripts/lock.sh needs uv (python3 -m pip install uv)" >&2
   exit 2
 fi
+upgrade=()
+[ "${CGLP_LOCK_UPGRADE:-0}" = 1 ] && upgrade=(--upgrade)
 versions=("$@")
 [ "${#versions[@]}" -gt 0 ] || versions=(3.11 3.12)
 for version in "${versions[@]}"; do
@@ -35,7 +38,7 @@ for version in "${versions[@]}"; do
   # --custom-compile-command: the header names this script, not uv's own line.
   "$uv" pip compile setup.py --extra ros --extra test \
     --python-version "$version" --python-platform x86_64-unknown-linux-gnu \
-    --constraint locks/constraints.txt --no-annotate --quiet \
+    --constraint locks/constraints.txt --no-annotate --quiet "${upgrade[@]}" \
     --custom-compile-command "bash scripts/lock.sh $version" \
     --output-file "$out"
   echo "cglp: wrote $out ($(grep -c '==' "$out") packages)" >&2

@@ -14,11 +14,21 @@
 # limitations under the License.
 
 # The whole test suite, in its own venv.  "No tests collected" is a failure.
+#
+# Two pytest-xdist workers (CGLP_TEST_WORKERS=N to change, 0 for one process):
+# many tests wait on DDS discovery or on subprocesses, so two workers keep both
+# cores busy.  --dist loadfile keeps a module on one worker, so its
+# module-scoped fixtures (a whole lockstep experiment, say) are built once.
+# Each worker's tests take free ROS domains (test/conftest.py).  The 15
+# slowest tests are printed at the end.
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/venv.sh"
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
+workers="${CGLP_TEST_WORKERS:-2}"
+parallel=()
+[ "$workers" != 0 ] && parallel=(-n "$workers" --dist loadfile)
 set +e
-python -m pytest -ra -q test "$@"
+python -m pytest -ra -q -p no:cacheprovider "${parallel[@]}" --durations=15 test "$@"
 status=$?
 set -e
 if [ "$status" -eq 5 ]; then

@@ -74,9 +74,11 @@ if [ ! -x "$venv/bin/python" ]; then
   "$uv" venv --quiet --python "$python" "$venv"
 fi
 echo "cglp: installing cglp_ros and its dependencies into $venv from $source_of_versions" >&2
-# sync: the venv holds exactly the lock (stale packages of an older lock go);
-# then the package itself, editable and without touching the pinned versions.
-"$uv" pip sync --quiet --python "$venv/bin/python" "$requirements"
+# install, not sync: the ROS wheels carry egg-info metadata of the packages
+# inside them (rclpy 7.1.5 inside ros-rclpy 7.1.6), which sync takes for
+# extraneous distributions and deletes, files and all.  Then the package
+# itself, editable and without touching the pinned versions.
+"$uv" pip install --quiet --python "$venv/bin/python" -r "$requirements"
 [ "$requirements" = "$lock" ] || rm -f "$requirements"
 "$uv" pip install --quiet --python "$venv/bin/python" --no-deps -e "$here"
 "$uv" pip install --quiet --python "$venv/bin/python" pip   # for users who pip install more

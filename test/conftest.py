@@ -15,9 +15,11 @@
 """
 Test configuration: keep DDS on this machine and give each test a domain no other run uses.
 
-``ROS_DOMAIN_ID`` set (a CI job, a developer): every test uses it.  Not set:
-each test takes a free domain (:mod:`ros_domains`: a lock file per domain plus
-a look at the DDS discovery port), so parallel test processes never meet.
+``ROS_DOMAIN_ID`` set (a CI job, a developer): every test uses it.  Not set,
+or the suite runs in parallel (pytest-xdist workers, which one domain cannot
+keep apart): each test takes a free domain (:mod:`ros_domains`: a lock file
+per domain plus a look at the DDS discovery port), so test processes never
+meet, and no test meets the participants an earlier test is still closing.
 """
 from __future__ import annotations
 
@@ -33,8 +35,12 @@ import pytest  # noqa: E402
 from ros_domains import take_domain  # noqa: E402  (pytest puts test/ on sys.path)
 
 #: The user's choice, read once: the fixture below exports a domain per test.
+#: An xdist worker (PYTEST_XDIST_WORKER is set before conftest is imported)
+#: takes free domains instead: workers sharing one domain would see each
+#: other's topics.
 _CHOSEN = {'ROS_DOMAIN_ID': os.environ['ROS_DOMAIN_ID']} \
-    if os.environ.get('ROS_DOMAIN_ID', '').strip() else {}
+    if os.environ.get('ROS_DOMAIN_ID', '').strip() \
+    and 'PYTEST_XDIST_WORKER' not in os.environ else {}
 # Code that reads the variable outside a test (e.g. run_lockstep's default) gets a
 # domain held for the whole session.
 _SESSION = take_domain(_CHOSEN, start=os.getpid())

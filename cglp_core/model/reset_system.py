@@ -245,8 +245,13 @@ class ResetController:
     def linear_tail(self):
         """Product of the linear blocks (unity gain when there are none)."""
         import control
-        tail = control.ss([], [], [], [[1.0]])
-        for block in self.linear_blocks:
+        if not self.linear_blocks:
+            return control.ss([], [], [], [[1.0]])
+        # Fold from the first block: a static unity start would be one more
+        # memoryless StateSpace, which python-control builds by setting
+        # ndarray.shape (deprecated from numpy 2.5).
+        tail = self.linear_blocks[0]
+        for block in self.linear_blocks[1:]:
             tail = control.series(tail, block)
         return tail
 

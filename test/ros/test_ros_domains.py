@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The test domain chooser: honours ROS_DOMAIN_ID, else never hands out a domain in use."""
+"""The test domain chooser: ROS_DOMAIN_ID in one process, else a domain nobody uses."""
 from __future__ import annotations
 
 import os
@@ -84,13 +84,22 @@ def test_fixture_domain(ros_domain_id):
         assert ros_domain_id == int(expected)
 
 
-@pytest.mark.parametrize('domain_env', ['42', None])
-def test_conftest_honours_ros_domain_id_else_takes_a_free_one(domain_env):
-    env = {k: v for k, v in os.environ.items() if k not in ('ROS_DOMAIN_ID',
-                                                            'ROS_AUTOMATIC_DISCOVERY_RANGE')}
-    env['CGLP_EXPECT_DOMAIN'] = domain_env or 'free'
+@pytest.mark.parametrize('domain_env, xdist_worker, expected', [
+    ('42', None, '42'),
+    (None, None, 'free'),
+    # parallel workers cannot share the one domain: each test takes a free one
+    ('42', 'gw1', 'free'),
+])
+def test_conftest_honours_ros_domain_id_else_takes_a_free_one(domain_env, xdist_worker,
+                                                              expected):
+    env = {k: v for k, v in os.environ.items()
+           if k not in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')
+           and not k.startswith('PYTEST_XDIST')}
+    env['CGLP_EXPECT_DOMAIN'] = expected
     if domain_env is not None:
         env['ROS_DOMAIN_ID'] = domain_env
+    if xdist_worker is not None:
+        env['PYTEST_XDIST_WORKER'] = xdist_worker
     res = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider',
                           f'{HERE / "test_ros_domains.py"}::test_fixture_domain'],
                          cwd=HERE.parents[1], env=env, capture_output=True, text=True, timeout=120)
