@@ -68,7 +68,10 @@ class LockstepResult:
     samples : int
         Samples closed by the controller (errors received).
     e : ndarray
-        Error e_k = r_k - y_k (m) for k = 0 .. samples-1, from ``cglp/error``.
+        Error e_k = r_k - y_k (m) from ``cglp/error``, indexed by the sample
+        index k, for k = 0 up to the newest k received: k = 0 .. samples-1 in
+        lockstep; in realtime mode NaN where no error arrived for k (the
+        samples before the controller's first, and the ones it missed).
     wall_s : float
         Wall time of the loop (stage start to last error), s.
     bag : Path or None
@@ -199,6 +202,7 @@ class _Monitor:
         self.u = np.full(max(n, 1), np.nan)
         self.count = 0
         self.last_k = -1
+        self.k_max = -1                  # newest index received (realtime may skip some)
         self.t_last = time.monotonic()
         self.diagnostics: dict = {}
         self.messages: list = []
@@ -211,6 +215,8 @@ class _Monitor:
                 e[k] = pos[0]
             self.count += 1
             self.last_k = k
+            if k > self.k_max:
+                self.k_max = k
             self.t_last = time.monotonic()
 
         def on_command(raw):
@@ -491,9 +497,13 @@ def _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
         samples = mon.count
         if bring.recorder is not None:
             bring.recorder.recorder.close()
-        return LockstepResult(samples=samples, e=mon.e[:samples].copy(), wall_s=wall,
+        # by index up to the newest k: in realtime mode the closed samples need
+        # not start at 0 nor be contiguous, so the first `samples` entries would
+        # miss them
+        n_k = min(max(mon.k_max + 1, samples), mon.e.size)
+        return LockstepResult(samples=samples, e=mon.e[:n_k].copy(), wall_s=wall,
                               bag=Path(bag_path) if bag_path is not None else None,
-                              u=mon.u[:samples].copy(),
+                              u=mon.u[:n_k].copy(),
                               controller_state=bring.controller.state_label,
                               diagnostics=dict(mon.diagnostics), messages=list(mon.messages),
                               final_status=_final_status(bring))

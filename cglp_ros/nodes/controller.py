@@ -712,7 +712,12 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                 'saturation_time_s': sat / self.fs,
                 'saturation_fraction': (sat - s0) / dn if dn > 0 else 0.0,
                 'latency_p50_us': p50, 'latency_p99_us': p99,
-                'buffered_references': st['buffered_references']}
+                'buffered_references': st['buffered_references'],
+                # the subscriptions this node's outputs reach, as its own DDS
+                # participant sees them (the stage's and a recorder's), so that a
+                # peer can tell when the loop's outputs have listeners here
+                'command_subscribers': self.command_pub.get_subscription_count(),
+                'error_subscribers': self.error_pub.get_subscription_count()}
         vals.update(loop.counts)
         self._window = (samples, resets, sat)
         return vals

@@ -178,15 +178,33 @@ def test_launched_processes_of_an_axis_end_with_the_run(monkeypatch, ros_context
     executor.add_node(node)
     log = open(tmp_path / 'nodes.log', 'w')
     procs = {}
+
+    def start(name):
+        extra = tmp_path / f'{name}.yaml'
+        extra.write_text(yaml.safe_dump(overrides[name]))
+        procs[name] = subprocess.Popen(
+            [sys.executable, '-m', modules[name], '--ros-args', '-r', f'__ns:={namespace}',
+             '--params-file', str(ROOT / 'config' / 'cglp.yaml'), '--params-file',
+             str(extra)], cwd=ROOT, env=dict(os.environ), stdout=log,
+            stderr=subprocess.STDOUT)
+
+    def controller_reaches_the_monitor() -> bool:
+        # the controller's own view of its outputs' subscriptions (its
+        # diagnostics): seeing its publishers from here is one-sided, and a first
+        # error published before the controller has matched this monitor is lost
+        values = mon.diagnostics.get(f'{namespace}/controller: control loop', (0, '', {}))[2]
+        return min(int(values.get('error_subscribers', 0)),
+                   int(values.get('command_subscribers', 0))) >= 1
+
     try:
-        for name, module in modules.items():
-            extra = tmp_path / f'{name}.yaml'
-            extra.write_text(yaml.safe_dump(overrides[name]))
-            procs[name] = subprocess.Popen(
-                [sys.executable, '-m', module, '--ros-args', '-r', f'__ns:={namespace}',
-                 '--params-file', str(ROOT / 'config' / 'cglp.yaml'), '--params-file',
-                 str(extra)], cwd=ROOT, env=dict(os.environ), stdout=log,
-                stderr=subprocess.STDOUT)
+        start('controller')
+        start('trajectory')
+        deadline = time.monotonic() + 120
+        while not controller_reaches_the_monitor() and time.monotonic() < deadline:
+            assert procs['controller'].poll() is None, (tmp_path / 'nodes.log').read_text()
+            executor.spin_once(timeout_sec=0.1)
+        assert controller_reaches_the_monitor(), (tmp_path / 'nodes.log').read_text()[-3000:]
+        start('stage_sim')
         deadline = time.monotonic() + 180
         while procs['controller'].poll() is None and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)

@@ -114,6 +114,8 @@ def test_realtime_mode_reports_timing(ros_domain_id):
     # the closed share and the error are reported (their values are the machine's)
     closed_share = loop['samples'] / samples
     e = res.e[np.isfinite(res.e)]
+    # each closed sample's error sits at its own index k (realtime: not from 0)
+    assert e.size == res.samples
     e_rms = float(np.sqrt(np.mean(e ** 2)))
     assert 0 < closed_share <= 1 and np.isfinite(e_rms)
     assert int(ctrl['samples']) <= loop['samples']       # the last diagnostics: a period old
