@@ -21,7 +21,8 @@
 #   CGLP_FLAKE_LOAD=0 bash scripts/flake_hunt.sh 3     # without the load
 #
 # The tests chosen: everything marked `ros` (real DDS, several processes) and
-# the real-time runner's tests (threads against a clock).  Each run writes a
+# the tests with threads against a clock (the real-time runner, the runtime
+# controller's background redesign, the sample loop's locking).  Each run writes a
 # JUnit XML file under $CGLP_FLAKE_DIR (default runs/flake_hunt/<time>), so the
 # table can be rebuilt: python scripts/flake_table.py DIR.
 set -euo pipefail
@@ -47,13 +48,17 @@ if [ "${CGLP_FLAKE_LOAD:-1}" != 0 ]; then
   echo "cglp: CPU load: 2 busy processes (${load_pids[*]})" >&2
 fi
 selection=(-m "ros" test)
-timing=(test/sim/test_rt_runner.py)
+timing=(test/sim/test_rt_runner.py test/core/test_runtime.py test/core/test_sample_loop.py)
+# the same workers as scripts/test.sh, so that the hunt sees what CI sees
+workers="${CGLP_TEST_WORKERS:-2}"
+parallel=()
+[ "$workers" != 0 ] && parallel=(-n "$workers" --dist loadfile)
 for i in $(seq 1 "$runs"); do
   echo "cglp: flake hunt run $i of $runs" >&2
   set +e
-  python -m pytest -q -p no:cacheprovider "${CGLP_FLAKE_PYTEST_ARGS[@]:-}" \
+  python -m pytest -q -p no:cacheprovider "${parallel[@]}" \
     --junitxml="$out/run$i-ros.xml" "${selection[@]}" "$@" > "$out/run$i-ros.log" 2>&1
-  python -m pytest -q -p no:cacheprovider \
+  python -m pytest -q -p no:cacheprovider "${parallel[@]}" \
     --junitxml="$out/run$i-timing.xml" "${timing[@]}" "$@" > "$out/run$i-timing.log" 2>&1
   set -e
   tail -n 1 "$out/run$i-ros.log" "$out/run$i-timing.log" >&2

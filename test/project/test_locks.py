@@ -79,7 +79,7 @@ def mismatches(requirements, pins: dict[str, Version], python: str) -> list[str]
         if name not in pins:
             out.append(f'{req.name}: required by setup.py ({req}) but not in the lock')
         elif pins[name] not in req.specifier:
-            out.append(f'{req.name}: the lock pins {pins[name]}, outside setup.py\'s '
+            out.append(f"{req.name}: the lock pins {pins[name]}, outside setup.py's "
                        f'range {req.specifier}')
     return out
 

@@ -33,6 +33,7 @@ KEYS = {
     'numba': 'python3-numba', 'yaml': 'python3-yaml', 'control': 'python-control-pip',
     'cvxpy': 'python3-cvxpy-pip', 'rosbags': 'python3-rosbags-pip',
     'pytest': 'python3-pytest', 'hypothesis': 'python3-hypothesis',
+    'packaging': 'python3-packaging',
     'ament_flake8': 'ament_flake8', 'ament_pep257': 'ament_pep257',
     # dependencies of a declared key, used directly: covered by that key
     'ruamel': 'python3-rosbags-pip', 'lz4': 'python3-rosbags-pip',
@@ -41,7 +42,7 @@ KEYS = {
 }
 #: Imports with no rosdep key at all, and why that is acceptable.
 WITHOUT_KEY = {'optuna': 'only cglp tune imports it; the README says to pip install it'}
-TEST_ONLY = {'pytest', 'hypothesis', 'ament_flake8', 'ament_pep257'}
+TEST_ONLY = {'pytest', 'hypothesis', 'packaging', 'ament_flake8', 'ament_pep257'}
 # test helpers of our own, imported by the tests by file name
 LOCAL_TEST_MODULES = {p.stem for p in (ROOT / 'test').glob('*.py')}
 
