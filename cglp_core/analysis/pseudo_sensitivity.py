@@ -62,7 +62,7 @@ import numbers
 
 from cglp_core.analysis.loop import plant_response
 from cglp_core.errors import DesignError, InputError, ParameterError
-from cglp_core.model.describing_function import harmonics
+from cglp_core.model.describing_function import shaped_harmonics
 from cglp_core.model.reset_system import as_state_space, ResetController, ResetSystem
 import numpy as np
 
@@ -335,6 +335,9 @@ class PseudoSensitivity:
         Sensitivity of the base linear loop at ``w``, ``S_bl(j w)``.
     rtol : float
         The convergence tolerance on ``S_inf``.
+    trigger_n : ndarray of complex or None
+        The reset-trigger shaping filter at the harmonics, ``C_s(j n w)``,
+        shaped as ``s_n`` (None without a filter: ``C_s = 1``).
 
     """
 
@@ -346,6 +349,7 @@ class PseudoSensitivity:
     n_harmonics: np.ndarray
     s_linear: np.ndarray
     rtol: float
+    trigger_n: np.ndarray | None = None
 
     @property
     def s1(self) -> np.ndarray:
@@ -367,9 +371,10 @@ class PseudoSensitivity:
                 for n, s in zip(self.orders[:used], self.s_n[index, :used])]
 
 
-def _loop_harmonics(controller: ResetController, plant, w: np.ndarray, orders: np.ndarray):
+def _loop_harmonics(controller: ResetController, plant, w: np.ndarray, orders: np.ndarray,
+                    trigger_phase=None):
     """``S_n`` factors for ``orders``: ``(L_n, S_bl(j n w))``, shape ``(len(w), len(orders))``."""
-    h = harmonics(controller, w, tuple(int(n) for n in orders))
+    h = shaped_harmonics(controller, w, tuple(int(n) for n in orders), trigger_phase)
     nw = w[:, None] * orders[None, :]
     p = plant_frequency_response(plant, nw)
     loop_n = np.stack([h[int(n)] for n in orders], axis=1) * p
@@ -379,7 +384,7 @@ def _loop_harmonics(controller: ResetController, plant, w: np.ndarray, orders: n
 
 def pseudo_sensitivity(controller, plant, w, rtol: float = DEFAULT_RTOL,
                        n_harmonics: int | None = None, max_harmonics: int = MAX_HARMONICS,
-                       check_stability: bool = True) -> PseudoSensitivity:
+                       check_stability: bool = True, trigger_filter=None) -> PseudoSensitivity:
     """
     Closed-loop harmonics ``S_n``, ``S_inf`` and ``sigma_2`` of a reset loop (SPEC section 6).
 
@@ -405,6 +410,13 @@ def pseudo_sensitivity(controller, plant, w, rtol: float = DEFAULT_RTOL,
         converged by then raises.
     check_stability : bool
         Refuse when the base linear loop is unstable (default True).
+    trigger_filter : callable or None
+        Shaping filter ``C_s`` of the reset trigger: a function of ``w``
+        (rad/s) returning ``C_s(jw)`` (e.g. the kernel's trigger filter,
+        :func:`cglp_core.model.trigger_filter.trigger_filter_response`).  The
+        harmonics ``H_n`` are then the shaping-filter HOSIDF
+        (:func:`cglp_core.model.describing_function.shaped_harmonics`); the
+        loop equations are unchanged.  None: resets on ``e`` itself.
 
     Returns
     -------
@@ -435,7 +447,13 @@ def pseudo_sensitivity(controller, plant, w, rtol: float = DEFAULT_RTOL,
         while counts[-1] < max_harmonics:
             counts.append(min(2 * counts[-1], max_harmonics))
 
-    loop_1, _ = _loop_harmonics(ctrl, plant, w, np.array([1]))
+    phase = None
+    if trigger_filter is not None:
+        c_s = np.asarray(trigger_filter(w), dtype=complex).reshape(w.shape)
+        if not np.all(np.isfinite(c_s)) or np.any(c_s == 0):
+            raise ParameterError('trigger_filter: C_s(jw) must be finite and non-zero')
+        phase = np.angle(c_s)
+    loop_1, _ = _loop_harmonics(ctrl, plant, w, np.array([1]), phase)
     s1 = 1.0 / (1.0 + loop_1[:, 0])
     unit = np.exp(1j * np.angle(s1))
     columns = [s1[:, None]]
@@ -447,7 +465,7 @@ def pseudo_sensitivity(controller, plant, w, rtol: float = DEFAULT_RTOL,
     for count in counts:
         orders_new = _odd_orders(count)[have:]
         if orders_new.size:
-            loop_n, s_bl = _loop_harmonics(ctrl, plant, w, orders_new)
+            loop_n, s_bl = _loop_harmonics(ctrl, plant, w, orders_new, phase)
             # S_n = -L_n S_bl(jnw) |S_1| exp(j n angle S_1)
             columns.append(-loop_n * s_bl * np.abs(s1)[:, None] * unit[:, None] ** orders_new)
             have = count
@@ -477,5 +495,10 @@ def pseudo_sensitivity(controller, plant, w, rtol: float = DEFAULT_RTOL,
     s1_abs = np.abs(s1)
     sigma2 = (np.sqrt(np.sum(np.abs(s_all) ** 2, axis=1)) - s1_abs) / s1_abs
     s_linear = 1.0 / (1.0 + ctrl.linear_response(w) * plant_frequency_response(plant, w))
+    trigger_n = None
+    if trigger_filter is not None:
+        nw = w[:, None] * orders[None, :]
+        trigger_n = np.asarray(trigger_filter(nw.reshape(-1)), dtype=complex).reshape(nw.shape)
     return PseudoSensitivity(w=w, orders=orders, s_n=s_all, s_inf=s_inf, sigma2=sigma2,
-                             n_harmonics=used, s_linear=s_linear, rtol=float(rtol))
+                             n_harmonics=used, s_linear=s_linear, rtol=float(rtol),
+                             trigger_n=trigger_n)

@@ -24,6 +24,19 @@ has the first harmonic::
 
 and, for odd ``n >= 3``, ``H_n(w) = C (j n w I - A)^-1 j Theta(w) B``; even
 harmonics vanish.  All functions are vectorised over frequency.
+
+With a shaping filter ``C_s`` in the reset-trigger path (the element resets
+when ``C_s e`` crosses zero, SPEC section 9) only the filter's phase at the
+input frequency enters, ``phi = -angle C_s(jw)``.  With
+``Lambda = w^2 I + A^2``, ``Delta = I + E``, ``Delta_rho = I + A_rho E``::
+
+    Z0      = (w cos(phi) I + A sin(phi)) Lambda^-1 B
+    K       = Delta (I - Delta_rho^-1 A_rho Delta) Z0
+    Theta_n = (-2 j w / pi) exp(-j n phi) K
+    H_1     = C (A - j w I)^-1 Theta_1 + C (jw I - A)^-1 B + D
+    H_n     = C (A - j n w I)^-1 Theta_n                 (odd n >= 3)
+
+(:func:`shaped_harmonics`); at ``phi = 0`` these are the harmonics above.
 """
 from __future__ import annotations
 
@@ -32,7 +45,8 @@ from cglp_core.model.reset_system import ResetController, ResetSystem
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ['theta', 'describing_function', 'hosidf', 'harmonics', 'frequency_response']
+__all__ = ['theta', 'describing_function', 'hosidf', 'harmonics', 'shaped_harmonics',
+           'frequency_response']
 
 
 def _expm_stack(M: np.ndarray) -> np.ndarray:
@@ -152,6 +166,73 @@ def harmonics(sys, w, ns=(1, 3, 5)) -> dict[int, np.ndarray]:
             out[n] = np.zeros(w.shape, dtype=complex)
             continue
         h = _harmonic(reset, w, n, th)
+        if tail is not None:
+            h = h * tail(n * w)
+        out[n] = h
+    return out
+
+
+def _shaped_kernel(reset: ResetSystem, w: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """``K(w)`` of the shaping-filter HOSIDF (module notes), shape ``(len(w), n, 1)``."""
+    size = reset.n_states
+    eye = np.eye(size)
+    A = reset.A
+    E = _expm_stack(np.pi * A[None, :, :] / w[:, None, None])
+    delta = eye + E
+    delta_rho = eye + reset.A_rho @ E
+    lam = w[:, None, None] ** 2 * eye + A @ A
+    z0 = (w[:, None, None] * np.cos(phi)[:, None, None] * eye
+          + np.sin(phi)[:, None, None] * A) @ np.linalg.solve(lam, reset.B)
+    inner = eye - np.linalg.solve(delta_rho, reset.A_rho @ delta)
+    return delta @ inner @ z0
+
+
+def shaped_harmonics(sys, w, ns=(1, 3, 5), trigger_phase=None) -> dict[int, np.ndarray]:
+    """
+    Harmonics of a reset element whose resets follow a shaped copy of its input.
+
+    Parameters
+    ----------
+    sys : ResetSystem or ResetController
+        As :func:`harmonics`; the linear tail multiplies each harmonic at ``n w``.
+    w : array_like
+        Input frequencies, rad/s (> 0).
+    ns : sequence of int
+        Harmonic numbers (>= 1).
+    trigger_phase : array_like or None
+        ``angle C_s(jw)`` of the trigger filter at ``w``, rad (``phi`` is its
+        negative).  None or all zeros gives :func:`harmonics` exactly.
+
+    Returns
+    -------
+    dict ``{n: complex array}``
+
+    """
+    w = _frequencies(w)
+    if trigger_phase is None:
+        return harmonics(sys, w, ns)
+    phi = -np.broadcast_to(np.asarray(trigger_phase, dtype=float), w.shape)
+    if not np.all(np.isfinite(phi)):
+        raise ParameterError('trigger_phase must be finite angles (rad)')
+    orders = []
+    for n in ns:
+        if isinstance(n, bool) or int(n) != n or n < 1:
+            raise ParameterError(f'harmonic n must be an integer >= 1, got {n}')
+        orders.append(int(n))
+    reset, tail = _reset_part(sys)
+    size = reset.n_states
+    eye = np.eye(size)
+    kernel = _shaped_kernel(reset, w, phi)
+    out = {}
+    for n in orders:
+        if n % 2 == 0:
+            out[n] = np.zeros(w.shape, dtype=complex)
+            continue
+        theta_n = (-2j * w / np.pi * np.exp(-1j * n * phi))[:, None, None] * kernel
+        x = np.linalg.solve(reset.A - 1j * n * w[:, None, None] * eye, theta_n)
+        h = (reset.C @ x)[:, 0, 0]
+        if n == 1:
+            h = h + reset.linear_response(w)
         if tail is not None:
             h = h * tail(n * w)
         out[n] = h

@@ -28,6 +28,16 @@ the model (every plant evaluation goes through
 the base loop's stability is the Nyquist criterion on the data).  The
 harmonics above the last measured frequency come from the extrapolated
 asymptote, and the output says from which frequency on.
+
+``--reset-filter-hz F`` predicts with the kernel's trigger filter as the
+shaping filter ``C_s`` of the reset trigger (the HOSIDF with a shaping
+filter, :func:`cglp_core.model.describing_function.shaped_harmonics`;
+``C_s`` is :func:`cglp_core.model.trigger_filter.trigger_filter_response` at
+10 kHz), and ``--validate`` simulates the kernel with that filter.  Every row
+carries the reset events predicted from the reset-trigger signal ``q(t)``
+(:mod:`cglp_core.analysis.reset_events`): ``resets_per_period``,
+``sigma_t_pct``, ``sigma_d_pct``; with ``--validate`` the simulated count
+sits beside them in ``validation``.
 """
 from __future__ import annotations
 
@@ -105,11 +115,15 @@ def prediction_rows(design, freqs_hz, validate: bool = False, variant: dict | No
     (the prediction itself assumes zero-crossing resets).
     """
     from cglp_core.analysis.pseudo_sensitivity import pseudo_sensitivity
+    from cglp_core.analysis.reset_events import reset_event_metrics
     from cglp_core.model.plant import stage_model
     import numpy as np
     freqs = np.asarray(freqs_hz, dtype=float)
-    ps = pseudo_sensitivity(design, stage_model() if plant is None else plant,
-                            2 * np.pi * freqs)
+    plant = stage_model() if plant is None else plant
+    trigger = trigger_filter_of(variant)
+    ps = pseudo_sensitivity(design, plant, 2 * np.pi * freqs, trigger_filter=trigger)
+    events = reset_event_metrics(design, plant, 2 * np.pi * freqs, trigger_filter=trigger,
+                                 check_stability=False)
     rows = []
     for i, f in enumerate(freqs):
         s1 = ps.s1[i]
@@ -118,6 +132,8 @@ def prediction_rows(design, freqs_hz, validate: bool = False, variant: dict | No
                      's_inf': float(ps.s_inf[i]), 'sigma2': float(ps.sigma2[i]),
                      's_linear_abs': float(abs(ps.s_linear[i])),
                      'n_harmonics': int(ps.n_harmonics[i]),
+                     **events[i].to_dict(),
+                     'reset_filter_hz': (variant or {}).get('reset_filter_hz') or None,
                      'harmonics': ps.harmonic_rows(i)})
     if validate:
         from cglp_ros.lab.predict_validate import validate_prediction
@@ -125,6 +141,19 @@ def prediction_rows(design, freqs_hz, validate: bool = False, variant: dict | No
         for row, check in zip(rows, checks):
             row['validation'] = {k: v for k, v in check.items() if k != 'freq_hz'}
     return _clean(rows)
+
+
+def trigger_filter_of(variant: dict | None):
+    """``C_s`` of the kernel's trigger filter for ``variant['reset_filter_hz']`` (None if off)."""
+    f_hz = float((variant or {}).get('reset_filter_hz') or 0.0)
+    if f_hz == 0.0:
+        return None
+    from cglp_core.model.trigger_filter import check_trigger_filter, trigger_filter_response
+    check_trigger_filter(f_hz, VALIDATE_FS)
+
+    def c_s(w):
+        return trigger_filter_response(f_hz, VALIDATE_FS, w)
+    return c_s
 
 
 def _plot(rows, path: str, title: str, validate: bool) -> Path:
@@ -166,16 +195,19 @@ def _table(rows, validate: bool, design) -> str:
     counts = sorted({r['n_harmonics'] for r in rows})
     lines = [f'{design.controller.name}, gamma = {design.gamma:g}: odd harmonics used per '
              f'frequency (S_inf converged to 0.1 %): {", ".join(map(str, counts))}']
-    head = f'{"freq_hz":>8} {"|S_1|":>10} {"phase_deg":>9} {"S_inf":>10} {"sigma2":>8} {"N":>4}'
+    head = (f'{"freq_hz":>8} {"|S_1|":>10} {"phase_deg":>9} {"S_inf":>10} {"sigma2":>8} {"N":>4}'
+            f' {"resets":>6} {"sig_t%":>6} {"sig_d%":>6}')
     if validate:
-        head += f' {"sim":>10} {"pred/sim-1":>10} {"resets":>6} {"shift_w":>7}  valid'
+        head += f' {"sim":>10} {"pred/sim-1":>10} {"sim_rs":>6} {"shift_w":>7}  valid'
     lines.append(head)
 
     def fmt(value, spec):
         return 'n/a' if value is None else format(value, spec)
     for r in rows:
         line = (f'{r["freq_hz"]:>8.3g} {r["s1_abs"]:>10.4g} {r["s1_phase_deg"]:>9.2f} '
-                f'{r["s_inf"]:>10.4g} {r["sigma2"]:>8.4f} {r["n_harmonics"]:>4d}')
+                f'{r["s_inf"]:>10.4g} {r["sigma2"]:>8.4f} {r["n_harmonics"]:>4d} '
+                f'{fmt(r["resets_per_period"], "d"):>6} {fmt(r["sigma_t_pct"], ".2f"):>6} '
+                f'{fmt(r["sigma_d_pct"], ".1f"):>6}')
         if validate:
             v = r['validation']
             line += (f' {fmt(v["sim_s_inf"], ".4g"):>10} {fmt(v["rel_error"], "+.2%"):>10} '
@@ -201,11 +233,21 @@ def run(args) -> int:
     from cglp_ros.cli.errors import CliError
     import numpy as np
     _check_frequencies(args.freq_hz, args.validate)
-    variant = sorted(P.given_flags(args) & {'--' + n.replace('_', '-') for n in RESET_VARIANT})
+    given = P.given_flags(args)
+    variant = sorted(given & {'--' + n.replace('_', '-') for n in RESET_VARIANT
+                              if n != 'reset_filter_hz'})
     if variant and not args.validate:
         raise CliError(f'{variant[0]} does not apply without --validate (the prediction '
-                       'assumes zero-crossing resets; only the validating simulation has a '
-                       'reset variant)')
+                       'assumes zero-crossing resets or the trigger filter; only the validating '
+                       'simulation has a reset band or time regularisation)')
+    if '--reset-filter-hz' in given:
+        if args.element == 'linear':
+            raise CliError('--reset-filter-hz does not apply to linear (the linear PID never '
+                           'resets, so there is no reset trigger to filter)')
+        if not args.reset_filter_hz < VALIDATE_FS / 2:
+            raise CliError(f'--reset-filter-hz must be 0 (off) or lie in (0, '
+                           f'{VALIDATE_FS / 2:g}) Hz, below Nyquist of the {VALIDATE_FS:g} Hz '
+                           f'kernel, got {args.reset_filter_hz:g}')
     from cglp_ros.cli.common import plant_frf_report, plant_from_args
     plant = plant_from_args(args)
     if plant is not None and args.validate:

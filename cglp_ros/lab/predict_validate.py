@@ -67,6 +67,13 @@ enough, whatever the mean shift says.  So ``valid`` also needs
 4 % has sigma_2 <= 0.035 (CgLp-GFORE gamma 0 at 25 Hz), and every row
 above it but that one was already flagged.
 
+With the trigger filter (``reset_filter_hz``) the kernel resets where the
+filtered error ``z = C_s e`` crosses zero, so the crossings the resets are
+measured from are those of the first harmonic of ``z`` (the first harmonic
+of ``e`` turned by ``angle C_s(jw)``), and the prediction beside it is the
+shaping-filter one (:func:`cglp_core.analysis.pseudo_sensitivity.pseudo_sensitivity`
+with ``trigger_filter``).
+
 This module needs ``stage_sim``, so it sits above ``cglp_core`` (which never
 imports the emulator); it does not need ROS.
 """
@@ -320,6 +327,9 @@ def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
     # Zero crossings of the first harmonic c sin(w t) + ...: w t + angle(c) = m pi.
     c = _first_harmonic(e[window], t[window], w)
     phi = np.angle(c)
+    c_s = _trigger_filter(variant, fs)
+    if c_s is not None:      # the kernel resets on z = C_s e: its first harmonic's crossings
+        phi += float(np.angle(c_s(np.array([w]))[0]))
 
     def phase_of(sample):
         """First-harmonic phase (rad) at a sample; its zero crossings are at m pi."""
@@ -375,6 +385,18 @@ def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
                           valid=not reasons, reason='; '.join(reasons))
 
 
+def _trigger_filter(variant: dict, fs: float):
+    """``C_s(w)`` of the kernel's trigger filter in ``variant`` (None when off)."""
+    f_hz = float(variant.get('reset_filter_hz') or 0.0)
+    if f_hz == 0.0:
+        return None
+    from cglp_core.model.trigger_filter import trigger_filter_response
+
+    def c_s(w):
+        return trigger_filter_response(f_hz, fs, w)
+    return c_s
+
+
 def validate_prediction(design, freq_hz, fs: float = 10e3, amplitude: float = 1e-4,
                         stage: str = 'nominal', backend: str = 'auto',
                         **variant) -> list[dict]:
@@ -417,7 +439,8 @@ def validate_prediction(design, freq_hz, fs: float = 10e3, amplitude: float = 1e
         checks.append(_analyse(design, run, fs, amplitude))
     from cglp_core.model.plant import stage_model
     sim_freqs = np.array([c.sim_freq_hz for c in checks])
-    prediction = pseudo_sensitivity(design, stage_model(), 2 * np.pi * sim_freqs)
+    prediction = pseudo_sensitivity(design, stage_model(), 2 * np.pi * sim_freqs,
+                                    trigger_filter=_trigger_filter(variant, fs))
     rows = []
     for f, check, pred, sigma2 in zip(freqs, checks, prediction.s_inf, prediction.sigma2):
         row = {'freq_hz': float(f), **check.to_dict(), 'pred_s_inf': float(pred)}
