@@ -36,7 +36,16 @@ is moved into ``C_par``, so ``R`` stays strictly proper.
 
 For a reset element of higher order (GSORE, the second-order CgLp) the
 condition does not apply and the answer is "not applicable" with that
-reason, never "not certified".
+reason, never "not certified".  The condition is one on a loop whose base
+linear system (every ``A_rho = I``) is stable; an unstable base loop gives
+the verdict 'base_unstable' (checked as
+:func:`cglp_core.analysis.pseudo_sensitivity.base_loop_is_stable` checks it:
+poles for a model, the Nyquist criterion for FRF data of a stable plant), and
+the angles are still reported.
+
+When an extreme of theta_N lies at an end of the band (e.g. the reset
+integrator's angle tends to 180 deg towards Nyquist), the verdict can change
+with the band, and a note says so.
 
 Grids
 -----
@@ -54,7 +63,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 
-from cglp_core.analysis.pseudo_sensitivity import as_reset_controller, plant_frequency_response
+from cglp_core.analysis.pseudo_sensitivity import (
+    as_reset_controller,
+    base_loop_is_stable,
+    plant_frequency_response,
+)
 from cglp_core.errors import ParameterError
 from cglp_core.model.frf_data import as_frf_data
 import numpy as np
@@ -160,6 +173,8 @@ class ThetaNResult:
         Model grid: step, the finer step and the change of min/max it gave.
     notes : list of str
         Bands where FRF data are too coarse, and other caveats.
+    base_stable : bool or None
+        Whether the base linear loop is stable (None when not applicable).
 
     """
 
@@ -177,18 +192,23 @@ class ThetaNResult:
     grid_check: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
 
+    base_stable: bool | None = None
+
     @property
     def verdict(self) -> str:
-        """'certified', 'not_certified' or 'not_applicable'."""
+        """'certified', 'not_certified', 'base_unstable' or 'not_applicable'."""
         if not self.applicable:
             return 'not_applicable'
+        if self.base_stable is False:
+            return 'base_unstable'
         return 'certified' if self.certified else 'not_certified'
 
     def summary(self) -> str:
         """One line for a CLI table."""
         if not self.applicable:
             return f'theta_N: not applicable: {self.reason}'
-        word = 'certified' if self.certified else 'not certified (the test is only sufficient)'
+        word = {'certified': 'certified', 'base_unstable': 'base linear loop unstable',
+                'not_certified': 'not certified (the test is only sufficient)'}[self.verdict]
         lo, hi = self.band_hz
         return (f'theta_N: {word} on {lo:g}-{hi:g} Hz ({self.grid}); min {self.min_deg:.2f} '
                 f'deg, max {self.max_deg:.2f} deg, spread {self.spread_deg:.2f} deg')
@@ -198,12 +218,13 @@ class ThetaNResult:
         JSON-friendly dict.
 
         ``curve`` is a list of ``{freq_hz, theta_deg}``; ``max_points`` thins it
-        evenly (the extremes are always kept) for a compact output.
+        to about that many points spread evenly in log frequency (the extremes
+        are always kept) for a compact output.
         """
         out = {'applicable': self.applicable, 'verdict': self.verdict,
                'certified': self.certified, 'reason': self.reason,
                'min_deg': self.min_deg, 'max_deg': self.max_deg,
-               'spread_deg': self.spread_deg,
+               'spread_deg': self.spread_deg, 'base_stable': self.base_stable,
                'band': None if self.band_hz is None else
                {'f_min_hz': float(self.band_hz[0]), 'f_max_hz': float(self.band_hz[1]),
                 'source': self.source},
@@ -211,11 +232,14 @@ class ThetaNResult:
         if curve:
             idx = np.arange(self.freq_hz.size)
             if max_points is not None and idx.size > max_points:
-                keep = set(np.linspace(0, idx.size - 1, max_points).round().astype(int).tolist())
-                keep.update((int(np.argmin(self.theta_deg)), int(np.argmax(self.theta_deg))))
+                targets = np.geomspace(self.freq_hz[0], self.freq_hz[-1], max_points)
+                near = np.searchsorted(self.freq_hz, targets).clip(0, idx.size - 1)
+                keep = set(near.tolist())
+                keep.update((0, idx.size - 1, int(np.argmin(self.theta_deg)),
+                             int(np.argmax(self.theta_deg))))
                 idx = np.array(sorted(keep))
-            out['curve'] = [{'freq_hz': float(self.freq_hz[i]), 'theta_deg': float(self.theta_deg[i])}
-                            for i in idx]
+            out['curve'] = [{'freq_hz': float(self.freq_hz[i]),
+                             'theta_deg': float(self.theta_deg[i])} for i in idx]
         return out
 
 
@@ -307,6 +331,7 @@ def theta_n_test(controller, plant, *, fs: float | None = 10e3, c_pre=None, c_pa
         raise ParameterError(f'fs must be a finite rate > 0 Hz, got {fs!r}')
     nyquist = 0.5 * float(fs) if fs is not None else 5e3
     frf = as_frf_data(plant)
+    base_stable = bool(base_loop_is_stable(ctrl, plant))
     notes = []
     grid_check = {}
 
@@ -345,7 +370,8 @@ def theta_n_test(controller, plant, *, fs: float | None = 10e3, c_pre=None, c_pa
             f_fine = _uniform_grid(MODEL_F_MIN_HZ, nyquist, step / 2.0)
             theta_fine = angles(f_fine)
             change = max(abs(theta_fine.min() - theta.min()), abs(theta_fine.max() - theta.max()))
-            if change < GRID_TOL_DEG or step / 2.0 < MIN_MODEL_STEP_HZ:
+            # an unstable base loop gets no verdict: its angles need no refinement
+            if change < GRID_TOL_DEG or step / 2.0 < MIN_MODEL_STEP_HZ or not base_stable:
                 break
             step, f, theta = step / 2.0, f_fine, theta_fine
         grid_check = {'step_hz': step, 'finer_step_hz': step / 2.0,
@@ -360,7 +386,16 @@ def theta_n_test(controller, plant, *, fs: float | None = 10e3, c_pre=None, c_pa
     certified, lo, hi, spread = theta_n_verdict(theta)
     band = (float(f[0]), float(f[-1]))
     where = 'the measured band' if source == 'frf' else 'the grid'
-    if certified:
+    for name, k in (('minimum', int(np.argmin(theta))), ('maximum', int(np.argmax(theta)))):
+        if f.size > 1 and k in (0, f.size - 1):
+            notes.append(f'the {name} of theta_N ({theta[k]:.2f} deg) lies at the band edge '
+                         f'{f[k]:.4g} Hz: on a wider band the verdict may change')
+    if not base_stable:
+        certified = False
+        reason = (f'base linear loop unstable: theta_N is a condition on a loop with a stable '
+                  f'base linear system, so it certifies nothing here (angles on {where} '
+                  f'{band[0]:.4g}-{band[1]:.4g} Hz: spread {spread:.2f} deg)')
+    elif certified:
         reason = (f'certified on {where} {band[0]:.4g}-{band[1]:.4g} Hz: spread {spread:.2f} deg '
                   '< 180 and every angle in one admissible sector (sufficient condition)')
     else:
@@ -370,4 +405,4 @@ def theta_n_test(controller, plant, *, fs: float | None = 10e3, c_pre=None, c_pa
     return ThetaNResult(applicable=True, reason=reason, certified=certified, min_deg=lo,
                         max_deg=hi, spread_deg=spread, freq_hz=f, theta_deg=theta,
                         band_hz=band, source=source, grid=grid, grid_check=grid_check,
-                        notes=notes)
+                        notes=notes, base_stable=base_stable)
