@@ -56,7 +56,9 @@ than :data:`GRID_TOL_DEG`; the result says which grid was used and by how
 much the finer one differed.  On FRF data it runs on the measured
 frequencies only (below Nyquist of the data's rate, if known), and names
 every band where the data are too coarse for the check
-(:func:`coarse_bands`).
+(:func:`coarse_bands`: fewer than :data:`MIN_POINTS_PER_DECADE` points per
+decade, or an extreme between two measured points, by the data's own
+interpolation at the midpoints).
 """
 from __future__ import annotations
 
@@ -74,7 +76,7 @@ import numpy as np
 
 __all__ = ['ThetaNResult', 'theta_n_angles', 'theta_n_verdict', 'theta_n_test', 'coarse_bands',
            'not_applicable_reason', 'MODEL_F_MIN_HZ', 'MODEL_STEP_HZ', 'GRID_TOL_DEG',
-           'MIN_POINTS_PER_DECADE', 'MAX_STEP_DEG']
+           'MIN_POINTS_PER_DECADE']
 
 #: Lowest frequency of the model grid, Hz.
 MODEL_F_MIN_HZ = 0.1
@@ -86,8 +88,6 @@ GRID_TOL_DEG = 0.1
 MIN_MODEL_STEP_HZ = 0.1 / 16
 #: FRF data thinner than this many points per decade are too coarse for the check.
 MIN_POINTS_PER_DECADE = 20
-#: FRF data whose theta_N moves by more than this between neighbours are too coarse, deg.
-MAX_STEP_DEG = 5.0
 
 
 def theta_n_angles(c_r, loop, c_par=0.0, c_s=1.0) -> np.ndarray:
@@ -262,24 +262,28 @@ def _evaluate(block, w, default):
     return np.asarray(block, dtype=complex)
 
 
-def coarse_bands(freq_hz, theta_deg, min_points_per_decade: float = MIN_POINTS_PER_DECADE,
-                 max_step_deg: float = MAX_STEP_DEG) -> list[tuple[float, float]]:
+def coarse_bands(freq_hz, theta_deg, theta_mid_deg=None,
+                 min_points_per_decade: float = MIN_POINTS_PER_DECADE,
+                 tol_deg: float = GRID_TOL_DEG) -> list[tuple[float, float]]:
     """
-    Bands (Hz) where a measured curve is too coarse for the theta_N check.
+    Bands (Hz) where measured data are too coarse for the theta_N check.
 
     A gap between neighbouring points is too coarse when the points are
     further apart than ``1 / min_points_per_decade`` of a decade (the data
-    cannot show a resonance there), or when theta_N moves by more than
-    ``max_step_deg`` across it (the curve is not resolved).  Touching gaps
-    are merged into one band.
+    cannot show a resonance there), or when theta_N at the gap's geometric
+    midpoint (``theta_mid_deg``, from the data's interpolation: the FRF
+    counterpart of halving the model grid) lies more than ``tol_deg`` outside
+    the range of the measured points (an extreme falls between them).
+    Touching gaps are merged into one band.
     """
     f = np.asarray(freq_hz, dtype=float)
     t = np.asarray(theta_deg, dtype=float)
     if f.size < 2:
         return [(float(f[0]), float(f[0]))] if f.size else []
-    wide = np.log10(f[1:] / f[:-1]) > 1.0 / min_points_per_decade
-    jumpy = np.abs(np.diff(t)) > max_step_deg
-    bad = wide | jumpy
+    bad = np.log10(f[1:] / f[:-1]) > 1.0 / min_points_per_decade
+    if theta_mid_deg is not None:
+        mid = np.asarray(theta_mid_deg, dtype=float)
+        bad |= (mid > t.max() + tol_deg) | (mid < t.min() - tol_deg)
     bands = []
     for i in np.flatnonzero(bad):
         lo, hi = float(f[i]), float(f[i + 1])
@@ -355,11 +359,18 @@ def theta_n_test(controller, plant, *, fs: float | None = 10e3, c_pre=None, c_pa
         theta = angles(f)
         source = 'frf'
         grid = f'the {f.size} measured frequencies of the FRF data'
-        for lo, hi in coarse_bands(f, theta):
+        theta_mid = angles(np.sqrt(f[:-1] * f[1:])) if f.size > 1 else None
+        if theta_mid is not None:
+            change = max(theta.min() - min(theta.min(), theta_mid.min()),
+                         max(theta.max(), theta_mid.max()) - theta.max())
+            grid_check = {'midpoints': 'geometric midpoints of the measured frequencies, '
+                                       'from the data\'s interpolation',
+                          'min_max_change_deg': float(change), 'tolerance_deg': GRID_TOL_DEG}
+        for lo, hi in coarse_bands(f, theta, theta_mid):
             notes.append(f'the FRF data are too coarse for the theta_N check in {lo:.4g}-{hi:.4g} '
-                         f'Hz (fewer than {MIN_POINTS_PER_DECADE} points per decade, or theta_N '
-                         f'moves by more than {MAX_STEP_DEG:g} deg between measured points): '
-                         'the verdict there rests on too few points')
+                         f'Hz (fewer than {MIN_POINTS_PER_DECADE} points per decade, or an '
+                         f'extreme of theta_N between measured points, by more than '
+                         f'{GRID_TOL_DEG:g} deg): the verdict there rests on too few points')
         notes.append(f'evaluated on the measured band {f[0]:.4g}-{f[-1]:.4g} Hz only: the '
                      'condition is certified on that band, not beyond it')
     else:

@@ -214,11 +214,14 @@ def _run_name(element: str, gamma: float, test: str) -> str:
 
 def design_all(plan: ExperimentPlan, plant=None):
     """
-    Designs (same bandwidth and margin as the reference) and their H_beta verdicts.
+    Designs (same bandwidth and margin as the reference) and their stability verdicts.
 
     ``plant``: the plant designed on (default the stage model; identified FRF
     data for ``design_on='identified'``).  H_beta needs a state-space plant, so
-    with FRF data the verdict is the model's.
+    with FRF data its verdict is the model's.  theta_N
+    (:mod:`cglp_core.analysis.theta_n`) needs FRFs only: ``theta_n`` is its
+    verdict on the model, and with FRF data ``theta_n_identified`` its verdict
+    on the identified FRF's measured band.
     """
     from cglp_core.analysis.loop import loop_predictions
     from cglp_core.analysis.stability import h_beta_test
@@ -236,12 +239,21 @@ def design_all(plan: ExperimentPlan, plant=None):
         verdict = h_beta_test(d.controller, model).verdict
         row = d.to_dict()
         row['verdict'] = verdict
+        row['theta_n'] = _theta_n_row(d, model, plan.fs)
+        if plant is not model:
+            row['theta_n_identified'] = _theta_n_row(d, plant, plan.fs)
         row['predictions'] = loop_predictions(d.controller, plant, d.wc, 2 * np.pi * f_low,
                                               2 * np.pi * 10e3)
         row['predictions'].update(_harmonic_predictions(d, reference, plant, plan))
         designs.append(d)
         dicts.append(row)
     return designs, dicts, plant, f_low
+
+
+def _theta_n_row(design, plant, fs: float) -> dict:
+    """theta_N verdict of a design on ``plant`` without the curve (the report's cell)."""
+    from cglp_core.analysis.theta_n import theta_n_test
+    return theta_n_test(design.controller, plant, fs=fs).to_dict(curve=False)
 
 
 def _design_file_or_sweep(design_file, element, gamma, reference, plant, scale_rule):

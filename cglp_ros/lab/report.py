@@ -109,17 +109,53 @@ def performance_table(results: dict) -> str:
     return '\n'.join(lines)
 
 
+THETA_N_TEXT = {'certified': 'certified', 'not_certified': 'not certified (sufficient test)',
+                'base_unstable': 'base linear loop unstable',
+                'not_applicable': 'not applicable'}
+
+
+def theta_n_cell(theta: dict | None) -> str:
+    """``'certified (-6.8..157.4 deg)'``, ``'not applicable'``, or ``'-'`` without a verdict."""
+    if not theta:
+        return '-'
+    text = THETA_N_TEXT.get(theta.get('verdict'), '-')
+    if theta.get('applicable') and theta.get('min_deg') is not None:
+        text += f' ({theta["min_deg"]:.1f}..{theta["max_deg"]:.1f} deg)'
+    return text
+
+
 def design_table(results: dict) -> str:
+    identified = any('theta_n_identified' in d for d in results['designs'])
+    extra = ' theta_N identified FRF |' if identified else ''
     lines = ['| controller | gamma | alpha | Ph_nl at wc [deg] | scale a | Kp [V/m] | wc [Hz] '
-             '| PM [deg] | target PM [deg] | H_beta |',
-             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---|']
+             f'| PM [deg] | target PM [deg] | H_beta | theta_N model |{extra}',
+             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---|' + ('---|' if identified else '')]
     for d in results['designs']:
-        lines.append(
-            f'| {ELEMENT_LABELS[d["element"]]} | {d["gamma"]:.1f} | {d["alpha"]:.4f} '
-            f'| {d["phase_lead_deg"]:.2f} | {d["scale_a"]:.3f} | {d["kp"]:.4g} '
-            f'| {d["wc_hz"]:.1f} | {d["pm_deg"]:.2f} | {_fmt(d.get("target_pm_deg"), ".2f")} '
-            f'| {VERDICT_TEXT.get(d.get("verdict"), "-")} |')
+        line = (f'| {ELEMENT_LABELS[d["element"]]} | {d["gamma"]:.1f} | {d["alpha"]:.4f} '
+                f'| {d["phase_lead_deg"]:.2f} | {d["scale_a"]:.3f} | {d["kp"]:.4g} '
+                f'| {d["wc_hz"]:.1f} | {d["pm_deg"]:.2f} | {_fmt(d.get("target_pm_deg"), ".2f")} '
+                f'| {VERDICT_TEXT.get(d.get("verdict"), "-")} | {theta_n_cell(d.get("theta_n"))} |')
+        if identified:
+            line += f' {theta_n_cell(d.get("theta_n_identified"))} |'
+        lines.append(line)
     return '\n'.join(lines)
+
+
+def theta_n_text(results: dict) -> str:
+    """The paragraph under the design table that says what theta_N is and where it was run."""
+    grids = sorted({d['theta_n']['grid'] for d in results['designs']
+                    if d.get('theta_n', {}).get('applicable')})
+    text = ('theta_N (Hosseini, Kostic & HosseinNia, TCST 2026) is a frequency-domain '
+            'condition from FRFs alone for first-order reset elements (reset integrator, '
+            'CgLp-GFORE); it is sufficient only and certifies the band it was evaluated on. '
+            'On the model: ' + ('; '.join(grids) if grids else 'no applicable design') + '.')
+    if any('theta_n_identified' in d for d in results['designs']):
+        text += (' On the identified FRF: its measured frequencies below Nyquist only; the '
+                 'notes name bands where the data are too coarse.')
+        notes = sorted({n for d in results['designs']
+                        for n in d.get('theta_n_identified', {}).get('notes', [])})
+        text += ''.join(f'\n- {n}' for n in notes)
+    return text
 
 
 def limit_text(results: dict) -> str:
@@ -462,7 +498,7 @@ def identification_lines(out_dir: Path, results: dict, fs: float) -> list[str]:
         f'{ident["amplitude_v"]:g} V; `{ident["csv"]}`). The FRF is the zero-order-hold '
         'plant the controller sees, so near wc it lags the continuous model by half a '
         'sample (1.8 deg at 100 Hz). H_beta verdicts are for the model (H_beta needs a '
-        'state-space plant).', '',
+        'state-space plant); theta_N is given on both.', '',
         f'![identified FRF against the model]({name})', '',
         '### The reference PID on each plant', '', ref_table, '',
         '### Bandwidth-goal sweep (Table II procedure) on the model and on the identified FRF',
@@ -532,6 +568,7 @@ def write_report(out_dir: Path, results: dict, designs, plant, load_error: Calla
         "element's DF phase lead at wc over its linear counterpart. H_beta is sufficient "
         'only: "not certified" does not mean unstable.', '',
         design_table(results), '',
+        theta_n_text(results), '',
         '## Performance', '',
         'Ratios are to the linear PID (below 1 is better). "saturated" is the share of '
         f'samples at the amplifier limit ({limit_text(results)}): a loop that saturates is no '
