@@ -82,8 +82,12 @@ def register(sub) -> None:
                    help='skip simulating a trial whose pseudo-sensitivity prediction exceeds '
                         "F times the best design's (e.g. 1.1); 0 = off, the default: the "
                         'prediction costs about what the simulation it spares does')
+    p.add_argument('--worker', type=int, default=0, metavar='K',
+                   help='this process\'s number among processes sharing one study (default 0; '
+                        'give each its own: the sampler seed is --seed + K)')
     p.add_argument('--storage', default=None, metavar='URL',
-                   help='optuna RDB storage (default sqlite:///OUT/study.db; a database URL '
+                   help='optuna storage: an RDB URL or journal:FILE (a journal file on a shared '
+                        'file system) (default sqlite:///OUT/study.db; a database URL '
                         'lets several machines share the study)')
     p.add_argument('--study', default=None, metavar='NAME',
                    help='study name (default tune-ELEMENT-GOAL-STAGE)')
@@ -124,6 +128,10 @@ MAX_NOISE_SEEDS = 100
 MAX_HELDOUT_SEEDS = 1000
 
 
+#: Largest --worker: more PCs than any lab has, and seed + worker stays a valid seed.
+MAX_WORKER = 10_000
+
+
 def config_from_args(args):
     """
     Build the :class:`~cglp_ros.lab.tune.TuneConfig` of the parsed flags.
@@ -141,6 +149,7 @@ def config_from_args(args):
     _integer(args.workers, '--workers', 1, MAX_WORKERS)
     _integer(args.batch, '--batch', 1, MAX_BATCH)
     _integer(args.seed, '--seed', 0, MAX_SEED)
+    _integer(args.worker, '--worker', 0, MAX_WORKER)
     _integer(args.noise_seeds, '--noise-seeds', 1, MAX_NOISE_SEEDS)
     _integer(args.heldout_seeds, '--heldout-seeds', 1, MAX_HELDOUT_SEEDS)
     if not math.isfinite(args.duration) or not 0.2 < args.duration <= 600:
@@ -192,8 +201,13 @@ def _space(args, ranges):
 def _storage_url(args, out: Path) -> str:
     if args.storage is None:
         return f'sqlite:///{(out / "study.db").resolve()}'
+    from cglp_ros.lab.tune import JOURNAL_PREFIX
+    if args.storage.startswith(JOURNAL_PREFIX):
+        if args.storage == JOURNAL_PREFIX:
+            raise CliError('--storage journal: needs a file, e.g. journal:/shared/study.log')
+        return args.storage
     if '://' not in args.storage:
-        raise CliError(f'--storage {args.storage}: not a database URL (e.g. '
+        raise CliError(f'--storage {args.storage}: not a database URL nor journal:FILE (e.g. '
                        'sqlite:///study.db or postgresql://host/db)')
     return args.storage
 
@@ -260,7 +274,7 @@ def run(args) -> int:
     except CglpError as exc:
         raise with_flag_names(exc, {'saturation': '--saturation'}) from None
     try:
-        T.open_study(storage, study_name, config, args.seed)
+        T.open_study(storage, study_name, config, args.seed, args.worker)
     except ParameterError as exc:
         msg = str(exc)
         raise CliError(f'--{msg}' if msg.startswith('storage ') else msg) from None
@@ -271,7 +285,7 @@ def run(args) -> int:
     try:
         result = T.run_study(config, args.trials, seed=args.seed, storage=storage,
                              study_name=study_name, workers=args.workers, batch=args.batch,
-                             progress=_progress_line(log))
+                             progress=_progress_line(log), worker=args.worker)
     except CglpError as exc:
         raise with_flag_names(exc, {'saturation': '--saturation'}) from None
     if result.interrupted:
@@ -313,7 +327,8 @@ def _print_summary(summary: dict, out: Path) -> None:
     else:
         print(f'best: trial #{best["number"]} cost {best["cost"]:.4f} '
               f'(tracking {best["tracking_ratio"]:.4f}, precision {best["precision_ratio"]:.4f}'
-              f' of the linear PID), H_beta {best["stability"]}')
+              f' of the linear PID), {best.get("stability_test") or "stability"} '
+              f'{best["stability"]}')
     print()
     print((out / 'comparison.md').read_text().rstrip())
     ps = summary['prescreen']

@@ -40,10 +40,16 @@ Constraints, checked cheapest first; the first that fails is the trial's verdict
     ``base_unstable``        the base linear loop (gamma = 1 counterpart) is
                              unstable;
     ``diverged``             a tuning run diverged;
-    ``not_robust``           H_beta cannot certify the loop (GSORE typically)
-                             and a run diverged in the robustness set: plant
-                             gain -/+10 %, second-mode frequency -/+20 % (where
-                             the stage has one) and one extra sample of delay.
+    ``not_robust``           the stability test cannot certify the loop (GSORE
+                             typically) and a run diverged in the robustness
+                             set: plant gain -/+10 %, second-mode frequency
+                             -/+20 % (where the stage has one) and one extra
+                             sample of delay.  The stability test is H_beta on
+                             the model; on FRF data (``--plant-frf``) it is
+                             theta_N (:mod:`cglp_core.analysis.theta_n`) on the
+                             measured band where it applies (reset integrator,
+                             CgLp-GFORE) and none for CgLp-GSORE, which then
+                             always goes through the robustness set.
     A trial that passes them all is ``feasible``; only those can be best.
 
 Pre-screen
@@ -62,10 +68,29 @@ Optimiser (:func:`run_study`)
     optuna TPE seeded by ``seed``.  Trials are asked in fixed batches of
     ``batch``, evaluated in parallel on ``workers`` threads (the compiled
     loops release the GIL) and told in order, so a study is reproducible from
-    its seed whatever ``workers`` is.  The study lives in optuna RDB storage
-    (a sqlite file by default), so an interrupted tuning resumes where it
-    stopped, and several machines can share one study through a database URL
-    (then the trial order, and so the result, depends on their timing).
+    its seed whatever ``workers`` is.  The study lives in optuna storage (a
+    sqlite file by default), so an interrupted tuning resumes where it
+    stopped.
+
+Sharing one study (:func:`make_storage`)
+    Several processes, on one PC or many, run one study when they open the
+    same storage: a database URL every PC reaches (``postgresql://...``,
+    ``mysql://...``; sqlite only on one PC) or ``journal:PATH``, optuna's
+    journal file on a shared file system (NFS, SMB).  Each process asks its
+    own trials (the storage gives every trial its own number, so none is run
+    twice), evaluates them and tells them back; ``trials`` is the total of
+    the study, counted in the storage before every batch, so together they
+    stop at it (at most ``batch`` over when two ask at the same moment).
+    Each process must have its own ``worker`` number: the sampler's seed is
+    ``seed + worker``, so two processes do not draw the same random start-up
+    points, and a second process with a number already running on the study
+    refuses to start.  A process marks its running trials with a heartbeat
+    every :data:`HEARTBEAT_S`; a RUNNING trial whose heartbeat is older than
+    :data:`STALE_AFTER_S` belongs to a process that died and is failed (so it
+    does not count), while the live trials of the others are left alone.
+    The result lists every finished trial of the study, whichever process
+    ran it, and the best is the best of all of them.  With several processes
+    the trial order, and so the result, depends on their timing.
 """
 from __future__ import annotations
 
@@ -97,7 +122,8 @@ from stage_sim import presets
 __all__ = ['SearchSpace', 'TuneConfig', 'Evaluation', 'Evaluator', 'TuneResult',
            'VERDICTS', 'TUNABLE_ELEMENTS', 'PM_TOLERANCE_DEG', 'run_study', 'open_study',
            'stored_evaluations', 'best_feasible', 'pareto_front', 'sweep_evaluations',
-           'prescreen_savings', 'robustness_set', 'stage_variant', 'write_outputs']
+           'prescreen_savings', 'robustness_set', 'stage_variant', 'write_outputs',
+           'make_storage', 'HEARTBEAT_S', 'STALE_AFTER_S']
 
 #: Every reset element of the sweep can be tuned (linear has nothing to tune).
 TUNABLE_ELEMENTS = SWEEP_ELEMENTS
@@ -106,6 +132,11 @@ VERDICTS = ('feasible', 'no_design', 'pm_below_reference', 'base_unstable', 'pre
 #: The DF margin of a 'margin'-rule design equals the reference's up to the root
 #: finder; this much shortfall still counts as "at least the reference's".
 PM_TOLERANCE_DEG = 1e-6
+#: A process running trials of a study refreshes their heartbeat this often, s.
+HEARTBEAT_S = 10.0
+#: A RUNNING trial whose heartbeat is older than this is a dead process's, s
+#: (generous against clock offsets between the PCs sharing a study).
+STALE_AFTER_S = 120.0
 #: optuna objective of a trial that never reached a measured cost (the sampler
 #: also sees its constraint violation, so the value only has to be worse than any
 #: plausible cost: the reference costs w_t + w_p).
@@ -352,8 +383,11 @@ class Evaluation:
     checks : dict
         Each constraint's outcome: True, False, or None when not reached.
     stability : str or None
-        The H_beta verdict (``certified``, ``not_certified``, ``base_unstable``)
-        or ``'not_applicable'`` for a plant given as FRF data.
+        The verdict of the stability test (``certified``, ``not_certified``,
+        ``base_unstable``, or ``not_applicable`` when no test applies: CgLp-GSORE
+        on FRF data).
+    stability_test : str or None
+        ``'H_beta'`` (on the model) or ``'theta_N'`` (on FRF data), None before it ran.
     tracking_ratio, precision_ratio, cost : float
         Measured ratios to the linear reference and the cost (NaN if not measured).
     tracking_nm, precision_nm : float
@@ -375,6 +409,7 @@ class Evaluation:
     reason: str = ''
     checks: dict = field(default_factory=dict)
     stability: str | None = None
+    stability_test: str | None = None
     tracking_ratio: float = math.nan
     precision_ratio: float = math.nan
     cost: float = math.nan
@@ -570,10 +605,15 @@ class Evaluator:
 
         t0 = clock()
         if self._analysis_plant is None:
-            ev.stability = 'not_applicable'
+            # FRF data: no state space for H_beta, but theta_N needs FRFs only
+            from cglp_core.analysis.theta_n import theta_n_test
+            ev.stability = theta_n_test(design.controller, self.plant).verdict
+            ev.stability_test = 'theta_N'
+            checks['theta_n'] = ev.stability == 'certified'
         else:
             ev.stability = h_beta_test(design.controller, self._analysis_plant).verdict
-        checks['h_beta'] = ev.stability == 'certified'
+            ev.stability_test = 'H_beta'
+            checks['h_beta'] = ev.stability == 'certified'
         ev.seconds['stability'] = clock() - t0
 
         t0 = clock()
@@ -599,7 +639,8 @@ class Evaluator:
             ev.seconds['robustness'] = clock() - t0
             checks['robust'] = failed is None
             if failed is not None:
-                violated('not_robust', f'H_beta {ev.stability}; diverged with {failed}')
+                violated('not_robust', f'{ev.stability_test or "stability test"} '
+                         f'{ev.stability}; diverged with {failed}')
         return ev
 
     def _robustness_failure(self, design, ev: Evaluation) -> str | None:
@@ -635,9 +676,42 @@ def _constraints(trial) -> list:
     return list(trial.user_attrs.get('violation', [1.0]))
 
 
-def open_study(storage: str, study_name: str, config: TuneConfig, seed: int):
+#: Prefix of a journal-file storage: ``journal:PATH``.
+JOURNAL_PREFIX = 'journal:'
+
+
+def make_storage(storage: str):
+    """
+    Open optuna storage: ``journal:PATH`` (a journal file) or an RDB URL.
+
+    Raises
+    ------
+    ParameterError
+        It cannot be opened (the message starts with ``storage``).
+
+    """
+    optuna = _import_optuna()
+    try:
+        if storage.startswith(JOURNAL_PREFIX):
+            from optuna.storages.journal import JournalFileBackend, JournalFileOpenLock
+            path = storage[len(JOURNAL_PREFIX):]
+            if not path:
+                raise ValueError('no file after journal:')
+            # the open(O_EXCL) lock works on network file systems, the symlink one not always
+            return optuna.storages.JournalStorage(
+                JournalFileBackend(path, lock_obj=JournalFileOpenLock(path)))
+        return optuna.storages.RDBStorage(storage)
+    except Exception as exc:  # noqa: BLE001 - drivers raise anything; say which URL and why
+        reason = ' '.join(str(exc).split()) or type(exc).__name__
+        raise ParameterError(f'storage {storage}: cannot open it ({reason[:200]})') from None
+
+
+def open_study(storage: str, study_name: str, config: TuneConfig, seed: int, worker: int = 0):
     """
     Create or load the optuna study; refuse to resume one made with other settings.
+
+    ``storage`` is what :func:`make_storage` opens; ``worker`` (>= 0) offsets the
+    sampler's seed for a process sharing the study with others.
 
     Raises
     ------
@@ -648,17 +722,14 @@ def open_study(storage: str, study_name: str, config: TuneConfig, seed: int):
     """
     optuna = _import_optuna()
     import warnings
-    try:
-        rdb = optuna.storages.RDBStorage(storage)
-    except Exception as exc:  # noqa: BLE001 - drivers raise anything; say which URL and why
-        reason = ' '.join(str(exc).split()) or type(exc).__name__
-        raise ParameterError(f'storage {storage}: cannot open it ({reason[:200]})') from None
+    rdb = make_storage(storage)
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', optuna.exceptions.ExperimentalWarning)
         # optuna >= 5 reads the constraints a trial sets; older ones need constraints_func
         legacy = {} if hasattr(optuna.trial.Trial, 'set_constraint') else \
             {'constraints_func': _constraints}
-        sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True, group=True,
+        sampler = optuna.samplers.TPESampler(seed=(seed + worker) % 2 ** 32, multivariate=True,
+                                             group=True,
                                              constant_liar=True, **legacy)
     study = optuna.create_study(storage=rdb, study_name=study_name, sampler=sampler,
                                 direction='minimize', load_if_exists=True)
@@ -725,23 +796,96 @@ class TuneResult:
     interrupted: bool = False
 
 
+def _finished(study) -> int:
+    """Trials of the study that count: finished (COMPLETE or PRUNED) with an evaluation."""
+    return sum(1 for t in study.get_trials(deepcopy=False)
+               if t.state.name in ('COMPLETE', 'PRUNED') and 'verdict' in t.user_attrs)
+
+
+def _running(study) -> list:
+    optuna = _import_optuna()
+    return study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
+
+
+class _Heartbeat:
+    """Refresh the ``heartbeat`` user attribute of this process's running trials."""
+
+    def __init__(self, study, interval: float):
+        import threading
+        self.study, self.interval = study, interval
+        self.trials = []
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name='tune-heartbeat', daemon=True)
+        self.thread.start()
+
+    def beat(self, trials) -> None:
+        with self.lock:
+            self.trials = list(trials)
+            for t in self.trials:
+                t.set_user_attr('heartbeat', time.time())
+
+    def _run(self) -> None:
+        while not self.stop.wait(self.interval):
+            with self.lock:
+                for t in self.trials:
+                    try:
+                        t.set_user_attr('heartbeat', time.time())
+                    except Exception:  # noqa: BLE001 - told meanwhile: nothing to keep alive
+                        pass
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join()
+
+
+def _fail_stale(study, token: str, worker: int, stale_after: float) -> None:
+    """
+    Fail the RUNNING trials of dead processes; refuse a live one with the same ``worker``.
+
+    A trial's heartbeat older than ``stale_after`` seconds marks a dead
+    process; a trial without one yet (just asked) counts from its start.
+    """
+    optuna = _import_optuna()
+    now = time.time()
+    for t in _running(study):
+        beat = t.user_attrs.get('heartbeat')
+        if beat is None:
+            start = t.datetime_start
+            beat = start.timestamp() if start is not None else now
+        if now - float(beat) > stale_after:
+            try:
+                study.tell(t.number, state=optuna.trial.TrialState.FAIL)
+            except (ValueError, RuntimeError):
+                pass                    # told by its process a moment ago
+        elif t.user_attrs.get('worker') == worker and t.user_attrs.get('token') != token:
+            raise ParameterError(f'worker {worker} is already running on study '
+                                 f'{study.study_name!r} (trial #{t.number}, '
+                                 f'{t.user_attrs.get("token")}): give each process sharing '
+                                 'a study its own worker number')
+
+
 def run_study(config: TuneConfig, trials: int, seed: int = 0, storage: str | None = None,
               study_name: str | None = None, workers: int = 1, batch: int = 4,
               progress: Callable[[Evaluation, Evaluation | None, int, int], None] | None = None,
-              evaluator: Evaluator | None = None) -> TuneResult:
+              evaluator: Evaluator | None = None, worker: int = 0,
+              heartbeat_s: float = HEARTBEAT_S, stale_after_s: float = STALE_AFTER_S
+              ) -> TuneResult:
     """
-    Run (or resume) the study until it holds ``trials`` finished trials.
+    Run (or resume, or join) the study until it holds ``trials`` finished trials.
 
     Parameters
     ----------
     config : TuneConfig
         What is tuned, on what, and how it is scored.
     trials : int
-        Total trials of the study (>= 1); a resumed study runs only the rest.
+        Total trials of the study (>= 1), counted in the storage: a resumed
+        study runs only the rest, and processes sharing it stop together.
     seed : int
         Seed of the TPE sampler.
     storage : str, optional
-        optuna RDB URL (default an in-memory sqlite database).
+        optuna RDB URL or ``journal:PATH`` (:func:`make_storage`; default an
+        in-memory sqlite database).
     study_name : str, optional
         Default ``tune-<element>-<goal>-<stage>``.
     workers : int
@@ -752,57 +896,81 @@ def run_study(config: TuneConfig, trials: int, seed: int = 0, storage: str | Non
         ``progress(evaluation, best, done, trials)`` after each trial.
     evaluator : Evaluator, optional
         Scores the trials; default ``Evaluator(config)``.
+    worker : int
+        This process's number among those sharing the study (>= 0; the
+        sampler's seed is ``seed + worker``).
+    heartbeat_s, stale_after_s : float
+        Heartbeat period of this process's running trials, and the age after
+        which another's running trial counts as dead (module notes).
 
     Returns
     -------
     TuneResult
-        ``interrupted`` is True after Ctrl-C (the trials told so far are stored).
+        Every finished trial of the study (all processes') and the best of
+        them; ``new_trials`` is this process's.  ``interrupted`` is True after
+        Ctrl-C (the trials told so far are stored).
 
     """
     for name, value in (('trials', trials), ('workers', workers), ('batch', batch)):
         if isinstance(value, bool) or int(value) != value or value < 1:
             raise ParameterError(f'{name} must be an integer >= 1, got {value!r}')
+    if isinstance(worker, bool) or int(worker) != worker or worker < 0:
+        raise ParameterError(f'worker must be an integer >= 0, got {worker!r}')
     optuna = _import_optuna()
+    import os
+    import socket
     storage = storage or 'sqlite:///:memory:'
     study_name = study_name or f'tune-{config.element}-{config.goal}-{config.stage}'
-    study = open_study(storage, study_name, config, seed)
-    # a trial left RUNNING by a killed process is dead: fail it so it does not count
-    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
-        study.tell(t.number, state=optuna.trial.TrialState.FAIL)
-    evaluations = stored_evaluations(study)
+    study = open_study(storage, study_name, config, seed, int(worker))
+    token = f'{socket.gethostname()}:{os.getpid()}:{time.time():.6f}'
+    _fail_stale(study, token, int(worker), stale_after_s)
     evaluator = evaluator or Evaluator(config)
-    best = best_feasible(evaluations)
-    done, new, interrupted = len(evaluations), 0, False
+    best = best_feasible(stored_evaluations(study))
+    new, interrupted = 0, False
     pool = ThreadPoolExecutor(max(1, min(int(workers), int(batch))))
+    heart = _Heartbeat(study, heartbeat_s)
     try:
-        while done < trials:
+        while True:
+            # the study's own count: other processes add to it as well
+            remaining = trials - _finished(study) - len(_running(study))
+            if remaining <= 0:
+                break
             asked = []
             try:
-                for _ in range(min(int(batch), trials - done)):
+                for _ in range(min(int(batch), remaining)):
                     trial = study.ask()
+                    trial.set_user_attr('worker', int(worker))
+                    trial.set_user_attr('token', token)
                     asked.append((trial, config.space.suggest(trial, config.element)))
+                heart.beat([t for t, _ in asked])
+                _fail_stale(study, token, int(worker), stale_after_s)
                 best_predicted = best.predicted_cost if best is not None else math.nan
                 futures = [pool.submit(evaluator.evaluate, params, best_predicted)
                            for _, params in asked]
                 results = [f.result() for f in futures]
-            except KeyboardInterrupt:
+            except (KeyboardInterrupt, ParameterError) as exc:
+                heart.beat([])
                 for trial, _ in asked:
                     study.tell(trial, state=optuna.trial.TrialState.FAIL)
+                if isinstance(exc, ParameterError):
+                    raise
                 interrupted = True
                 break
+            heart.beat([])
             for (trial, _), ev in zip(asked, results):
                 ev.number = trial.number
                 _tell(study, trial, ev, config)
-                evaluations.append(ev)
                 if ev.feasible and (best is None or ev.cost < best.cost):
                     best = ev
-                done += 1
                 new += 1
                 if progress is not None:
-                    progress(ev, best, done, trials)
+                    progress(ev, best, _finished(study), trials)
     finally:
+        heart.close()
         pool.shutdown(wait=not interrupted, cancel_futures=True)
-    return TuneResult(study_name, storage, evaluations, best, new, interrupted)
+    evaluations = stored_evaluations(study)
+    return TuneResult(study_name, storage, evaluations, best_feasible(evaluations), new,
+                      interrupted)
 
 
 # ----------------------------------------------------------------- analysis
@@ -893,14 +1061,15 @@ def _param_text(params: dict) -> str:
 
 def trials_table(evaluations) -> str:
     """Markdown table of every trial with its verdict."""
-    lines = ['| # | gamma | wr/wc | wf/wr | beta | rule | verdict | H_beta | tracking | '
+    lines = ['| # | gamma | wr/wc | wf/wr | beta | rule | verdict | stability | tracking | '
              'precision | cost | predicted | reason |',
              '|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for e in evaluations:
         p = e.params
         lines.append(f'| {e.number} | {_fmt(p.get("gamma"))} | {_fmt(p.get("wr_ratio"))} | '
                      f'{_fmt(p.get("wf_over_wr"))} | {_fmt(p.get("beta"))} | '
-                     f'{p.get("scale_rule", "")} | {e.verdict} | {e.stability or "-"} | '
+                     f'{p.get("scale_rule", "")} | {e.verdict} | '
+                     f'{(e.stability_test + " ") if e.stability_test else ""}{e.stability or "-"} | '
                      f'{_fmt(e.tracking_ratio)} | {_fmt(e.precision_ratio)} | {_fmt(e.cost)} | '
                      f'{_fmt(e.predicted_cost)} | {e.reason} |')
     return '\n'.join(lines)
@@ -1052,7 +1221,8 @@ def write_outputs(out: Path, config: TuneConfig, result: TuneResult, sweep, chec
         source = {'tool': 'cglp tune', 'study': result.study_name, 'trial': best.number,
                   'settings': config.settings(), 'params': best.params, 'cost': best.cost,
                   'tracking_ratio': best.tracking_ratio,
-                  'precision_ratio': best.precision_ratio, 'stability': best.stability}
+                  'precision_ratio': best.precision_ratio, 'stability': best.stability,
+                  'stability_test': best.stability_test}
         files['design'] = str(save_design_file(design, out / 'best_design.json', source))
     plot_pareto(evaluations, front, sweep, best, out / 'pareto.png', title)
     plot_convergence(evaluations, best_sweep.cost if best_sweep else None,
