@@ -105,7 +105,7 @@ class ResetEvents:
 
 
 def _crossings(x: np.ndarray) -> np.ndarray:
-    """Indices ``k`` with ``x[k-1] x[k] <= 0`` (circular), neighbours merged into the first."""
+    """Return the ``k`` with ``x[k-1] x[k] <= 0`` (circular), neighbours merged into the first."""
     k = np.flatnonzero(x * np.roll(x, 1) <= 0.0)
     if k.size:
         k = k[np.concatenate([[True], np.diff(k) > 1])]

@@ -254,7 +254,7 @@ def _loop_frfs(ctrl, plant, w, c_pre, c_par, c_s):
 
 
 def _evaluate(block, w, default):
-    """A block given as None (``default``), a constant, an array at ``w`` or a function of w."""
+    """Evaluate a block given as None (``default``), a constant, an array or a function of w."""
     if block is None:
         return default
     if callable(block):
@@ -364,7 +364,7 @@ def theta_n_test(controller, plant, *, fs: float | None = 10e3, c_pre=None, c_pa
             change = max(theta.min() - min(theta.min(), theta_mid.min()),
                          max(theta.max(), theta_mid.max()) - theta.max())
             grid_check = {'midpoints': 'geometric midpoints of the measured frequencies, '
-                                       'from the data\'s interpolation',
+                                       "from the data's interpolation",
                           'min_max_change_deg': float(change), 'tolerance_deg': GRID_TOL_DEG}
         for lo, hi in coarse_bands(f, theta, theta_mid):
             notes.append(f'the FRF data are too coarse for the theta_N check in {lo:.4g}-{hi:.4g} '

@@ -83,7 +83,7 @@ def register(sub) -> None:
                         "F times the best design's (e.g. 1.1); 0 = off, the default: the "
                         'prediction costs about what the simulation it spares does')
     p.add_argument('--worker', type=int, default=0, metavar='K',
-                   help='this process\'s number among processes sharing one study (default 0; '
+                   help="this process's number among processes sharing one study (default 0; "
                         'give each its own: the sampler seed is --seed + K)')
     p.add_argument('--storage', default=None, metavar='URL',
                    help='optuna storage: an RDB URL or journal:FILE (a journal file on a shared '

@@ -129,12 +129,14 @@ def design_table(results: dict) -> str:
     extra = ' theta_N identified FRF |' if identified else ''
     lines = ['| controller | gamma | alpha | Ph_nl at wc [deg] | scale a | Kp [V/m] | wc [Hz] '
              f'| PM [deg] | target PM [deg] | H_beta | theta_N model |{extra}',
-             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---|' + ('---|' if identified else '')]
+             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---|'
+             + ('---|' if identified else '')]
     for d in results['designs']:
         line = (f'| {ELEMENT_LABELS[d["element"]]} | {d["gamma"]:.1f} | {d["alpha"]:.4f} '
                 f'| {d["phase_lead_deg"]:.2f} | {d["scale_a"]:.3f} | {d["kp"]:.4g} '
                 f'| {d["wc_hz"]:.1f} | {d["pm_deg"]:.2f} | {_fmt(d.get("target_pm_deg"), ".2f")} '
-                f'| {VERDICT_TEXT.get(d.get("verdict"), "-")} | {theta_n_cell(d.get("theta_n"))} |')
+                f'| {VERDICT_TEXT.get(d.get("verdict"), "-")} '
+                f'| {theta_n_cell(d.get("theta_n"))} |')
         if identified:
             line += f' {theta_n_cell(d.get("theta_n_identified"))} |'
         lines.append(line)
@@ -142,7 +144,7 @@ def design_table(results: dict) -> str:
 
 
 def theta_n_text(results: dict) -> str:
-    """The paragraph under the design table that says what theta_N is and where it was run."""
+    """Return the paragraph under the design table: what theta_N is and where it was run."""
     grids = sorted({d['theta_n']['grid'] for d in results['designs']
                     if d.get('theta_n', {}).get('applicable')})
     text = ('theta_N (Hosseini, Kostic & HosseinNia, TCST 2026) is a frequency-domain '

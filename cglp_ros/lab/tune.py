@@ -1069,7 +1069,8 @@ def trials_table(evaluations) -> str:
         lines.append(f'| {e.number} | {_fmt(p.get("gamma"))} | {_fmt(p.get("wr_ratio"))} | '
                      f'{_fmt(p.get("wf_over_wr"))} | {_fmt(p.get("beta"))} | '
                      f'{p.get("scale_rule", "")} | {e.verdict} | '
-                     f'{(e.stability_test + " ") if e.stability_test else ""}{e.stability or "-"} | '
+                     f'{(e.stability_test + " ") if e.stability_test else ""}'
+                     f'{e.stability or "-"} | '
                      f'{_fmt(e.tracking_ratio)} | {_fmt(e.precision_ratio)} | {_fmt(e.cost)} | '
                      f'{_fmt(e.predicted_cost)} | {e.reason} |')
     return '\n'.join(lines)

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 
-"""The shaping-filter HOSIDF and the predicted reset events against time-domain truth and the toolbox."""
+"""The shaping-filter HOSIDF and the predicted reset events: time-domain truth, the toolbox."""
 from __future__ import annotations
 
 import csv
@@ -53,7 +53,7 @@ def _filter(f_hz):
 
 def shifted_reset_harmonic(sys, w: float, phi: float, n: int, points: int = 4001) -> complex:
     """
-    Harmonic ``n`` of the steady state of ``sys`` driven by ``sin(w t)`` resetting at ``w t = phi + k pi``.
+    Return harmonic ``n`` of ``sys`` driven by ``sin(w t)``, resetting at ``w t = phi + k pi``.
 
     Time-domain truth, no HOSIDF formula: exact transition over half a period
     (augmented matrix exponential carrying the sine), half-wave symmetry
@@ -85,8 +85,8 @@ def shifted_reset_harmonic(sys, w: float, phi: float, n: int, points: int = 4001
     return complex(a, b)
 
 
-@pytest.mark.parametrize('element', [gfore(2 * np.pi * 100, 0.2), gsore(2 * np.pi * 100, 1.0, 0.3)],
-                         ids=['gfore', 'gsore'])
+@pytest.mark.parametrize('element', [gfore(2 * np.pi * 100, 0.2),
+                                     gsore(2 * np.pi * 100, 1.0, 0.3)], ids=['gfore', 'gsore'])
 @pytest.mark.parametrize('phi_deg', [0.0, 25.0, 70.0])
 def test_shaped_hosidf_equals_the_time_domain_steady_state(element, phi_deg):
     w = 2 * np.pi * 80.0

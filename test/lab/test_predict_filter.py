@@ -13,7 +13,7 @@
 # limitations under the License.
 
 
-"""``cglp predict --reset-filter-hz``: the shaping-filter prediction against the kernel's trigger filter."""
+"""``cglp predict --reset-filter-hz``: the shaping-filter prediction against the kernel."""
 from __future__ import annotations
 
 import json

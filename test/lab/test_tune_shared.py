@@ -13,7 +13,7 @@
 # limitations under the License.
 
 
-"""cglp tune on an identified FRF (theta_N as the stability test) and two processes on one study."""
+"""cglp tune on an identified FRF (theta_N the stability test); two processes on one study."""
 from __future__ import annotations
 
 import json
@@ -43,7 +43,7 @@ SMALL = ['--stage', 'nominal', '--duration', '0.5', '--noise-seeds', '1', '--hel
 
 @pytest.fixture(scope='module')
 def identified_csv(tmp_path_factory):
-    """The nominal stage identified offline (multisine, 4 s, 1 Hz - 4 kHz)."""
+    """Identify the nominal stage offline (multisine, 4 s, 1 Hz - 4 kHz)."""
     frf = identify(make_stage('nominal', 10e3), 'multisine', amplitude=1.0, duration=4.0)
     path = tmp_path_factory.mktemp('frf') / 'identified.csv'
     frf.to_csv(path)
