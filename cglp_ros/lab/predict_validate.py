@@ -67,6 +67,23 @@ enough, whatever the mean shift says.  So ``valid`` also needs
 4 % has sigma_2 <= 0.035 (CgLp-GFORE gamma 0 at 25 Hz), and every row
 above it but that one was already flagged.
 
+The frequency-domain reset events (:mod:`cglp_core.analysis.reset_events`:
+resets per period, sigma_t, sigma_d of the predicted trigger signal) do not
+make a better flag, so ``valid`` does not use them; ``cglp predict
+--validate`` shows the predicted count beside the simulated one.  On the
+nominal designs at 2, 5, 10, 20, 30, 40, 50 and 70 Hz (CgLp-GFORE gamma 0.4
+and 0, CgLp-GSORE gamma 0.4; 24 rows, no filter) a rule "predicted count =
+simulated count" flags the rows off by more than 10 % (CgLp-GFORE gamma 0 at
+40 and 50 Hz, CgLp-GSORE gamma 0.4 at 40, 50, 70 Hz), which the rule above
+flags too, plus CgLp-GSORE gamma 0.4 at 20 Hz (-3.8 %), which it passes; but
+it also flags CgLp-GFORE gamma 0 and CgLp-GSORE gamma 0.4 at 2 Hz, where the
+prediction is exact (the simulation's 6 resets there are chatter next to the
+crossings) and misses CgLp-GSORE gamma 0.4 at 30 Hz (-12 %, 6 = 6) and, with
+a 500 Hz trigger filter, CgLp-GFORE gamma 0 at 50 Hz (-14 %, 2 = 2).
+sigma_t and sigma_d do not order the errors either: CgLp-GFORE gamma 0 at
+20 Hz has sigma_t 14 % and sigma_d 109 % with an error of 0.8 %, CgLp-GFORE
+gamma 0.4 at 50 Hz 3.5 % and 0 with 3.4 %.
+
 With the trigger filter (``reset_filter_hz``) the kernel resets where the
 filtered error ``z = C_s e`` crosses zero, so the crossings the resets are
 measured from are those of the first harmonic of ``z`` (the first harmonic

@@ -145,12 +145,23 @@ def design_table(results: dict) -> str:
 
 def theta_n_text(results: dict) -> str:
     """Return the paragraph under the design table: what theta_N is and where it was run."""
-    grids = sorted({d['theta_n']['grid'] for d in results['designs']
-                    if d.get('theta_n', {}).get('applicable')})
+    checks = [d['theta_n'] for d in results['designs']
+              if d.get('theta_n', {}).get('applicable') and d['theta_n'].get('grid_check')]
+    if checks:
+        steps = ', '.join(f'{v:g}' for v in sorted({c['grid_check']['step_hz'] for c in checks}))
+        band = checks[0]['band']
+        stable = [c['grid_check']['min_max_change_deg'] for c in checks if c.get('base_stable')]
+        where = (f'a uniform grid {band["f_min_hz"]:g}-{band["f_max_hz"]:g} Hz in {steps} Hz '
+                 'steps')
+        if stable:
+            where += (f'; halving the step moved min and max by at most {max(stable):.2g} deg '
+                      'on the designs with a stable base loop')
+    else:
+        where = 'no applicable design'
     text = ('theta_N (Hosseini, Kostic & HosseinNia, TCST 2026) is a frequency-domain '
             'condition from FRFs alone for first-order reset elements (reset integrator, '
             'CgLp-GFORE); it is sufficient only and certifies the band it was evaluated on. '
-            'On the model: ' + ('; '.join(grids) if grids else 'no applicable design') + '.')
+            f'On the model: {where}.')
     if any('theta_n_identified' in d for d in results['designs']):
         text += (' On the identified FRF: its measured frequencies below Nyquist only; the '
                  'notes name bands where the data are too coarse.')
