@@ -33,7 +33,8 @@ import math
 from cglp_core.errors import ParameterError
 import numpy as np
 
-__all__ = ['trigger_filter_coefficient', 'trigger_filter_response', 'check_trigger_filter']
+__all__ = ['trigger_filter_coefficient', 'trigger_filter_response', 'check_trigger_filter',
+           'trigger_filter']
 
 
 def check_trigger_filter(f_hz, fs: float) -> float:
@@ -84,3 +85,19 @@ def trigger_filter_response(f_hz: float, fs: float, w) -> np.ndarray:
     c = trigger_filter_coefficient(f_hz, fs)
     w = np.asarray(w, dtype=float)
     return c / (1.0 - (1.0 - c) * np.exp(-1j * w / float(fs)))
+
+
+def trigger_filter(f_hz, fs: float):
+    """
+    ``C_s`` as a function of ``w`` (rad/s), or None when ``f_hz`` is 0 (off).
+
+    The form :func:`cglp_core.analysis.pseudo_sensitivity.pseudo_sensitivity`
+    takes as ``trigger_filter``.
+    """
+    if not f_hz:
+        return None
+    f = check_trigger_filter(f_hz, fs)
+
+    def c_s(w):
+        return trigger_filter_response(f, fs, w)
+    return c_s

@@ -145,15 +145,8 @@ def prediction_rows(design, freqs_hz, validate: bool = False, variant: dict | No
 
 def trigger_filter_of(variant: dict | None):
     """``C_s`` of the kernel's trigger filter for ``variant['reset_filter_hz']`` (None if off)."""
-    f_hz = float((variant or {}).get('reset_filter_hz') or 0.0)
-    if f_hz == 0.0:
-        return None
-    from cglp_core.model.trigger_filter import check_trigger_filter, trigger_filter_response
-    check_trigger_filter(f_hz, VALIDATE_FS)
-
-    def c_s(w):
-        return trigger_filter_response(f_hz, VALIDATE_FS, w)
-    return c_s
+    from cglp_core.model.trigger_filter import trigger_filter
+    return trigger_filter(float((variant or {}).get('reset_filter_hz') or 0.0), VALIDATE_FS)
 
 
 def _plot(rows, path: str, title: str, validate: bool) -> Path:

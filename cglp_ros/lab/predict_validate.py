@@ -404,14 +404,8 @@ def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
 
 def _trigger_filter(variant: dict, fs: float):
     """``C_s(w)`` of the kernel's trigger filter in ``variant`` (None when off)."""
-    f_hz = float(variant.get('reset_filter_hz') or 0.0)
-    if f_hz == 0.0:
-        return None
-    from cglp_core.model.trigger_filter import trigger_filter_response
-
-    def c_s(w):
-        return trigger_filter_response(f_hz, fs, w)
-    return c_s
+    from cglp_core.model.trigger_filter import trigger_filter
+    return trigger_filter(float(variant.get('reset_filter_hz') or 0.0), fs)
 
 
 def validate_prediction(design, freq_hz, fs: float = 10e3, amplitude: float = 1e-4,

@@ -31,7 +31,7 @@ from cglp_core.errors import ParameterError
 from cglp_core.model.describing_function import harmonics, shaped_harmonics
 from cglp_core.model.elements import gfore, gsore
 from cglp_core.model.plant import stage_model
-from cglp_core.model.trigger_filter import trigger_filter_response
+from cglp_core.model.trigger_filter import trigger_filter, trigger_filter_response
 import numpy as np
 import pytest
 from scipy.integrate import simpson
@@ -46,9 +46,7 @@ def _toolbox_rows():
 
 
 def _filter(f_hz):
-    if not f_hz:
-        return None
-    return lambda w: trigger_filter_response(f_hz, 10e3, w)
+    return trigger_filter(f_hz, 10e3)
 
 
 def shifted_reset_harmonic(sys, w: float, phi: float, n: int, points: int = 4001) -> complex:
