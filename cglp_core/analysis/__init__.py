@@ -12,9 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Loop analysis of a controller and a plant: open-loop DF, margins, H_beta stability."""
+"""Loop analysis of a controller and a plant: open-loop DF, margins, H_beta and theta_N."""
 from cglp_core.analysis.loop import crossovers, gain_db_at, LoopMargins, open_loop_df, phase_margin
 from cglp_core.analysis.stability import h_beta_test, StabilityResult
+from cglp_core.analysis.theta_n import theta_n_test, ThetaNResult
 
 __all__ = ['open_loop_df', 'phase_margin', 'gain_db_at', 'crossovers', 'LoopMargins',
-           'h_beta_test', 'StabilityResult']
+           'h_beta_test', 'StabilityResult', 'theta_n_test', 'ThetaNResult']

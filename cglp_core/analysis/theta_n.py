@@ -174,7 +174,8 @@ class ThetaNResult:
     notes : list of str
         Bands where FRF data are too coarse, and other caveats.
     base_stable : bool or None
-        Whether the base linear loop is stable (None when not applicable).
+        Whether the base linear loop is stable (None when not applicable, or
+        not checked: ``c_pre``/``c_par`` given).
 
     """
 
@@ -318,7 +319,9 @@ def theta_n_test(controller, plant, *, fs: float | None = 10e3, c_pre=None, c_pa
         Nyquist frequency ``fs/2``, and FRF points at or above it are left
         out.  None: the model grid ends at 5 kHz.
     c_pre, c_par, c_s : None, complex, array or callable of w (rad/s)
-        Pre-filter, parallel path and shaping filter (defaults 1, 0, 1).
+        Pre-filter, parallel path and shaping filter (defaults 1, 0, 1).  With
+        ``c_pre`` or ``c_par`` the base loop's stability is not checked
+        (``base_stable`` None, and a note says so).
     freq_hz : array_like, optional
         Evaluate exactly here instead (no grid refinement).
 
@@ -335,8 +338,13 @@ def theta_n_test(controller, plant, *, fs: float | None = 10e3, c_pre=None, c_pa
         raise ParameterError(f'fs must be a finite rate > 0 Hz, got {fs!r}')
     nyquist = 0.5 * float(fs) if fs is not None else 5e3
     frf = as_frf_data(plant)
-    base_stable = bool(base_loop_is_stable(ctrl, plant))
     notes = []
+    if c_pre is None and c_par is None:
+        base_stable = bool(base_loop_is_stable(ctrl, plant))
+    else:
+        base_stable = None
+        notes.append('the base linear loop with C_pre and C_par given as FRFs is not checked '
+                     'here: theta_N certifies only if it is stable')
     grid_check = {}
 
     def angles(f):
@@ -382,7 +390,7 @@ def theta_n_test(controller, plant, *, fs: float | None = 10e3, c_pre=None, c_pa
             theta_fine = angles(f_fine)
             change = max(abs(theta_fine.min() - theta.min()), abs(theta_fine.max() - theta.max()))
             # an unstable base loop gets no verdict: its angles need no refinement
-            if change < GRID_TOL_DEG or step / 2.0 < MIN_MODEL_STEP_HZ or not base_stable:
+            if change < GRID_TOL_DEG or step / 2.0 < MIN_MODEL_STEP_HZ or base_stable is False:
                 break
             step, f, theta = step / 2.0, f_fine, theta_fine
         grid_check = {'step_hz': step, 'finer_step_hz': step / 2.0,
@@ -401,7 +409,7 @@ def theta_n_test(controller, plant, *, fs: float | None = 10e3, c_pre=None, c_pa
         if f.size > 1 and k in (0, f.size - 1):
             notes.append(f'the {name} of theta_N ({theta[k]:.2f} deg) lies at the band edge '
                          f'{f[k]:.4g} Hz: on a wider band the verdict may change')
-    if not base_stable:
+    if base_stable is False:
         certified = False
         reason = (f'base linear loop unstable: theta_N is a condition on a loop with a stable '
                   f'base linear system, so it certifies nothing here (angles on {where} '
