@@ -41,7 +41,7 @@ def _rows(name):
 
 
 def c_pre(w):
-    """The shaping pre-filter of the toolbox run: a lead from 30 to 300 Hz."""
+    """Return the shaping pre-filter of the toolbox run: a lead from 30 to 300 Hz."""
     s = 1j * np.asarray(w)
     return (s / (2 * np.pi * 30) + 1) / (s / (2 * np.pi * 300) + 1)
 
@@ -51,7 +51,7 @@ def c_par(w):
 
 
 def c_pos(w):
-    """The design's linear tail after undoing the pre-filter (complementary filters)."""
+    """Return the design's linear tail after undoing the pre-filter (complementary)."""
     return DESIGN.controller.linear_tail_response(w) / c_pre(w)
 
 

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 
-"""The experiment report's design table: theta_N beside H_beta on the model and the identified FRF."""
+"""The experiment report: theta_N beside H_beta on the model and the identified FRF."""
 from __future__ import annotations
 
 from cglp_core.design import GAMMAS
