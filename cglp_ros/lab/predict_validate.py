@@ -73,9 +73,9 @@ make a better flag, so ``valid`` does not use them; ``cglp predict
 --validate`` shows the predicted count beside the simulated one.  On the
 nominal designs at 2, 5, 10, 20, 30, 40, 50 and 70 Hz (CgLp-GFORE gamma 0.4
 and 0, CgLp-GSORE gamma 0.4; 24 rows, no filter) a rule "predicted count =
-simulated count" flags the rows off by more than 10 % (CgLp-GFORE gamma 0 at
-40 and 50 Hz, CgLp-GSORE gamma 0.4 at 40, 50, 70 Hz), which the rule above
-flags too, plus CgLp-GSORE gamma 0.4 at 20 Hz (-3.8 %), which it passes; but
+simulated count" flags five of the six rows off by more than 10 % (CgLp-GFORE
+gamma 0 at 40 and 50 Hz, CgLp-GSORE gamma 0.4 at 40, 50, 70 Hz), which the
+rule above flags too, plus CgLp-GSORE gamma 0.4 at 20 Hz (-3.8 %), which it passes; but
 it also flags CgLp-GFORE gamma 0 and CgLp-GSORE gamma 0.4 at 2 Hz, where the
 prediction is exact (the simulation's 6 resets there are chatter next to the
 crossings) and misses CgLp-GSORE gamma 0.4 at 30 Hz (-12 %, 6 = 6) and, with
