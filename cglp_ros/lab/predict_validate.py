@@ -67,6 +67,30 @@ enough, whatever the mean shift says.  So ``valid`` also needs
 4 % has sigma_2 <= 0.035 (CgLp-GFORE gamma 0 at 25 Hz), and every row
 above it but that one was already flagged.
 
+The frequency-domain reset events (:mod:`cglp_core.analysis.reset_events`:
+resets per period, sigma_t, sigma_d of the predicted trigger signal) do not
+make a better flag, so ``valid`` does not use them; ``cglp predict
+--validate`` shows the predicted count beside the simulated one.  On the
+nominal designs at 2, 5, 10, 20, 30, 40, 50 and 70 Hz (CgLp-GFORE gamma 0.4
+and 0, CgLp-GSORE gamma 0.4; 24 rows, no filter) a rule "predicted count =
+simulated count" flags five of the six rows off by more than 10 % (CgLp-GFORE
+gamma 0 at 40 and 50 Hz, CgLp-GSORE gamma 0.4 at 40, 50, 70 Hz), which the
+rule above flags too, plus CgLp-GSORE gamma 0.4 at 20 Hz (-3.8 %), which it passes; but
+it also flags CgLp-GFORE gamma 0 and CgLp-GSORE gamma 0.4 at 2 Hz, where the
+prediction is exact (the simulation's 6 resets there are chatter next to the
+crossings) and misses CgLp-GSORE gamma 0.4 at 30 Hz (-12 %, 6 = 6) and, with
+a 500 Hz trigger filter, CgLp-GFORE gamma 0 at 50 Hz (-14 %, 2 = 2).
+sigma_t and sigma_d do not order the errors either: CgLp-GFORE gamma 0 at
+20 Hz has sigma_t 14 % and sigma_d 109 % with an error of 0.8 %, CgLp-GFORE
+gamma 0.4 at 50 Hz 3.5 % and 0 with 3.4 %.
+
+With the trigger filter (``reset_filter_hz``) the kernel resets where the
+filtered error ``z = C_s e`` crosses zero, so the crossings the resets are
+measured from are those of the first harmonic of ``z`` (the first harmonic
+of ``e`` turned by ``angle C_s(jw)``), and the prediction beside it is the
+shaping-filter one (:func:`cglp_core.analysis.pseudo_sensitivity.pseudo_sensitivity`
+with ``trigger_filter``).
+
 This module needs ``stage_sim``, so it sits above ``cglp_core`` (which never
 imports the emulator); it does not need ROS.
 """
@@ -320,6 +344,9 @@ def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
     # Zero crossings of the first harmonic c sin(w t) + ...: w t + angle(c) = m pi.
     c = _first_harmonic(e[window], t[window], w)
     phi = np.angle(c)
+    c_s = _trigger_filter(variant, fs)
+    if c_s is not None:      # the kernel resets on z = C_s e: its first harmonic's crossings
+        phi += float(np.angle(c_s(np.array([w]))[0]))
 
     def phase_of(sample):
         """First-harmonic phase (rad) at a sample; its zero crossings are at m pi."""
@@ -375,6 +402,12 @@ def _analyse(design, run: dict, fs: float, amplitude: float) -> SineValidation:
                           valid=not reasons, reason='; '.join(reasons))
 
 
+def _trigger_filter(variant: dict, fs: float):
+    """``C_s(w)`` of the kernel's trigger filter in ``variant`` (None when off)."""
+    from cglp_core.model.trigger_filter import trigger_filter
+    return trigger_filter(float(variant.get('reset_filter_hz') or 0.0), fs)
+
+
 def validate_prediction(design, freq_hz, fs: float = 10e3, amplitude: float = 1e-4,
                         stage: str = 'nominal', backend: str = 'auto',
                         **variant) -> list[dict]:
@@ -417,7 +450,8 @@ def validate_prediction(design, freq_hz, fs: float = 10e3, amplitude: float = 1e
         checks.append(_analyse(design, run, fs, amplitude))
     from cglp_core.model.plant import stage_model
     sim_freqs = np.array([c.sim_freq_hz for c in checks])
-    prediction = pseudo_sensitivity(design, stage_model(), 2 * np.pi * sim_freqs)
+    prediction = pseudo_sensitivity(design, stage_model(), 2 * np.pi * sim_freqs,
+                                    trigger_filter=_trigger_filter(variant, fs))
     rows = []
     for f, check, pred, sigma2 in zip(freqs, checks, prediction.s_inf, prediction.sigma2):
         row = {'freq_hz': float(f), **check.to_dict(), 'pred_s_inf': float(pred)}
