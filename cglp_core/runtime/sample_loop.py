@@ -136,6 +136,7 @@ _INT32_MAX = 2 ** 31 - 1
 #: Every counter of :meth:`SampleLoop.status`, zeroed at each activation.
 COUNTERS = ('duplicate_samples', 'out_of_order_samples', 'out_of_window_samples',
             'missed_samples', 'invalid_stamps', 'garbage_measurements', 'restarts',
+            'foreign_samples', 'resent_commands',
             'late_references', 'duplicate_references', 'invalid_reference_stamps',
             'garbage_references', 'nonfinite_measurements', 'nonfinite_references',
             'nonfinite_commands', 'stalls', 'saturated_samples', 'faulted_samples')
@@ -170,6 +171,10 @@ class Command(NamedTuple):
     diverged : bool
         The divergence monitor tripped at this sample (``u`` is 0 V and the
         loop is now inactive).
+    resent : bool
+        Lockstep: the command of a sample closed already, sent again because
+        the stage sent that sample again (it did not get the command).  The
+        error sample of a resent command was published the first time.
 
     """
 
@@ -178,6 +183,7 @@ class Command(NamedTuple):
     e: float | None
     t_sample: float | None = None
     diverged: bool = False
+    resent: bool = False
 
 
 class Event(NamedTuple):
@@ -355,6 +361,7 @@ class _Sample(NamedTuple):
     k: int
     y: float
     t: float
+    run: str = ''
 
 
 def _ignore(event: Event) -> None:
@@ -469,6 +476,14 @@ class SampleLoop:
         self._jump: list[int] = []               # out-of-window samples that agree
         self._t_measured: float | None = None    # last measurement of any kind
         self._restart_armed = False
+        #: The stage run the loop follows ('' = untagged samples: stamps alone; None = none yet).
+        self.run: str | None = None
+        self._candidate: tuple[str, int] | None = None   # (run, k) seen once, unconfirmed
+        self._retired: list[str] = []            # runs the loop left (their stage is gone)
+        self._last_cmd: Command | None = None     # the command of k_done (lockstep resend)
+        self._t_check: float | None = None       # the previous check_stall call
+        self._reported_foreign: set[str] = set()
+        self._exchanged = False                  # a sample closed since the reset
 
     def _reset_counts(self) -> None:
         self.counts = dict.fromkeys(COUNTERS, 0)
@@ -496,6 +511,15 @@ class SampleLoop:
         self.pending = None
         self._jump = []
         self._t_input = t
+        self._t_check = None
+        if start is not None and start.run and start.k <= self.k_done:
+            # a run-tagged stage sent the sample the loop consumed already again (a run
+            # switch while inactive was handled when it came): its command was lost
+            self.active = True
+            self._synced = True
+            self._prune()
+            cmd = self._last_cmd
+            return self._resend(cmd) if cmd is not None and cmd.k == start.k else None
         if start is not None:
             if start.k <= self.k_done:
                 # the stage went back while inactive: a restart.  References after the
@@ -518,6 +542,17 @@ class SampleLoop:
             return self._take(start)
         return None
 
+    def carry(self, sample) -> None:
+        """
+        Start from ``sample``, another loop's :attr:`idle_sample` (a new configuration).
+
+        The sample's run becomes this loop's, so the waiting lockstep stage's
+        sample needs no confirmation; activation continues from it.
+        """
+        self.run = sample.run
+        self.idle_sample = sample
+        self._t_measured = sample.t
+
     def deactivate(self) -> Command | None:
         """
         Stop closing the loop; returns the 0 V command (None if it was inactive).
@@ -532,10 +567,18 @@ class SampleLoop:
             self.k_done = self.pending.k
             self.pending = None
             self.counts['faulted_samples'] += 1
+            self._last_cmd = cmd                 # what the stage was told for that sample
         return cmd
 
     def resync(self, reason: str = 'new stage publisher') -> None:
-        """Take the next sample whatever its index (a new stage): a restart if it goes back."""
+        """
+        Take the next sample whatever its index (a new stage): a restart if it goes back.
+
+        For untagged samples only: a run-tagged stage that restarts shows up as
+        a new run (module notes), so the loop following a tagged run ignores this.
+        """
+        if self.run:
+            return
         self._restart_armed = True
         self._synced = False
         self._jump = []
@@ -575,36 +618,95 @@ class SampleLoop:
         else:
             raise ParameterError(f"topic must be 'measurement' or 'reference', got {topic!r}")
 
-    def on_measurement(self, k: int, y: float, t: float) -> Command | None:
-        """Take encoder sample ``y_k`` (m) that arrived at ``t`` (s); return u_k when it closes."""
-        self._t_input = t
+    def on_measurement(self, k: int, y: float, t: float, run: str = '') -> Command | None:
+        """
+        Take encoder sample ``y_k`` (m) of stage run ``run`` that arrived at ``t`` (s).
+
+        Returns u_k when it closes (or, lockstep, the command of a sample
+        closed already that the stage sent again).  ``run`` is the stage's run
+        id ('' for an untagged publisher: stamps alone decide).
+        """
         if not (type(k) is int and 0 <= k <= self._k_max) and not self._valid(k):
             self.counts['invalid_stamps'] += 1
             return None
+        if run != self.run and not self._follow(run, int(k)):
+            return None
         quiet = self._t_measured is None or t - self._t_measured >= self._restart_gap_s
         self._t_measured = t
-        sample = _new(_Sample, (int(k), float(y), t))    # (no Python-level __new__: hot path)
+        sample = _new(_Sample, (int(k), float(y), t, run))    # (no Python __new__: hot path)
         if not self.active:
+            idle = self.idle_sample
+            if run:
+                if idle is not None and k < idle.k:
+                    self.counts['out_of_order_samples'] += 1
+                    return None
+                cmd = self._last_cmd
+                if self.lockstep and k == self.k_done and cmd is not None and cmd.k == k:
+                    return self._resend(cmd)     # the command the stage did not get
             self.idle_sample = sample            # activate continues from the newest one
             return None
-        if k == 0 and self._last() > 0 and (quiet or self._restart_armed):
+        if not run and k == 0 and self._last() > 0 and (quiet or self._restart_armed):
             self._restart()
         return self._take(sample)
 
+    def _follow(self, run: str, k: int) -> bool:
+        """
+        Sample ``k`` of a run the loop does not follow: adopt the run once confirmed.
+
+        Returns True when the sample is to be taken (the run is the loop's now).
+        """
+        if self.run is None and not run:
+            self.run = ''                        # untagged samples: stamps alone
+            return True
+        if run in self._retired:                 # a stage the loop left is still there
+            self.counts['foreign_samples'] += 1
+            if run not in self._reported_foreign:
+                self._reported_foreign.add(run)
+                self.report(Event(ERROR, 'foreign', f'another stage publishes encoder samples '
+                                  f'(run {run or "untagged"}, sample {k}) beside run '
+                                  f'{self.run or "untagged"} that the loop follows: two stages '
+                                  'on one axis? (its samples are ignored)'))
+            return False
+        cand = self._candidate
+        if cand is None or cand[0] != run or not cand[1] <= k <= cand[1] + self._window:
+            self._candidate = (run, k)           # seen once: a stray until it comes again
+            if self.run is not None:
+                self.counts['foreign_samples'] += 1
+            return False
+        self._candidate = None
+        old = self.run
+        self.run = run
+        if old is not None:
+            self._retired = [r for r in self._retired if r != old][-7:] + [old]
+            if self.k_done >= 0 or self.pending is not None or self.idle_sample is not None:
+                self._restart(f'stage restarted (run {run or "untagged"} after run '
+                              f'{old or "untagged"})', k)
+        return True
+
+    def _resend(self, cmd: Command) -> Command:
+        """The command of a closed sample again (its error sample went out the first time)."""
+        self.counts['resent_commands'] += 1
+        return Command(cmd.k, cmd.u, None, None, False, True)
+
     def _restart_expected(self, t: float) -> bool:
         """Tell whether a stage restart may come: resync() was called, or no measurement lately."""
+        if self._candidate is not None:
+            return True                          # a new stage run is being confirmed
+        if self.run:
+            return False                         # tagged: a restart is a new run, not a gap
         return self._restart_armed or (self._t_measured is not None and
                                        t - self._t_measured >= self._restart_gap_s)
 
     def _last(self) -> int:
         return self.pending.k if self.pending is not None else self.k_done
 
-    def _restart(self) -> None:
+    def _restart(self, what: str = '', k: int = 0) -> None:
         last = self._last()
         self.counts['restarts'] += 1
         if self.pending is not None:             # the old stage will not take its command
             self.counts['missed_samples'] += 1
         self.pending = None
+        self.idle_sample = None
         self.k_done = -1
         # references after the old run's last sample are its preview; the others came
         # since (the old run had closed those indices), so they are the new run's
@@ -616,17 +718,27 @@ class SampleLoop:
         self._synced = False
         self._restart_armed = False
         self._jump = []
-        self.report(Event(WARN, 'restart', f'stage restarted: sample 0 after sample {last}; '
+        self._last_cmd = None
+        what = what or 'stage restarted'
+        self.report(Event(WARN, 'restart', f'{what}: sample {k} after sample {last}; '
                           "resynchronised, the old run's preview dropped"))
 
     def _take(self, sample: _Sample) -> Command | None:
         k = sample.k
         last = self._last()
         if k <= last:
-            self.counts['duplicate_samples' if k == last else 'out_of_order_samples'] += 1
+            if k != last:
+                self.counts['out_of_order_samples'] += 1
+                return None
+            self.counts['duplicate_samples'] += 1
+            cmd = self._last_cmd
+            if sample.run and self.lockstep and self.pending is None and cmd is not None \
+                    and cmd.k == k:
+                return self._resend(cmd)         # the stage did not get u_k: it sent y_k again
             return None
         if self._synced and k > last + self._window:
             return self._out_of_window(sample, last)
+        self._t_input = sample.t                 # progress (a stall is measured from here)
         self._synced = True
         self._restart_armed = False
         self._jump = []
@@ -719,17 +831,20 @@ class SampleLoop:
         self.pending = None
         self.k_done = k
         e = r - y
+        self._exchanged = True
         if e - e != 0.0 or ff - ff != 0.0:          # NaN/inf in y, r or u_ff
             self._nonfinite(k, y, r, ff)
             self.counts['faulted_samples'] += 1
-            return Command(k, 0.0, None, sample.t)
+            cmd = self._last_cmd = Command(k, 0.0, None, sample.t)
+            return cmd
         try:
             n_k = self.noise[k]
         except ParameterError as exc:                # implausible k (wall-time stamps?)
             self.counts['faulted_samples'] += 1
             if self._fault_kind != 'index':
                 self._set_fault('index', f'{exc}: commanding 0 V (controller state untouched)')
-            return Command(k, 0.0, None, sample.t)
+            cmd = self._last_cmd = Command(k, 0.0, None, sample.t)
+            return cmd
         ctrl = self.ctrl
         if self._gamma_armed:
             self._gamma_armed = False
@@ -745,11 +860,13 @@ class SampleLoop:
             self._clear_fault(k)
         if self.monitor.update(e, ctrl.last_unsaturated):
             self._diverged(k)
-            return Command(k, 0.0, e, sample.t, True)
+            cmd = self._last_cmd = Command(k, 0.0, e, sample.t, True)
+            return cmd
         self.samples += 1
         if ctrl.saturated:
             self.counts['saturated_samples'] += 1
-        return _new(Command, (k, u, e, sample.t, False))
+        cmd = self._last_cmd = _new(Command, (k, u, e, sample.t, False, False))
+        return cmd
 
     def _nonfinite(self, k: int, y: float, r: float, ff: float) -> None:
         if y - y != 0.0:
@@ -779,14 +896,32 @@ class SampleLoop:
         return Command(max(self._last(), 0), 0.0, None)
 
     # ------------------------------------------------------------ stall, divergence
-    def check_stall(self, t: float) -> Command | None:
-        """Call periodically with the time ``t``; returns a 0 V command on a stall."""
-        if not self.active:
+    def check_stall(self, t: float, max_gap: float | None = None) -> Command | None:
+        """
+        Call periodically with the time ``t``; returns a 0 V command on a stall.
+
+        No stall is reported before the first sample of the configuration
+        closed (the peers may still be starting), nor when this call came more
+        than ``max_gap`` (s; the caller's period with a margin) after the
+        previous one: then this process did not run (paused, starved), the
+        inputs that came meanwhile are still queued, and the wait starts afresh.  Lockstep: a missing reference is
+        reported and waited for (no command: the stage waits too, and the run
+        goes on unchanged when the reference comes); realtime: 0 V for that
+        sample.
+        """
+        last_check, self._t_check = self._t_check, t
+        if not self.active or not self._exchanged:
+            return None
+        if max_gap is not None and last_check is not None and t - last_check > max_gap:
+            self._t_input = max(self._t_input, t)
             return None
         waited = t - self._t_input
         if waited <= self.config.stall_timeout_s:
             return None
         if self.pending is not None:
+            if self.lockstep:
+                self._report_stall('trajectory', self.pending.k, waited)
+                return None
             return self._stall('trajectory', self.pending, waited, t)
         n = self.config.n_samples
         if n and self.k_done >= n - 1:
@@ -794,30 +929,48 @@ class SampleLoop:
                 self.run_finished = True
                 self.report(Event(OK, 'finished', f'finished {n} samples'))
             return None
-        if self._stall_kind != 'stage' and self._t_measured is not None:
+        if self._stall_kind != 'stage':
             return self._stall('stage', None, waited, t)
         return None
+
+    @property
+    def waiting_for(self) -> str:
+        """Say what the loop waits for now ('' when inactive or finished)."""
+        if not self.active or self.run_finished:
+            return ''
+        if self.pending is not None:
+            return f'reference r_{self.pending.k} (trajectory)'
+        if self.k_done < 0:
+            return 'the first encoder sample (stage)'
+        return f'encoder sample y_{self.k_done + 1} (stage)'
 
     def _stall(self, what: str, sample: _Sample | None, waited: float | None = None,
                t: float | None = None) -> Command:
         """Stalled input: 0 V for the waiting sample (lockstep: the loop goes on at 0 V)."""
         if t is not None:
             self._t_input = t
-        k = sample.k if sample is not None else self.k_done + 1
-        if self._stall_kind != what:
-            self._stall_kind = what
-            self.counts['stalls'] += 1
-            how = (f'for {1e3 * waited:.4g} ms' if waited is not None else
-                   f'for more than {self.config.stall_samples:g} sample periods')
-            self._set_fault('stall', f'{what} stalled: no '
-                            f'{"reference" if what == "trajectory" else "encoder sample"} '
-                            f'for sample {k} {how}; holding 0 V')
+        self._report_stall(what, sample.k if sample is not None else self.k_done + 1, waited)
         if sample is None:
             return self._zero_command()
         self.pending = None
         self.k_done = sample.k
         self.counts['faulted_samples'] += 1
-        return Command(sample.k, 0.0, None, sample.t)
+        cmd = self._last_cmd = Command(sample.k, 0.0, None, sample.t)
+        return cmd
+
+    def _report_stall(self, what: str, k: int, waited: float | None) -> None:
+        """One ERROR per stall, naming the peer whose input is missing."""
+        if self._stall_kind == what:
+            return
+        self._stall_kind = what
+        self.counts['stalls'] += 1
+        how = (f'for {1e3 * waited:.4g} ms' if waited is not None else
+               f'for more than {self.config.stall_samples:g} sample periods')
+        then = ('waiting for it (the stage waits too)'
+                if self.lockstep and what == 'trajectory' else 'holding 0 V')
+        self._set_fault('stall', f'{what} stalled: no '
+                        f'{"reference" if what == "trajectory" else "encoder sample"} '
+                        f'for sample {k} {how}; {then}')
 
     def _diverged(self, k: int) -> None:
         """Sample k was commanded 0 V; report why and go inactive."""

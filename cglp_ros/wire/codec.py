@@ -46,7 +46,8 @@ import numpy as np
 
 __all__ = ['CdrError', 'JOINT_FIELDS', 'encode_joint', 'decode_joint', 'joint_encoder',
            'joint_decoder', 'parse_joint_field', 'encode_clock', 'decode_clock',
-           'decode_stamp', 'gather']
+           'decode_stamp', 'gather', 'tagged_joint_encoder', 'tagged_joint_decoder',
+           'decode_frame_id']
 
 JOINT_FIELDS = ('position', 'velocity', 'effort')
 CDR_BODY = 4                              # the body (alignment origin) follows the header
@@ -232,6 +233,97 @@ def joint_decoder(shape=(1, 0, 0)):
                         and v[i_ec] == n_eff):
                     return (v[1], v[2], v[i_p:i_vc], v[i_vc + 1:i_ec], v[i_ec + 1:])
             return decode_joint(raw)
+    return dec
+
+
+@lru_cache(maxsize=64)
+def _tagged_struct(name: str, n_pos: int, n_vel: int, n_eff: int,
+                   frame_len: int) -> tuple[struct.Struct, bytes]:
+    """
+    Struct for one JointState with a ``frame_id`` of ``frame_len`` characters.
+
+    Pack arguments: header, sec, nanosec, frame_len + 1, frame_id + NUL, 1
+    (joint count), len(name)+1, name + NUL, then per field the count and the
+    doubles (the layout of :func:`_joint_struct` with a longer frame_id).
+    """
+    name_b = name.encode() + b'\x00'
+    fmt = [f'<4siII{frame_len + 1}s']
+    off = 12 + frame_len + 1              # stamp 8, frame_id length 4, frame_id and NUL
+    p = _pad(off, 4)
+    fmt.append(f'{p}xII{len(name_b)}s')
+    off += p + 8 + len(name_b)
+    for n in (n_pos, n_vel, n_eff):
+        p = _pad(off, 4)
+        fmt.append(f'{p}xI')
+        off += p + 4
+        if n:
+            p = _pad(off, 8)
+            fmt.append(f'{p}x{n}d')
+            off += p + 8 * n
+    return struct.Struct(''.join(fmt)), name_b
+
+
+def tagged_joint_encoder(shape, frame_id: str, name: str = AXIS):
+    """
+    Build ``enc(sec, nanosec, *values) -> bytes`` for one shape and a fixed ``frame_id``.
+
+    What :func:`joint_encoder` builds, with ``header.frame_id = frame_id``
+    (the lockstep run id, :func:`cglp_ros.wire.stamps.new_run_id`); an empty
+    ``frame_id`` gives :func:`joint_encoder`'s messages.
+    """
+    if not frame_id:
+        return joint_encoder(shape, name)
+    n_pos, n_vel, n_eff = shape
+    frame_b = frame_id.encode() + b'\x00'
+    s, name_b = _tagged_struct(name, n_pos, n_vel, n_eff, len(frame_b) - 1)
+    pack, nb, h, fl = s.pack, len(name_b), _HEADER_LE, len(frame_b)
+
+    def enc(sec, nsec, *v):
+        return pack(h, sec, nsec, fl, frame_b, 1, nb, name_b, n_pos, *v[:n_pos], n_vel,
+                    *v[n_pos:n_pos + n_vel], n_eff, *v[n_pos + n_vel:])
+    return enc
+
+
+def decode_frame_id(raw: bytes) -> str:
+    """
+    ``header.frame_id`` of a serialized message with a header (either byte order).
+
+    Raises ``ValueError`` (:class:`CdrError`) on a malformed buffer.
+    """
+    try:
+        (n,) = _U32[bool(raw[1] & 1)](raw, 12)
+        if n == 0 or 16 + n > len(raw):
+            raise CdrError(f'malformed CDR buffer: frame_id length {n}')
+        return raw[16:16 + n - 1].decode('utf-8', 'replace')
+    except (struct.error, IndexError, TypeError) as exc:
+        raise CdrError(f'malformed CDR buffer: no frame_id ({exc})') from None
+
+
+def tagged_joint_decoder(shape=(1, 0, 0), frame_len: int = 0):
+    """
+    Build ``dec(raw) -> (sec, nanosec, frame_id, position, velocity, effort)``.
+
+    The fast path reads messages of ``shape`` whose frame_id has ``frame_len``
+    characters (the run id's length) and one joint :data:`AXIS`; any other
+    JointState goes through :func:`decode_joint` and :func:`decode_frame_id`.
+    """
+    n_pos, n_vel, n_eff = shape
+    st, name_b = _tagged_struct(AXIS, n_pos, n_vel, n_eff, frame_len)
+    unpack, size = st.unpack_from, st.size
+    const = (_HEADER_LE, frame_len + 1, 1, len(name_b), name_b)
+    i_p = 9
+    i_vc = i_p + n_pos
+    i_ec = i_vc + 1 + n_vel
+
+    def dec(raw):
+        if len(raw) == size:
+            v = unpack(raw)
+            if ((v[0], v[3]) + v[5:8] == const and v[8] == n_pos and v[i_vc] == n_vel
+                    and v[i_ec] == n_eff):
+                return (v[1], v[2], v[4][:-1].decode('utf-8', 'replace'), v[i_p:i_vc],
+                        v[i_vc + 1:i_ec], v[i_ec + 1:])
+        sec, nsec, pos, vel, eff = decode_joint(raw)
+        return sec, nsec, decode_frame_id(raw), pos, vel, eff
     return dec
 
 

@@ -17,12 +17,23 @@ Sample stamps: every message of sample ``k`` is stamped with the sample time ``k
 
 One conversion each way, so that the nodes, the recorder and the bag reader
 agree on which sample a stamp is.
+
+The stamp says which sample a message is, not which run of the stage it
+belongs to: in lockstep mode the stage's ``cglp/encoder`` messages and the
+controller's ``cglp/command`` carry the stage's *run id* in
+``header.frame_id`` (:func:`new_run_id`, drawn once per stage run), so a
+stray, stale or replayed sample with a plausible stamp is not mistaken for
+the stage's (see ``doc/lockstep.md``).
 """
 from __future__ import annotations
 
-__all__ = ['NS', 'stamp_ns', 'split_stamp', 'sample_of']
+__all__ = ['NS', 'stamp_ns', 'split_stamp', 'sample_of', 'new_run_id', 'RUN_ID_PREFIX',
+           'RUN_ID_LEN']
 
 NS = 1_000_000_000
+#: ``header.frame_id`` of a lockstep stage's messages: this prefix and 8 hex digits.
+RUN_ID_PREFIX = 'cglp-run-'
+RUN_ID_LEN = len(RUN_ID_PREFIX) + 8
 
 
 # --------------------------------------------------------------------------- stamps
@@ -43,3 +54,9 @@ def split_stamp(t_ns: int) -> tuple[int, int]:
 def sample_of(sec: int, nanosec: int, fs: float) -> int:
     """Sample index of a stamp: ``round(stamp fs)``."""
     return int(round((sec * NS + nanosec) * fs / NS))
+
+
+def new_run_id() -> str:
+    """A fresh run id (``cglp-run-`` and 32 random bits in hex) for a stage's run."""
+    import secrets
+    return f'{RUN_ID_PREFIX}{secrets.randbits(32):08x}'

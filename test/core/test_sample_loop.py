@@ -394,26 +394,40 @@ def test_duplicate_reference_keeps_the_first():
     assert cmd.e == 1e-6 and d.loop.counts['duplicate_references'] == 1
 
 
-def test_stalled_trajectory_holds_zero_volts_and_reports():
+def test_stalled_trajectory_is_reported_and_waited_for_in_lockstep():
+    """Lockstep: no reference is an ERROR naming the trajectory; the run resumes unchanged."""
     r, ff = tracking()
     d = Driver(stall_timeout_s=0.1)
     st = plant(r[0])
     us = d.run(r, ff, 0, 100, st)
     d.t += TS
     assert d.measurement(100, st.measure()) is None     # y_100 without r_100: waits
+    assert d.loop.check_stall(d.t + 0.05) is None
     assert d.loop.check_stall(d.t + 0.1) is None        # not yet (the limit is "more than")
-    cmd = d.take(d.loop.check_stall(d.t + 0.1 + 1e-9))
-    assert cmd == Command(100, 0.0, None, d.t)
+    assert d.loop.check_stall(d.t + 0.1 + 1e-9) is None  # no 0 V: the stage waits too
     assert 'trajectory stalled' in d.messages(ERROR)[-1]
     assert 'sample 100' in d.messages(ERROR)[-1]
+    assert d.loop.check_stall(d.t + 0.15) is None and len(d.messages(ERROR)) == 1
+    assert d.loop.waiting_for == 'reference r_100 (trajectory)'
     d.t += 0.2
-    st.step(0.0)
-    us.append(0.0)
+    cmd = d.reference(100, r[100], ff[100])             # the trajectory is back
+    assert cmd.k == 100 and cmd.e == r[100] - st.measure()
+    assert 'recovered at sample 100' in d.messages(OK)[-1]
+    us.append(cmd.u)
+    st.step(cmd.u)
     us += d.run(r, ff, 101, 200, st)
-    assert 'recovered at sample 101' in d.messages(OK)[-1]
-    assert us == offline(controller(), r, ff, 0, 200, plant(r[0]), skip={100})
+    assert us == offline(controller(), r, ff, 0, 200, plant(r[0]))   # nothing lost
     c = d.loop.counts
-    assert 100 not in d.e and c['faulted_samples'] == 1 and c['stalls'] == 1
+    assert c['faulted_samples'] == 0 and c['stalls'] == 1
+
+
+def test_stalled_trajectory_holds_zero_volts_in_realtime():
+    d = Driver(lockstep=False, stall_timeout_s=0.1, stall_samples=2)
+    for k in range(3):
+        assert d.step(k, 0.0, 1e-6) is not None
+    cmd = d.measurement(6, 0.0)                          # r_6 missing, newest r_2: stalled
+    assert cmd == Command(6, 0.0, None, d.t) and 'trajectory stalled' in d.messages(ERROR)[-1]
+    assert 'holding 0 V' in d.messages(ERROR)[-1]
 
 
 def test_stalled_stage_is_reported_once_and_zero_volts_stamped_with_the_last_sample():
