@@ -424,6 +424,12 @@ STAGE = _common(RESTART, _STAGE_FIXED) + (
        unit='samples', **_SF),
     _p('stall_timeout_factor', 10.0, 'realtime: no command for this many sample periods = '
        'stalled controller: hold 0 V and report', 1.0, 1e6, **_RUN),
+    _p('resend_period_s', 0.1, 'lockstep: send y_k and cglp/clock k again after this long '
+       'without u_k (a restarted or paused peer, a lost message: the loop resynchronises on '
+       'it)', 0.001, 60.0, unit='s', **_RUN),
+    _p('lockstep_stall_timeout_s', 1.0, 'lockstep: wall time without u_k before the stage '
+       'reports the controller stalled (an ERROR naming it)', 0.001, 3600.0, unit='s',
+       **_RUN),
     # physical effects (StageConfig); defaults replaced by the preset's values
     _p('hardening', 0.0, 'flexure hardening c in k x (1 + c (x/hardening_ref)^2)', 0.0, 1.0,
        **_SF),

@@ -69,7 +69,8 @@ OK, ERROR = 0, 2
 
 #: Every counter of :meth:`StageStepper.status`.
 COUNTERS = ('duplicate_commands', 'early_commands', 'late_commands', 'nonfinite_commands',
-            'missed_ticks', 'saturated_samples', 'command_stalls', 'ignored_commands')
+            'missed_ticks', 'saturated_samples', 'command_stalls', 'ignored_commands',
+            'foreign_commands', 'resent_samples')
 
 #: Publication times kept for the latency of late commands.
 _RING = 4096
@@ -112,6 +113,10 @@ class StepperConfig:
         Realtime: no command for this long holds 0 V, s, > 0.
     initial_position : float
         Start at rest here, m (finite).
+    resend_period_s : float
+        Lockstep: y_k is sent again after this long without u_k, s, in (0, 60].
+    lockstep_stall_timeout_s : float
+        Lockstep: no u_k for this long is a controller stall (an ERROR), s, in (0, 3600].
 
     """
 
@@ -120,6 +125,8 @@ class StepperConfig:
     n_samples: int = 0
     stall_timeout_s: float = 1e-3
     initial_position: float = 0.0
+    resend_period_s: float = 0.1
+    lockstep_stall_timeout_s: float = 1.0
 
     def __post_init__(self):
         fs = self.fs
@@ -134,6 +141,10 @@ class StepperConfig:
         x = self.initial_position
         if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
             raise ParameterError(f'initial_position must be a finite number (m), got {x!r}')
+        for name, hi in (('resend_period_s', 60.0), ('lockstep_stall_timeout_s', 3600.0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 < v <= hi:
+                raise ParameterError(f'{name} must be a number in (0, {hi:g}] s, got {v!r}')
         object.__setattr__(self, 'fs', float(fs))
         object.__setattr__(self, 'realtime', bool(self.realtime))
 
@@ -153,6 +164,9 @@ class StageStepper:
     config : StepperConfig
     report : callable, optional
         ``report(event)`` for every :class:`StageEvent`.
+    run : str
+        This run's id (lockstep: the node draws one per start,
+        :func:`cglp_ros.wire.stamps.new_run_id`); '' = untagged.
 
     Attributes
     ----------
@@ -169,7 +183,7 @@ class StageStepper:
     """
 
     def __init__(self, stage, config: StepperConfig | None = None,
-                 report: Callable[[StageEvent], None] | None = None):
+                 report: Callable[[StageEvent], None] | None = None, run: str = ''):
         config = StepperConfig() if config is None else config
         if not isinstance(config, StepperConfig):
             raise ParameterError(f'config must be a StepperConfig, got {type(config).__name__}')
@@ -197,6 +211,10 @@ class StageStepper:
         self.fault = ''
         self._stalled = False
         self.last_latency: float | None = None  # of the last command applied, s
+        self.run = str(run)
+        self._t_wait = 0.0                      # lockstep: y_k went out (first time)
+        self._t_sent = 0.0                      # lockstep: y_k went out (last time)
+        self._t_check: float | None = None      # the previous check() call
         stage.reset(config.initial_position)
         self.y = stage.measure()
 
@@ -226,6 +244,7 @@ class StageStepper:
         self.started = True
         self.t0 = t
         self._last_cmd_time = t
+        self._t_wait = self._t_sent = t
         return self._sample(t)
 
     def _sample(self, t: float) -> Sample:
@@ -257,15 +276,20 @@ class StageStepper:
         """Count an undecodable command as ignored."""
         self.counts['ignored_commands'] += 1
 
-    def on_command(self, j: int, u: float, t: float) -> Sample | None:
+    def on_command(self, j: int, u: float, t: float, run: str = '') -> Sample | None:
         """
-        Command ``u`` (V) stamped with sample ``j`` arrived at ``t``.
+        Command ``u`` (V) stamped with sample ``j`` of run ``run`` arrived at ``t``.
 
-        Returns the next measurement to publish (lockstep), else None.
+        Returns the next measurement to publish (lockstep), else None.  A
+        command tagged with another run than this one is ignored
+        (``foreign_commands``); an untagged one ('') is taken.
         """
         self.last_latency = None
         if not self.started or self.finished:
             self.counts['ignored_commands'] += 1
+            return None
+        if run and run != self.run:                     # for another run of the stage
+            self.counts['foreign_commands'] += 1
             return None
         if u - u != 0.0:                                # NaN or inf: 0 V
             self.counts['nonfinite_commands'] += 1
@@ -284,9 +308,49 @@ class StageStepper:
             return None
         self.last_latency = t - self._pub_time[k % _RING]
         self._advance(u)
+        self._t_wait = self._t_sent = t
+        if self._stalled:
+            self._stalled = False
+            self._report(OK, 'recovered', f'commands again at sample {k}')
         if self.finished:
             return None
         return self._sample(t)
+
+    def check(self, t: float, controller_present: bool = True,
+              max_gap: float | None = None) -> Sample | None:
+        """
+        Lockstep, called periodically: the sample to send again, if it is time.
+
+        y_k goes out again every ``resend_period_s`` while u_k has not come
+        (whoever missed it -- a restarted controller or trajectory, a lost
+        message -- gets it now).  No u_k for ``lockstep_stall_timeout_s`` is a
+        controller stall: one ERROR naming the controller (``controller_present``:
+        whether anything publishes commands), an OK when commands come again.
+        A call more than ``max_gap`` s after the previous one means this
+        process did not run (paused, starved): the wait starts afresh, so a
+        paused stage does not blame the controller.
+        """
+        last_check, self._t_check = self._t_check, t
+        if self.realtime or not self.started or self.finished:
+            return None
+        if max_gap is not None and last_check is not None and t - last_check > max_gap:
+            self._t_wait = max(self._t_wait, t)
+        waited = t - self._t_wait
+        c = self.config
+        if waited > c.lockstep_stall_timeout_s and not self._stalled:
+            self._stalled = True
+            self.counts['command_stalls'] += 1
+            who = ('the controller does not answer (inactive, paused, or waiting for its '
+                   'reference)' if controller_present else
+                   'no controller: nothing publishes commands')
+            self._report(ERROR, 'stall', f'controller stalled: no command for sample '
+                         f'{self.k} for {waited:.3g} s: {who}; waiting (y_{self.k} sent '
+                         f'again every {c.resend_period_s:g} s)')
+        if t - self._t_sent < c.resend_period_s:
+            return None
+        self._t_sent = t
+        self.counts['resent_samples'] += 1
+        return Sample(self.k, self.y)
 
     def _command_realtime(self, j: int, u: float, t: float) -> None:
         self.last_latency = None

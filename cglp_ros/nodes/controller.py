@@ -100,8 +100,9 @@ from cglp_ros.nodes.common import (
     WARN,
 )
 from cglp_ros.wire import topics as T
-from cglp_ros.wire.codec import joint_decoder, joint_encoder
-from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
+from cglp_ros.wire.codec import joint_decoder, joint_encoder, tagged_joint_decoder
+from cglp_ros.wire.codec import tagged_joint_encoder
+from cglp_ros.wire.stamps import RUN_ID_LEN, sample_of, split_stamp, stamp_ns
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
@@ -189,8 +190,10 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self.command_pub = self.error_pub = None
         self.encoder_sub = self.reference_sub = None
         self._enc = joint_encoder((0, 0, 1))
+        self._enc_run = ''               # the run id self._enc tags commands with
         self._enc_err = joint_encoder((1, 0, 0))
-        self._dec_enc = joint_decoder((1, 0, 0))
+        self._dec_enc = tagged_joint_decoder((1, 0, 0), RUN_ID_LEN)
+        self._samples_reported = -1      # loop.samples at the last periodic status
         self._dec_ref = joint_decoder((1, 1, 1))
         self._pub_command = self._pub_error = None
         self._last_stamp = (-1, 0, 0)    # (k, sec, nsec) of the newest encoder message
@@ -286,7 +289,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             self._redesign = BackgroundRedesign(self.loop)
             carried, self._carried_sample = self._carried_sample, None
             if carried is not None:              # inactive: it becomes the idle sample
-                self.loop.on_measurement(carried.k, carried.y, carried.t)
+                self.loop.carry(carried)
             qos = T.data_qos()
             JointState = _msg('JointState')
             self.command_pub = self.create_publisher(JointState, T.COMMAND, qos)
@@ -355,9 +358,10 @@ class ControllerNode(TransitionGuard, LifecycleNode):
     def _start_stall_timer(self) -> None:
         if self._stall_timer is not None:
             self.destroy_timer(self._stall_timer)
-        period = self._stall_limit(self.p) / 2
-        self._stall_timer = self.create_timer(max(period, 2e-4), self._check_stall,
-                                              clock=self._steady)
+        period = max(self._stall_limit(self.p) / 2, 2e-4)
+        # a call later than this: the process itself did not run (SIGSTOP, starved)
+        self._stall_max_gap = 4 * period
+        self._stall_timer = self.create_timer(period, self._check_stall, clock=self._steady)
 
     def _stall_limit(self, p) -> float:
         """Return the stall limit of running parameters ``p`` in the configured mode and rate."""
@@ -557,7 +561,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         t = time.monotonic()
         loop = self.loop
         try:
-            sec, nsec, pos, _, _ = self._dec_enc(raw)
+            sec, nsec, run, pos, _, _ = self._dec_enc(raw)
         except ValueError:
             loop.on_garbage('measurement')
             return
@@ -572,7 +576,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             self._match_baseline = True
             self._encoder_matches = max(self._encoder_matches,
                                         self.encoder_sub.get_publisher_count())
-        cmd = loop.on_measurement(k, pos[0] if pos else math.nan, t)
+        cmd = loop.on_measurement(k, pos[0] if pos else math.nan, t, run)
         if cmd is not None:
             self._publish(cmd)
 
@@ -594,6 +598,10 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         k, sec, nsec = self._last_stamp
         if cmd.k != k:                         # echo the encoder's own stamp when it is k's
             sec, nsec = split_stamp(stamp_ns(cmd.k, self.fs))
+        run = self.loop.run if self.loop is not None else ''
+        if run != self._enc_run:               # tag commands with the stage run they close
+            self._enc_run = run or ''
+            self._enc = tagged_joint_encoder((0, 0, 1), self._enc_run)
         self._pub_command(self._enc(sec, nsec, cmd.u))
         if cmd.e is not None:
             self._pub_error(self._enc_err(sec, nsec, cmd.e))
@@ -623,7 +631,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         if self._gamma_waiting:
             self._drain_gamma()
         if self.loop is not None:
-            cmd = self.loop.check_stall(time.monotonic())
+            cmd = self.loop.check_stall(time.monotonic(), self._stall_max_gap)
             if cmd is not None:
                 self._publish(cmd)
 
@@ -729,6 +737,13 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                 level = WARN
             finished = self.loop is not None and self.loop.run_finished
             message = fault or ('finished' if finished else self.state_label)
+            loop = self.loop
+            if loop is not None:
+                # never OK while the loop closes no samples: say what it waits for
+                samples, self._samples_reported = self._samples_reported, loop.samples
+                if not fault and loop.active and loop.waiting_for and samples == loop.samples:
+                    level = WARN
+                    message = f'active, waiting for {loop.waiting_for}'
             self.check_command_collision()          # periodic: a controller that came later
         self._publish_status(DIAG_TASK, level, message, self.status_values())
 

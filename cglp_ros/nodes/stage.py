@@ -49,6 +49,7 @@ with the sample time in lockstep mode, the node clock in realtime mode).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -62,10 +63,11 @@ from cglp_ros.nodes.common import (
     OK,
     raw_publisher,
     StartGate,
+    WARN,
 )
 from cglp_ros.wire import topics as T
-from cglp_ros.wire.codec import encode_clock, joint_decoder, joint_encoder
-from cglp_ros.wire.stamps import sample_of, split_stamp, stamp_ns
+from cglp_ros.wire.codec import encode_clock, tagged_joint_decoder, tagged_joint_encoder
+from cglp_ros.wire.stamps import new_run_id, RUN_ID_LEN, sample_of, split_stamp, stamp_ns
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from stage_sim.stepper import OK as OK_LEVEL
@@ -100,13 +102,17 @@ class StageNode(Node):
         self.realtime = self.mode == 'realtime'
         self.n_samples = int(round(p.duration * self.fs))
         self.stage = P.stage_from_params(p.as_dict())
+        #: This run's id (lockstep): in header.frame_id of every encoder sample.
+        self.run_id = '' if self.realtime else new_run_id()
         self.stepper = StageStepper(self.stage, StepperConfig(
             fs=self.fs, realtime=self.realtime, n_samples=self.n_samples,
             stall_timeout_s=p.stall_timeout_factor / self.fs,
-            initial_position=p.initial_position), self._on_event)
+            initial_position=p.initial_position, resend_period_s=p.resend_period_s,
+            lockstep_stall_timeout_s=p.lockstep_stall_timeout_s), self._on_event,
+            run=self.run_id)
 
         qos = T.data_qos()
-        self._enc = joint_encoder((1, 0, 0))
+        self._enc = tagged_joint_encoder((1, 0, 0), self.run_id)
         self.encoder_pub = self.create_publisher(_msg('JointState'), T.ENCODER, qos)
         self.clock_pub = (self.create_publisher(_msg('Clock'), T.CLOCK, qos)
                           if p.publish_clock else None)
@@ -118,7 +124,7 @@ class StageNode(Node):
         self._pub_clock = raw_publisher(self.clock_pub) if self.clock_pub is not None else None
         self._pub_sim_clock = (raw_publisher(self.sim_clock_pub)
                                if self.sim_clock_pub is not None else None)
-        self._dec = joint_decoder((0, 0, 1))
+        self._dec = tagged_joint_decoder((0, 0, 1), RUN_ID_LEN)
         self._clock_every = int(p.clock_every)
         self.command_sub = self.create_subscription(_msg('JointState'), T.COMMAND,
                                                     self._on_command, qos, raw=True)
@@ -126,6 +132,10 @@ class StageNode(Node):
         self._diag_timer = self.create_timer(p.diagnostics_period_s, self.publish_diagnostics,
                                              clock=steady)
         self._tick_timer = None
+        self._check_timer = None
+        if not self.realtime:                  # resend y_k, report a missing controller
+            self._start_check_timer()
+        self._k_reported = -1                  # the sample at the last periodic status
         self.latency = LatencyStats()
         self._logged: dict[str, float] = {}    # fault kind -> time of its last log line
         if p.autostart:
@@ -166,8 +176,30 @@ class StageNode(Node):
             return SetParametersResult(successful=False, reason=reason)
         snap = P.snapshot(P.STAGE, new)
         self.stepper.set_stall_timeout(snap.stall_timeout_factor / self.fs)
+        self.stepper.config = dataclasses.replace(
+            self.stepper.config, resend_period_s=snap.resend_period_s,
+            lockstep_stall_timeout_s=snap.lockstep_stall_timeout_s)
         self.p = snap
+        if self._check_timer is not None:
+            self._start_check_timer()
         return SetParametersResult(successful=True)
+
+    def _start_check_timer(self) -> None:
+        if self._check_timer is not None:
+            self.destroy_timer(self._check_timer)
+        c = self.stepper.config
+        self._check_period = min(c.resend_period_s, c.lockstep_stall_timeout_s) / 2
+        self._check_timer = self.create_timer(self._check_period, self._check,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _check(self) -> None:
+        """Lockstep: send y_k (and cglp/clock k) again while u_k does not come."""
+        stepper = self.stepper
+        sample = stepper.check(time.monotonic(), self.command_sub.get_publisher_count() > 0,
+                               max_gap=max(stepper.config.lockstep_stall_timeout_s,
+                                           4 * self._check_period))
+        if sample is not None:
+            self._publish(sample, resend=True)
 
     # ---------------------------------------------------------------- start
     def ready(self) -> bool:
@@ -196,11 +228,15 @@ class StageNode(Node):
                                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # ---------------------------------------------------------------- samples
-    def _publish(self, sample: Sample) -> None:
+    def _publish(self, sample: Sample, resend: bool = False) -> None:
         sec, nsec = split_stamp(stamp_ns(sample.k, self.fs))
-        self.stepper.published(time.monotonic())
+        if not resend:                        # the latency runs from the first sending
+            self.stepper.published(time.monotonic())
         self._pub_encoder(self._enc(sec, nsec, sample.y))     # first: it is on the loop's path
-        if sample.k % self._clock_every == 0:
+        if resend:                            # the trajectory serves r_k.. again on it
+            if self._pub_clock is not None:
+                self._pub_clock(encode_clock(sec, nsec))
+        elif sample.k % self._clock_every == 0:
             if self._pub_clock is not None:
                 self._pub_clock(encode_clock(sec, nsec))
             if self._pub_sim_clock is not None:
@@ -209,12 +245,12 @@ class StageNode(Node):
     def _on_command(self, raw: bytes) -> None:
         stepper = self.stepper
         try:
-            sec, nsec, _, _, eff = self._dec(raw)
+            sec, nsec, run, _, _, eff = self._dec(raw)
         except ValueError:
             stepper.on_garbage()
             return
         sample = stepper.on_command(sample_of(sec, nsec, self.fs), eff[0] if eff else math.nan,
-                                    time.monotonic())
+                                    time.monotonic(), run)
         if stepper.last_latency is not None:
             self.latency.add(stepper.last_latency)
         if sample is not None:
@@ -247,19 +283,52 @@ class StageNode(Node):
 
     def publish_diagnostics(self, level: bytes | None = None, message: str | None = None):
         if level is None:
-            fault = self.stepper.fault
-            level = ERROR if fault else OK
-            message = fault or ('finished' if self.finished else
-                                'running' if self.started else 'waiting for subscribers')
+            level, message = self._periodic_status()
         stamp = None if self.realtime else split_stamp(stamp_ns(self.k, self.fs))
         self.diag_pub.publish(diagnostic_array(self, DIAG_TASK, level, message,
                                                self.status_values(), stamp))
 
+    def _periodic_status(self) -> tuple[bytes, str]:
+        """
+        Level and message of the periodic status: never OK while the loop stands.
+
+        ERROR for a fault (a controller stall among them); WARN while waiting
+        to start (naming what is missing) or, lockstep, when no sample
+        advanced since the last periodic status.
+        """
+        fault = self.stepper.fault
+        k, self._k_reported = self._k_reported, self.k
+        if fault:
+            return ERROR, fault
+        if self.finished:
+            return OK, 'finished'
+        if not self.started:
+            return WARN, f'waiting for subscribers: {self.missing_peers() or "settling"}'
+        if not self.realtime and k == self.k:
+            return WARN, f'waiting for the command of sample {self.k} (controller)'
+        return OK, 'running'
+
+    def missing_peers(self) -> str:
+        """Name the start condition's missing peers ('' when none is missing)."""
+        missing = []
+        need = self.p.wait_for_subscribers
+        if self.encoder_pub.get_subscription_count() < need:
+            missing.append(f'{T.ENCODER} has {self.encoder_pub.get_subscription_count()} of '
+                           f'{need} subscribers')
+        if need and self.command_sub.get_publisher_count() < 1:
+            missing.append(f'no {T.COMMAND} publisher (controller)')
+        if need and self.clock_pub is not None and self.clock_pub.get_subscription_count() < 1:
+            missing.append(f'no {T.CLOCK} subscriber (trajectory)')
+        return ', '.join(missing)
+
     def close(self) -> None:
-        """Stop stepping (realtime timer)."""
+        """Stop stepping (realtime timer) and sending again (lockstep)."""
         if self._tick_timer is not None:
             self.destroy_timer(self._tick_timer)
             self._tick_timer = None
+        if self._check_timer is not None:
+            self.destroy_timer(self._check_timer)
+            self._check_timer = None
 
 
 def _msg(name: str):

@@ -25,11 +25,26 @@ After ``duration`` the last position and feedforward are held (velocity 0).
 Pacing: the node follows the stage's ``cglp/clock`` and keeps the reference up to
 ``preview_samples`` (P) samples ahead of it, publishing in bursts of at least
 P/2 (the controller buffers references by sample index).  It starts once the
-reference has ``wait_for_subscribers`` matched subscribers.
+reference has ``wait_for_subscribers`` matched subscribers, from the newest
+clock sample it has seen.
+
+Serving, not a one-shot preview: a clock sample k that does not advance (the
+lockstep stage sends y_k and clock k again while it waits for u_k) or that
+goes back (a restarted stage) asks for r_k .. r_{k+P-1} again, and they are
+published again; so a restarted or reconfigured controller, a lost message or
+a start in any order all get their references (``doc/lockstep.md``).
+
+Memory: the samples come from :class:`cglp_core.sim.reference_stream.ReferenceStream`,
+two blocks at a time, so it does not grow with ``duration``.
+
+Status: OK while the clock advances; WARN when it stood still since the last
+periodic status (naming why: no clock at all = the stage is missing or
+paused; a clock sent again = the stage waits for the controller).
 """
 from __future__ import annotations
 
 import sys
+import time
 
 from cglp_ros import params as P
 from cglp_ros.nodes.common import (
@@ -39,6 +54,7 @@ from cglp_ros.nodes.common import (
     OK,
     raw_publisher,
     StartGate,
+    WARN,
 )
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.codec import decode_clock, joint_encoder
@@ -92,14 +108,18 @@ class TrajectoryNode(Node):
         self.add_on_set_parameters_callback(checked_parameters_callback(self, P.TRAJECTORY))
         v = self.params
         self.fs = float(v['sample_rate_hz'])
-        r, vel, ff = signals_from_params(v)
-        self.r, self.vel, self.ff = r.tolist(), vel.tolist(), ff.tolist()
-        self.n = len(self.r)
+        from cglp_core.sim.reference_stream import ReferenceStream
+        self.source = ReferenceStream(experiment_config(v))
+        self.n = self.source.n
         self.preview = int(v['preview_samples'])
         self.burst = max(1, self.preview // 2)
         self.next_k = 0                 # first sample not yet published
         self.clock_k = 0
+        self.clock_seen = False
         self.started = False
+        self.resends = 0                # clock samples that asked for the references again
+        self._t_clock = None            # arrival of the newest clock message
+        self._k_reported = -1           # clock sample at the last periodic status
         self._enc = joint_encoder((1, 1, 1))
         qos = T.data_qos()
         from diagnostic_msgs.msg import DiagnosticArray
@@ -112,7 +132,8 @@ class TrajectoryNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         StartGate(self, self._peers_listen, lambda: self.params['start_settle_s'], self.start,
                   steady)
-        self._diag_timer = self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics,
+        self._diag_period = v['diagnostics_period_s']
+        self._diag_timer = self.create_timer(self._diag_period, self.publish_diagnostics,
                                              clock=steady)
         self.get_logger().info(f'trajectory: {v["test"]}, {self.n} samples, preview '
                                f'{self.preview}')
@@ -122,9 +143,10 @@ class TrajectoryNode(Node):
         return need == 0 or self.reference_pub.get_subscription_count() >= need
 
     def start(self) -> None:
-        """Publish the first ``preview_samples`` samples and follow cglp/clock from then on."""
+        """Publish ``preview_samples`` samples from the clock's and follow cglp/clock from then on."""
         if not self.started:
             self.started = True
+            self.next_k = self.clock_k
             self.publish_until(self.clock_k + self.preview)
 
     def _on_clock(self, raw: bytes) -> None:
@@ -133,33 +155,59 @@ class TrajectoryNode(Node):
         except ValueError:
             return
         k = sample_of(sec, nsec, self.fs)
-        if k > self.clock_k:
-            self.clock_k = k
-        if self.started and k + self.preview - self.next_k >= self.burst:
+        if k < 0:
+            return
+        asked = self.clock_seen and k <= self.clock_k     # sent again, or a new stage run
+        self.clock_k = k
+        self.clock_seen = True
+        self._t_clock = time.monotonic()
+        if not self.started:
+            return
+        if asked or k > self.next_k:
+            # serve r_k.. again: whoever waits for them (a new controller, a lost
+            # message, a new stage run) gets them now
+            self.resends += asked
+            self.next_k = k
+            self.publish_until(k + self.preview)
+        elif k + self.preview - self.next_k >= self.burst:
             self.publish_until(k + self.preview)
 
     def publish_until(self, k_end: int) -> None:
         """Publish samples ``next_k .. k_end - 1``."""
-        enc, pub, fs = self._enc, raw_publisher(self.reference_pub), self.fs
-        r, vel, ff, n = self.r, self.vel, self.ff, self.n
+        enc, pub, fs, source = self._enc, raw_publisher(self.reference_pub), self.fs, self.source
         k = self.next_k
         while k < k_end:
             sec, nsec = split_stamp(stamp_ns(k, fs))
-            if k < n:
-                pub(enc(sec, nsec, r[k], vel[k], ff[k]))
-            else:
-                pub(enc(sec, nsec, r[-1], 0.0, ff[-1]))
+            pub(enc(sec, nsec, *source[k]))
             k += 1
         self.next_k = k
 
     def publish_diagnostics(self):
         values = {'test': self.params['test'], 'samples': self.n, 'published': self.next_k,
                   'clock_sample': self.clock_k, 'started': self.started,
-                  'holding': self.next_k > self.n}
+                  'holding': self.next_k > self.n, 'resends': self.resends}
         lockstep = self.params['mode'] == 'lockstep'
+        level, message = self._periodic_status()
         self.diag_pub.publish(diagnostic_array(
-            self, DIAG_TASK, OK, 'publishing' if self.started else 'waiting for subscribers',
-            values, split_stamp(stamp_ns(self.clock_k, self.fs)) if lockstep else None))
+            self, DIAG_TASK, level, message, values,
+            split_stamp(stamp_ns(self.clock_k, self.fs)) if lockstep else None))
+
+    def _periodic_status(self) -> tuple[bytes, str]:
+        """Level and message: never OK while the loop it serves stands."""
+        k, self._k_reported = self._k_reported, self.clock_k
+        if not self.started:
+            return WARN, 'waiting for subscribers'
+        if self.clock_seen and self.clock_k >= self.n - 1:
+            return OK, 'publishing (run finished: holding the last value)'
+        if self.clock_seen and k != self.clock_k:
+            return OK, 'publishing'
+        since = (f'for {time.monotonic() - self._t_clock:.3g} s' if self._t_clock is not None
+                 else 'yet')
+        if self._t_clock is None or time.monotonic() - self._t_clock > self._diag_period:
+            return WARN, (f'no {T.CLOCK} {since}: the stage is missing or paused '
+                          f'(references up to sample {self.next_k - 1} published)')
+        return WARN, (f'the stage clock stands at sample {self.clock_k}: the stage waits for '
+                      'the controller (references served again)')
 
     def close(self) -> None:
         pass
