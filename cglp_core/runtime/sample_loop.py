@@ -739,6 +739,7 @@ class SampleLoop:
         if self._synced and k > last + self._window:
             return self._out_of_window(sample, last)
         self._t_input = sample.t                 # progress (a stall is measured from here)
+        self._candidate = None                   # the stage followed is alive
         self._synced = True
         self._restart_armed = False
         self._jump = []
@@ -901,10 +902,11 @@ class SampleLoop:
         Call periodically with the time ``t``; returns a 0 V command on a stall.
 
         No stall is reported before the first sample of the configuration
-        closed (the peers may still be starting), nor when this call came more
-        than ``max_gap`` (s; the caller's period with a margin) after the
-        previous one: then this process did not run (paused, starved), the
-        inputs that came meanwhile are still queued, and the wait starts afresh.  Lockstep: a missing reference is
+        closed (the peers may still be starting).  The wait counts at most
+        ``max_gap`` (s; the caller's period with a margin) between two calls:
+        a longer gap means this process did not run (paused, starved), and
+        the inputs that came meanwhile are still queued, so a paused
+        controller does not blame its peers when it resumes.  Lockstep: a missing reference is
         reported and waited for (no command: the stage waits too, and the run
         goes on unchanged when the reference comes); realtime: 0 V for that
         sample.
@@ -913,8 +915,7 @@ class SampleLoop:
         if not self.active or not self._exchanged:
             return None
         if max_gap is not None and last_check is not None and t - last_check > max_gap:
-            self._t_input = max(self._t_input, t)
-            return None
+            self._t_input += t - last_check - max_gap     # only the time this process ran
         waited = t - self._t_input
         if waited <= self.config.stall_timeout_s:
             return None

@@ -360,7 +360,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             self.destroy_timer(self._stall_timer)
         period = max(self._stall_limit(self.p) / 2, 2e-4)
         # a call later than this: the process itself did not run (SIGSTOP, starved)
-        self._stall_max_gap = 4 * period
+        self._stall_max_gap = 1.5 * period
         self._stall_timer = self.create_timer(period, self._check_stall, clock=self._steady)
 
     def _stall_limit(self, p) -> float:
@@ -599,9 +599,10 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         if cmd.k != k:                         # echo the encoder's own stamp when it is k's
             sec, nsec = split_stamp(stamp_ns(cmd.k, self.fs))
         run = self.loop.run if self.loop is not None else ''
-        if run != self._enc_run:               # tag commands with the stage run they close
+        if run != self._enc_run:               # tag u_k and e_k with the stage run they close
             self._enc_run = run or ''
             self._enc = tagged_joint_encoder((0, 0, 1), self._enc_run)
+            self._enc_err = tagged_joint_encoder((1, 0, 0), self._enc_run)
         self._pub_command(self._enc(sec, nsec, cmd.u))
         if cmd.e is not None:
             self._pub_error(self._enc_err(sec, nsec, cmd.e))

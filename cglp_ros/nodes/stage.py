@@ -196,8 +196,7 @@ class StageNode(Node):
         """Lockstep: send y_k (and cglp/clock k) again while u_k does not come."""
         stepper = self.stepper
         sample = stepper.check(time.monotonic(), self.command_sub.get_publisher_count() > 0,
-                               max_gap=max(stepper.config.lockstep_stall_timeout_s,
-                                           4 * self._check_period))
+                               max_gap=1.5 * self._check_period)
         if sample is not None:
             self._publish(sample, resend=True)
 
