@@ -326,15 +326,15 @@ class StageStepper:
         message -- gets it now).  No u_k for ``lockstep_stall_timeout_s`` is a
         controller stall: one ERROR naming the controller (``controller_present``:
         whether anything publishes commands), an OK when commands come again.
-        The wait counts at most ``max_gap`` s between two calls: a longer gap
-        means this process did not run (paused, starved), so a paused stage
-        does not blame the controller when it resumes.
+        A call more than ``max_gap`` s after the previous one means this
+        process did not run (paused, starved): the wait starts afresh, so a
+        paused stage does not blame the controller when it resumes.
         """
         last_check, self._t_check = self._t_check, t
         if self.realtime or not self.started or self.finished:
             return None
         if max_gap is not None and last_check is not None and t - last_check > max_gap:
-            self._t_wait += t - last_check - max_gap     # only the time this process ran
+            self._t_wait = max(self._t_wait, t)          # wait afresh from the resume
         waited = t - self._t_wait
         c = self.config
         if waited > c.lockstep_stall_timeout_s and not self._stalled:

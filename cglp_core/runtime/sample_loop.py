@@ -902,11 +902,12 @@ class SampleLoop:
         Call periodically with the time ``t``; returns a 0 V command on a stall.
 
         No stall is reported before the first sample of the configuration
-        closed (the peers may still be starting).  The wait counts at most
-        ``max_gap`` (s; the caller's period with a margin) between two calls:
-        a longer gap means this process did not run (paused, starved), and
-        the inputs that came meanwhile are still queued, so a paused
-        controller does not blame its peers when it resumes.  Lockstep: a missing reference is
+        closed (the peers may still be starting).  A call more than
+        ``max_gap`` (s; the caller's period with a margin) after the previous
+        one means this process did not run (paused, starved): what came
+        meanwhile is still queued or being repaired by the transport, so the
+        wait starts afresh and a paused controller does not blame its peers
+        when it resumes.  Lockstep: a missing reference is
         reported and waited for (no command: the stage waits too, and the run
         goes on unchanged when the reference comes); realtime: 0 V for that
         sample.
@@ -915,7 +916,7 @@ class SampleLoop:
         if not self.active or not self._exchanged:
             return None
         if max_gap is not None and last_check is not None and t - last_check > max_gap:
-            self._t_input += t - last_check - max_gap     # only the time this process ran
+            self._t_input = max(self._t_input, t)         # wait afresh from the resume
         waited = t - self._t_input
         if waited <= self.config.stall_timeout_s:
             return None

@@ -126,11 +126,17 @@ class ReferenceStream:
             _, self._z = lf(b, a, self.positions(k0, min(k0 + B, self.n)), zi=self._z)
             self._seq += 1
 
-    def _make(self, c: int) -> tuple[list, list, list]:
+    def arrays(self, c: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Compute ``(r, v, u_ff)`` of block ``c`` (samples ``c block`` .. on, within the run).
+
+        Cheapest in order (the filter continues); a block behind the last one
+        computed runs the filter from the start again.
+        """
         B, n, fs = self.block, self.n, self.fs
         k0, k1 = c * B, min(c * B + B, n)
         if self.zero:
-            zeros = [0.0] * (k1 - k0)
+            zeros = np.zeros(k1 - k0)
             return zeros, zeros, zeros
         # r with one neighbour each side (where the run has one) for the central differences
         lo, hi = max(k0 - 1, 0), min(k1 + 1, n)
@@ -150,13 +156,13 @@ class ReferenceStream:
         self._filter_to(c)
         ff, self._z = self._lfilter(self._b, self._a, r, zi=self._z)
         self._seq = c + 1
-        return r.tolist(), v.tolist(), ff.tolist()
+        return r, v, ff
 
     def block_values(self, c: int) -> tuple[list, list, list]:
         """``(r, v, u_ff)`` lists of block ``c`` (samples ``c block`` .. on, within the run)."""
         got = self._cache.get(c)
         if got is None:
-            got = self._make(c)
+            got = tuple(a.tolist() for a in self.arrays(c))     # fast scalar access
             self._cache[c] = got
             self._order.append(c)
             if len(self._order) > 2:

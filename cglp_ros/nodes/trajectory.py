@@ -29,10 +29,12 @@ reference has ``wait_for_subscribers`` matched subscribers, from the newest
 clock sample it has seen.
 
 Serving, not a one-shot preview: a clock sample k that does not advance (the
-lockstep stage sends y_k and clock k again while it waits for u_k) or that
-goes back (a restarted stage) asks for r_k .. r_{k+P-1} again, and they are
-published again; so a restarted or reconfigured controller, a lost message or
-a start in any order all get their references (``doc/lockstep.md``).
+lockstep stage sends y_k and clock k again while it waits for u_k) asks for
+r_k .. r_{k+7} again (:data:`RESEND_SAMPLES`; the pacing follows as the clock
+advances), one that goes back (a restarted stage) or past what was published
+(a restarted trajectory) for the whole preview from k.  So a restarted or
+reconfigured controller, a lost message or a start in any order all get
+their references (``doc/lockstep.md``).
 
 Memory: the samples come from :class:`cglp_core.sim.reference_stream.ReferenceStream`,
 two blocks at a time, so it does not grow with ``duration``.
@@ -67,6 +69,8 @@ __all__ = ['TrajectoryNode', 'signals_from_params', 'main']
 
 #: The task of the node's /diagnostics status (``<node name>: reference``).
 DIAG_TASK = 'reference'
+#: References served again when the clock asks for its sample again (it stands).
+RESEND_SAMPLES = 8
 
 
 def experiment_config(values: dict):
@@ -157,18 +161,22 @@ class TrajectoryNode(Node):
         k = sample_of(sec, nsec, self.fs)
         if k < 0:
             return
-        asked = self.clock_seen and k <= self.clock_k     # sent again, or a new stage run
+        repeat = self.clock_seen and k == self.clock_k    # the stage sent it again
+        back = self.clock_seen and k < self.clock_k       # a new stage run
         self.clock_k = k
         self.clock_seen = True
         self._t_clock = time.monotonic()
         if not self.started:
             return
-        if asked or k > self.next_k:
+        if repeat or back or k > self.next_k:
             # serve r_k.. again: whoever waits for them (a new controller, a lost
-            # message, a new stage run) gets them now
-            self.resends += asked
+            # message, a new stage run) gets them now; a clock sent again asks for
+            # the first few only (the pacing below follows as the clock advances), so
+            # a peer that stands for long is not flooded
+            self.resends += repeat or back
             self.next_k = k
-            self.publish_until(k + self.preview)
+            self.publish_until(k + (min(self.preview, RESEND_SAMPLES) if repeat
+                                    else self.preview))
         elif k + self.preview - self.next_k >= self.burst:
             self.publish_until(k + self.preview)
 
