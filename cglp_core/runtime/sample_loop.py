@@ -932,6 +932,12 @@ class SampleLoop:
                 self.report(Event(OK, 'finished', f'finished {n} samples'))
             return None
         if self._stall_kind != 'stage':
+            if self.lockstep:
+                # no 0 V: the stage stands (it applies only u_k), and a 0 V stamped k
+                # would overtake the real u_k the loop sends again if that was lost
+                self._t_input = t
+                self._report_stall('stage', self.k_done + 1, waited)
+                return None
             return self._stall('stage', None, waited, t)
         return None
 

@@ -28,13 +28,13 @@ P/2 (the controller buffers references by sample index).  It starts once the
 reference has ``wait_for_subscribers`` matched subscribers, from the newest
 clock sample it has seen.
 
-Serving, not a one-shot preview: a clock sample k that does not advance (the
-lockstep stage sends y_k and clock k again while it waits for u_k) asks for
-r_k .. r_{k+7} again (:data:`RESEND_SAMPLES`; the pacing follows as the clock
-advances), one that goes back (a restarted stage) or past what was published
-(a restarted trajectory) for the whole preview from k.  So a restarted or
-reconfigured controller, a lost message or a start in any order all get
-their references (``doc/lockstep.md``).
+Serving, not a one-shot preview (:class:`cglp_core.runtime.reference_server.ReferenceServer`):
+a clock sample k that does not advance (the lockstep stage sends y_k and
+clock k again while it waits for u_k) asks for r_k .. again, one that goes
+back (a restarted stage) or past what was published (a restarted trajectory)
+for the whole preview from k.  So a restarted or reconfigured controller, a
+lost message or a start in any order all get their references
+(``doc/lockstep.md``).
 
 Memory: the samples come from :class:`cglp_core.sim.reference_stream.ReferenceStream`,
 two blocks at a time, so it does not grow with ``duration``.
@@ -69,8 +69,6 @@ __all__ = ['TrajectoryNode', 'signals_from_params', 'main']
 
 #: The task of the node's /diagnostics status (``<node name>: reference``).
 DIAG_TASK = 'reference'
-#: References served again when the clock asks for its sample again (it stands).
-RESEND_SAMPLES = 8
 
 
 def experiment_config(values: dict):
@@ -116,12 +114,8 @@ class TrajectoryNode(Node):
         self.source = ReferenceStream(experiment_config(v))
         self.n = self.source.n
         self.preview = int(v['preview_samples'])
-        self.burst = max(1, self.preview // 2)
-        self.next_k = 0                 # first sample not yet published
-        self.clock_k = 0
-        self.clock_seen = False
-        self.started = False
-        self.resends = 0                # clock samples that asked for the references again
+        from cglp_core.runtime.reference_server import ReferenceServer
+        self.server = ReferenceServer(self.preview)
         self._t_clock = None            # arrival of the newest clock message
         self._k_reported = -1           # clock sample at the last periodic status
         self._enc = joint_encoder((1, 1, 1))
@@ -146,49 +140,34 @@ class TrajectoryNode(Node):
         need = self.params['wait_for_subscribers']
         return need == 0 or self.reference_pub.get_subscription_count() >= need
 
+    # the server's state (diagnostics, tests)
+    next_k = property(lambda self: self.server.next_k, doc='First sample not published yet.')
+    clock_k = property(lambda self: self.server.clock_k, doc='Newest cglp/clock sample.')
+    clock_seen = property(lambda self: self.server.clock_seen)
+    started = property(lambda self: self.server.started)
+    resends = property(lambda self: self.server.resends,
+                       doc='Clock samples that asked for their references again.')
+
     def start(self) -> None:
         """Publish ``preview_samples`` samples from the clock's and follow cglp/clock from then on."""
-        if not self.started:
-            self.started = True
-            self.next_k = self.clock_k
-            self.publish_until(self.clock_k + self.preview)
+        self._publish(self.server.start())
 
     def _on_clock(self, raw: bytes) -> None:
         try:
             sec, nsec = decode_clock(raw)
         except ValueError:
             return
-        k = sample_of(sec, nsec, self.fs)
-        if k < 0:
-            return
-        repeat = self.clock_seen and k == self.clock_k    # the stage sent it again
-        back = self.clock_seen and k < self.clock_k       # a new stage run
-        self.clock_k = k
-        self.clock_seen = True
         self._t_clock = time.monotonic()
-        if not self.started:
-            return
-        if repeat or back or k > self.next_k:
-            # serve r_k.. again: whoever waits for them (a new controller, a lost
-            # message, a new stage run) gets them now; a clock sent again asks for
-            # the first few only (the pacing below follows as the clock advances), so
-            # a peer that stands for long is not flooded
-            self.resends += repeat or back
-            self.next_k = k
-            self.publish_until(k + (min(self.preview, RESEND_SAMPLES) if repeat
-                                    else self.preview))
-        elif k + self.preview - self.next_k >= self.burst:
-            self.publish_until(k + self.preview)
+        self._publish(self.server.on_clock(sample_of(sec, nsec, self.fs)))
 
-    def publish_until(self, k_end: int) -> None:
-        """Publish samples ``next_k .. k_end - 1``."""
+    def _publish(self, span) -> None:
+        """Publish samples ``k0 .. k1 - 1`` of ``span = (k0, k1)`` (None: nothing)."""
+        if span is None:
+            return
         enc, pub, fs, source = self._enc, raw_publisher(self.reference_pub), self.fs, self.source
-        k = self.next_k
-        while k < k_end:
+        for k in range(*span):
             sec, nsec = split_stamp(stamp_ns(k, fs))
             pub(enc(sec, nsec, *source[k]))
-            k += 1
-        self.next_k = k
 
     def publish_diagnostics(self):
         values = {'test': self.params['test'], 'samples': self.n, 'published': self.next_k,

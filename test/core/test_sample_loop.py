@@ -430,14 +430,16 @@ def test_stalled_trajectory_holds_zero_volts_in_realtime():
     assert 'holding 0 V' in d.messages(ERROR)[-1]
 
 
-def test_stalled_stage_is_reported_once_and_zero_volts_stamped_with_the_last_sample():
+@pytest.mark.parametrize('lockstep', [True, False])
+def test_stalled_stage_is_reported_once(lockstep):
+    """Realtime: 0 V stamped with the last sample; lockstep: no command (the stage stands)."""
     r, ff = tracking()
-    d = Driver(stall_timeout_s=0.1)
+    d = Driver(stall_timeout_s=0.1, lockstep=lockstep, stall_samples=1e6)
     st = plant(r[0])
     d.run(r, ff, 0, 50, st)
     assert d.loop.check_stall(d.t + 0.05) is None
     cmd = d.loop.check_stall(d.t + 0.2)
-    assert cmd == Command(49, 0.0, None)                # 0 V, stamped with the last sample
+    assert cmd == (None if lockstep else Command(49, 0.0, None))
     assert 'stage stalled' in d.messages(ERROR)[-1] and 'sample 50' in d.messages(ERROR)[-1]
     assert d.loop.check_stall(d.t + 0.4) is None        # one report per stall
     assert d.loop.counts['stalls'] == 1
@@ -1039,8 +1041,7 @@ def test_property_random_interleavings_lockstep(actions):
             if stage_stall_counted:
                 assert cmd is None
             else:
-                check(cmd, expected - 1)
-                assert cmd.u == 0.0 and cmd.e is None
+                assert cmd is None                 # lockstep: reported, no 0 V (the stage stands)
                 want['stalls'] += 1
                 stage_stall_counted = True
     got = loop.status()
