@@ -28,6 +28,25 @@ Modes
     *early*; both are counted and ignored.  Nothing is dropped: the run is
     deterministic and equals the offline simulator.
 
+    Lockstep state machine (the whole protocol: ``doc/lockstep.md``)::
+
+        start --> WAITING(0): y_0 sent
+        WAITING(k) --u_k of this run (or untagged)--> step --> WAITING(k+1): y_{k+1}
+        WAITING(k) --every resend_period_s without u_k--> y_k (and clock k) again
+        WAITING(k) --lockstep_stall_timeout_s without u_k--> ERROR "controller stalled"
+        WAITING(k) --u_j, j != k, or of another run--> counted, ignored
+        WAITING(n_samples) = FINISHED
+
+    :meth:`~StageStepper.check` (called periodically) gives the sample to
+    send again: whoever missed y_k -- a restarted or reconfigured controller,
+    a lost message, a trajectory waiting for the clock -- gets it, and the
+    controller answers a y_k it closed already with u_k again.  ``run`` (the
+    node draws one per start) tags the samples, so a controller can tell this
+    run from a stray or from an earlier run, and commands tagged with another
+    run are ``foreign_commands``.  A call of :meth:`~StageStepper.check` long
+    after the previous one (``max_gap``: this process was paused) starts the
+    wait afresh, so a paused stage does not blame the controller.
+
     *realtime*: :meth:`~StageStepper.tick` (called on a timer) advances to
     ``floor((t - t0) fs)`` holding the latest command (several steps when the
     timer was late: the extra ones are *missed ticks*) and gives the newest

@@ -30,15 +30,39 @@ lockstep run reproduces the offline simulation to the bit)::
     u_k  = ctrl.step(r_k - y_fb, u_ff,k)
     e_k  = r_k - y_k
 
+Lockstep state machine (the whole protocol, with the stage's and the
+trajectory's sides: ``doc/lockstep.md``)::
+
+    NO RUN --(a run's sample seen twice; an untagged one at once)--> CLOSED(k-1)
+    CLOSED(k-1) --y_k--> WAITING_REF(k) --r_k--> u_k, e_k --> CLOSED(k)
+    CLOSED(k)   --y_k again (the stage did not get u_k)--> u_k again (resent)
+    WAITING_REF(k) --no r_k for stall_timeout_s--> ERROR "trajectory stalled", waits on
+    CLOSED(k-1) --no y_k for stall_timeout_s--> ERROR "stage stalled", waits on
+    any --another run's sample seen twice--> stage restart: CLOSED(-1) of that run
+
 Protocol rules
+    *Runs.*  ``on_measurement(..., run)`` takes the stage's run id (the
+    encoder's ``header.frame_id``; '' for an untagged publisher).  The loop
+    follows one run: a sample of another run is a *candidate* and is taken
+    only when that run sends again (the same k, the lockstep stage's resend,
+    or a later one within the window), so a one-off stray, stale, future- or
+    zero-stamped sample never becomes the sample the loop waits for
+    (``foreign_samples``).  Adopting a new run after samples of another is a
+    stage restart (below); the old run is retired, and its samples are
+    ignored with one ERROR (two stages on one axis).  The first untagged
+    sample is adopted at once (stamps alone, as before run ids).
+
     *Stamps.*  A sample index below 0, beyond the int32 seconds a ROS stamp
     holds, or (with a run length) at or beyond the run is counted
     (``invalid_stamps`` / ``invalid_reference_stamps``) and ignored.
 
     *Order.*  ``k`` not after the last sample taken: a *duplicate* (the same
-    k) or *out of order*, counted and ignored -- except a *stage restart*: k
+    k) or *out of order*, counted and ignored.  Lockstep, tagged run: a
+    duplicate of the sample closed last is the stage sending it again because
+    u_k did not reach it, so the command goes out again (``resent_commands``,
+    :attr:`Command.resent`).  Untagged samples only: a *stage restart* is k
     back to 0 after at least ``restart_gap_s`` without any measurement (or
-    after :meth:`SampleLoop.resync`).  Meanwhile references for samples
+    after :meth:`SampleLoop.resync`); a tagged stage's restart is a new run.  Meanwhile references for samples
     already closed are kept (they may be the new run's).  A restart drops the
     references after the old run's last sample (its preview), resets the
     controller and the divergence history (a new run starts from rest, as on
@@ -71,9 +95,15 @@ Faults
     an ERROR event; recovery (an OK event) at the next good sample.  An index
     the injected noise cannot reach (a driver stamping with wall time): the
     same.  A non-finite controller output resets the controller state (0 V).
-    Stall (:meth:`SampleLoop.check_stall`): no input for ``stall_timeout_s``:
-    0 V for the waiting sample (trajectory stall) or stamped with the last
-    sample (stage stall), one ERROR event per stall.  A faulted sample gets
+    Stall (:meth:`SampleLoop.check_stall`): no progress (a sample taken or
+    closed) for ``stall_timeout_s``, one ERROR event per stall naming the
+    peer.  Realtime: 0 V for the waiting sample (trajectory stall) or stamped
+    with the last sample (stage stall).  Lockstep: no command at all -- the
+    stage stands while it waits, a 0 V would change the run, and a 0 V
+    stamped k could overtake a resent u_k; the loop waits, and the run goes
+    on unchanged when the input comes.  No stall is reported before the first
+    sample of the configuration closed, nor for the time the calling process
+    itself did not run (``max_gap``).  A faulted sample gets
     its 0 V command and no error sample (``Command.e is None``); the counter
     ``faulted_samples`` tells a short error record apart from a divergence.
     Divergence (:class:`~cglp_core.runtime.divergence.DivergenceMonitor`):

@@ -33,6 +33,13 @@ so the sample index of a message is ``sample_of(sec, nanosec, fs)``.
    (anything else is counted as late/duplicate and ignored), advances one
    sample, publishes ``cglp/clock`` = k+1 and y_{k+1}.  After ``duration`` seconds
    (``N = round(duration fs)`` samples) it stops and reports ``finished``.
+5. Recovery: while u_k does not come, the stage sends y_k and clock k again
+   every ``resend_period_s``; the controller answers a y_k it closed already
+   with u_k again, and the trajectory answers a clock that stands with r_k..
+   again.  The encoder samples and commands carry the stage's run id in
+   ``header.frame_id``; the controller takes a sample of another run only when
+   that run sends again, so a stray is never waited for.  The state machines,
+   every fault and the recovery bound: ``doc/lockstep.md``.
 
 All topics are reliable keep-last ``QOS_DEPTH``: the preview ``P`` must stay
 well below that depth.  Real-time mode uses the same messages; the stage then
