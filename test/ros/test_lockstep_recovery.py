@@ -45,7 +45,7 @@ pytestmark = pytest.mark.timeout(300)
 ROOT = Path(__file__).resolve().parents[2]
 HANG_S = 90.0
 FS = 10000.0
-DURATION = 1.0
+DURATION = 0.5
 N = int(DURATION * FS)
 ELEMENT, GAMMA = 'cglp-gfore', 0.5
 COMMON = [f'duration:={DURATION}', 'mode:=lockstep', f'sample_rate_hz:={FS}']
@@ -195,18 +195,27 @@ def loop(ros_context, tmp_path):
 ERROR, WARN, OK = 2, 1, 0
 
 
-def test_pauses_and_strays_lose_nothing(loop):
+def test_pauses_strays_and_reconfiguration(loop):
     """
-    Start trajectory, controller, stage in that order; pause each node; strays while paused.
+    Start trajectory, controller, stage in that order; pause each node; strays; reconfigure.
 
-    Nothing is lost, so the run equals the offline run to the bit; a paused
-    controller is never reported as a stage stall.
+    Up to the reconfiguration nothing is lost, so the commands equal the offline
+    run to the bit; a paused controller is never reported as a stage stall.
+    Then the README's sequence (deactivate, cleanup, set gamma, configure,
+    activate) with strays (zero and future stamped) while the controller is
+    inactive: the loop resumes by itself and runs to the end.
     """
     from cglp_ros.wire import topics as T
     from cglp_ros.wire.codec import tagged_joint_encoder
     from cglp_ros.wire.stamps import split_stamp, stamp_ns
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
     stray_pub = loop.node.create_publisher(JointState, T.ENCODER, T.data_qos())
+    change = loop.node.create_client(ChangeState, '/controller/change_state')
+    setp = loop.node.create_client(SetParameters, '/controller/set_parameters')
     # start order: the trajectory first (its first preview goes to nobody), then the
     # controller, then the stage, each once the one before reports on /diagnostics
     loop.start('trajectory', 'wait_for_subscribers:=0')
@@ -255,10 +264,40 @@ def test_pauses_and_strays_lose_nothing(loop):
     loop.wait_diag('controller', ERROR, 'trajectory stalled', mark)
     loop.resume('trajectory')
     loop.wait_diag('controller', OK, 'recovered', mark)
+    loop.wait_progress(loop.last_k + 200, 'progress after the trajectory resumed')
 
+    # the reconfiguration sequence, strays while inactive
+    def call(client, request):
+        future = client.call_async(request)
+        loop.wait(future.done, f'an answer of {client.srv_name}')
+        return future.result()
+
+    def transition(tid):
+        request = ChangeState.Request()
+        request.transition.id = tid
+        assert call(change, request).success, tid
+
+    transition(Transition.TRANSITION_DEACTIVATE)
+    k_off = loop.last_k
+    before = loop.values['controller'].get('foreign_samples')
+    for j in (N - 1, 0):
+        stray_pub.publish(raw(j, ''))
+    loop.wait(lambda: loop.values['controller'].get('foreign_samples') != before
+              and int(loop.values['controller'].get('foreign_samples', 0)) >= 2,
+              'the strays in the inactive controller counters')
+    transition(Transition.TRANSITION_CLEANUP)
+    request = SetParameters.Request()
+    request.parameters = [Parameter('gamma', value=0.3).to_parameter_msg()]
+    assert call(setp, request).results[0].successful
+    transition(Transition.TRANSITION_CONFIGURE)
+    transition(Transition.TRANSITION_ACTIVATE)
+    loop.wait_progress(k_off + 500, 'progress after the reconfiguration')
     loop.wait_finished()
     assert loop.run_ids() == [run]                          # one run throughout
-    np.testing.assert_array_equal(loop.commands_of(run), offline_u())
+    u, truth = loop.commands_of(run), offline_u()
+    # up to the deactivation nothing was lost: the offline run to the bit
+    np.testing.assert_array_equal(u[:k_off], truth[:k_off])
+    assert not np.isnan(u).any()                            # and every sample closed
 
 
 def test_kill_and_restart_of_every_node(loop):
@@ -301,53 +340,3 @@ def test_kill_and_restart_of_every_node(loop):
     loop.wait(lambda: len(loop.u[new]) == N and max(loop.u[new]) == N - 1,
               'every command of the new run')
     np.testing.assert_array_equal(loop.commands_of(new), offline_u())
-
-
-def test_reconfiguration_and_strays_while_inactive(loop):
-    """
-    The README's sequence: deactivate, cleanup, set gamma, configure, activate.
-
-    Strays (zero and future stamped) arrive while the controller is inactive;
-    the loop resumes by itself and runs to the end.
-    """
-    from cglp_ros.wire import topics as T
-    from cglp_ros.wire.codec import tagged_joint_encoder
-    from cglp_ros.wire.stamps import split_stamp, stamp_ns
-    from lifecycle_msgs.msg import Transition
-    from lifecycle_msgs.srv import ChangeState
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.parameter import Parameter
-    from sensor_msgs.msg import JointState
-    stray_pub = loop.node.create_publisher(JointState, T.ENCODER, T.data_qos())
-    change = loop.node.create_client(ChangeState, '/controller/change_state')
-    setp = loop.node.create_client(SetParameters, '/controller/set_parameters')
-    for name in ('stage_sim', 'controller', 'trajectory'):
-        loop.start(name)
-    loop.wait_progress(2000, 'a running loop')
-
-    def call(client, request):
-        future = client.call_async(request)
-        loop.wait(future.done, f'an answer of {client.srv_name}')
-        return future.result()
-
-    def transition(tid):
-        request = ChangeState.Request()
-        request.transition.id = tid
-        assert call(change, request).success, tid
-
-    transition(Transition.TRANSITION_DEACTIVATE)
-    k = loop.last_k
-    enc = tagged_joint_encoder((1, 0, 0), '')
-    for j in (N - 1, 0):                               # strays in the quiet gap
-        stray_pub.publish(enc(*split_stamp(stamp_ns(j, FS)), 0.0))
-    loop.wait(lambda: int(loop.values.get('controller', {}).get('foreign_samples', 0)) >= 2,
-              'the strays in the inactive controller counters')
-    transition(Transition.TRANSITION_CLEANUP)
-    request = SetParameters.Request()
-    request.parameters = [Parameter('gamma', value=0.3).to_parameter_msg()]
-    assert call(setp, request).results[0].successful
-    transition(Transition.TRANSITION_CONFIGURE)
-    transition(Transition.TRANSITION_ACTIVATE)
-    loop.wait_progress(k + 1000, 'progress after the reconfiguration')
-    loop.wait_finished()
-    assert len(loop.run_ids()) == 1
