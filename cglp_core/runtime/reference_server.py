@@ -40,6 +40,7 @@ Examples
 ((0, 10), None, None, (10, 15))
 >>> s.on_clock(5)                      # the stage waits at 5: served again
 (5, 13)
+
 """
 from __future__ import annotations
 

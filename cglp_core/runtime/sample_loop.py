@@ -62,7 +62,8 @@ Protocol rules
     u_k did not reach it, so the command goes out again (``resent_commands``,
     :attr:`Command.resent`).  Untagged samples only: a *stage restart* is k
     back to 0 after at least ``restart_gap_s`` without any measurement (or
-    after :meth:`SampleLoop.resync`); a tagged stage's restart is a new run.  Meanwhile references for samples
+    after :meth:`SampleLoop.resync`); a tagged stage's restart is a new run.
+    Meanwhile references for samples
     already closed are kept (they may be the new run's).  A restart drops the
     references after the old run's last sample (its preview), resets the
     controller and the divergence history (a new run starts from rest, as on
@@ -714,7 +715,7 @@ class SampleLoop:
         return True
 
     def _resend(self, cmd: Command) -> Command:
-        """The command of a closed sample again (its error sample went out the first time)."""
+        """Send a closed sample's command again (its error sample went out the first time)."""
         self.counts['resent_commands'] += 1
         return Command(cmd.k, cmd.u, None, None, False, True)
 

@@ -68,7 +68,7 @@ class ReferenceStream:
     >>> cfg = ExperimentConfig(test='tracking', duration=0.5, fs=10e3, skip_s=0.0)
     >>> s = ReferenceStream(cfg, block=1000)
     >>> r, u_ff, _ = experiment_signals(cfg)
-    >>> s[4321][0] == r[4321] and s[4321][2] == u_ff[4321]
+    >>> bool(s[4321][0] == r[4321] and s[4321][2] == u_ff[4321])
     True
 
     """

@@ -149,7 +149,7 @@ class TrajectoryNode(Node):
                        doc='Clock samples that asked for their references again.')
 
     def start(self) -> None:
-        """Publish ``preview_samples`` samples from the clock's and follow cglp/clock from then on."""
+        """Publish ``preview_samples`` samples from the clock's, then follow cglp/clock."""
         self._publish(self.server.start())
 
     def _on_clock(self, raw: bytes) -> None:

@@ -57,6 +57,6 @@ def sample_of(sec: int, nanosec: int, fs: float) -> int:
 
 
 def new_run_id() -> str:
-    """A fresh run id (``cglp-run-`` and 32 random bits in hex) for a stage's run."""
+    """Draw a fresh run id (``cglp-run-`` and 32 random bits in hex) for a stage's run."""
     import secrets
     return f'{RUN_ID_PREFIX}{secrets.randbits(32):08x}'

@@ -58,7 +58,7 @@ NODES = {
 
 
 def offline_u():
-    """The offline run's commands (the truth for a run in which nothing was lost)."""
+    """Return the offline run's commands (the truth for a run in which nothing was lost)."""
     from cglp_core.design import design_from_params
     from cglp_core.sim.experiment import ExperimentConfig
     from cglp_ros.lab.experiments import run_experiment
@@ -255,8 +255,8 @@ def test_pauses_strays_and_reconfiguration(loop):
     loop.resume('controller')
     loop.wait_diag('stage_sim', OK, 'commands again', mark)
     loop.wait_progress(k + 500, 'progress after the controller resumed')
-    assert not any(n == "controller" and "stage stalled" in m for n, _, m in loop.diags[mark:]), \
-        [d for d in loop.diags[mark:] if d[0] == "controller" and d[1]] + [loop.tail()]
+    assert not any(n == 'controller' and 'stage stalled' in m for n, _, m in loop.diags[mark:]), \
+        [d for d in loop.diags[mark:] if d[0] == 'controller' and d[1]] + [loop.tail()]
 
     # the trajectory paused: the loop runs out of references and waits for them
     loop.pause('trajectory')
