@@ -308,7 +308,7 @@ def _common(change: str, why_fixed: str = '') -> tuple[Param, ...]:
 #: Why the plain (non-lifecycle) nodes need a restart: they have no configure transition.
 _STAGE_FIXED = ('stage_sim builds its model, topics and timers at start-up and has no '
                 'configure transition; restart it')
-_TRAJECTORY_FIXED = ('trajectory computes the whole reference at start-up and has no '
+_TRAJECTORY_FIXED = ('trajectory sets up its reference at start-up and has no '
                      'configure transition; restart it')
 _IDENTIFIER_FIXED = ('identifier plans and checks the whole excitation at start-up and has no '
                      'configure transition; restart it')

@@ -115,6 +115,10 @@
     clock_every: 1
     # realtime: no command for this many sample periods = stalled controller: hold 0 V and report ([1, 1e+06], dynamic)
     stall_timeout_factor: 10.0
+    # lockstep: send y_k and cglp/clock k again after this long without u_k (a restarted or paused peer, a lost message: the loop resynchronises on it) ([0.001, 60], s, dynamic)
+    resend_period_s: 0.1
+    # lockstep: wall time without u_k before the stage reports the controller stalled (an ERROR naming it) ([0.001, 3600], s, dynamic)
+    lockstep_stall_timeout_s: 1.0
     # --- effects: each defaults to the preset's value; uncomment to override (values shown: spyder)
     # flexure hardening c in k x (1 + c (x/hardening_ref)^2) ([0, 1])
     # hardening: 0.08

@@ -991,6 +991,7 @@ class SampleLoop:
         self._report_stall(what, sample.k if sample is not None else self.k_done + 1, waited)
         if sample is None:
             return self._zero_command()
+        self._exchanged = True                   # a 0 V command is an exchange too
         self.pending = None
         self.k_done = sample.k
         self.counts['faulted_samples'] += 1

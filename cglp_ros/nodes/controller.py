@@ -598,9 +598,9 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         k, sec, nsec = self._last_stamp
         if cmd.k != k:                         # echo the encoder's own stamp when it is k's
             sec, nsec = split_stamp(stamp_ns(cmd.k, self.fs))
-        run = self.loop.run if self.loop is not None else ''
+        run = (self.loop.run if self.loop is not None else '') or ''
         if run != self._enc_run:               # tag u_k and e_k with the stage run they close
-            self._enc_run = run or ''
+            self._enc_run = run
             self._enc = tagged_joint_encoder((0, 0, 1), self._enc_run)
             self._enc_err = tagged_joint_encoder((1, 0, 0), self._enc_run)
         self._pub_command(self._enc(sec, nsec, cmd.u))
