@@ -166,24 +166,26 @@ def test_duplicate_and_out_of_order_samples_are_ignored_and_counted(harness):
     assert us == expected
 
 
-def test_stalled_trajectory_holds_zero_volts_and_reports(harness):
+def test_stalled_trajectory_is_reported_and_waited_for(harness):
+    """Lockstep: no r_k is an ERROR naming the trajectory; no 0 V, the run goes on unchanged."""
     r, ff = tracking_signals(N)
     plant = make_plant(r[0])
     us = run_loop(harness, r, ff, 0, 100, plant)
     harness.send_encoder(100, plant.measure())             # y_100 without r_100
+    assert harness.wait(lambda: any(d[0] == 2 and 'trajectory stalled' in d[1]
+                                    for d in harness.diags), 5.0), harness.diags
+    assert 100 not in harness.u                            # no 0 V: the stage waits too
+    harness.send_reference(100, r[100], ff[100])           # the trajectory is back
     assert harness.wait(lambda: 100 in harness.u, 5.0)
-    assert harness.u[100] == 0.0
-    assert any(d[0] == 2 and 'trajectory stalled' in d[1] for d in harness.diags), harness.diags
-    plant.step(0.0)
-    us.append(0.0)
-    us += run_loop(harness, r, ff, 101, 200, plant)        # references again: recovery
-    assert any('recovered at sample 101' in d[1] for d in harness.diags)
-    expected = offline_loop(offline_controller(), r, ff, 0, 200, make_plant(r[0]), skip={100})
-    assert us == expected
-    assert 100 not in harness.e and harness.ctrl.counts['faulted_samples'] == 1
+    us.append(harness.u[100])
+    plant.step(harness.u[100])
+    us += run_loop(harness, r, ff, 101, 200, plant)
+    assert any('recovered at sample 100' in d[1] for d in harness.diags)
+    assert us == offline_loop(offline_controller(), r, ff, 0, 200, make_plant(r[0]))
+    assert harness.ctrl.counts['faulted_samples'] == 0 and harness.ctrl.counts['stalls'] == 1
     harness.ctrl.publish_diagnostics()                     # the count is on /diagnostics
     assert harness.wait(lambda: harness.diags and
-                        harness.diags[-1][2].get('faulted_samples') == '1')
+                        harness.diags[-1][2].get('stalls') == '1')
 
 
 def test_stalled_stage_is_reported(harness):
