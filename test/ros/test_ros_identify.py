@@ -69,7 +69,12 @@ def test_open_loop_over_ros_is_the_offline_identification(ros_domain_id, tmp_pat
     # the bag holds every command of the record, and they are the plan's excitation
     k, u = _bag_signal(bag, T.COMMAND, 'effort')
     n = run.samples
-    np.testing.assert_array_equal(k[:n], np.arange(n))
+    # a command may be there twice: the lockstep stage sends y_k again when u_k is late,
+    # and the identifier answers it again -- with the same value
+    ks, first = np.unique(k, return_index=True)
+    np.testing.assert_array_equal(ks[:n], np.arange(n))
+    np.testing.assert_array_equal(u, u[first][np.searchsorted(ks, k)])
+    u = u[first]
     assert np.max(np.abs(u[:n])) == pytest.approx(1.0)
     # against the ZOH-sampled model: within 5 % (median, 10 Hz - 1 kHz), coherence > 0.95
     f = frf.freq_hz
