@@ -541,7 +541,7 @@ def test_stage_stall_is_reported_after_a_reactivation():
     d.run(r, ff, 0, 50, st)
     d.loop.deactivate()
     d.loop.activate(d.t)                                # no sample came meanwhile
-    assert d.loop.check_stall(d.t + 0.2) is not None
+    assert d.loop.check_stall(d.t + 0.2) is None        # lockstep: reported, no 0 V
     assert 'stage stalled' in d.messages(ERROR)[-1] and 'sample 50' in d.messages(ERROR)[-1]
     assert d.loop.counts['stalls'] == 1
     d.t += 0.2
