@@ -31,6 +31,11 @@ Modes
     ``lockstep``: publish y_k, wait for u_k (stamped k), step, publish y_{k+1}.
     Commands stamped with another sample are counted and ignored.  Nothing is
     dropped and the run is deterministic (see :mod:`cglp_ros.nodes.common`).
+    Every encoder sample carries this run's id in ``header.frame_id`` (drawn
+    at start-up); a command tagged with another run is ignored.  While u_k
+    does not come, y_k and cglp/clock k go out again every
+    ``resend_period_s``, and after ``lockstep_stall_timeout_s`` an ERROR names
+    the controller (``doc/lockstep.md``).
 
     ``realtime``: a steady-clock timer at ``sample_rate_hz`` advances the
     physics to ``floor((now - t0) fs)`` holding the latest command (several
