@@ -206,6 +206,7 @@ class _Monitor:
         self.t_last = time.monotonic()
         self.diagnostics: dict = {}
         self.messages: list = []
+        self.errors: list = []           # every distinct ERROR status (name, message)
         e, u = self.e, self.u
 
         def on_error(raw):
@@ -238,6 +239,8 @@ class _Monitor:
                                             {kv.key: kv.value for kv in s.values})
                 if level and (not self.messages or self.messages[-1] != (s.name, s.message)):
                     self.messages.append((s.name, s.message))
+                if level >= 2 and (s.name, s.message) not in self.errors:
+                    self.errors.append((s.name, s.message))
 
         qos = T.data_qos()
         self.subs = [node.create_subscription(JointState, T.ERROR, on_error, qos, raw=True),

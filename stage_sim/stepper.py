@@ -34,6 +34,8 @@ Modes
         WAITING(k) --u_k of this run (or untagged)--> step --> WAITING(k+1): y_{k+1}
         WAITING(k) --every resend_period_s without u_k--> y_k (and clock k) again
         WAITING(k) --lockstep_stall_timeout_s without u_k--> ERROR "controller stalled"
+                   (before the run's first command: WARN "waiting for the first
+                   command", and the ERROR only after STARTUP_GRACE_S)
         WAITING(k) --u_j, j != k, or of another run--> counted, ignored
         WAITING(n_samples) = FINISHED
 
@@ -53,7 +55,9 @@ Modes
     y_k.  A command for an older sample than the newest one given is *late*
     (applied), one older than a command applied already a *duplicate*, one
     for a sample not given yet *early* (both ignored).  No command for
-    ``stall_timeout_s``: hold 0 V and report (``command_stalls``).
+    ``stall_timeout_s``: hold 0 V and report (``command_stalls``); before
+    the first command of the run it holds 0 V and reports only after
+    ``STARTUP_GRACE_S``.
 
 Either mode: a non-finite command is applied as 0 V (``nonfinite_commands``,
 an ERROR event; the next good one is an OK event); commands before the start
@@ -82,9 +86,10 @@ from typing import Callable, NamedTuple
 
 from cglp_core.errors import ParameterError
 
-__all__ = ['StageStepper', 'StepperConfig', 'Sample', 'StageEvent', 'COUNTERS', 'OK', 'ERROR']
+__all__ = ['StageStepper', 'StepperConfig', 'Sample', 'StageEvent', 'COUNTERS', 'OK', 'WARN', 'ERROR',
+           'STARTUP_GRACE_S']
 
-OK, ERROR = 0, 2
+OK, WARN, ERROR = 0, 1, 2
 
 #: Every counter of :meth:`StageStepper.status`.
 COUNTERS = ('duplicate_commands', 'early_commands', 'late_commands', 'nonfinite_commands',
@@ -113,6 +118,13 @@ class StageEvent(NamedTuple):
     level: int
     kind: str
     message: str
+
+
+#: Before the first command of a run, a missing command is an ERROR only
+#: after this long (s; and never sooner than the stall timeout): until then a
+#: controller that is still starting, configuring or being discovered on a
+#: loaded machine is not a fault, and the stage says it is waiting (WARN).
+STARTUP_GRACE_S = 10.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -229,6 +241,8 @@ class StageStepper:
         self._hits_reported = 0
         self.fault = ''
         self._stalled = False
+        self._exchanged = False                 # a command of this run was applied
+        self._waiting_reported = False          # the start-up WARN went out
         self.last_latency: float | None = None  # of the last command applied, s
         self.run = str(run)
         self._t_wait = 0.0                      # lockstep: y_k went out (first time)
@@ -252,7 +266,8 @@ class StageStepper:
 
     # ------------------------------------------------------------ events
     def _report(self, level: int, kind: str, message: str) -> None:
-        self.fault = '' if level == OK else message
+        if level != WARN:                # a WARN (waiting) is news, not a fault
+            self.fault = '' if level == OK else message
         self.report(StageEvent(level, kind, message))
 
     # ------------------------------------------------------------ samples
@@ -327,6 +342,7 @@ class StageStepper:
             return None
         self.last_latency = t - self._pub_time[k % _RING]
         self._advance(u)
+        self._exchanged = True
         self._t_wait = self._t_sent = t
         if self._stalled:
             self._stalled = False
@@ -356,7 +372,15 @@ class StageStepper:
             self._t_wait = max(self._t_wait, t)          # wait afresh from the resume
         waited = t - self._t_wait
         c = self.config
-        if waited > c.lockstep_stall_timeout_s and not self._stalled:
+        limit = c.lockstep_stall_timeout_s
+        if not self._exchanged:
+            if waited > limit and not self._waiting_reported:
+                self._waiting_reported = True
+                self._report(WARN, 'waiting', f'waiting for the first command (sample '
+                             f'{self.k}) for {waited:.3g} s; y_{self.k} sent again every '
+                             f'{c.resend_period_s:g} s')
+            limit = max(limit, STARTUP_GRACE_S)
+        if waited > limit and not self._stalled:
             self._stalled = True
             self.counts['command_stalls'] += 1
             who = ('the controller does not answer (inactive, paused, or waiting for its '
@@ -385,6 +409,7 @@ class StageStepper:
             self.last_latency = t - self._pub_time[j % _RING]
         self._last_cmd_k = j
         self._last_cmd_time = t
+        self._exchanged = True
         self.u_held = u
         if self._stalled:
             self._stalled = False
@@ -402,7 +427,9 @@ class StageStepper:
             n = min(n, self.n_samples - self.k)      # no ticks are missed after the end
         if n > 1:
             self.counts['missed_ticks'] += n - 1
-        if t - self._last_cmd_time > self.stall_timeout_s:
+        limit = self.stall_timeout_s if self._exchanged else \
+            max(self.stall_timeout_s, STARTUP_GRACE_S)
+        if t - self._last_cmd_time > limit:
             if not self._stalled:
                 self._stalled = True
                 self.counts['command_stalls'] += 1

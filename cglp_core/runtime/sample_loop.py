@@ -514,7 +514,12 @@ class SampleLoop:
         self._last_cmd: Command | None = None     # the command of k_done (lockstep resend)
         self._t_check: float | None = None       # the previous check_stall call
         self._reported_foreign: set[str] = set()
-        self._exchanged = False                  # a sample closed since the reset
+        # The first exchange is a round trip: a sample closed (u_k sent) and then
+        # a later sample from the stage, which stepped on it.  Before that, a
+        # slow answer is start-up (discovery of the command topic on a loaded
+        # machine, the stage resending y_0), not a stall.
+        self._commanded = False                  # a sample closed since the reset
+        self._exchanged = False                  # ... and the stage answered it
 
     def _reset_counts(self) -> None:
         self.counts = dict.fromkeys(COUNTERS, 0)
@@ -664,6 +669,8 @@ class SampleLoop:
             return None
         quiet = self._t_measured is None or t - self._t_measured >= self._restart_gap_s
         self._t_measured = t
+        if not self._exchanged and self._commanded and k > self.k_done:
+            self._exchanged = True
         sample = _new(_Sample, (int(k), float(y), t, run))    # (no Python __new__: hot path)
         if not self.active:
             idle = self.idle_sample
@@ -863,7 +870,7 @@ class SampleLoop:
         self.pending = None
         self.k_done = k
         e = r - y
-        self._exchanged = True
+        self._commanded = True
         if e - e != 0.0 or ff - ff != 0.0:          # NaN/inf in y, r or u_ff
             self._nonfinite(k, y, r, ff)
             self.counts['faulted_samples'] += 1
@@ -932,8 +939,10 @@ class SampleLoop:
         """
         Call periodically with the time ``t``; returns a 0 V command on a stall.
 
-        No stall is reported before the first sample of the configuration
-        closed (the peers may still be starting).  A call more than
+        No stall is reported before the first round trip of the
+        configuration: a sample closed and a later one received from the
+        stage, which stepped on it (the peers may still be starting, or the
+        stage may not have discovered the command topic yet).  A call more than
         ``max_gap`` (s; the caller's period with a margin) after the previous
         one means this process did not run (paused, starved): what came
         meanwhile is still queued or being repaired by the transport, so the
@@ -991,7 +1000,7 @@ class SampleLoop:
         self._report_stall(what, sample.k if sample is not None else self.k_done + 1, waited)
         if sample is None:
             return self._zero_command()
-        self._exchanged = True                   # a 0 V command is an exchange too
+        self._commanded = True                   # a 0 V command counts too
         self.pending = None
         self.k_done = sample.k
         self.counts['faulted_samples'] += 1

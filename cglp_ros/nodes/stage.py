@@ -82,7 +82,7 @@ __all__ = ['StageNode', 'main']
 
 #: The task of the node's /diagnostics status (``<node name>: stage``).
 DIAG_TASK = 'stage'
-_LEVELS = {0: OK, 2: ERROR}
+_LEVELS = {0: OK, 1: WARN, 2: ERROR}
 #: Minimum time between two log lines of the same fault kind, s (diagnostics are not throttled).
 LOG_THROTTLE_S = 1.0
 

@@ -45,7 +45,8 @@ from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
 import numpy as np
 import pytest
 from stage_sim.physics import make_stage
-from stage_sim.stepper import StageStepper, StepperConfig
+from stage_sim.stepper import STARTUP_GRACE_S, StageStepper, StepperConfig
+from stage_sim.stepper import WARN as STAGE_WARN
 
 FS = 10e3
 TS = 1.0 / FS
@@ -826,6 +827,55 @@ def test_stepper_lockstep_duplicates_early_and_nonfinite_commands():
     assert st.y == ref.measure()
 
 
+def test_stepper_lockstep_waits_out_a_slow_start_before_blaming_the_controller():
+    """
+    Before the run's first command a late controller is a WARN; the ERROR comes after the grace.
+
+    A controller still configuring or being discovered on a loaded machine is
+    not a fault: the stage says it is waiting, resends y_0, and reports the
+    missing controller only after STARTUP_GRACE_S.  After the first command,
+    the plain limit holds again.
+    """
+    events = []
+    limit = 1.0
+    st = StageStepper(make_stage('nominal', FS), StepperConfig(
+        fs=FS, n_samples=100, lockstep_stall_timeout_s=limit), events.append)
+    assert st.start(0.0).k == 0
+    t = 0.0
+    while t < STARTUP_GRACE_S - 0.1:
+        t += 0.05
+        st.check(t)
+    assert [e.level for e in events] == [STAGE_WARN]
+    assert 'waiting for the first command' in events[0].message
+    assert st.fault == '' and st.counts['command_stalls'] == 0
+    assert st.counts['resent_samples'] > 0               # y_0 went out again meanwhile
+    while t < STARTUP_GRACE_S + 0.1:
+        t += 0.05
+        st.check(t)
+    assert events[-1].level == ERROR and 'controller stalled' in events[-1].message
+    assert st.counts['command_stalls'] == 1
+    # the controller comes: recovered; from now on the plain limit applies
+    assert st.on_command(0, 0.0, t).k == 1
+    assert events[-1].level == OK and st.fault == ''
+    t0 = t
+    while t < t0 + limit + 0.1:
+        t += 0.05
+        st.check(t)
+    assert events[-1].level == ERROR and st.counts['command_stalls'] == 2
+
+
+def test_stepper_realtime_holds_0v_quietly_until_the_first_command():
+    events = []
+    stall = 10 * TS
+    st = StageStepper(make_stage('nominal', FS), StepperConfig(
+        fs=FS, realtime=True, stall_timeout_s=stall), events.append)
+    st.start(0.0)
+    st.tick(0.5)                                          # 5000 samples, no command yet
+    assert events == [] and st.u_held == 0.0 and st.counts['command_stalls'] == 0
+    st.tick(STARTUP_GRACE_S + 0.1)                        # nothing at all: now it is a stall
+    assert events[-1].level == ERROR and st.counts['command_stalls'] == 1
+
+
 def test_stepper_realtime_ticks_late_commands_and_stall():
     events = []
     stall = 10 * TS
@@ -928,6 +978,27 @@ _ACTIONS = hs.one_of(
 )
 
 
+def test_no_stall_before_the_first_round_trip():
+    """
+    A command sent and not yet answered at start-up is no stall; once answered, it is.
+
+    On a loaded machine the stage may discover the command topic after u_0
+    went out; it resends y_0 and the loop goes on.  Only after a sample came
+    back from a stage that stepped on a command does a silent stage count.
+    """
+    timeout = 0.01
+    loop = SampleLoop(_property_ctrl(), LoopConfig(fs=FS, stall_timeout_s=timeout))
+    loop.activate(0.0)
+    loop.on_reference(0, 0.0, 0.0, 0.0)
+    assert loop.on_measurement(0, 0.0, 0.0).k == 0            # u_0 out
+    assert loop.check_stall(100 * timeout) is None           # unanswered: start-up
+    assert loop.counts['stalls'] == 0 and loop.fault == ''
+    loop.on_reference(1, 0.0, 0.0, 101 * timeout)
+    assert loop.on_measurement(1, 0.0, 101 * timeout).k == 1  # the round trip
+    loop.check_stall(103 * timeout)
+    assert loop.counts['stalls'] == 1 and 'stage stalled' in loop.fault
+
+
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(hs.lists(_ACTIONS, max_size=120))
 def test_property_random_interleavings_lockstep(actions):
@@ -954,10 +1025,12 @@ def test_property_random_interleavings_lockstep(actions):
         assert cmd.e is None or math.isfinite(cmd.e)
         return cmd
 
-    # sample 0 is good: it starts the run (the first sample defines it)
-    loop.on_reference(0, 0.0, 0.0, t)
-    check(loop.on_measurement(0, 0.0, t), 0)
-    expected = 1
+    # samples 0 and 1 are good: 0 starts the run (the first sample defines it),
+    # 1 completes the first round trip, after which stalls are reported
+    for k in (0, 1):
+        loop.on_reference(k, 0.0, 0.0, t)
+        check(loop.on_measurement(k, 0.0, t), k)
+    expected = 2
     for action in actions:
         t += TS
         kind = action[0]

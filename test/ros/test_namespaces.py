@@ -213,6 +213,11 @@ def test_launched_processes_of_an_axis_end_with_the_run(monkeypatch, ros_context
         assert 'exit_when_finished' in text
         assert procs['stage_sim'].poll() is None and procs['trajectory'].poll() is None
         assert mon.count == n, text[-3000:]
+        # a nominal start, even on a loaded machine, is no error: no stall check
+        # fires before the first sample was exchanged (the flake hunt runs this
+        # beside 2 busy processes)
+        assert '[ERROR]' not in text, text[-3000:]
+        assert mon.errors == [], mon.errors
     finally:
         stop_processes(list(procs.values()))
         executor.shutdown(timeout_sec=1.0)
