@@ -30,6 +30,7 @@ import pytest
 from stage_sim import make_stage
 
 FS = 10e3
+EPS = np.finfo(float).eps
 W_LP = 2 * math.pi * 1000.0
 
 
@@ -40,16 +41,32 @@ def _um_formula(traj):
 
 def test_analytic_form_is_the_model_equation():
     tr = triangle(periods=1)
-    np.testing.assert_allclose(analytic_feedforward(tr), _um_formula(tr), rtol=1e-12, atol=1e-12)
-    # holding -0.5 mm needs 1.361e6 * 500 um / 1.429e8 V
-    assert analytic_feedforward(tr)[0] == pytest.approx(-1.361e6 * 500 / 1.429e8, rel=1e-12)
+    # the same three-term sum in other units: a few roundings of each term (and
+    # of the um -> m coefficients), so 100 eps of the largest term (~5 V); a
+    # coefficient off by 1e-9 of itself is 1e-6 of the hold, far above that
+    terms = np.abs(175.9 * tr.acc) + np.abs(7738 * tr.vel) + np.abs(1.361e6 * tr.pos)
+    np.testing.assert_allclose(analytic_feedforward(tr), _um_formula(tr), rtol=0,
+                               atol=100 * EPS * np.max(terms) / 142.9)
+    # holding -0.5 mm needs 1.361e6 * 500 um / 1.429e8 V (a product and a
+    # quotient each side, plus the unit conversion: 16 eps)
+    assert analytic_feedforward(tr)[0] == pytest.approx(-1.361e6 * 500 / 1.429e8, rel=16 * EPS)
 
 
 def test_inverse_model_starts_in_steady_state():
     hold = -1.361e6 * 500 / 1.429e8
     u = inverse_model_feedforward(np.full(500, -0.5e-3), FS)
     assert u[0] == pytest.approx(hold, rel=1e-7)
-    np.testing.assert_allclose(u, u[0], rtol=1e-12)
+    # roundoff of a constant input through the recursive filter: each step rounds
+    # products of size sum|b| |r| + sum|a| |u| (the inverse plant's coefficients
+    # cancel at DC, sum|b| ~ 2.6e4 |sum b|) and 1/A adds them up with its l1 gain,
+    # 1/|sum a| ~ 10 (three real poles at 0.53: a positive impulse response);
+    # 4 roundings a step: ~2e-11 of the hold. A start that is not in steady
+    # state is O(1) off (zero state: 100 %).
+    Fd = feedforward_filter(FS)
+    b, a = (np.asarray(p[0][0], dtype=float) for p in (Fd.num, Fd.den))
+    roundoff = (4 * EPS * (np.sum(np.abs(b)) * 0.5e-3 + np.sum(np.abs(a)) * abs(hold))
+                / abs(np.sum(a)))
+    np.testing.assert_allclose(u, u[0], rtol=0, atol=roundoff)
     # a trajectory that starts at rest at -0.5 mm: no start-up transient, the
     # command follows the (low-pass delayed) model command from the first sample
     tr = triangle(periods=1)
@@ -100,9 +117,12 @@ def test_custom_plant():
     # a stiffer, lighter plant: the analytic form follows its own coefficients
     P = control.tf([200.0], [100.0, 5000.0, 2e6])
     tr = triangle(periods=1)
+    # same three-term sum, coefficients taken from the tf: a few roundings of
+    # the largest term (a swapped coefficient is O(1) off)
+    terms = np.abs(100.0 * tr.acc) + np.abs(5000.0 * tr.vel) + np.abs(2e6 * tr.pos)
     np.testing.assert_allclose(analytic_feedforward(tr, P),
                                (100.0 * tr.acc + 5000.0 * tr.vel + 2e6 * tr.pos) / 200.0,
-                               rtol=1e-12, atol=1e-12)
+                               rtol=0, atol=16 * EPS * np.max(terms) / 200.0)
     u = inverse_model_feedforward(tr.pos, FS, plant=P)
     assert u[0] == pytest.approx(2e6 * -0.5e-3 / 200.0, rel=1e-7)
 
