@@ -35,6 +35,10 @@ FS = 10e3
 TS = 1 / FS
 # identified model, SI: m x'' + c x' + k x = b u
 M, C, K, B = 175.9, 7738.0, 1.361e6, 1.429e8 * 1e-6
+EPS = np.finfo(float).eps
+# roundoff a simulated step leaves grows by 1 / (1 - |p|) over the slow poles'
+# decay, |p| = exp(-C / (2 M) TS): ~455 samples
+DECAY = 1 / (1 - math.exp(-C / (2 * M) * TS))
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
@@ -124,7 +128,10 @@ def test_nominal_step_response_matches_model():
     # a held step is exact at the samples: compare with the continuous step response
     t = np.arange(n + 1) * TS
     truth = 2.0 * control.step_response(nominal_plant(), t).outputs[1:]
-    np.testing.assert_allclose(y, truth, rtol=0, atol=1e-9 * 2.0 * float(nominal_plant().dcgain()))
+    # two float64 exact ZOHs (python-control's through tf -> ss -> expm): a few
+    # eps a step, grown by DECAY, i.e. ~1e-12; a half-sample shift is ~1e-2 off
+    np.testing.assert_allclose(y, truth, rtol=0,
+                               atol=16 * EPS * DECAY * 2.0 * float(nominal_plant().dcgain()))
 
 
 @pytest.mark.parametrize('mode', [False, True])
@@ -136,8 +143,15 @@ def test_rk4_matches_exact_zoh_when_effects_are_off(mode):
     zoh = make_stage('nominal', **extra).run(u)
     truth = _exact_zoh_longdouble(mode, u)
     scale = np.max(np.abs(truth))
-    np.testing.assert_allclose(zoh, truth, rtol=0, atol=1e-10 * scale)
-    tol = 1e-10 if not mode else 1e-6  # RK4 error ~(w h)^5 with the 2.5 kHz mode
+    # float64 against extended precision: a few eps a step grown by DECAY, and
+    # with the mode times the stiffness ratio (K + k2) / K ~ 5e3 whose terms
+    # cancel in x1's row (measured 1e-14 and 2.5e-12 of the scale)
+    stiff = 1 + (2 * math.pi * 2500.0) ** 2 * 0.2 * 0.8 * M / K if mode else 1.0
+    np.testing.assert_allclose(zoh, truth, rtol=0, atol=4 * EPS * DECAY * stiff * scale)
+    # RK4's local error (w h)^5 / 5! of the 14 Hz resonance (4e-13) summed over
+    # DECAY: 2e-10 (a second-order method: 5e-5); the 2.5 kHz mode has w h = 1.6
+    # and takes 1e-6 (measured 2.4e-8)
+    tol = (2 * math.pi * 14.0 * TS) ** 5 / 120 * DECAY if not mode else 1e-6
     np.testing.assert_allclose(rk4, truth, rtol=0, atol=tol * scale)
     # and the transfer functions of the design model / the documented two-mass model
     G = _two_mass_tf(2500.0, 0.02, 0.2) if mode else nominal_plant()
@@ -152,6 +166,8 @@ def test_quantization_to_100nm():
         assert abs(y - x) <= 50e-9 * (1 + 1e-9)
         assert abs(y / 100e-9 - round(y / 100e-9)) < 1e-6
     stage.reset(0.12345e-3)
+    # the reading n q is one rounding (ulp 3e-20 m) off the literal; 1e-15 m
+    # still is 1e-8 of a quantum
     assert stage.measure() == pytest.approx(0.1235e-3, abs=1e-15)
     # while moving too: the reading is the rounded true position
     stage.reset(0.0)
@@ -206,9 +222,12 @@ def test_hardening_changes_static_gain_as_documented():
     stage = make_stage('nominal', hardening=c)
     # static gain at the reference deflection is 1/(1 + c) of the centre's
     for x in (0.5e-3, -0.5e-3):
-        assert stage.holding_command(x) == pytest.approx(K * x * (1 + c) / B, rel=1e-12)
+        # the same product and quotient (r = x / x_ref = +-1 exactly): 8 eps
+        assert stage.holding_command(x) == pytest.approx(K * x * (1 + c) / B, rel=8 * EPS)
         stage.reset(0.0)
         stage.run(np.full(12000, stage.holding_command(x)))
+        # the start-up transient left after 1.2 s, exp(-C / (2 M) 1.2 s) ~ 3e-12,
+        # is what remains; without the (1 + c) the position is 7 % short
         assert stage.position() == pytest.approx(x, rel=1e-9)
     # the linear model's command settles short of the target: solve the cubic independently
     u = K * 0.5e-3 / B
@@ -216,7 +235,7 @@ def test_hardening_changes_static_gain_as_documented():
     stage.run(np.full(12000, u))
     roots = np.roots([K * c / 0.5e-3 ** 2, 0.0, K, -B * u])
     x_ss = float(roots[np.argmin(np.abs(roots.imag))].real)
-    assert stage.position() == pytest.approx(x_ss, rel=1e-9)
+    assert stage.position() == pytest.approx(x_ss, rel=1e-9)   # transient: 3e-12 left
     assert 0.92 < x_ss / 0.5e-3 < 0.95  # ~7 % short at the end of the stroke
     # near the centre the gain is the nominal one
     assert stage.holding_command(1e-6) == pytest.approx(K * 1e-6 / B, rel=1e-6)
@@ -249,6 +268,8 @@ def test_reset_anywhere_is_at_rest(preset):
         assert stage.position() == x0 and stage.velocity() == 0.0
         u = stage.holding_command(x0)
         stage.run(np.full(5000, u))
+        # a rounded holding command moves the rest point by a few eps (~1e-19 m):
+        # 1e-15 m and 1e-12 m/s are far above that and catch a command 1e-11 off
         assert abs(stage.position() - x0) < 1e-15
         assert abs(stage.velocity()) < 1e-12
         assert stage.end_stop_hits == 0 and not stage.saturated
