@@ -38,6 +38,7 @@ import pytest
 from scipy.signal import dlsim
 
 FS = 10e3
+EPS = np.finfo(float).eps
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
@@ -70,11 +71,17 @@ def test_gamma_one_loop_equals_linear_closed_loop(element):
     y = (control.forced_response(T, t, r).outputs - control.forced_response(T, t, noise).outputs
          + control.forced_response(SP, t, u_ff).outputs)
     scale = np.max(np.abs(r))
+    # python-control's tf/ss series and feedback realisation is another algorithm
+    # (measured 1e-14 of the scale); 1e-9 still catches a one-sample shift (1e-3)
     np.testing.assert_allclose(res.e, r - y, rtol=0, atol=1e-9 * scale)
     # 2) scipy dlsim of linear_closed_loop (inputs r, n, u_ff; outputs e, u)
     cl = linear_closed_loop(RuntimeController(design).discrete)
     _, out, _ = dlsim((cl.A, cl.B, cl.C, cl.D, cl.dt), np.column_stack([r, noise, u_ff]))
-    np.testing.assert_allclose(res.e, out[:, 0], rtol=0, atol=1e-12 * scale)
+    # the same discrete loop in another order of operations: a few eps a sample,
+    # summed over the slowest closed-loop pole's decay 1 / (1 - |p|) ~ 173
+    # samples, 6e-13 of the scale (measured 2e-15)
+    cl_decay = 1 / (1 - np.max(np.abs(np.linalg.eigvals(cl.A))))
+    np.testing.assert_allclose(res.e, out[:, 0], rtol=0, atol=16 * EPS * cl_decay * scale)
     np.testing.assert_allclose(res.u, out[:, 1], rtol=1e-9, atol=1e-9 * np.max(np.abs(res.u)))
 
 
@@ -85,7 +92,10 @@ def test_lti_plant_equals_nominal_stage_hook():
     r, u_ff, noise = experiment_signals(cfg)
     a = simulate(design, r, u_ff, noise)                       # LTIPlant, scipy ZOH
     b = simulate(design, r, u_ff, noise, plant=make_stage('nominal', FS))
-    np.testing.assert_allclose(a.e, b.e, rtol=0, atol=1e-12)
+    # two float64 ZOHs of one plant: eps of the position (~5e-4 m) per sample,
+    # grown by the plant's slow pole (1 / (1 - |p|) ~ 455): ~3e-15 m (measured 6e-17)
+    decay = 1 / (1 - np.exp(-7738.0 / (2 * 175.9) / FS))
+    np.testing.assert_allclose(a.e, b.e, rtol=0, atol=64 * EPS * decay * np.max(np.abs(r)))
 
 
 # ------------------------------------------------------------------ backends, order
@@ -99,8 +109,9 @@ def test_numba_loop_equals_python_loop_on_spyder_stage(gsore):
         rc = RuntimeController(gsore, backend=backend)
         results.append(simulate(rc, r, u_ff, noise, plant=make_stage('spyder', FS)))
     a, b = results
-    np.testing.assert_allclose(a.e, b.e, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9)
+    # numba and Python do the same operations, in one run: bit for bit
+    np.testing.assert_array_equal(a.e, b.e)
+    np.testing.assert_array_equal(a.u, b.u)
     assert a.reset_count == b.reset_count > 10
 
 
@@ -120,7 +131,8 @@ def test_per_sample_loop_reproduces_run_experiment(gsore):
         errors.append(r[k] - y)
         u = rc.step(e_fb, u_ff[k])
         stage.step(u)
-    np.testing.assert_allclose(res.e, errors, rtol=0, atol=1e-9)
+    # the same operations in the same run (as the kernel test shows): bit for bit
+    np.testing.assert_array_equal(res.e, errors)
 
 
 @pytest.mark.parametrize('element,gamma', [('linear', None), ('ri', 0.2),
@@ -302,6 +314,8 @@ def test_cli_simulate_json_and_plot(tmp_path):
             'samples'} <= set(data)
     res = run_experiment(design_from_params('cglp-gfore', 0.4),
                          ExperimentConfig('precision', duration=0.3, seed=2))
+    # the same computation in a subprocess on this machine, through JSON's exact
+    # float round trip: kept tight
     assert data['e_rms_nm'] == pytest.approx(res.e_rms_nm, rel=1e-12)
     assert data['diverged'] is False and data['samples'] == 3000
     assert png.stat().st_size > 1000
