@@ -224,7 +224,10 @@ def test_bumpless_gamma_change(element):
     local = np.max(du_base[k0 - 20:k0 + 20])     # normal change around the switch time
     normal = np.max(du_base[:k0])                # largest normal change (a reset) before it
     # the switch sample gives the old controller's command: no jump
-    assert u[k0] == pytest.approx(u_base[k0], rel=1e-12, abs=1e-12)
+    # up to roundoff: C x + D e of the old and of the bumpless new state are two
+    # sums of <= 8 terms that reach ~700 |u| here (ri; measured at the switch),
+    # so 2 * 8 * 1e3 eps = 3.6e-12 relative (measured 4e-14); the naive switch jumps 2.5 V
+    assert u[k0] == pytest.approx(u_base[k0], rel=2 * 8 * 1e3 * np.finfo(float).eps)
     assert abs(u[k0] - u[k0 - 1]) <= local
     # then the new dynamics act from the kept states: nothing beyond a normal change
     du = np.abs(np.diff(u[k0:k0 + 50]))

@@ -233,7 +233,12 @@ def test_gamma_switch_with_a_variant_is_bumpless_and_the_same_in_every_loop(gfor
 
     u_base, _ = replay(False)
     u_sw, rc_sw = replay(True)
-    assert u_sw[switch_at] == pytest.approx(u_base[switch_at], rel=1e-12, abs=1e-12)
+    # the bumpless state makes the new C x + D e equal the old one up to roundoff:
+    # two sums of <= 8 terms of up to ~1e3 |u| (at most 700 measured in
+    # test_runtime's switch), 2 * 8 * 1e3 eps = 3.6e-12 relative; a switch that
+    # is not bumpless jumps by volts
+    assert u_sw[switch_at] == pytest.approx(u_base[switch_at],
+                                            rel=2 * 8 * 1e3 * np.finfo(float).eps)
     np.testing.assert_array_equal(u_sw[:switch_at], u_base[:switch_at])
     assert rc_sw.reset_variant == pytest.approx({'reset_band': 0.0, 'reset_min_interval': 0.0,
                                                  'reset_filter_hz': 0.0, **opts})
