@@ -35,16 +35,19 @@ import pytest
 
 BOUND_OF = {'velocity': 'vel', 'acceleration': 'acc', 'jerk': 'jerk', 'snap': 'snap'}
 SIGNALS = ('pos', 'vel', 'acc', 'jerk', 'snap')
+EPS = np.finfo(float).eps
 
 
 def _check_timing(tm, dist, bounds, ts):
     """Properties every make4 result must have, against independent closed forms."""
     t1, t2, t3, t4 = tm.t
     assert min(tm.t) >= 0.0 and t1 > 0.0
-    assert tm.duration == pytest.approx(8 * t1 + 4 * t2 + 2 * t3 + t4, rel=1e-12)
-    # the moving-average identity: distance = snap * T1 T2 T3 T4 (ends exactly on target)
+    # sums of <= 15 positive terms: 16 eps
+    assert tm.duration == pytest.approx(8 * t1 + 4 * t2 + 2 * t3 + t4, rel=16 * EPS)
+    # the moving-average identity: distance = snap * T1 T2 T3 T4 (ends exactly on target);
+    # make4's quotient and this product are 8 roundings: 8 eps
     T1, T2, T3, T4 = t1, t1 + t2, 2 * t1 + t2 + t3, 4 * t1 + 2 * t2 + t3 + t4
-    assert tm.snap * T1 * T2 * T3 * T4 == pytest.approx(abs(dist), rel=1e-12)
+    assert tm.snap * T1 * T2 * T3 * T4 == pytest.approx(abs(dist), rel=8 * EPS)
     peaks = {'snap': tm.snap, 'jerk': tm.snap * T1, 'acceleration': tm.snap * T1 * T2,
              'velocity': tm.snap * T1 * T2 * T3}
     for name, bound in bounds.items():
@@ -63,7 +66,8 @@ def _check_timing(tm, dist, bounds, ts):
 
 def test_default_move_has_every_phase_and_hits_every_bound():
     tm = make4(1e-3, DEFAULT_V, DEFAULT_A, DEFAULT_J, DEFAULT_D, 1e-4)
-    assert tm.t == pytest.approx((5e-3, 5e-3, 5e-3, 65e-3), abs=1e-12)
+    # whole samples n ts: one rounding each; a sample more is 1e-4 s
+    assert tm.t == pytest.approx((5e-3, 5e-3, 5e-3, 65e-3), abs=4 * EPS * 65e-3)
     assert tm.limits == ('snap', 'jerk', 'acceleration', 'velocity')
     traj = profile(tm, 10e3)
     peaks = traj.peaks()
@@ -93,7 +97,8 @@ def test_limiting_bounds_are_reached_exactly_in_continuous_time(dist, v, a, j, d
 def test_profile_ends_at_target_at_rest_and_is_point_symmetric():
     tm = make4(-0.7e-3, 0.02, 0.8, 80, 2e4, 1e-4)
     tr = profile(tm, 10e3, start=0.2e-3)
-    assert tr.pos[0] == 0.2e-3 and tr.pos[-1] == pytest.approx(-0.5e-3, abs=1e-18)
+    # the end is start + distance, one rounding (ulp 1e-19 m)
+    assert tr.pos[0] == 0.2e-3 and tr.pos[-1] == pytest.approx(-0.5e-3, abs=4 * EPS * 0.5e-3)
     for name in ('vel', 'acc', 'jerk'):
         assert getattr(tr, name)[0] == 0.0 and getattr(tr, name)[-1] == 0.0
     assert tr.snap[-1] == 0.0
@@ -130,7 +135,10 @@ def test_two_formulations_agree():
         a, b = profile(tm, fs), boxcar_profile(tm, fs)
         for name in SIGNALS:
             x, y = getattr(a, name), getattr(b, name)
-            np.testing.assert_allclose(x, y, atol=1e-10 * np.max(np.abs(x)), err_msg=name)
+            # the float64 polynomials carry 15 segments forward with 5 terms each,
+            # against longdouble sums: ~150 roundings of the peak, 256 eps (measured
+            # <= 24 eps); a one-sample shift is 1e-2 of the peak or more
+            np.testing.assert_allclose(x, y, atol=256 * EPS * np.max(np.abs(x)), err_msg=name)
 
 
 @settings(max_examples=60, deadline=None)
@@ -181,7 +189,8 @@ def test_triangle_default():
     tr = triangle(periods=3)
     assert tr.period == pytest.approx(0.27)
     assert tr.pos[0] == -0.5e-3 and tr.pos[-1] == -0.5e-3
-    assert np.max(tr.pos) == pytest.approx(0.5e-3, abs=1e-15)
+    # polynomial sums of terms up to the 1 mm stroke: 16 eps of 1 mm
+    assert np.max(tr.pos) == pytest.approx(0.5e-3, abs=16 * EPS * 1e-3)
     assert len(tr) == round(3 * 0.27 * 1e4) + 1
     n = round(tr.period * tr.fs)
     np.testing.assert_allclose(tr.pos[:n], tr.pos[n:2 * n], atol=1e-18)
