@@ -28,6 +28,9 @@ FS = 10e3
 N = 200
 STAMPS = (np.arange(N) * 1e9 / FS).astype(np.int64)
 E = {'/axis1': np.full(N, 3e-9), '/axis2': np.full(N, 4e-9)}    # e_RMS 3 nm and 4 nm
+# the RMS of N equal samples against its exact value: the pairwise mean of the
+# squares is off by <= log2(N) ~ 8 eps, then a sqrt and the nm scaling: 16 eps
+RMS_REL = 16 * np.finfo(float).eps
 
 
 def _bag(path, namespaces, diagnostics=True):
@@ -46,7 +49,7 @@ def test_the_one_namespace_of_a_bag_is_found_by_suffix(tmp_path):
     bag = _bag(tmp_path / 'b', ['/axis1'])
     a = analyze_bag(bag)
     assert a.topics_used == ['/axis1/cglp/error'] and a.samples == N
-    assert a.e_rms_nm == pytest.approx(3.0, rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(3.0, rel=RMS_REL)
     # the other axis's status is left out; a name without a node path is kept
     names = sorted(e['name'] for e in a.diagnostics['entries'])
     assert names == ['/axis1/controller: control loop', 'cglp controller']
@@ -57,7 +60,7 @@ def test_the_one_namespace_of_a_bag_is_found_by_suffix(tmp_path):
 def test_root_namespace_bags_read_as_before(tmp_path):
     bag = _bag(tmp_path / 'b', [''])
     a = analyze_bag(bag)
-    assert a.topics_used == ['/cglp/error'] and a.e_rms_nm == pytest.approx(5.0, rel=1e-12)
+    assert a.topics_used == ['/cglp/error'] and a.e_rms_nm == pytest.approx(5.0, rel=RMS_REL)
 
 
 def test_two_namespaces_are_one_line_naming_them_and_the_flag(tmp_path, capsys):
@@ -70,7 +73,7 @@ def test_two_namespaces_are_one_line_naming_them_and_the_flag(tmp_path, capsys):
     # choosing one answers; the other axis's signals and statuses stay out
     assert cli.main(['analyze', str(bag), '--error-topic', '/axis2/cglp/error', '--json']) == 0
     (out,) = json.loads(capsys.readouterr().out)['bags']
-    assert out['samples'] == N and out['e_rms_nm'] == pytest.approx(4.0, rel=1e-12)
+    assert out['samples'] == N and out['e_rms_nm'] == pytest.approx(4.0, rel=RMS_REL)
     # the chosen error topic's namespace is where the other signals are looked for
     a = analyze_bag(bag, error_topic='/axis1/cglp/error', source='reference-position',
                     position_topic='cglp/reference')
