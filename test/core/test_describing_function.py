@@ -36,13 +36,16 @@ def test_clegg_integrator_phase_and_gain_at_every_frequency():
     h = describing_function(el.clegg_integrator(), W)
     np.testing.assert_allclose(np.angle(h, deg=True), CLEGG_PHASE_DEG, atol=1e-9)
     assert CLEGG_PHASE_DEG == pytest.approx(-38.1, abs=0.06)
-    np.testing.assert_allclose(np.abs(h) * W, np.sqrt(1 + 16 / np.pi ** 2), rtol=1e-12)
+    # the DF of a one-state system (A = 0, no frequency-dependent conditioning) is a
+    # few dozen complex operations: 64 eps (measured 1.2)
+    np.testing.assert_allclose(np.abs(h) * W, np.sqrt(1 + 16 / np.pi ** 2),
+                               rtol=64 * np.finfo(float).eps)
     assert np.sqrt(1 + 16 / np.pi ** 2) == pytest.approx(1.62, abs=0.002)
 
 
 def test_clegg_integrator_third_harmonic():
     h3 = hosidf(el.clegg_integrator(), W, 3)
-    np.testing.assert_allclose(np.abs(h3), 4 / (3 * np.pi * W), rtol=1e-12)
+    np.testing.assert_allclose(np.abs(h3), 4 / (3 * np.pi * W), rtol=64 * np.finfo(float).eps)
 
 
 def test_even_harmonics_vanish():

@@ -33,8 +33,12 @@ def test_df_json_matches_the_clegg_integrator(capsys):
     for r in rows:
         w = 2 * np.pi * r['freq_hz']
         expected = np.sqrt(1 + 16 / np.pi ** 2) / w if r['harmonic'] == 1 else 4 / (3 * np.pi * w)
-        assert r['gain'] == pytest.approx(expected, rel=1e-10)
-        assert r['gain_db'] == pytest.approx(20 * np.log10(expected), abs=1e-9)
+        # the DF of a one-state system is a few dozen complex operations: 64 eps
+        # (measured 1); in dB that is 8.7 dB per unit relative error, plus log10's
+        # own rounding: 1e3 eps. A wrong harmonic or a 0.1 % gain error fails.
+        eps = np.finfo(float).eps
+        assert r['gain'] == pytest.approx(expected, rel=64 * eps)
+        assert r['gain_db'] == pytest.approx(20 * np.log10(expected), abs=1e3 * eps)
     assert rows[0]['phase_deg'] == pytest.approx(-38.15, abs=0.01)
 
 
