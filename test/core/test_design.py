@@ -26,6 +26,16 @@ import pytest
 PLANT = control.tf([1.429e2], [175.9, 7738, 1.361e6])     # SPEC section 4, in m/V
 WC = 2 * np.pi * 100
 W = np.geomspace(1, 1e5, 200)
+EPS = np.finfo(float).eps
+# state-space DF against python-control's polynomials: (jw I - A) has the
+# integrator's pole at 0 and the filter's at wf = 10 wc, so it is conditioned
+# up to (w + wf) / w ~ 6e3 at the lowest w; 8 eps of that is 1e-11 (measured
+# 5e-15), while a corner 0.1 % off moves the response by 1e-3
+DF_RTOL = 8 * EPS * (1 + 10 * WC / W[0])
+# a = tan((phase + 90 deg) / 2) of a phase budget made of angles of loop DFs:
+# da / a = 1.6 dphi, dphi ~ 10 eps over ~100 operations; 256 eps (measured 8.5
+# eps between the two rules' paths); a budget 0.01 deg off moves a by 3e-4
+SCALE_REL = 256 * EPS
 
 
 def spec_pid(kp, a, wc=WC):
@@ -38,17 +48,17 @@ def spec_pid(kp, a, wc=WC):
 def test_linear_controller_is_the_spec_pid():
     c = make_controller('linear', WC, 2.9, 1234.0)
     np.testing.assert_allclose(describing_function(c, W), spec_pid(1234.0, 2.9)(1j * W),
-                               rtol=1e-10)
+                               rtol=DF_RTOL)
 
 
 def test_first_order_cglp_pid_at_gamma_one_is_the_linear_pid():
     c = make_controller('cglp-gfore', WC, 2.9, 1234.0, gamma=1.0)
     np.testing.assert_allclose(describing_function(c, W), spec_pid(1234.0, 2.9)(1j * W),
-                               rtol=1e-10)
+                               rtol=DF_RTOL)
     d = dz.design_same_bandwidth('cglp-gfore', 1.0, plant=PLANT)
-    assert d.scale_a == pytest.approx(2.9, rel=1e-12)
+    assert d.scale_a == pytest.approx(2.9, rel=SCALE_REL)
     ri = dz.design_same_bandwidth('ri', 1.0, plant=PLANT)
-    assert ri.scale_a == pytest.approx(2.9, rel=1e-12)
+    assert ri.scale_a == pytest.approx(2.9, rel=SCALE_REL)
 
 
 def test_reference_design_crossover_and_margin_from_the_formula():
@@ -89,7 +99,7 @@ def test_same_bandwidth_design_keeps_crossover_and_margin_with_less_derivative(e
     assert m.pm_deg == pytest.approx(ref.pm_deg, abs=1e-6)
     assert m.scale_rule == 'margin'
     if element != 'cglp-gsore':   # RI and GFORE: their gamma = 1 counterpart is the PID
-        assert m.scale_a == pytest.approx(d.scale_a, rel=1e-12)
+        assert m.scale_a == pytest.approx(d.scale_a, rel=SCALE_REL)
 
 
 @pytest.mark.parametrize('element', dz.SWEEP_ELEMENTS)
