@@ -105,7 +105,7 @@ def test_reset_vector_and_integrator_index(designs, element, gamma):
     # otherwise fed only by earlier states: A[i, i] == 1 and it integrates
     i = dc.integrator_index
     assert i is not None
-    assert dc.A[i, i] == pytest.approx(1.0, abs=1e-12)
+    assert dc.A[i, i] == pytest.approx(1.0, abs=16 * np.finfo(float).eps)   # a solve's roundoff
     assert np.all(dc.A[i, i + 1:] == 0.0)
     poles = np.linalg.eigvals(dc.A)
     assert np.sum(np.abs(poles - 1.0) < 1e-9) == 1
@@ -123,8 +123,11 @@ def test_zoh_block_is_exact_sampling():
     # ZOH of 1/(s + a): exp(-a T) pole, (1 - exp(-a T))/a input gain
     a = 300.0
     Ad, Bd, Cd, Dd = discretize_block([[-a]], [[1.0]], [[1.0]], [[0.0]], DT, 'zoh')
-    assert Ad[0, 0] == pytest.approx(np.exp(-a * DT), rel=1e-14)
-    assert (Bd * Cd)[0, 0] == pytest.approx((1 - np.exp(-a * DT)) / a, rel=1e-12)
+    eps = np.finfo(float).eps
+    # expm's Pade approximant has a backward error of ~eps
+    assert Ad[0, 0] == pytest.approx(np.exp(-a * DT), rel=16 * eps)
+    # 1 - exp(-a T) cancels: the formula itself loses 1 / (a T) = 33 eps
+    assert (Bd * Cd)[0, 0] == pytest.approx((1 - np.exp(-a * DT)) / a, rel=16 * eps / (a * DT))
 
 
 @pytest.mark.parametrize('kwargs,match', [
