@@ -70,8 +70,12 @@ def test_log_log_interpolation_and_asymptote_are_exact_for_a_power_law():
     mass_line = 3e-3 / (1j * w) ** 2
     frf = FRFData(w, mass_line)
     between = 2 * np.pi * np.array([1.7, 55.0, 800.0, 5e3, 1e4])
-    np.testing.assert_allclose(frf.response_at(between), 3e-3 / (1j * between) ** 2,
-                               rtol=1e-12)
+    truth = 3e-3 / (1j * between) ** 2
+    # exp of a straight line through logs up to |ln |H|| ~ 28: a few roundings of
+    # those logs (measured 11 eps); linear instead of log-log interpolation is %-off
+    log_size = np.max(np.abs(np.log(np.abs(truth))))
+    np.testing.assert_allclose(frf.response_at(between), truth,
+                               rtol=4 * np.finfo(float).eps * log_size)
     assert frf.high_asymptote.integrators == 2
     assert frf.extrapolated(between).tolist() == [False, False, False, True, True]
     note = frf.extrapolation_note({'G_pre': 2 * np.pi * 1e4, 'wc': 2 * np.pi * 100})

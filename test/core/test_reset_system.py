@@ -113,7 +113,10 @@ def test_series_accepts_python_control_and_scipy_blocks():
     w = np.geomspace(0.1, 100, 17)
     expected = (describing_function(r, w) * tf(1j * w) * ss(1j * w).reshape(-1)
                 * sp.freqresp(w)[1] * 4.0 / (1j * w + 2.0))
-    np.testing.assert_allclose(describing_function(c, w), expected, rtol=1e-10)
+    # six factors, each evaluated to a few eps (their poles stay well apart from
+    # j w: condition <= 2), by four different codes: 128 eps (measured 8)
+    np.testing.assert_allclose(describing_function(c, w), expected,
+                               rtol=128 * np.finfo(float).eps)
     flat = c.as_reset_system()
     np.testing.assert_allclose(describing_function(flat, w), expected, rtol=1e-8)
 
