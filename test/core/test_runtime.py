@@ -77,7 +77,10 @@ def test_reset_rule(ri0, seq, resets, backend):
     assert rc.reset_count == resets
     expected, n_ref = _reference_run(rc.discrete, e)
     assert n_ref == resets
-    np.testing.assert_allclose(u, expected, rtol=1e-12, atol=1e-18)
+    # the same rule in another order of operations: C x + D e sums 5 terms of up
+    # to 10 |u| (measured) after <= 7 steps of A x + B e, 5 * 10 * 7 < 512 eps
+    # (measured 1 eps); a missed or extra reset changes u by O(1)
+    np.testing.assert_allclose(u, expected, rtol=512 * np.finfo(float).eps, atol=1e-18)
 
 
 def test_reset_happens_once_and_acts_on_the_reset_states(ri0):
@@ -91,7 +94,9 @@ def test_reset_happens_once_and_acts_on_the_reset_states(ri0):
     # gamma = 0: the integrator restarted from zero at that sample
     dc = rc.discrete
     x_reset = dc.reset_vector * x_before
-    np.testing.assert_allclose(rc.get_state(), dc.A @ x_reset + dc.B * -1e-6, rtol=1e-12)
+    # a matrix-vector product's roundoff bound: n eps |A| |x| (n = 5 states)
+    bound = 8 * np.finfo(float).eps * (np.abs(dc.A) @ np.abs(x_reset) + np.abs(dc.B) * 1e-6)
+    assert np.all(np.abs(rc.get_state() - (dc.A @ x_reset + dc.B * -1e-6)) <= bound)
 
 
 # ------------------------------------------------------------------ backends
