@@ -122,7 +122,8 @@ def test_a_not_certified_design_must_survive_the_robustness_set():
     stiffer = T.stage_variant('nominal', 10e3, gain=1.1)
     assert stiffer.holding_command(1e-4) == pytest.approx(base.holding_command(1e-4) / 1.1)
     u = np.full(50, 0.1)
-    assert np.allclose(stiffer.run(u), 1.1 * base.run(u), rtol=1e-12, atol=0)
+    # 50 ZOH steps with the input gain scaled: 4 eps a step (measured 3 eps in all)
+    assert np.allclose(stiffer.run(u), 1.1 * base.run(u), rtol=200 * np.finfo(float).eps, atol=0)
     # CgLp-GSORE at gamma 0.3 is not certified: it must also survive the robustness set
     ev = T.Evaluator(T.TuneConfig('cglp-gsore', stage='nominal', duration=0.5, seeds=(0,),
                                   heldout_seeds=(1000,), prescreen=0)).evaluate(
