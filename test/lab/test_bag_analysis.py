@@ -89,7 +89,9 @@ def test_exact_rms_and_max_from_error_topic(tmp_path, known, storage):
     assert a.samples == N and a.expected_samples == N
     assert a.fs_hz == FS and a.fs_inferred
     assert a.gaps == 0 and a.missing_samples == 0 and a.duplicates == 0
-    assert a.t_start_s == 0.0 and a.span_s == pytest.approx((N - 1) / FS, rel=1e-12)
+    # integer ns stamps: one rounding each side
+    assert a.t_start_s == 0.0
+    assert a.span_s == pytest.approx((N - 1) / FS, rel=4 * np.finfo(float).eps)
     assert a.bag_messages == 4 * N + 3 and a.complete
     d = a.diagnostics
     assert d['messages'] == 3 and d['levels'] == {'OK': 2, 'WARN': 2}
@@ -355,5 +357,6 @@ def test_skip_s_uses_the_simulator_metric_rule(tmp_path):
     assert a.e_rms_nm == pytest.approx(m['e_rms_nm'], rel=1e-12)
     assert a.e_max_nm == pytest.approx(m['e_max_nm'], rel=1e-12)
     whole = analyze_bag(bag)
-    assert whole.e_max_nm == pytest.approx(5000.0, rel=1e-12)
+    # 5e-6 m times 1e9: one rounding
+    assert whole.e_max_nm == pytest.approx(5000.0, rel=4 * np.finfo(float).eps)
     assert a.e_max_nm < 1000.0

@@ -31,7 +31,8 @@ def test_single_move_json_matches_closed_form(capsys):
     out = _json(capsys, ['trajectory', '--json'])
     assert set(out) == {'t', 'snap', 'duration'}
     # default bounds: t1 = j/d, t2 = a/(d t1) - t1, t3 = v/a - (2 t1 + t2), t4 = p/v - T4_0
-    assert out['t'] == pytest.approx([5e-3, 5e-3, 5e-3, 65e-3], abs=1e-12)
+    # a few roundings of quotients and differences of times up to 0.1 s: 16 eps of 0.1 s
+    assert out['t'] == pytest.approx([5e-3, 5e-3, 5e-3, 65e-3], abs=4e-16)
     assert out['duration'] == pytest.approx(8 * 5e-3 + 4 * 5e-3 + 2 * 5e-3 + 65e-3)
     assert out['snap'] == pytest.approx(1e-3 / (5e-3 * 10e-3 * 20e-3 * 100e-3))
 

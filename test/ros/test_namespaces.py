@@ -90,7 +90,7 @@ def test_two_axes_at_once_each_get_exactly_their_own_run(ros_domain_id, tmp_path
         other = next(o for o in AXES if o != ns)
         assert ref.samples == n and res.samples == n, (ns, res.samples)   # no duplicates
         assert res.controller_state == 'active'
-        np.testing.assert_allclose(res.e, ref.e, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(res.e, ref.e)         # the same operations: bit for bit
         np.testing.assert_array_equal(res.u, ref.u)
         assert all(name.startswith(ns + '/') for name in res.diagnostics), res.diagnostics
         assert res.diagnostics[f'{ns}/controller: control loop'][2]['gamma'] == \
@@ -101,7 +101,7 @@ def test_two_axes_at_once_each_get_exactly_their_own_run(ros_domain_id, tmp_path
         assert f'{ns}/cglp/error' in topics and not any(t.startswith(other) for t in topics)
         k, e_bag = read_bag_signal(bag)                     # relative default, found by suffix
         np.testing.assert_array_equal(k, np.arange(n))
-        np.testing.assert_allclose(e_bag, ref.e, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(e_bag, ref.e)
         a = analyze_bag(bag)
         assert a.topics_used == [f'{ns}/cglp/error'] and a.samples == n
         assert a.duplicates == 0 and a.missing_samples == 0
@@ -202,4 +202,4 @@ def test_launched_processes_of_an_axis_end_with_the_run(monkeypatch, ros_context
         log.close()
     ref = run_experiment(design_from_params('cglp-gfore', 0.5),
                          ExperimentConfig(test='tracking', duration=duration, stage='spyder'))
-    np.testing.assert_allclose(mon.e, ref.e, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(mon.e, ref.e)             # the same operations: bit for bit

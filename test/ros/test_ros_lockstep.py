@@ -39,12 +39,11 @@ def test_tracking_2s_equals_offline_and_the_bag(ros_domain_id, tmp_path):
     ref = offline('cglp-gsore', 0.2, 'tracking', 2.0, 'spyder')
     assert not ref.diverged and ref.samples == 20000
     assert res.samples == 20000 and res.controller_state == 'active'
-    np.testing.assert_allclose(res.e, ref.e, rtol=0, atol=1e-9)
-    assert np.max(np.abs(res.e - ref.e)) == 0.0           # in fact bit for bit
+    np.testing.assert_array_equal(res.e, ref.e)           # the same operations: bit for bit
     np.testing.assert_array_equal(res.u, ref.u)
     k, e_bag = read_bag_signal(bag)                        # what the recorder wrote
     np.testing.assert_array_equal(k, np.arange(20000))
-    np.testing.assert_allclose(e_bag, ref.e, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(e_bag, ref.e)
     k_u, u_bag = read_bag_signal(bag, '/cglp/command', 'effort')
     np.testing.assert_array_equal(u_bag, ref.u)
 
@@ -55,7 +54,7 @@ def test_precision_equals_offline_and_repeats_in_one_process(ros_domain_id):
         res = run_lockstep('ri', 0.4, 'precision', 0.5, stage='spyder',
                            domain_id=ros_domain_id, collect_u=False)
         assert res.samples == 5000
-        np.testing.assert_allclose(res.e, ref.e, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(res.e, ref.e)       # bit for bit, as offline
     assert res.wall_s > 0 and res.samples_per_s > 0
 
 

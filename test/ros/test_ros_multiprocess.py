@@ -79,7 +79,7 @@ def test_separate_processes_match_offline(ros_context, tmp_path):
     assert all(p.returncode == 0 for p in procs), (tmp_path / 'nodes.log').read_text()[-3000:]
     ref = run_experiment(design_from_params('cglp-gsore', 0.4),
                          ExperimentConfig(test='tracking', duration=duration, stage='spyder'))
-    np.testing.assert_allclose(mon.e, ref.e, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(mon.e, ref.e)             # the same operations: bit for bit
     np.testing.assert_array_equal(mon.u, ref.u)
     del rclpy
 
