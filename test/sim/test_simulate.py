@@ -72,7 +72,7 @@ def test_gamma_one_loop_equals_linear_closed_loop(element):
          + control.forced_response(SP, t, u_ff).outputs)
     scale = np.max(np.abs(r))
     # python-control's tf/ss series and feedback realisation is another algorithm
-    # (measured 1e-14 of the scale); 1e-9 still catches a one-sample shift (1e-3)
+    # (measured 1e-14 of the scale); 1e-9 still catches a one-sample shift (3e-3)
     np.testing.assert_allclose(res.e, r - y, rtol=0, atol=1e-9 * scale)
     # 2) scipy dlsim of linear_closed_loop (inputs r, n, u_ff; outputs e, u)
     cl = linear_closed_loop(RuntimeController(design).discrete)

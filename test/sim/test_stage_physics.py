@@ -129,7 +129,7 @@ def test_nominal_step_response_matches_model():
     t = np.arange(n + 1) * TS
     truth = 2.0 * control.step_response(nominal_plant(), t).outputs[1:]
     # two float64 exact ZOHs (python-control's through tf -> ss -> expm): a few
-    # eps a step, grown by DECAY, i.e. ~1e-12; a half-sample shift is ~1e-2 off
+    # eps a step, grown by DECAY, i.e. ~1e-12; a half-sample shift is ~4e-3 off
     np.testing.assert_allclose(y, truth, rtol=0,
                                atol=16 * EPS * DECAY * 2.0 * float(nominal_plant().dcgain()))
 
