@@ -77,8 +77,8 @@ def test_reset_rule(ri0, seq, resets, backend):
     assert rc.reset_count == resets
     expected, n_ref = _reference_run(rc.discrete, e)
     assert n_ref == resets
-    # the same rule in another order of operations: C x + D e sums 5 terms of up
-    # to 10 |u| (measured) after <= 7 steps of A x + B e, 5 * 10 * 7 < 512 eps
+    # the same rule in another order of operations: C x + D e sums 4 terms of up
+    # to 10 |u| (measured) after <= 7 steps of A x + B e, 4 * 10 * 7 < 512 eps
     # (measured 1 eps); a missed or extra reset changes u by O(1)
     np.testing.assert_allclose(u, expected, rtol=512 * np.finfo(float).eps, atol=1e-18)
 
@@ -94,7 +94,7 @@ def test_reset_happens_once_and_acts_on_the_reset_states(ri0):
     # gamma = 0: the integrator restarted from zero at that sample
     dc = rc.discrete
     x_reset = dc.reset_vector * x_before
-    # a matrix-vector product's roundoff bound: n eps |A| |x| (n = 5 states)
+    # a matrix-vector product's roundoff bound: n eps |A| |x| (n = 3 states, + B e)
     bound = 8 * np.finfo(float).eps * (np.abs(dc.A) @ np.abs(x_reset) + np.abs(dc.B) * 1e-6)
     assert np.all(np.abs(rc.get_state() - (dc.A @ x_reset + dc.B * -1e-6)) <= bound)
 
