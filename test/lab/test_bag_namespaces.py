@@ -28,8 +28,9 @@ FS = 10e3
 N = 200
 STAMPS = (np.arange(N) * 1e9 / FS).astype(np.int64)
 E = {'/axis1': np.full(N, 3e-9), '/axis2': np.full(N, 4e-9)}    # e_RMS 3 nm and 4 nm
-# the RMS of N equal samples against its exact value: the pairwise mean of the
-# squares is off by <= log2(N) ~ 8 eps, then a sqrt and the nm scaling: 16 eps
+# the RMS of N equal samples against its exact value: numpy's mean of 200 squares
+# (8-way blocks of 128) rounds ~17 times, the sqrt halves that, then the nm
+# scaling: 16 eps (measured 1); a sample lost or doubled is 0.25 % off
 RMS_REL = 16 * np.finfo(float).eps
 
 
