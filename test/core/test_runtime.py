@@ -77,7 +77,10 @@ def test_reset_rule(ri0, seq, resets, backend):
     assert rc.reset_count == resets
     expected, n_ref = _reference_run(rc.discrete, e)
     assert n_ref == resets
-    np.testing.assert_allclose(u, expected, rtol=1e-12, atol=1e-18)
+    # the same rule in another order of operations: C x + D e sums 4 terms of up
+    # to 10 |u| (measured) after <= 7 steps of A x + B e, 4 * 10 * 7 < 512 eps
+    # (measured 1 eps); a missed or extra reset changes u by O(1)
+    np.testing.assert_allclose(u, expected, rtol=512 * np.finfo(float).eps, atol=1e-18)
 
 
 def test_reset_happens_once_and_acts_on_the_reset_states(ri0):
@@ -91,7 +94,9 @@ def test_reset_happens_once_and_acts_on_the_reset_states(ri0):
     # gamma = 0: the integrator restarted from zero at that sample
     dc = rc.discrete
     x_reset = dc.reset_vector * x_before
-    np.testing.assert_allclose(rc.get_state(), dc.A @ x_reset + dc.B * -1e-6, rtol=1e-12)
+    # a matrix-vector product's roundoff bound: n eps |A| |x| (n = 3 states, + B e)
+    bound = 8 * np.finfo(float).eps * (np.abs(dc.A) @ np.abs(x_reset) + np.abs(dc.B) * 1e-6)
+    assert np.all(np.abs(rc.get_state() - (dc.A @ x_reset + dc.B * -1e-6)) <= bound)
 
 
 # ------------------------------------------------------------------ backends
@@ -224,7 +229,10 @@ def test_bumpless_gamma_change(element):
     local = np.max(du_base[k0 - 20:k0 + 20])     # normal change around the switch time
     normal = np.max(du_base[:k0])                # largest normal change (a reset) before it
     # the switch sample gives the old controller's command: no jump
-    assert u[k0] == pytest.approx(u_base[k0], rel=1e-12, abs=1e-12)
+    # up to roundoff: C x + D e of the old and of the bumpless new state are two
+    # sums of <= 8 terms that reach ~700 |u| here (ri; measured at the switch),
+    # so 2 * 8 * 1e3 eps = 3.6e-12 relative (measured 4e-14); the naive switch jumps 2.5 V
+    assert u[k0] == pytest.approx(u_base[k0], rel=2 * 8 * 1e3 * np.finfo(float).eps)
     assert abs(u[k0] - u[k0 - 1]) <= local
     # then the new dynamics act from the kept states: nothing beyond a normal change
     du = np.abs(np.diff(u[k0:k0 + 50]))
