@@ -89,9 +89,15 @@ def _joint_struct(name: str, n_pos: int, n_vel: int, n_eff: int) -> tuple[struct
     effort the count followed by the doubles.  Alignment is XCDR1: relative to
     the body (after the 4-byte encapsulation header), 8 for doubles.
     """
+    # stamp 8, frame_id length 4, its NUL 1
+    return _joint_body('<4siIIB', 13, name, n_pos, n_vel, n_eff)
+
+
+def _joint_body(head: str, off: int, name: str, n_pos: int, n_vel: int,
+                n_eff: int) -> tuple[struct.Struct, bytes]:
+    """Complete a JointState struct after its header (``head``, ``off`` body bytes long)."""
     name_b = name.encode() + b'\x00'
-    fmt = ['<4siIIB']
-    off = 13                              # stamp 8, frame_id length 4, NUL 1
+    fmt = [head]
     p = _pad(off, 4)
     fmt.append(f'{p}xII{len(name_b)}s')
     off += p + 8 + len(name_b)
@@ -246,21 +252,8 @@ def _tagged_struct(name: str, n_pos: int, n_vel: int, n_eff: int,
     (joint count), len(name)+1, name + NUL, then per field the count and the
     doubles (the layout of :func:`_joint_struct` with a longer frame_id).
     """
-    name_b = name.encode() + b'\x00'
-    fmt = [f'<4siII{frame_len + 1}s']
-    off = 12 + frame_len + 1              # stamp 8, frame_id length 4, frame_id and NUL
-    p = _pad(off, 4)
-    fmt.append(f'{p}xII{len(name_b)}s')
-    off += p + 8 + len(name_b)
-    for n in (n_pos, n_vel, n_eff):
-        p = _pad(off, 4)
-        fmt.append(f'{p}xI')
-        off += p + 4
-        if n:
-            p = _pad(off, 8)
-            fmt.append(f'{p}x{n}d')
-            off += p + 8 * n
-    return struct.Struct(''.join(fmt)), name_b
+    # stamp 8, frame_id length 4, frame_id and its NUL
+    return _joint_body(f'<4siII{frame_len + 1}s', 12 + frame_len + 1, name, n_pos, n_vel, n_eff)
 
 
 def tagged_joint_encoder(shape, frame_id: str, name: str = AXIS):
