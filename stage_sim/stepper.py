@@ -86,8 +86,8 @@ from typing import Callable, NamedTuple
 
 from cglp_core.errors import ParameterError
 
-__all__ = ['StageStepper', 'StepperConfig', 'Sample', 'StageEvent', 'COUNTERS', 'OK', 'WARN', 'ERROR',
-           'STARTUP_GRACE_S']
+__all__ = ['StageStepper', 'StepperConfig', 'Sample', 'StageEvent', 'COUNTERS', 'OK', 'WARN',
+           'ERROR', 'STARTUP_GRACE_S']
 
 OK, WARN, ERROR = 0, 1, 2
 

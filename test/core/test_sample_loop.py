@@ -45,7 +45,7 @@ from cglp_core.sim.experiment import experiment_signals, ExperimentConfig
 import numpy as np
 import pytest
 from stage_sim.physics import make_stage
-from stage_sim.stepper import STARTUP_GRACE_S, StageStepper, StepperConfig
+from stage_sim.stepper import StageStepper, STARTUP_GRACE_S, StepperConfig
 from stage_sim.stepper import WARN as STAGE_WARN
 
 FS = 10e3
