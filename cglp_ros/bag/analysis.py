@@ -45,6 +45,8 @@ __all__ = ['BagAnalysis', 'analyze_bag', 'format_analysis', 'infer_fs', 'summari
            'SOURCES', 'LEVELS']
 
 SOURCES = ('auto', 'error', 'telemetry', 'reference-position')
+#: Relative difference between a given sample rate and the stamps' that is a mismatch.
+FS_MISMATCH = 0.01
 LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
 
@@ -271,7 +273,7 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
                 diagnostics_topic: str | None = T.DIAGNOSTICS, field: str = 'position[0]',
                 source: str = 'auto', recover: bool = False,
                 engine: str = 'fast', skip_s: float = 0.0,
-                telemetry_topic: str | None = T.RT_TELEMETRY) -> BagAnalysis:
+                telemetry_topic: str | None = T.RT_TELEMETRY, required=()) -> BagAnalysis:
     """
     Tracking error of one bag: from ``error_topic``, telemetry, or ``r - y`` by stamp.
 
@@ -305,11 +307,22 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
         The rt_controller's batched ``std_msgs/Float64MultiArray`` telemetry.
         Its samples are stamped with their node-clock ``t``; gaps are holes
         in ``k``.
+    required : iterable of str
+        The keywords among ``error_topic``, ``reference_topic``,
+        ``position_topic`` and ``telemetry_topic`` that the caller chose
+        (a user's flag): each must name a topic of the bag, else
+        :class:`~cglp_ros.bag.errors.MissingTopicError` lists the bag's
+        topics (instead of falling back to another source).
 
     Returns
     -------
     BagAnalysis
-        Duplicated stamps count once (the first in bag order).  For
+        Duplicated stamps count once (the first in bag order).  Samples
+        missing in the sample index (gaps of the error signal, or what the
+        recorder says it lost in the bag's ``custom_data``,
+        :mod:`cglp_ros.bag.losses`) make it incomplete, with a note saying
+        how many; so does a storage file analysed without the rest of its
+        bag.  For
         telemetry, ``telemetry`` holds ``batches``, ``skipped_batches``,
         ``activations``, ``first_k``, ``last_k``, ``skipped_deadlines``
         (holes in k plus the indices before the first recorded sample of each
@@ -323,7 +336,8 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
         Unusable input (a subclass says which: not a bag, truncated, missing
         topic, empty).
     ParameterError
-        A bad argument.
+        A bad argument; ``fs`` that does not match the rate at which the
+        bag's sample stamps step (more than 1 % apart).
 
     """
     if source not in SOURCES:
@@ -349,6 +363,16 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
             T.ERROR, T.REFERENCE, T.ENCODER, T.RT_TELEMETRY, T.DIAGNOSTICS))))
         (error_topic, reference_topic, position_topic, telemetry_topic,
          diagnostics_topic) = resolved.values()
+    chosen_topics = {'error_topic': error_topic, 'reference_topic': reference_topic,
+                     'position_topic': position_topic, 'telemetry_topic': telemetry_topic}
+    unknown = [kw for kw in required if chosen_topics.get(kw)]
+    if unknown:
+        available = meta_counts if meta_counts is not None else reader.counts()
+        for kw in unknown:
+            if chosen_topics[kw] not in available:
+                listed = ', '.join(f'{t} ({n})' for t, n in sorted(available.items()))
+                raise MissingTopicError(f'{kw}: {chosen_topics[kw]} is not a topic of {path} '
+                                        f'(topics in the bag: {listed or "none"})')
     sinks: dict = {}
     want_error = source in ('auto', 'error') and error_topic
     error_listed = meta_counts is None or bool(meta_counts.get(error_topic))
@@ -443,10 +467,24 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
     t = stamps / 1e9
     span = float(t[-1] - t[0])
     timing = None
+    if fs is not None:
+        stepped = infer_fs(stamps) if telemetry is None else \
+            _telemetry_rate(telemetry['k'], t)
+        # The stamps are k/fs to the nanosecond, so their rate is exact to 1 ppm; a rate
+        # more than 1 % off is another rate (a jittered receive time is noted, not refused).
+        if stepped and abs(float(fs) / stepped - 1.0) > FS_MISMATCH:
+            what = (f'fs: {fs:g} Hz does not match {path}: its stamps ({", ".join(used)}) '
+                    f'step at {stepped:g} Hz')
+            if header:
+                raise ParameterError(f'{what}; give {stepped:g} or leave it out (inferred)')
+            notes.append(f'{what} (bag receive times); the given rate is used')
     if telemetry is None:
         fs_used = float(fs) if fs is not None else infer_fs(stamps)
         gaps, missing, largest = _gap_stats(stamps, fs_used)
         expected = int(round(span * fs_used)) + 1 if fs_used else None
+        if missing:
+            notes.append(f'{missing} sample(s) missing in {gaps} gap(s) of the sample index '
+                         f'of {", ".join(used)} (largest {largest}) at {fs_used:g} Hz')
     else:
         fs_used = float(fs) if fs is not None else _telemetry_rate(telemetry['k'], t)
         gaps, missing, largest, activations, before_first = _index_gap_stats(telemetry['k'])
@@ -460,7 +498,11 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
         rms, e_max = m['e_rms'], m['e_max']
     else:
         rms, e_max = float(np.sqrt(np.mean(np.square(e)))), float(np.max(np.abs(e)))
-    complete = not (contents.truncated or skipped_batches)
+    recorder_notes = _recorder_notes(reader)
+    part_note = part_of_bag_note(path)
+    notes.extend(recorder_notes + ([part_note] if part_note else []))
+    complete = not (contents.truncated or skipped_batches or recorder_notes or part_note
+                    or (telemetry is None and missing))
     cut = interrupted_note(path)          # a run cut by Ctrl-C: a well-formed, short bag
     if cut:
         complete = False
@@ -478,6 +520,45 @@ def analyze_bag(path, error_topic: str | None = T.ERROR, reference_topic: str | 
         complete=complete, notes=notes,
         stamp_source='telemetry' if timing else 'header' if header else 'bag', t=t, e=e,
         telemetry=timing)
+
+
+def _recorder_notes(reader: BagReader) -> list[str]:
+    """Say what the recorder reported lost in each bag's custom_data (:mod:`..losses`)."""
+    from cglp_ros.bag.losses import loss_note
+    notes = []
+    for unit in reader.units:
+        if unit.metadata is None:
+            continue
+        try:
+            info = reader.metadata(unit)
+        except BagError:
+            continue                       # unreadable metadata is noted by the read
+        note = loss_note(info.get('custom_data'))
+        if note:
+            notes.append(f'{unit.directory}: {note}')
+    return notes
+
+
+def part_of_bag_note(path) -> str | None:
+    """
+    Say so when ``path`` is one storage file of a bag whose metadata.yaml lists more.
+
+    ``cglp analyze BAG/BAG_3.mcap`` analyses that file alone; the result is
+    then a part of the recording, not the recording.
+    """
+    from cglp_ros.bag.layout import load_metadata
+    path = Path(path)
+    meta = path.parent / 'metadata.yaml'
+    if not (path.is_file() and path.name != 'metadata.yaml' and meta.is_file()):
+        return None
+    try:
+        files = list(load_metadata(meta).get('relative_file_paths') or [])
+    except BagError:
+        return None
+    if len(files) < 2 or path.name not in files:
+        return None
+    return (f'{path} is 1 of the {len(files)} storage files of the bag {path.parent}; '
+            f'only this file is analysed (give {path.parent} for the whole bag)')
 
 
 def _telemetry_accounting(telemetry: dict, batches: int, skipped_batches: int,

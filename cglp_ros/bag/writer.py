@@ -235,6 +235,9 @@ class SplitBagWriter:
         counts the message payloads.
     custom_data : dict, optional
         ``custom_data`` of the metadata (str -> str).
+    ignore : iterable of str
+        Names in the directory that do not make it "not empty" (the
+        recorder's lock file).
 
     Notes
     -----
@@ -246,14 +249,15 @@ class SplitBagWriter:
     """
 
     def __init__(self, path, *, storage: str = 'mcap', version: int = 9, max_bytes: int = 0,
-                 custom_data: dict | None = None):
+                 custom_data: dict | None = None, ignore=()):
         from rosbags.rosbag2 import Writer
         if storage not in STORAGE_SUFFIX:
             raise ValueError(f'storage: {storage!r} is not mcap or sqlite3')
         if version not in (8, 9):
             raise ValueError(f'version: {version!r} is not 8 or 9')
         self.path = Path(path)
-        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+        if self.path.exists() and (not self.path.is_dir() or any(
+                p.name not in ignore for p in self.path.iterdir())):
             raise FileExistsError(f'{self.path} exists and is not an empty directory')
         self.path.mkdir(parents=True, exist_ok=True)
         self.storage_id = storage

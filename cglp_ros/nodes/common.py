@@ -56,7 +56,7 @@ __all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array'
            'status_name', 'hardware_id', 'make_executor',
            'StopFlag', 'ros_process', 'spin_until', 'one_line_error', 'node_main',
            'stop_processes', 'first', 'TransitionGuard', 'StartGate',
-           'checked_parameters_callback']
+           'checked_parameters_callback', 'recording_status_publisher']
 
 
 def raw_publisher(publisher):
@@ -174,6 +174,14 @@ def _fmt(v) -> str:
     if isinstance(v, float):
         return f'{v:.6g}'
     return str(v)
+
+
+def recording_status_publisher(node):
+    """Create the recorder's ``cglp/recording`` publisher (:func:`cglp_ros.wire.topics.recording_qos`)."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from cglp_ros.wire import topics as T
+    return node.create_publisher(DiagnosticStatus, T.RECORDING, T.recording_qos())
 
 
 def checked_parameters_callback(node, table):

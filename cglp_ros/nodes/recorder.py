@@ -77,10 +77,13 @@ from cglp_core.errors import ParameterError
 from cglp_ros import params as P
 from cglp_ros.bag.writer import SplitBagWriter
 from cglp_ros.nodes.common import (
+    diagnostic_array,
+    hardware_id,
     make_executor,
     one_line_error,
     ros_process,
     spin_until,
+    status_name,
     strip_ros_args,
 )
 from cglp_ros.params import STAMP_SOURCES, STORAGES
@@ -280,7 +283,12 @@ def check_bag_path(bag_path) -> Path:
     if path.exists():
         if not path.is_dir():
             raise RecorderError(f'bag_path: {path} exists and is not a directory')
-        if any(path.iterdir()):
+        try:
+            names = [p.name for p in path.iterdir()]
+        except OSError as exc:
+            raise RecorderError(f'bag_path: cannot read {path}: {exc.strerror or exc}') from None
+        # a lock file: another recorder may be writing it (BagPathLock tells which)
+        if names and LOCK_NAME not in names:
             raise RecorderError(f'bag_path: {path} exists and is not empty; not overwriting')
     return path
 
@@ -301,22 +309,125 @@ def check_choice(name: str, value, choices) -> str:
 
 # --------------------------------------------------------------------------- core
 
+#: The recorder's reader history per topic: what DDS holds for it while its reader thread
+#: waits for the GIL or a writer stall (2 s of one 10 kHz topic).  The publishers keep only
+#: QOS_DEPTH, so what the recorder has not received by then is gone.
+RECORDER_QOS_DEPTH = 20_000
+#: Messages waiting for the writer thread beyond this many bytes are dropped (and counted):
+#: memory stays bounded when the disk is slower than the data for long.
+MAX_QUEUE_BYTES = 512 * 1024 * 1024
+#: The reader thread wakes at least this often (stop requests, the drain).
+_WAIT_NS = 50_000_000
+#: The lock file in a bag directory that a recorder is writing.
+LOCK_NAME = '.cglp_recorder.lock'
+
+
+def recorder_qos():
+    """Return the QoS of the recorder's subscriptions: the data QoS with a deep history."""
+    qos = T.data_qos()
+    qos.depth = RECORDER_QOS_DEPTH
+    return qos
+
+
+class BagPathLock:
+    """
+    Hold ``bag_path/.cglp_recorder.lock`` (``flock``) while a recorder writes ``bag_path``.
+
+    A second recorder on the same path finds the lock taken and refuses at
+    start-up, naming the holder's pid.  The kernel releases the lock when its
+    holder dies (even by SIGKILL); :meth:`release` also removes the file, so a
+    closed bag holds only its own files.
+    """
+
+    def __init__(self, root: Path):
+        import errno
+        import fcntl
+        import os
+        self.path = root / LOCK_NAME
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise RecorderError(f'bag_path: cannot create {root}: '
+                                f'{exc.strerror or exc}') from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            holder = ''
+            try:
+                holder = os.pread(fd, 64, 0).decode(errors='replace').strip()
+            except OSError:
+                pass
+            os.close(fd)
+            if exc.errno in (errno.EAGAIN, errno.EACCES):
+                raise RecorderError(
+                    f'bag_path: {root} is being written by another recorder'
+                    f'{f" (pid {holder})" if holder else ""}; choose another bag_path') from None
+            raise RecorderError(f'bag_path: cannot lock {self.path}: '
+                                f'{exc.strerror or exc}') from None
+        self._fd = fd
+        others = [p.name for p in root.iterdir() if p.name != LOCK_NAME]
+        if others:
+            self.release()
+            raise RecorderError(f'bag_path: {root} exists and is not empty; not overwriting')
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f'{os.getpid()}\n'.encode(), 0)
+        except OSError:
+            pass                  # the pid is a courtesy in the error of a second recorder
+
+    def release(self) -> None:
+        """Remove the lock file and release the lock (idempotent)."""
+        import os
+        if self._fd is None:
+            return
+        try:
+            self.path.unlink()
+        except OSError:
+            pass
+        os.close(self._fd)
+        self._fd = None
+
+
+_SPLIT, _CLOSE = object(), object()      # writer-thread requests in the queue
+
+
 class BagRecorder:
     """
     Record topics of ``node`` into one rosbag2 bag at ``bag_path``, file by file.
 
-    Usable in any node/process (one executor): it adds raw subscriptions and a
-    steady-clock timer (period ``max_bag_duration``) that closes the open
-    storage file to ``node``.  Call :meth:`close` (idempotent, thread-safe;
-    also run at interpreter exit) to close the open file and write the final
+    Usable in any node/process (one executor).  The subscriptions are taken
+    by a reader thread of their own (an rcl wait set, every ready message
+    taken at once), not by the executor, and the messages are written in
+    batches by a writer thread: the executor's per-message dispatch and the
+    disk's stalls (a chunk, a file closed) never hold the middleware's
+    history up.  A steady-clock timer (period ``max_bag_duration``) on
+    ``node`` closes the open storage file; a 0.1 s one logs the publishers
+    matched.  Call :meth:`close` (idempotent, thread-safe; also run at
+    interpreter exit) to drain, close the open file and write the final
     metadata.yaml.
+
+    Losses are counted, never silent: the holes in the sample index of every
+    ``sensor_msgs/JointState`` topic (:class:`cglp_ros.bag.losses.SampleGapTracker`),
+    the messages dropped when the writer fell more than ``MAX_QUEUE_BYTES``
+    behind, and a write error (the disk full, the directory gone), after
+    which the recorder stops writing (``failed`` says why; what was written
+    stays readable: the closed files and their metadata.yaml).  The counts
+    go into the bag's ``custom_data`` with every metadata.yaml written.
+
+    ``on_failure(reason)`` is called once, from the thread that met the error.
+    ``skip_own``: a ``/diagnostics`` message holding these bytes (the
+    recorder node's own status name) is not recorded, so that a bag holds
+    what the recorded nodes said, whoever records them.
     """
 
     def __init__(self, node, bag_path, topics=DEFAULT_TOPICS, *, storage: str = 'mcap',
                  max_bag_duration: float = DEFAULT_MAX_BAG_DURATION, max_bag_size: int = 0,
-                 stamp_source: str = 'receive', qos=None, callback_group=None):
+                 stamp_source: str = 'receive', qos=None, callback_group=None,
+                 on_failure=None, skip_own: bytes = b''):
         from rclpy.clock import Clock, ClockType
-        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        from cglp_ros.bag.losses import SampleGapTracker
 
         self.node = node
         self.storage = check_choice('storage', storage, STORAGES)
@@ -332,21 +443,41 @@ class BagRecorder:
             bad = [s.topic for s in self.specs if not s.has_header]
             if bad:
                 raise RecorderError(f'stamp_source: header, but {", ".join(bad)} has no header')
-        self.qos = T.data_qos() if qos is None else qos
+        self.qos = recorder_qos() if qos is None else qos
+        self._path_lock = BagPathLock(self.root)
 
         self._lock = threading.Lock()
-        self.writer = SplitBagWriter(
-            self.root, storage=self.storage, version=BAG_VERSION, max_bytes=self.max_bag_size,
-            custom_data={'cglp.recorder.max_bag_duration': f'{self.max_bag_duration:g}',
-                         'cglp.recorder.max_bag_size': str(self.max_bag_size),
-                         'cglp.recorder.stamp_source': self.stamp_source})
+        try:
+            self.writer = SplitBagWriter(
+                self.root, storage=self.storage, version=BAG_VERSION,
+                max_bytes=self.max_bag_size,
+                custom_data={'cglp.recorder.max_bag_duration': f'{self.max_bag_duration:g}',
+                             'cglp.recorder.max_bag_size': str(self.max_bag_size),
+                             'cglp.recorder.stamp_source': self.stamp_source},
+                ignore=(LOCK_NAME,))
+        except OSError as exc:
+            self._path_lock.release()
+            raise RecorderError(f'bag_path: cannot write {self.root}: '
+                                f'{exc.strerror or exc}') from None
         for spec in self.specs:
             self.writer.add_topic(spec.topic, spec.msgtype, msgdef=spec.msgdef,
                                   rihs01=spec.rihs01)
         self._closed = False
+        self.failed = ''                  # why recording stopped, '' while it works
+        self._on_failure = on_failure
         self.message_count = 0            # messages written, all files
+        self.received = 0                 # messages taken from the middleware
+        self.dropped = 0                  # taken but not written: writer too far behind
+        self.unwritten = 0                # taken after a failure
+        self.reader_cpu_s = self.writer_cpu_s = 0.0     # CPU time of the two threads
         self.counts = {s.topic: 0 for s in self.specs}
         self.matched = {s.topic: 0 for s in self.specs}
+        self._tracked = [s.msgtype == T.JOINT_STATE for s in self.specs]
+        self._skip_own = skip_own
+        self._own_index = [s.msgtype == T.DIAGNOSTIC_ARRAY for s in self.specs]
+        # the recorder node's own /diagnostics publisher is not one the log should count
+        self._own_pubs = [int(bool(skip_own) and s.topic == T.DIAGNOSTICS) for s in self.specs]
+        self.gaps = SampleGapTracker(len(self.specs))
         # the offered QoS of every publisher seen, per topic: gid -> rosbags Qos
         self.offered: dict[str, dict[tuple, object]] = {s.topic: {} for s in self.specs}
 
@@ -355,53 +486,194 @@ class BagRecorder:
             clock = node.get_clock()
             self._receive_ns = lambda: clock.now().nanoseconds
         else:
-            self._receive_ns = time.time_ns
+            self._receive_ns = None       # the middleware's receive time of each message
 
-        self._subs = []
-        for i, (spec, cls) in enumerate(zip(self.specs, classes)):
-            events = SubscriptionEventCallbacks(
-                matched=lambda info, topic=spec.topic: self._on_matched(topic, info))
-            self._subs.append(node.create_subscription(
-                cls, spec.topic, self._make_callback(i), self.qos, raw=True,
-                event_callbacks=events, callback_group=callback_group))
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.type_support import check_is_valid_msg_type
+        for cls in classes:
+            check_is_valid_msg_type(cls)           # imports the C type support as rclpy does
+        self._classes = classes
+        self._handles = []
+        for spec, cls in zip(self.specs, classes):
+            with node.handle:
+                self._handles.append(_rclpy.Subscription(
+                    node.handle, cls, spec.topic, self.qos.get_c_qos_profile()))
+        self._wake = _rclpy.GuardCondition(node.context.handle)
+        self._waitset = _rclpy.WaitSet(len(self._handles), 1, 0, 0, 0, 0, node.context.handle)
+        self._queue: list = []
+        self._queued_bytes = 0
+        self._cv = threading.Condition()
+        self._stop_reader = self._stop_writer = False
+        self._reader = threading.Thread(target=self._read_loop, name='recorder-reader',
+                                        daemon=True)
+        self._writer = threading.Thread(target=self._write_loop, name='recorder-writer',
+                                        daemon=True)
         self._timer = None
         if self.max_bag_duration > 0:
             self._timer = node.create_timer(self.max_bag_duration, self.split,
                                             callback_group=callback_group,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._match_timer = node.create_timer(0.1, self._poll_matched,
+                                              callback_group=callback_group,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._reader.start()
+        self._writer.start()
         # Close on interpreter exit too; unregistered in close() so that the many
         # recorders of one `cglp experiment` do not stay alive until exit.
         atexit.register(self.close)
 
-    # ---------------------------------------------------------------- writing
-    def _make_callback(self, index: int):
-        lock = self._lock
-        counts = self.counts
-        topic = self.specs[index].topic
-        writer = self.writer
-        if self.stamp_source == 'header':
-            def stamp(raw):
-                sec, nsec = decode_stamp(raw)
-                return sec * 1_000_000_000 + nsec
-        else:
-            receive_ns = self._receive_ns
+    # ---------------------------------------------------------------- taking
+    def _read_loop(self) -> None:
+        """Reader thread: wait for the subscriptions, take every ready message, queue them."""
+        ws, handles, classes, wake = self._waitset, self._handles, self._classes, self._wake
+        receive_ns = self._receive_ns
+        while not self._stop_reader:
+            ws.clear_entities()
+            for h in handles:
+                ws.add_subscription(h)
+            ws.add_guard_condition(wake)
+            ws.wait(_WAIT_NS)
+            batch = []
+            size = 0
+            for i, (h, cls) in enumerate(zip(handles, classes)):
+                with h:
+                    while True:
+                        got = h.take_message(cls, True)
+                        if got is None:
+                            break
+                        raw, info = got
+                        batch.append((i, raw, info['received_timestamp']))
+                        size += len(raw)
+            self.reader_cpu_s = time.thread_time()
+            if not batch:
+                continue
+            if receive_ns is not None:                 # use_sim_time: ROS time of the take
+                now = receive_ns()
+                batch = [(i, raw, now) for i, raw, _ in batch]
+            self.received += len(batch)
+            with self._cv:
+                if self._queued_bytes + size > MAX_QUEUE_BYTES:
+                    self.dropped += len(batch)
+                else:
+                    self._queue.append(batch)
+                    self._queued_bytes += size
+                    self._cv.notify()
 
-            def stamp(raw):
-                return receive_ns()
+    def _write_loop(self) -> None:
+        """
+        Writer thread: write the queued batches, and split or close when asked.
 
-        def callback(raw: bytes) -> None:
-            with lock:
-                if self._closed:
+        Every storage operation runs here, in one thread: sqlite3 objects may
+        not be used from another, and a file closed by the split timer does
+        not hold the executor up.
+        """
+        while True:
+            with self._cv:
+                while not self._queue and not self._stop_writer:
+                    self._cv.wait(0.1)
+                if not self._queue:
                     return
+                items, self._queue, self._queued_bytes = self._queue, [], 0
+            with self._lock:
+                for item in items:
+                    if item is _SPLIT:
+                        self._split()
+                    elif item is _CLOSE:
+                        self._close()
+                    else:
+                        self._write_batch(item)
+            self.writer_cpu_s = time.thread_time()
+
+    def _enqueue(self, item) -> None:
+        with self._cv:
+            self._queue.append(item)
+            self._cv.notify()
+
+    def _write_batch(self, batch) -> None:
+        """Write ``[(topic index, raw, receive ns), ...]`` (caller holds the lock)."""
+        if self._closed or self.failed:
+            self.unwritten += len(batch)
+            return
+        header = self.stamp_source == 'header'
+        writer, counts, specs, tracked, gaps = (self.writer, self.counts, self.specs,
+                                                self._tracked, self.gaps)
+        skip, own = self._skip_own, self._own_index
+        done = written = 0
+        try:
+            for i, raw, received in batch:
+                done += 1
+                if skip and own[i] and skip in raw:
+                    continue
+                sample_ns = None
+                if tracked[i] or header:
+                    try:
+                        sec, nsec = decode_stamp(raw)
+                        sample_ns = sec * 1_000_000_000 + nsec
+                    except ValueError:
+                        sample_ns = None            # malformed: recorded, not tracked
                 if writer.open_file is None:
                     # a new file's channel records carry the publishers' QoS: look now,
                     # once per file, in case a match event came before the graph had it
                     self._refresh_offered()
-                writer.write(index, stamp(raw), raw)
-                self.message_count += 1
-                counts[topic] += 1
+                writer.write(i, sample_ns if header and sample_ns is not None else received,
+                             raw)
+                written += 1
+                counts[specs[i].topic] += 1
+                if tracked[i] and sample_ns is not None:
+                    gaps.add(i, sample_ns)
+        except Exception as exc:  # noqa: BLE001 - OSError, sqlite3's "disk is full", ...
+            self.unwritten += len(batch) - done + 1
+            self._fail(exc)
+        finally:
+            self.message_count += written
+
+    def _make_callback(self, index: int):
+        """Return ``callback(raw)`` that queues one message of topic ``index`` (in-process use)."""
+        def callback(raw: bytes) -> None:
+            self.received += 1
+            self._enqueue([(index, raw, time.time_ns() if self._receive_ns is None
+                            else self._receive_ns())])
         return callback
 
+    # ---------------------------------------------------------------- failure
+    def _fail(self, exc: BaseException) -> None:
+        """Stop writing after a write error (caller holds the lock); keep what is readable."""
+        if self.failed:
+            return
+        what = getattr(exc, 'strerror', None) or f'{type(exc).__name__}: {exc}'
+        where = getattr(exc, 'filename', None) or self.writer.open_file or self.root
+        self.failed = f'{where}: {" ".join(str(what).split())}; recording stopped'
+        # the open file cannot be finished: drop its pending data, keep the closed files
+        # and their metadata.yaml (rewritten with the failure if the disk takes it)
+        try:
+            self.writer.abort()
+        except Exception:  # noqa: BLE001 - best effort: the disk already failed
+            pass
+        self._write_loss_record()
+        if self._on_failure is not None:
+            try:
+                self._on_failure(self.failed)
+            except Exception:  # noqa: BLE001 - a reporting hook must not stop the recorder
+                pass
+
+    def _write_loss_record(self) -> None:
+        """Put the loss counts into custom_data; after a failure, rewrite metadata.yaml."""
+        from cglp_ros.bag.losses import custom_data
+        from cglp_ros.bag.writer import write_metadata
+        self.writer.custom_data.update(custom_data(
+            self.gaps, [s.topic for s in self.specs], self.dropped, self.failed))
+        if self.failed:
+            try:
+                write_metadata(self.root, self.writer.metadata())
+            except OSError:
+                pass                        # the previous metadata.yaml stays as it was
+
+    @property
+    def lost(self) -> int:
+        """Count the samples missing in the sample index, all tracked topics."""
+        return self.gaps.lost
+
+    # ---------------------------------------------------------------- files
     @property
     def closed_files(self) -> list[Path]:
         """Return the storage files closed so far (listed in metadata.yaml)."""
@@ -413,31 +685,76 @@ class BagRecorder:
         return len(self.writer.files) - (self.writer.open_file is None)
 
     def split(self) -> None:
-        """Close the open storage file now (the next message opens the next one)."""
-        with self._lock:
+        """Close the open storage file soon (the writer thread does; the next message opens one)."""
+        self._enqueue(_SPLIT)
+
+    def _split(self) -> None:
+        """Close the open storage file (writer thread, lock held)."""
+        if self.failed or self._closed:
+            return
+        try:
             if self.writer.open_file is not None:
                 self._refresh_offered()
+                self._write_loss_record()
             self.writer.split()
+        except Exception as exc:  # noqa: BLE001 - a write error, whatever the storage
+            self._fail(exc)
+
+    def drain(self, budget_s: float = 1.0, stop=None) -> None:
+        """Wait until the middleware delivers nothing new for 30 ms (or ``budget_s``, or 2nd signal)."""
+        deadline = time.monotonic() + budget_s
+        idle, before = 0, self.received
+        while idle < 3 and (stop is None or stop.count < 2) and time.monotonic() < deadline:
+            time.sleep(0.01)
+            idle = idle + 1 if self.received == before else 0
+            before = self.received
 
     def close(self) -> None:
-        """Close the open file, write the final metadata.yaml and stop recording (idempotent)."""
+        """Drain the queue, close the open file, write the final metadata.yaml (idempotent)."""
+        self._stop_reader_thread()
+        with self._cv:
+            self._queue.append(_CLOSE)
+            self._stop_writer = True
+            self._cv.notify()
+        if self._writer.is_alive() and threading.current_thread() is not self._writer:
+            self._writer.join()
         with self._lock:
-            if not self._closed:
-                self._closed = True
-                if self.writer.open_file is not None:
-                    self._refresh_offered()
-                self.writer.close()
+            if not self._closed:          # the writer thread never ran (or died): close here
+                self._close()
         atexit.unregister(self.close)
 
+    def _close(self) -> None:
+        """Close the bag (writer thread, lock held)."""
+        if self._closed:
+            return
+        self._closed = True
+        self.gaps.finish()
+        if not self.failed:
+            try:
+                if self.writer.open_file is not None:
+                    self._refresh_offered()
+                self._write_loss_record()
+                self.writer.close()
+            except Exception as exc:  # noqa: BLE001 - a write error of any storage
+                self._fail(exc)
+        self._path_lock.release()
+
+    def _stop_reader_thread(self) -> None:
+        if self._reader.is_alive():
+            self._stop_reader = True
+            self._wake.trigger_guard_condition()
+            self._reader.join()
+
     def destroy(self) -> None:
-        """Close, then remove the subscriptions and the timer from the node."""
+        """Close, then remove the subscriptions and the timers from the node."""
         self.close()
-        for sub in self._subs:
-            self.node.destroy_subscription(sub)
-        self._subs = []
-        if self._timer is not None:
-            self.node.destroy_timer(self._timer)
-            self._timer = None
+        for h in self._handles:
+            h.destroy_when_not_in_use()
+        self._handles = []
+        for timer in (self._timer, self._match_timer):
+            if timer is not None:
+                self.node.destroy_timer(timer)
+        self._timer = self._match_timer = None
 
     @property
     def closed(self) -> bool:
@@ -453,7 +770,10 @@ class BagRecorder:
             except Exception:  # noqa: BLE001 - node being destroyed: keep what we have
                 return
             new = False
+            me = (self.node.get_name(), self.node.get_namespace())
             for info in infos:
+                if (info.node_name, info.node_namespace) == me:
+                    continue                    # the recorder node's own /diagnostics
                 gid = tuple(info.endpoint_gid)
                 if gid not in seen:
                     seen[gid] = _bag_qos(info.qos_profile)
@@ -461,13 +781,20 @@ class BagRecorder:
             if new:
                 self.writer.set_offered_qos(i, list(seen.values()))
 
-    def _on_matched(self, topic: str, info) -> None:
-        self.matched[topic] = info.current_count
-        if info.current_count_change > 0:
-            with self._lock:
-                self._refresh_offered()
-        self.node.get_logger().info(
-            f'matched {info.current_count} publisher(s) on {topic}')
+    def _poll_matched(self) -> None:
+        """Log a change of the publishers matched per topic (steady-clock timer)."""
+        for spec, h, own in zip(self.specs, self._handles, self._own_pubs):
+            try:
+                count = max(0, h.get_publisher_count() - own)
+            except Exception:  # noqa: BLE001 - subscription being destroyed
+                return
+            if count != self.matched[spec.topic]:
+                more = count > self.matched[spec.topic]
+                self.matched[spec.topic] = count
+                if more:
+                    with self._lock:
+                        self._refresh_offered()
+                self.node.get_logger().info(f'matched {count} publisher(s) on {spec.topic}')
 
 
 # --------------------------------------------------------------------------- node
@@ -476,25 +803,109 @@ def default_bag_path() -> str:
     return datetime.datetime.now().strftime('cglp_bag_%Y%m%d_%H%M%S')
 
 
+#: Wall-clock period of the recorder's /diagnostics status and of its loss reports.
+DIAGNOSTICS_PERIOD_S = 1.0
+#: The task name of the recorder's diagnostic status.
+DIAG_TASK = 'recording'
+
+
 class RecorderNode(Node):
-    """``recorder``: a node that owns one :class:`BagRecorder` set up from its parameters."""
+    """
+    ``recorder``: a node that owns one :class:`BagRecorder` set up from its parameters.
+
+    It reports live: every :data:`DIAGNOSTICS_PERIOD_S` a ``/diagnostics``
+    status (OK while nothing is lost, WARN with the samples lost so far,
+    ERROR once recording failed), a WARNING in its log for each period in
+    which samples were lost, and one ERROR line the moment a write fails.
+    ``cglp/recording`` (``diagnostic_msgs/DiagnosticStatus``, reliable,
+    transient local) says OK once recording runs and ERROR with the reason
+    when it stopped: the controller (``stop_on_recording_failure``) and the
+    bringup act on it.
+    """
 
     def __init__(self, node_name: str = 'recorder', **kwargs):
         super().__init__(node_name, **kwargs)
+        from rclpy.clock import Clock, ClockType
+        from cglp_ros.nodes.common import recording_status_publisher
         v = P.declare_all(self, P.RECORDER)
+        self.diag_pub = self.create_publisher(_msg('DiagnosticArray'), T.DIAGNOSTICS, 10)
+        self.status_pub = recording_status_publisher(self)
+        self._reported_lost = 0
         self.recorder = BagRecorder(
             self, v['bag_path'] or default_bag_path(), v['topics'], storage=v['storage'],
             max_bag_duration=v['max_bag_duration'], max_bag_size=v['max_bag_size'],
-            stamp_source=v['stamp_source'])
+            stamp_source=v['stamp_source'], on_failure=self._on_failure,
+            skip_own=status_name(self, DIAG_TASK).encode())
         r = self.recorder
         size = f', or at {r.max_bag_size} bytes' if r.max_bag_size else ''
         self.get_logger().info(
             f'recording {len(r.specs)} topic(s) to {r.root} '
             f'({r.storage}, next file every {r.max_bag_duration:g} s{size})')
+        self._publish_status()
+        self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _on_failure(self, reason: str) -> None:
+        """Writer thread: a write failed; say so at once (log, cglp/recording, /diagnostics)."""
+        self.get_logger().error(f'recording failed: {reason}')
+        self._publish_status()
+        self.publish_diagnostics()
+
+    def _publish_status(self) -> None:
+        from cglp_ros.nodes.common import ERROR, OK
+        r = self.recorder
+        st = _msg('DiagnosticStatus')(
+            level=ERROR if r.failed else OK, name=status_name(self, DIAG_TASK),
+            message=r.failed or f'recording to {r.root}', hardware_id=hardware_id(self))
+        self.status_pub.publish(st)
+
+    def loss_summary(self) -> str:
+        """Say what was lost so far ('' if nothing)."""
+        r = self.recorder
+        parts = []
+        if r.lost:
+            by = ', '.join(f'{t} {n}' for t, n in
+                           r.gaps.lost_by_topic([s.topic for s in r.specs]).items())
+            parts.append(f'{r.lost} sample(s) lost in {r.gaps.gaps} gap(s) of the sample '
+                         f'index k ({by}; largest {r.gaps.largest})')
+        if r.dropped:
+            parts.append(f'{r.dropped} message(s) dropped: the writer fell behind')
+        return '; '.join(parts)
+
+    def publish_diagnostics(self) -> None:
+        """Publish the recorder's status; log a WARNING when samples were lost since the last."""
+        from cglp_ros.nodes.common import ERROR, OK, WARN
+        r = self.recorder
+        lost = r.lost + r.dropped
+        summary = self.loss_summary()
+        if lost > self._reported_lost:
+            self.get_logger().warning(
+                f'{lost - self._reported_lost} more sample(s) lost; so far {summary}; '
+                f'the bag {r.root} is incomplete')
+            self._reported_lost = lost
+        if r.failed:
+            level, message = ERROR, f'recording failed: {r.failed}'
+        elif summary:
+            level, message = WARN, f'incomplete: {summary}'
+        else:
+            level, message = OK, f'recording to {r.root}'
+        values = {'bag_path': str(r.root), 'messages': r.message_count,
+                  'reader_cpu_s': r.reader_cpu_s, 'writer_cpu_s': r.writer_cpu_s,
+                  'received': r.received, 'lost_samples': r.lost, 'sample_gaps': r.gaps.gaps,
+                  'dropped': r.dropped, 'file': r.file_index}
+        try:
+            self.diag_pub.publish(diagnostic_array(self, DIAG_TASK, level, message, values))
+        except Exception:  # noqa: BLE001 - the context is shutting down
+            pass
 
     def destroy_node(self):
         self.recorder.close()
         return super().destroy_node()
+
+
+def _msg(name: str):
+    from diagnostic_msgs import msg
+    return getattr(msg, name)
 
 
 # --------------------------------------------------------------------------- main
@@ -550,6 +961,7 @@ def main(argv=None) -> int:
         overrides.append(Parameter('stamp_source', value=args.stamp_source))
 
     node = None
+    failed = False
     try:
         with ros_process(argv, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)) \
                 as (context, stop):
@@ -562,30 +974,30 @@ def main(argv=None) -> int:
                 executor.add_node(node)
                 spin_until(executor, stop)
                 name = signal.Signals(stop.signum).name
-                node.get_logger().info(
-                    f'{name}: draining and closing file {node.recorder.file_index}')
-                _drain(executor, node.recorder, stop)
-                node.recorder.close()
-                node.get_logger().info(
-                    f'closed: {node.recorder.message_count} messages in '
-                    f'{len(node.recorder.closed_files)} file(s) of {node.recorder.root}')
+                rec = node.recorder
+                node.get_logger().info(f'{name}: draining and closing file {rec.file_index}')
+                rec.drain(1.0, stop)
+                rec.close()
+                node.publish_diagnostics()
+                lost = node.loss_summary()
+                if rec.failed:
+                    node.get_logger().error(f'recording failed: {rec.failed}; '
+                                            f'{len(rec.closed_files)} file(s) of {rec.root} '
+                                            'are readable')
+                    failed = True
+                else:
+                    node.get_logger().info(
+                        f'closed: {rec.message_count} messages in '
+                        f'{len(rec.closed_files)} file(s) of {rec.root} (CPU: reader '
+                        f'{rec.reader_cpu_s:.2f} s, writer {rec.writer_cpu_s:.2f} s)'
+                        + (f'; INCOMPLETE: {lost}' if lost else ''))
             finally:
                 if node is not None:
                     node.recorder.close()
                     node.destroy_node()
     except ParameterError as exc:        # unparsable --ros-args
         return one_line_error('recorder', exc)
-    return 0
-
-
-def _drain(executor, recorder: BagRecorder, stop, budget_s: float = 1.0) -> None:
-    """Take what the middleware already holds, until nothing new arrives (or budget/2nd signal)."""
-    deadline = time.monotonic() + budget_s
-    idle = 0
-    while idle < 3 and stop.count < 2 and time.monotonic() < deadline:
-        before = recorder.message_count
-        executor.spin_once(timeout_sec=0.01)
-        idle = idle + 1 if recorder.message_count == before else 0
+    return 1 if failed else 0
 
 
 if __name__ == '__main__':

@@ -74,6 +74,10 @@ ERROR = 'cglp/error'
 CLOCK = 'cglp/clock'
 RT_TELEMETRY = 'cglp/rt/telemetry'
 RT_LIVE = 'cglp/rt/live'
+#: The recorder's state (per axis): OK while it records, ERROR with the reason once a
+#: write failed.  The controller and the bringup act on it (a recorded run must not go
+#: on unrecorded without saying so).
+RECORDING = 'cglp/recording'
 #: Absolute on purpose (the ROS convention: one aggregator for every namespace).
 DIAGNOSTICS = '/diagnostics'
 #: The simulated-time clock of rclpy's TimeSource (``use_sim_time``); absolute in ROS.
@@ -82,6 +86,7 @@ SIM_CLOCK = '/clock'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+DIAGNOSTIC_STATUS = 'diagnostic_msgs/msg/DiagnosticStatus'
 FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
 
 #: ``layout.dim[0].label`` of the telemetry batches: the fields, in order.
@@ -116,3 +121,11 @@ def data_qos():
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+def recording_qos():
+    """Get the QoS of ``cglp/recording``: reliable, transient local, keep last 1 (a latch)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import shutil
 
+from cglp_core.errors import ParameterError
 from cglp_ros import cli
 from cglp_ros.bag import (
     analyze_bag,
@@ -125,9 +126,16 @@ def test_gaps_counted_with_inferred_and_given_fs(tmp_path, known):
     assert a.e_rms_nm == pytest.approx(_exact(known[1][keep])[0], rel=1e-12)
     b = analyze_bag(tmp_path / 'bag', fs=FS)
     assert not b.fs_inferred and (b.gaps, b.missing_samples) == (2, 6)
-    # at twice the rate every step of the stamps skips one sample
-    c = analyze_bag(tmp_path / 'bag', fs=2 * FS)
-    assert c.expected_samples == 2 * N - 1 and c.missing_samples == 2 * N - 1 - c.samples
+    # the holes make the bag incomplete, and a note says how many samples are missing
+    assert not a.complete and not b.complete
+    assert '6 sample(s) missing in 2 gap(s) of the sample index of /cglp/error' in a.notes[0]
+    # a rate the stamps do not step at is refused (it made every step a gap), naming both
+    for wrong in (2 * FS, FS / 10):
+        with pytest.raises(ParameterError, match=f'fs: {wrong:g} Hz does not match .* step '
+                                                 f'at {FS:g} Hz'):
+            analyze_bag(tmp_path / 'bag', fs=wrong)
+    # within the tolerance (1 %: the stamps are k/fs to the nanosecond) it is taken as given
+    assert analyze_bag(tmp_path / 'bag', fs=FS * 1.005).fs_hz == FS * 1.005
 
 
 def test_engines_and_rosbags_deserialisation_agree(tmp_path, known):
