@@ -348,7 +348,7 @@ class BagPathLock:
             root.mkdir(parents=True, exist_ok=True)
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as exc:
-            raise RecorderError(f'bag_path: cannot create {root}: '
+            raise RecorderError(f'bag_path: cannot write {root}: '
                                 f'{exc.strerror or exc}') from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

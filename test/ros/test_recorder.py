@@ -47,7 +47,8 @@ def _wait(cond, timeout: float, what: str, poll: float = 0.01):
 class Recorder:
     """``python -m cglp_ros.nodes.recorder`` in its own process, stderr collected by a thread."""
 
-    def __init__(self, bag: Path, domain: int, *ros_params: str, extra=(), ros_args=()):
+    def __init__(self, bag: Path, domain: int, *ros_params: str, extra=(), ros_args=(),
+                 preexec_fn=None):
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
                    ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                    PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get('PYTHONPATH', '')]))
@@ -55,7 +56,8 @@ class Recorder:
         self.proc = subprocess.Popen(
             [sys.executable, '-m', 'cglp_ros.nodes.recorder', *extra, '--ros-args', *ros_args,
              *params],
-            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+            preexec_fn=preexec_fn)
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()

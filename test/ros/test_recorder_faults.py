@@ -1,0 +1,281 @@
+# Copyright 2026 cglp developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The recorder as a real subprocess meeting faults: paused, disk full, a read-only path, two on one path.
+
+Every loss is checked against independent truth: the sample indices k this
+process published, and those the bag holds (read back with rosbags).
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+from pathlib import Path
+import resource
+import signal
+import subprocess
+import sys
+import time
+
+from cglp_ros.wire import topics as T
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+pytestmark = pytest.mark.timeout(120)
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_recorder import _joint_state, _wait, cli_json, FS, Recorder  # noqa: E402
+
+TOPICS = (T.ERROR, T.REFERENCE, T.ENCODER, T.COMMAND)
+OK, WARN, ERROR = b'\x00', b'\x01', b'\x02'      # DiagnosticStatus levels
+
+
+@pytest.fixture
+def node(ros_context):
+    """A node of the test process with raw-free publishers and a /diagnostics listener."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    import rclpy
+    from sensor_msgs.msg import JointState
+    n = rclpy.create_node('fault_publisher', context=ros_context)
+    n.pubs = {t: n.create_publisher(JointState, t, T.data_qos()) for t in TOPICS}
+    n.statuses = []          # the recorder's /diagnostics statuses, in arrival order
+    n.recording = []         # cglp/recording
+
+    def on_diag(msg):
+        n.statuses.extend(s for s in msg.status if s.name == '/recorder: recording')
+    n.create_subscription(DiagnosticArray, T.DIAGNOSTICS, on_diag, 100)
+    n.create_subscription(DiagnosticStatus, T.RECORDING, n.recording.append,
+                          T.recording_qos())
+    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    executor.add_node(n)
+    n.spin = lambda: executor.spin_once(timeout_sec=0.01)
+    yield n
+    executor.shutdown()
+    n.destroy_node()
+
+
+def _publish(node, ks):
+    for k in ks:
+        for t in TOPICS:
+            node.pubs[t].publish(_joint_state(int(k), 1e-9 * int(k)))
+
+
+def _acked(node, timeout=30.0):
+    from rclpy.duration import Duration
+    for p in node.pubs.values():
+        assert p.wait_for_all_acked(Duration(seconds=timeout))
+
+
+def _spin_until(node, cond, timeout, what):
+    _wait(lambda: node.spin() or cond(), timeout, what)
+
+
+def _bag_ks(bag: Path) -> dict[str, np.ndarray]:
+    """Sample index of every recorded message, per topic (rosbags, not the cglp reader)."""
+    from rosbags.rosbag2 import Reader
+
+    from cglp_ros.wire.codec import decode_stamp
+    out: dict[str, list[int]] = {}
+    with Reader(bag) as reader:
+        for conn, _, raw in reader.messages():
+            sec, nsec = decode_stamp(raw)
+            out.setdefault(conn.topic, []).append((sec * 10**9 + nsec) * FS // 10**9)
+    return {t: np.unique(np.asarray(v)) for t, v in out.items()}
+
+
+def _value(status, key):
+    return next(kv.value for kv in status.values if kv.key == key)
+
+
+def test_a_paused_recorder_reports_exactly_what_it_lost(tmp_path, ros_domain_id, node):
+    """SIGSTOP/SIGCONT: the bag, the log, /diagnostics and ``cglp analyze`` agree on the loss."""
+    bag = tmp_path / 'bag'
+    rec = Recorder(bag, ros_domain_id, 'max_bag_duration:=0.5')
+    before, paused, after = range(0, 2000), range(2000, 14000), range(14000, 16000)
+    try:
+        rec.wait_matched(TOPICS)
+        _spin_until(node, lambda: all(p.get_subscription_count() for p in node.pubs.values()),
+                    20, 'the publishers to see the recorder')
+        _publish(node, before)
+        _acked(node)
+        rec.proc.send_signal(signal.SIGSTOP)
+        # 12000 samples per topic while it sleeps: far more than the publishers' history
+        # (QOS_DEPTH), so the recorder cannot get them all back when it wakes
+        _publish(node, paused)
+        rec.proc.send_signal(signal.SIGCONT)
+        _publish(node, after)
+        _acked(node)
+        # live: a WARN status with the loss, repeated unchanged once nothing more arrives
+        def settled():
+            if len(node.statuses) < 2 or node.statuses[-1].level != WARN:
+                return False
+            a, b = node.statuses[-2:]
+            return all(_value(a, k) == _value(b, k) for k in ('lost_samples', 'messages'))
+        _spin_until(node, settled, 30, 'a settled WARN status of the recorder')
+        live = node.statuses[-1]
+        assert rec.stop(signal.SIGINT) == 0, rec.log
+    finally:
+        if rec.proc.poll() is None:
+            rec.proc.send_signal(signal.SIGCONT)
+        rec.kill()
+    ks = _bag_ks(bag)
+    published = set(range(after.stop))
+    lost_per_topic = {}
+    for t in TOPICS:
+        got = ks['/' + t]
+        assert set(got) <= published
+        assert got[0] == 0 and got[-1] == after.stop - 1, 'first and last sample recorded'
+        lost_per_topic['/' + t] = after.stop - len(got)
+    truth = sum(lost_per_topic.values())
+    assert truth > 0, 'the pause lost nothing: it did not test anything'
+    # the recorder's own count, in the bag, in its log and live in /diagnostics
+    import yaml
+    custom = yaml.safe_load((bag / 'metadata.yaml').read_text())[
+        'rosbag2_bagfile_information']['custom_data']
+    assert int(custom['cglp.recorder.lost_samples']) == truth
+    assert custom['cglp.recorder.lost_by_topic'] == ','.join(
+        f'{t}={n}' for t, n in lost_per_topic.items() if n)
+    assert int(_value(live, 'lost_samples')) == truth and live.message.startswith('incomplete')
+    assert f'so far {truth} sample(s) lost' in rec.log and '[WARN]' in rec.log
+    assert f'INCOMPLETE: {truth} sample(s) lost' in rec.log
+    # cglp analyze: incomplete, with the count; the error topic's own holes agree
+    a = cli_json(bag)
+    assert not a['complete']
+    assert any(f'the recorder lost {truth} sample(s)' in n for n in a['notes']), a['notes']
+    assert a['missing_samples'] == lost_per_topic['/' + T.ERROR]
+    assert a['samples'] == after.stop - lost_per_topic['/' + T.ERROR]
+
+
+# ------------------------------------------------------------------ write failures
+
+def _small_filesystem(path: Path, size: str):
+    """Mount a tmpfs of ``size`` at ``path`` (root), or None where mounting is not allowed."""
+    path.mkdir(parents=True, exist_ok=True)
+    if os.geteuid() != 0:
+        return None
+    res = subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={size}', 'tmpfs', str(path)],
+                         capture_output=True, timeout=30)
+    return path if res.returncode == 0 else None
+
+
+@contextlib.contextmanager
+def _full_disk(tmp_path: Path):
+    """
+    Yield ``(directory, preexec_fn)`` where writing a few hundred kB fails.
+
+    A 256 kB tmpfs where this test may mount one (the disk really fills:
+    ENOSPC); else the recorder's file size limit (RLIMIT_FSIZE, SIGXFSZ
+    ignored: the write fails with EFBIG), which any user may set.
+    """
+    mnt = _small_filesystem(tmp_path / 'small', '256k')
+    if mnt is not None:
+        try:
+            yield mnt, None
+        finally:
+            subprocess.run(['umount', '-l', str(mnt)], timeout=30)
+        return
+
+    def limit():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (256 * 1024, 256 * 1024))
+    yield tmp_path, limit
+
+
+def test_a_full_disk_stops_recording_cleanly_and_says_so(tmp_path, ros_domain_id, node):
+    """One ERROR line naming the path and the reason; the closed files stay readable."""
+    with _full_disk(tmp_path) as (where, preexec):
+        bag = where / 'bag'
+        rec = Recorder(bag, ros_domain_id, 'max_bag_duration:=0.2', preexec_fn=preexec)
+        try:
+            rec.wait_matched(TOPICS)
+            _spin_until(node, lambda: any(s.level == OK for s in node.recording), 20,
+                        'cglp/recording OK')
+            k = 0
+            deadline = time.monotonic() + 60
+            while 'recording failed' not in rec.log:      # ~10 kB/s: full in seconds
+                assert time.monotonic() < deadline and rec.proc.poll() is None, rec.log
+                _publish(node, range(k, k + 20))
+                k += 20
+                node.spin()
+            _spin_until(node, lambda: any(s.level == ERROR for s in node.recording), 20,
+                        'cglp/recording ERROR')
+            _spin_until(node, lambda: any(s.level == ERROR for s in node.statuses), 20,
+                        'the recorder ERROR status')
+            code = rec.stop(signal.SIGINT)
+        finally:
+            rec.kill()
+        errors = [ln for ln in rec.lines if 'recording failed' in ln]
+        assert code == 1 and 'Traceback' not in rec.log, rec.log
+        reason = 'No space left on device' if preexec is None else 'File too large'
+        assert errors and all(str(bag) in ln and reason in ln for ln in errors), rec.log
+        assert node.recording[-1].message.endswith('recording stopped')
+        # what was written before is a readable bag: its listed files for rosbags, from
+        # sample 0 without a hole; cglp analyze --recover also reads the aborted open file
+        ks = _bag_ks(bag)['/' + T.ERROR]
+        assert len(ks) > 0 and np.array_equal(ks, np.arange(len(ks)))
+        a = cli_json(bag, '--recover')
+        assert a['samples'] >= len(ks) and not a['complete']
+
+
+def test_read_only_or_foreign_bag_path_is_one_line(tmp_path, ros_domain_id):
+    ro = tmp_path / 'ro'
+    mounted = _small_filesystem(ro, '64k')
+    try:
+        if mounted is not None:
+            subprocess.run(['mount', '-o', 'remount,ro', str(ro)], check=True, timeout=30)
+        else:
+            ro.chmod(0o555)
+        (tmp_path / 'file').write_text('not a directory')
+        (tmp_path / 'foreign').mkdir()
+        (tmp_path / 'foreign' / 'notes.txt').write_text('someone else\'s')
+        for path, reason in ((ro / 'bag', 'Read-only file system' if mounted else
+                              'Permission denied'),
+                             (tmp_path / 'file', 'exists and is not a directory'),
+                             (tmp_path / 'foreign', 'exists and is not empty')):
+            rec = Recorder(path, ros_domain_id)
+            assert rec.proc.wait(30) == 2
+            rec._reader.join(5)
+            lines = [ln for ln in rec.lines if ln.strip()]
+            assert len(lines) == 1 and str(path) in lines[0] and reason in lines[0], rec.log
+        assert (tmp_path / 'foreign' / 'notes.txt').read_text() == 'someone else\'s'
+    finally:
+        if mounted is not None:
+            subprocess.run(['umount', '-l', str(ro)], timeout=30)
+        else:
+            ro.chmod(0o755)
+
+
+def test_a_second_recorder_on_the_same_path_refuses(tmp_path, ros_domain_id, node):
+    bag = tmp_path / 'bag'
+    first = Recorder(bag, ros_domain_id)
+    try:
+        first.wait_matched(TOPICS)
+        second = Recorder(bag, ros_domain_id)
+        assert second.proc.wait(30) == 2
+        second._reader.join(5)
+        lines = [ln for ln in second.lines if ln.strip()]
+        assert len(lines) == 1, second.log
+        assert f'{bag} is being written by another recorder (pid {first.proc.pid})' in lines[0]
+        # the first goes on undisturbed
+        _spin_until(node, lambda: all(p.get_subscription_count() for p in node.pubs.values()),
+                    20, 'the publishers to see the recorder')
+        _publish(node, range(100))
+        _acked(node)
+        assert first.stop(signal.SIGINT) == 0, first.log
+    finally:
+        first.kill()
+    assert sorted(p.name for p in bag.iterdir()) == ['bag_0.mcap', 'metadata.yaml']
+    assert all(len(v) == 100 for v in _bag_ks(bag).values())
