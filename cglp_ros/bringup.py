@@ -88,6 +88,10 @@ class LockstepResult:
         last ``/diagnostics``, which may be a period old): ``'controller'``
         (its sample loop's :meth:`~cglp_core.runtime.sample_loop.SampleLoop.status`)
         and ``'stage'`` (the stepper's status).
+    recording_failed : str
+        Why the recorder stopped writing the bag ('' if it did not): the bag
+        then ends early, and the controller stopped the loop at 0 V if its
+        ``stop_on_recording_failure`` is set.
 
     """
 
@@ -100,6 +104,7 @@ class LockstepResult:
     diagnostics: dict = field(default_factory=dict)
     messages: list = field(default_factory=list)
     final_status: dict = field(default_factory=dict)
+    recording_failed: str = ''
 
     @property
     def samples_per_s(self) -> float:
@@ -489,14 +494,16 @@ def _run_lockstep(context, stop, overrides, n, bag_path, executor, collect_u,
         mon = bring.monitor
         wall = max(mon.t_last - t0, 1e-9) if mon.count else 0.0
         samples = mon.count
+        failed = ''
         if bring.recorder is not None:
             bring.recorder.recorder.close()
+            failed = bring.recorder.recorder.failed
         return LockstepResult(samples=samples, e=mon.e[:samples].copy(), wall_s=wall,
                               bag=Path(bag_path) if bag_path is not None else None,
                               u=mon.u[:samples].copy(),
                               controller_state=bring.controller.state_label,
                               diagnostics=dict(mon.diagnostics), messages=list(mon.messages),
-                              final_status=_final_status(bring))
+                              final_status=_final_status(bring), recording_failed=failed)
     finally:
         if bring is not None:
             bring.destroy()
@@ -760,6 +767,10 @@ def _run(bring: Bringup, timeout: float | None, stop) -> int:
     wall = time.monotonic() - t0
     log.info(f'bringup: {why} after {bring.stage.k} samples in {wall:.3f} s '
              f'({bring.stage.k / max(wall, 1e-9):.0f} samples/s)')
+    failed = bring.recorder.recorder.failed if bring.recorder is not None else ''
+    if failed:
+        log.error(f'bringup: recording failed: {failed}; the run was not recorded to the end')
+        return 1
     return 0 if why in ('finished', 'signal') else 1
 
 

@@ -395,6 +395,10 @@ CONTROLLER = _common(CONFIGURE) + (
        change=CONFIGURE),
     _p('exit_when_finished', False, 'end the process once the run is finished (duration > 0; '
        'the launch file sets it, so the launch ends with the run)', **_RUN),
+    _p('stop_on_recording_failure', False, 'stop the loop at 0 V (deactivate) when the '
+       'recorder reports on cglp/recording that recording failed (disk full, ...); the loop '
+       'is then not run unrecorded. Off: the failure is an ERROR status and the loop goes '
+       'on. cglp experiment sets it', **_RUN),
 )
 
 _SF = {'why_fixed': _STAGE_FIXED}

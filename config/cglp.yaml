@@ -94,6 +94,8 @@
     design_file: ""
     # end the process once the run is finished (duration > 0; the launch file sets it, so the launch ends with the run) (dynamic)
     exit_when_finished: false
+    # stop the loop at 0 V (deactivate) when the recorder reports on cglp/recording that recording failed (disk full, ...); the loop is then not run unrecorded. Off: the failure is an ERROR status and the loop goes on. cglp experiment sets it (dynamic)
+    stop_on_recording_failure: false
 
 /**/stage_sim:
   ros__parameters:

@@ -351,7 +351,9 @@ def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None,
                           'amplitude_v': frf.info['amplitude_v'],
                           **compare_designs(frf, stage_model(), plan.ref_scale)}
     designs, design_dicts, plant, f_low = design_all(plan, frf)
-    params = {'controller.ref_scale': plan.ref_scale, 'controller.scale_rule': plan.scale_rule}
+    # a disk that fills stops the loop at 0 V: no run goes on unrecorded
+    params = {'controller.ref_scale': plan.ref_scale, 'controller.scale_rule': plan.scale_rule,
+              'controller.stop_on_recording_failure': True}
     if plan.saturation is not None:
         # the controller takes the stage's limit as its own (cglp_ros.bringup)
         params['stage_sim.saturation'] = float(plan.saturation)
@@ -386,7 +388,8 @@ def run_plan(plan: ExperimentPlan, out_dir: Path, runner, progress_stream=None,
                          'lockstep_samples': result.samples,
                          'lockstep_samples_per_s': result.samples / result.wall_s
                          if result.wall_s else None,
-                         'controller_state': result.controller_state})
+                         'controller_state': result.controller_state,
+                         'recording_failed': getattr(result, 'recording_failed', '')})
             progress.step(f'{name} ({result.samples / max(result.wall_s, 1e-9):.0f} samples/s)')
     results = {'config': plan.config() | {'f_low_hz': f_low}, 'designs': design_dicts,
                'runs': runs}

@@ -206,6 +206,10 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self.state_label = 'unconfigured'
         self.command_collision = ''        # other publishers of the command topic, or ''
         self._exit_timer = None
+        #: Why recording stopped (the recorder's cglp/recording ERROR), or ''.
+        self.recording_fault = ''
+        self.recording_sub = self.create_subscription(
+            _msg('DiagnosticStatus'), T.RECORDING, self._on_recording, T.recording_qos())
         if p.autostart:
             if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
                 self.trigger_activate()
@@ -627,6 +631,20 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             if cmd is not None:
                 self._publish(cmd)
 
+    def _on_recording(self, status) -> None:
+        """The recorder's state: an ERROR means this run is no longer recorded."""
+        if status.level != ERROR or self.recording_fault:
+            return
+        self.recording_fault = f'recording stopped ({status.name}: {status.message})'
+        stop = self.p.stop_on_recording_failure and self.active
+        self.get_logger().error(self.recording_fault + (
+            '; stopping the loop at 0 V (stop_on_recording_failure)' if stop else
+            '; the loop goes on unrecorded (stop_on_recording_failure is off)'))
+        if stop:
+            self.state_label = 'inactive'
+            self.trigger_deactivate()
+        self.publish_diagnostics()
+
     # ---------------------------------------------------------------- one controller per axis
     def check_command_collision(self) -> str:
         """
@@ -729,6 +747,8 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                 level = WARN
             finished = self.loop is not None and self.loop.run_finished
             message = fault or ('finished' if finished else self.state_label)
+            if self.recording_fault:            # a recorded run that is no longer recorded
+                level, message = ERROR, f'{message}; {self.recording_fault}'
             self.check_command_collision()          # periodic: a controller that came later
         self._publish_status(DIAG_TASK, level, message, self.status_values())
 
@@ -746,8 +766,8 @@ def _msg(name: str):
     if name == 'JointState':
         from sensor_msgs.msg import JointState
         return JointState
-    from diagnostic_msgs.msg import DiagnosticArray
-    return DiagnosticArray
+    from diagnostic_msgs import msg
+    return getattr(msg, name)
 
 
 def main(argv=None) -> int:

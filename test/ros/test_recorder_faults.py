@@ -279,3 +279,44 @@ def test_a_second_recorder_on_the_same_path_refuses(tmp_path, ros_domain_id, nod
         first.kill()
     assert sorted(p.name for p in bag.iterdir()) == ['bag_0.mcap', 'metadata.yaml']
     assert all(len(v) == 100 for v in _bag_ks(bag).values())
+
+
+@pytest.mark.parametrize('stop', [True, False])
+def test_the_controller_and_bringup_see_that_recording_stopped(tmp_path, ros_domain_id,
+                                                               monkeypatch, stop):
+    """
+    A write error in the middle of a lockstep run (injected: ENOSPC from the storage writer).
+
+    stop_on_recording_failure: the controller stops the loop at 0 V and goes inactive;
+    without it the run goes on to the end, and the controller's status says it is
+    unrecorded.  Either way the run's result names the failure.
+    """
+    import errno
+
+    from cglp_ros.bag.writer import SplitBagWriter
+    from cglp_ros.bringup import run_lockstep
+    write = SplitBagWriter.write
+    calls = {'n': 0}
+
+    def failing_write(self, index, timestamp, data):
+        calls['n'] += 1
+        if calls['n'] > 4000:                  # ~1000 samples of 4 topics, then the disk is full
+            raise OSError(errno.ENOSPC, 'No space left on device', str(self.open_file))
+        return write(self, index, timestamp, data)
+    monkeypatch.setattr(SplitBagWriter, 'write', failing_write)
+    n = 5000
+    res = run_lockstep('linear', 1.0, 'tracking', n / 10e3, stage='nominal',
+                       bag_path=tmp_path / 'bag', domain_id=ros_domain_id,
+                       params={'controller.stop_on_recording_failure': stop})
+    assert 'No space left on device; recording stopped' in res.recording_failed
+    assert str(tmp_path / 'bag') in res.recording_failed
+    ctrl = [m for name, m in res.messages
+            if name.endswith('controller: control loop') and 'recording stopped' in m]
+    assert ctrl, res.messages
+    level, message, _ = res.diagnostics['/controller: control loop']
+    assert level == ERROR[0] and 'recording stopped (/recorder: recording:' in message
+    if stop:
+        assert res.controller_state == 'inactive' and res.samples < n
+        assert res.u[-1] == 0.0
+    else:
+        assert res.samples == n and res.controller_state == 'active'
