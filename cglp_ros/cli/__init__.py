@@ -28,7 +28,7 @@ import sys
 from cglp_core.errors import CglpError
 from cglp_ros.cli.errors import CliError
 
-__all__ = ['CliError', 'OneLineParser', 'build_parser', 'main']
+__all__ = ['CliError', 'OneLineParser', 'StdoutWriteError', 'build_parser', 'main']
 
 SUBCOMMANDS = ('df', 'design', 'stability', 'simulate', 'frf', 'trajectory',
                'experiment', 'analyze', 'bag', 'bench', 'identify', 'predict', 'tune',
@@ -63,6 +63,46 @@ def sub_names(parser) -> list[str]:
     return list(sub.choices)
 
 
+class StdoutWriteError(Exception):
+    """Standard output refused a write (a full disk, ``> /dev/full``, an I/O error)."""
+
+
+class _GuardedStdout:
+    """Standard output whose write errors (not a closed pipe) become :class:`StdoutWriteError`."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def _guard(self, method, *args):
+        try:
+            return method(*args)
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise StdoutWriteError(exc.strerror or str(exc)) from None
+
+    def write(self, text):
+        return self._guard(self._stream.write, text)
+
+    def flush(self):
+        return self._guard(self._stream.flush)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null: the interpreter's last flush must not fail again."""
+    import os
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, sys.__stdout__.fileno())
+        os.close(null)
+    except (OSError, AttributeError, ValueError):
+        pass
+    sys.stdout = open(os.devnull, 'w')      # noqa: SIM115 - lives until the process ends
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -71,12 +111,26 @@ def main(argv=None) -> int:
         print(f'cglp: error: a COMMAND is required ({", ".join(sorted(sub_names(parser)))})',
               file=sys.stderr)
         return 2
+    stdout = sys.stdout
+    sys.stdout = _GuardedStdout(stdout)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()
+        return code
     except CglpError as exc:
         # User errors name the parameter, flag or file and the allowed range; anything
         # else is a bug and keeps its traceback (exit status 1).
         print(f'cglp {args.command}: error: {" ".join(str(exc).split())}', file=sys.stderr)
         return 2
+    except StdoutWriteError as exc:
+        print(f'cglp {args.command}: error: cannot write to standard output: {exc}',
+              file=sys.stderr)
+        if stdout is sys.__stdout__:
+            _silence_stdout()
+            stdout = sys.stdout
+        return 1
     except BrokenPipeError:
         return 0
+    finally:
+        if isinstance(sys.stdout, _GuardedStdout):
+            sys.stdout = stdout

@@ -23,7 +23,10 @@ missed deadlines, faults and gamma switches are reported.  The default topics
 are relative: a bag recorded under a namespace (``/axis1/cglp/error``) is
 found by suffix, and its ``/diagnostics`` are tallied for that namespace's
 nodes only; a bag of several namespaces is a one-line error naming them and
-``--error-topic``.  Bad input (not a
+``--error-topic``.  A topic given by flag that the bag does not have is an
+error listing the bag's topics; ``--fs-hz`` that the stamps do not step at
+is refused; a storage file of a bag of several files is analysed alone, with
+a note.  Bad input (not a
 bag, truncated, missing topic, empty, a malformed telemetry batch) is a
 one-line error with exit status 2; ``--recover`` analyses what a truncated
 bag still holds and skips malformed telemetry batches, noting each.
@@ -103,6 +106,11 @@ def run(args) -> int:
                                        and 0 < args.fs_hz <= MAX_FS_HZ):
         raise ParameterError(f'--fs-hz {args.fs_hz:g}: must be a sample rate in '
                              f'(0, {MAX_FS_HZ:g}] Hz (stamps are whole nanoseconds)')
+    # a topic chosen by flag must be in the bag: a typo must not fall back to r - y
+    defaults = {'error_topic': T.ERROR, 'reference_topic': T.REFERENCE,
+                'position_topic': T.ENCODER, 'telemetry_topic': T.RT_TELEMETRY}
+    required = [kw for kw, default in defaults.items()
+                if getattr(args, kw) and getattr(args, kw) != default]
     given_diagnostics = args.diagnostics_topic is not None
     diagnostics_topic = args.diagnostics_topic if given_diagnostics else T.DIAGNOSTICS
     try:
@@ -112,7 +120,8 @@ def run(args) -> int:
                         position_topic=args.position_topic or None, fs=args.fs_hz,
                         diagnostics_topic=diagnostics_topic or None, field=args.field,
                         source=args.source, recover=args.recover, engine=args.engine,
-                        skip_s=args.skip_s, telemetry_topic=args.telemetry_topic or None)
+                        skip_s=args.skip_s, telemetry_topic=args.telemetry_topic or None,
+                        required=required)
             for bag in args.bags]
     except CglpError as exc:
         raise _flag_error(exc) from None

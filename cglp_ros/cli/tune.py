@@ -269,6 +269,22 @@ def run(args) -> int:
           f'{args.trials} trials (batch {args.batch}, {args.workers} workers, seed {args.seed}) '
           f'-> {out}; study {study_name!r} in {storage}', file=log, flush=True)
     try:
+        return _run_and_report(args, config, evaluator, storage, study_name, out, log)
+    except KeyboardInterrupt:
+        # a second Ctrl-C (or the first one outside the trials): every trial told so far
+        # is in the study's storage already; only the summary is missing
+        print(f'cglp tune: interrupted again; the trials told so far are stored in {storage}: '
+              'run the same command to resume (the summary was not written)', file=log,
+              flush=True)
+        return 130
+
+
+def _run_and_report(args, config, evaluator, storage, study_name, out, log) -> int:
+    """Run the study, then the checks and the summary (``run`` catches a second Ctrl-C)."""
+    from cglp_core.errors import CglpError
+    from cglp_ros.cli.common import with_flag_names
+    from cglp_ros.lab import tune as T
+    try:
         result = T.run_study(config, args.trials, seed=args.seed, storage=storage,
                              study_name=study_name, workers=args.workers, batch=args.batch,
                              progress=_progress_line(log))
