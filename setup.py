@@ -74,5 +74,8 @@ setup(
     entry_points={
         'console_scripts': ['cglp = cglp_ros.cli:main']
         + [f'{name} = {target}' for name, target in NODES.items()],
+        # the only drivers rt_controller's `hardware` parameter may name
+        'cglp_ros.hardware': ['emulator = stage_sim.hardware:EmulatedStage',
+                              'template = cglp_core.runtime.hardware:DriverTemplate'],
     },
 )

@@ -741,6 +741,9 @@ def main(argv=None) -> int:
                                     monitor_samples=None, executor=args.executor)
                 except (ValueError, TypeError, ParameterException) as exc:
                     return one_line_error('bringup', exc)
+                from cglp_ros.nodes.common import warn_if_discovery_open
+                import rclpy.logging
+                warn_if_discovery_open(rclpy.logging.get_logger('bringup'))
                 return _run(bring, args.timeout, stop)
             finally:
                 if bring is not None:

@@ -77,8 +77,8 @@ __all__ = ['Param', 'RUNNING', 'CONFIGURE', 'RESTART', 'CONTROLLER', 'STAGE', 'T
            'RECORDER', 'IDENTIFIER', 'TABLES', 'MODES', 'STORAGES', 'STAMP_SOURCES',
            'ParamError',
            'declare_all', 'check_value', 'value_problem', 'check_update', 'cross_check',
-           'command_limits', 'help_text', 'markdown_table', 'yaml_text', 'values', 'by_name',
-           'parse_value', 'add_flag', 'given_flags']
+           'command_limits', 'raised_limits', 'SAFETY_LIMITS', 'help_text', 'markdown_table',
+           'yaml_text', 'values', 'by_name', 'parse_value', 'add_flag', 'given_flags']
 
 #: How the stage advances (the ROS protocol's own choice, so it is declared here).
 MODES = ('lockstep', 'realtime')
@@ -574,6 +574,10 @@ def cross_check(table, values: dict) -> str | None:
     names = by_name(table)
     if 'u_min' in names:
         u_min, u_max = command_limits(values)
+        amp = values['amplifier_limit']
+        if amp and (u_max > amp or u_min < -amp):
+            return (f'u_min/u_max ({u_min:g}/{u_max:g} V) must lie within the stage amplifier '
+                    f'limit +/-amplifier_limit = +/-{amp:g} V')
         if not u_min < u_max:
             return (f'u_min ({u_min:g} V) must be below u_max ({u_max:g} V) (0 means '
                     f'-/+amplifier_limit, {values["amplifier_limit"]:g} V; 0 = none)')
@@ -600,6 +604,35 @@ def cross_check(table, values: dict) -> str | None:
             return (f'initial_position = {values["initial_position"]:g} m lies beyond the end '
                     f'stops +/-{lim:g} m')
     return None
+
+
+#: The parameters that bound what the loop may do to the stage.  Raising one (a wider
+#: command range, a looser divergence limit) is allowed only while the node is
+#: unconfigured; lowering one is allowed whenever the parameter itself may change.
+SAFETY_LIMITS = ('u_min', 'u_max', 'e_limit', 'amplifier_limit')
+
+
+def raised_limits(current: dict, new: dict) -> list[str]:
+    """
+    Name the safety limits that ``new`` loosens against ``current`` (``'u_max 5 -> 10 V'``).
+
+    The command limits are compared as they act (:func:`command_limits`: 0
+    means the amplifier's limit, or none), so ``u_max: 0`` on a stage without
+    amplifier limit is a raise to infinity.
+    """
+    out = []
+    if 'u_min' in current:
+        (cu_min, cu_max), (nu_min, nu_max) = command_limits(current), command_limits(new)
+        if nu_max > cu_max:
+            out.append(f'u_max {cu_max:g} -> {nu_max:g} V')
+        if nu_min < cu_min:
+            out.append(f'u_min {cu_min:g} -> {nu_min:g} V')
+        ca, na = current['amplifier_limit'] or math.inf, new['amplifier_limit'] or math.inf
+        if na > ca:
+            out.append(f'amplifier_limit {ca:g} -> {na:g} V')
+    if 'e_limit' in current and new['e_limit'] > current['e_limit']:
+        out.append(f'e_limit {current["e_limit"]:g} -> {new["e_limit"]:g} m')
+    return out
 
 
 def command_limits(values: dict) -> tuple[float, float]:
@@ -691,8 +724,8 @@ def values(node, table) -> dict:
     return {p.name: node.get_parameter(p.name).value for p in table}
 
 
-def check_update(table, current: dict, parameters,
-                 configurable: bool = False) -> tuple[dict, str | None]:
+def check_update(table, current: dict, parameters, configurable: bool = False,
+                 unconfigured: bool | None = None) -> tuple[dict, str | None]:
     """
     Validate a set request against ``table``: ``(new values, reason or None)``.
 
@@ -711,6 +744,10 @@ def check_update(table, current: dict, parameters,
         The lifecycle node is unconfigured or inactive, so the ``configure``
         parameters may change (they take effect at the next configure).  False
         (active, or a caller that does not say): a change to one is refused.
+    unconfigured : bool, optional
+        The lifecycle node is unconfigured: only then may a safety limit
+        (:data:`SAFETY_LIMITS`) be raised (:func:`raised_limits`).  None: the
+        table's node has no such rule.
 
     """
     names = by_name(table)
@@ -730,6 +767,12 @@ def check_update(table, current: dict, parameters,
     reason = cross_check(table, new)
     if reason:
         return current, reason
+    if unconfigured is False:
+        raised = raised_limits(current, new)
+        if raised:
+            return current, (f'{", ".join(raised)}: a safety limit may be raised only while '
+                             'the node is unconfigured (deactivate, cleanup, set it, configure, '
+                             'activate); lowering it is allowed')
     return new, None
 
 

@@ -33,7 +33,7 @@ ROS graph may do so) and ``use_emulator`` (default true; false: no
 ``cglp/clock`` and subscribes to ``cglp/command`` in the same namespace, see
 cglp_ros.wire.topics), ``bag_path`` (default '': the recorder's own
 ``cglp_bag_<date>``; give one per axis when several are launched at once) and
-``identify`` (below).
+``identify`` (below), ``discovery_range`` (below).
 
 Every node reads the same parameter file (default: the installed
 config/cglp.yaml, keyed ``/**/controller`` etc. so it reaches namespaced
@@ -47,6 +47,13 @@ closes its bag on the SIGINT).  The command limits belong to the stage:
 ``amplifier_limit`` is that preset's amplifier limit (60 V for spyder, none
 for nominal) unless ``amplifier_limit:=V`` says otherwise (give it when the
 params file or a real stage has another amplifier; 0 = none).
+
+DDS discovery stays on this machine: every node gets
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the user asks otherwise,
+with ``discovery_range:=SUBNET`` (or OFF, SYSTEM_DEFAULT) or by exporting
+``ROS_AUTOMATIC_DISCOVERY_RANGE`` before the launch.  A peer that discovers
+the nodes can set their parameters and drive their lifecycle (README,
+"Security").
 
 ``identify:=true`` identifies the stage's FRF instead (the nodes of
 cglp_ros.bringup.run_identification): the ``identifier`` node starts in place
@@ -145,8 +152,23 @@ def _duration(context) -> float:
     return value
 
 
+#: The discovery ranges rmw accepts in ROS_AUTOMATIC_DISCOVERY_RANGE.
+DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
+
+
+def _discovery_range(context) -> str:
+    """Return the nodes' ROS_AUTOMATIC_DISCOVERY_RANGE: the argument, the environment's, else LOCALHOST."""
+    given = context.launch_configurations.get('discovery_range', '').strip().upper()
+    if given and given not in DISCOVERY_RANGES:
+        raise ValueError(f'launch argument discovery_range:={given!r} must be one of '
+                         f'{", ".join(DISCOVERY_RANGES)} (or empty: the environment\'s, else '
+                         'LOCALHOST)')
+    return given or os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '') or 'LOCALHOST'
+
+
 def _nodes(context):
     params_file = LaunchConfiguration('params_file')
+    discovery = {'ROS_AUTOMATIC_DISCOVERY_RANGE': _discovery_range(context)}
     mode = context.launch_configurations.get('mode', 'lockstep')
     namespace = _namespace(context)
     use_sim_time = _flag(context, 'use_sim_time', 'false')
@@ -202,7 +224,7 @@ def _nodes(context):
             node_overrides = {'use_sim_time': use_sim_time}
         action = LifecycleNode if name in LIFECYCLE_NODES else Node
         actions[name] = action(package='cglp_ros', executable=name, name=name,
-                               namespace=namespace, output='screen',
+                               namespace=namespace, output='screen', additional_env=discovery,
                                parameters=[params_file, node_overrides, extra.get(name, {})])
     out = list(actions.values())
     # the controller exits when the run is finished, the identifier when its record
@@ -243,6 +265,10 @@ def generate_launch_description():
         DeclareLaunchArgument('bag_path', default_value='',
                               description="recorder bag directory (default '': "
                                           'cglp_bag_<date>; one per axis)'),
+        DeclareLaunchArgument('discovery_range', default_value='',
+                              description='ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes: '
+                                          "LOCALHOST | SUBNET | OFF | SYSTEM_DEFAULT; '' = the "
+                                          "environment's, else LOCALHOST"),
         DeclareLaunchArgument('identify', default_value='false',
                               description='identify the FRF: the identifier instead of the '
                                           'trajectory; the launch ends with its record'),

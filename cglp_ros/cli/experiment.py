@@ -95,6 +95,10 @@ def run(args) -> int:
         results = analyze_run_dir(args.from_dir, load_results(args.from_dir))
         out = args.from_dir
     else:
+        # the runs' DDS discovery stays on this machine unless the user exported another
+        # range (README, "Security"): a peer could otherwise set their parameters
+        import os
+        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         if not math.isfinite(args.duration) or not 0.2 < args.duration <= 600:
             raise CliError(f'--duration must lie in (0.2, 600] s, got {args.duration:g}')
         gammas = tuple(args.gammas) if args.gammas else (GAMMAS if args.full else QUICK_GAMMAS)

@@ -56,7 +56,8 @@ __all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array'
            'status_name', 'hardware_id', 'make_executor',
            'StopFlag', 'ros_process', 'spin_until', 'one_line_error', 'node_main',
            'stop_processes', 'first', 'TransitionGuard', 'StartGate',
-           'checked_parameters_callback', 'recording_status_publisher']
+           'checked_parameters_callback', 'recording_status_publisher', 'discovery_warning',
+           'warn_if_discovery_open', 'parameter_callers', 'log_safety_change', 'SECURITY_DOC']
 
 
 def raw_publisher(publisher):
@@ -182,6 +183,82 @@ def recording_status_publisher(node):
 
     from cglp_ros.wire import topics as T
     return node.create_publisher(DiagnosticStatus, T.RECORDING, T.recording_qos())
+
+
+#: Where the README explains what a peer on the ROS domain can do and how SROS2 stops it.
+SECURITY_DOC = 'README.md, section "Security"'
+
+
+def discovery_warning(environ=None) -> str:
+    """
+    Say why this process's DDS discovery reaches beyond this machine, or '' if it does not.
+
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` keeps discovery on this
+    machine; unset means SUBNET.  SROS2 in enforce mode
+    (``ROS_SECURITY_ENABLE=true``, ``ROS_SECURITY_STRATEGY=Enforce``) keeps
+    peers without this keystore's certificates out, so it needs no warning.
+
+    >>> discovery_warning({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    ''
+    >>> discovery_warning({})[:62]
+    'DDS discovery is not limited to this machine (ROS_AUTOMATIC_DI'
+    """
+    import os
+    env = os.environ if environ is None else environ
+    value = env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '')
+    if value.strip().upper() == 'LOCALHOST':
+        return ''
+    if env.get('ROS_SECURITY_ENABLE', '').lower() == 'true' and \
+            env.get('ROS_SECURITY_STRATEGY', '').lower() == 'enforce':
+        return ''
+    shown = f'={value}' if value else ' unset, so SUBNET'
+    return (f'DDS discovery is not limited to this machine (ROS_AUTOMATIC_DISCOVERY_RANGE'
+            f'{shown}; ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0") or "0"}): any peer on the '
+            'network in this domain can set parameters (gamma, u_max, e_limit), drive the '
+            'lifecycle transitions and publish commands to the stage. Set '
+            'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, or use SROS2 (see '
+            f'{SECURITY_DOC})')
+
+
+def warn_if_discovery_open(logger, environ=None) -> bool:
+    """Log :func:`discovery_warning` as a WARNING on ``logger`` if there is one; tell if so."""
+    text = discovery_warning(environ)
+    if text:
+        logger.warning(text)
+    return bool(text)
+
+
+def parameter_callers(node) -> list[str]:
+    """
+    Name the other nodes that have a client on ``node``'s ``~/set_parameters`` service.
+
+    rclpy does not tell a set-parameters callback who called; the ROS graph
+    tells who could have: the nodes with a request writer on the service's
+    request topic.
+    """
+    topic = f'rq{node.get_fully_qualified_name()}/set_parametersRequest'
+    me = (node.get_name(), node.get_namespace())
+    try:
+        infos = node.get_publishers_info_by_topic(topic, no_mangle=True)
+    except Exception:  # noqa: BLE001 - a graph query that fails names nobody
+        return []
+    names = {f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos
+             if (i.node_name, i.node_namespace) != me}
+    return sorted(names)
+
+
+def log_safety_change(node, before: dict, after: dict) -> None:
+    """Log a WARNING for a change of a safety limit (:data:`cglp_ros.params.SAFETY_LIMITS`)."""
+    from cglp_ros import params as P
+    changes = [f'{n} {before[n]!r} -> {after[n]!r}' for n in P.SAFETY_LIMITS
+               if n in before and before[n] != after[n]]
+    if not changes:
+        return
+    callers = parameter_callers(node)
+    who = (f'set through ~/set_parameters; nodes with a client on it: {", ".join(callers)}'
+           if callers else 'set through ~/set_parameters by an unnamed caller')
+    node.get_logger().warning(f'safety limit changed from outside: {", ".join(changes)} '
+                              f'({who})')
 
 
 def checked_parameters_callback(node, table):
@@ -502,6 +579,9 @@ def node_main(prog: str, description: str, table, factory, argv=None, extra_args
     node = None
     try:
         with ros_process(argv) as (context, stop):
+            import rclpy.logging
+            # before the node exists: its start-up may already act on the stage
+            warn_if_discovery_open(rclpy.logging.get_logger(prog))
             try:
                 try:
                     node = factory(args, context)

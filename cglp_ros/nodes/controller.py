@@ -93,6 +93,7 @@ from cglp_ros.nodes.common import (
     diagnostic_array,
     ERROR,
     LatencyStats,
+    log_safety_change,
     node_main,
     OK,
     raw_publisher,
@@ -464,11 +465,15 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         while active (:func:`cglp_ros.params.check_update`).
         """
         from rcl_interfaces.msg import SetParametersResult
+        from lifecycle_msgs.msg import State
         current = self.p.as_dict()
-        new, reason = P.check_update(P.CONTROLLER, current, parameters,
-                                     configurable=self._configurable())
+        new, reason = P.check_update(
+            P.CONTROLLER, current, parameters, configurable=self._configurable(),
+            unconfigured=self._state_machine.current_state[0] == State.PRIMARY_STATE_UNCONFIGURED)
         if reason:
+            self.get_logger().warning(f'parameter set refused: {reason}')
             return SetParametersResult(successful=False, reason=reason)
+        log_safety_change(self, current, new)
         changed = {name for name in new if current[name] != new[name]}
         loop = self.loop
         # a configured linear controller has no gamma to switch; the next configure uses it

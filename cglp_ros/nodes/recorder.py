@@ -85,6 +85,7 @@ from cglp_ros.nodes.common import (
     spin_until,
     status_name,
     strip_ros_args,
+    warn_if_discovery_open,
 )
 from cglp_ros.params import STAMP_SOURCES, STORAGES
 from cglp_ros.wire import topics as T
@@ -970,6 +971,7 @@ def main(argv=None) -> int:
                     node = RecorderNode(context=context, parameter_overrides=overrides)
                 except (ValueError, TypeError, ParameterException) as exc:   # bad parameter
                     return one_line_error('recorder', exc)
+                warn_if_discovery_open(node.get_logger())
                 executor = make_executor(context, args.executor)
                 executor.add_node(node)
                 spin_until(executor, stop)

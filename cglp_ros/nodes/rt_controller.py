@@ -101,7 +101,15 @@ import traceback
 
 from cglp_core.runtime.rt_runner import ENGINES
 from cglp_ros import params as P
-from cglp_ros.nodes.common import diagnostic_array, ERROR, node_main, OK, TransitionGuard, WARN
+from cglp_ros.nodes.common import (
+    diagnostic_array,
+    ERROR,
+    log_safety_change,
+    node_main,
+    OK,
+    TransitionGuard,
+    WARN,
+)
 from cglp_ros.wire import topics as T
 from cglp_ros.wire.stamps import split_stamp
 from rclpy.clock import Clock, ClockType
@@ -109,6 +117,11 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 __all__ = ['RtControllerNode', 'RT_PARAMS', 'TELEMETRY_LAYOUT', 'TELEMETRY_TOPIC',
            'LIVE_TOPIC', 'DIAG_TASK', 'main']
+
+#: The entry-point group of the hardware drivers the ``hardware`` parameter may name.
+HARDWARE_GROUP = 'cglp_ros.hardware'
+#: The built-in stage emulator (also registered in the group).
+EMULATOR = 'emulator'
 
 #: The task of the node's /diagnostics status (``<node name>: rt loop``).
 DIAG_TASK = 'rt loop'
@@ -141,10 +154,10 @@ RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + tuple(
             'and the loop runs on until deactivated', 0.0, 3600.0, lo_open=True,
             **_CFG, unit='s'),
     P.Param('hardware', 'emulator', "the hardware behind the loop: 'emulator' (stage_sim) or "
-            "'package.module:Class', a cglp_core.runtime.hardware.Hardware built without "
-            'arguments (see cglp_core.runtime.hardware.DriverTemplate)', **_CFG,
-            check=lambda v: None if v == 'emulator' or (isinstance(v, str) and v.count(':') == 1)
-            else f"hardware must be 'emulator' or 'package.module:Class', got {v!r}"),
+            f'the name of a driver registered under the entry-point group {HARDWARE_GROUP} (a '
+            'cglp_core.runtime.hardware.Hardware built without arguments, see '
+            'cglp_core.runtime.hardware.DriverTemplate); never a module path', **_CFG,
+            check=lambda v: hardware_problem(v)),
     P.Param('preset', 'spyder', 'stage emulator preset', choices=P.PRESETS, **_CFG),
     P.Param('engine', 'auto', 'runner engine: numba = the whole tick loop in one GIL-free '
             'compiled function (needs the emulator); python = a Python thread; auto = numba '
@@ -171,6 +184,24 @@ RT_PARAMS = tuple(p for p in P.CONTROLLER if p.name in _DESIGN) + tuple(
             'behind drops rows, counted)', 16, 1 << 26, **_CFG,
             unit='samples'),
 )
+
+
+def hardware_drivers() -> dict:
+    """Return name -> entry point of the drivers registered under :data:`HARDWARE_GROUP`."""
+    from importlib.metadata import entry_points
+    return {ep.name: ep for ep in entry_points(group=HARDWARE_GROUP)}
+
+
+def hardware_problem(value) -> str | None:
+    """Say why ``value`` is not a hardware name this node may load (None if it is)."""
+    if value == EMULATOR:
+        return None
+    names = sorted({EMULATOR, *hardware_drivers()})
+    if not isinstance(value, str) or value not in names:
+        return (f'hardware must be one of the registered drivers ({", ".join(names)}; entry '
+                f'points of the group {HARDWARE_GROUP}), got {value!r}: a module path is not '
+                'loaded, so that no peer can make this node run code')
+    return None
 
 
 def _msgs():
@@ -392,10 +423,13 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
         from rcl_interfaces.msg import SetParametersResult
         configurable = self._state_machine.current_state[0] in (
             State.PRIMARY_STATE_UNCONFIGURED, State.PRIMARY_STATE_INACTIVE)
-        new, reason = P.check_update(RT_PARAMS, self.params, parameters,
-                                     configurable=configurable)
+        new, reason = P.check_update(
+            RT_PARAMS, self.params, parameters, configurable=configurable,
+            unconfigured=self._state_machine.current_state[0] == State.PRIMARY_STATE_UNCONFIGURED)
         if reason:
+            self.get_logger().warning(f'parameter set refused: {reason}')
             return SetParametersResult(successful=False, reason=reason)
+        log_safety_change(self, self.params, new)
         runner = self.runner
         running = runner is not None and runner.running
         # while inactive, a linear configuration's next configure may have a reset element
@@ -535,13 +569,14 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
 
 
 def _driver(spec: str):
-    """Load the Hardware ``package.module:Class()`` (a driver written after DriverTemplate)."""
-    import importlib
-    module, _, name = spec.partition(':')
+    """Build the registered driver ``spec`` (an entry point of :data:`HARDWARE_GROUP`)."""
+    problem = hardware_problem(spec)
+    if problem:
+        raise ValueError(problem)
     try:
-        cls = getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f'hardware = {spec!r}: cannot import it ({exc})') from None
+        cls = hardware_drivers()[spec].load()
+    except Exception as exc:  # noqa: BLE001 - ImportError, AttributeError of the driver
+        raise ValueError(f'hardware = {spec!r}: cannot load its entry point ({exc})') from None
     hw = cls()
     missing = [m for m in ('open', 'read', 'write', 'close', 'safe_output')
                if not callable(getattr(hw, m, None))]

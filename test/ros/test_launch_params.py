@@ -382,3 +382,21 @@ def test_launched_identification_ends_with_its_record_and_is_the_offline_one(
     np.testing.assert_array_equal(frf.omega, offline.omega)
     np.testing.assert_allclose(frf.response, offline.response, rtol=1e-12, atol=0)
     np.testing.assert_allclose(frf.coherence, offline.coherence, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize('env, arg, expected', [
+    (None, '', 'LOCALHOST'), ('SUBNET', '', 'SUBNET'), (None, 'subnet', 'SUBNET'),
+    ('SUBNET', 'LOCALHOST', 'LOCALHOST')])
+def test_launch_keeps_discovery_on_this_machine_unless_asked(monkeypatch, env, arg, expected):
+    """Every node gets LOCALHOST, unless the environment or discovery_range says otherwise."""
+    module = _launch_module(monkeypatch)
+    if env is None:
+        monkeypatch.delenv('ROS_AUTOMATIC_DISCOVERY_RANGE', raising=False)
+    else:
+        monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', env)
+    nodes = [a for a in module._nodes(_context(discovery_range=arg))
+             if a.kind in ('Node', 'LifecycleNode')]
+    assert len(nodes) == 4 and all(
+        a.kwargs['additional_env'] == {'ROS_AUTOMATIC_DISCOVERY_RANGE': expected} for a in nodes)
+    with pytest.raises(ValueError, match='discovery_range'):
+        module._nodes(_context(discovery_range='everywhere'))

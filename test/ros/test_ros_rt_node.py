@@ -230,16 +230,22 @@ def test_a_driver_class_plugs_in_by_name_and_the_template_says_what_is_missing(r
     from rclpy.lifecycle import TransitionCallbackReturn
     from rclpy.parameter import Parameter
 
+    # 'template' is registered under the entry-point group cglp_ros.hardware (setup.py)
     node = RtControllerNode(context=ros_context, parameter_overrides=[
-        Parameter('autostart', value=False),
-        Parameter('hardware', value='cglp_core.runtime.hardware:DriverTemplate')])
+        Parameter('autostart', value=False), Parameter('hardware', value='template')])
     assert node.trigger_configure() == TransitionCallbackReturn.FAILURE
     assert 'NotImplementedError' in node.fault and 'DriverTemplate.open' in node.fault
     assert node.hardware is None and node.state_label == 'unconfigured'
+    # a module path is never loaded: not at start-up, not by a later set (a peer's os:abort)
+    for spec in ('os:abort', 'cglp_core.runtime.hardware:DriverTemplate'):
+        result = node.set_parameters([Parameter('hardware', value=spec)])[0]
+        assert not result.successful and 'registered drivers (emulator, template' in \
+            result.reason
+    assert node.get_parameter('hardware').value == 'template'
     node.destroy_node()
     with pytest.raises(Exception, match='hardware'):
         RtControllerNode(context=ros_context, parameter_overrides=[
-            Parameter('hardware', value='no-colon')])
+            Parameter('hardware', value='os:abort')])
 
 
 def test_rt_node_goes_inactive_with_an_error_when_the_loop_diverges(ros_context):
