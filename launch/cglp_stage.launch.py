@@ -157,7 +157,7 @@ DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
 
 
 def _discovery_range(context) -> str:
-    """Return the nodes' ROS_AUTOMATIC_DISCOVERY_RANGE: the argument, the environment's, else LOCALHOST."""
+    """Return the nodes' discovery range: the argument, the environment's, else LOCALHOST."""
     given = context.launch_configurations.get('discovery_range', '').strip().upper()
     if given and given not in DISCOVERY_RANGES:
         raise ValueError(f'launch argument discovery_range:={given!r} must be one of '

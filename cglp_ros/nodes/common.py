@@ -178,7 +178,7 @@ def _fmt(v) -> str:
 
 
 def recording_status_publisher(node):
-    """Create the recorder's ``cglp/recording`` publisher (:func:`cglp_ros.wire.topics.recording_qos`)."""
+    """Create the recorder's ``cglp/recording`` publisher (QoS: ``topics.recording_qos``)."""
     from diagnostic_msgs.msg import DiagnosticStatus
 
     from cglp_ros.wire import topics as T

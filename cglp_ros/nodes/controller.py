@@ -637,7 +637,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                 self._publish(cmd)
 
     def _on_recording(self, status) -> None:
-        """The recorder's state: an ERROR means this run is no longer recorded."""
+        """Take the recorder's state: an ERROR means this run is no longer recorded."""
         if status.level != ERROR or self.recording_fault:
             return
         self.recording_fault = f'recording stopped ({status.name}: {status.message})'

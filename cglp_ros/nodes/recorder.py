@@ -686,7 +686,7 @@ class BagRecorder:
         return len(self.writer.files) - (self.writer.open_file is None)
 
     def split(self) -> None:
-        """Close the open storage file soon (the writer thread does; the next message opens one)."""
+        """Close the open file soon (the writer thread does; the next message opens one)."""
         self._enqueue(_SPLIT)
 
     def _split(self) -> None:
@@ -702,7 +702,7 @@ class BagRecorder:
             self._fail(exc)
 
     def drain(self, budget_s: float = 1.0, stop=None) -> None:
-        """Wait until the middleware delivers nothing new for 30 ms (or ``budget_s``, or 2nd signal)."""
+        """Wait until nothing new arrives for 30 ms (or ``budget_s`` ends, or a 2nd signal)."""
         deadline = time.monotonic() + budget_s
         idle, before = 0, self.received
         while idle < 3 and (stop is None or stop.count < 2) and time.monotonic() < deadline:

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-The recorder as a real subprocess meeting faults: paused, disk full, a read-only path, two on one path.
+The recorder as a subprocess meeting faults: paused, disk full, read-only path, two on one path.
 
 Every loss is checked against independent truth: the sample indices k this
 process published, and those the bag holds (read back with rosbags).
@@ -36,8 +36,34 @@ import pytest
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.timeout(120)
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_recorder import _joint_state, _wait, cli_json, FS, Recorder  # noqa: E402
+sys.path.insert(0, str(Path(__file__).parents[1]))   # test/: the shared helpers
+from recorder_process import _wait, Recorder  # noqa: E402
+
+FS = 10_000
+
+
+def _joint_state(k: int, value: float):
+    from sensor_msgs.msg import JointState
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(k * 1_000_000_000 // FS, 1_000_000_000)
+    m.name = [T.AXIS]
+    m.position = [value]
+    return m
+
+
+def cli_json(bag, *flags):
+    """Return ``cglp analyze BAG --json FLAGS``'s analysis of the bag (exit status 0)."""
+    import contextlib
+    import io
+    import json
+
+    from cglp_ros import cli
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli.main(['analyze', str(bag), '--json', *flags])
+    assert code == 0, err.getvalue()
+    return json.loads(out.getvalue())['bags'][0]
+
 
 TOPICS = (T.ERROR, T.REFERENCE, T.ENCODER, T.COMMAND)
 OK, WARN, ERROR = b'\x00', b'\x01', b'\x02'      # DiagnosticStatus levels
@@ -45,7 +71,7 @@ OK, WARN, ERROR = b'\x00', b'\x01', b'\x02'      # DiagnosticStatus levels
 
 @pytest.fixture
 def node(ros_context):
-    """A node of the test process with raw-free publishers and a /diagnostics listener."""
+    """Make a node of the test process with publishers and a /diagnostics listener."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     import rclpy
     from sensor_msgs.msg import JointState
@@ -118,6 +144,7 @@ def test_a_paused_recorder_reports_exactly_what_it_lost(tmp_path, ros_domain_id,
         rec.proc.send_signal(signal.SIGCONT)
         _publish(node, after)
         _acked(node)
+
         # live: a WARN status with the loss, repeated unchanged once nothing more arrives
         def settled():
             if len(node.statuses) < 2 or node.statuses[-1].level != WARN:
@@ -240,7 +267,7 @@ def test_read_only_or_foreign_bag_path_is_one_line(tmp_path, ros_domain_id):
             ro.chmod(0o555)
         (tmp_path / 'file').write_text('not a directory')
         (tmp_path / 'foreign').mkdir()
-        (tmp_path / 'foreign' / 'notes.txt').write_text('someone else\'s')
+        (tmp_path / 'foreign' / 'notes.txt').write_text("someone else's")
         for path, reason in ((ro / 'bag', 'Read-only file system' if mounted else
                               'Permission denied'),
                              (tmp_path / 'file', 'exists and is not a directory'),
@@ -250,7 +277,7 @@ def test_read_only_or_foreign_bag_path_is_one_line(tmp_path, ros_domain_id):
             rec._reader.join(5)
             lines = [ln for ln in rec.lines if ln.strip()]
             assert len(lines) == 1 and str(path) in lines[0] and reason in lines[0], rec.log
-        assert (tmp_path / 'foreign' / 'notes.txt').read_text() == 'someone else\'s'
+        assert (tmp_path / 'foreign' / 'notes.txt').read_text() == "someone else's"
     finally:
         if mounted is not None:
             subprocess.run(['umount', '-l', str(ro)], timeout=30)

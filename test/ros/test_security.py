@@ -154,7 +154,7 @@ def test_safety_limits_are_raised_only_while_unconfigured_and_a_peer_is_named(
         err = capfd.readouterr().err
         # every change from outside is logged with the nodes that have a client on the service
         assert 'safety limit changed from outside: e_limit 0.001 -> 0.0005' in err
-        assert "u_max 5.0 -> 4.0 (set through ~/set_parameters; nodes with a client on it: " \
+        assert 'u_max 5.0 -> 4.0 (set through ~/set_parameters; nodes with a client on it: ' \
             '/peer)' in err, err
         assert 'parameter set refused: u_max 5 -> 8 V: a safety limit' in err
     finally:
