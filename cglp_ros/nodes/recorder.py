@@ -43,17 +43,30 @@ Signal handling
     ``rclpy.init(signal_handler_options=NO)``: rclpy installs no handlers, so
     neither KeyboardInterrupt nor ExternalShutdownException can fly out of the
     executor.  Our own SIGINT/SIGTERM/SIGHUP handlers only set a flag; the main
-    loop spins with a short timeout, sees the flag, drains what the middleware
-    has already delivered, closes the writer (metadata.yaml, mcap summary) in
-    ``finally`` and shuts rclpy down.  A second signal skips the drain.
+    loop spins with a short timeout, sees the flag, lets the reader thread take
+    what the middleware has already delivered (until nothing new arrives for
+    30 ms), closes the writer (metadata.yaml, mcap summary) in ``finally`` and
+    shuts rclpy down.  A second signal skips the drain.
 
-Throughput (2-core dev machine, Python publisher on the same machine): the
-subscription callback with the rosbags mcap writer costs ~4 us/message
-(~250k msgs/s in-process, ``cglp bench --only analyze``: recorder_write_msgs_per_s);
-end to end the rclpy executor dominates: ~22k msgs/s with the EventsExecutor
-(default, ``--executor events``), ~7k msgs/s with SingleThreadedExecutor.  A
-10 kHz stream of 4-5 topics (40-50k msgs/s) is beyond one Python process on
-this machine; reader history (data_qos depth) absorbs bursts only.
+Throughput
+    The executor never sees a recorded message: a reader thread waits on an
+    rcl wait set of the subscriptions and takes every ready message at once
+    (reader history :data:`RECORDER_QOS_DEPTH` per topic), a writer thread
+    writes them in batches and closes the files, so neither the executor's
+    per-message dispatch nor a file being closed holds the middleware up.
+    ``scripts/recorder_throughput.py`` measures the sustained rate of the
+    separate process against N topics at F Hz.  What is lost anyway (a
+    recorder paused or starved for longer than the publishers' history) is
+    counted from the sample index (:mod:`cglp_ros.bag.losses`) and reported:
+    log, ``/diagnostics``, the bag's ``custom_data``, ``cglp analyze``.
+
+Failures
+    A write error (the disk full, the directory gone) stops recording with
+    one ERROR line naming the file and the reason; the closed files and their
+    metadata.yaml stay a readable bag; ``/diagnostics`` and ``cglp/recording``
+    say ERROR (the controller acts on it: ``stop_on_recording_failure``).  A
+    second recorder on a ``bag_path`` that one is writing refuses at start-up
+    (:class:`BagPathLock`).
 
 Message timestamps in the bag are receive times (system clock, or ROS time
 with ``use_sim_time``) like ``ros2 bag record``; ``stamp_source:=header`` uses
@@ -929,8 +942,9 @@ def build_parser() -> argparse.ArgumentParser:
     P.add_flag(parser, table['stamp_source'], default=None,
                help='same as -p stamp_source:=...')
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
-                        help='rclpy executor: events (rclpy.experimental.EventsExecutor, '
-                             'about 4x the message rate) or single (SingleThreadedExecutor)')
+                        help='rclpy executor of the timers: events (rclpy.experimental.'
+                             'EventsExecutor) or single (SingleThreadedExecutor); the recorded '
+                             'messages are taken by a reader thread of their own')
     return parser
 
 

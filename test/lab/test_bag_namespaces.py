@@ -84,4 +84,6 @@ def test_a_relative_topic_missing_from_the_bag_is_named_as_given(tmp_path, capsy
     bag = _bag(tmp_path / 'b', ['/axis1'], diagnostics=False)
     assert cli.main(['analyze', str(bag), '--error-topic', 'cglp/other',
                      '--from', 'error']) == 2
-    assert 'no messages on cglp/other;' in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert '--error-topic: cglp/other is not a topic of' in err
+    assert '(topics in the bag: /axis1/cglp/error (200), /axis1/cglp/reference (200))' in err

@@ -108,7 +108,8 @@ def test_lockstep_deactivate_then_activate_completes_the_run(ros_context):
 def test_activate_after_a_divergence_resumes(ros_context):
     from rclpy.parameter import Parameter
     n = 3000
-    bring = lockstep_bringup(ros_context, n, element='linear', e_limit=1e-7,
+    # u_limit, not e_limit: a safety limit (e_limit) may be raised only while unconfigured
+    bring = lockstep_bringup(ros_context, n, element='linear', u_limit=1e-6,
                              divergence_hold_samples=50)
     try:
         ctrl, stage, ex = bring.controller, bring.stage, bring.executor
@@ -118,7 +119,7 @@ def test_activate_after_a_divergence_resumes(ros_context):
         assert lifecycle_state(ctrl) == 'inactive' and not stage.finished
         assert stage.k == k_div + 1                         # waiting for its command
         message = ctrl.fault
-        result = ctrl.set_parameters([Parameter('e_limit', value=1e-3)])[0]
+        result = ctrl.set_parameters([Parameter('u_limit', value=1e3)])[0]
         assert result.successful, result.reason
         ctrl.trigger_activate()
         assert spin_until(ex, lambda: stage.finished), (stage.k, ctrl.fault, ctrl.counts)

@@ -170,10 +170,11 @@ def test_set_while_inactive_takes_effect_at_the_next_configure(harness):
 
 def test_running_parameters_still_change_while_active(harness):
     h = harness
-    results = h.set_params(e_limit=2e-3, gamma=0.3)
+    # e_limit may be lowered while active (raised only while unconfigured)
+    results = h.set_params(e_limit=9e-4, gamma=0.3)
     assert all(res.successful for res in results), [res.reason for res in results]
-    assert h.ctrl.loop.config.e_limit == 2e-3
-    assert _remote_value(h, 'gamma') == 0.3 and _remote_value(h, 'e_limit') == 2e-3
+    assert h.ctrl.loop.config.e_limit == 9e-4
+    assert _remote_value(h, 'gamma') == 0.3 and _remote_value(h, 'e_limit') == 9e-4
     r, ff = tracking_signals(N1)
     plant = make_plant(r[0])
     _run(h, r, ff, 0, N1, plant)
