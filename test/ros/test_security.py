@@ -37,7 +37,6 @@ pytestmark = pytest.mark.timeout(120)
 
 ROOT = Path(__file__).resolve().parents[2]
 WARNING = 'DDS discovery is not limited to this machine'
-PROGRAMS = ('controller', 'stage_sim', 'trajectory', 'recorder', 'identifier', 'rt_controller')
 
 
 def test_the_warning_says_what_a_peer_could_do_and_where_to_read():
@@ -68,11 +67,14 @@ def _start(argv, tmp_path, discovery):
 
 
 def test_every_node_and_the_bringup_warn_at_start_up(tmp_path, ros_domain_id):
-    argvs = {name: [f'cglp_ros.nodes.{name.replace("stage_sim", "stage")}'] for name in PROGRAMS}
-    argvs['recorder'] += ['-o', str(tmp_path / 'bag')]
-    # no real-time loop: it would spin a core (SCHED_FIFO as root) while the test waits
-    argvs['rt_controller'] += ['--ros-args', '-p', 'autostart:=false']
-    argvs['bringup'] = ['cglp_ros.bringup', '--no-record']
+    """The three start-up paths: node_main (every node but the recorder), recorder, bringup."""
+    from cglp_ros.nodes import controller, identifier, rt_controller, stage, trajectory
+    import inspect
+    for module in (controller, identifier, rt_controller, stage, trajectory):
+        assert 'node_main(' in inspect.getsource(module.main), module.__name__
+    argvs = {'trajectory': ['cglp_ros.nodes.trajectory'],
+             'recorder': ['cglp_ros.nodes.recorder', '-o', str(tmp_path / 'bag')],
+             'bringup': ['cglp_ros.bringup', '--no-record']}
     procs = {name: _start(argv, tmp_path, 'OFF') for name, argv in argvs.items()}
     quiet = _start(['cglp_ros.nodes.recorder', '-o', str(tmp_path / 'bag2')], tmp_path,
                    'LOCALHOST')
