@@ -518,6 +518,7 @@ class BagRecorder:
         self._queued_bytes = 0
         self._cv = threading.Condition()
         self._stop_reader = self._stop_writer = False
+        self._split_pending = False
         self._reader = threading.Thread(target=self._read_loop, name='recorder-reader',
                                         daemon=True)
         self._writer = threading.Thread(target=self._write_loop, name='recorder-writer',
@@ -591,6 +592,7 @@ class BagRecorder:
             with self._lock:
                 for item in items:
                     if item is _SPLIT:
+                        self._split_pending = False
                         self._split()
                     elif item is _CLOSE:
                         self._close()
@@ -699,8 +701,19 @@ class BagRecorder:
         return len(self.writer.files) - (self.writer.open_file is None)
 
     def split(self) -> None:
-        """Close the open file soon (the writer thread does; the next message opens one)."""
-        self._enqueue(_SPLIT)
+        """
+        Close the open file soon (the writer thread does; the next message opens one).
+
+        One request at a time: a split still waiting is not asked for again,
+        so a writer slower than the split timer (a slow fsync) lags by one
+        file at most instead of falling behind for good.
+        """
+        with self._cv:
+            if self._split_pending:
+                return
+            self._split_pending = True
+            self._queue.append(_SPLIT)
+            self._cv.notify()
 
     def _split(self) -> None:
         """Close the open storage file (writer thread, lock held)."""
