@@ -268,18 +268,19 @@ def run(args) -> int:
     print(f'cglp tune: {config.element}, goal {config.goal}, {config.stage} stage, '
           f'{args.trials} trials (batch {args.batch}, {args.workers} workers, seed {args.seed}) '
           f'-> {out}; study {study_name!r} in {storage}', file=log, flush=True)
+    said = []                     # the first Ctrl-C's line was printed
     try:
-        return _run_and_report(args, config, evaluator, storage, study_name, out, log)
+        return _run_and_report(args, config, evaluator, storage, study_name, out, log, said)
     except KeyboardInterrupt:
-        # a second Ctrl-C (or the first one outside the trials): every trial told so far
+        # a second Ctrl-C (or the first one between two trials): every trial told so far
         # is in the study's storage already; only the summary is missing
-        print(f'cglp tune: interrupted again; the trials told so far are stored in {storage}: '
-              'run the same command to resume (the summary was not written)', file=log,
-              flush=True)
+        print(f'cglp tune: interrupted{" again" if said else ""}; the trials told so far are '
+              f'stored in {storage}: run the same command to resume (the summary was not '
+              'written)', file=log, flush=True)
         return 130
 
 
-def _run_and_report(args, config, evaluator, storage, study_name, out, log) -> int:
+def _run_and_report(args, config, evaluator, storage, study_name, out, log, said) -> int:
     """Run the study, then the checks and the summary (``run`` catches a second Ctrl-C)."""
     from cglp_core.errors import CglpError
     from cglp_ros.cli.common import with_flag_names
@@ -293,6 +294,7 @@ def _run_and_report(args, config, evaluator, storage, study_name, out, log) -> i
     if result.interrupted:
         print(f'cglp tune: interrupted; {len(result.evaluations)} trials are stored in '
               f'{storage}: run the same command to resume', file=log, flush=True)
+        said.append(True)
     print('cglp tune: the gamma sweep, held-out seeds and the other stage ...', file=log,
           flush=True)
     sweep = T.sweep_evaluations(evaluator)

@@ -189,7 +189,7 @@ def test_cli_json_plot_and_topic_names(tmp_path, known, capsys):
     assert d['topics_used'] == ['/lab/err'] and d['samples'] == N
     assert png.stat().st_size > 10_000
     code, out, err = _cli(capsys, tmp_path / 'lab', '--reference-topic', '/lab/ref',
-                          '--position-topic', '/lab/pos', '--error-topic', '/none')
+                          '--position-topic', '/lab/pos', '--from', 'reference-position')
     assert code == 0, err
     assert '/lab/ref - /lab/pos' in out and 'e_RMS' in out
 

@@ -144,8 +144,14 @@ def test_a_second_ctrl_c_during_tune_exits_130_with_the_study_saved(tmp_path):
     try:
         wait_for('[1/200]')
         proc.send_signal(signal.SIGINT)
-        wait_for('cglp tune: interrupted;')
-        proc.send_signal(signal.SIGINT)
+        # almost always the first Ctrl-C lands in a trial (the line below, then the checks
+        # run); between two trials it ends the run itself, through the same handler
+        deadline = time.monotonic() + 240
+        while not any('cglp tune: interrupted' in ln for ln in lines):
+            assert time.monotonic() < deadline, ''.join(lines)
+            time.sleep(0.05)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
         code = proc.wait(120)
     finally:
         if proc.poll() is None:
@@ -154,7 +160,8 @@ def test_a_second_ctrl_c_during_tune_exits_130_with_the_study_saved(tmp_path):
     reader.join(10)
     log = ''.join(lines)
     assert code == 130 and 'Traceback' not in log, log
-    assert 'cglp tune: interrupted again; the trials told so far are stored in' in log
+    assert 'the trials told so far are stored in' in log
+    assert 'interrupted again' in log or not any('tune: interrupted; ' in ln for ln in lines)
     told = sum(ln.startswith('[') and '/200] #' in ln for ln in lines)
     import optuna
     study = optuna.load_study(study_name='tune-cglp-gfore-tracking-nominal',
