@@ -93,6 +93,7 @@ from cglp_ros.nodes.common import (
     diagnostic_array,
     ERROR,
     LatencyStats,
+    log_safety_change,
     node_main,
     OK,
     raw_publisher,
@@ -209,6 +210,10 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self.state_label = 'unconfigured'
         self.command_collision = ''        # other publishers of the command topic, or ''
         self._exit_timer = None
+        #: Why recording stopped (the recorder's cglp/recording ERROR), or ''.
+        self.recording_fault = ''
+        self.recording_sub = self.create_subscription(
+            _msg('DiagnosticStatus'), T.RECORDING, self._on_recording, T.recording_qos())
         if p.autostart:
             if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
                 self.trigger_activate()
@@ -464,11 +469,15 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         while active (:func:`cglp_ros.params.check_update`).
         """
         from rcl_interfaces.msg import SetParametersResult
+        from lifecycle_msgs.msg import State
         current = self.p.as_dict()
-        new, reason = P.check_update(P.CONTROLLER, current, parameters,
-                                     configurable=self._configurable())
+        new, reason = P.check_update(
+            P.CONTROLLER, current, parameters, configurable=self._configurable(),
+            unconfigured=self._state_machine.current_state[0] == State.PRIMARY_STATE_UNCONFIGURED)
         if reason:
+            self.get_logger().warning(f'parameter set refused: {reason}')
             return SetParametersResult(successful=False, reason=reason)
+        log_safety_change(self, current, new)
         changed = {name for name in new if current[name] != new[name]}
         loop = self.loop
         # a configured linear controller has no gamma to switch; the next configure uses it
@@ -636,6 +645,20 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             if cmd is not None:
                 self._publish(cmd)
 
+    def _on_recording(self, status) -> None:
+        """Take the recorder's state: an ERROR means this run is no longer recorded."""
+        if status.level != ERROR or self.recording_fault:
+            return
+        self.recording_fault = f'recording stopped ({status.name}: {status.message})'
+        stop = self.p.stop_on_recording_failure and self.active
+        self.get_logger().error(self.recording_fault + (
+            '; stopping the loop at 0 V (stop_on_recording_failure)' if stop else
+            '; the loop goes on unrecorded (stop_on_recording_failure is off)'))
+        if stop:
+            self.state_label = 'inactive'
+            self.trigger_deactivate()
+        self.publish_diagnostics()
+
     # ---------------------------------------------------------------- one controller per axis
     def check_command_collision(self) -> str:
         """
@@ -750,6 +773,8 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                 if not fault and loop.active and loop.waiting_for and samples == loop.samples:
                     level = WARN
                     message = f'active, waiting for {loop.waiting_for}'
+            if self.recording_fault:            # a recorded run that is no longer recorded
+                level, message = ERROR, f'{message}; {self.recording_fault}'
             self.check_command_collision()          # periodic: a controller that came later
         self._publish_status(DIAG_TASK, level, message, self.status_values())
 
@@ -767,8 +792,8 @@ def _msg(name: str):
     if name == 'JointState':
         from sensor_msgs.msg import JointState
         return JointState
-    from diagnostic_msgs.msg import DiagnosticArray
-    return DiagnosticArray
+    from diagnostic_msgs import msg
+    return getattr(msg, name)
 
 
 def main(argv=None) -> int:
