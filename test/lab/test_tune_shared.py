@@ -90,14 +90,17 @@ def _study_trials(storage: str, name: str):
 def test_two_processes_share_one_study(tmp_path):
     storage = f'journal:{tmp_path / "study.log"}'
     name = 'shared'
-    # enough trials that the first is still asking when the second has started up
+    # The first process stops when the study holds half the total, the second
+    # at the total; both count the trials in the storage, so the second runs at
+    # least half of them whatever the timing, and the first at least one (the
+    # second starts after its first told trial).
     total = 60
     env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     procs = []
     for worker in (0, 1):
         cmd = [sys.executable, '-m', 'cglp_ros.cli', 'tune', 'cglp-gfore', '--trials',
-               str(total), '--storage', storage, '--study', name, '--worker', str(worker),
+               str(total // 2 if worker == 0 else total), '--storage', storage, '--study', name, '--worker', str(worker),
                '--out', str(tmp_path / f'out{worker}'), '--json', *SMALL, '--duration', '2']
         procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       text=True, env=env))
