@@ -78,7 +78,7 @@ setup(
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
     ],
-    python_requires='>=3.10',
+    python_requires='>=3.11',   # numpy >= 2.4.6 (the tested lower bound) needs 3.11
     install_requires=INSTALL_REQUIRES,
     extras_require=EXTRAS_REQUIRE,
     zip_safe=True,

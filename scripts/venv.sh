@@ -32,12 +32,12 @@ python="${PYTHON:-python3}"
 uv_version=0.13.15
 
 if ! command -v "$python" > /dev/null; then
-  echo "cglp: no Python interpreter '$python' (set PYTHON= to a Python 3.10 or newer)" >&2
+  echo "cglp: no Python interpreter '$python' (set PYTHON= to a Python 3.11 or newer)" >&2
   exit 2
 fi
 pyver="$("$python" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
-if ! "$python" -c 'import sys; sys.exit(sys.version_info < (3, 10))'; then
-  echo "cglp: Python $pyver is too old: cglp needs Python 3.10 or newer (setup.py python_requires)" >&2
+if ! "$python" -c 'import sys; sys.exit(sys.version_info < (3, 11))'; then
+  echo "cglp: Python $pyver is too old: cglp needs Python 3.11 or newer (setup.py python_requires)" >&2
   exit 2
 fi
 
