@@ -100,7 +100,8 @@ def test_two_processes_share_one_study(tmp_path):
     procs = []
     for worker in (0, 1):
         cmd = [sys.executable, '-m', 'cglp_ros.cli', 'tune', 'cglp-gfore', '--trials',
-               str(total // 2 if worker == 0 else total), '--storage', storage, '--study', name, '--worker', str(worker),
+               str(total // 2 if worker == 0 else total), '--storage', storage,
+               '--study', name, '--worker', str(worker),
                '--out', str(tmp_path / f'out{worker}'), '--json', *SMALL, '--duration', '2']
         procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       text=True, env=env))
