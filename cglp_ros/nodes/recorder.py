@@ -926,7 +926,10 @@ class RecorderNode(Node):
             pass
 
     def destroy_node(self):
-        self.recorder.close()
+        # destroy, not only close: the subscriptions are raw rcl handles that
+        # destroy_node() does not know of, and a live one keeps taking every
+        # message of the next run in this process
+        self.recorder.destroy()
         return super().destroy_node()
 
 

@@ -343,6 +343,26 @@ def test_bag_recorder_in_process(tmp_path, ros_context):
     assert stamps == [(k + 10_000) * 1_000_000_000 // FS for k in range(50)]
 
 
+def test_a_destroyed_recorder_node_leaves_no_subscription(tmp_path, ros_context):
+    """
+    destroy_node() removes the recorder's raw rcl subscriptions from the graph.
+
+    A left-over one keeps taking every message published in the process: the
+    20 runs of one ``cglp experiment`` slowed from 3000 to 200 samples/s.
+    """
+    import rclpy
+    from rclpy.parameter import Parameter
+    from cglp_ros.nodes.recorder import RecorderNode
+    probe = rclpy.create_node('probe', context=ros_context)
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('bag_path', value=str(tmp_path / 'bag'))])
+    topic = '/' + T.ENCODER
+    _wait(lambda: probe.count_subscribers(topic) == 1, 10, 'the recorder on the graph')
+    rec.destroy_node()
+    _wait(lambda: probe.count_subscribers(topic) == 0, 10, 'no subscriber left')
+    probe.destroy_node()
+
+
 def test_types_outside_the_typestore_come_from_installed_msg_files():
     from cglp_ros.nodes.recorder import _register_installed, parse_topics, RecorderError
     from rosbags.typesys import get_typestore, Stores
