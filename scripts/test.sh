@@ -19,14 +19,17 @@
 # many tests wait on DDS discovery or on subprocesses, so two workers keep both
 # cores busy.  --dist loadfile keeps a module on one worker, so its
 # module-scoped fixtures (a whole lockstep experiment, say) are built once.
-# Each worker's tests take free ROS domains (test/conftest.py).  The 15
-# slowest tests are printed at the end.
+# Each worker's tests take free ROS domains (test/conftest.py); modules marked
+# slow go first.  The 15 slowest tests are printed at the end.
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/venv.sh"
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 workers="${CGLP_TEST_WORKERS:-2}"
 parallel=()
 [ "$workers" != 0 ] && parallel=(-n "$workers" --dist loadfile)
+# Compile the numba kernels once, in one process: otherwise, in a fresh clone,
+# every node subprocess of the first ROS tests compiles the same kernels at once.
+python -m cglp_ros.cli precompile
 set +e
 python -m pytest -ra -q -p no:cacheprovider "${parallel[@]}" --durations=15 test "$@"
 status=$?

@@ -84,9 +84,21 @@ def ros_context(ros_domain_id):
 
 
 def pytest_collection_modifyitems(config, items):
-    """Mark the tests that need ROS (``-m "not ros"`` runs the others)."""
+    """
+    Mark the tests that need ROS (``-m "not ros"`` runs the others); run the slow first.
+
+    pytest-xdist (``--dist loadfile``) hands out modules in collection order,
+    so modules marked ``slow`` (a minute or more), then the ROS ones, go first:
+    a long module that starts last leaves the other worker idle to the end.
+    """
     ros_dir = Path(__file__).resolve().parent / 'ros'
     for item in items:
         uses_ros = {'ros_context', 'ros_domain_id'} & set(getattr(item, 'fixturenames', ()))
         if uses_ros or ros_dir in Path(str(item.fspath)).resolve().parents:
             item.add_marker(pytest.mark.ros)
+
+    rank: dict = {}                          # a module's rank: its most urgent test's
+    for item in items:
+        r = 0 if item.get_closest_marker('slow') else 1 if item.get_closest_marker('ros') else 2
+        rank[item.fspath] = min(r, rank.get(item.fspath, 2))
+    items.sort(key=lambda item: rank[item.fspath])   # stable: modules stay whole, in order

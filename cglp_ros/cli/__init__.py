@@ -32,7 +32,7 @@ __all__ = ['CliError', 'OneLineParser', 'StdoutWriteError', 'build_parser', 'mai
 
 SUBCOMMANDS = ('df', 'design', 'stability', 'simulate', 'frf', 'trajectory',
                'experiment', 'analyze', 'bag', 'bench', 'identify', 'predict', 'tune',
-               'study_reset')
+               'study_reset', 'precompile')
 
 
 class OneLineParser(argparse.ArgumentParser):

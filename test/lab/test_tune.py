@@ -40,7 +40,7 @@ import pytest
 
 pytest.importorskip('optuna')   # cglp_ros.lab.tune imports it only when it tunes
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.timeout(300), pytest.mark.slow]
 
 CONFIG = T.TuneConfig('cglp-gfore', stage='nominal', duration=0.5, seeds=(0, 1),
                       heldout_seeds=(1000, 1001, 1002))

@@ -32,7 +32,7 @@ from stage_sim.physics import make_stage
 
 optuna = pytest.importorskip('optuna')
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.timeout(600), pytest.mark.slow]
 
 #: The seed's design point of each element (gamma 0.4, wr = wc, wf = 10 wc, the paper's rule).
 SEED_POINT = {'gamma': 0.4, 'wr_ratio': 1.0, 'wf_over_wr': 10.0, 'scale_rule': 'paper'}

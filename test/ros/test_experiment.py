@@ -21,6 +21,8 @@ import math
 from cglp_ros.cli import main
 import pytest
 
+pytestmark = pytest.mark.slow
+
 DURATION = 0.5
 
 

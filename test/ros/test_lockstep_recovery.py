@@ -41,7 +41,7 @@ import pytest
 
 pytest.importorskip('rclpy')   # the tests need it; the module imports it lazily
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.timeout(300), pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
 HANG_S = 90.0
 FS = 10000.0

@@ -36,7 +36,7 @@ from stage_sim.physics import make_stage
 
 pytest.importorskip('rclpy')
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.timeout(300), pytest.mark.slow]
 
 FS = 10e3
 

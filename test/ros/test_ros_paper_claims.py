@@ -26,6 +26,8 @@ import json
 from cglp_ros.cli import main
 import pytest
 
+pytestmark = pytest.mark.slow
+
 DURATION = 0.6
 
 
