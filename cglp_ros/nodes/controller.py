@@ -210,17 +210,10 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self.state_label = 'unconfigured'
         self.command_collision = ''        # other publishers of the command topic, or ''
         self._exit_timer = None
-        #: Why recording stopped (the recorder's cglp/recording ERROR, or its
-        #: liveliness lost: killed, paused or hung), or ''.
+        #: Why recording stopped (the recorder's cglp/recording ERROR), or ''.
         self.recording_fault = ''
-        self._recorder_lost_at = None     # monotonic time the recorder stopped answering
-        self.recorder_outages = 0         # times a recorder stopped answering
-        self.recorders_alive = 0          # recorders that DDS last saw alive
-        from rclpy.event_handler import SubscriptionEventCallbacks
         self.recording_sub = self.create_subscription(
-            _msg('DiagnosticStatus'), T.RECORDING, self._on_recording, T.recording_qos(),
-            event_callbacks=SubscriptionEventCallbacks(
-                liveliness=self._on_recorder_liveliness))
+            _msg('DiagnosticStatus'), T.RECORDING, self._on_recording, T.recording_qos())
         if p.autostart:
             if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
                 self.trigger_activate()
@@ -656,38 +649,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         """Take the recorder's state: an ERROR means this run is no longer recorded."""
         if status.level != ERROR or self.recording_fault:
             return
-        self._recording_failed(f'recording stopped ({status.name}: {status.message})')
-
-    def _on_recorder_liveliness(self, info) -> None:
-        """
-        Take a change of the recorders' liveliness: one stopped answering, or came back.
-
-        DDS reports it one lease (``topics.RECORDER_LEASE_S``) after the last
-        sign of life.  A recorder that stops in order only leaves the graph
-        (``alive_count`` drops, ``not_alive_count`` does not grow), so the end
-        of a launch raises nothing.  One that comes back after a pause records
-        again; its bag reports the samples it missed, so the fault clears
-        with a WARNING.
-        """
-        self.recorders_alive = info.alive_count
-        if info.not_alive_count_change > 0 and not self.recording_fault:
-            self._recorder_lost_at = time.monotonic()
-            self.recorder_outages += 1
-            self._recording_failed(
-                f'recording stopped (the recorder gave no sign of life for '
-                f'{T.RECORDER_LEASE_S:g} s on {T.RECORDING}: killed, paused or hung)')
-        elif info.alive_count_change > 0 and self._recorder_lost_at is not None:
-            gone = time.monotonic() - self._recorder_lost_at
-            self._recorder_lost_at = None
-            self.recording_fault = ''
-            self.get_logger().warning(
-                f'the recorder answers again after {gone:.1f} s; its bag reports the '
-                f'samples it missed')
-            self.publish_diagnostics()
-
-    def _recording_failed(self, why: str) -> None:
-        """Report that this run is no longer recorded; stop at 0 V if asked to."""
-        self.recording_fault = why
+        self.recording_fault = f'recording stopped ({status.name}: {status.message})'
         stop = self.p.stop_on_recording_failure and self.active
         self.get_logger().error(self.recording_fault + (
             '; stopping the loop at 0 V (stop_on_recording_failure)' if stop else
@@ -787,8 +749,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                 # participant sees them (the stage's and a recorder's), so that a
                 # peer can tell when the loop's outputs have listeners here
                 'command_subscribers': self.command_pub.get_subscription_count(),
-                'error_subscribers': self.error_pub.get_subscription_count(),
-                'recorder_outages': self.recorder_outages}
+                'error_subscribers': self.error_pub.get_subscription_count()}
         vals.update(loop.counts)
         self._window = (samples, resets, sat)
         return vals
