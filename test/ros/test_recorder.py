@@ -285,6 +285,15 @@ def test_sigkill_loses_only_the_open_file(tmp_path, ros_domain_id, publisher):
         assert a['complete'] and a['samples'] == in_closed and a['gaps'] == 0
         return
     assert open_file == [f'bag_{len(done)}.mcap']
+    from cglp_ros.bag.reindex import survey_file
+    if survey_file(bag / open_file[0]).complete:
+        # the kill fell between closing that file (its footer written) and listing it in
+        # metadata.yaml: reindex lists it, and the bag is whole again
+        assert cli.main(['bag', 'reindex', str(bag)]) == 0
+        assert _listed(bag) == [*done, open_file[0]]
+        a = cli_json(bag)
+        assert a['complete'] and a['gaps'] == 0 and a['samples'] >= in_closed
+        return
     msg = cli_json(bag, expect=2)
     assert 'truncated bag' in msg and f'bag_{len(done)}.mcap' in msg
     assert 'not listed in' in msg, msg
