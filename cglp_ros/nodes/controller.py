@@ -210,10 +210,17 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self.state_label = 'unconfigured'
         self.command_collision = ''        # other publishers of the command topic, or ''
         self._exit_timer = None
-        #: Why recording stopped (the recorder's cglp/recording ERROR), or ''.
+        #: Why recording stopped (the recorder's cglp/recording ERROR, or its
+        #: liveliness lost: killed, paused or hung), or ''.
         self.recording_fault = ''
+        self._recorder_lost_at = None     # monotonic time the recorder stopped answering
+        self.recorder_outages = 0         # times a recorder stopped answering
+        self.recorders_alive = 0          # recorders that DDS last saw alive
+        from rclpy.event_handler import SubscriptionEventCallbacks
         self.recording_sub = self.create_subscription(
-            _msg('DiagnosticStatus'), T.RECORDING, self._on_recording, T.recording_qos())
+            _msg('DiagnosticStatus'), T.RECORDING, self._on_recording, T.recording_qos(),
+            event_callbacks=SubscriptionEventCallbacks(
+                liveliness=self._on_recorder_liveliness))
         if p.autostart:
             if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
                 self.trigger_activate()
@@ -649,7 +656,57 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         """Take the recorder's state: an ERROR means this run is no longer recorded."""
         if status.level != ERROR or self.recording_fault:
             return
-        self.recording_fault = f'recording stopped ({status.name}: {status.message})'
+        self._recording_failed(f'recording stopped ({status.name}: {status.message})')
+
+    def _on_recorder_liveliness(self, info) -> None:
+        """
+        Take a change of the recorders' liveliness: one stopped answering, or came back.
+
+        DDS reports it one lease (``topics.RECORDER_LEASE_S``) after the last
+        sign of life.  A recorder that stops in order only leaves the graph
+        (``alive_count`` drops, ``not_alive_count`` does not grow), so the end
+        of a launch raises nothing.  One that comes back after a pause records
+        again; its bag reports the samples it missed, so the fault clears
+        with a WARNING.
+        """
+        self.recorders_alive = info.alive_count
+        if info.not_alive_count_change > 0 and not self._recorder_in_another_process():
+            # Fast DDS (eProsima/Fast-DDS#6306, open) expires the AUTOMATIC liveliness of
+            # a writer in the reader's own participant one lease after its last message,
+            # alive or not: an in-process recorder (bringup, cglp experiment) would be
+            # "lost" 1 s into every run.  The bringup watches that one directly.
+            return
+        if info.not_alive_count_change > 0 and not self.recording_fault:
+            self._recorder_lost_at = time.monotonic()
+            self.recorder_outages += 1
+            self._recording_failed(
+                f'recording stopped (the recorder gave no sign of life for '
+                f'{T.RECORDER_LEASE_S:g} s on {T.RECORDING}: killed, paused or hung)')
+        elif info.alive_count_change > 0 and self._recorder_lost_at is not None:
+            gone = time.monotonic() - self._recorder_lost_at
+            self._recorder_lost_at = None
+            self.recording_fault = ''
+            self.get_logger().warning(
+                f'the recorder answers again after {gone:.1f} s; its bag reports the '
+                f'samples it missed')
+            self.publish_diagnostics()
+
+    def _recorder_in_another_process(self) -> bool:
+        """Tell if a publisher of cglp/recording lives in another DDS participant than this node."""
+        def participant(info):
+            return bytes(info.endpoint_gid)[:12]          # the GUID prefix: one per participant
+        try:
+            # every node publishes /rosout: this node's entry names its participant
+            own = {participant(i) for i in self.get_publishers_info_by_topic('/rosout')
+                   if (i.node_name, i.node_namespace) == (self.get_name(), self.get_namespace())}
+            return any(participant(i) not in own
+                       for i in self.get_publishers_info_by_topic(T.RECORDING))
+        except Exception:  # noqa: BLE001 - node being destroyed
+            return False
+
+    def _recording_failed(self, why: str) -> None:
+        """Report that this run is no longer recorded; stop at 0 V if asked to."""
+        self.recording_fault = why
         stop = self.p.stop_on_recording_failure and self.active
         self.get_logger().error(self.recording_fault + (
             '; stopping the loop at 0 V (stop_on_recording_failure)' if stop else
@@ -749,7 +806,8 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                 # participant sees them (the stage's and a recorder's), so that a
                 # peer can tell when the loop's outputs have listeners here
                 'command_subscribers': self.command_pub.get_subscription_count(),
-                'error_subscribers': self.error_pub.get_subscription_count()}
+                'error_subscribers': self.error_pub.get_subscription_count(),
+                'recorder_outages': self.recorder_outages}
         vals.update(loop.counts)
         self._window = (samples, resets, sat)
         return vals

@@ -123,9 +123,26 @@ def data_qos():
                       durability=DurabilityPolicy.VOLATILE)
 
 
+#: The recorder's liveliness lease on ``cglp/recording``, s: a recorder that is
+#: killed, paused or hung is noticed by the controller this long after.
+RECORDER_LEASE_S = 1.0
+
+
 def recording_qos():
-    """Get the QoS of ``cglp/recording``: reliable, transient local, keep last 1 (a latch)."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    """
+    Get the QoS of ``cglp/recording``: reliable, transient local, keep last 1 (a latch).
+
+    Liveliness AUTOMATIC with a :data:`RECORDER_LEASE_S` lease: DDS itself
+    tells the subscribers when the recorder's process stops answering
+    (SIGKILL, SIGSTOP, a hang), which no status message it publishes could.
+    Publisher and subscriber must both use this profile (a subscriber's lease
+    may not be shorter than the publisher's).
+    """
+    from rclpy.duration import Duration
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                           ReliabilityPolicy)
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                       reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                      liveliness=LivelinessPolicy.AUTOMATIC,
+                      liveliness_lease_duration=Duration(seconds=RECORDER_LEASE_S))

@@ -347,3 +347,94 @@ def test_the_controller_and_bringup_see_that_recording_stopped(tmp_path, ros_dom
         assert res.u[-1] == 0.0
     else:
         assert res.samples == n and res.controller_state == 'active'
+
+
+def test_the_controller_sees_a_paused_killed_or_stopped_recorder(
+        tmp_path, ros_domain_id, ros_context):
+    """
+    The recorder's liveliness on cglp/recording: a pause or a SIGKILL is an ERROR within a lease.
+
+    A recorder that stops in order (SIGINT) only leaves the graph and raises
+    nothing; one that resumes after a pause clears the fault with a WARNING.
+    """
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from cglp_ros.nodes.controller import ControllerNode
+    ctrl = ControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('autostart', value=False), Parameter('diagnostics_period_s', value=3600.0)])
+    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    executor.add_node(ctrl)
+
+    def spin_until(cond, what, timeout=20.0):
+        _wait(lambda: executor.spin_once(timeout_sec=0.01) or cond(), timeout, what)
+    recs = []
+    try:
+        for stop in ('pause', signal.SIGINT, signal.SIGKILL):
+            rec = Recorder(tmp_path / f'bag_{len(recs)}', ros_domain_id)
+            recs.append(rec)
+            # alive, not only matched: a writer never seen alive cannot be lost
+            spin_until(lambda: ctrl.recording_sub.get_publisher_count() == 1
+                       and ctrl.recorders_alive == 1, 'the recorder alive on cglp/recording')
+            outages = ctrl.recorder_outages
+            if stop == 'pause':
+                rec.proc.send_signal(signal.SIGSTOP)
+                spin_until(lambda: 'no sign of life' in ctrl.recording_fault, 'a lost recorder')
+                rec.proc.send_signal(signal.SIGCONT)
+                spin_until(lambda: not ctrl.recording_fault, 'the recorder back')
+                assert ctrl.recorder_outages == outages + 1
+                assert rec.stop(signal.SIGINT) == 0, rec.log
+            elif stop == signal.SIGKILL:
+                rec.kill()
+                spin_until(lambda: 'no sign of life' in ctrl.recording_fault, 'a killed recorder')
+                assert ctrl.recorder_outages == outages + 1
+                break              # DDS forgets a killed process only after its lease (20 s)
+            else:
+                assert rec.stop(signal.SIGINT) == 0, rec.log
+                spin_until(lambda: ctrl.recording_sub.get_publisher_count() == 0,
+                           'the recorder gone from the graph')
+                # two leases more: nothing may arrive late either
+                deadline = time.monotonic() + 2 * T.RECORDER_LEASE_S
+                spin_until(lambda: time.monotonic() > deadline, 'two leases')
+                assert ctrl.recording_fault == '' and ctrl.recorder_outages == outages
+            spin_until(lambda: ctrl.recording_sub.get_publisher_count() == 0,
+                       'the recorder gone', timeout=60.0)
+    finally:
+        for rec in recs:
+            if rec.proc.poll() is None:
+                rec.proc.send_signal(signal.SIGCONT)
+            rec.kill()
+        executor.shutdown()
+        ctrl.destroy_node()
+
+
+def test_an_in_process_recorder_is_never_lost(tmp_path, ros_context):
+    """
+    A recorder in the controller's own process (bringup) raises no liveliness fault.
+
+    Fast DDS expires a same-participant writer one lease after its last message
+    (eProsima/Fast-DDS#6306); without the guard every in-process run stopped 1 s in.
+    """
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from cglp_ros.nodes.controller import ControllerNode
+    from cglp_ros.nodes.recorder import RecorderNode
+    ctrl = ControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('autostart', value=False), Parameter('diagnostics_period_s', value=3600.0)])
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('bag_path', value=str(tmp_path / 'bag'))])
+    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    executor.add_node(ctrl)
+    executor.add_node(rec)
+    try:
+        _wait(lambda: executor.spin_once(timeout_sec=0.01) or ctrl.recorders_alive == 1, 20,
+              'the in-process recorder alive')
+        deadline = time.monotonic() + 3 * T.RECORDER_LEASE_S
+        _wait(lambda: executor.spin_once(timeout_sec=0.01) or time.monotonic() > deadline, 10,
+              'three leases')
+        assert ctrl.recording_fault == '' and ctrl.recorder_outages == 0
+    finally:
+        executor.shutdown()
+        rec.destroy_node()
+        ctrl.destroy_node()
