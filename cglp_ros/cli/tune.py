@@ -309,6 +309,8 @@ def _run_and_report(args, config, evaluator, storage, study_name, out, log, said
         print(f'cglp tune: interrupted; {len(result.evaluations)} trials are stored in '
               f'{storage}: run the same command to resume', file=log, flush=True)
         said.append(True)
+        if result.interrupted_again:          # held while the first one's trials were told
+            raise KeyboardInterrupt
     print('cglp tune: the gamma sweep, held-out seeds and the other stage ...', file=log,
           flush=True)
     sweep = T.sweep_evaluations(evaluator)

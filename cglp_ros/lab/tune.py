@@ -794,6 +794,65 @@ class TuneResult:
     best: Evaluation | None
     new_trials: int
     interrupted: bool = False
+    #: A second Ctrl-C came while the first one's trials were being told.
+    interrupted_again: bool = False
+
+
+class _HeldInterrupts:
+    """
+    Hold Ctrl-C while the study's storage is written; deliver it while trials evaluate.
+
+    A KeyboardInterrupt raised inside a database call surfaces as the
+    storage's own error (sqlite's "database is locked": the heartbeat thread
+    holds the write lock), a traceback instead of a stored study.  So SIGINT
+    only raises inside :meth:`deliverable` (the wait for the evaluations);
+    elsewhere it is noted and raised by the next :meth:`check`.  Only in the
+    main thread, and only over Python's default handler.
+    """
+
+    def __init__(self):
+        self.pending = 0              # Ctrl-Cs noted and not yet raised
+        self._now = False
+        self._old = None
+
+    def __enter__(self):
+        import signal
+        import threading
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+            self._old = signal.signal(signal.SIGINT, self._on_sigint)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
+
+    def _on_sigint(self, signum, frame):
+        if self._now:
+            raise KeyboardInterrupt
+        self.pending += 1
+
+    def check(self) -> None:
+        """Raise a noted Ctrl-C now (between storage calls)."""
+        if self.pending:
+            self.pending -= 1
+            raise KeyboardInterrupt
+
+    def deliverable(self):
+        """Return a context in which Ctrl-C raises at once (no storage call inside)."""
+        import contextlib
+
+        @contextlib.contextmanager
+        def now():
+            self.check()
+            self._now = True
+            try:
+                yield
+            finally:
+                self._now = False
+        return now()
 
 
 def _finished(study) -> int:
@@ -929,6 +988,7 @@ def run_study(config: TuneConfig, trials: int, seed: int = 0, storage: str | Non
     new, interrupted = 0, False
     pool = ThreadPoolExecutor(max(1, min(int(workers), int(batch))))
     heart = _Heartbeat(study, heartbeat_s)
+    held = _HeldInterrupts().__enter__()
     try:
         while True:
             # the study's own count: other processes add to it as well
@@ -937,6 +997,7 @@ def run_study(config: TuneConfig, trials: int, seed: int = 0, storage: str | Non
                 break
             asked = []
             try:
+                held.check()
                 for _ in range(min(int(batch), remaining)):
                     trial = study.ask()
                     trial.set_user_attr('worker', int(worker))
@@ -947,7 +1008,8 @@ def run_study(config: TuneConfig, trials: int, seed: int = 0, storage: str | Non
                 best_predicted = best.predicted_cost if best is not None else math.nan
                 futures = [pool.submit(evaluator.evaluate, params, best_predicted)
                            for _, params in asked]
-                results = [f.result() for f in futures]
+                with held.deliverable():
+                    results = [f.result() for f in futures]
             except (KeyboardInterrupt, ParameterError) as exc:
                 heart.beat([])
                 for trial, _ in asked:
@@ -968,9 +1030,10 @@ def run_study(config: TuneConfig, trials: int, seed: int = 0, storage: str | Non
     finally:
         heart.close()
         pool.shutdown(wait=not interrupted, cancel_futures=True)
+        held.__exit__(None, None, None)
     evaluations = stored_evaluations(study)
     return TuneResult(study_name, storage, evaluations, best_feasible(evaluations), new,
-                      interrupted)
+                      interrupted or bool(held.pending), interrupted and bool(held.pending))
 
 
 # ----------------------------------------------------------------- analysis

@@ -251,3 +251,37 @@ def test_an_experiment_plan_runs_the_design_file_beside_the_linear_pid(tmp_path)
     assert plan.config()['design_file'] == path
     designs, rows, _, _ = design_all(plan)
     assert designs[1] == design and rows[1]['verdict'] in ('certified', 'not_certified')
+
+
+def test_ctrl_c_inside_a_storage_call_is_held_until_the_call_ends(tmp_path, monkeypatch):
+    """
+    SIGINT while the study's sqlite storage is being written: the call ends, then the run.
+
+    Raised inside the database call, it surfaced as sqlite's "database is locked"
+    (a traceback, seen in CI) instead of an interrupted, stored study.
+    """
+    import os
+    import signal
+    real = T._fail_stale
+    calls = {'n': 0}
+
+    def interrupting(study, *args):
+        calls['n'] += 1
+        if calls['n'] == 3:                       # the second trial's stale check
+            os.kill(os.getpid(), signal.SIGINT)   # delivered in the middle of the call
+            real(study, *args)
+            calls['ended'] = True                 # the call still ran to its end
+            return None
+        return real(study, *args)
+    monkeypatch.setattr(T, '_fail_stale', interrupting)
+    config = T.TuneConfig('cglp-gfore', stage='nominal', duration=0.5, seeds=(0,),
+                          heldout_seeds=(1,))
+    url = f'sqlite:///{tmp_path / "study.db"}'
+    result = T.run_study(config, 10, seed=0, storage=url, batch=1, workers=1)
+    assert calls.get('ended') and result.interrupted and not result.interrupted_again
+    assert result.new_trials == 1 and len(result.evaluations) == 1    # the first, stored
+    import optuna
+    study = optuna.load_study(study_name=result.study_name, storage=url)
+    states = [t.state.name for t in study.get_trials()]
+    assert states == ['COMPLETE', 'FAIL'], states                        # the asked one failed
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
