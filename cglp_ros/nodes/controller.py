@@ -692,7 +692,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
             self.publish_diagnostics()
 
     def _recorder_in_another_process(self) -> bool:
-        """Tell if a publisher of cglp/recording lives in another DDS participant than this node."""
+        """Tell if a publisher of cglp/recording lives in a DDS participant not this node's."""
         def participant(info):
             return bytes(info.endpoint_gid)[:12]          # the GUID prefix: one per participant
         try:
