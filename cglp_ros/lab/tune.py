@@ -95,6 +95,7 @@ Sharing one study (:func:`make_storage`)
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
+import contextlib
 import dataclasses
 from dataclasses import dataclass, field
 import math
@@ -840,19 +841,15 @@ class _HeldInterrupts:
             self.pending -= 1
             raise KeyboardInterrupt
 
+    @contextlib.contextmanager
     def deliverable(self):
-        """Return a context in which Ctrl-C raises at once (no storage call inside)."""
-        import contextlib
-
-        @contextlib.contextmanager
-        def now():
-            self.check()
-            self._now = True
-            try:
-                yield
-            finally:
-                self._now = False
-        return now()
+        """Let Ctrl-C raise at once inside this context (no storage call may be in it)."""
+        self.check()
+        self._now = True
+        try:
+            yield
+        finally:
+            self._now = False
 
 
 def _finished(study) -> int:
