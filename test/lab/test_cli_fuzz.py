@@ -63,13 +63,14 @@ def test_size_limits_are_stated(capsys):
 
 
 def _numeric_flags(command: str) -> list[str]:
-    from cglp_ros.cli.common import output_dir, output_file
+    from cglp_ros.cli.common import output_dir, output_file, plot_path
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    # output paths take any text (a file called nan.png is fine): not numeric flags
+    # output paths take any text (a file called nan.png is fine): not numeric flags, and
+    # fuzzing them wrote files such as -1775.png into the working directory
     return sorted(a.option_strings[-1] for a in sub.choices[command]._actions
                   if a.option_strings and a.type is not None and a.choices is None
-                  and a.type not in (output_file, output_dir))
+                  and a.type not in (output_file, output_dir, plot_path))
 
 
 BASE = {
