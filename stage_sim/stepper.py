@@ -85,6 +85,7 @@ import math
 from typing import Callable, NamedTuple
 
 from cglp_core.errors import ParameterError
+from cglp_core.runtime.own_pause import OwnPause, TRANSPORT_REPAIR_S
 
 __all__ = ['StageStepper', 'StepperConfig', 'Sample', 'StageEvent', 'COUNTERS', 'OK', 'WARN',
            'ERROR', 'STARTUP_GRACE_S']
@@ -148,6 +149,10 @@ class StepperConfig:
         Lockstep: y_k is sent again after this long without u_k, s, in (0, 60].
     lockstep_stall_timeout_s : float
         Lockstep: no u_k for this long is a controller stall (an ERROR), s, in (0, 3600].
+    pause_repair_s : float
+        Lockstep: after this process's own pause, the stall limit is this much
+        longer until a command comes, s, in [0, 3600]
+        (:mod:`cglp_core.runtime.own_pause`).
 
     """
 
@@ -158,6 +163,7 @@ class StepperConfig:
     initial_position: float = 0.0
     resend_period_s: float = 0.1
     lockstep_stall_timeout_s: float = 1.0
+    pause_repair_s: float = TRANSPORT_REPAIR_S
 
     def __post_init__(self):
         fs = self.fs
@@ -176,6 +182,9 @@ class StepperConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 < v <= hi:
                 raise ParameterError(f'{name} must be a number in (0, {hi:g}] s, got {v!r}')
+        v = self.pause_repair_s
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 3600.0:
+            raise ParameterError(f'pause_repair_s must be a number in [0, 3600] s, got {v!r}')
         object.__setattr__(self, 'fs', float(fs))
         object.__setattr__(self, 'realtime', bool(self.realtime))
 
@@ -247,7 +256,7 @@ class StageStepper:
         self.run = str(run)
         self._t_wait = 0.0                      # lockstep: y_k went out (first time)
         self._t_sent = 0.0                      # lockstep: y_k went out (last time)
-        self._t_check: float | None = None      # the previous check() call
+        self._own_pause = OwnPause(config.pause_repair_s)
         stage.reset(config.initial_position)
         self.y = stage.measure()
 
@@ -362,17 +371,18 @@ class StageStepper:
         controller stall: one ERROR naming the controller (``controller_present``:
         whether anything publishes commands), an OK when commands come again.
         A call more than ``max_gap`` s after the previous one means this
-        process did not run (paused, starved): the wait starts afresh, so a
-        paused stage does not blame the controller when it resumes.
+        process did not run (paused, starved): the wait starts afresh, with
+        ``pause_repair_s`` more until a command comes
+        (:mod:`cglp_core.runtime.own_pause`), so a paused stage does not
+        blame the controller when it resumes.
         """
-        last_check, self._t_check = self._t_check, t
         if self.realtime or not self.started or self.finished:
+            self._own_pause.check(t, max_gap, self._t_wait)
             return None
-        if max_gap is not None and last_check is not None and t - last_check > max_gap:
-            self._t_wait = max(self._t_wait, t)          # wait afresh from the resume
+        self._t_wait, allowance = self._own_pause.check(t, max_gap, self._t_wait)
         waited = t - self._t_wait
         c = self.config
-        limit = c.lockstep_stall_timeout_s
+        limit = c.lockstep_stall_timeout_s + allowance
         if not self._exchanged:
             if waited > limit and not self._waiting_reported:
                 self._waiting_reported = True

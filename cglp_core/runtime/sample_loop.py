@@ -104,7 +104,8 @@ Faults
     stamped k could overtake a resent u_k; the loop waits, and the run goes
     on unchanged when the input comes.  No stall is reported before the first
     sample of the configuration closed, nor for the time the calling process
-    itself did not run (``max_gap``).  A faulted sample gets
+    itself did not run (``max_gap``) and the transport's repair after it
+    (``pause_repair_s``).  A faulted sample gets
     its 0 V command and no error sample (``Command.e is None``); the counter
     ``faulted_samples`` tells a short error record apart from a divergence.
     Divergence (:class:`~cglp_core.runtime.divergence.DivergenceMonitor`):
@@ -149,6 +150,7 @@ from typing import Callable, NamedTuple
 
 from cglp_core.errors import ParameterError
 from cglp_core.runtime.divergence import divergence_message, DivergenceMonitor
+from cglp_core.runtime.own_pause import OwnPause, TRANSPORT_REPAIR_S
 import numpy as np
 
 __all__ = ['SampleLoop', 'LoopConfig', 'Command', 'Event', 'MeasurementNoise',
@@ -287,6 +289,10 @@ class LoopConfig:
         References kept when pruning the buffer, >= 1.
     restart_gap_s : float
         Quiet time after which sample 0 is a stage restart, s, in (0, 3600].
+    pause_repair_s : float
+        After this process's own pause, the stall limit is this much longer
+        until input comes, s, in [0, 3600]: the transport's repair of what
+        overflowed while paused (:mod:`cglp_core.runtime.own_pause`).
 
     """
 
@@ -304,6 +310,7 @@ class LoopConfig:
     follow_jumps: bool | None = None
     reference_capacity: int = 1000
     restart_gap_s: float = 0.1
+    pause_repair_s: float = TRANSPORT_REPAIR_S
 
     def __post_init__(self):
         put = object.__setattr__
@@ -332,6 +339,8 @@ class LoopConfig:
                                                  1, 2 ** 31))
         put(self, 'restart_gap_s', _number(self.restart_gap_s, 'restart_gap_s', 0.0, 3600.0,
                                            lo_open=True, unit='s'))
+        put(self, 'pause_repair_s', _number(self.pause_repair_s, 'pause_repair_s', 0.0,
+                                            3600.0, unit='s'))
 
 
 class MeasurementNoise:
@@ -459,6 +468,7 @@ class SampleLoop:
         self._window = config.window
         self._prune_at = 2 * config.reference_capacity
         self._restart_gap_s = config.restart_gap_s
+        self._own_pause = OwnPause(config.pause_repair_s)
         self._k_max = max_sample_index(config.fs)
         if config.n_samples:
             self._k_max = min(self._k_max, config.n_samples - 1)
@@ -512,7 +522,6 @@ class SampleLoop:
         self._candidate: tuple[str, int] | None = None   # (run, k) seen once, unconfirmed
         self._retired: list[str] = []            # runs the loop left (their stage is gone)
         self._last_cmd: Command | None = None     # the command of k_done (lockstep resend)
-        self._t_check: float | None = None       # the previous check_stall call
         self._reported_foreign: set[str] = set()
         # The first exchange is a round trip: a sample closed (u_k sent) and then
         # a later sample from the stage, which stepped on it.  Before that, a
@@ -547,7 +556,7 @@ class SampleLoop:
         self.pending = None
         self._jump = []
         self._t_input = t
-        self._t_check = None
+        self._own_pause.reset()
         if start is not None and start.run and start.k <= self.k_done:
             # a run-tagged stage sent the sample the loop consumed already again (a run
             # switch while inactive was handled when it came): its command was lost
@@ -946,19 +955,18 @@ class SampleLoop:
         ``max_gap`` (s; the caller's period with a margin) after the previous
         one means this process did not run (paused, starved): what came
         meanwhile is still queued or being repaired by the transport, so the
-        wait starts afresh and a paused controller does not blame its peers
-        when it resumes.  Lockstep: a missing reference is
+        wait starts afresh, with ``pause_repair_s`` more until input comes,
+        and a paused controller does not blame its peers when it resumes
+        (:mod:`cglp_core.runtime.own_pause`).  Lockstep: a missing reference is
         reported and waited for (no command: the stage waits too, and the run
         goes on unchanged when the reference comes); realtime: 0 V for that
         sample.
         """
-        last_check, self._t_check = self._t_check, t
+        self._t_input, allowance = self._own_pause.check(t, max_gap, self._t_input)
         if not self.active or not self._exchanged:
             return None
-        if max_gap is not None and last_check is not None and t - last_check > max_gap:
-            self._t_input = max(self._t_input, t)         # wait afresh from the resume
         waited = t - self._t_input
-        if waited <= self.config.stall_timeout_s:
+        if waited <= self.config.stall_timeout_s + allowance:
             return None
         if self.pending is not None:
             if self.lockstep:

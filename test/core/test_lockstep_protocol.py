@@ -30,6 +30,7 @@ from collections import deque
 
 from cglp_core.design import design_from_params
 from cglp_core.runtime.controller import RuntimeController
+from cglp_core.runtime.own_pause import TRANSPORT_REPAIR_S
 from cglp_core.runtime.reference_server import ReferenceServer
 from cglp_core.runtime.sample_loop import ERROR, LoopConfig, OK, SampleLoop, WARN
 from cglp_core.sim.experiment import ExperimentConfig
@@ -267,10 +268,14 @@ def test_an_own_pause_blames_no_peer():
     assert st.check(net.t, max_gap=2 * TICK) is not None    # y_k sent again at once
     assert lp.check_stall(net.t, max_gap=2 * TICK) is None
     assert st.counts['command_stalls'] == 0 and lp.counts['stalls'] == 0
-    # but a stage that runs and gets no command does report, after the limit
-    net.t += TIMEOUT + TICK
-    st.check(net.t - TIMEOUT, max_gap=2 * TICK)
-    for j in range(1, 30):
-        st.check(net.t - TIMEOUT + j * TICK, max_gap=2 * TICK)
+    # but a stage that runs on and gets no command does report: after the limit
+    # plus the transport's repair time (what came while it stood may be held back)
+    t_resume = net.t
+    n_limit = round((TIMEOUT + TRANSPORT_REPAIR_S) / TICK)
+    for j in range(1, n_limit):
+        st.check(t_resume + j * TICK, max_gap=2 * TICK)
+    assert st.counts['command_stalls'] == 0
+    for j in range(n_limit, n_limit + 3):
+        st.check(t_resume + j * TICK, max_gap=2 * TICK)
     assert st.counts['command_stalls'] == 1
     assert 'controller stalled' in net.messages(ERROR)[-1]

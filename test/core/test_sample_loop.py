@@ -150,6 +150,7 @@ def offline(rc, r, ff, start, stop, st, skip=(), events=None):
     ('window', 0, r'window must be an integer in \[1,'),
     ('n_samples', -1, r'n_samples must be an integer in \[0,'),
     ('restart_gap_s', math.nan, r'restart_gap_s must be a number'),
+    ('pause_repair_s', -0.1, r'pause_repair_s must be a number in \[0, 3600\] s'),
 ])
 def test_bad_config_names_the_parameter_and_its_range(name, value, match):
     with pytest.raises(ParameterError, match=match):
@@ -997,6 +998,58 @@ def test_no_stall_before_the_first_round_trip():
     assert loop.on_measurement(1, 0.0, 101 * timeout).k == 1  # the round trip
     loop.check_stall(103 * timeout)
     assert loop.counts['stalls'] == 1 and 'stage stalled' in loop.fault
+
+
+@pytest.mark.parametrize('lockstep', [True, False])
+def test_after_an_own_pause_a_stall_waits_for_the_transport_repair(lockstep):
+    """
+    A resumed controller waits stall_timeout_s + pause_repair_s before it blames the stage.
+
+    While a reader is paused its queue overflows; the reliable topic then holds
+    the stage's resends back until the writer's next heartbeat (Fast DDS: 3 s),
+    so a silence that long after resuming is the transport, not the stage.
+    Input after the resume ends the allowance: the next silence is a stall after
+    stall_timeout_s again.  Without a pause the limit is stall_timeout_s.
+    """
+    timeout, repair, period = 0.1, 0.5, 1e-3
+    max_gap = 10 * period                        # what the caller calls a pause
+    r, ff = tracking()
+    d = Driver(stall_timeout_s=timeout, pause_repair_s=repair, lockstep=lockstep,
+               stall_samples=1e6)
+    st = plant(r[0])
+    d.run(r, ff, 0, 50, st)
+
+    def silence(t0, t1):
+        """check_stall every period over [t0, t1); the stalls counted."""
+        for t in np.arange(t0, t1, period):
+            d.loop.check_stall(t, max_gap=max_gap)
+        return d.loop.counts['stalls']
+
+    d.loop.check_stall(d.t, max_gap=max_gap)     # the last check before the pause
+    t_resume = d.t + 10.0                        # the process stood for 10 s
+    limit = timeout + repair
+    assert silence(t_resume, t_resume + limit - 2 * period) == 0
+    assert silence(t_resume + limit - 2 * period, t_resume + limit + 3 * period) == 1
+    assert 'stage stalled' in d.messages(ERROR)[-1]
+
+    d.t = t_resume + limit + 3 * period         # input again: recovered
+    d.run(r, ff, 50, 60, st)
+    assert 'recovered at sample 50' in d.messages(OK)[-1]
+    assert silence(d.t, d.t + timeout - 2 * period) == 1      # no pause since: the plain limit
+    assert silence(d.t + timeout - 2 * period, d.t + timeout + 3 * period) == 2
+
+
+def test_pause_repair_s_zero_restores_the_plain_limit_after_a_pause():
+    r, ff = tracking()
+    d = Driver(stall_timeout_s=0.1, pause_repair_s=0.0)
+    d.run(r, ff, 0, 50, plant(r[0]))
+    d.loop.check_stall(d.t, max_gap=0.01)
+    t_resume = d.t + 10.0
+    for t in np.arange(t_resume, t_resume + 0.098, 0.005):
+        assert d.loop.check_stall(t, max_gap=0.01) is None
+    assert d.loop.counts['stalls'] == 0
+    d.loop.check_stall(t_resume + 0.102, max_gap=0.01)
+    assert d.loop.counts['stalls'] == 1
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
