@@ -202,6 +202,54 @@ def as_state_space(block):
     return sys
 
 
+def _scaled(sys, gain: float, side: str):
+    """``sys`` with ``gain`` at its input (B, D) or its output (C, D); the states stay."""
+    import control
+    if side == 'input':
+        return control.ss(sys.A, sys.B * gain, sys.C, sys.D * gain)
+    return control.ss(sys.A, sys.B, sys.C * gain, sys.D * gain)
+
+
+def _fold_static_gains(reset_element, blocks, integrator_block):
+    """
+    Fold memoryless blocks (gains) into their neighbours; the states are unchanged.
+
+    python-control builds a memoryless StateSpace by setting ``ndarray.shape``,
+    which NumPy 2.5 deprecates, and a gain has no state to keep anyway.  A gain
+    goes into the input of the next dynamic block (whose state then sees what it
+    saw behind the gain), else into the output of the one before it, else into
+    the reset element's output.  ``integrator_block`` is renumbered.
+    """
+    dynamic, pending, index = [], 1.0, {}
+    for i, block in enumerate(blocks):
+        if isinstance(block, numbers.Real):
+            if not np.isfinite(block):
+                raise ParameterError(f'a scalar gain block must be finite, got {block}')
+            gain = float(block)
+        else:
+            sys = as_state_space(block)
+            if sys.nstates:
+                if pending != 1.0:
+                    sys = _scaled(sys, pending, 'input')
+                index[i] = len(dynamic)
+                dynamic.append(sys)
+                pending = 1.0
+                continue
+            gain = float(np.asarray(sys.D)[0, 0])
+        if i == integrator_block:
+            raise ParameterError(f'integrator_block {i} is a static gain, not an integrator')
+        pending *= gain
+    if pending != 1.0:
+        if dynamic:
+            dynamic[-1] = _scaled(dynamic[-1], pending, 'output')
+        else:
+            r = reset_element
+            reset_element = ResetSystem(r.A, r.B, r.C * pending, r.D * pending, r.A_rho, r.name)
+    if integrator_block is not None and integrator_block >= 0:
+        integrator_block = index[integrator_block]
+    return reset_element, tuple(dynamic), integrator_block
+
+
 @dataclass(frozen=True)
 class ResetController:
     """
@@ -233,10 +281,12 @@ class ResetController:
                  name: str = 'reset controller', integrator_block: int | None = None):
         if not isinstance(reset_element, ResetSystem):
             raise ParameterError('reset_element must be a ResetSystem')
-        blocks = tuple(as_state_space(b) for b in linear_blocks)
-        if integrator_block is not None and not -1 <= integrator_block < len(blocks):
+        linear_blocks = tuple(linear_blocks)
+        if integrator_block is not None and not -1 <= integrator_block < len(linear_blocks):
             raise ParameterError(f'integrator_block must be None, -1 or a block index '
-                                 f'in [0, {len(blocks) - 1}], got {integrator_block}')
+                                 f'in [0, {len(linear_blocks) - 1}], got {integrator_block}')
+        reset_element, blocks, integrator_block = _fold_static_gains(
+            reset_element, linear_blocks, integrator_block)
         object.__setattr__(self, 'reset_element', reset_element)
         object.__setattr__(self, 'linear_blocks', blocks)
         object.__setattr__(self, 'name', str(name))
@@ -270,6 +320,8 @@ class ResetController:
     def as_reset_system(self) -> ResetSystem:
         """Flatten into one reset system with state ``[x_reset; x_linear]``."""
         r = self.reset_element
+        if not self.linear_blocks:
+            return ResetSystem(r.A, r.B, r.C, r.D, r.A_rho, self.name)
         tail = self.linear_tail()
         At, Bt, Ct, Dt = (np.asarray(m, dtype=float) for m in (tail.A, tail.B, tail.C, tail.D))
         nr, nt = r.n_states, At.shape[0]

@@ -55,6 +55,7 @@ import math
 import signal
 import sys
 import time
+import weakref
 
 from cglp_core.errors import ParameterError
 import numpy as np
@@ -63,7 +64,8 @@ __all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array'
            'status_name', 'hardware_id', 'make_executor',
            'StopFlag', 'ros_process', 'spin_until', 'one_line_error', 'node_main',
            'stop_processes', 'first', 'TransitionGuard', 'StartGate',
-           'checked_parameters_callback', 'recording_status_publisher', 'discovery_warning',
+           'checked_parameters_callback', 'recording_status_publisher', 'forget_recorder',
+           'recorder_in_context', 'discovery_warning',
            'warn_if_discovery_open', 'parameter_callers', 'log_safety_change', 'SECURITY_DOC']
 
 
@@ -184,12 +186,37 @@ def _fmt(v) -> str:
     return str(v)
 
 
+#: The nodes of this process that publish cglp/recording (recorders), until destroyed.
+_RECORDERS_HERE: weakref.WeakSet = weakref.WeakSet()
+
+
 def recording_status_publisher(node):
-    """Create the recorder's ``cglp/recording`` publisher (QoS: ``topics.recording_qos``)."""
+    """
+    Create the recorder's ``cglp/recording`` publisher (QoS: ``topics.recording_qos``).
+
+    ``node`` counts for :func:`recorder_in_context` until :func:`forget_recorder`.
+    """
     from diagnostic_msgs.msg import DiagnosticStatus
 
     from cglp_ros.wire import topics as T
-    return node.create_publisher(DiagnosticStatus, T.RECORDING, T.recording_qos())
+    pub = node.create_publisher(DiagnosticStatus, T.RECORDING, T.recording_qos())
+    _RECORDERS_HERE.add(node)
+    return pub
+
+
+def forget_recorder(node) -> None:
+    """Say that ``node`` publishes cglp/recording no more (it is being destroyed)."""
+    _RECORDERS_HERE.discard(node)
+
+
+def recorder_in_context(context) -> bool:
+    """
+    Tell if a recorder of this process runs in ``context``, i.e. in its DDS participant.
+
+    One rclpy context is one DDS participant; known here, not looked up in the
+    ROS graph, whose discovery of one's own endpoints lags on a loaded machine.
+    """
+    return any(n.context is context for n in list(_RECORDERS_HERE))
 
 
 #: Where the README explains what a peer on the ROS domain can do and how SROS2 stops it.

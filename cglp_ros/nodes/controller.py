@@ -97,6 +97,7 @@ from cglp_ros.nodes.common import (
     node_main,
     OK,
     raw_publisher,
+    recorder_in_context,
     TransitionGuard,
     WARN,
 )
@@ -670,11 +671,13 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         with a WARNING.
         """
         self.recorders_alive = info.alive_count
-        if info.not_alive_count_change > 0 and not self._recorder_in_another_process():
+        if info.not_alive_count_change > 0 and recorder_in_context(self.context):
             # Fast DDS (eProsima/Fast-DDS#6306, open) expires the AUTOMATIC liveliness of
             # a writer in the reader's own participant one lease after its last message,
             # alive or not: an in-process recorder (bringup, cglp experiment) would be
-            # "lost" 1 s into every run.  The bringup watches that one directly.
+            # "lost" 1 s into every run.  The bringup watches that one directly.  (With
+            # a second recorder in another process beside it, that one's loss goes
+            # unnoticed here: DDS does not say whose liveliness changed.)
             return
         if info.not_alive_count_change > 0 and not self.recording_fault:
             self._recorder_lost_at = time.monotonic()
@@ -690,19 +693,6 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                 f'the recorder answers again after {gone:.1f} s; its bag reports the '
                 f'samples it missed')
             self.publish_diagnostics()
-
-    def _recorder_in_another_process(self) -> bool:
-        """Tell if a publisher of cglp/recording lives in a DDS participant not this node's."""
-        def participant(info):
-            return bytes(info.endpoint_gid)[:12]          # the GUID prefix: one per participant
-        try:
-            # every node publishes /rosout: this node's entry names its participant
-            own = {participant(i) for i in self.get_publishers_info_by_topic('/rosout')
-                   if (i.node_name, i.node_namespace) == (self.get_name(), self.get_namespace())}
-            return any(participant(i) not in own
-                       for i in self.get_publishers_info_by_topic(T.RECORDING))
-        except Exception:  # noqa: BLE001 - node being destroyed
-            return False
 
     def _recording_failed(self, why: str) -> None:
         """Report that this run is no longer recorded; stop at 0 V if asked to."""

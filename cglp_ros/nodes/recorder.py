@@ -929,6 +929,8 @@ class RecorderNode(Node):
         # destroy, not only close: the subscriptions are raw rcl handles that
         # destroy_node() does not know of, and a live one keeps taking every
         # message of the next run in this process
+        from cglp_ros.nodes.common import forget_recorder
+        forget_recorder(self)
         self.recorder.destroy()
         return super().destroy_node()
 

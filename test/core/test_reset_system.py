@@ -121,6 +121,42 @@ def test_series_accepts_python_control_and_scipy_blocks():
     np.testing.assert_allclose(describing_function(flat, w), expected, rtol=1e-8)
 
 
+def test_gains_fold_into_their_neighbours_and_leave_the_states_as_they_were():
+    """
+    Memoryless blocks join the next block's input (or the last one's output).
+
+    The flattened system equals the series interconnection written out by hand
+    with the gains where they stand: x1' = A1 x1 + B1 g1 (Cr xr + Dr e),
+    u = g2 (C1 x1 + D1 g1 (Cr xr + Dr e)).  A few products of floats each: 4 eps.
+    No memoryless StateSpace is built on the way (NumPy 2.5 deprecates how
+    python-control builds one).
+    """
+    import warnings
+    from cglp_core.model.reset_system import ResetController
+    r = el.gfore(2.0, 0.3)
+    g1, g2 = 4.0, -0.5
+    pi = control.tf2ss(control.tf([1.0, 3.0], [1.0, 0.0]))
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', DeprecationWarning)
+        c = ResetController(r, [g1, pi, g2], integrator_block=1)
+        flat = c.as_reset_system()
+    assert len(c.linear_blocks) == 1 and c.integrator_block == 0
+    A1, B1, C1, D1 = (np.asarray(m, dtype=float) for m in (pi.A, pi.B, pi.C, pi.D))
+    Ar, Br, Cr, Dr = r.A, r.B, r.C, r.D
+    A = np.block([[Ar, np.zeros((Ar.shape[0], 1))], [g1 * B1 @ Cr, A1]])
+    B = np.vstack([Br, g1 * B1 @ Dr])
+    C = np.hstack([g2 * g1 * D1 @ Cr, g2 * C1])
+    D = g2 * g1 * D1 @ Dr
+    for got, want in ((flat.A, A), (flat.B, B), (flat.C, C), (flat.D, D)):
+        np.testing.assert_allclose(got, want, rtol=4 * np.finfo(float).eps, atol=0)
+    # gains only: into the reset element's output
+    only = series(r, g1, g2)
+    assert only.linear_blocks == ()
+    np.testing.assert_array_equal(only.as_reset_system().C, g1 * g2 * r.C)
+    with pytest.raises(ValueError, match='integrator_block 0 is a static gain'):
+        ResetController(r, [g1, pi], integrator_block=0)
+
+
 def test_bad_linear_blocks_are_rejected():
     with pytest.raises(ValueError, match='cannot use'):
         as_state_space('x')

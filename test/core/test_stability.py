@@ -71,7 +71,12 @@ def reordered_closed_loop(controller, plant_ss):
 
 
 def closed_loop_poles(controller, plant):
-    return control.poles(control.feedback(controller.base() * plant, 1))
+    """Poles of the unity negative feedback loop: A - B C / (1 + D) of L = C_base P."""
+    # not control.feedback(L, 1): the scalar becomes a memoryless StateSpace, which
+    # python-control builds by setting ndarray.shape (deprecated in NumPy 2.5)
+    L = controller.base() * plant
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (L.A, L.B, L.C, L.D))
+    return np.linalg.eigvals(A - B @ C / (1.0 + D[0, 0]))
 
 
 def equilibrated_eigs(M):
