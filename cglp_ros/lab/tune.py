@@ -985,49 +985,48 @@ def run_study(config: TuneConfig, trials: int, seed: int = 0, storage: str | Non
     new, interrupted = 0, False
     pool = ThreadPoolExecutor(max(1, min(int(workers), int(batch))))
     heart = _Heartbeat(study, heartbeat_s)
-    held = _HeldInterrupts().__enter__()
-    try:
-        while True:
-            # the study's own count: other processes add to it as well
-            remaining = trials - _finished(study) - len(_running(study))
-            if remaining <= 0:
-                break
-            asked = []
-            try:
-                held.check()
-                for _ in range(min(int(batch), remaining)):
-                    trial = study.ask()
-                    trial.set_user_attr('worker', int(worker))
-                    trial.set_user_attr('token', token)
-                    asked.append((trial, config.space.suggest(trial, config.element)))
-                heart.beat([t for t, _ in asked])
-                _fail_stale(study, token, int(worker), stale_after_s)
-                best_predicted = best.predicted_cost if best is not None else math.nan
-                futures = [pool.submit(evaluator.evaluate, params, best_predicted)
-                           for _, params in asked]
-                with held.deliverable():
-                    results = [f.result() for f in futures]
-            except (KeyboardInterrupt, ParameterError) as exc:
+    with _HeldInterrupts() as held:
+        try:
+            while True:
+                # the study's own count: other processes add to it as well
+                remaining = trials - _finished(study) - len(_running(study))
+                if remaining <= 0:
+                    break
+                asked = []
+                try:
+                    held.check()
+                    for _ in range(min(int(batch), remaining)):
+                        trial = study.ask()
+                        trial.set_user_attr('worker', int(worker))
+                        trial.set_user_attr('token', token)
+                        asked.append((trial, config.space.suggest(trial, config.element)))
+                    heart.beat([t for t, _ in asked])
+                    _fail_stale(study, token, int(worker), stale_after_s)
+                    best_predicted = best.predicted_cost if best is not None else math.nan
+                    futures = [pool.submit(evaluator.evaluate, params, best_predicted)
+                               for _, params in asked]
+                    with held.deliverable():
+                        results = [f.result() for f in futures]
+                except (KeyboardInterrupt, ParameterError) as exc:
+                    heart.beat([])
+                    for trial, _ in asked:
+                        study.tell(trial, state=optuna.trial.TrialState.FAIL)
+                    if isinstance(exc, ParameterError):
+                        raise
+                    interrupted = True
+                    break
                 heart.beat([])
-                for trial, _ in asked:
-                    study.tell(trial, state=optuna.trial.TrialState.FAIL)
-                if isinstance(exc, ParameterError):
-                    raise
-                interrupted = True
-                break
-            heart.beat([])
-            for (trial, _), ev in zip(asked, results):
-                ev.number = trial.number
-                _tell(study, trial, ev, config)
-                if ev.feasible and (best is None or ev.cost < best.cost):
-                    best = ev
-                new += 1
-                if progress is not None:
-                    progress(ev, best, _finished(study), trials)
-    finally:
-        heart.close()
-        pool.shutdown(wait=not interrupted, cancel_futures=True)
-        held.__exit__(None, None, None)
+                for (trial, _), ev in zip(asked, results):
+                    ev.number = trial.number
+                    _tell(study, trial, ev, config)
+                    if ev.feasible and (best is None or ev.cost < best.cost):
+                        best = ev
+                    new += 1
+                    if progress is not None:
+                        progress(ev, best, _finished(study), trials)
+        finally:
+            heart.close()
+            pool.shutdown(wait=not interrupted, cancel_futures=True)
     evaluations = stored_evaluations(study)
     return TuneResult(study_name, storage, evaluations, best_feasible(evaluations), new,
                       interrupted or bool(held.pending), interrupted and bool(held.pending))

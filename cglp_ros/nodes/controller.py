@@ -215,6 +215,9 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         #: liveliness lost: killed, paused or hung), or ''.
         self.recording_fault = ''
         self._recorder_lost_at = None     # monotonic time the recorder stopped answering
+        # what the recorder's own latest cglp/recording status says is wrong ('' = OK):
+        # kept apart from recording_fault, which a lost liveliness may have set first
+        self._recorder_error = ''
         self.recorder_outages = 0         # times a recorder stopped answering
         self.recorders_alive = 0          # recorders that DDS last saw alive
         from rclpy.event_handler import SubscriptionEventCallbacks
@@ -655,9 +658,10 @@ class ControllerNode(TransitionGuard, LifecycleNode):
 
     def _on_recording(self, status) -> None:
         """Take the recorder's state: an ERROR means this run is no longer recorded."""
-        if status.level != ERROR or self.recording_fault:
-            return
-        self._recording_failed(f'recording stopped ({status.name}: {status.message})')
+        self._recorder_error = (f'recording stopped ({status.name}: {status.message})'
+                                if status.level == ERROR else '')
+        if self._recorder_error and not self.recording_fault:
+            self._recording_failed(self._recorder_error)
 
     def _on_recorder_liveliness(self, info) -> None:
         """
@@ -688,10 +692,12 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         elif info.alive_count_change > 0 and self._recorder_lost_at is not None:
             gone = time.monotonic() - self._recorder_lost_at
             self._recorder_lost_at = None
-            self.recording_fault = ''
+            # back, but if it said meanwhile that recording failed, that still holds
+            self.recording_fault = self._recorder_error
             self.get_logger().warning(
-                f'the recorder answers again after {gone:.1f} s; its bag reports the '
-                f'samples it missed')
+                f'the recorder answers again after {gone:.1f} s; ' + (
+                    f'but {self._recorder_error}' if self._recorder_error else
+                    'its bag reports the samples it missed'))
             self.publish_diagnostics()
 
     def _recording_failed(self, why: str) -> None:

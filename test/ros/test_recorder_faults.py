@@ -438,3 +438,38 @@ def test_an_in_process_recorder_is_never_lost(tmp_path, ros_context):
         executor.shutdown()
         rec.destroy_node()
         ctrl.destroy_node()
+
+
+def test_a_recorder_that_failed_while_unreachable_stays_failed_when_it_answers(ros_context):
+    """
+    Lost liveliness, then the recorder's own ERROR, then liveliness back: still a fault.
+
+    On a resume the recorder's ERROR status (e.g. its writer failed meanwhile)
+    and DDS's liveliness change arrive in either order; the ERROR must not be
+    cleared by the liveliness coming back.  A plain pause (no ERROR) clears.
+    The callbacks are driven directly, in the order that lost the ERROR before.
+    """
+    from types import SimpleNamespace
+
+    from cglp_ros.nodes.common import ERROR, OK
+    from cglp_ros.nodes.controller import ControllerNode
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.parameter import Parameter
+    ctrl = ControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('autostart', value=False), Parameter('diagnostics_period_s', value=3600.0)])
+    lost = SimpleNamespace(alive_count=0, not_alive_count_change=1, alive_count_change=0)
+    back = SimpleNamespace(alive_count=1, not_alive_count_change=-1, alive_count_change=1)
+    try:
+        ctrl._on_recorder_liveliness(lost)
+        assert 'gave no sign of life' in ctrl.recording_fault and ctrl.recorder_outages == 1
+        ctrl._on_recording(DiagnosticStatus(level=ERROR, name='recorder', message='disk full'))
+        ctrl._on_recorder_liveliness(back)
+        assert ctrl.recording_fault == 'recording stopped (recorder: disk full)'
+        # a plain pause: the fault clears when it answers again
+        ctrl.recording_fault = ''
+        ctrl._on_recording(DiagnosticStatus(level=OK, name='recorder', message='recording'))
+        ctrl._on_recorder_liveliness(lost)
+        ctrl._on_recorder_liveliness(back)
+        assert ctrl.recording_fault == '' and ctrl.recorder_outages == 2
+    finally:
+        ctrl.destroy_node()
