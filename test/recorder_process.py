@@ -28,6 +28,11 @@ import threading
 import time
 
 ROOT = Path(__file__).resolve().parents[1]
+#: Deadline of a wait for data (a recorder matched, a status received), s.  It
+#: only guards against a hang, so a passing run never waits it out: on a 2-core
+#: machine under the flake hunt's load plus a second job, starting a recorder
+#: process (importing rclpy and rosbags, discovery) took more than 20 s.
+HANG_S = 90.0
 
 
 def _wait(cond, timeout: float, what: str, poll: float = 0.01):
@@ -64,14 +69,14 @@ class Recorder:
     def log(self) -> str:
         return ''.join(self.lines)
 
-    def wait_matched(self, topics, timeout=20.0):
+    def wait_matched(self, topics, timeout=HANG_S):
         # the recorder logs the fully qualified names (relative ones in its namespace, /)
         full = [t if t.startswith('/') else '/' + t for t in topics]
         _wait(lambda: all(f'matched 1 publisher(s) on {t}' in self.log for t in full)
               or self.proc.poll() is not None, timeout, f'recorder to match {topics}')
         assert self.proc.poll() is None, self.log
 
-    def stop(self, sig, timeout=20.0) -> int:
+    def stop(self, sig, timeout=HANG_S) -> int:
         self.proc.send_signal(sig)
         code = self.proc.wait(timeout)
         self._reader.join(5)

@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parents[1]))   # test/: the shared helpers
-from recorder_process import _wait, Recorder  # noqa: E402
+from recorder_process import _wait, HANG_S, Recorder  # noqa: E402
 
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.timeout(60)
@@ -204,7 +204,7 @@ def test_params_file_and_existing_bag_path(tmp_path, ros_domain_id):
                       '    max_bag_duration: 2\n')
     rec = Recorder(tmp_path / 'bag', ros_domain_id, ros_args=('--params-file', str(params)))
     try:
-        _wait(lambda: 'recording 5 topic(s)' in rec.log or rec.proc.poll() is not None, 20,
+        _wait(lambda: 'recording 5 topic(s)' in rec.log or rec.proc.poll() is not None, HANG_S,
               'the recorder to start')
         assert '(sqlite3, next file every 2 s)' in rec.log, rec.log
         assert rec.stop(signal.SIGINT) == 0

@@ -37,7 +37,7 @@ pytest.importorskip('rclpy')
 pytestmark = pytest.mark.timeout(120)
 
 sys.path.insert(0, str(Path(__file__).parents[1]))   # test/: the shared helpers
-from recorder_process import _wait, Recorder  # noqa: E402
+from recorder_process import _wait, HANG_S, Recorder  # noqa: E402
 
 FS = 10_000
 
@@ -228,7 +228,7 @@ def test_a_full_disk_stops_recording_cleanly_and_says_so(tmp_path, ros_domain_id
         rec = Recorder(bag, ros_domain_id, 'max_bag_duration:=0.2', preexec_fn=preexec)
         try:
             rec.wait_matched(TOPICS)
-            _spin_until(node, lambda: any(s.level == OK for s in node.recording), 20,
+            _spin_until(node, lambda: any(s.level == OK for s in node.recording), HANG_S,
                         'cglp/recording OK')
             k = 0
             deadline = time.monotonic() + 60
@@ -237,9 +237,9 @@ def test_a_full_disk_stops_recording_cleanly_and_says_so(tmp_path, ros_domain_id
                 _publish(node, range(k, k + 20))
                 k += 20
                 node.spin()
-            _spin_until(node, lambda: any(s.level == ERROR for s in node.recording), 20,
+            _spin_until(node, lambda: any(s.level == ERROR for s in node.recording), HANG_S,
                         'cglp/recording ERROR')
-            _spin_until(node, lambda: any(s.level == ERROR for s in node.statuses), 20,
+            _spin_until(node, lambda: any(s.level == ERROR for s in node.statuses), HANG_S,
                         'the recorder ERROR status')
             code = rec.stop(signal.SIGINT)
         finally:
@@ -366,7 +366,7 @@ def test_the_controller_sees_a_paused_killed_or_stopped_recorder(
     executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
     executor.add_node(ctrl)
 
-    def spin_until(cond, what, timeout=20.0):
+    def spin_until(cond, what, timeout=HANG_S):
         _wait(lambda: executor.spin_once(timeout_sec=0.01) or cond(), timeout, what)
     recs = []
     try:
@@ -428,7 +428,7 @@ def test_an_in_process_recorder_is_never_lost(tmp_path, ros_context):
     executor.add_node(ctrl)
     executor.add_node(rec)
     try:
-        _wait(lambda: executor.spin_once(timeout_sec=0.01) or ctrl.recorders_alive == 1, 20,
+        _wait(lambda: executor.spin_once(timeout_sec=0.01) or ctrl.recorders_alive == 1, HANG_S,
               'the in-process recorder alive')
         deadline = time.monotonic() + 3 * T.RECORDER_LEASE_S
         _wait(lambda: executor.spin_once(timeout_sec=0.01) or time.monotonic() > deadline, 10,

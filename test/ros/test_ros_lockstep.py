@@ -45,7 +45,11 @@ def test_tracking_2s_equals_offline_and_the_bag(ros_domain_id, tmp_path):
     np.testing.assert_array_equal(k, np.arange(20000))
     np.testing.assert_array_equal(e_bag, ref.e)
     k_u, u_bag = read_bag_signal(bag, '/cglp/command', 'effort')
-    np.testing.assert_array_equal(u_bag, ref.u)
+    # a loaded machine may put u_k on the wire twice (the stage resent y_k after
+    # 0.1 s without u_k, and the controller answered it with u_k again); the bag
+    # holds what was sent: every k, each message the offline u_k bit for bit
+    np.testing.assert_array_equal(np.unique(k_u), np.arange(20000))
+    np.testing.assert_array_equal(u_bag, ref.u[k_u])
 
 
 def test_precision_equals_offline_and_repeats_in_one_process(ros_domain_id):
