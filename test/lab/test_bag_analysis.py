@@ -59,6 +59,17 @@ def _exact(e):
     return float(np.sqrt(np.mean(np.square(e)))) * 1e9, float(np.max(np.abs(e))) * 1e9
 
 
+# analyze_bag and _exact compute the same formula on the same samples (the bag
+# stores the doubles exactly). numpy's pairwise sum of n <= 1e5 squares (>= 0)
+# rounds <= 25 times in a block of 128 and once per level of log2(n / 128) <= 10,
+# the square, the mean, the sqrt and the nm scaling add 4: <= 21 eps each side
+# after the sqrt halves the sum's error, 64 eps for the two (measured 0: the same
+# code on the same array). A typical sample lost or doubled moves it by ~1/(2 n).
+RMS_REL = 64 * np.finfo(float).eps
+# the maximum of |e| is exact; each side rounds it once, by the same nm scaling
+MAX_REL = 2 * np.finfo(float).eps
+
+
 def _write(path, known, storage='mcap', topics=(T.ERROR, T.REFERENCE, T.ENCODER, T.COMMAND),
            keep=None, diagnostics=()):
     k, e, r = known
@@ -85,8 +96,8 @@ def test_exact_rms_and_max_from_error_topic(tmp_path, known, storage):
     a = analyze_bag(tmp_path / 'bag')
     rms, emax = _exact(known[1])
     assert a.source == 'error' and a.storage == storage
-    assert a.e_rms_nm == pytest.approx(rms, rel=1e-12)
-    assert a.e_max_nm == pytest.approx(emax, rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(rms, rel=RMS_REL)
+    assert a.e_max_nm == pytest.approx(emax, rel=MAX_REL)
     assert a.samples == N and a.expected_samples == N
     assert a.fs_hz == FS and a.fs_inferred
     assert a.gaps == 0 and a.missing_samples == 0 and a.duplicates == 0
@@ -112,8 +123,8 @@ def test_reference_minus_position_aligned_by_stamp(tmp_path, known):
     assert a.source == 'reference-position'
     assert a.samples == N - 1
     assert a.unmatched == {'/' + T.REFERENCE: 11, '/' + T.ENCODER: 0}   # as the bag names them
-    assert a.e_rms_nm == pytest.approx(_exact(expect)[0], rel=1e-12)
-    assert a.e_max_nm == pytest.approx(_exact(expect)[1], rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_exact(expect)[0], rel=RMS_REL)
+    assert a.e_max_nm == pytest.approx(_exact(expect)[1], rel=MAX_REL)
     assert a.gaps == 1 and a.missing_samples == 1
 
 
@@ -125,7 +136,7 @@ def test_gaps_counted_with_inferred_and_given_fs(tmp_path, known):
     a = analyze_bag(tmp_path / 'bag')
     assert (a.gaps, a.missing_samples, a.largest_gap_samples) == (2, 6, 5)
     assert a.samples == N - 6 and a.expected_samples == N
-    assert a.e_rms_nm == pytest.approx(_exact(known[1][keep])[0], rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_exact(known[1][keep])[0], rel=RMS_REL)
     b = analyze_bag(tmp_path / 'bag', fs=FS)
     assert not b.fs_inferred and (b.gaps, b.missing_samples) == (2, 6)
     # the holes make the bag incomplete, and a note says how many samples are missing
@@ -187,7 +198,7 @@ def test_cli_json_plot_and_topic_names(tmp_path, known, capsys):
                           '--plot', png)
     assert code == 0, err
     d = json.loads(out)['bags'][0]
-    assert d['e_rms_nm'] == pytest.approx(_exact(e)[0], rel=1e-12)
+    assert d['e_rms_nm'] == pytest.approx(_exact(e)[0], rel=RMS_REL)
     assert d['topics_used'] == ['/lab/err'] and d['samples'] == N
     assert png.stat().st_size > 10_000
     code, out, err = _cli(capsys, tmp_path / 'lab', '--reference-topic', '/lab/ref',
@@ -202,7 +213,7 @@ def test_recorder_layout_parent_dir_with_splits(tmp_path, known):
     _write(tmp_path / 'rec' / 'split_0001', known, keep=~keep_a)
     a = analyze_bag(tmp_path / 'rec')
     assert a.parts == 2 and a.samples == N and a.gaps == 0 and a.complete
-    assert a.e_rms_nm == pytest.approx(_exact(known[1])[0], rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_exact(known[1])[0], rel=RMS_REL)
 
 
 # ------------------------------------------------------------------ bad input
@@ -260,7 +271,7 @@ def test_killed_writer_metadata_missing(tmp_path, known, capsys):
     assert readable == in_file
     a = analyze_bag(tmp_path / 'rec', recover=True)
     assert a.samples == readable and not a.complete
-    assert a.e_rms_nm == pytest.approx(_exact(e[:readable])[0], rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_exact(e[:readable])[0], rel=RMS_REL)
     w.storage.bio.close()
 
 
@@ -349,7 +360,7 @@ def test_compressed_bags(tmp_path, known, mode, storage):
     w.close()
     a = analyze_bag(tmp_path / 'bag')
     assert a.complete and a.samples == N
-    assert a.e_rms_nm == pytest.approx(_exact(e)[0], rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_exact(e)[0], rel=RMS_REL)
 
 
 def test_skip_s_uses_the_simulator_metric_rule(tmp_path):
@@ -362,8 +373,8 @@ def test_skip_s_uses_the_simulator_metric_rule(tmp_path):
     a = analyze_bag(bag, skip_s=0.1)
     m = metrics(e, fs, 0.1)
     assert a.skip_s == 0.1
-    assert a.e_rms_nm == pytest.approx(m['e_rms_nm'], rel=1e-12)
-    assert a.e_max_nm == pytest.approx(m['e_max_nm'], rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(m['e_rms_nm'], rel=RMS_REL)
+    assert a.e_max_nm == pytest.approx(m['e_max_nm'], rel=MAX_REL)
     whole = analyze_bag(bag)
     # 5e-6 m times 1e9: one rounding
     assert whole.e_max_nm == pytest.approx(5000.0, rel=4 * np.finfo(float).eps)

@@ -56,6 +56,15 @@ def _rms_nm(e):
     return float(np.sqrt(np.mean(np.square(e)))) * 1e9
 
 
+# analyze_bag computes _rms_nm's formula on the samples it kept (the bag stores
+# the doubles exactly). numpy's pairwise sum of n <= N squares (>= 0) rounds <= 25
+# times in a block of 128 and once per level of log2(N / 128) < 7; the square, the
+# mean, the sqrt and the nm scaling add 4: <= 18 eps each side after the sqrt halves
+# the sum's error, 64 eps for the two (measured 0: the same code on the same array).
+# A typical sample lost or doubled moves it by ~1/(2 N) = 4e-5.
+RMS_REL = 64 * np.finfo(float).eps
+
+
 def _records(data: bytes):
     """(opcode, record start, body length) of every top-level mcap record."""
     pos = 8
@@ -132,7 +141,7 @@ def test_recover_skips_a_bad_chunk_and_reads_the_rest(tmp_path):
     lost = int(a.notes[0].split('skipped: ')[1].split()[0])
     assert a.bag_messages == 4 * N - lost
     kept = np.rint(a.t * FS).astype(int)
-    assert a.e_rms_nm == pytest.approx(_rms_nm(e[kept]), rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e[kept]), rel=RMS_REL)
 
 
 def _rosbags_error_samples(bag):
@@ -181,7 +190,7 @@ def test_recover_scans_past_a_damaged_record_header(tmp_path, capsys, damage):
     assert a.samples == len(truth) - in_chunk == len(kept)
     assert a.bag_messages == 4 * N - total_in_chunk      # every other chunk is read
     assert a.t_end_s == pytest.approx((N - 1) / FS)
-    assert a.e_rms_nm == pytest.approx(_rms_nm([v for _, v in kept]), rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_rms_nm([v for _, v in kept]), rel=RMS_REL)
     note = ' '.join(a.notes)
     assert 'bag.mcap' in note and f'damaged record header at byte {pos}' in note
     # the samples lost: the metadata's count and the file's own statistics both say so
@@ -202,7 +211,7 @@ def test_recover_scans_past_a_damaged_message_index_header(tmp_path):
     a = analyze_bag(tmp_path / 'bag', recover=True)
     # the chunk's own records are intact (CRC): nothing is lost, but the file is damaged
     assert not a.complete and a.samples == N and a.bag_messages == 4 * N
-    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=RMS_REL)
 
 
 # ------------------------------------------------------------------ counts
@@ -218,7 +227,7 @@ def test_message_index_pointing_at_another_channel_is_not_trusted(tmp_path):
     mcap.write_bytes(bytes(data))
     a = analyze_bag(tmp_path / 'bag')
     assert a.complete and a.samples == N and a.duplicates == 0
-    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=RMS_REL)
 
 
 def test_per_topic_counts_checked_against_metadata(tmp_path, capsys):
@@ -267,7 +276,7 @@ def test_garbage_or_empty_split_is_skipped_with_recover(tmp_path, capsys):
     assert 'split_0001/split_0001.mcap: not an mcap file' in err
     a = analyze_bag(tmp_path / 'rec', recover=True)
     assert not a.complete and a.samples == N - 4000 and a.missing_samples == 4000
-    assert a.e_rms_nm == pytest.approx(_rms_nm(np.delete(e, slice(4000, 8000))), rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_rms_nm(np.delete(e, slice(4000, 8000))), rel=RMS_REL)
     bad.write_bytes(b'')
     a = analyze_bag(tmp_path / 'rec', recover=True)
     assert not a.complete and a.samples == N - 4000
@@ -299,7 +308,7 @@ def test_split_copied_in_twice_counts_once(tmp_path):
     shutil.copytree(tmp_path / 'rec' / 'split_0000', tmp_path / 'rec' / 'split_0002')
     a = analyze_bag(tmp_path / 'rec')
     assert a.samples == N and a.duplicates == 3000 and a.complete
-    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=RMS_REL)
     assert not any('another value' in n for n in a.notes)
 
 
@@ -309,7 +318,7 @@ def test_duplicates_from_another_run_are_noted(tmp_path):
     _write(tmp_path / 'rec' / 'split_0002', k[:100], topics=(T.ERROR,), e=np.full(100, 1e-6))
     a = analyze_bag(tmp_path / 'rec')
     assert a.samples == N and a.duplicates == 100
-    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=1e-12)     # first in bag order kept
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=RMS_REL)     # first in bag order kept
     assert any('100 of 100 duplicate stamp(s) carry another value' in n for n in a.notes)
 
 
@@ -370,7 +379,7 @@ def test_one_bag_of_several_files_reads_everywhere(tmp_path, storage):
     assert [v for _, v in _rosbags_error_samples(bag)] == e.tolist()
     a = analyze_bag(bag, fs=FS)
     assert a.complete and a.samples == N and a.parts == FILES and a.gaps == 0
-    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e), rel=RMS_REL)
 
 
 def test_size_limit_splits_the_recording(tmp_path, ros_context):
@@ -472,7 +481,7 @@ def test_reindex_rebuilds_the_metadata(tmp_path, capsys, storage):
         analyze_bag(bag)
     a = analyze_bag(bag, recover=True)
     assert not a.complete and a.samples >= out['messages'] // 2
-    assert a.e_rms_nm == pytest.approx(_rms_nm(e[:a.samples]), rel=1e-12)
+    assert a.e_rms_nm == pytest.approx(_rms_nm(e[:a.samples]), rel=RMS_REL)
     # metadata gone as well: rebuilt in memory the same way, the cut file still named and read
     (bag / 'metadata.yaml').unlink()
     b = analyze_bag(bag, recover=True)

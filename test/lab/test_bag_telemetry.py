@@ -94,8 +94,14 @@ def test_telemetry_batches_are_unpacked_with_gaps_and_flags_counted(tmp_path):
     assert a.source == 'telemetry' and a.topics_used == [T.RT_TELEMETRY]
     assert a.samples == rows.shape[0] and a.field == 'e'
     np.testing.assert_array_equal(a.e, rows[:, 4])
-    np.testing.assert_allclose(a.e_rms_nm, np.sqrt(np.mean(rows[:, 4] ** 2)) * 1e9, rtol=1e-12)
-    assert a.e_max_nm == pytest.approx(np.max(np.abs(rows[:, 4])) * 1e9, rel=1e-12)
+    # the same formula on the same 3000 samples (equal, asserted above): numpy's
+    # pairwise mean of squares rounds <= 30 times, the sqrt halves that, plus the
+    # sqrt and the nm scaling: <= 17 eps a side, 64 eps for the two (measured 0);
+    # the maximum is exact and each side scales it by 1e9 once: 2 eps (measured 0)
+    eps = np.finfo(float).eps
+    np.testing.assert_allclose(a.e_rms_nm, np.sqrt(np.mean(rows[:, 4] ** 2)) * 1e9,
+                               rtol=64 * eps)
+    assert a.e_max_nm == pytest.approx(np.max(np.abs(rows[:, 4])) * 1e9, rel=2 * eps)
     assert a.gaps == 2 and a.missing_samples == 4 and a.largest_gap_samples == 3
     assert a.expected_samples == rows.shape[0] + 4 and a.fs_hz == FS
     tm = a.telemetry
@@ -106,8 +112,10 @@ def test_telemetry_batches_are_unpacked_with_gaps_and_flags_counted(tmp_path):
     # the same metrics as the per-sample topics, with the simulator's skip rule
     from cglp_core.sim.metrics import metrics
     skip = analyze_bag(tmp_path / 'bag', skip_s=0.1)
+    # metrics() is the code analyze_bag calls with skip_s, on the same samples: the
+    # 64 eps above (measured 0)
     assert skip.e_rms_nm == pytest.approx(metrics(rows[:, 4], FS, 0.1)['e_rms'] * 1e9,
-                                          rel=1e-12)
+                                          rel=64 * eps)
 
 
 def test_cli_reports_deadlines_and_json(tmp_path, capsys):
