@@ -62,10 +62,16 @@ def test_series_loop_is_the_pseudo_sensitivity():
         ps = pseudo_sensitivity(d, stage_model(), w, n_harmonics=24)
         lure = lure_harmonics(d.controller.reset_element, stage_model(), w,
                               c_pos=d.controller.linear_tail_response, n_harmonics=24)
-        # the same products in another order: rounding only
-        np.testing.assert_allclose(lure.s_z, ps.s_n, rtol=1e-9, atol=1e-15)
-        np.testing.assert_allclose(lure.s_y, ps.s_n, rtol=1e-9, atol=1e-15)
-        np.testing.assert_allclose(lure.s_inf, ps.s_inf, rtol=1e-12)
+        # the same products in another order: rounding only. A few dozen complex
+        # roundings a side, amplified in the small harmonics (|s_n| down to 3e-6
+        # of |s_1| ~ 1) by the cancellation in their sums: 1024 eps (measured 114
+        # eps, at |s_n| = 7e-5); atol 1e-15 is 4.5 eps of |s_1|
+        eps = np.finfo(float).eps
+        np.testing.assert_allclose(lure.s_z, ps.s_n, rtol=1024 * eps, atol=1e-15)
+        np.testing.assert_allclose(lure.s_y, ps.s_n, rtol=1024 * eps, atol=1e-15)
+        # the peak moves by at most sum |ds_n| <= 1024 eps sum |s_n| and sum |s_n|
+        # <= 1.5 s_inf here, plus the peak search's own rounding: 2048 eps (measured 8)
+        np.testing.assert_allclose(lure.s_inf, ps.s_inf, rtol=2048 * eps)
 
 
 @pytest.mark.parametrize('row', _rows('lure_toolbox_figures.csv'),

@@ -176,7 +176,9 @@ def test_certificate_verified_in_original_coordinates():
     P = res.P
     n = P.shape[0]
     n_z = n - n_rho
-    np.testing.assert_allclose(P, P.T, rtol=0, atol=1e-12 * np.abs(P).max())
+    # the certificate is returned symmetrised, (P + P^T) / 2: symmetric to the bit
+    # (measured 0); the bound only allows last-bit noise of the largest entry
+    np.testing.assert_allclose(P, P.T, rtol=0, atol=4 * np.finfo(float).eps * np.abs(P).max())
     # B0^T P = C0 = [beta C_p, 0, P_rho]
     C0 = np.hstack([res.beta.reshape(-1, 1) * Cp, np.zeros((n_rho, n_z - n_p)), res.P_rho])
     assert np.linalg.norm(P[n_z:] - C0) <= 1e-9 * np.linalg.norm(P[n_z:])
