@@ -111,6 +111,11 @@ def test_numba_equals_python_on_random_input(gsore):
         b = RuntimeController(gsore, backend='python', anti_windup=aw, u_min=-10.0, u_max=10.0)
         ua = a.step_many(e, u_ff)
         ub = b.step_many(e, u_ff)
+        # the same kernel functions, once compiled by numba (no fastmath: no
+        # reassociation, no FMA contraction), so the same IEEE operations in the
+        # same order: the same bits (measured 0). No roundoff budget applies: one
+        # ulp of difference could flip one of the >1000 resets and move u by volts,
+        # so this is a bit-exactness check with room for last-bit noise only
         np.testing.assert_allclose(ua, ub, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(a.get_state(), b.get_state(), rtol=1e-12, atol=1e-18)
         assert a.reset_count == b.reset_count > 1000
