@@ -82,12 +82,21 @@ def test_single_state_space_cglp_gfore_equals_series_product(gamma):
     flat = el.cglp_gfore(wr, wf, gamma)
     s = control.tf('s')
     product = series(el.gfore(wr / alpha, gamma), (s / wr + 1) / (s / wf + 1))
+    # two realisations of one system (one 2-state space, two cascaded blocks), each
+    # HOSIDF a few dozen complex operations whose real poles stay apart from j n w
+    # (condition <= 3): 256 eps (measured 25); atol is 45 eps of the largest |H_n| ~ 1
+    rtol = 256 * np.finfo(float).eps
     for n in (1, 3, 5):
         np.testing.assert_allclose(hosidf(flat, W * 100, n), hosidf(product, W * 100, n),
-                                   rtol=1e-9, atol=1e-14)
+                                   rtol=rtol, atol=1e-14)
         np.testing.assert_allclose(hosidf(flat, W * 100, n),
                                    hosidf(product.as_reset_system(), W * 100, n),
-                                   rtol=1e-9, atol=1e-14)
+                                   rtol=rtol, atol=1e-14)
+
+
+def _of_peak(h, k=1024):
+    """Give an absolute tolerance of k eps of the peak of |h|."""
+    return k * np.finfo(float).eps * np.max(np.abs(h))
 
 
 @pytest.mark.parametrize('gamma,beta', [(0.0, 1.0), (0.5, 0.6), (-0.3, 1.4)])
@@ -102,7 +111,14 @@ def test_single_state_space_cglp_gsore_equals_series_product(gamma, beta):
     np.testing.assert_allclose(describing_function(flat, w),
                                describing_function(el.gsore(wr / alpha, beta, gamma), w)
                                * np.asarray(lead(1j * w)), rtol=1e-8)
-    np.testing.assert_allclose(hosidf(flat, w, 3), hosidf(product, w, 3), rtol=1e-8, atol=1e-14)
+    # where the third harmonic rolls off (to 3e-5 of its peak at 60 kHz) it is the
+    # small difference of terms as large as its peak: the two realisations (one
+    # 4-state space, two cascaded blocks) differ by a few dozen roundings of the
+    # peak, each through resolvents of two 2-state blocks: 1024 eps of the peak
+    # (measured 209; 2.5e5 eps relative to the rolled-off values, which rtol 1e-8
+    # with atol 1e-14 covered only by its relative part)
+    h3 = hosidf(product, w, 3)
+    np.testing.assert_allclose(hosidf(flat, w, 3), h3, rtol=0, atol=_of_peak(h3))
 
 
 CASES = [
@@ -177,5 +193,8 @@ def test_series_cglp_equals_single_state_space_form(order):
     split = el.cglp_series(order, wr, wf, 0.2)
     w = W * 100
     for n in (1, 3, 5):
-        np.testing.assert_allclose(hosidf(split, w, n), hosidf(flat, w, n), rtol=1e-8, atol=1e-14)
+        # as in test_single_state_space_cglp_gsore_equals_series_product: an
+        # absolute error of a few roundings of the peak (measured 273 eps of it)
+        h = hosidf(flat, w, n)
+        np.testing.assert_allclose(hosidf(split, w, n), h, rtol=0, atol=_of_peak(h))
     np.testing.assert_allclose(split.linear_response(w), flat.linear_response(w), rtol=1e-9)

@@ -67,7 +67,10 @@ def test_gamma_one_is_the_linear_sensitivity_exactly(designs, element):
     design = designs(element, None if element == 'linear' else 1.0)
     ps = pseudo_sensitivity(design, PLANT, W, n_harmonics=20)
     loop = design.controller.linear_response(W) * np.asarray(PLANT(1j * W)).reshape(-1)
-    np.testing.assert_allclose(ps.s1, 1.0 / (1.0 + loop), rtol=1e-12)
+    # gamma = 1: the loop's first harmonic is the linear response bit for bit
+    # (test_describing_function), so 1 / (1 + L) is the same rounding (measured 0);
+    # another evaluation of L to a few eps moves S by |T| (<= 2) times that: 64 eps
+    np.testing.assert_allclose(ps.s1, 1.0 / (1.0 + loop), rtol=64 * np.finfo(float).eps)
     assert np.all(ps.s_n[:, 1:] == 0.0)
     np.testing.assert_allclose(ps.s_inf, np.abs(ps.s1), rtol=1e-9)
     np.testing.assert_array_equal(ps.sigma2, 0.0)
@@ -90,13 +93,22 @@ def test_peak_of_a_two_term_series_matches_a_brute_force_grid():
     assert peak_of_odd_series(s_n, orders)[0] == pytest.approx(brute, rel=1e-6)
     wave = error_waveform(s_n, orders, points=8)
     np.testing.assert_allclose(wave[0], [np.sin(t + 0.3) + 0.4 * np.sin(3 * t - 1.1)
-                                         for t in np.arange(8) * 2 * np.pi / 8], atol=1e-12)
+                                         for t in np.arange(8) * 2 * np.pi / 8],
+                               # two sines of arguments up to 17 rad a side: each <= 18 eps
+                               # (the argument's rounding), amplitudes <= 1: 128 eps
+                               # (measured 3.5)
+                               atol=128 * np.finfo(float).eps)
 
 
 def test_sigma2_is_the_rms_rise_of_the_harmonics(designs):
     ps = pseudo_sensitivity(designs('cglp-gfore', 0.0), PLANT, W)
     rms = np.sqrt(np.sum(np.abs(ps.s_n) ** 2, axis=1))
-    np.testing.assert_allclose(ps.sigma2, (rms - np.abs(ps.s1)) / np.abs(ps.s1), rtol=1e-12)
+    # the library's own expression on the same array: the same roundings, so the
+    # same bits (measured 0). Not a roundoff budget: sigma2 is down to 2e-7 here, so
+    # a sum of the squares in another order (<= 24 eps) could move it by 24 eps /
+    # sigma2 ~ 3e-8 relative; 4 eps checks that the expression is the library's
+    np.testing.assert_allclose(ps.sigma2, (rms - np.abs(ps.s1)) / np.abs(ps.s1),
+                               rtol=4 * np.finfo(float).eps)
     assert np.all(ps.sigma2 > 0)
     # the peak of a waveform lies between its RMS and the sum of its amplitudes
     assert np.all(rms / np.sqrt(2) <= ps.s_inf)
@@ -108,7 +120,10 @@ def test_frequency_response_plants_give_the_lti_answer(designs):
     w = W[:4]
     lti = pseudo_sensitivity(design, PLANT, w)
     as_callable = pseudo_sensitivity(design, lambda s: PLANT(s), w)
-    np.testing.assert_allclose(as_callable.s_n, lti.s_n, rtol=1e-12)
+    # the callable is the same python-control evaluation (measured 0: the same
+    # bits); a plant evaluated another way to a few eps (its poles stay apart from
+    # j n w: condition <= 4) moves S_n by a few dozen roundings: 256 eps
+    np.testing.assert_allclose(as_callable.s_n, lti.s_n, rtol=256 * np.finfo(float).eps)
     grid = np.geomspace(1.0, 1e6, 4000)
     frd = control.frd(PLANT, grid, smooth=True)
     from_data = pseudo_sensitivity(design, frd, w)
@@ -282,7 +297,9 @@ def test_predict_json_contract(capsys):
 def test_predict_json_matches_the_library_and_the_design(capsys, designs):
     rows = _json(capsys, 'predict', 'cglp-gsore', '--gamma', '0.4', '--freq-hz', '20', '--json')
     ps = pseudo_sensitivity(designs('cglp-gsore', 0.4), PLANT, [2 * np.pi * 20])
-    assert rows[0]['s_inf'] == pytest.approx(ps.s_inf[0], rel=1e-12)
+    # the same call in this process, written with json's exact float repr: the same
+    # bits (measured 0)
+    assert rows[0]['s_inf'] == pytest.approx(ps.s_inf[0], rel=2 * np.finfo(float).eps)
 
 
 def test_predict_validate_json_and_plot(tmp_path, capsys):
