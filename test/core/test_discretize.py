@@ -47,6 +47,13 @@ def _dresp(sys_tuple, z):
 
 W = 2 * np.pi * np.array([1.0, 10.0, 100.0, 700.0, 3000.0])
 Z = np.exp(1j * W * DT)
+# Both sides hold the same discrete matrices (to the bit: both run scipy's
+# cont2discrete) and evaluate C (zI - A)^-1 B + D by an LU solve, a few roundings
+# each in every entry. The componentwise condition of that value with respect to
+# the entries of A, B, C, D is <= 1.6e3 on these blocks (at 1 Hz, next to an
+# integrator's pole z = 1), so 2 sides x 8 roundings x 1.6e3: 2^15 eps relative
+# (measured 8 eps); a wrong method, prewarp or block is off by far more
+RESP_RTOL = 2 ** 15 * np.finfo(float).eps
 
 
 @pytest.mark.parametrize('method', ['tustin', 'zoh'])
@@ -57,7 +64,7 @@ def test_each_block_matches_python_control_sample_system(designs, element, metho
     for block, mine in zip(_blocks(design), dc.blocks):
         ref = control.sample_system(block, DT, method=method)
         expected = np.asarray(ref(Z)).reshape(-1)
-        np.testing.assert_allclose(_dresp(mine, Z), expected, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(_dresp(mine, Z), expected, rtol=RESP_RTOL, atol=0)
 
 
 def test_prewarp_matches_python_control(designs):
@@ -67,7 +74,7 @@ def test_prewarp_matches_python_control(designs):
     for block, mine in zip(_blocks(design), dc.blocks):
         ref = control.sample_system(block, DT, method='tustin', prewarp_frequency=design.wc)
         np.testing.assert_allclose(_dresp(mine, Z), np.asarray(ref(Z)).reshape(-1),
-                                   rtol=1e-9, atol=1e-12)
+                                   rtol=RESP_RTOL, atol=0)
     # prewarped Tustin is exact at the prewarp frequency
     zc = np.exp(1j * design.wc * DT)
     for block, mine in zip(_blocks(design), dc.blocks):
