@@ -103,7 +103,12 @@ def test_zero_phase_is_the_plain_hosidf():
     plain = harmonics(c, w, (1, 3, 7))
     shaped = shaped_harmonics(c, w, (1, 3, 7), np.zeros(w.size))
     for n in plain:
-        # two formulas, same value: rounding of 2x2 solves at a large condition number
+        # two formulas, same value: rounding of 2x2 solves at a large condition number.
+        # The matrices solved ((A/w)^2 + I, I + rho E, j n w - A) have 2-norm
+        # condition up to 2e6, but mostly from A's scaling (entries 1 to 5e5), which
+        # the solves' componentwise backward error ignores. The error is largest where
+        # the harmonics roll off instead (measured 4e3 eps: 3 kHz, 7th harmonic, <= 5
+        # eps below 200 Hz); 1e-10 = 4.5e5 eps is 100x that, a margin, not a bound
         np.testing.assert_allclose(shaped[n], plain[n], rtol=1e-10)
 
 
