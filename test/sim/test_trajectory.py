@@ -107,11 +107,17 @@ def test_profile_ends_at_target_at_rest_and_is_point_symmetric():
     for name in SIGNALS[1:]:
         np.testing.assert_array_equal(getattr(tr, name), -getattr(pos, name))
     # point symmetry about the midpoint: x(T - t) = p - x(t), v(T - t) = v(t), a(T - t) = -a(t)
+    # two evaluations of the piecewise polynomials (a few dozen roundings each, of
+    # terms no larger than the signal's peak) at t and at T - t, whose rounding
+    # (eps T) moves x by v eps T <= 2 eps |p|: 64 eps of each signal's peak
+    # (measured 3, 2 and 8 eps); the default rtol of 1e-7 is dropped, it
+    # would hide a wrong sample near the peak
     rev = evaluate(tm, tm.duration - tr.t)
-    scale = np.max(np.abs(tr.acc))
-    np.testing.assert_allclose(rev.pos, tm.distance - (tr.pos - 0.2e-3), atol=1e-15)
-    np.testing.assert_allclose(rev.vel, tr.vel, atol=1e-15)
-    np.testing.assert_allclose(rev.acc, -tr.acc, atol=1e-12 * scale)
+    bound = {name: 64 * EPS * np.max(np.abs(getattr(tr, name))) for name in SIGNALS}
+    np.testing.assert_allclose(rev.pos, tm.distance - (tr.pos - 0.2e-3), rtol=0,
+                               atol=bound['pos'])
+    np.testing.assert_allclose(rev.vel, tr.vel, rtol=0, atol=bound['vel'])
+    np.testing.assert_allclose(rev.acc, -tr.acc, rtol=0, atol=bound['acc'])
 
 
 def test_discrete_snap_held_per_sample_integrates_to_the_profile():
@@ -126,7 +132,12 @@ def test_discrete_snap_held_per_sample_integrates_to_the_profile():
                           x[2] * ts + x[3] * ts ** 2 / 2 + s * ts ** 3 / 6,
                           x[3] * ts + s * ts ** 2 / 2, s * ts])
         out.append(x[0])
-    np.testing.assert_allclose(out, tr.pos, atol=1e-15)
+    # a recursion against the closed-form profile: each of the n = 1121 steps rounds
+    # <= 4 times terms no larger than the 1 mm stroke, and the velocity's own
+    # accumulated error (n eps |v|) enters over n ts |v| = 1.5 mm of travel: n 4 eps
+    # of 1 mm (1e-15 m; measured 1e-17 m). The default rtol of 1e-7 (1e-10 m at the
+    # peak) is dropped: it, not atol, bounded most samples
+    np.testing.assert_allclose(out, tr.pos, rtol=0, atol=len(out) * 4 * EPS * 1e-3)
 
 
 def test_two_formulations_agree():
@@ -193,8 +204,11 @@ def test_triangle_default():
     assert np.max(tr.pos) == pytest.approx(0.5e-3, abs=16 * EPS * 1e-3)
     assert len(tr) == round(3 * 0.27 * 1e4) + 1
     n = round(tr.period * tr.fs)
-    np.testing.assert_allclose(tr.pos[:n], tr.pos[n:2 * n], atol=1e-18)
-    np.testing.assert_allclose(tr.pos[n // 2:n], -tr.pos[:n // 2], atol=1e-18)
+    # every period, and the way back negated, is copied from one table of the move
+    # up (triangle indexes it by phase): equal bits, where atol 1e-18 with the
+    # default rtol of 1e-7 allowed 5e-11 m
+    np.testing.assert_array_equal(tr.pos[:n], tr.pos[n:2 * n])
+    np.testing.assert_array_equal(tr.pos[n // 2:n], -tr.pos[:n // 2])
     assert tr.vel[0] == tr.acc[0] == tr.jerk[0] == 0.0
     _assert_continuous_joins(tr)
     # a 2 s run holds several periods
