@@ -281,8 +281,10 @@ def test_realtime_runner_with_a_variant_equals_the_offline_simulator(gfore, engi
     assert run.run() == config.samples
     tel = run.ring.drain()
     # the runner's tick calls the offline simulator's kernels in its loop order: the
-    # same bits (measured 0); the bounds only allow last-bit noise
-    np.testing.assert_allclose(tel[:, 4], offline.e, rtol=0.0, atol=1e-12)
+    # same bits (measured 0); the bounds only allow last-bit noise: 1e-12 V for u,
+    # 1e-12 of its peak for e (1e-12 m was 1e-3 of a nm-size precision error)
+    np.testing.assert_allclose(tel[:, 4], offline.e, rtol=0.0,
+                               atol=1e-12 * np.max(np.abs(offline.e)))
     np.testing.assert_allclose(tel[:, 5], offline.u, rtol=0.0, atol=1e-12)
 
 

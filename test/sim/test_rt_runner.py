@@ -122,12 +122,19 @@ def test_simulated_clock_run_equals_the_offline_simulator(design, engine, test):
     assert st['ticks'] == st['scheduled'] == config.samples == tel.shape[0]
     assert st['missed'] == st['skipped'] == st['late'] == st['faulted'] == 0
     np.testing.assert_array_equal(tel[:, K], np.arange(config.samples))
-    np.testing.assert_allclose(tel[:, T], np.arange(config.samples) / config.fs, atol=1e-12)
+    # the simulated clock sleeps to each deadline exactly (integer ns, a period of 1e5
+    # ns) and the tick stamps (now - t0) 1e-9: two roundings against one for k / fs,
+    # so 4 eps of the last stamp (measured 1 eps); the default rtol of 1e-7 is dropped
+    np.testing.assert_allclose(tel[:, T], np.arange(config.samples) / config.fs, rtol=0,
+                               atol=4 * np.finfo(float).eps * config.duration)
     # the runner's tick calls the offline simulator's kernels in its loop order
     # (sample_loop), on the same machine: the same bits (measured 0); a reset decided
-    # differently would move u by volts, so these bounds only allow last-bit noise
+    # differently would move u by volts, so these bounds only allow last-bit noise:
+    # 1e-12 V for u, and 1e-12 of their peak for e, y, r in metres (1e-12 m was up to
+    # 1e-3 of a nm-size precision error)
     for col, ref in ((E, offline.e), (U, offline.u), (Y, offline.y), (R, offline.r)):
-        np.testing.assert_allclose(tel[:, col], ref, rtol=0.0, atol=1e-12)
+        atol = 1e-12 if col == U else 1e-12 * np.max(np.abs(ref))
+        np.testing.assert_allclose(tel[:, col], ref, rtol=0.0, atol=atol)
     assert hw.output_v == 0.0                       # the end of the run writes 0 V
 
 
