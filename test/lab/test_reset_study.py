@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 from cglp_core.design import design_from_params
 from cglp_core.sim.experiment import ExperimentConfig
@@ -44,8 +45,11 @@ def test_rows_are_the_simulators_runs_combined_over_seeds(rows):
         runs = [run_experiment(design, ExperimentConfig(test='precision', duration=0.3,
                                                         stage='spyder', seed=s, **opts))
                 for s in (0, 1)]
+        # the study pools the seeds' RMS as this does (two squares, a sum, a halving
+        # and a sqrt): <= 3 eps a side in any order, 8 eps (measured 0: the same order)
         assert row['precision']['e_rms_nm'] == pytest.approx(
-            math.sqrt((runs[0].e_rms_nm ** 2 + runs[1].e_rms_nm ** 2) / 2), rel=1e-12)
+            math.sqrt((runs[0].e_rms_nm ** 2 + runs[1].e_rms_nm ** 2) / 2),
+            rel=8 * sys.float_info.epsilon)
         assert row['precision']['e_max_nm'] == max(r.e_max_nm for r in runs)
         assert row['precision']['resets'] == (runs[0].reset_count + runs[1].reset_count) / 2
     # the regularisation thins the resets; the study reports it, the kernel tests explain it
