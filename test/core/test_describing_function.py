@@ -45,6 +45,7 @@ def test_clegg_integrator_phase_and_gain_at_every_frequency():
 
 def test_clegg_integrator_third_harmonic():
     h3 = hosidf(el.clegg_integrator(), W, 3)
+    # as for the first harmonic: a few dozen complex operations, 64 eps (measured 1.5)
     np.testing.assert_allclose(np.abs(h3), 4 / (3 * np.pi * W), rtol=64 * np.finfo(float).eps)
 
 

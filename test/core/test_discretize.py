@@ -112,7 +112,9 @@ def test_reset_vector_and_integrator_index(designs, element, gamma):
     # otherwise fed only by earlier states: A[i, i] == 1 and it integrates
     i = dc.integrator_index
     assert i is not None
-    assert dc.A[i, i] == pytest.approx(1.0, abs=16 * np.finfo(float).eps)   # a solve's roundoff
+    # Tustin maps the integrator's a = 0 to (1 + 0) / (1 - 0) = 1; only the block's
+    # solve can round it, a few eps of |A_d| <= 1: 16 eps (measured 0)
+    assert dc.A[i, i] == pytest.approx(1.0, abs=16 * np.finfo(float).eps)
     assert np.all(dc.A[i, i + 1:] == 0.0)
     poles = np.linalg.eigvals(dc.A)
     assert np.sum(np.abs(poles - 1.0) < 1e-9) == 1

@@ -147,6 +147,8 @@ def test_gains_fold_into_their_neighbours_and_leave_the_states_as_they_were():
     B = np.vstack([Br, g1 * B1 @ Dr])
     C = np.hstack([g2 * g1 * D1 @ Cr, g2 * C1])
     D = g2 * g1 * D1 @ Dr
+    # g1 = 4 and g2 = -0.5 scale exactly and D1, B1 are 1 x 1: every entry is one
+    # product in either code, <= 2 roundings: 4 eps (measured 0)
     for got, want in ((flat.A, A), (flat.B, B), (flat.C, C), (flat.D, D)):
         np.testing.assert_allclose(got, want, rtol=4 * np.finfo(float).eps, atol=0)
     # gains only: into the reset element's output
