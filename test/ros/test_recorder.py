@@ -70,6 +70,13 @@ def _diagnostic(i: int):
                                                     message='saturated' if i % 2 else 'ok')])
 
 
+# the analysis computes this RMS formula on the samples read back (published and
+# stored as exact doubles): numpy's pairwise mean of n <= 1e5 squares rounds <= 35
+# times, the sqrt halves that, plus the sqrt and the nm scaling: <= 21 eps a side,
+# 64 eps for the two (measured 0: the same code on the same array)
+RMS_REL = 64 * np.finfo(float).eps
+
+
 def _values(n: int):
     k = np.arange(n)
     e = 1e-9 * np.sin(0.37 * k) + 1e-10 * k
@@ -154,7 +161,7 @@ def _check_complete_bag(bag: Path, n: int, n_diag: int, storage: str, node):
     a = cli_json(bag)
     e, r = _values(n)
     assert a['samples'] == n and a['gaps'] == 0 and a['complete']
-    assert a['e_rms_nm'] == pytest.approx(float(np.sqrt(np.mean(e ** 2))) * 1e9, rel=1e-12)
+    assert a['e_rms_nm'] == pytest.approx(float(np.sqrt(np.mean(e ** 2))) * 1e9, rel=RMS_REL)
     assert a['diagnostics']['levels'] == {'OK': (n_diag + 1) // 2, 'WARN': n_diag // 2}
 
 
@@ -305,7 +312,7 @@ def test_sigkill_loses_only_the_open_file(tmp_path, ros_domain_id, publisher):
     # what was read is the start of what was published, without holes
     assert a['gaps'] == 0 and a['t_start_s'] == 0.0
     assert a['e_rms_nm'] == pytest.approx(
-        float(np.sqrt(np.mean(e[:readable] ** 2))) * 1e9, rel=1e-12)
+        float(np.sqrt(np.mean(e[:readable] ** 2))) * 1e9, rel=RMS_REL)
     # reindex: the killed file is left out (no summary) and reported; the bag is unchanged
     import contextlib
     import io
