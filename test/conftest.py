@@ -26,6 +26,14 @@ from __future__ import annotations
 import itertools
 import os
 from pathlib import Path
+import signal
+
+# A suite started in the background by a non-interactive shell (`cmd &`, nohup)
+# inherits SIGINT ignored, and so does every process it starts: the Ctrl-C tests
+# (tune's held interrupt, the CLI's exit 130) would send signals nobody sees.
+# The tests run as from a terminal.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # Set before anything imports rclpy: DDS discovery stays on localhost, always.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
