@@ -113,11 +113,10 @@ def test_numba_equals_python_on_random_input(gsore):
         ub = b.step_many(e, u_ff)
         # the same kernel functions, once compiled by numba (no fastmath: no
         # reassociation, no FMA contraction), so the same IEEE operations in the
-        # same order: the same bits (measured 0). No roundoff budget applies: one
-        # ulp of difference could flip one of the >1000 resets and move u by volts,
-        # so this is a bit-exactness check with room for last-bit noise only
-        np.testing.assert_allclose(ua, ub, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(a.get_state(), b.get_state(), rtol=1e-12, atol=1e-18)
+        # same order: the same bits. No roundoff budget applies: one ulp of
+        # difference could flip one of the >1000 resets and move u by volts
+        np.testing.assert_array_equal(ua, ub)
+        np.testing.assert_array_equal(a.get_state(), b.get_state())
         assert a.reset_count == b.reset_count > 1000
         assert np.mean(np.abs(ua) == 10.0) > 0.05   # saturation was exercised
 

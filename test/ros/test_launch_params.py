@@ -382,9 +382,9 @@ def test_launched_identification_ends_with_its_record_and_is_the_offline_one(
     np.testing.assert_array_equal(frf.omega, offline.omega)
     # the stage node steps the offline stage model with the plan's samples in lockstep,
     # and the bag stores them as exact doubles: estimate_record runs on the same samples
-    # as offline, so the same bits (measured 0); 1e-12 only allows last-bit noise
-    np.testing.assert_allclose(frf.response, offline.response, rtol=1e-12, atol=0)
-    np.testing.assert_allclose(frf.coherence, offline.coherence, rtol=0, atol=1e-12)
+    # as offline, on this machine in this run: the same bits
+    np.testing.assert_array_equal(frf.response, offline.response)
+    np.testing.assert_array_equal(frf.coherence, offline.coherence)
 
 
 @pytest.mark.parametrize('env, arg, expected', [

@@ -66,9 +66,9 @@ def test_open_loop_over_ros_is_the_offline_identification(ros_domain_id, tmp_pat
     np.testing.assert_array_equal(frf.omega, offline.omega)
     # the stage node steps the offline stage model with the plan's samples in lockstep,
     # and the bag stores them as exact doubles: estimate_record runs on the same samples
-    # as offline, so the same bits (measured 0); 1e-12 only allows last-bit noise
-    np.testing.assert_allclose(frf.response, offline.response, rtol=1e-12, atol=0)
-    np.testing.assert_allclose(frf.coherence, offline.coherence, rtol=0, atol=1e-12)
+    # as offline, on this machine in this run: the same bits
+    np.testing.assert_array_equal(frf.response, offline.response)
+    np.testing.assert_array_equal(frf.coherence, offline.coherence)
     # the bag holds every command of the record, and they are the plan's excitation
     k, u = _bag_signal(bag, T.COMMAND, 'effort')
     n = run.samples

@@ -80,8 +80,10 @@ def test_quick_lockstep_run_equals_the_offline_simulator_on_spyder(quick):
             run['element'], run['gamma'], ref)
         offline = run_experiment(design, ExperimentConfig(run['test'], duration=DURATION,
                                                           stage='spyder'))
-        assert run['e_rms_nm'] == pytest.approx(offline.e_rms_nm, rel=1e-9)
-        assert run['peak_u_v'] == pytest.approx(offline.peak_u, rel=1e-12)
+        # lockstep: the nodes step the offline kernels on the same samples, and the bag
+        # keeps exact doubles, so the metrics of this run equal offline's bit for bit
+        assert run['e_rms_nm'] == offline.e_rms_nm
+        assert run['peak_u_v'] == offline.peak_u
 
 
 def test_report_states_the_rule_and_the_limit(quick):

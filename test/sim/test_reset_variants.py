@@ -262,9 +262,9 @@ def test_gamma_switch_with_a_variant_is_bumpless_and_the_same_in_every_loop(gfor
                          r, u_ff, noise, engine='numba', clock=SimulatedClock(), n_ticks=n)
     run.request_gamma(0.1)
     assert run.run() == n
-    # the numba tick runs the same kernels in the same order as the loop above: the
-    # same bits (measured 0); the bound only allows last-bit noise
-    np.testing.assert_allclose(run.ring.drain()[:, 5], u, rtol=0.0, atol=1e-12)
+    # the numba tick runs the same kernels in the same order as the loop above, on
+    # this machine in this run: the same bits
+    np.testing.assert_array_equal(run.ring.drain()[:, 5], u)
 
 
 @pytest.mark.parametrize('engine', ['numba', 'python'])
@@ -280,12 +280,10 @@ def test_realtime_runner_with_a_variant_equals_the_offline_simulator(gfore, engi
                          n_ticks=config.samples)
     assert run.run() == config.samples
     tel = run.ring.drain()
-    # the runner's tick calls the offline simulator's kernels in its loop order: the
-    # same bits (measured 0); the bounds only allow last-bit noise: 1e-12 V for u,
-    # 1e-12 of its peak for e (1e-12 m was 1e-3 of a nm-size precision error)
-    np.testing.assert_allclose(tel[:, 4], offline.e, rtol=0.0,
-                               atol=1e-12 * np.max(np.abs(offline.e)))
-    np.testing.assert_allclose(tel[:, 5], offline.u, rtol=0.0, atol=1e-12)
+    # the runner's tick calls the offline simulator's kernels in its loop order, on
+    # this machine in this run: the same bits
+    np.testing.assert_array_equal(tel[:, 4], offline.e)
+    np.testing.assert_array_equal(tel[:, 5], offline.u)
 
 
 # ------------------------------------------------------------------ bad input

@@ -128,13 +128,9 @@ def test_simulated_clock_run_equals_the_offline_simulator(design, engine, test):
     np.testing.assert_allclose(tel[:, T], np.arange(config.samples) / config.fs, rtol=0,
                                atol=4 * np.finfo(float).eps * config.duration)
     # the runner's tick calls the offline simulator's kernels in its loop order
-    # (sample_loop), on the same machine: the same bits (measured 0); a reset decided
-    # differently would move u by volts, so these bounds only allow last-bit noise:
-    # 1e-12 V for u, and 1e-12 of their peak for e, y, r in metres (1e-12 m was up to
-    # 1e-3 of a nm-size precision error)
+    # (sample_loop), on this machine in this run: the same bits
     for col, ref in ((E, offline.e), (U, offline.u), (Y, offline.y), (R, offline.r)):
-        atol = 1e-12 if col == U else 1e-12 * np.max(np.abs(ref))
-        np.testing.assert_allclose(tel[:, col], ref, rtol=0.0, atol=atol)
+        np.testing.assert_array_equal(tel[:, col], ref)
     assert hw.output_v == 0.0                       # the end of the run writes 0 V
 
 
@@ -169,8 +165,8 @@ def test_gamma_switch_is_the_runtime_controllers_bumpless_switch(design, engine)
         y = stage.measure()
         u_ref[k] = rc.step(r[k] - (y + noise[k]), u_ff[k])
         stage.step(u_ref[k])
-    # the same kernels in the same order: the same bits (measured 0)
-    np.testing.assert_allclose(tel[:, U], u_ref, rtol=0.0, atol=1e-12)
+    # the same kernels in the same order, in this run: the same bits
+    np.testing.assert_array_equal(tel[:, U], u_ref)
 
 
 def test_a_rejected_gamma_changes_nothing(design):
@@ -334,8 +330,8 @@ def test_read_faults_give_zero_volts_and_recover(design):
         y = stage.measure()
         u_ref[k] = 0.0 if k in raising or k in nan else rc.step(r[k] - (y + noise[k]), u_ff[k])
         stage.step(u_ref[k])
-    # the same kernels in the same order: the same bits (measured 0)
-    np.testing.assert_allclose(tel[:, U], u_ref, rtol=0.0, atol=1e-12)
+    # the same kernels in the same order, in this run: the same bits
+    np.testing.assert_array_equal(tel[:, U], u_ref)
 
 
 @pytest.mark.parametrize('engine', ENGINES)
@@ -571,8 +567,8 @@ def test_divergence_stops_the_loop_at_the_offline_simulators_detection_sample(de
     st = run.status()
     assert st['diverged'] == 1 and st['diverged_tick'] == detect
     tel = run.ring.drain()
-    # the same kernels in the same order up to the detection: the same bits (measured 0)
-    np.testing.assert_allclose(tel[:detect, U], offline.u[:detect], rtol=0, atol=1e-12)
+    # the same kernels in the same order up to the detection, in this run: the same bits
+    np.testing.assert_array_equal(tel[:detect, U], offline.u[:detect])
     assert tel[detect, U] == 0.0 and int(tel[detect, FLAGS]) & FLAG_FAULT
     assert hw.output_v == 0.0
     assert run.divergence_message().startswith(f'diverged at t = {detect / config.fs:.4f} s')

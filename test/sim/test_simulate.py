@@ -64,10 +64,10 @@ def test_gamma_one_loop_equals_linear_closed_loop(element):
         d = control.sample_system(blk, 1 / FS, method='tustin')
         C = d if C is None else control.series(C, d)
     P = control.sample_system(control.ss(stage_model()), 1 / FS, method='zoh')
-    # y = P (C (r - y - n) + u_ff)  =>  e = r - y
-    L = control.series(C, P)
-    T = control.feedback(L, control.ss([], [], [], [[1.0]], 1 / FS))
+    # y = P (C (r - y - n) + u_ff) = SP (C (r - n) + u_ff), SP = P / (1 + P C), so
+    # T = SP C; no memoryless system (NumPy 2.5 deprecates how python-control shapes one)
     SP = control.feedback(P, C)
+    T = control.series(C, SP)
     y = (control.forced_response(T, t, r).outputs - control.forced_response(T, t, noise).outputs
          + control.forced_response(SP, t, u_ff).outputs)
     scale = np.max(np.abs(r))
@@ -315,8 +315,8 @@ def test_cli_simulate_json_and_plot(tmp_path):
     res = run_experiment(design_from_params('cglp-gfore', 0.4),
                          ExperimentConfig('precision', duration=0.3, seed=2))
     # the same computation in a subprocess on this machine, through JSON's exact
-    # float round trip: kept tight
-    assert data['e_rms_nm'] == pytest.approx(res.e_rms_nm, rel=1e-12)
+    # float round trip: the same bits
+    assert data['e_rms_nm'] == res.e_rms_nm
     assert data['diverged'] is False and data['samples'] == 3000
     assert png.stat().st_size > 1000
 
