@@ -293,13 +293,17 @@ class ResetController:
         object.__setattr__(self, 'integrator_block', integrator_block)
 
     def linear_tail(self):
-        """Product of the linear blocks (unity gain when there are none)."""
+        """
+        Product of the linear blocks, a python-control LTI system.
+
+        With no linear blocks this is the unity ``TransferFunction``: python-control
+        builds every memoryless ``StateSpace`` by setting ``ndarray.shape``, which
+        NumPy 2.5 deprecates.  For the same reason the product folds from the
+        first block rather than from a static unity start.
+        """
         import control
         if not self.linear_blocks:
-            return control.ss([], [], [], [[1.0]])
-        # Fold from the first block: a static unity start would be one more
-        # memoryless StateSpace, which python-control builds by setting
-        # ndarray.shape (deprecated from numpy 2.5).
+            return control.tf(1.0, 1.0)
         tail = self.linear_blocks[0]
         for block in self.linear_blocks[1:]:
             tail = control.series(tail, block)

@@ -152,9 +152,15 @@ def test_gains_fold_into_their_neighbours_and_leave_the_states_as_they_were():
     for got, want in ((flat.A, A), (flat.B, B), (flat.C, C), (flat.D, D)):
         np.testing.assert_allclose(got, want, rtol=4 * np.finfo(float).eps, atol=0)
     # gains only: into the reset element's output
-    only = series(r, g1, g2)
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', DeprecationWarning)
+        only = series(r, g1, g2)
+        tail = only.linear_tail()
     assert only.linear_blocks == ()
     np.testing.assert_array_equal(only.as_reset_system().C, g1 * g2 * r.C)
+    # no blocks left: the tail is exactly unity, at every frequency
+    np.testing.assert_array_equal(tail(1j * np.geomspace(0.1, 1e4, 5)), np.ones(5))
+    np.testing.assert_array_equal(only.linear_tail_response([1.0, 1e3]), [1.0, 1.0])
     with pytest.raises(ValueError, match='integrator_block 0 is a static gain'):
         ResetController(r, [g1, pi], integrator_block=0)
 
