@@ -33,76 +33,21 @@ Examples
 (True, 44.6)
 
 """
-from cglp_core.analysis import (
-    gain_db_at,
-    h_beta_test,
-    LoopMargins,
-    open_loop_df,
-    phase_margin,
-    StabilityResult,
-)
-from cglp_core.design import (
-    Design,
-    design_from_params,
-    design_more_bandwidth,
-    design_same_bandwidth,
-    gamma_sweep,
-    GAMMAS,
-    reference_design,
-    SCALE_RULES,
-)
-from cglp_core.errors import CglpError, DesignError, InputError, ParameterError, StructureError
-from cglp_core.model import (
-    cglp_gfore,
-    cglp_gsore,
-    cglp_phase_lead,
-    cglp_series,
-    clegg_integrator,
-    corner_shift,
-    describing_function,
-    ELEMENTS,
-    fore,
-    frequency_response,
-    generalized_ci,
-    gfore,
-    gsore,
-    harmonics,
-    hosidf,
-    make_controller,
-    ResetController,
-    ResetSystem,
-    series,
-    sore,
-    stage_model,
-)
-from cglp_core.runtime import discretize, DivergenceMonitor, RuntimeController
-from cglp_core.sim import (
-    experiment_signals,
-    ExperimentConfig,
-    inverse_model_feedforward,
-    measurement_noise,
-    metrics,
-    SimResult,
-    simulate,
-    triangle,
-)
+from cglp_core._lazy import lazy_exports
 
-__all__ = [
-    # model
-    'ResetSystem', 'ResetController', 'series', 'clegg_integrator', 'generalized_ci', 'fore',
-    'gfore', 'sore', 'gsore', 'cglp_gfore', 'cglp_gsore', 'cglp_series', 'corner_shift',
-    'cglp_phase_lead', 'describing_function', 'hosidf', 'harmonics', 'frequency_response',
-    'ELEMENTS', 'make_controller', 'stage_model',
-    # analysis
-    'open_loop_df', 'phase_margin', 'gain_db_at', 'LoopMargins', 'h_beta_test', 'StabilityResult',
-    # design
-    'Design', 'GAMMAS', 'SCALE_RULES', 'reference_design', 'design_same_bandwidth',
-    'design_more_bandwidth', 'design_from_params', 'gamma_sweep',
-    # runtime
-    'RuntimeController', 'discretize', 'DivergenceMonitor',
-    # simulation
-    'simulate', 'SimResult', 'ExperimentConfig', 'experiment_signals', 'triangle',
-    'inverse_model_feedforward', 'measurement_noise', 'metrics',
-    # errors
-    'CglpError', 'ParameterError', 'DesignError', 'StructureError', 'InputError',
-]
+# name -> the module that defines it, imported on first use (cglp_core._lazy)
+__all__ = lazy_exports(__name__, {
+    'analysis': ('open_loop_df', 'phase_margin', 'gain_db_at', 'LoopMargins', 'h_beta_test',
+                 'StabilityResult'),
+    'design': ('Design', 'GAMMAS', 'SCALE_RULES', 'reference_design', 'design_same_bandwidth',
+               'design_more_bandwidth', 'design_from_params', 'gamma_sweep'),
+    'errors': ('CglpError', 'ParameterError', 'DesignError', 'StructureError', 'InputError'),
+    'model': ('ResetSystem', 'ResetController', 'series', 'clegg_integrator', 'generalized_ci',
+              'fore', 'gfore', 'sore', 'gsore', 'cglp_gfore', 'cglp_gsore', 'cglp_series',
+              'corner_shift', 'cglp_phase_lead', 'describing_function', 'hosidf', 'harmonics',
+              'frequency_response', 'ELEMENTS', 'make_controller', 'stage_model'),
+    'runtime': ('RuntimeController', 'discretize', 'DivergenceMonitor'),
+    'sim': ('simulate', 'SimResult', 'ExperimentConfig', 'experiment_signals', 'triangle',
+            'inverse_model_feedforward', 'measurement_noise', 'metrics'),
+}, submodules=('analysis', 'design', 'design_file', 'errors', 'model', 'runtime', 'sim',
+               'validation'))

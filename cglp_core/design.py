@@ -62,7 +62,6 @@ from cglp_core.model.plant import stage_model
 from cglp_core.model.reset_system import ResetController
 from cglp_core.validation import positive
 import numpy as np
-from scipy.optimize import brentq
 
 __all__ = ['GAMMAS', 'GOALS', 'SWEEP_ELEMENTS', 'SCALE_RULES', 'W_HIGH', 'Design',
            'reference_design',
@@ -349,7 +348,8 @@ def design_more_bandwidth(element: str, gamma: float, reference: Design | None =
         raise ParameterError(f'no crossover between {np.exp(lo) / 2 / np.pi:.1f} and '
                              f'{np.exp(hi) / 2 / np.pi:.1f} Hz matches the reference G_pre '
                              f'({reference.g_pre_db:.2f} dB) for {element} at gamma = {gamma}')
-    wc = float(np.exp(brentq(mismatch, lo, hi, xtol=1e-10)))
+    from scipy import optimize    # 1.4 s to import: not for the nodes' parameter tables
+    wc = float(np.exp(optimize.brentq(mismatch, lo, hi, xtol=1e-10)))
     return design_for_phase_margin(element, g, pm, wc, plant, beta, wr_ratio,
                                    wf_ratio, w_high, goal='bandwidth', scale_rule=scale_rule)
 

@@ -50,7 +50,6 @@ from cglp_core._jit import jit, kernel, numba_types
 from cglp_core.errors import ParameterError
 from cglp_core.model.plant import MODEL_DEN, MODEL_NUM_UM_PER_V, stage_model, UM
 import numpy as np
-import scipy.linalg
 from stage_sim.presets import PRESETS
 
 __all__ = ['StageConfig', 'Stage', 'make_stage', 'nominal_plant', 'stage_step',
@@ -481,6 +480,7 @@ class Stage:
         M = np.zeros((5, 5))
         M[:4, :4] = A
         M[:4, 4] = B
+        import scipy.linalg     # here: the other nodes import this module for its constants
         E = scipy.linalg.expm(M / cfg.fs)
         par[P_PHI:P_PHI + 16] = E[:4, :4].ravel()
         par[P_GAM:P_GAM + 4] = E[:4, 4]

@@ -13,9 +13,11 @@
 # limitations under the License.
 
 """Loop analysis of a controller and a plant: open-loop DF, margins, H_beta and theta_N."""
-from cglp_core.analysis.loop import crossovers, gain_db_at, LoopMargins, open_loop_df, phase_margin
-from cglp_core.analysis.stability import h_beta_test, StabilityResult
-from cglp_core.analysis.theta_n import theta_n_test, ThetaNResult
+from cglp_core._lazy import lazy_exports
 
-__all__ = ['open_loop_df', 'phase_margin', 'gain_db_at', 'crossovers', 'LoopMargins',
-           'h_beta_test', 'StabilityResult', 'theta_n_test', 'ThetaNResult']
+# name -> the module that defines it, imported on first use (cglp_core._lazy)
+__all__ = lazy_exports(__name__, {
+    'loop': ('open_loop_df', 'phase_margin', 'gain_db_at', 'crossovers', 'LoopMargins'),
+    'stability': ('h_beta_test', 'StabilityResult'),
+    'theta_n': ('theta_n_test', 'ThetaNResult'),
+})

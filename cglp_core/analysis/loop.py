@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from cglp_core.model.describing_function import harmonics
 from cglp_core.model.frf_data import as_frf_data, model_response
 import numpy as np
-from scipy.optimize import brentq
 
 __all__ = ['plant_response', 'open_loop_df', 'crossovers', 'phase_margin', 'gain_db_at',
            'LoopMargins']
@@ -58,6 +57,7 @@ def open_loop_df(controller, plant, w, n: int = 1) -> np.ndarray:
 
 def crossovers(controller, plant, w_min: float, w_max: float, points: int = 400) -> np.ndarray:
     """All frequencies in ``[w_min, w_max]`` where ``|L(jw)| = 1``, refined to 1e-10."""
+    from scipy import optimize      # 1.4 s to import: not for the nodes' parameter tables
     grid = np.geomspace(w_min, w_max, points)
     with np.errstate(all='ignore'):
         log_gain = np.log(np.abs(open_loop_df(controller, plant, grid)))
@@ -69,7 +69,7 @@ def crossovers(controller, plant, w_min: float, w_max: float, points: int = 400)
                             & finite[:-1] & finite[1:]):
         def f(lw):
             return float(np.log(np.abs(open_loop_df(controller, plant, [np.exp(lw)])[0])))
-        found.append(np.exp(brentq(f, np.log(grid[i]), np.log(grid[i + 1]), xtol=1e-12)))
+        found.append(np.exp(optimize.brentq(f, np.log(grid[i]), np.log(grid[i + 1]), xtol=1e-12)))
     return np.asarray(found)
 
 

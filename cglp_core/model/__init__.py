@@ -19,30 +19,14 @@ A reset system's describing function lives here too, not in
 :mod:`cglp_core.analysis`: the CgLp constructors need the DF's corner shift
 ``alpha`` to build the element at all.
 """
-from cglp_core.model.controllers import ELEMENTS, make_controller
-from cglp_core.model.describing_function import (
-    describing_function,
-    frequency_response,
-    harmonics,
-    hosidf,
-)
-from cglp_core.model.elements import (
-    cglp_gfore,
-    cglp_gsore,
-    cglp_phase_lead,
-    cglp_series,
-    clegg_integrator,
-    corner_shift,
-    fore,
-    generalized_ci,
-    gfore,
-    gsore,
-    sore,
-)
-from cglp_core.model.plant import stage_model
-from cglp_core.model.reset_system import as_state_space, ResetController, ResetSystem, series
+from cglp_core._lazy import lazy_exports
 
-__all__ = ['ResetSystem', 'ResetController', 'series', 'as_state_space', 'describing_function',
-           'hosidf', 'harmonics', 'frequency_response', 'clegg_integrator', 'generalized_ci',
-           'fore', 'gfore', 'sore', 'gsore', 'cglp_gfore', 'cglp_gsore', 'cglp_series',
-           'corner_shift', 'cglp_phase_lead', 'ELEMENTS', 'make_controller', 'stage_model']
+# name -> the module that defines it, imported on first use (cglp_core._lazy)
+__all__ = lazy_exports(__name__, {
+    'controllers': ('ELEMENTS', 'make_controller'),
+    'describing_function': ('describing_function', 'hosidf', 'harmonics', 'frequency_response'),
+    'elements': ('clegg_integrator', 'generalized_ci', 'fore', 'gfore', 'sore', 'gsore',
+                 'cglp_gfore', 'cglp_gsore', 'cglp_series', 'corner_shift', 'cglp_phase_lead'),
+    'plant': ('stage_model',),
+    'reset_system': ('ResetSystem', 'ResetController', 'series', 'as_state_space'),
+})

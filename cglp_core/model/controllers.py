@@ -26,12 +26,16 @@ path serves all four elements.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from cglp_core.errors import ParameterError
 from cglp_core.model.elements import check_gamma, corner_shift, generalized_ci, gfore, gsore
 from cglp_core.model.reset_system import ResetController
 from cglp_core.validation import positive
-import control
 import numpy as np
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = ['ELEMENTS', 'element_order', 'pi_block', 'lead_lag_block', 'make_controller']
 
@@ -55,13 +59,19 @@ def _check_element(element: str) -> None:
 _check_positive = positive
 
 
+# python-control is imported where a block is built, not with this module:
+# cglp_core.design (hence every node's parameter table) imports ELEMENTS from
+# here, and python-control costs 4 s of CPU to import on the lab PC.
+
 def pi_block(kp: float, wi: float) -> control.TransferFunction:
     """``Kp (s + wi)/s``: one state, the integral of its input."""
+    import control
     return control.tf([kp, kp * wi], [1.0, 0.0])
 
 
 def lead_lag_block(wc: float, a: float) -> control.TransferFunction:
     """``(1 + s/wd)/(1 + s/wt)`` with ``wd = wc/a`` and ``wt = a wc``."""
+    import control
     wd, wt = wc / a, wc * a
     return control.tf([1.0 / wd, 1.0], [1.0 / wt, 1.0])
 
@@ -92,6 +102,7 @@ def make_controller(element: str, wc: float, scale_a: float, kp: float, gamma: f
         Corner shift; computed from ``gamma`` when omitted.
 
     """
+    import control
     _check_element(element)
     wc = _check_positive(wc, 'wc')
     a = _check_positive(scale_a, 'scale_a')

@@ -43,7 +43,6 @@ from __future__ import annotations
 from cglp_core.errors import ParameterError
 from cglp_core.model.reset_system import ResetController, ResetSystem
 import numpy as np
-from scipy.linalg import expm
 
 __all__ = ['theta', 'describing_function', 'hosidf', 'harmonics', 'shaped_harmonics',
            'frequency_response']
@@ -60,6 +59,9 @@ def _expm_stack(M: np.ndarray) -> np.ndarray:
     if n == 1:
         return np.exp(M)
     if n != 2:
+        # imported here: the recorder and trajectory nodes reach this module through
+        # the parameter table's constants and never evaluate a DF
+        from scipy.linalg import expm
         return expm(M)
     half_trace = 0.5 * (M[:, 0, 0] + M[:, 1, 1])
     det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]

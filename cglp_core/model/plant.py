@@ -33,7 +33,10 @@ them.
 """
 from __future__ import annotations
 
-import control
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = ['stage_model', 'MODEL_NUM_UM_PER_V', 'MODEL_DEN', 'UM']
 
@@ -67,4 +70,5 @@ def stage_model() -> control.TransferFunction:
     105.0
 
     """
+    import control      # here, not at the top: 4 s of CPU that the stage node never needs
     return control.tf([MODEL_NUM_UM_PER_V * UM], list(MODEL_DEN))

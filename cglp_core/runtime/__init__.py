@@ -17,11 +17,12 @@ What runs sample by sample.
 
 Discretization, the controller kernel, divergence detection, the sample protocol.
 """
-from cglp_core.runtime.controller import ANTI_WINDUP, BACKENDS, PreparedGamma, RuntimeController
-from cglp_core.runtime.discretize import DiscreteController, discretize
-from cglp_core.runtime.divergence import DivergenceMonitor
-from cglp_core.runtime.sample_loop import Command, LoopConfig, SampleLoop
+from cglp_core._lazy import lazy_exports
 
-__all__ = ['discretize', 'DiscreteController', 'RuntimeController', 'PreparedGamma',
-           'ANTI_WINDUP', 'BACKENDS', 'DivergenceMonitor', 'SampleLoop', 'LoopConfig',
-           'Command']
+# name -> the module that defines it, imported on first use (cglp_core._lazy)
+__all__ = lazy_exports(__name__, {
+    'controller': ('RuntimeController', 'PreparedGamma', 'ANTI_WINDUP', 'BACKENDS'),
+    'discretize': ('discretize', 'DiscreteController'),
+    'divergence': ('DivergenceMonitor',),
+    'sample_loop': ('SampleLoop', 'LoopConfig', 'Command'),
+})

@@ -47,7 +47,6 @@ from cglp_core.errors import ParameterError
 from cglp_core.model.reset_system import ResetController, ResetSystem
 from cglp_core.validation import positive
 import numpy as np
-from scipy.signal import cont2discrete
 
 __all__ = ['METHODS', 'DiscreteController', 'discretize', 'discretize_block', 'series_blocks']
 
@@ -84,6 +83,8 @@ def discretize_block(A, B, C, D, dt: float, method: str = 'tustin',
         which is the prewarped substitution.
 
     """
+    # scipy.signal costs 2.7 s of CPU to import: only a node that discretizes pays it
+    from scipy.signal import cont2discrete
     _check_method(method)
     A = np.atleast_2d(np.asarray(A, dtype=float))
     D = np.atleast_2d(np.asarray(D, dtype=float))

@@ -13,13 +13,14 @@
 # limitations under the License.
 
 """Offline simulation: the sampled loop, experiment signals, trajectory, feedforward, metrics."""
-from cglp_core.sim.experiment import experiment_signals, ExperimentConfig, TESTS
-from cglp_core.sim.feedforward import inverse_model_feedforward
-from cglp_core.sim.frf import estimate_frf, FRFResult
-from cglp_core.sim.metrics import metrics
-from cglp_core.sim.simulate import linear_closed_loop, measurement_noise, SimResult, simulate
-from cglp_core.sim.trajectory import profile, triangle
+from cglp_core._lazy import lazy_exports
 
-__all__ = ['simulate', 'SimResult', 'measurement_noise', 'linear_closed_loop', 'TESTS',
-           'ExperimentConfig', 'experiment_signals', 'triangle', 'profile',
-           'inverse_model_feedforward', 'metrics', 'estimate_frf', 'FRFResult']
+# name -> the module that defines it, imported on first use (cglp_core._lazy)
+__all__ = lazy_exports(__name__, {
+    'experiment': ('TESTS', 'ExperimentConfig', 'experiment_signals'),
+    'feedforward': ('inverse_model_feedforward',),
+    'frf': ('estimate_frf', 'FRFResult'),
+    'metrics': ('metrics',),
+    'simulate': ('simulate', 'SimResult', 'measurement_noise', 'linear_closed_loop'),
+    'trajectory': ('triangle', 'profile'),
+})

@@ -52,7 +52,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ('cglp_core', 'stage_sim', 'cglp_ros')
 
 LAYERS = (
-    ('cglp_core._jit', 'cglp_core.validation', 'cglp_core.errors'),
+    ('cglp_core._jit', 'cglp_core._lazy', 'cglp_core.validation', 'cglp_core.errors'),
     ('cglp_core.model',),
     ('cglp_core.analysis',),
     ('cglp_core.design', 'cglp_core.design_file'),
@@ -226,3 +226,66 @@ def test_the_lab_tools_import_without_ros():
     out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True, text=True,
                          check=True)
     assert json.loads(out.stdout.strip().splitlines()[-1]) is False
+
+
+#: Libraries that cost seconds of CPU to import on the lab's 2-core PC (python-control
+#: 4.2 s with scipy.signal and matplotlib, scipy.optimize 1.4 s, scipy.linalg 0.9 s).
+HEAVY = ('control', 'scipy.signal', 'scipy.optimize', 'scipy.linalg', 'scipy.stats',
+         'matplotlib')
+
+
+STARTERS = ('cglp_core.errors', 'cglp_ros.params', 'cglp_ros.cli', 'cglp_ros.nodes.recorder',
+            'cglp_ros.nodes.trajectory', 'cglp_ros.nodes.stage', 'cglp_ros.nodes.identifier',
+            'cglp_ros.nodes.controller', 'cglp_ros.nodes.rt_controller')
+
+
+def test_a_node_or_the_cli_starts_without_the_heavy_libraries():
+    """
+    Only the work that needs a heavy library imports it.
+
+    A node answers ``--help``, rejects a parameter, or starts recording without
+    them; the controller node loads python-control when it builds its design.
+    One process imports the modules in turn and notes what each one added.
+    """
+    code = (f'import importlib, json, sys\n'
+            f'added = {{}}\n'
+            f'for m in {STARTERS!r}:\n'
+            f'    importlib.import_module(m)\n'
+            f'    added[m] = sorted(h for h in {HEAVY!r} if h in sys.modules)\n'
+            f'print(json.dumps(added))')
+    out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True, text=True,
+                         check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {m: [] for m in STARTERS}
+
+
+def test_every_lazy_export_is_the_defining_modules_object():
+    """
+    ``package.name`` is the object its module defines, even after that module is imported.
+
+    ``cglp_core.runtime.discretize`` is both a module and the function it exports; the
+    function wins, as it did with eager imports.
+    """
+    code = f"""
+import importlib, json, sys
+importlib.import_module('cglp_core.runtime.discretize')     # binds the module name first
+bad = []
+for package in {LAZY_PACKAGES!r}:
+    pkg = importlib.import_module(package)
+    where = pkg.__dict__['_lazy_where']
+    if sorted(pkg.__all__) != sorted(where):
+        bad.append(package + '.__all__')
+    for name in pkg.__all__:
+        sub = importlib.import_module(pkg.__name__ + '.' + where[name])
+        if getattr(pkg, name) is not getattr(sub, name) or name not in dir(pkg):
+            bad.append(package + '.' + name)
+print(json.dumps(bad))
+"""
+    out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True, text=True,
+                         check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+    from cglp_core.runtime import discretize
+    assert callable(discretize) and not isinstance(discretize, type(sys))
+
+
+LAZY_PACKAGES = ('cglp_core', 'cglp_core.model', 'cglp_core.analysis', 'cglp_core.runtime',
+                 'cglp_core.sim')
