@@ -149,7 +149,9 @@ class Loop:
         while not cond():
             for name, proc in self.procs.items():
                 assert proc.poll() is None, f'{name} exited\n{self.tail()}'
-            assert time.monotonic() < deadline, f'no {what} within {HANG_S} s\n{self.tail()}'
+            assert time.monotonic() < deadline, (
+                f'no {what} within {HANG_S} s\n{self.tail()}\nlatest status values: '
+                f'{self.values}\nlast statuses: {self.diags[-12:]}')
             self.executor.spin_once(timeout_sec=0.01)
 
     def wait_progress(self, k_min: int, what: str = 'progress') -> None:
