@@ -97,8 +97,6 @@ def run(args) -> int:
     from cglp_ros.cli.designfile import design_from_file_args
     from cglp_ros.cli.errors import CliError
     from cglp_ros.lab.experiments import amplifier_limit, run_experiment
-    design = design_from_file_args(args, args.element) or design_from_args(args)
-    _check_flags_apply(args, design)
     kw = dict(test=args.test, duration=args.duration,
               seed=0 if args.seed is None else args.seed, stage=args.stage,
               anti_windup=args.anti_windup, saturation=saturation_from_args(args),
@@ -119,6 +117,10 @@ def run(args) -> int:
         config = ExperimentConfig(**kw)
     except CglpError as exc:
         raise with_flag_names(exc, _FLAGS) from None
+    # the design last: it is the expensive check (python-control, the design's root
+    # finding), so a bad --duration or --stage is refused at once
+    design = design_from_file_args(args, args.element) or design_from_args(args)
+    _check_flags_apply(args, design)
     res = run_experiment(design, config)
     out = {'element': design.element, 'gamma': float(design.gamma), 'test': args.test,
            'e_rms_nm': _num(res.e_rms_nm), 'e_max_nm': _num(res.e_max_nm),
