@@ -34,7 +34,10 @@ def test_a_set_domain_id_is_honoured(tmp_path):
     assert not list(tmp_path.iterdir())          # a chosen domain takes no lock
 
 
-def test_a_domain_held_by_another_process_is_skipped(tmp_path):
+def test_a_domain_held_by_another_process_is_skipped(tmp_path, monkeypatch):
+    # the lock files alone: the other workers' live participants bind discovery ports
+    # of these domains at any time, which the test below covers on its own
+    monkeypatch.setattr(R, 'port_in_use', lambda port: False)
     first = R.DOMAINS[0]
     # another test process holds the first domain's lock
     holder = subprocess.Popen(
