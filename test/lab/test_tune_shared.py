@@ -93,8 +93,9 @@ def test_two_processes_share_one_study(tmp_path):
     # The first process stops when the study holds half the total, the second
     # at the total; both count the trials in the storage, so the second runs at
     # least half of them whatever the timing, and the first at least one (the
-    # second starts after its first told trial).
-    total = 60
+    # second starts after its first told trial).  The checks hold for any total; 30 trials
+    # of 1 s runs keep both processes evaluating at once for several seconds.
+    total = 30
     env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     procs = []
@@ -102,7 +103,7 @@ def test_two_processes_share_one_study(tmp_path):
         cmd = [sys.executable, '-m', 'cglp_ros.cli', 'tune', 'cglp-gfore', '--trials',
                str(total // 2 if worker == 0 else total), '--storage', storage,
                '--study', name, '--worker', str(worker),
-               '--out', str(tmp_path / f'out{worker}'), '--json', *SMALL, '--duration', '2']
+               '--out', str(tmp_path / f'out{worker}'), '--json', *SMALL, '--duration', '1']
         procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       text=True, env=env))
         if worker == 0:
@@ -145,7 +146,7 @@ def test_two_processes_share_one_study(tmp_path):
     last = max(summaries, key=lambda s: s['trials'])
     assert last['trials'] == len(trials)
     assert last['best']['cost'] == best_of_all
-    config = T.TuneConfig('cglp-gfore', stage='nominal', duration=2.0, seeds=(0,),
+    config = T.TuneConfig('cglp-gfore', stage='nominal', duration=1.0, seeds=(0,),
                           heldout_seeds=(1000,))
     joined = T.run_study(config, total, storage=storage, study_name=name, batch=2, worker=2)
     assert joined.new_trials == 0 and len(joined.evaluations) == len(trials)

@@ -205,15 +205,52 @@ def test_every_folder_has_a_layer():
     assert {layer_of(m) for m in MODULES} == set(range(len(LAYERS)))
 
 
-def test_importing_every_core_module_loads_no_rclpy_and_no_numba():
+LAZY_PACKAGES = ('cglp_core', 'cglp_core.model', 'cglp_core.analysis', 'cglp_core.runtime',
+                 'cglp_core.sim')
+
+# One process imports every core module (5 s of CPU), then reports what got loaded
+# and checks each lazy export against the module that defines it.  Importing the
+# submodule ``cglp_core.runtime.discretize`` first binds the module's name on the
+# package: the exported function of that name must still win, as with eager imports.
+_CORE_PROBE = """
+import importlib, json, sys
+importlib.import_module('cglp_core.runtime.discretize')
+for m in {modules!r}:
+    importlib.import_module(m)
+loaded = {{k: k in sys.modules for k in ('rclpy', 'numba')}}
+bad = []
+for package in {packages!r}:
+    pkg = importlib.import_module(package)
+    where = pkg.__dict__['_lazy_where']
+    if sorted(pkg.__all__) != sorted(where):
+        bad.append(package + '.__all__')
+    for name in pkg.__all__:
+        sub = importlib.import_module(pkg.__name__ + '.' + where[name])
+        if getattr(pkg, name) is not getattr(sub, name) or name not in dir(pkg):
+            bad.append(package + '.' + name)
+print(json.dumps({{'loaded': loaded, 'bad_exports': bad}}))
+"""
+
+
+@pytest.fixture(scope='module')
+def core_import_report():
     modules = sorted(m for m in MODULES if m.startswith(('cglp_core', 'stage_sim')))
     assert 'cglp_core.design' in modules and 'cglp_core.runtime.controller' in modules
-    code = (f'import importlib, json, sys\n'
-            f'for m in {modules!r}: importlib.import_module(m)\n'
-            f'print(json.dumps({{k: k in sys.modules for k in ("rclpy", "numba")}}))')
+    code = _CORE_PROBE.format(modules=modules, packages=LAZY_PACKAGES)
     out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True, text=True,
                          check=True)
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == {'rclpy': False, 'numba': False}
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_importing_every_core_module_loads_no_rclpy_and_no_numba(core_import_report):
+    assert core_import_report['loaded'] == {'rclpy': False, 'numba': False}
+
+
+def test_every_lazy_export_is_the_defining_modules_object(core_import_report):
+    """``package.name`` is the object its module defines, even after that module is imported."""
+    assert core_import_report['bad_exports'] == []
+    from cglp_core.runtime import discretize
+    assert callable(discretize) and not isinstance(discretize, type(sys))
 
 
 def test_the_lab_tools_import_without_ros():
@@ -256,36 +293,3 @@ def test_a_node_or_the_cli_starts_without_the_heavy_libraries():
     out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True, text=True,
                          check=True)
     assert json.loads(out.stdout.strip().splitlines()[-1]) == {m: [] for m in STARTERS}
-
-
-def test_every_lazy_export_is_the_defining_modules_object():
-    """
-    ``package.name`` is the object its module defines, even after that module is imported.
-
-    ``cglp_core.runtime.discretize`` is both a module and the function it exports; the
-    function wins, as it did with eager imports.
-    """
-    code = f"""
-import importlib, json, sys
-importlib.import_module('cglp_core.runtime.discretize')     # binds the module name first
-bad = []
-for package in {LAZY_PACKAGES!r}:
-    pkg = importlib.import_module(package)
-    where = pkg.__dict__['_lazy_where']
-    if sorted(pkg.__all__) != sorted(where):
-        bad.append(package + '.__all__')
-    for name in pkg.__all__:
-        sub = importlib.import_module(pkg.__name__ + '.' + where[name])
-        if getattr(pkg, name) is not getattr(sub, name) or name not in dir(pkg):
-            bad.append(package + '.' + name)
-print(json.dumps(bad))
-"""
-    out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True, text=True,
-                         check=True)
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
-    from cglp_core.runtime import discretize
-    assert callable(discretize) and not isinstance(discretize, type(sys))
-
-
-LAZY_PACKAGES = ('cglp_core', 'cglp_core.model', 'cglp_core.analysis', 'cglp_core.runtime',
-                 'cglp_core.sim')
