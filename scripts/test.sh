@@ -15,16 +15,17 @@
 
 # The whole test suite, in its own venv.  "No tests collected" is a failure.
 #
-# Two pytest-xdist workers (CGLP_TEST_WORKERS=N to change, 0 for one process):
-# many tests wait on DDS discovery or on subprocesses, so two workers keep both
-# cores busy.  --dist loadfile keeps a module on one worker, so its
+# Three pytest-xdist workers on the 2-core lab PC (CGLP_TEST_WORKERS=N to change, 0
+# for one process): many tests wait on DDS discovery or on subprocesses, so two
+# workers kept the cores 75 % busy (150 % CPU, 8 min 50 s) and three keep them
+# 95 % busy (190 %, 6 min 27 s).  --dist loadfile keeps a module on one worker, so its
 # module-scoped fixtures (a whole lockstep experiment, say) are built once.
 # Each worker's tests take free ROS domains (test/conftest.py); modules marked
 # slow go first.  The 15 slowest tests are printed at the end.
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/venv.sh"
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-workers="${CGLP_TEST_WORKERS:-2}"
+workers="${CGLP_TEST_WORKERS:-3}"
 parallel=()
 [ "$workers" != 0 ] && parallel=(-n "$workers" --dist loadfile)
 # Compile the numba kernels once, in one process: otherwise, in a fresh clone,
