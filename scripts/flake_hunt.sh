@@ -50,7 +50,7 @@ fi
 selection=(-m "ros" test)
 timing=(test/sim/test_rt_runner.py test/core/test_runtime.py test/core/test_sample_loop.py)
 # the same workers as scripts/test.sh, so that the hunt sees what CI sees
-workers="${CGLP_TEST_WORKERS:-2}"
+workers="${CGLP_TEST_WORKERS:-3}"
 parallel=()
 [ "$workers" != 0 ] && parallel=(-n "$workers" --dist loadfile)
 for i in $(seq 1 "$runs"); do
