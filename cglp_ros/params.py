@@ -426,6 +426,12 @@ STAGE = _common(RESTART, _STAGE_FIXED) + (
     _p('clock_every', 1, 'cglp/clock once every this many samples (1 = every sample; the '
        'trajectory paces its preview on it, so keep it below preview_samples/2)', 1, 100000,
        unit='samples', **_SF),
+    _p('recorder_window', 0, 'lockstep: the recorder paces the loop; y_k waits while k is more '
+       "than this many samples ahead of the recorder's progress (cglp/recorder/progress), "
+       'so a slow or paused recorder slows or holds the loop instead of losing samples; 0 = '
+       "no pacing. Below the publishers' history (what a paused recorder has not "
+       'acknowledged waits there); the launch file sets 500 in lockstep', 0, T.QOS_DEPTH - 1,
+       unit='samples', **_SF),
     _p('stall_timeout_factor', 10.0, 'realtime: no command for this many sample periods = '
        'stalled controller: hold 0 V and report', 1.0, 1e6, **_RUN),
     _p('resend_period_s', 0.1, 'lockstep: send y_k and cglp/clock k again after this long '

@@ -115,6 +115,8 @@
     publish_sim_clock: false
     # cglp/clock once every this many samples (1 = every sample; the trajectory paces its preview on it, so keep it below preview_samples/2) ([1, 100000], samples)
     clock_every: 1
+    # lockstep: the recorder paces the loop; y_k waits while k is more than this many samples ahead of the recorder's progress (cglp/recorder/progress), so a slow or paused recorder slows or holds the loop instead of losing samples; 0 = no pacing. Below the publishers' history (what a paused recorder has not acknowledged waits there); the launch file sets 500 in lockstep ([0, 999], samples)
+    recorder_window: 0
     # realtime: no command for this many sample periods = stalled controller: hold 0 V and report ([1, 1e+06], dynamic)
     stall_timeout_factor: 10.0
     # lockstep: send y_k and cglp/clock k again after this long without u_k (a restarted or paused peer, a lost message: the loop resynchronises on it) ([0.001, 60], s, dynamic)

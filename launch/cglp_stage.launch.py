@@ -72,6 +72,7 @@ reference, the excitation in its feedforward.
 import os
 
 from ament_index_python.packages import get_package_share_directory
+from cglp_ros.wire.topics import LOCKSTEP_RECORDER_WINDOW
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
@@ -185,9 +186,13 @@ def _nodes(context):
                  'duration': ParameterValue(LaunchConfiguration('duration'), value_type=float),
                  'use_sim_time': use_sim_time}
     # the stage and the trajectory start once the controller and the recorder listen
+    # lockstep: the recorder paces the stage (recorder_window), so a recorder slower than
+    # the loop slows it down and loses nothing
     extra = {'stage_sim': {'wait_for_subscribers': 2,
                            'preset': context.launch_configurations['preset'],
-                           'publish_sim_clock': use_sim_time},
+                           'publish_sim_clock': use_sim_time,
+                           'recorder_window': LOCKSTEP_RECORDER_WINDOW if mode == 'lockstep'
+                           else 0},
              'trajectory': {'wait_for_subscribers': 2},
              'controller': {'amplifier_limit': _amplifier_limit(context),
                             'exit_when_finished': duration > 0},

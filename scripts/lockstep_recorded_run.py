@@ -49,6 +49,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 FS = 10_000
 
+from cglp_ros.wire.topics import LOCKSTEP_RECORDER_WINDOW  # noqa: E402 - after the path
+
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -57,6 +59,10 @@ def main(argv=None) -> int:
     parser.add_argument('--wall-minutes', type=float, default=10.0, help='wall-time limit')
     parser.add_argument('--domain', type=int, default=78, help='ROS_DOMAIN_ID')
     parser.add_argument('--out', type=Path, help='bag directory (default a temporary one)')
+    parser.add_argument('--recorder-window', type=int, default=LOCKSTEP_RECORDER_WINDOW,
+                        help='the stage\'s recorder_window, samples (default the launch '
+                        f'file\'s, {LOCKSTEP_RECORDER_WINDOW}; 0: the recorder does not '
+                        'pace the loop)')
     args = parser.parse_args(argv)
 
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
@@ -77,7 +83,10 @@ def main(argv=None) -> int:
     controller = start('controller', 'element:=cglp-gsore', 'gamma:=0.4',
                        'amplifier_limit:=60.0', 'exit_when_finished:=true', *common)
     trajectory = start('trajectory', 'test:=tracking', 'wait_for_subscribers:=2', *common)
-    stage = start('stage', 'preset:=spyder', 'wait_for_subscribers:=2', *common)
+    # the launch file's pacing: the stage holds y_k while the recorder is more than
+    # recorder_window samples behind (--recorder-window 0: unpaced, as before)
+    stage = start('stage', 'preset:=spyder', 'wait_for_subscribers:=2',
+                  f'recorder_window:={args.recorder_window}', *common)
     t0 = time.monotonic()
     limit = 60.0 * args.wall_minutes
     why = 'finished'
@@ -128,7 +137,8 @@ def main(argv=None) -> int:
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     a = analyze_bag(bag, recover=True)
     samples = topics.get('/cglp/error', {}).get('distinct_k', 0)
-    out = {'ended': why, 'wall_s': round(wall, 1), 'samples': samples,
+    out = {'ended': why, 'recorder_window': args.recorder_window,
+           'wall_s': round(wall, 1), 'samples': samples,
            'samples_per_s': round(samples / wall), 'topics': topics,
            'recorder_custom_data': {k: v for k, v in (meta.get('custom_data') or {}).items()
                                     if 'lost' in k or 'dropped' in k or 'failed' in k},

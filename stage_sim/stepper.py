@@ -39,6 +39,16 @@ Modes
         WAITING(k) --u_j, j != k, or of another run--> counted, ignored
         WAITING(n_samples) = FINISHED
 
+    With ``recorder_window`` W > 0 the recorder paces the loop: after the step
+    to k, y_k waits (HELD(k), nothing sent, no resends) while k is more than W
+    samples ahead of the recorder's progress (:meth:`~StageStepper.on_recorded`,
+    the newest sample it wrote on every topic it records), so a recorder slower
+    than the loop slows the loop instead of losing samples::
+
+        step to k, k - recorded > W --> HELD(k)
+        HELD(k) --progress >= k - W--> WAITING(k): y_k sent
+        HELD(k) --lockstep_stall_timeout_s without progress--> ERROR "recorder stalled"
+
     :meth:`~StageStepper.check` (called periodically) gives the sample to
     send again: whoever missed y_k -- a restarted or reconfigured controller,
     a lost message, a trajectory waiting for the clock -- gets it, and the
@@ -95,7 +105,7 @@ OK, WARN, ERROR = 0, 1, 2
 #: Every counter of :meth:`StageStepper.status`.
 COUNTERS = ('duplicate_commands', 'early_commands', 'late_commands', 'nonfinite_commands',
             'missed_ticks', 'saturated_samples', 'command_stalls', 'ignored_commands',
-            'foreign_commands', 'resent_samples')
+            'foreign_commands', 'resent_samples', 'recorder_holds', 'recorder_stalls')
 
 #: Publication times kept for the latency of late commands.
 _RING = 4096
@@ -127,6 +137,9 @@ class StageEvent(NamedTuple):
 #: loaded machine is not a fault, and the stage says it is waiting (WARN).
 STARTUP_GRACE_S = 10.0
 
+#: The largest ``recorder_window``, samples: 10 s of a 10 kHz loop.
+MAX_RECORDER_WINDOW = 100_000
+
 
 @dataclasses.dataclass(frozen=True)
 class StepperConfig:
@@ -153,6 +166,12 @@ class StepperConfig:
         Lockstep: after this process's own pause, the stall limit is this much
         longer until a command comes, s, in [0, 3600]
         (:mod:`cglp_core.runtime.own_pause`).
+    recorder_window : int
+        Lockstep: y_k waits while k is more than this many samples ahead of the
+        recorder's progress, in [0, 100000]; 0 = the recorder does not pace
+        the loop.  Keep it below the history the publishers keep for a
+        reader that does not acknowledge (a paused recorder process): the
+        ROS nodes' 1000 messages a topic (``cglp_ros.wire.topics.QOS_DEPTH``).
 
     """
 
@@ -164,6 +183,7 @@ class StepperConfig:
     resend_period_s: float = 0.1
     lockstep_stall_timeout_s: float = 1.0
     pause_repair_s: float = TRANSPORT_REPAIR_S
+    recorder_window: int = 0
 
     def __post_init__(self):
         fs = self.fs
@@ -185,6 +205,10 @@ class StepperConfig:
         v = self.pause_repair_s
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 3600.0:
             raise ParameterError(f'pause_repair_s must be a number in [0, 3600] s, got {v!r}')
+        w = self.recorder_window
+        if isinstance(w, bool) or not isinstance(w, int) or not 0 <= w <= MAX_RECORDER_WINDOW:
+            raise ParameterError(f'recorder_window must be an integer in [0, '
+                                 f'{MAX_RECORDER_WINDOW}] samples, got {w!r}')
         object.__setattr__(self, 'fs', float(fs))
         object.__setattr__(self, 'realtime', bool(self.realtime))
 
@@ -257,6 +281,10 @@ class StageStepper:
         self._t_wait = 0.0                      # lockstep: y_k went out (first time)
         self._t_sent = 0.0                      # lockstep: y_k went out (last time)
         self._own_pause = OwnPause(config.pause_repair_s)
+        self.recorded_k = -1                    # the recorder's progress (-1: none yet)
+        self.held = False                       # y_k waits for the recorder
+        self._t_held = 0.0
+        self._recorder_stalled = False
         stage.reset(config.initial_position)
         self.y = stage.measure()
 
@@ -358,6 +386,34 @@ class StageStepper:
             self._report(OK, 'recovered', f'commands again at sample {k}')
         if self.finished:
             return None
+        if self._ahead_of_recorder():
+            self.held = True
+            self._t_held = t
+            self.counts['recorder_holds'] += 1
+            return None
+        return self._sample(t)
+
+    def _ahead_of_recorder(self) -> bool:
+        w = self.config.recorder_window
+        return w > 0 and not self.realtime and self.k - self.recorded_k > w
+
+    def on_recorded(self, j: int, t: float) -> Sample | None:
+        """
+        Take the recorder's progress at ``t``: it has written every sample up to ``j``.
+
+        Returns the held measurement to publish now, if the loop waited for
+        the recorder and may go on, else None.  The newest progress counts, even
+        an older one: after a restart of this stage the recorder's newest
+        samples are of the new run.
+        """
+        self.recorded_k = j
+        if not self.held or self._ahead_of_recorder():
+            return None
+        self.held = False
+        self._t_wait = self._t_sent = t
+        if self._recorder_stalled:
+            self._recorder_stalled = False
+            self._report(OK, 'recovered', f'the recorder caught up: sample {self.k} goes out')
         return self._sample(t)
 
     def check(self, t: float, controller_present: bool = True,
@@ -379,6 +435,8 @@ class StageStepper:
         if self.realtime or not self.started or self.finished:
             self._own_pause.check(t, max_gap, self._t_wait)
             return None
+        if self.held:
+            return self._check_held(t, max_gap)
         self._t_wait, allowance = self._own_pause.check(t, max_gap, self._t_wait)
         waited = t - self._t_wait
         c = self.config
@@ -404,6 +462,22 @@ class StageStepper:
         self._t_sent = t
         self.counts['resent_samples'] += 1
         return Sample(self.k, self.y)
+
+    def _check_held(self, t: float, max_gap: float | None) -> None:
+        """HELD(k): y_k has not gone out, so nothing is resent; a stall names the recorder."""
+        self._t_held, allowance = self._own_pause.check(t, max_gap, self._t_held)
+        waited = t - self._t_held
+        if waited > self.config.lockstep_stall_timeout_s + allowance \
+                and not self._recorder_stalled:
+            self._recorder_stalled = True
+            self.counts['recorder_stalls'] += 1
+            progress = ('no progress from the recorder yet' if self.recorded_k < 0 else
+                        f'the recorder wrote up to sample {self.recorded_k}')
+            self._report(ERROR, 'recorder', f'recorder stalled: {progress}; the loop holds '
+                         f'y_{self.k} for {waited:.3g} s until it is within recorder_window '
+                         f'{self.config.recorder_window} (killed, paused, or its disk is '
+                         f'slow)')
+        return None
 
     def _command_realtime(self, j: int, u: float, t: float) -> None:
         self.last_latency = None

@@ -94,6 +94,7 @@ from cglp_ros.nodes.common import (
     hardware_id,
     make_executor,
     one_line_error,
+    raw_publisher,
     ros_process,
     spin_until,
     status_name,
@@ -102,7 +103,7 @@ from cglp_ros.nodes.common import (
 )
 from cglp_ros.params import STAMP_SOURCES, STORAGES
 from cglp_ros.wire import topics as T
-from cglp_ros.wire.codec import decode_stamp
+from cglp_ros.wire.codec import decode_stamp, encode_clock
 from rclpy.node import Node
 
 DEFAULT_MAX_BAG_DURATION = P.by_name(P.RECORDER)['max_bag_duration'].default
@@ -332,6 +333,8 @@ RECORDER_QOS_DEPTH = 20_000
 MAX_QUEUE_BYTES = 512 * 1024 * 1024
 #: The reader thread wakes at least this often (stop requests, the drain).
 _WAIT_NS = 50_000_000
+#: The recorder sends its progress again this often (s), moved or not.
+PROGRESS_PERIOD_S = 0.1
 #: The lock file in a bag directory that a recorder is writing.
 LOCK_NAME = '.cglp_recorder.lock'
 
@@ -438,7 +441,7 @@ class BagRecorder:
     def __init__(self, node, bag_path, topics=DEFAULT_TOPICS, *, storage: str = 'mcap',
                  max_bag_duration: float = DEFAULT_MAX_BAG_DURATION, max_bag_size: int = 0,
                  stamp_source: str = 'receive', qos=None, callback_group=None,
-                 on_failure=None, skip_own: bytes = b''):
+                 on_failure=None, skip_own: bytes = b'', on_progress=None):
         from rclpy.clock import Clock, ClockType
 
         from cglp_ros.bag.losses import SampleGapTracker
@@ -492,6 +495,11 @@ class BagRecorder:
         # the recorder node's own /diagnostics publisher is not one the log should count
         self._own_pubs = [int(bool(skip_own) and s.topic == T.DIAGNOSTICS) for s in self.specs]
         self.gaps = SampleGapTracker(len(self.specs))
+        # the newest sample stamp written per sample-stamped topic (None: none yet), and
+        # their minimum, the progress: every topic is written up to that sample
+        self._latest_ns: list[int | None] = [None] * len(self.specs)
+        self.progress_ns: int | None = None
+        self._on_progress = on_progress
         # the offered QoS of every publisher seen, per topic: gid -> rosbags Qos
         self.offered: dict[str, dict[tuple, object]] = {s.topic: {} for s in self.specs}
 
@@ -598,7 +606,18 @@ class BagRecorder:
                         self._close()
                     else:
                         self._write_batch(item)
+            self._report_progress()
             self.writer_cpu_s = time.thread_time()
+
+    def _report_progress(self) -> None:
+        """Writer thread, after the batches written: hand on a progress that moved."""
+        seen = [ns for ns in self._latest_ns if ns is not None]
+        progress = min(seen) if seen else None
+        if progress is None or progress == self.progress_ns:
+            return
+        self.progress_ns = progress
+        if self._on_progress is not None:
+            self._on_progress(progress)
 
     def _enqueue(self, item) -> None:
         with self._cv:
@@ -611,8 +630,9 @@ class BagRecorder:
             self.unwritten += len(batch)
             return
         header = self.stamp_source == 'header'
-        writer, counts, specs, tracked, gaps = (self.writer, self.counts, self.specs,
-                                                self._tracked, self.gaps)
+        writer, counts, specs, tracked, gaps, latest = (self.writer, self.counts, self.specs,
+                                                        self._tracked, self.gaps,
+                                                        self._latest_ns)
         skip, own = self._skip_own, self._own_index
         done = written = 0
         try:
@@ -637,6 +657,7 @@ class BagRecorder:
                 counts[specs[i].topic] += 1
                 if tracked[i] and sample_ns is not None:
                     gaps.add(i, sample_ns)
+                    latest[i] = sample_ns
         except Exception as exc:  # noqa: BLE001 - OSError, sqlite3's "disk is full", ...
             self.unwritten += len(batch) - done + 1
             self._fail(exc)
@@ -858,11 +879,21 @@ class RecorderNode(Node):
         self.diag_pub = self.create_publisher(_msg('DiagnosticArray'), T.DIAGNOSTICS, 10)
         self.status_pub = recording_status_publisher(self)
         self._reported_lost = 0
+        # the progress paces a lockstep stage (recorder_window): sent on every move, from
+        # the writer thread, and again every PROGRESS_PERIOD_S, so a loop held for the
+        # recorder never waits on one lost message
+        from rosgraph_msgs.msg import Clock as ClockMsg
+        self.progress_pub = self.create_publisher(ClockMsg, T.RECORDER_PROGRESS,
+                                                  T.progress_qos())
+        self._pub_progress = raw_publisher(self.progress_pub)
         self.recorder = BagRecorder(
             self, v['bag_path'] or default_bag_path(), v['topics'], storage=v['storage'],
             max_bag_duration=v['max_bag_duration'], max_bag_size=v['max_bag_size'],
             stamp_source=v['stamp_source'], on_failure=self._on_failure,
-            skip_own=status_name(self, DIAG_TASK).encode())
+            skip_own=status_name(self, DIAG_TASK).encode(), on_progress=self._send_progress)
+        self._progress_timer = self.create_timer(
+            PROGRESS_PERIOD_S, lambda: self._send_progress(self.recorder.progress_ns),
+            clock=Clock(clock_type=ClockType.STEADY_TIME))
         r = self.recorder
         size = f', or at {r.max_bag_size} bytes' if r.max_bag_size else ''
         self.get_logger().info(
@@ -871,6 +902,15 @@ class RecorderNode(Node):
         self._publish_status()
         self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _send_progress(self, progress_ns: int | None) -> None:
+        """Publish the progress (the writer thread or the timer); never after a failure."""
+        if progress_ns is None or self.recorder.failed:
+            return
+        try:
+            self._pub_progress(encode_clock(*divmod(progress_ns, 1_000_000_000)))
+        except Exception:  # noqa: BLE001 - the context is shutting down
+            pass
 
     def _on_failure(self, reason: str) -> None:
         """Writer thread: a write failed; say so at once (log, cglp/recording, /diagnostics)."""

@@ -71,7 +71,8 @@ from cglp_ros.nodes.common import (
     WARN,
 )
 from cglp_ros.wire import topics as T
-from cglp_ros.wire.codec import encode_clock, tagged_joint_decoder, tagged_joint_encoder
+from cglp_ros.wire.codec import (decode_clock, encode_clock, tagged_joint_decoder,
+                                 tagged_joint_encoder)
 from cglp_ros.wire.stamps import new_run_id, RUN_ID_LEN, sample_of, split_stamp, stamp_ns
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -113,8 +114,8 @@ class StageNode(Node):
             fs=self.fs, realtime=self.realtime, n_samples=self.n_samples,
             stall_timeout_s=p.stall_timeout_factor / self.fs,
             initial_position=p.initial_position, resend_period_s=p.resend_period_s,
-            lockstep_stall_timeout_s=p.lockstep_stall_timeout_s), self._on_event,
-            run=self.run_id)
+            lockstep_stall_timeout_s=p.lockstep_stall_timeout_s,
+            recorder_window=int(p.recorder_window)), self._on_event, run=self.run_id)
 
         qos = T.data_qos()
         self._enc = tagged_joint_encoder((1, 0, 0), self.run_id)
@@ -133,6 +134,11 @@ class StageNode(Node):
         self._clock_every = int(p.clock_every)
         self.command_sub = self.create_subscription(_msg('JointState'), T.COMMAND,
                                                     self._on_command, qos, raw=True)
+        self.progress_sub = None
+        if p.recorder_window > 0 and not self.realtime:
+            self.progress_sub = self.create_subscription(
+                _msg('Clock'), T.RECORDER_PROGRESS, self._on_progress, T.progress_qos(),
+                raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_timer = self.create_timer(p.diagnostics_period_s, self.publish_diagnostics,
                                              clock=steady)
@@ -260,6 +266,16 @@ class StageNode(Node):
         if sample is not None:
             self._publish(sample)
 
+    def _on_progress(self, raw: bytes) -> None:
+        """Take the recorder's progress: a held y_k goes out once the recorder is close enough."""
+        try:
+            sec, nsec = decode_clock(raw)
+        except ValueError:
+            return
+        sample = self.stepper.on_recorded(sample_of(sec, nsec, self.fs), time.monotonic())
+        if sample is not None:
+            self._publish(sample)
+
     def _tick(self) -> None:
         sample = self.stepper.tick(time.monotonic())
         if sample is not None:
@@ -282,6 +298,9 @@ class StageNode(Node):
         p50, p99 = self.latency.percentiles_us()
         vals = {'mode': self.mode}
         vals.update(self.stepper.status())
+        if self.stepper.config.recorder_window:
+            vals.update(recorder_window=self.stepper.config.recorder_window,
+                        recorded_sample=self.stepper.recorded_k, held=self.stepper.held)
         vals.update(latency_p50_us=p50, latency_p99_us=p99)
         return vals
 
@@ -309,6 +328,10 @@ class StageNode(Node):
         if not self.started:
             return WARN, f'waiting for subscribers: {self.missing_peers() or "settling"}'
         if not self.realtime and k == self.k:
+            if self.stepper.held:
+                return WARN, (f'holding y_{self.k} for the recorder (it wrote up to sample '
+                              f'{self.stepper.recorded_k}; recorder_window '
+                              f'{self.stepper.config.recorder_window})')
             return WARN, f'waiting for the command of sample {self.k} (controller)'
         return OK, 'running'
 

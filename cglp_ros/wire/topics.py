@@ -78,6 +78,15 @@ RT_LIVE = 'cglp/rt/live'
 #: write failed.  The controller and the bringup act on it (a recorded run must not go
 #: on unrecorded without saying so).
 RECORDING = 'cglp/recording'
+#: The recorder's progress (per axis, rosgraph_msgs/Clock): stamped with the newest
+#: sample it has written on every sample-stamped topic it records.  A lockstep stage
+#: with ``recorder_window`` > 0 holds y_k until the recorder is that close.
+RECORDER_PROGRESS = 'cglp/recorder/progress'
+#: The stage's ``recorder_window`` in a lockstep launch, samples: above the lag of a
+#: recorder that keeps up, and half the publishers' history (QOS_DEPTH): a paused
+#: recorder process takes nothing, so what it has not acknowledged waits in the
+#: writers' history, 1000 messages a topic (2000 lost 981 samples a topic in a test).
+LOCKSTEP_RECORDER_WINDOW = 500
 #: Absolute on purpose (the ROS convention: one aggregator for every namespace).
 DIAGNOSTICS = '/diagnostics'
 #: The simulated-time clock of rclpy's TimeSource (``use_sim_time``); absolute in ROS.
@@ -108,7 +117,7 @@ RECORDED = {
 
 # Topics the recorder knows the type of: TOPIC alone suffices in its topic list.
 KNOWN_TYPES = {**RECORDED, RT_TELEMETRY: FLOAT64_MULTI_ARRAY, CLOCK: CLOCK_TYPE,
-               SIM_CLOCK: CLOCK_TYPE}
+               SIM_CLOCK: CLOCK_TYPE, RECORDER_PROGRESS: CLOCK_TYPE}
 
 # Reliable, keep-last: lockstep relies on every sample arriving; the depth
 # covers a preview buffer and bursts in real-time mode.
@@ -121,6 +130,20 @@ def data_qos():
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+def progress_qos():
+    """
+    Get the QoS of ``cglp/recorder/progress``: reliable, transient local, keep last 1.
+
+    Only the newest progress matters; transient local hands it to a stage that
+    (re)starts after the recorder, and the recorder also sends it again
+    periodically, so a held loop never waits on a lost message.
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 #: The recorder's liveliness lease on ``cglp/recording``, s: a recorder that is

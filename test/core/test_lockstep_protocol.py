@@ -54,10 +54,50 @@ def truth():
     return np.asarray(run_experiment(DESIGN, CONFIG).u)
 
 
+class Recorder:
+    """
+    A recorder of the encoder and command topics: ``speed`` messages written per bus message.
+
+    It writes on while the bus is quiet too (``idle`` messages a tick): a real
+    recorder's writer does not wait for traffic.
+
+    ``backlog[topic]`` holds what it has not written yet (what DDS keeps in its
+    reader history); ``peak`` is the longest backlog a topic had: above the
+    history's depth, a real recorder loses messages.
+    """
+
+    TOPICS = ('encoder', 'command')
+
+    def __init__(self, speed, idle=20):
+        self.speed = speed
+        self.idle = idle
+        self.credit = 0.0
+        self.backlog = {t: deque() for t in self.TOPICS}
+        self.latest = dict.fromkeys(self.TOPICS)
+        self.peak = 0
+
+    def take(self, kind, k):
+        if kind in self.backlog:
+            self.backlog[kind].append(k)
+            self.peak = max(self.peak, len(self.backlog[kind]))
+
+    def write(self, n):
+        """Write up to ``n`` more messages (topics in turn); the progress, or None."""
+        self.credit += n
+        while self.credit >= 1.0 and any(self.backlog.values()):
+            for t in self.TOPICS:
+                if self.backlog[t] and self.credit >= 1.0:
+                    self.latest[t] = self.backlog[t].popleft()
+                    self.credit -= 1.0
+        self.credit = min(self.credit, 1.0)
+        seen = [k for k in self.latest.values() if k is not None]
+        return min(seen) if seen else None
+
+
 class Net:
     """Stage, controller loop and trajectory server on one lossy FIFO bus."""
 
-    def __init__(self, loss=0.0, seed=0, preview=50):
+    def __init__(self, loss=0.0, seed=0, preview=50, recorder=None, window=0):
         self.rng = np.random.default_rng(seed)
         self.loss = loss
         self.bus = deque()
@@ -69,6 +109,8 @@ class Net:
         self.stage_paused = False
         self.held = []                         # messages queued for the paused stage
         self.applied: dict[str, dict[int, float]] = {}     # run -> k -> u_k the stage applied
+        self.recorder = recorder
+        self.window = window
         self.new_stage()
         self.new_controller()
 
@@ -77,8 +119,8 @@ class Net:
         self.runs += 1
         self.stage = StageStepper(make_stage('nominal', FS), StepperConfig(
             fs=FS, n_samples=N, initial_position=float(self.source[0][0]),
-            resend_period_s=RESEND, lockstep_stall_timeout_s=TIMEOUT), self.events.append,
-            run=f'cglp-run-{self.runs:08x}')
+            resend_period_s=RESEND, lockstep_stall_timeout_s=TIMEOUT,
+            recorder_window=self.window), self.events.append, run=f'cglp-run-{self.runs:08x}')
         self.applied[self.stage.run] = {}
         self.stage_out(self.stage.start(self.t))
 
@@ -96,6 +138,15 @@ class Net:
         if self.loss and self.rng.random() < self.loss:
             return
         self.bus.append(msg)
+        if self.recorder is not None:
+            self.recorder.take(msg[0], msg[1])
+
+    def record(self, n):
+        """Let the recorder write ``n`` messages; its progress goes to the stage."""
+        if self.recorder is not None:
+            progress = self.recorder.write(n)
+            if progress is not None:
+                self.stage_out(self.stage.on_recorded(progress, self.t))
 
     def stage_out(self, sample):
         if sample is not None:
@@ -137,8 +188,12 @@ class Net:
                 return self.t - t0
             if self.bus:
                 self.deliver(self.bus.popleft())
+                if self.recorder is not None:
+                    self.record(self.recorder.speed)
                 continue
             self.t += TICK
+            if self.recorder is not None:      # it writes on; its progress is sent again
+                self.record(self.recorder.idle)
             if not self.stage_paused:
                 self.stage_out(self.stage.check(self.t, max_gap=2 * TICK))
             self.controller_out(self.loop.check_stall(self.t, max_gap=2 * TICK))
@@ -279,3 +334,47 @@ def test_an_own_pause_blames_no_peer():
         st.check(t_resume + j * TICK, max_gap=2 * TICK)
     assert st.counts['command_stalls'] == 1
     assert 'controller stalled' in net.messages(ERROR)[-1]
+
+
+def test_a_slow_recorder_paces_the_loop_and_loses_nothing():
+    """
+    A recorder that writes a third of the loop's messages: the stage holds y_k for it.
+
+    Its backlog (what DDS holds for it) stays within the window, so nothing is
+    lost, and the loop is still the offline run.  Unpaced, the same recorder
+    falls behind by most of the run: a real one loses what overflows its history.
+    """
+    window = 100
+    net = Net(recorder=Recorder(speed=1 / 3), window=window)
+    net.start()
+    net.run(lambda: net.stage.finished)
+    np.testing.assert_array_equal(net.u(), truth())
+    assert net.stage.counts['recorder_holds'] > 0 and net.stage.counts['recorder_stalls'] == 0
+    assert net.recorder.peak <= window + 1
+    assert not net.messages(ERROR)
+    unpaced = Net(recorder=Recorder(speed=1 / 3), window=0)
+    unpaced.start()
+    unpaced.run(lambda: unpaced.stage.finished)
+    assert unpaced.recorder.peak > N / 2 and unpaced.stage.counts['recorder_holds'] == 0
+
+
+def test_a_stopped_recorder_holds_the_loop_names_the_recorder_and_resumes():
+    window = 100
+    net = Net(recorder=Recorder(speed=1.0), window=window)
+    net.start()
+    net.run(lambda: net.stage.k >= 400)
+    net.recorder.speed = net.recorder.idle = 0     # paused: it writes nothing
+    net.run(lambda: net.stage.counts['recorder_stalls'] == 1)
+    k, resent = net.stage.k, net.stage.counts['resent_samples']
+    assert net.stage.held and k - net.recorder.write(0) > window
+    stalled = [m for m in net.messages(ERROR) if 'recorder stalled' in m]
+    assert stalled and f'holds y_{k}' in stalled[0], net.messages(ERROR)
+    assert not any('controller stalled' in m for m in net.messages(ERROR))
+    t_end = net.t + 5 * TIMEOUT
+    net.run(lambda: net.t > t_end)                   # a while longer: still held
+    assert net.stage.k == k and net.stage.counts['resent_samples'] == resent  # y_k never sent
+    net.recorder.speed, net.recorder.idle = 1.0, 20
+    net.run(lambda: net.stage.finished)
+    assert any('the recorder caught up' in m for m in net.messages(OK))
+    assert net.recorder.peak <= window + 1
+    np.testing.assert_array_equal(net.u(), truth())   # held, not lost

@@ -54,6 +54,7 @@ NODES = {
     'controller': ('cglp_ros.nodes.controller', [f'element:={ELEMENT}', f'gamma:={GAMMA}',
                                                  'diagnostics_period_s:=0.2']),
     'trajectory': ('cglp_ros.nodes.trajectory', ['test:=tracking']),
+    'recorder': ('cglp_ros.nodes.recorder', ['stamp_source:=header']),
 }
 
 
@@ -114,7 +115,8 @@ class Loop:
     def start(self, name: str, *extra: str) -> None:
         module, params = NODES[name]
         args = [sys.executable, '-m', module, '--ros-args']
-        for p in (*COMMON, *params, *extra):
+        common = () if name == 'recorder' else COMMON       # it has no mode or duration
+        for p in (*common, *params, *extra):
             args += ['-p', p]
         self.procs[name] = subprocess.Popen(args, cwd=ROOT, env=dict(os.environ),
                                             stdout=self.log, stderr=subprocess.STDOUT)
@@ -342,3 +344,56 @@ def test_kill_and_restart_of_every_node(loop):
     loop.wait(lambda: len(loop.u[new]) == N and max(loop.u[new]) == N - 1,
               'every command of the new run')
     np.testing.assert_array_equal(loop.commands_of(new), offline_u())
+
+
+def test_a_paused_recorder_holds_a_paced_loop_and_the_bag_is_complete(loop, tmp_path):
+    """
+    The stage paced by the recorder (recorder_window): pause the recorder for 3 s.
+
+    The stage holds y_k and names the recorder; after SIGCONT the loop goes
+    on by itself; the bag holds every sample of every topic, ``cglp analyze``
+    calls it complete, and the commands are the offline run to the bit.
+    """
+    from cglp_ros.wire.topics import LOCKSTEP_RECORDER_WINDOW as W
+    bag = tmp_path / 'bag'
+    loop.start('recorder', f'bag_path:={bag}')
+    loop.wait_diag('recorder', None, 'recording')
+    loop.start('controller')
+    loop.start('trajectory', 'wait_for_subscribers:=2')
+    loop.start('stage_sim', 'wait_for_subscribers:=2', f'recorder_window:={W}')
+    loop.wait_progress(500, 'a paced loop started')
+    loop.pause('recorder')
+    mark = len(loop.diags)
+    loop.wait_diag('stage_sim', ERROR, 'recorder stalled', mark)
+    held = loop.values['stage_sim']
+    assert held.get('held') == 'True', held
+    k = loop.last_k
+    time.sleep(2.0)                                    # held: nothing moves meanwhile
+    loop.executor.spin_once(timeout_sec=0.1)
+    assert loop.last_k == k
+    assert k - int(held['recorded_sample']) <= W + 1, held
+    loop.resume('recorder')
+    loop.wait_diag('stage_sim', OK, 'the recorder caught up', mark)
+    loop.wait_finished()
+    run = loop.run_ids()[0]
+    np.testing.assert_array_equal(loop.commands_of(run), offline_u())
+    proc = loop.procs.pop('recorder')
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(60) == 0, loop.tail()
+    from rosbags.rosbag2 import Reader
+
+    from cglp_ros.bag import analyze_bag
+    from cglp_ros.wire import topics as T
+    from cglp_ros.wire.codec import decode_stamp
+    ks: dict[str, set[int]] = {}
+    with Reader(bag) as reader:
+        for conn, _, raw in reader.messages():
+            if conn.msgtype == T.JOINT_STATE:
+                sec, nsec = decode_stamp(raw)
+                ks.setdefault(conn.topic, set()).add((sec * 10**9 + nsec) * int(FS) // 10**9)
+    for topic in ('/' + T.ENCODER, '/' + T.COMMAND, '/' + T.ERROR):
+        missing = sorted(set(range(N)) - ks[topic])
+        assert not missing, (topic, len(missing), missing[:3], missing[-3:],
+                             {t: len(v) for t, v in ks.items()}, loop.tail())
+    analysis = analyze_bag(bag)
+    assert analysis.complete and analysis.samples == N, analysis.notes

@@ -171,8 +171,13 @@ def test_launched_processes_of_an_axis_end_with_the_run(monkeypatch, ros_context
                'trajectory': 'cglp_ros.nodes.trajectory'}
     node = Node('launch_test_monitor', namespace=namespace, context=ros_context)
     mon = _Monitor(node, 1e4, n, collect_u=True)
-    # stands in for the recorder the launch also starts (stage and trajectory wait for 2)
-    node.create_subscription(JointState, T.ENCODER, lambda m: None, T.data_qos())
+    # stands in for the recorder the launch also starts (stage and trajectory wait for 2),
+    # and, as it does, reports its progress to the stage the launch paces by it
+    from rosgraph_msgs.msg import Clock
+    progress = node.create_publisher(Clock, T.RECORDER_PROGRESS, T.progress_qos())
+    node.create_subscription(JointState, T.ENCODER,
+                             lambda m: progress.publish(Clock(clock=m.header.stamp)),
+                             T.data_qos())
     node.create_subscription(JointState, T.REFERENCE, lambda m: None, T.data_qos())
     executor = make_executor(ros_context)
     executor.add_node(node)
