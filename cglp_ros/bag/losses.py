@@ -28,16 +28,24 @@ The sample rate is inferred per topic from its smallest stamp step among the
 first :data:`LEARN` messages and rounded to whole Hz when within 0.1 % of it
 (the stamps are ``k * 10**9 // fs`` nanoseconds, so the step of an
 integer-Hz rate is exact to 1 ns).  A stamp at or before the last one seen
-is a resend or a duplicate and is not counted; a stamp of sample 0 after
-later ones is a new run (a restarted stage counts k from 0 again).
+is a resend or a duplicate and is not counted, except that it fills its hole
+if it falls in one: a message lost on the way and then sent again (the
+trajectory serves a reference again when the clock asks) is in the bag, so it
+is not lost.  A stamp of sample 0 after later ones is a new run (a restarted
+stage counts k from 0 again); the holes of the earlier run stay.
 
 >>> t = SampleGapTracker(1)
 >>> for k in [0, 1, 2, 3, 7, 8, 8, 9]:
 ...     _ = t.add(0, k * 100_000)        # 10 kHz stamps; 4, 5 and 6 lost
 >>> t.finish(); t.lost, t.gaps, t.largest
 (3, 1, 3)
+>>> _ = t.add(0, 5 * 100_000)            # 5 sent again: 4 and 6 are still lost
+>>> t.lost, t.gaps, t.largest
+(2, 2, 1)
 """
 from __future__ import annotations
+
+import bisect
 
 __all__ = ['SampleGapTracker', 'LEARN', 'LOST_KEY', 'GAPS_KEY', 'BY_TOPIC_KEY', 'DROPPED_KEY',
            'FAILED_KEY', 'custom_data', 'loss_note']
@@ -54,15 +62,35 @@ FAILED_KEY = 'cglp.recorder.failed'
 
 
 class _Topic:
-    __slots__ = ('fs', 'learning', 'last_k', 'lost', 'gaps', 'largest', 'runs', 'first_gap')
+    __slots__ = ('fs', 'learning', 'last_k', 'lost', 'gaps', 'runs', 'first_gap', 'holes',
+                 'earlier_largest')
 
     def __init__(self):
         self.fs = None
         self.learning: list[int] = []
         self.last_k = None
-        self.lost = self.gaps = self.largest = 0
+        self.lost = self.gaps = 0
         self.runs = 0
         self.first_gap = None          # (after k, before k) of the first hole
+        self.holes: list[list[int]] = []    # [first, end) of each hole of this run, in order
+        self.earlier_largest = 0       # the largest hole of the earlier runs
+
+    @property
+    def largest(self) -> int:
+        return max([self.earlier_largest, *(b - a for a, b in self.holes)])
+
+    def fill(self, k: int) -> None:
+        """Sample ``k`` came after all: take it out of its hole, if it is in one."""
+        i = bisect.bisect_right(self.holes, [k, float('inf')]) - 1
+        if i < 0:
+            return
+        a, b = self.holes[i]
+        if not a <= k < b:
+            return
+        self.lost -= 1
+        pieces = [piece for piece in ([a, k], [k + 1, b]) if piece[1] > piece[0]]
+        self.holes[i:i + 1] = pieces
+        self.gaps += len(pieces) - 1
 
 
 def _rate(stamps: list[int]) -> float | None:
@@ -94,7 +122,10 @@ class SampleGapTracker:
 
     def __init__(self, n_topics: int):
         self._topics = [_Topic() for _ in range(n_topics)]
-        self.lost = self.gaps = self.largest = 0
+
+    lost = property(lambda self: sum(t.lost for t in self._topics))
+    gaps = property(lambda self: sum(t.gaps for t in self._topics))
+    largest = property(lambda self: max([0, *(t.largest for t in self._topics)]))
 
     def add(self, index: int, stamp_ns: int) -> int:
         """Account one message of topic ``index``; return the samples found missing before it."""
@@ -119,20 +150,21 @@ class SampleGapTracker:
         if last is None or (k == 0 and last > 0):
             t.last_k = k
             t.runs += 1
+            t.earlier_largest = t.largest        # the earlier run's holes stay lost
+            t.holes = []
             return 0
         if k <= last:                            # a resend or a duplicate
+            if t.holes:
+                t.fill(k)
             return 0
         t.last_k = k
         hole = k - last - 1
         if hole:
             t.lost += hole
             t.gaps += 1
-            t.largest = max(t.largest, hole)
+            t.holes.append([last + 1, k])
             if t.first_gap is None:
                 t.first_gap = (last, k)
-            self.lost += hole
-            self.gaps += 1
-            self.largest = max(self.largest, hole)
         return hole
 
     def finish(self) -> None:

@@ -61,3 +61,20 @@ def test_loss_among_the_first_messages_and_resends_and_a_new_run():
                                'write in time')
     assert loss_note(custom_data(SampleGapTracker(1), ['/a'])) is None
     assert loss_note(None) is None
+
+
+def test_a_sample_sent_again_after_its_loss_is_in_the_bag_so_not_lost():
+    """A hole filled by a later resend (a lost reference the trajectory served again)."""
+    t = SampleGapTracker(1)
+    for k in [*range(0, 100), *range(110, 300)]:        # 100..109 lost on the way
+        t.add(0, _stamp(k, 10_000))
+    assert (t.lost, t.gaps, t.largest) == (10, 1, 10)
+    for k in range(100, 108):                            # a resend of 100..107
+        t.add(0, _stamp(k, 10_000))
+    assert (t.lost, t.gaps, t.largest) == (2, 1, 2)     # 108 and 109 are still missing
+    t.add(0, _stamp(108, 10_000))
+    t.add(0, _stamp(108, 10_000))                        # a duplicate fills nothing twice
+    assert (t.lost, t.gaps) == (1, 1)
+    for k in [0, 1, 2, 109]:                             # a new run: its 109 is not the old one
+        t.add(0, _stamp(k, 10_000))
+    assert t.lost == 1 + 106 and t.lost_by_topic(['/a']) == {'/a': 107}

@@ -53,7 +53,9 @@ def test_a_second_process_compiles_nothing():
     assert [line.split(':')[0] for line in progress.splitlines() if line.startswith('[')] == [
         '[1/4] runtime controllers', '[2/4] offline closed loops', '[3/4] stage emulator',
         '[4/4] real-time loop']
-    second, _ = _probe()
+    # after scripts/test.sh's own precompile the first probe is the later process already;
+    # a colder cache (a run without it) needs the second
+    second = first if not any(first['misses'].values()) else _probe()[0]
     assert set(second['misses']) == set(first['misses'])
     assert all(n == 0 for n in second['misses'].values()), second     # all loaded
     # the heavy ones came from the disk (callees inlined into them may count neither):
