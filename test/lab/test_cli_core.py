@@ -110,10 +110,13 @@ def test_stability_verdicts_through_the_cli(capsys):
     assert out['design']['gamma'] == 0.4
     out = run_json(capsys, 'stability', 'ri', '--gamma', '0', '--json')
     assert out['verdict'] == 'base_unstable'
-    # Independent check: the base linear loop of that design has a RHP pole pair.
+    # Independent check: the base linear loop of that design has a RHP pole pair: the
+    # roots of 1 + L = 0 (control.feedback(L) would build a memoryless StateSpace for
+    # its unity path, which NumPy 2.5 deprecates)
     d = design_same_bandwidth('ri', 0.0)
-    base = control.feedback(d.controller.base() * stage_model())
-    assert max(np.real(control.poles(base))) > 0
+    loop = control.tf(d.controller.base() * stage_model())
+    characteristic = np.polyadd(loop.den[0][0], loop.num[0][0])
+    assert max(np.real(np.roots(characteristic))) > 0
     assert main(['stability', 'cglp-gsore', '--gamma', '0.4']) == 0
     assert 'only sufficient' in capsys.readouterr().out
 
