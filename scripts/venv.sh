@@ -78,10 +78,20 @@ echo "cglp: installing cglp_ros and its dependencies into $venv from $source_of_
 # inside them (rclpy 7.1.5 inside ros-rclpy 7.1.6), which sync takes for
 # extraneous distributions and deletes, files and all.  Then the package
 # itself, editable and without touching the pinned versions.
-"$uv" pip install --quiet --python "$venv/bin/python" -r "$requirements"
+"$uv" pip install --quiet --python "$venv/bin/python" --compile-bytecode -r "$requirements"
 [ "$requirements" = "$lock" ] || rm -f "$requirements"
 "$uv" pip install --quiet --python "$venv/bin/python" --no-deps -e "$here"
 "$uv" pip install --quiet --python "$venv/bin/python" pip   # for users who pip install more
+# Bytecode, compiled here once: uv installs .py files only (--compile-bytecode
+# above does the dependencies it installs), and where PYTHONDONTWRITEBYTECODE is
+# set, as on this lab's machines, no process writes a .pyc, so every process
+# compiled scipy, python-control and our own modules again from source:
+# python-control's import cost 4.2 s of CPU instead of 1.9 s, and each of the
+# suite's ROS nodes paid it.  compileall adds the package's own (editable) source
+# and whatever an older venv lacks; it skips what is up to date (4 s).
+"$venv/bin/python" -m compileall -q -j 0 "$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')" \
+  "$here/cglp_core" "$here/stage_sim" "$here/cglp_ros" > /dev/null 2>&1 \
+  || echo "cglp: some files did not compile to bytecode: imports are slower, nothing else" >&2
 export PATH="$venv/bin:$PATH"
 export VIRTUAL_ENV="$venv"
 # DDS stays on this machine (see README, "Network").
