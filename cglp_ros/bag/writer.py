@@ -54,11 +54,60 @@ __all__ = ['BagWriter', 'SplitBagWriter', 'dump_metadata', 'joint_state_cdr',
 _CHUNK_CRC_AT = 1 + 8 + 3 * 8
 
 
-def _crc_mcap_writer():
-    from rosbags.rosbag2.storage_mcap import McapWriter
+def ros_distro() -> str:
+    """Return the ROS distribution a bag names, as rosbag2 does: ``$ROS_DISTRO``, else jazzy."""
+    return os.environ.get('ROS_DISTRO') or 'jazzy'
 
-    class CrcMcapWriter(McapWriter):
-        """rosbags' mcap storage writer, with the CRC of every chunk filled in."""
+
+def _with_ros_distro(metadata: str) -> str:
+    """Return metadata.yaml text (as rosbags' writer renders it) naming :func:`ros_distro`."""
+    from ruamel.yaml import YAML
+    yaml = YAML(typ='safe')
+    info = yaml.load(metadata)
+    inner = info.get('rosbag2_bagfile_information', info) if isinstance(info, dict) else None
+    if not isinstance(inner, dict):
+        return metadata
+    inner['ros_distro'] = ros_distro()
+    yaml.default_flow_style = False
+    stream = io.StringIO()
+    yaml.dump(info, stream)
+    return stream.getvalue().strip()
+
+
+def _metadata_map(pairs) -> bytes:
+    """Serialize an mcap ``Map<string, string>`` body (without its u32 length)."""
+    out = io.BytesIO()
+    for key, value in pairs:
+        for text in (key, value):
+            data = text.encode()
+            out.write(struct.pack('<I', len(data)))
+            out.write(data)
+    return out.getvalue()
+
+
+def _crc_mcap_writer():
+    from rosbags.rosbag2 import storage_mcap as m
+
+    class CrcMcapWriter(m.McapWriter):
+        """
+        rosbags' mcap storage writer, with what rosbag2's own mcap plugin writes.
+
+        - the CRC-32 of every chunk (rosbags writes 0, "not computed");
+        - ``topic_type_hash`` (RIHS01) beside ``offered_qos_profiles`` in every
+          channel's metadata, as rosbag2 Jazzy's ``create_topic`` does;
+        - ``ROS_DISTRO`` in the ``rosbag2`` metadata record, where
+          ``ros2 bag info`` reads it: rosbag2 looks at the first such record
+          only, and logs an error when it lacks the key.  The record keeps
+          rosbags' ``serialized_metadata`` (the metadata.yaml text) too.
+        """
+
+        def add_connection(self, connection, offered_qos_profiles: str) -> None:
+            metadata = _metadata_map([('offered_qos_profiles', offered_qos_profiles),
+                                      ('topic_type_hash', connection.digest or '')])
+            self.channels.append(m.Channel(connection.id, connection.msgtype, connection.topic,
+                                           connection.ext.serialization_format, metadata))
+            self.channel_stats[connection.id] = 0
+            m.write_channel(self.chunk.bio, self.channels[-1], self.schemas)
 
         def close_chunk(self) -> None:
             with self.chunk.bio.getbuffer() as records:      # no copy; released before close
@@ -71,18 +120,120 @@ def _crc_mcap_writer():
             self.bio.write(struct.pack('<I', crc))
             self.bio.seek(end)
 
+        def close(self, version: int, metadata: str) -> None:
+            """Write the last chunk, the ``rosbag2`` metadata record, the summary, the footer."""
+            _ = version
+            if self.chunk.bio.tell():
+                self.close_chunk()
+            bio = self.bio
+            metadata_start = bio.tell()
+            record = io.BytesIO()
+            m.write_string(record, 'rosbag2')
+            body = _metadata_map([('ROS_DISTRO', ros_distro()),
+                                  ('serialized_metadata', _with_ros_distro(metadata))])
+            m.write_uint32(record, len(body))
+            record.write(body)
+            m.write_record(bio, 0x0C, record)                       # Metadata
+            metadata_end = bio.tell()
+            record = io.BytesIO()
+            m.write_uint32(record, 0)
+            m.write_record(bio, 0x0F, record)                       # DataEnd
+            # the summary section: schemas, channels, chunk indexes, metadata index,
+            # statistics, then one summary offset per group and the footer
+            schema_start = bio.tell()
+            for schema in self.schemas:
+                m.write_schema(bio, schema)
+            channel_start = bio.tell()
+            for channel in self.channels:
+                m.write_channel(bio, channel, self.schemas)
+            chunk_start = bio.tell()
+            for chunk in self.chunks:
+                m.write_record(bio, 0x08, chunk)                    # ChunkIndex
+            metadata_index_start = bio.tell()
+            record = io.BytesIO()
+            m.write_uint64(record, metadata_start)
+            m.write_uint64(record, metadata_end - metadata_start)
+            m.write_string(record, 'rosbag2')
+            m.write_record(bio, 0x0D, record)                       # MetadataIndex
+            statistics_start = bio.tell()
+            record = io.BytesIO()
+            m.write_uint64(record, sum(self.channel_stats.values()))
+            m.write_uint16(record, len(self.schemas))
+            m.write_uint32(record, len(self.channels))
+            m.write_uint32(record, 0)                               # attachments
+            m.write_uint32(record, 1)                               # metadata records
+            m.write_uint32(record, len(self.chunks))
+            m.write_uint64(record, self.message_start_time)
+            m.write_uint64(record, self.message_end_time)
+            m.write_uint32(record, len(self.channel_stats) * 10)
+            for cid, count in sorted(self.channel_stats.items()):
+                m.write_uint16(record, cid)
+                m.write_uint64(record, count)
+            m.write_record(bio, 0x0B, record)                       # Statistics
+            summary_offset_start = bio.tell()
+            groups = [(0x03, schema_start, channel_start), (0x04, channel_start, chunk_start),
+                      (0x08, chunk_start, metadata_index_start),
+                      (0x0D, metadata_index_start, statistics_start),
+                      (0x0B, statistics_start, summary_offset_start)]
+            for opcode, start, end in groups:
+                if end > start:
+                    record = io.BytesIO()
+                    record.write(bytes([opcode]))
+                    m.write_uint64(record, start)
+                    m.write_uint64(record, end - start)
+                    m.write_record(bio, 0x0E, record)               # SummaryOffset
+            record = io.BytesIO()
+            m.write_uint64(record, schema_start)
+            m.write_uint64(record, summary_offset_start)
+            m.write_uint32(record, 0)                               # summary CRC: not computed
+            m.write_record(bio, 0x02, record)                       # Footer
+            bio.write(b'\x89MCAP\x30\r\n')
+            bio.close()
+
     return CrcMcapWriter
+
+
+def _sqlite3_writer():
+    from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+
+    class RosDistroSqlite3Writer(Sqlite3Writer):
+        """rosbags' sqlite3 storage writer naming the ROS distribution, as rosbag2 does."""
+
+        def __init__(self, path, compression):
+            super().__init__(path, compression)
+            self.cursor.execute('UPDATE schema SET ros_distro = ?', (ros_distro(),))
+
+        def set_offered_qos(self, connection, offered_qos_profiles: str) -> None:
+            """Rewrite a topic's ``offered_qos_profiles`` (a publisher seen after it was added)."""
+            self.cursor.execute('UPDATE topics SET offered_qos_profiles = ? WHERE id = ?',
+                                (offered_qos_profiles, connection.id))
+
+        def close(self, version: int, metadata: str) -> None:
+            super().close(version, _with_ros_distro(metadata))
+
+    return RosDistroSqlite3Writer
 
 
 def _bag_writer_class():
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     class _BagWriter(Writer):
-        STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _crc_mcap_writer()}
+        STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _crc_mcap_writer(),
+                           StoragePlugin.SQLITE3: _sqlite3_writer()}
+
+        def close(self) -> None:
+            super().close()
+            # rosbags names itself as the distribution in metadata.yaml
+            text = self.metapath.read_text('utf8')
+            fixed = _with_ros_distro(text) + '\n'
+            if fixed != text:
+                tmp = self.metapath.with_suffix('.yaml.tmp')
+                tmp.write_text(fixed, 'utf8')
+                tmp.replace(self.metapath)
 
     _BagWriter.__name__ = _BagWriter.__qualname__ = 'BagWriter'
-    _BagWriter.__doc__ = ('``rosbags.rosbag2.Writer`` whose mcap chunks carry their CRC-32 '
-                          '(same arguments).')
+    _BagWriter.__doc__ = ('``rosbags.rosbag2.Writer`` that writes what rosbag2 does (mcap chunk '
+                          'CRCs, topic type hashes, the ROS distribution; same arguments).')
     return _BagWriter
 
 
@@ -238,6 +389,10 @@ class SplitBagWriter:
     ignore : iterable of str
         Names in the directory that do not make it "not empty" (the
         recorder's lock file).
+    refresh_qos : callable, optional
+        ``refresh_qos(index)`` is called before a topic's record is created in
+        a file whose topic has no offered QoS yet, so that the caller can
+        :meth:`set_offered_qos` from the publishers it sees now.
 
     Notes
     -----
@@ -246,11 +401,20 @@ class SplitBagWriter:
     metadata.yaml listing every closed file.  Not thread-safe: the caller
     serialises the calls (the recorder holds its lock).
 
+    Offered QoS, as rosbag2 stores it: rosbag2's recorder creates a topic when
+    it discovers its publisher, so its QoS is known.  Here the topics are
+    given first, so a topic without QoS yet gets its record in a file at its
+    first message there (the publisher of a message received is on the graph
+    by then), or when the file closes.  metadata.yaml and the sqlite3
+    ``topics`` table take the QoS known when the file closes; an mcap channel
+    record cannot change once written, so it keeps the QoS known at its
+    topic's first message (a second publisher that appears later is in
+    metadata.yaml only).
+
     """
 
     def __init__(self, path, *, storage: str = 'mcap', version: int = 9, max_bytes: int = 0,
-                 custom_data: dict | None = None, ignore=()):
-        from rosbags.rosbag2 import Writer
+                 custom_data: dict | None = None, ignore=(), refresh_qos=None):
         if storage not in STORAGE_SUFFIX:
             raise ValueError(f'storage: {storage!r} is not mcap or sqlite3')
         if version not in (8, 9):
@@ -264,13 +428,14 @@ class SplitBagWriter:
         self.version = version
         self.max_bytes = int(max_bytes)
         self.custom_data = dict(custom_data or {})
-        self._plugin_class = (_crc_mcap_writer() if storage == 'mcap'
-                              else Writer.STORAGE_PLUGINS[_plugin(storage)])
+        self._plugin_class = _crc_mcap_writer() if storage == 'mcap' else _sqlite3_writer()
         self.topics: list[_Topic] = []
         self.files: list[BagFileInfo] = []           # closed files
         self._open: BagFileInfo | None = None
         self._storage = None
-        self._conns: list = []
+        self._conns: list = []                 # the open file's connections; None: not yet
+        self._conn_qos: list = []              # the QoS each connection was created with
+        self._refresh_qos = refresh_qos
         self._closed = False
 
     # ---------------------------------------------------------------- set-up
@@ -282,11 +447,15 @@ class SplitBagWriter:
         self.topics.append(_Topic(topic, msgtype, msgdef, rihs01, serialization_format,
                                   list(offered_qos)))
         if self._storage is not None:
-            self._add_connection(len(self.topics) - 1)
+            self._conns.append(None)
+            self._conn_qos.append(None)
+            self._open.counts.append(0)
+            if self.topics[-1].qos:
+                self._add_connection(len(self.topics) - 1)
         return len(self.topics) - 1
 
     def set_offered_qos(self, index: int, profiles) -> None:
-        """Set the offered QoS of a topic (rosbags ``Qos`` list); the next file carries it."""
+        """Set the offered QoS of a topic (rosbags ``Qos`` list); see the class notes."""
         self.topics[index].qos = list(profiles)
 
     # ---------------------------------------------------------------- writing
@@ -309,7 +478,10 @@ class SplitBagWriter:
                 raise ValueError(f'{self.path}: bag closed')
             self._open_file()
             storage = self._storage
-        storage.write(self._conns[index], timestamp, data)
+        conn = self._conns[index]
+        if conn is None:
+            conn = self._deferred_connection(index)
+        storage.write(conn, timestamp, data)
         info = self._open
         info.counts[index] += 1
         if timestamp < info.start_ns:
@@ -333,15 +505,22 @@ class SplitBagWriter:
         stem = f'{self.path.name}_{index}'
         self._storage = self._plugin_class(_FileIn(self.path, stem), CompressionMode.NONE)
         self._open = BagFileInfo(Path(self._storage.path), [0] * len(self.topics))
-        self._conns = []
+        self._conns = [None] * len(self.topics)
+        self._conn_qos = [None] * len(self.topics)
         self._types: set[str] = set()
-        for i in range(len(self.topics)):
-            self._add_connection(i)
+        for i, t in enumerate(self.topics):
+            if t.qos:                    # the rest at their first message (class notes)
+                self._add_connection(i)
         bio = getattr(self._storage, 'bio', None)   # mcap: header on disk now, so a killed
         if bio is not None:                          # file is a readable mcap prefix
             bio.flush()
 
-    def _add_connection(self, i: int) -> None:
+    def _deferred_connection(self, i: int):
+        if not self.topics[i].qos and self._refresh_qos is not None:
+            self._refresh_qos(i)
+        return self._add_connection(i)
+
+    def _add_connection(self, i: int):
         from rosbags.interfaces import (
             Connection,
             ConnectionExtRosbag2,
@@ -360,14 +539,21 @@ class SplitBagWriter:
             self._storage.add_msgtype(conn)
             self._types.add(t.msgtype)
         self._storage.add_connection(conn, qos_yaml(t.qos))
-        self._conns.append(conn)
-        if len(self._open.counts) < len(self.topics):
-            self._open.counts.append(0)
+        self._conns[i] = conn
+        self._conn_qos[i] = list(t.qos)
+        return conn
 
     def split(self) -> Path | None:
         """Close the open file and rewrite metadata.yaml; return the closed file (or None)."""
         if self._storage is None:
             return None
+        # every topic has its record in every file, with the QoS known now where it can
+        for i, conn in enumerate(self._conns):
+            if conn is None:
+                self._deferred_connection(i)
+            elif self._conn_qos[i] != self.topics[i].qos and \
+                    hasattr(self._storage, 'set_offered_qos'):
+                self._storage.set_offered_qos(conn, qos_yaml(self.topics[i].qos))
         storage, info = self._storage, self._open
         self._storage = self._open = None
         self.files.append(info)
@@ -449,7 +635,7 @@ def bag_metadata(storage: str, version: int, files, topics, custom_data=None) ->
         'compression_mode': '',
         'files': [f.entry() for f in files],
         'custom_data': dict(custom_data) if custom_data else None,
-        'ros_distro': 'rosbags',
+        'ros_distro': ros_distro(),
     }
 
 
@@ -461,11 +647,6 @@ def qos_text(profiles: list) -> str:
     stream = io.StringIO()
     yaml.dump(list(profiles), stream)
     return stream.getvalue().strip()
-
-
-def _plugin(storage: str):
-    from rosbags.rosbag2 import StoragePlugin
-    return StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
 
 
 def joint_state_cdr(stamp_ns: int, position=(), velocity=(), effort=(),

@@ -471,7 +471,7 @@ class BagRecorder:
                 custom_data={'cglp.recorder.max_bag_duration': f'{self.max_bag_duration:g}',
                              'cglp.recorder.max_bag_size': str(self.max_bag_size),
                              'cglp.recorder.stamp_source': self.stamp_source},
-                ignore=(LOCK_NAME,))
+                ignore=(LOCK_NAME,), refresh_qos=lambda _index: self._refresh_offered())
         except OSError as exc:
             self._path_lock.release()
             raise RecorderError(f'bag_path: cannot write {self.root}: '

@@ -23,6 +23,7 @@ import sys
 import time
 
 from cglp_ros import cli
+from cglp_ros.bag.writer import ros_distro
 from cglp_ros.wire import topics as T
 import numpy as np
 import pytest
@@ -141,7 +142,7 @@ def _check_complete_bag(bag: Path, n: int, n_diag: int, storage: str, node):
             assert c.msgdef.data.startswith('std_msgs/Header header')
             info = node.get_publishers_info_by_topic(c.topic)[0]
             assert c.digest == str(info.topic_type_hash)
-        assert reader.ros_distro == 'rosbags'
+        assert reader.ros_distro == ros_distro()          # as rosbag2 names it
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert info['version'] == 9 and info['relative_file_paths'] == [name]
     assert info['files'][0]['path'] == name and info['files'][0]['message_count'] == 4 * n + n_diag
