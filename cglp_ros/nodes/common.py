@@ -58,6 +58,7 @@ import time
 import weakref
 
 from cglp_core.errors import ParameterError
+from cglp_ros.nodes import qos as Q
 import numpy as np
 
 __all__ = ['strip_ros_args', 'raw_publisher', 'LatencyStats', 'diagnostic_array',
@@ -116,14 +117,23 @@ OK, WARN, ERROR = b'\x00', b'\x01', b'\x02'
 
 def status_name(node, task: str) -> str:
     """
-    Name a diagnostic status ``"<fully qualified node name>: <task>"``, as diagnostic_updater does.
+    Name a diagnostic status ``"<node>: <task>"``, as diagnostic_updater does.
+
+    ``<node>`` is the fully qualified node name, or with the node's parameter
+    ``diagnostic_use_fqn`` false the plain node name (diagnostic_updater's
+    default, ``use_fqn: false``).
 
     >>> class N:
     ...     def get_fully_qualified_name(self):
     ...         return '/axis1/controller'
+    ...     def has_parameter(self, name):
+    ...         return False
     >>> status_name(N(), 'control loop')
     '/axis1/controller: control loop'
     """
+    if node.has_parameter('diagnostic_use_fqn') and \
+            not node.get_parameter('diagnostic_use_fqn').value:
+        return f'{node.get_name()}: {task}'
     return f'{node.get_fully_qualified_name()}: {task}'
 
 
@@ -199,7 +209,7 @@ def recording_status_publisher(node):
     from diagnostic_msgs.msg import DiagnosticStatus
 
     from cglp_ros.wire import topics as T
-    pub = node.create_publisher(DiagnosticStatus, T.RECORDING, T.recording_qos())
+    pub = Q.create_publisher(node, DiagnosticStatus, T.RECORDING, T.recording_qos())
     _RECORDERS_HERE.add(node)
     return pub
 
@@ -306,6 +316,8 @@ def checked_parameters_callback(node, table):
 
     def on_set_parameters(parameters):
         from rcl_interfaces.msg import SetParametersResult
+        if Q.only_overrides(parameters):
+            return SetParametersResult(successful=True)
         new, reason = P.check_update(table, node.params, parameters)
         if reason:
             return SetParametersResult(successful=False, reason=reason)

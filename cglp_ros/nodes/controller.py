@@ -89,6 +89,7 @@ from cglp_core.runtime.sample_loop import (
 )
 from cglp_core.runtime.sample_loop import ERROR as LOOP_ERROR
 from cglp_ros import params as P
+from cglp_ros.nodes import qos as Q
 from cglp_ros.nodes.common import (
     diagnostic_array,
     ERROR,
@@ -183,7 +184,7 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self.configured = None
         self.loop: SampleLoop | None = None
         self.exit_requested = False
-        self.diag_pub = self.create_publisher(_msg('DiagnosticArray'), T.DIAGNOSTICS, 10)
+        self.diag_pub = Q.create_publisher(self, _msg('DiagnosticArray'), T.DIAGNOSTICS, 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_period = p.diagnostics_period_s
         self._diag_timer = self.create_timer(p.diagnostics_period_s, self.publish_diagnostics,
@@ -221,8 +222,8 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         self.recorder_outages = 0         # times a recorder stopped answering
         self.recorders_alive = 0          # recorders that DDS last saw alive
         from rclpy.event_handler import SubscriptionEventCallbacks
-        self.recording_sub = self.create_subscription(
-            _msg('DiagnosticStatus'), T.RECORDING, self._on_recording, T.recording_qos(),
+        self.recording_sub = Q.create_subscription(
+            self, _msg('DiagnosticStatus'), T.RECORDING, self._on_recording, T.recording_qos(),
             event_callbacks=SubscriptionEventCallbacks(
                 liveliness=self._on_recorder_liveliness))
         if p.autostart:
@@ -308,16 +309,20 @@ class ControllerNode(TransitionGuard, LifecycleNode):
                 self.loop.carry(carried)
             qos = T.data_qos()
             JointState = _msg('JointState')
-            self.command_pub = self.create_publisher(JointState, T.COMMAND, qos)
-            self.error_pub = self.create_publisher(JointState, T.ERROR, qos)
+            lossless = self.lockstep           # the qos_overrides a lockstep loop refuses
+            self.command_pub = Q.create_publisher(self, JointState, T.COMMAND, qos,
+                                                  lossless=lossless)
+            self.error_pub = Q.create_publisher(self, JointState, T.ERROR, qos)
             from rclpy.event_handler import SubscriptionEventCallbacks
             self._encoder_matches = 0
             self._match_baseline = False
-            self.encoder_sub = self.create_subscription(
-                JointState, T.ENCODER, self._on_encoder, qos, raw=True,
+            self.encoder_sub = Q.create_subscription(
+                self, JointState, T.ENCODER, self._on_encoder, qos, raw=True,
+                lossless=lossless,
                 event_callbacks=SubscriptionEventCallbacks(matched=self._on_encoder_matched))
-            self.reference_sub = self.create_subscription(JointState, T.REFERENCE,
-                                                          self._on_reference, qos, raw=True)
+            self.reference_sub = Q.create_subscription(self, JointState, T.REFERENCE,
+                                                       self._on_reference, qos, raw=True,
+                                                       lossless=lossless)
             self._pub_command = raw_publisher(self.command_pub)
             self._pub_error = raw_publisher(self.error_pub)
         except Exception as exc:  # noqa: BLE001 - every failure is reported, then undone
@@ -481,6 +486,8 @@ class ControllerNode(TransitionGuard, LifecycleNode):
         """
         from rcl_interfaces.msg import SetParametersResult
         from lifecycle_msgs.msg import State
+        if Q.only_overrides(parameters):
+            return SetParametersResult(successful=True)
         current = self.p.as_dict()
         new, reason = P.check_update(
             P.CONTROLLER, current, parameters, configurable=self._configurable(),

@@ -58,6 +58,7 @@ import sys
 
 from cglp_ros import params as P
 from cglp_ros.lab.identify_ros import DIAG_TASK, plan_values, setup_from_params, stage_limits
+from cglp_ros.nodes import qos as Q
 from cglp_ros.nodes.common import (
     checked_parameters_callback,
     diagnostic_array,
@@ -110,19 +111,22 @@ class IdentifierNode(Node):
         from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock as ClockMsg
         from sensor_msgs.msg import JointState
-        self.diag_pub = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, 10)
-        self.encoder_sub = self.create_subscription(JointState, T.ENCODER, self._on_encoder,
-                                                    qos, raw=True)
-        self.clock_sub = self.create_subscription(ClockMsg, T.CLOCK, self._on_clock, qos,
-                                                  raw=True)
+        self.diag_pub = Q.create_publisher(self, DiagnosticArray, T.DIAGNOSTICS, 10)
+        lossless = v['mode'] == 'lockstep'   # the qos_overrides a lockstep loop refuses
+        self.encoder_sub = Q.create_subscription(self, JointState, T.ENCODER, self._on_encoder,
+                                                 qos, raw=True, lossless=lossless)
+        self.clock_sub = Q.create_subscription(self, ClockMsg, T.CLOCK, self._on_clock, qos,
+                                               raw=True, lossless=lossless)
         self._dec_y = joint_decoder((1, 0, 0))
         if self.closed_loop:
-            self.reference_pub = self.create_publisher(JointState, T.REFERENCE, qos)
+            self.reference_pub = Q.create_publisher(self, JointState, T.REFERENCE, qos,
+                                                    lossless=lossless)
             self.command_pub = None
             self._enc = joint_encoder((1, 1, 1))
             self.out_pub = self.reference_pub
         else:
-            self.command_pub = self.create_publisher(JointState, T.COMMAND, qos)
+            self.command_pub = Q.create_publisher(self, JointState, T.COMMAND, qos,
+                                                  lossless=lossless)
             self.reference_pub = None
             self._enc = joint_encoder((0, 0, 1))
             self.out_pub = self.command_pub

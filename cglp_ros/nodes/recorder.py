@@ -89,6 +89,7 @@ import time
 from cglp_core.errors import ParameterError
 from cglp_ros import params as P
 from cglp_ros.bag.writer import SplitBagWriter
+from cglp_ros.nodes import qos as Q
 from cglp_ros.nodes.common import (
     diagnostic_array,
     hardware_id,
@@ -441,7 +442,8 @@ class BagRecorder:
     def __init__(self, node, bag_path, topics=DEFAULT_TOPICS, *, storage: str = 'mcap',
                  max_bag_duration: float = DEFAULT_MAX_BAG_DURATION, max_bag_size: int = 0,
                  stamp_source: str = 'receive', qos=None, callback_group=None,
-                 on_failure=None, skip_own: bytes = b'', on_progress=None):
+                 on_failure=None, skip_own: bytes = b'', on_progress=None,
+                 keep_diagnostics=None):
         from rclpy.clock import Clock, ClockType
 
         from cglp_ros.bag.losses import SampleGapTracker
@@ -491,6 +493,8 @@ class BagRecorder:
         self.matched = {s.topic: 0 for s in self.specs}
         self._tracked = [s.msgtype == T.JOINT_STATE for s in self.specs]
         self._skip_own = skip_own
+        self._keep_diagnostics = keep_diagnostics
+        self.foreign_diagnostics = 0      # /diagnostics messages of other namespaces, not kept
         self._own_index = [s.msgtype == T.DIAGNOSTIC_ARRAY for s in self.specs]
         # the recorder node's own /diagnostics publisher is not one the log should count
         self._own_pubs = [int(bool(skip_own) and s.topic == T.DIAGNOSTICS) for s in self.specs]
@@ -516,10 +520,13 @@ class BagRecorder:
             check_is_valid_msg_type(cls)           # imports the C type support as rclpy does
         self._classes = classes
         self._handles = []
-        for spec, cls in zip(self.specs, classes):
+        # each topic's qos_overrides.<topic>.subscription.* apply, as on the other nodes
+        # (a best-effort encoder driver is recorded by a best-effort subscription)
+        self.topic_qos = [Q.declare_overrides(node, spec.topic, self.qos) for spec in self.specs]
+        for spec, cls, qos in zip(self.specs, classes, self.topic_qos):
             with node.handle:
                 self._handles.append(_rclpy.Subscription(
-                    node.handle, cls, spec.topic, self.qos.get_c_qos_profile()))
+                    node.handle, cls, spec.topic, qos.get_c_qos_profile()))
         self._wake = _rclpy.GuardCondition(node.context.handle)
         self._waitset = _rclpy.WaitSet(len(self._handles), 1, 0, 0, 0, 0, node.context.handle)
         self._queue: list = []
@@ -633,13 +640,17 @@ class BagRecorder:
         writer, counts, specs, tracked, gaps, latest = (self.writer, self.counts, self.specs,
                                                         self._tracked, self.gaps,
                                                         self._latest_ns)
-        skip, own = self._skip_own, self._own_index
+        skip, own, keep = self._skip_own, self._own_index, self._keep_diagnostics
         done = written = 0
         try:
             for i, raw, received in batch:
                 done += 1
-                if skip and own[i] and skip in raw:
-                    continue
+                if own[i]:
+                    if skip and skip in raw:
+                        continue                    # the recorder's own status
+                    if keep is not None and not keep(raw):
+                        self.foreign_diagnostics += 1
+                        continue
                 sample_ns = None
                 if tracked[i] or header:
                     try:
@@ -847,6 +858,35 @@ class BagRecorder:
 
 # --------------------------------------------------------------------------- node
 
+def namespace_diagnostics(node):
+    """
+    Return ``keep(raw)``, true for a ``/diagnostics`` message of ``node``'s namespace.
+
+    ``/diagnostics`` is one topic for every axis, so each axis's recorder would
+    hold every axis's statuses.  A message is kept when one of its statuses
+    is named in the namespace (``/axis1/...``, diagnostic_updater's
+    ``use_fqn`` form) or carries the recorder's ``hardware_id`` (``axis1`` by
+    default, as every node of the axis: the plain-name form).  None in the
+    root namespace: every status is its own.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from cglp_ros.nodes.common import hardware_id
+    namespace = node.get_namespace().rstrip('/')
+    if not namespace:
+        return None
+    prefix, hwid = namespace + '/', hardware_id(node)
+
+    def keep(raw: bytes) -> bool:
+        try:
+            statuses = deserialize_message(raw, DiagnosticArray).status
+        except Exception:  # noqa: BLE001 - a message it cannot read is kept, not judged
+            return True
+        return any(st.name.startswith(prefix) or st.hardware_id == hwid for st in statuses)
+    return keep
+
+
 def default_bag_path() -> str:
     return datetime.datetime.now().strftime('cglp_bag_%Y%m%d_%H%M%S')
 
@@ -876,21 +916,23 @@ class RecorderNode(Node):
         from rclpy.clock import Clock, ClockType
         from cglp_ros.nodes.common import recording_status_publisher
         v = P.declare_all(self, P.RECORDER)
-        self.diag_pub = self.create_publisher(_msg('DiagnosticArray'), T.DIAGNOSTICS, 10)
+        self.diag_pub = Q.create_publisher(self, _msg('DiagnosticArray'), T.DIAGNOSTICS, 10)
         self.status_pub = recording_status_publisher(self)
         self._reported_lost = 0
         # the progress paces a lockstep stage (recorder_window): sent on every move, from
         # the writer thread, and again every PROGRESS_PERIOD_S, so a loop held for the
         # recorder never waits on one lost message
         from rosgraph_msgs.msg import Clock as ClockMsg
-        self.progress_pub = self.create_publisher(ClockMsg, T.RECORDER_PROGRESS,
-                                                  T.progress_qos())
+        self.progress_pub = Q.create_publisher(self, ClockMsg, T.RECORDER_PROGRESS,
+                                               T.progress_qos())
         self._pub_progress = raw_publisher(self.progress_pub)
         self.recorder = BagRecorder(
             self, v['bag_path'] or default_bag_path(), v['topics'], storage=v['storage'],
             max_bag_duration=v['max_bag_duration'], max_bag_size=v['max_bag_size'],
             stamp_source=v['stamp_source'], on_failure=self._on_failure,
-            skip_own=status_name(self, DIAG_TASK).encode(), on_progress=self._send_progress)
+            skip_own=status_name(self, DIAG_TASK).encode(), on_progress=self._send_progress,
+            keep_diagnostics=(None if v['record_all_diagnostics']
+                              else namespace_diagnostics(self)))
         self._progress_timer = self.create_timer(
             PROGRESS_PERIOD_S, lambda: self._send_progress(self.recorder.progress_ns),
             clock=Clock(clock_type=ClockType.STEADY_TIME))

@@ -101,6 +101,7 @@ import traceback
 
 from cglp_core.runtime.rt_runner import ENGINES
 from cglp_ros import params as P
+from cglp_ros.nodes import qos as Q
 from cglp_ros.nodes.common import (
     diagnostic_array,
     ERROR,
@@ -223,7 +224,7 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
         #: holds what the next configure will read.
         self.configured = None
         DiagnosticArray, _, _, _ = _msgs()
-        self.diag_pub = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, 10)
+        self.diag_pub = Q.create_publisher(self, DiagnosticArray, T.DIAGNOSTICS, 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_period = v['diagnostics_period_s']
         self._diag_timer = self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics,
@@ -281,10 +282,10 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
                 self.hardware = _driver(v['hardware'])
             self.hardware.open()                                   # 0 V held
             _, JointState, Float64MultiArray, _ = _msgs()
-            self.telemetry_pub = self.create_publisher(Float64MultiArray, TELEMETRY_TOPIC,
-                                                       T.data_qos())
+            self.telemetry_pub = Q.create_publisher(self, Float64MultiArray, TELEMETRY_TOPIC,
+                                                    T.data_qos())
             if v['live_decimation'] > 0:
-                self.live_pub = self.create_publisher(JointState, LIVE_TOPIC, 10)
+                self.live_pub = Q.create_publisher(self, JointState, LIVE_TOPIC, 10)
         except Exception as exc:  # noqa: BLE001 - reported, then undone
             self._failed('configure', exc)
             self._teardown()
@@ -421,6 +422,8 @@ class RtControllerNode(TransitionGuard, LifecycleNode):
     def _on_set_parameters(self, parameters):
         from lifecycle_msgs.msg import State
         from rcl_interfaces.msg import SetParametersResult
+        if Q.only_overrides(parameters):
+            return SetParametersResult(successful=True)
         configurable = self._state_machine.current_state[0] in (
             State.PRIMARY_STATE_UNCONFIGURED, State.PRIMARY_STATE_INACTIVE)
         new, reason = P.check_update(

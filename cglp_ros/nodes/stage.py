@@ -60,6 +60,7 @@ import sys
 import time
 
 from cglp_ros import params as P
+from cglp_ros.nodes import qos as Q
 from cglp_ros.nodes.common import (
     diagnostic_array,
     ERROR,
@@ -119,25 +120,29 @@ class StageNode(Node):
 
         qos = T.data_qos()
         self._enc = tagged_joint_encoder((1, 0, 0), self.run_id)
-        self.encoder_pub = self.create_publisher(_msg('JointState'), T.ENCODER, qos)
-        self.clock_pub = (self.create_publisher(_msg('Clock'), T.CLOCK, qos)
+        lossless = not self.realtime        # the qos_overrides a lockstep loop refuses
+        self.encoder_pub = Q.create_publisher(self, _msg('JointState'), T.ENCODER, qos,
+                                              lossless=lossless)
+        self.clock_pub = (Q.create_publisher(self, _msg('Clock'), T.CLOCK, qos,
+                                             lossless=lossless)
                           if p.publish_clock else None)
         # /clock is absolute (rclpy's TimeSource): only when asked, never in realtime mode
-        self.sim_clock_pub = (self.create_publisher(_msg('Clock'), T.SIM_CLOCK, qos)
+        self.sim_clock_pub = (Q.create_publisher(self, _msg('Clock'), T.SIM_CLOCK, qos)
                               if p.publish_sim_clock and not self.realtime else None)
-        self.diag_pub = self.create_publisher(_msg('DiagnosticArray'), T.DIAGNOSTICS, 10)
+        self.diag_pub = Q.create_publisher(self, _msg('DiagnosticArray'), T.DIAGNOSTICS, 10)
         self._pub_encoder = raw_publisher(self.encoder_pub)
         self._pub_clock = raw_publisher(self.clock_pub) if self.clock_pub is not None else None
         self._pub_sim_clock = (raw_publisher(self.sim_clock_pub)
                                if self.sim_clock_pub is not None else None)
         self._dec = tagged_joint_decoder((0, 0, 1), RUN_ID_LEN)
         self._clock_every = int(p.clock_every)
-        self.command_sub = self.create_subscription(_msg('JointState'), T.COMMAND,
-                                                    self._on_command, qos, raw=True)
+        self.command_sub = Q.create_subscription(self, _msg('JointState'), T.COMMAND,
+                                                 self._on_command, qos, raw=True,
+                                                 lossless=lossless)
         self.progress_sub = None
         if p.recorder_window > 0 and not self.realtime:
-            self.progress_sub = self.create_subscription(
-                _msg('Clock'), T.RECORDER_PROGRESS, self._on_progress, T.progress_qos(),
+            self.progress_sub = Q.create_subscription(
+                self, _msg('Clock'), T.RECORDER_PROGRESS, self._on_progress, T.progress_qos(),
                 raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_timer = self.create_timer(p.diagnostics_period_s, self.publish_diagnostics,
@@ -182,6 +187,8 @@ class StageNode(Node):
     # ---------------------------------------------------------------- parameters
     def _on_set_parameters(self, parameters):
         from rcl_interfaces.msg import SetParametersResult
+        if Q.only_overrides(parameters):
+            return SetParametersResult(successful=True)
         new, reason = P.check_update(P.STAGE, self.p.as_dict(), parameters)
         if reason:
             return SetParametersResult(successful=False, reason=reason)

@@ -49,6 +49,7 @@ import sys
 import time
 
 from cglp_ros import params as P
+from cglp_ros.nodes import qos as Q
 from cglp_ros.nodes.common import (
     checked_parameters_callback,
     diagnostic_array,
@@ -123,10 +124,12 @@ class TrajectoryNode(Node):
         from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock as ClockMsg
         from sensor_msgs.msg import JointState
-        self.reference_pub = self.create_publisher(JointState, T.REFERENCE, qos)
-        self.diag_pub = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, 10)
-        self.clock_sub = self.create_subscription(ClockMsg, T.CLOCK, self._on_clock, qos,
-                                                  raw=True)
+        lossless = v['mode'] == 'lockstep'   # the qos_overrides a lockstep loop refuses
+        self.reference_pub = Q.create_publisher(self, JointState, T.REFERENCE, qos,
+                                                lossless=lossless)
+        self.diag_pub = Q.create_publisher(self, DiagnosticArray, T.DIAGNOSTICS, 10)
+        self.clock_sub = Q.create_subscription(self, ClockMsg, T.CLOCK, self._on_clock, qos,
+                                               raw=True, lossless=lossless)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         StartGate(self, self._peers_listen, lambda: self.params['start_settle_s'], self.start,
                   steady)
