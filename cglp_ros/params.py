@@ -302,7 +302,14 @@ def _common(change: str, why_fixed: str = '') -> tuple[Param, ...]:
            3600.0, unit='s', **kw),
         _p('hardware_id', '', 'hardware_id of the /diagnostics statuses; "" = the namespace '
            '(axis1 for /axis1), or the node name in the root namespace', **kw),
+        _use_fqn_param(kw),
     )
+
+
+def _use_fqn_param(kw) -> Param:
+    return _p('diagnostic_use_fqn', True, 'status names "<fully qualified node name>: <task>" '
+              "(/axis1/controller: control loop); false = diagnostic_updater's default, the "
+              'plain node name (controller: control loop)', **kw)
 
 
 #: Why the plain (non-lifecycle) nodes need a restart: they have no configure transition.
@@ -567,6 +574,12 @@ RECORDER = (
     _p('stamp_source', STAMP_SOURCES[0], 'bag timestamps: receive = the receive time (as '
        'ros2 bag record); header = the header stamp (the sample time k/fs)',
        choices=STAMP_SOURCES, **_RF),
+    _p('record_all_diagnostics', False, '/diagnostics is one topic for every axis: false = '
+       'record the statuses of this namespace only (a status name in it, or its hardware_id); '
+       'true = every status (always so in the root namespace)', **_RF),
+    _p('hardware_id', '', "hardware_id of the recorder's status and of the statuses it keeps; "
+       '"" = the namespace (axis1 for /axis1), or the node name in the root namespace', **_RF),
+    _use_fqn_param(_RF),
 )
 
 #: Every node's table, by node name.

@@ -27,6 +27,8 @@
     diagnostics_period_s: 1.0
     # hardware_id of the /diagnostics statuses; "" = the namespace (axis1 for /axis1), or the node name in the root namespace
     hardware_id: ""
+    # status names "<fully qualified node name>: <task>" (/axis1/controller: control loop); false = diagnostic_updater's default, the plain node name (controller: control loop)
+    diagnostic_use_fqn: true
     # run length: the stage stops (lockstep) and the controller ends the run after round(duration fs) samples; the trajectory is this long (s; stage/controller: 0 = unlimited)
     duration: 2.0
 
@@ -180,6 +182,12 @@
     topics: ["cglp/error", "cglp/reference", "cglp/encoder", "cglp/command", "/diagnostics"]
     # bag timestamps: receive = the receive time (as ros2 bag record); header = the header stamp (the sample time k/fs) (receive | header)
     stamp_source: "receive"
+    # /diagnostics is one topic for every axis: false = record the statuses of this namespace only (a status name in it, or its hardware_id); true = every status (always so in the root namespace)
+    record_all_diagnostics: false
+    # hardware_id of the recorder's status and of the statuses it keeps; "" = the namespace (axis1 for /axis1), or the node name in the root namespace
+    hardware_id: ""
+    # status names "<fully qualified node name>: <task>" (/axis1/controller: control loop); false = diagnostic_updater's default, the plain node name (controller: control loop)
+    diagnostic_use_fqn: true
 
 /**/identifier:
   ros__parameters:

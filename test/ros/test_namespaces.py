@@ -109,9 +109,23 @@ def test_two_axes_at_once_each_get_exactly_their_own_run(ros_domain_id, tmp_path
         # /diagnostics is shared; the analysis counts this axis's nodes only
         names = {entry['name'] for entry in a.diagnostics['entries']}
         assert names and all(name.startswith(ns + '/') for name in names), names
+        # ... and the axis's recorder kept its own namespace's statuses only
+        recorded = _recorded_status_names(bag)
+        assert recorded and all(name.startswith(ns + '/') for name in recorded), recorded
         print(f'{ns}: gamma {AXES[ns]:g}, e_RMS {a.e_rms_nm:.4f} nm (offline '
               f'{_rms(ref.e) * 1e9:.4f} nm), {res.samples} samples, loop {res.wall_s:.2f} s, '
               f'run_lockstep {t1 - t0:.2f} s wall')
+
+
+def _recorded_status_names(bag) -> set[str]:
+    """Return the status names of every /diagnostics message in the bag (rosbags reads it)."""
+    from cglp_ros.bag.msgtypes import jazzy_typestore
+    from rosbags.rosbag2 import Reader
+    store = jazzy_typestore()
+    with Reader(bag) as reader:
+        conns = [c for c in reader.connections if c.topic == '/diagnostics']
+        return {st.name for c, _, raw in reader.messages(connections=conns)
+                for st in store.deserialize_cdr(raw, c.msgtype).status}
 
 
 def test_a_bad_namespace_is_one_clear_error_before_ros_starts():
