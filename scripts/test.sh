@@ -17,8 +17,8 @@
 #
 # Three pytest-xdist workers on the 2-core lab PC (CGLP_TEST_WORKERS=N to change, 0
 # for one process): many tests wait on DDS discovery or on subprocesses, so two
-# workers kept the cores 75 % busy (150 % CPU, 8 min 50 s) and three keep them
-# 95 % busy (188 %, 5 min 52 s; four workers: 6 min 36 s).  --dist loadfile keeps
+# workers kept the cores 75 % busy and three keep them 95 % busy (four were
+# slower).  --dist loadfile keeps
 # a module on one worker, so its module-scoped fixtures (a whole lockstep
 # experiment, say) are built once.
 # Each worker's tests take free ROS domains (test/conftest.py); modules marked
