@@ -28,7 +28,7 @@ unit, when it may change and a description.  From it come
   their ``add_on_set_parameters_callback``, so that a rejected set answers
   ``SetParametersResult(successful=False, reason=...)`` naming the parameter
   and its range, and changes nothing;
-* ``config/cglp.yaml`` (:func:`yaml_text`) and the README tables
+* ``config/cglp.yaml`` (:func:`yaml_text`) and the tables of ``doc/parameters.md``
   (:func:`markdown_table`): ``python -m cglp_ros.params --yaml | --markdown``;
   tests compare both files with the output;
 * the command-line flags that mirror a parameter (:func:`add_flag`: the same
@@ -934,7 +934,7 @@ _CHANGE_CELL = {RUNNING: 'any time', CONFIGURE: 'unconfigured or inactive',
 
 
 def markdown_table(table) -> str:
-    """Format the same parameter table as Markdown (README)."""
+    """Format the same parameter table as Markdown (doc/parameters.md)."""
     rows = ['| parameter | type | default | range | may change | meaning |',
             '|---|---|---|---|---|---|']
 
@@ -950,7 +950,7 @@ def markdown_table(table) -> str:
 
 
 def markdown_tables() -> str:
-    """Every node's table under a heading (the README's parameter section)."""
+    """Every node's table under a heading (the generated section of doc/parameters.md)."""
     return '\n\n'.join(f'### {name}\n\n{markdown_table(table)}'
                        for name, table in TABLES.items()) + '\n'
 

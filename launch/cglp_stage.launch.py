@@ -52,8 +52,7 @@ DDS discovery stays on this machine: every node gets
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the user asks otherwise,
 with ``discovery_range:=SUBNET`` (or OFF, SYSTEM_DEFAULT) or by exporting
 ``ROS_AUTOMATIC_DISCOVERY_RANGE`` before the launch.  A peer that discovers
-the nodes can set their parameters and drive their lifecycle (README,
-"Security").
+the nodes can set their parameters and drive their lifecycle (doc/security.md).
 
 ``identify:=true`` identifies the stage's FRF instead (the nodes of
 cglp_ros.bringup.run_identification): the ``identifier`` node starts in place

@@ -22,8 +22,7 @@
 #
 # Checks: the Python (3.12 is Jazzy's on noble), the ROS distribution and
 # rclpy, the version of every package setup.py requires against its range
-# (numpy and scipy from noble's apt are older than the ranges: README, "Lab PC
-# on Ubuntu 24.04"), that the message type support works with the numpy that
+# (numpy and scipy from noble's apt are older than the ranges: doc/lab_pc.md), that the message type support works with the numpy that
 # is installed (apt's messages are built against apt's numpy 1.26), the DDS
 # discovery range and domain, and the real-time permissions rt_controller
 # asks for (SCHED_FIFO, locked memory).
@@ -108,7 +107,7 @@ for line in requirements:
     else:
         ok = req.specifier.contains(have, prereleases=True)
         report(ok, req.name, f'{have} (setup.py: {req.specifier})' +
-               ('' if ok else ': outside the range; see README, "Lab PC on Ubuntu 24.04"'))
+               ('' if ok else ': outside the range; see doc/lab_pc.md'))
 
 try:
     import numpy
@@ -127,7 +126,7 @@ rng = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '')
 report(rng in ('LOCALHOST', 'OFF'), 'ROS_AUTOMATIC_DISCOVERY_RANGE',
        repr(rng) + ('' if rng in ('LOCALHOST', 'OFF') else
                     ': DDS discovers every host on the subnet; set LOCALHOST unless the '
-                    'stage driver runs on another machine (README, "Security")'),
+                    'stage driver runs on another machine (doc/security.md)'),
        warn_only=True)
 domain = os.environ.get('ROS_DOMAIN_ID', '')
 report(domain.isdigit() and 0 <= int(domain) <= 232, 'ROS_DOMAIN_ID',

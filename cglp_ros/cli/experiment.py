@@ -96,7 +96,7 @@ def run(args) -> int:
         out = args.from_dir
     else:
         # the runs' DDS discovery stays on this machine unless the user exported another
-        # range (README, "Security"): a peer could otherwise set their parameters
+        # range (doc/security.md): a peer could otherwise set their parameters
         import os
         os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         if not math.isfinite(args.duration) or not 0.2 < args.duration <= 600:

@@ -229,8 +229,8 @@ def recorder_in_context(context) -> bool:
     return any(n.context is context for n in list(_RECORDERS_HERE))
 
 
-#: Where the README explains what a peer on the ROS domain can do and how SROS2 stops it.
-SECURITY_DOC = 'README.md, section "Security"'
+#: Where the docs explain what a peer on the ROS domain can do and how SROS2 stops it.
+SECURITY_DOC = 'doc/security.md'
 
 
 def discovery_warning(environ=None) -> str:

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-One parameter schema: CLI flags, README, choice lists and lifecycle rules follow it.
+One parameter schema: CLI flags, doc/parameters.md, choice lists and lifecycle rules follow it.
 
 The command-line flags that mirror a ROS parameter are listed here by hand
 (which flag stands for which parameter is the independent fact); the test then
@@ -381,12 +381,12 @@ def test_recorder_node_declares_the_schema(ros_context, tmp_path):
 # --------------------------------------------------------------------------- documents
 
 def test_readme_parameter_tables_are_generated_from_the_schema():
-    text = (ROOT / 'README.md').read_text()
+    text = (ROOT / 'doc' / 'parameters.md').read_text()
     m = re.search(r'<!-- parameters: generated .*? -->\n\n(.*?)\n<!-- end parameters -->', text,
                   flags=re.S)
-    assert m, 'README has no generated parameter section'
+    assert m, 'doc/parameters.md has no generated parameter section'
     assert m.group(1) == P.markdown_tables(), \
-        'regenerate the README tables: python -m cglp_ros.params --markdown'
+        'regenerate the tables of doc/parameters.md: python -m cglp_ros.params --markdown'
 
 
 def test_config_yaml_documents_the_recorder_too():

@@ -44,7 +44,7 @@ def test_the_warning_says_what_a_peer_could_do_and_where_to_read():
     unset = discovery_warning({'ROS_DOMAIN_ID': '7'})
     assert 'ROS_AUTOMATIC_DISCOVERY_RANGE unset, so SUBNET; ROS_DOMAIN_ID=7' in unset
     for what in ('set parameters', 'lifecycle transitions', 'publish commands',
-                 'README.md, section "Security"'):
+                 'doc/security.md'):
         assert what in unset
     assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET;' in discovery_warning(
         {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'})
