@@ -48,29 +48,15 @@ A third option, the Python engine in a separate process with the accounting
 and the telemetry ring on ``multiprocessing.shared_memory`` (the ``shared``
 argument), is what ``cglp bench --only realtime`` measures next to these two,
 under the same load (a Python thread doing executor-like work), one after the
-other in one run.  On this shared 2-core VM (other users: load average 1.2 to
-5), 2 s at 10 kHz each, missed deadlines (ranges over the runs of 15 Dec 2026):
+other in one run.
 
-================================  ============  ==============
-option                            SCHED_OTHER   SCHED_FIFO 50
-================================  ============  ==============
-numba nogil loop (default)        3 to 36 %     0.1 to 2.9 %
-Python thread, switchinterval     5 to 45 %     1.3 to 9 %
-1e-4 s
-separate process (Python engine)  7 to 45 %     0.5 to 5 %
-topic mode (mode:=realtime)       24 to 78 %
-================================  ============  ==============
-
-(seven runs; the numba loop with FIFO stayed at or below 1 % in six of them,
-p99 start lateness 15 to 53 us.)
-
-Without FIFO all are at the mercy of the VM's scheduler; with it the GIL is
-what separates them: the Python thread still waits for the GIL whenever the
-SCHED_OTHER load thread holds it (priority inversion), the numba loop never
-takes it and
-uses the least CPU (0.46 of one CPU, against 0.64 for the process, whose
-Python tick costs ~25 us).  Hence the default: the numba loop, SCHED_FIFO
-where permitted.
+Without SCHED_FIFO all three are at the mercy of the OS scheduler.  With it,
+the GIL is what separates them: the Python thread still waits for the GIL
+whenever a SCHED_OTHER thread of the process holds it (priority inversion),
+while the numba loop never takes it, misses the fewest deadlines and uses the
+least CPU (the process option pays a Python tick).  Hence the default: the
+numba loop, SCHED_FIFO where permitted.  ``cglp bench --only realtime``
+measures the options side by side on the machine at hand.
 
 Gamma changes use :meth:`RuntimeController.prepare_gamma` (the redesign, in
 the caller's thread) and then the switch of
@@ -656,9 +642,9 @@ class RealtimeRunner:
         period).
     sleep_margin_s : float
         Sleep until this long before a deadline, then spin, s, [0, 1].  With
-        the 1 ns timer slack the loop thread sets, a sleep on this VM
-        overshoots by about 30 us (p50), so the default 50 us sleeps about half
-        of a 10 kHz period: the thread stays an "interactive" one for the
+        the 1 ns timer slack the loop thread sets, a sleep overshoots by some
+        tens of microseconds, so the default 50 us sleeps about half of a
+        10 kHz period: the thread stays an "interactive" one for the
         scheduler (woken ahead of CPU hogs) and uses half a CPU, not a whole
         one.  0: never spin.
     watchdog_timeout_s : float or None

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-``cglp study-reset``: the reset-variant study on the spyder stage (issue 14, part 5).
+``cglp study-reset``: the reset-variant study on the spyder stage.
 
 Runs :func:`cglp_ros.lab.reset_study.run_reset_study` (offline simulator, a
 few seconds on 2 cores) and prints the recommendation and the tables; with

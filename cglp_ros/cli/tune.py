@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-``cglp tune ELEMENT``: search gamma, the CgLp corners, beta and the scale rule (issue 16).
+``cglp tune ELEMENT``: search gamma, the CgLp corners, beta and the scale rule.
 
 The search, the cost and the constraints are :mod:`cglp_ros.lab.tune`'s.  This
 command checks the flags, runs the optuna study with a progress line per

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-The reset-variant study (issue 14, part 5): band and regularisation on the spyder stage.
+The reset-variant study: band and regularisation on the spyder stage.
 
 The 100 nm encoder and the precision test's +/-5 um noise make the
 zero-crossing rule reset far more often than twice per period.  This study

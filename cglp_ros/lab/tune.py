@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-Automatic tuning of a reset PID (issue 16): search corners, gamma, beta and the scale rule.
+Automatic tuning of a reset PID: search corners, gamma, beta and the scale rule.
 
 The seed fixes ``wr = wc``, ``wf = 10 wc`` and ``beta = 1`` and sweeps only
 gamma.  This module searches the whole space with optuna's TPE sampler and
@@ -61,8 +61,7 @@ Pre-screen
     optuna state PRUNED); :func:`prescreen_savings` says what that saved.  It
     is off by default: the prediction (~0.17 s, most of it the triangle's
     harmonics) costs about what the 2 s experiments it would spare cost
-    (0.1 s each on the spyder stage), so on this simulator it saves nothing
-    (the report of issue 16 has the measurements).
+    (0.1 s each on the spyder stage), so on this simulator it saves nothing.
 
 Optimiser (:func:`run_study`)
     optuna TPE seeded by ``seed``.  Trials are asked in fixed batches of
