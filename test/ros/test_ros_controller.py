@@ -146,8 +146,9 @@ def test_nonfinite_reference(harness):
     us = run_loop(harness, r, ff, 0, 200, plant)
     assert us[100] == 0.0 and us[101] == 0.0 and all(math.isfinite(u) for u in us)
     assert harness.ctrl.counts['nonfinite_references'] == 2
-    harness.spin_for(0.05)
-    assert any(d[0] == 2 and 'non-finite reference' in d[1] for d in harness.diags)
+    # the diagnostic is data on a topic: wait for it, with a deadline, not for a time
+    assert harness.wait(lambda: any(d[0] == 2 and 'non-finite reference' in d[1]
+                                    for d in harness.diags), 10.0), harness.diags
 
 
 def test_duplicate_and_out_of_order_samples_are_ignored_and_counted(harness):
@@ -192,8 +193,10 @@ def test_stalled_stage_is_reported(harness):
     r, ff = tracking_signals(N)
     plant = make_plant(r[0])
     run_loop(harness, r, ff, 0, 50, plant)
-    harness.spin_for(0.4)                                  # no encoder sample
-    assert any(d[0] == 2 and 'stage stalled' in d[1] for d in harness.diags), harness.diags
+    # no encoder sample: the stall report comes after lockstep_stall_timeout_s (0.1 s);
+    # wait for it with a deadline (0.4 s of waiting failed once under the hunt's load)
+    assert harness.wait(lambda: any(d[0] == 2 and 'stage stalled' in d[1]
+                                    for d in harness.diags), 10.0), harness.diags
     run_loop(harness, r, ff, 50, 60, plant)
     assert any('recovered at sample 50' in d[1] for d in harness.diags)
 
@@ -211,7 +214,7 @@ def test_divergence_commands_zero_and_deactivates(harness):
         plant.step(u)
     assert len(us) == 10 and us[-1] == 0.0                 # detection sample commanded 0 V
     assert harness.ctrl.state_label == 'inactive' and not harness.ctrl.active
-    harness.spin_for(0.05)
+    harness.wait(lambda: any('diverged' in d[1] for d in harness.diags if d[0] == 2), 10.0)
     msgs = [d[1] for d in harness.diags if d[0] == 2]
     assert any('diverged' in m and '|e| > 1e-09 m for 10 samples' in m for m in msgs), msgs
     # lifecycle state through the real GetState service
