@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import io
 import os
 from pathlib import Path
+import re
 import struct
 import zlib
 
@@ -59,19 +60,20 @@ def ros_distro() -> str:
     return os.environ.get('ROS_DISTRO') or 'jazzy'
 
 
+#: The line rosbags' writer puts in every metadata text it renders.
+_ROSBAGS_DISTRO = re.compile(r'^(\s*ros_distro:) rosbags$', re.M)
+
+
 def _with_ros_distro(metadata: str) -> str:
-    """Return metadata.yaml text (as rosbags' writer renders it) naming :func:`ros_distro`."""
-    from ruamel.yaml import YAML
-    yaml = YAML(typ='safe')
-    info = yaml.load(metadata)
-    inner = info.get('rosbag2_bagfile_information', info) if isinstance(info, dict) else None
-    if not isinstance(inner, dict):
-        return metadata
-    inner['ros_distro'] = ros_distro()
-    yaml.default_flow_style = False
-    stream = io.StringIO()
-    yaml.dump(info, stream)
-    return stream.getvalue().strip()
+    """
+    Return metadata.yaml text (as rosbags' writer renders it) naming :func:`ros_distro`.
+
+    A line replaced, not the YAML parsed and dumped again: the recorder closes a
+    file every second, and ruamel takes a few hundred ms to load and dump the
+    metadata of a bag of 60 files on this lab's machines, in the writer thread.
+    Text that names a distribution already (our own metadata) is returned as it is.
+    """
+    return _ROSBAGS_DISTRO.sub(lambda m: f'{m.group(1)} {ros_distro()}', metadata)
 
 
 def _metadata_map(pairs) -> bytes:
