@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import io
+import json
 import os
 from pathlib import Path
 import re
@@ -294,14 +295,71 @@ def qos_yaml(profiles) -> str:
     return stream.getvalue().strip()
 
 
+def yaml_block(value) -> str:
+    """
+    Render plain data (dicts, lists, str, int, float, bool, None) as block YAML.
+
+    The metadata of a bag is rewritten at every file close, and ruamel's
+    emitter costs about 1 ms per file listed: a 10-minute recording (600 files)
+    took longer to describe than the 1 s between two closes.  The structure is
+    fixed and plain, so this writes it directly, about a hundred times faster.
+    Strings are JSON-quoted (a JSON string is a YAML double-quoted scalar, the
+    same under YAML 1.1 and 1.2), so no value can read back as another type.
+    """
+    out: list[str] = []
+    _emit(value, '', out)
+    return '\n'.join(out) + '\n'
+
+
+_PLAIN_KEY = re.compile(r'[A-Za-z_][A-Za-z0-9_./-]*')
+
+
+def _scalar(value) -> str:
+    if value is None:
+        return 'null'
+    if value is True or value is False:
+        return 'true' if value else 'false'
+    if isinstance(value, int):
+        return str(int(value))
+    if isinstance(value, float):
+        return repr(value) if value == value and abs(value) != float('inf') else \
+            ('.nan' if value != value else ('.inf' if value > 0 else '-.inf'))
+    if isinstance(value, dict):
+        return '{}'
+    if isinstance(value, (list, tuple)):
+        return '[]'
+    return json.dumps(str(value), ensure_ascii=False)
+
+
+def _emit(value, pad: str, out: list[str]) -> None:
+    if isinstance(value, dict) and value:
+        for key, item in value.items():
+            key = str(key)
+            name = key if _PLAIN_KEY.fullmatch(key) else json.dumps(key, ensure_ascii=False)
+            if isinstance(item, dict) and item:
+                out.append(f'{pad}{name}:')
+                _emit(item, pad + '  ', out)
+            elif isinstance(item, (list, tuple)) and item:
+                out.append(f'{pad}{name}:')
+                _emit(item, pad, out)          # list items at the key's indent, as rosbag2
+            else:
+                out.append(f'{pad}{name}: {_scalar(item)}')
+    elif isinstance(value, (list, tuple)) and value:
+        for item in value:
+            if isinstance(item, (dict, list, tuple)) and item:
+                sub: list[str] = []
+                _emit(item, pad + '  ', sub)
+                out.append(f'{pad}- {sub[0][len(pad) + 2:]}')
+                out.extend(sub[1:])
+            else:
+                out.append(f'{pad}- {_scalar(item)}')
+    else:
+        out.append(f'{pad}{_scalar(value)}')
+
+
 def dump_metadata(info: dict) -> str:
     """Render a ``rosbag2_bagfile_information`` dict as metadata.yaml text."""
-    from ruamel.yaml import YAML
-    yaml = YAML(typ='safe')
-    yaml.default_flow_style = False
-    stream = io.StringIO()
-    yaml.dump({'rosbag2_bagfile_information': info}, stream)
-    return stream.getvalue()
+    return yaml_block({'rosbag2_bagfile_information': info})
 
 
 def write_metadata(directory, info: dict) -> Path:
@@ -560,12 +618,7 @@ class SplitBagWriter:
         self._storage = self._open = None
         self.files.append(info)
         meta = self.metadata()
-        from ruamel.yaml import YAML
-        yaml = YAML(typ='safe')
-        yaml.default_flow_style = False
-        stream = io.StringIO()
-        yaml.dump(meta, stream)
-        storage.close(self.version, stream.getvalue().strip())   # the copy inside the file
+        storage.close(self.version, yaml_block(meta).strip())   # the copy inside the file
         write_metadata(self.path, meta)
         return info.path
 

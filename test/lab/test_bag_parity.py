@@ -253,3 +253,29 @@ def test_the_distribution_is_the_environments(monkeypatch):
     assert ros_distro() == 'rolling'
     monkeypatch.delenv('ROS_DISTRO')
     assert ros_distro() == 'jazzy'
+
+
+@pytest.mark.parametrize('value', [
+    'yes', 'no', 'on', '0', '1e3', '', 'null', '~', '- a', 'a: b', '{"json": 1}', '#x',
+    "it's", 'ü', 'line\nbreak', ' lead', 'tab\t', 0, -7, 2**63 - 1, 1.5, -0.0, True, None,
+    [], {}, [1, 'x', [2]], {'k': {'n': []}}])
+def test_the_metadata_writer_round_trips_every_value(value):
+    from cglp_ros.bag.writer import yaml_block
+    from ruamel.yaml import YAML
+    data = {'rosbag2_bagfile_information': {'custom_data': {'key': value},
+                                            'a key: quoted': [value, {'x': value}]}}
+    text = yaml_block(data)
+    # both YAML readers a lab's scripts use get back exactly what was written
+    assert yaml.safe_load(text) == data
+    assert YAML(typ='safe').load(text) == data
+
+
+def test_a_recorded_bags_metadata_reads_back_as_written(tmp_path):
+    bag = tmp_path / 'rec'
+    _recording(bag, 'mcap')
+    text = (bag / 'metadata.yaml').read_text()
+    info = yaml.safe_load(text)['rosbag2_bagfile_information']
+    from ruamel.yaml import YAML
+    assert YAML(typ='safe').load(text)['rosbag2_bagfile_information'] == info
+    assert info['topics_with_message_count'][0]['topic_metadata']['offered_qos_profiles'][0][
+        'deadline'] == {'sec': 9223372036, 'nsec': 854775807}
